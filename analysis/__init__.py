@@ -1,0 +1,1 @@
+"""Loaders and plots over the results store (see the README)."""

@@ -1,0 +1,4 @@
+defaults:
+  - recording_schema
+  - _self_
+enabled: false

@@ -1,0 +1,4 @@
+defaults:
+  - store_schema
+  - _self_
+root: outputs/store

@@ -1,0 +1,341 @@
+"""The command-line app: ``python -m pipeline [overrides]`` (also ``energyflow``).
+
+``@hydra.main`` is a thin adapter over :func:`run`, which does one study end to end:
+build and validate it, simulate, compute the ledger, write the recording and the store's
+tables, print a summary. Before Hydra starts, :func:`main` composes the configuration
+(every combination's values, for a multirun) and builds each study without running it,
+so bad input stops with one line naming what is wrong, exit status 2, and nothing
+written.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.metadata
+import json
+import logging
+import subprocess
+import sys
+import uuid
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterable
+
+log = logging.getLogger(__name__)
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+CONFIG_NAME = "config"
+EXIT_BAD_INPUT = 2
+
+#: Packages whose versions every run records.
+RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
+                     "hydra-core", "omegaconf")
+
+# Hydra flags that take a value (the value is not an override).
+_VALUE_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd",
+                "--experimental-rerun", "--info", "-i"}
+# Hydra flags that print something instead of running a study.
+_INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "--resolve",
+               "--shell-completion", "-sc", "--version"}
+
+
+# --------------------------------------------------------------------- provenance
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """``git describe`` of the source tree, or the installed package version."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True, text=True, timeout=5, check=True,
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        try:
+            return "energyflow " + importlib.metadata.version("energyflow")
+        except importlib.metadata.PackageNotFoundError:
+            return "unknown"
+
+
+@functools.lru_cache(maxsize=1)
+def package_versions() -> dict[str, str]:
+    versions = {"python": sys.version.split()[0]}
+    for name in RECORDED_PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "missing"
+    return versions
+
+
+def _hydra_runtime() -> tuple[list[str], int | None]:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+    except (ImportError, ValueError):
+        return [], None
+    num = hc.job.get("num") if hc.mode is not None and str(hc.mode).endswith("MULTIRUN") else None
+    return list(hc.overrides.task), (int(num) if num is not None else None)
+
+
+# --------------------------------------------------------------------- the job
+def run(cfg: Any) -> dict[str, Any]:
+    """Run one study end to end and write it to the store.
+
+    Parameters
+    ----------
+    cfg : DictConfig or mapping
+        Shaped like :class:`pipeline.config.Config`.
+
+    Returns
+    -------
+    dict
+        Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
+    """
+    from pipeline.recording import recordings_disabled_by_env, spawn_viewer, write_recording
+    from pipeline.store import SCHEMA_VERSION, Store, new_run_id
+    from pipeline.study import build_study, execute_study
+
+    study = build_study(cfg)
+    store = Store(Path(study.config["store"]["root"]))
+    store.check_version()
+    result = execute_study(study)
+    created = datetime.now(timezone.utc)
+    run_id = new_run_id(now=created)
+    overrides, job_num = _hydra_runtime()
+
+    rec_cfg = study.config["recording"]
+    recording = None
+    detail = result.status_detail
+    if rec_cfg.get("enabled", True) and not recordings_disabled_by_env():
+        try:
+            recording = write_recording(result=result, path=store.recording_path(run_id),
+                                        run_id=run_id, application_id=rec_cfg.get("application_id", "energyflow"))
+        except Exception as exc:  # the run's tables matter more than its recording
+            log.error("recording failed, the run's tables are still written: %s", exc)
+            detail = "; ".join(filter(None, [detail, f"recording failed: {exc}"]))
+    meta = {
+        "created_utc": created,
+        "schema_version": SCHEMA_VERSION,
+        "experiment": study.config.get("experiment"),
+        "sweep_id": study.config.get("sweep_id"),
+        "job_num": job_num,
+        "overrides": overrides,
+        "code_version": code_version(),
+        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
+        "recording_path": str(recording) if recording else None,
+        "status_detail": detail,
+    }
+    store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta))
+    print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
+    if recording is not None and rec_cfg.get("spawn", False):
+        spawn_viewer(recording)
+    return {"run_id": run_id, "status": result.status, "store": str(store.root),
+            "recording": str(recording) if recording else None}
+
+
+def format_summary(*, result, run_id: str, store_root: Path, recording: Path | None) -> str:
+    """The console table printed at the end of a run."""
+    led = result.ledger
+    study = result.study
+    w0 = led.initial_energy_J
+    lines = [
+        f"run {run_id}  system={study.system} controller={study.law.design} ic={study.ic_name}"
+        f"  status={result.status}",
+    ]
+    if result.status_detail:
+        lines.append(f"  note: {result.status_detail}")
+    settle = "not settled" if result.settling_time_s is None else f"{result.settling_time_s:.4g} s"
+    lines.append(f"initial stored energy {w0:.6g} J; 1 % energy settling time {settle}; "
+                 f"{led.time_s.size} samples over {study.horizon:g} s")
+    header = f"{'primitive':<22}{'kind':<12}{'energy [J]':>14}{'share':>9}{'Simpson [J]':>14}{'whole transient [J]':>21}"
+    lines += [header, "-" * len(header)]
+    totals = led.total_J
+    for i, prim in enumerate(led.primitives):
+        end = led.energy_J[-1, i]
+        share = f"{100 * end / w0:8.2f}%" if w0 > 0 else f"{'-':>9}"
+        total = f"{totals[i]:21.6g}" if totals is not None else f"{'n/a':>21}"
+        lines.append(f"{prim.name:<22}{prim.kind.value:<12}{end:14.6g}{share}"
+                     f"{led.energy_simpson_J[-1, i]:14.6g}{total}")
+    for i, prim in enumerate(led.primitives):
+        if prim.kind.value == "source":
+            lines.append(f"  {prim.name}: supplied {led.gross_supplied_J[i]:.6g} J, absorbed "
+                         f"{led.gross_absorbed_J[i]:.6g} J gross ({led.sign_changes[i]} sign changes)")
+    lines.append(f"balance residual max {abs(led.residual_J).max():.3g} J "
+                 f"({led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
+    lines.append(f"store: {store_root}/{{runs,ledger,totals,states}}/{run_id}.parquet")
+    if recording is not None:
+        lines.append(f"recording: {recording}   open it with: rerun {recording}")
+    else:
+        lines.append("recording: off")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------- validation
+class BadInput(Exception):
+    """Bad input found before any work; its message is one line."""
+
+
+def _one_line(exc: BaseException) -> str:
+    parts = []
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        text = str(exc).strip().splitlines()
+        first = text[0].strip() if text else type(exc).__name__
+        if "full_key:" in str(exc):
+            key = [ln.split(":", 1)[1].strip() for ln in text if ln.strip().startswith("full_key:")]
+            if key and key[0] and key[0] not in first:
+                first = f"{first} (key {key[0]})"
+        if first and first not in parts:
+            parts.append(first)
+        exc = exc.__cause__ or exc.__context__
+    return ": ".join(parts)
+
+
+def _available_options(group: str) -> list[str]:
+    folder = CONF_DIR / group
+    return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+
+
+def _describe_hydra_error(exc: BaseException) -> str:
+    from hydra.errors import MissingConfigException
+
+    if isinstance(exc, MissingConfigException):
+        text = str(exc).splitlines()[0]
+        for line in str(exc).splitlines():
+            if "Could not find" in line:
+                text = line.split("In '", 1)[-1] if "In '" in line else line
+                # "config': Could not find 'controller/foo'" -> name the group's options
+                missing = line.split("Could not find", 1)[1].strip().strip("'")
+                group, _, option = missing.rpartition("/")
+                options = _available_options(group) if group else []
+                hint = f" (available: {', '.join(options)})" if options else ""
+                return f"unknown option '{option}' for config group '{group or missing}'{hint}"
+        return text
+    return _one_line(exc)
+
+
+def _split_args(args: list[str]) -> tuple[list[str], bool, bool, str]:
+    overrides, multirun, info, config_name = [], False, False, CONFIG_NAME
+    it = iter(args)
+    for arg in it:
+        if arg in ("-m", "--multirun"):
+            multirun = True
+        elif arg in _INFO_FLAGS:
+            info = True
+            if arg in _VALUE_FLAGS:
+                next(it, None)
+        elif arg in ("--config-name", "-cn"):
+            config_name = next(it, CONFIG_NAME)
+        elif arg in _VALUE_FLAGS:
+            next(it, None)
+        elif arg.startswith("-"):
+            info = True  # an unfamiliar Hydra flag: let Hydra handle it
+        else:
+            overrides.append(arg)
+    return overrides, multirun, info, config_name
+
+
+def expand_sweep(overrides: list[str]) -> list[list[str]]:
+    """Override lists that together use every swept value at least once.
+
+    Not the full product (which can be huge): the first value of every sweep, then each
+    other value of each sweep with the others at their first values.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    parsed = parser.parse_overrides(overrides)
+    choices: list[list[str]] = []
+    for ov in parsed:
+        key = ov.get_key_element()
+        if ov.is_sweep_override():
+            try:
+                values = list(ov.sweep_string_iterator())
+            except Exception:  # interval/glob sweeps belong to sweeper plugins
+                values = []
+            choices.append([f"{key}={v}" for v in values] or [ov.input_line])
+        else:
+            choices.append([ov.input_line])
+    if not choices:
+        return [[]]
+    base = [c[0] for c in choices]
+    combos = [base]
+    for i, options in enumerate(choices):
+        for value in options[1:]:
+            combos.append(base[:i] + [value] + base[i + 1:])
+    return combos
+
+
+def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME) -> None:
+    """Compose and build every study the arguments describe, without running any.
+
+    Raises
+    ------
+    BadInput
+        With a one-line message.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from pipeline.config import register_configs
+    from pipeline.study import InputError, build_study
+
+    register_configs()
+    overrides = list(overrides)
+    try:
+        combos = expand_sweep(overrides) if multirun else [overrides]
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise BadInput(f"malformed override: {_one_line(exc)}") from None
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="validate"):
+        for combo in combos:
+            try:
+                cfg = compose(config_name=config_name, overrides=combo)
+            except (HydraException, OmegaConfBaseException) as exc:
+                raise BadInput(_describe_hydra_error(exc)) from None
+            try:
+                build_study(cfg)
+            except InputError as exc:
+                where = f" (with {' '.join(combo)})" if multirun and combo else ""
+                raise BadInput(f"{exc}{where}") from None
+            except (KeyError, TypeError) as exc:
+                raise BadInput(f"incomplete configuration: {exc}") from None
+
+
+# --------------------------------------------------------------------- entry points
+def _hydra_entry() -> Any:
+    import hydra
+
+    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)
+    def hydra_main(cfg) -> dict[str, Any]:
+        return run(cfg)
+
+    return hydra_main
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry: validate the arguments, then hand them to Hydra."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    overrides, multirun, info, config_name = _split_args(args)
+    if not info:
+        try:
+            validate(overrides, multirun=multirun, config_name=config_name)
+        except BadInput as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise SystemExit(EXIT_BAD_INPUT) from None
+    if multirun and not any(a.split("=", 1)[0].lstrip("+") == "sweep_id" for a in overrides):
+        # Every job of one multirun shares this id (Hydra's own sweep dir is only
+        # timestamped to the second and its job numbers restart at 0).
+        sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
+        args.append(f"sweep_id={sweep_id}")
+    from pipeline.config import register_configs
+
+    register_configs()
+    sys.argv = [sys.argv[0], *args]
+    _hydra_entry()()
+
+
+__all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput"]

@@ -1,0 +1,373 @@
+"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+
+Every port power is ``P = s^T Q s`` and the loop is linear between samples
+(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
+``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
+``z_k`` is exactly
+
+    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
+
+computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
+(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
+which includes stiff loops) or, where that is singular (held inputs, undamped modes),
+from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
+involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
+rule is evaluated beside it for comparison.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+import scipy.optimize
+
+from pipeline.primitives import Kind, Primitive
+from pipeline.simulate import Loop, Trajectory
+
+log = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------- kernels
+def _balance(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal similarity ``F = D Fb D^-1`` that evens out the scales of a stiff loop."""
+    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    return scale, balanced
+
+
+def _sylvester_is_regular(eigenvalues: np.ndarray) -> bool:
+    sums = eigenvalues[:, None] + eigenvalues[None, :]
+    size = max(1.0, float(np.max(np.abs(eigenvalues))))
+    return float(np.min(np.abs(sums))) > 1e-7 * size
+
+
+@dataclass(frozen=True)
+class IntervalIntegrator:
+    """Exact integrals of quadratic forms of ``z(t) = exp(F t) z0`` over ``[0, t]``.
+
+    Built once per loop; :meth:`gramian` gives ``G(t)`` for any power matrix.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+    period : float
+        Default interval length [s].
+    """
+
+    generator: np.ndarray
+    period: float
+    scale: np.ndarray
+    balanced: np.ndarray
+    method: str
+
+    @classmethod
+    def for_loop(cls, *, generator: np.ndarray, period: float) -> "IntervalIntegrator":
+        scale, balanced = _balance(generator)
+        eig = np.linalg.eigvals(balanced)
+        method = "lyapunov" if _sylvester_is_regular(eig) else "van_loan"
+        if method == "van_loan" and float(np.max(np.abs(eig.real), initial=0.0)) * period > 200:
+            raise ValueError(
+                "loop is both stiff and has a singular Lyapunov operator; "
+                "no exact integrator is available"
+            )
+        return cls(generator=generator, period=period, scale=scale, balanced=balanced, method=method)
+
+    def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
+        """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method)."""
+        qb = power * self.scale[:, None] * self.scale[None, :]
+        xb = scipy.linalg.solve_continuous_lyapunov(self.balanced.T, -qb)
+        xb = 0.5 * (xb + xb.T)
+        return xb / self.scale[:, None] / self.scale[None, :]
+
+    def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
+        """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz)."""
+        t = self.period if t is None else t
+        nz = self.generator.shape[0]
+        phib = scipy.linalg.expm(self.balanced * t)
+        out = []
+        for power in powers:
+            qb = power * self.scale[:, None] * self.scale[None, :]
+            if self.method == "lyapunov":
+                xb = scipy.linalg.solve_continuous_lyapunov(self.balanced.T, -qb)
+                gb = xb - phib.T @ xb @ phib
+            else:
+                block = np.zeros((2 * nz, 2 * nz))
+                block[:nz, :nz] = -self.balanced.T
+                block[:nz, nz:] = qb
+                block[nz:, nz:] = self.balanced
+                exp = scipy.linalg.expm(block * t)
+                gb = exp[nz:, nz:].T @ exp[:nz, nz:]
+            gb = 0.5 * (gb + gb.T)
+            out.append(gb / self.scale[:, None] / self.scale[None, :])
+        return out
+
+    def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
+        """``exp(F t) z0``."""
+        return scipy.linalg.expm(self.generator * t) @ z0
+
+
+def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
+    """Cumulative Simpson's 1/3 rule of sampled power, as the thesis' ``integral.m``.
+
+    Parameters
+    ----------
+    power : ndarray, shape (N, ...)
+        Power at equally spaced samples [W].
+    period : float
+        Sample spacing [s].
+
+    Returns
+    -------
+    ndarray, shape (N, ...)
+        Energy from ``t = 0`` [J]. At even sample indices (0, 2, 4, ...) it is the
+        composite Simpson rule; at odd indices, scipy's cumulative Simpson
+        (the thesis' script leaves those points unusable, "ignore every other point").
+    """
+    if power.shape[0] < 3:
+        return scipy.integrate.cumulative_trapezoid(power, dx=period, axis=0, initial=0.0)
+    return scipy.integrate.cumulative_simpson(power, dx=period, axis=0, initial=0.0)
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Ledger:
+    """Per-primitive power and energy of one run at every sample.
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (N,)
+    primitives : tuple of Primitive
+    power_W : ndarray, shape (N, P)
+        Power of each primitive at each sample (sign convention of the README) [W].
+    energy_J : ndarray, shape (N, P)
+        Exact energy into each primitive (out of each source) since ``t = 0`` [J].
+    energy_simpson_J : ndarray, shape (N, P)
+        The same by the thesis' Simpson's rule on the sampled power [J].
+    stored_J : ndarray, shape (N, S)
+        Stored energy of each storage primitive [J], in the order of
+        :attr:`storage_names`.
+    residual_J : ndarray, shape (N,)
+        ``(W(t) - W(0)) + E_dissipated - E_supplied``: zero for an exact ledger [J].
+    total_J : ndarray or None, shape (P,)
+        Exact energy over the whole transient (``t -> infinity``) for a stable linear
+        loop, else None [J].
+    gross_supplied_J, gross_absorbed_J : ndarray, shape (P,)
+        For sources and couplings: energy integrated over the times the power is
+        positive, and minus that over the times it is negative (both >= 0) [J]; NaN-free
+        zeros for the other kinds.
+    sign_changes : ndarray of int, shape (P,)
+        Number of sign changes of the power found (sources and couplings).
+    integrator : str
+        ``lyapunov`` or ``van_loan``.
+    """
+
+    time_s: np.ndarray
+    primitives: tuple[Primitive, ...]
+    power_W: np.ndarray
+    energy_J: np.ndarray
+    energy_simpson_J: np.ndarray
+    stored_J: np.ndarray
+    residual_J: np.ndarray
+    total_J: np.ndarray | None
+    gross_supplied_J: np.ndarray
+    gross_absorbed_J: np.ndarray
+    sign_changes: np.ndarray
+    integrator: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.primitives)
+
+    @property
+    def storage_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.primitives if p.kind is Kind.STORAGE)
+
+    @property
+    def initial_energy_J(self) -> float:
+        return float(self.stored_J[0].sum())
+
+    @property
+    def max_relative_residual(self) -> float:
+        """``max |residual| / initial energy`` over the run [-]."""
+        w0 = self.initial_energy_J
+        return float(np.max(np.abs(self.residual_J)) / w0) if w0 > 0 else 0.0
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+def energy_settling_time(*, stored_J: np.ndarray, period: float, fraction: float = 0.01) -> float | None:
+    """Energy settling time as ENERGY1A.M defines it.
+
+    ENERGY1A.M keeps ``h``, the (1-based) index of the last sample whose stored energy
+    is still at least ``fraction`` of the initial energy, and reports ``T * h``: the
+    time of the first sample after it.
+
+    Parameters
+    ----------
+    stored_J : ndarray, shape (N,)
+        Total stored energy at each sample [J].
+    period : float
+        Sample period [s].
+    fraction : float
+        Threshold as a fraction of the initial energy (0.01: the 1 % settling time).
+
+    Returns
+    -------
+    float or None
+        Settling time [s]; None when the energy has not settled within the horizon.
+    """
+    above = np.nonzero(stored_J >= fraction * stored_J[0])[0]
+    last = int(above[-1]) if above.size else 0
+    if last >= stored_J.size - 1:
+        return None
+    return period * (last + 1)
+
+
+def _signed_parts(
+    *,
+    integrator: IntervalIntegrator,
+    power: np.ndarray,
+    gramian: np.ndarray,
+    trajectory: Trajectory,
+    interval_energy: np.ndarray,
+) -> tuple[float, float, int]:
+    """Split a channel's energy into its positive and negative parts, exactly.
+
+    In each interval whose end-point powers differ in sign, the crossing time is found
+    by root-finding on the exact power ``p(t) = z(t)^T Q z(t)`` and the interval is split
+    there; the energy of each piece is again an exact quadratic form.
+    """
+    z, z_end = trajectory.z[:-1], trajectory.z_end[:-1]
+    p_start = np.einsum("ki,ij,kj->k", z, power, z)
+    p_end = np.einsum("ki,ij,kj->k", z_end, power, z_end)
+    scale = max(float(np.max(np.abs(p_start), initial=0.0)), 1e-300)
+    tiny = 1e-13 * scale
+    s0 = np.where(np.abs(p_start) <= tiny, 0.0, np.sign(p_start))
+    s1 = np.where(np.abs(p_end) <= tiny, 0.0, np.sign(p_end))
+    crossing = np.nonzero(s0 * s1 < 0)[0]
+    positive = np.where(interval_energy > 0, interval_energy, 0.0)
+    # Intervals without a crossing take the sign of their energy.
+    pos_total = float(positive.sum())
+    neg_total = float((interval_energy - positive).sum())
+    for k in crossing:
+        zk = z[k]
+
+        def p_of(t: float, zk=zk) -> float:
+            zt = integrator.state_at(zk, t)
+            return float(zt @ power @ zt)
+
+        t_star = scipy.optimize.brentq(p_of, 0.0, integrator.period, xtol=1e-14 * integrator.period)
+        (g_first,) = integrator.gramians([power], t=t_star)
+        first = float(zk @ g_first @ zk)
+        second = float(interval_energy[k]) - first
+        # Undo the interval's provisional classification, then add both pieces.
+        if interval_energy[k] > 0:
+            pos_total -= float(interval_energy[k])
+        else:
+            neg_total -= float(interval_energy[k])
+        for piece in (first, second):
+            if piece > 0:
+                pos_total += piece
+            else:
+                neg_total += piece
+    # A held input also flips the sign *at* sample instants (the power jumps there).
+    jumps = int(np.count_nonzero(s1[:-1] * s0[1:] < 0))
+    return pos_total, max(-neg_total, 0.0), int(crossing.size) + jumps
+
+
+def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
+    """Evaluate the exact ledger of a simulated run.
+
+    Parameters
+    ----------
+    loop : Loop
+    trajectory : Trajectory
+
+    Returns
+    -------
+    Ledger
+    """
+    prims = loop.model.primitives
+    lmap = loop.signal_map
+    powers = [lmap.T @ p.power @ lmap for p in prims]
+    integrator = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
+    gramians = integrator.gramians(powers)
+    z = trajectory.z
+    qstack = np.stack(powers)
+    power_w = np.einsum("ki,pij,kj->kp", z, qstack, z)
+    interval = np.einsum("ki,pij,kj->kp", z[:-1], np.stack(gramians), z[:-1])
+    energy = np.zeros_like(power_w)
+    np.cumsum(interval, axis=0, out=energy[1:])
+
+    storage = [(i, lmap.T @ p.storage @ lmap) for i, p in enumerate(prims) if p.kind is Kind.STORAGE]
+    stored = np.stack([0.5 * np.einsum("ki,ij,kj->k", z, s, z) for _, s in storage], axis=1) \
+        if storage else np.zeros((z.shape[0], 0))
+    signs = np.array([p.kind.balance_sign for p in prims], dtype=float)
+    nonstorage = np.array([p.kind is not Kind.STORAGE for p in prims])
+    residual = (stored.sum(axis=1) - stored[0].sum()) + energy[:, nonstorage] @ signs[nonstorage]
+
+    gross_pos = np.zeros(len(prims))
+    gross_neg = np.zeros(len(prims))
+    changes = np.zeros(len(prims), dtype=int)
+    for i, p in enumerate(prims):
+        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and z.shape[0] > 1:
+            gross_pos[i], gross_neg[i], changes[i] = _signed_parts(
+                integrator=integrator, power=powers[i], gramian=gramians[i],
+                trajectory=trajectory, interval_energy=interval[:, i],
+            )
+        else:
+            total = float(energy[-1, i])
+            gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
+
+    total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians,
+                                integrator=integrator, z0=z[0], overflowed=trajectory.overflowed)
+    return Ledger(
+        time_s=trajectory.time_s,
+        primitives=prims,
+        power_W=power_w,
+        energy_J=energy,
+        energy_simpson_J=simpson_cumulative(power_w, loop.period),
+        stored_J=stored,
+        residual_J=residual,
+        total_J=total_j,
+        gross_supplied_J=gross_pos,
+        gross_absorbed_J=gross_neg,
+        sign_changes=changes,
+        integrator=integrator.method,
+    )
+
+
+def loop_is_stable(loop: Loop) -> bool:
+    """True when the (unsaturated) loop's state decays from every initial condition."""
+    if loop.sampled:
+        step = loop.reset_matrix @ loop.transition
+        return bool(np.max(np.abs(np.linalg.eigvals(step))) < 1.0 - 1e-12)
+    return bool(np.max(np.linalg.eigvals(loop.generator).real) < 0.0)
+
+
+def _transient_totals(*, loop, powers, gramians, integrator, z0, overflowed) -> np.ndarray | None:
+    """``z0^T W_p z0``: each primitive's energy over the whole (infinite) transient."""
+    saturating = loop.sampled and loop.law.force_limit is not None
+    if overflowed or saturating or not loop_is_stable(loop):
+        return None
+    if loop.sampled:
+        step = loop.reset_matrix @ loop.transition
+        totals = []
+        for g in gramians:
+            x = scipy.linalg.solve_discrete_lyapunov(step.T, g)
+            totals.append(float(z0 @ x @ z0))
+        return np.array(totals)
+    totals = [float(z0 @ integrator.lyapunov_solution(q) @ z0) for q in powers]
+    return np.array(totals)
+
+
+def total_relative_error(value: float, reference: float) -> float:
+    """``|value - reference| / |reference|`` (0 for two zeros)."""
+    if reference == 0:
+        return 0.0 if value == 0 else math.inf
+    return abs(value - reference) / abs(reference)

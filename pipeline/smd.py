@@ -1,0 +1,151 @@
+"""Spring-mass-damper (SMD) plant: thesis section 3.1, Appendix A, ENERGY1A.M.
+
+``m x'' + c x' + k x = F`` with states ``[x, x']`` and the control force ``F`` as the
+only input. Its primitives are the mass (inertia), the spring (capacitor), the damper
+(resistor) and the force (effort source); see the README's "Conventions" section.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.primitives import Kind, ModelError, PlantModel, Primitive
+
+STATE_NAMES = ("position_m", "velocity_m_per_s")
+INPUT_NAMES = ("force_N",)
+
+
+def damping_coefficient(*, mass: float, stiffness: float, zeta: float) -> float:
+    """Viscous damping coefficient from the damping ratio, as ENERGY1A.M forms it.
+
+    Parameters
+    ----------
+    mass : float
+        Mass [kg].
+    stiffness : float
+        Spring stiffness [N/m].
+    zeta : float
+        Damping ratio [-].
+
+    Returns
+    -------
+    float
+        ``c = 2 zeta sqrt(k/m) m`` [N s/m].
+    """
+    return 2.0 * zeta * math.sqrt(stiffness / mass) * mass
+
+
+def build_smd(
+    *,
+    mass: float,
+    stiffness: float,
+    zeta: float | None = None,
+    damping: float | None = None,
+) -> PlantModel:
+    """Build the SMD plant and its four primitives.
+
+    Parameters
+    ----------
+    mass : float
+        Mass ``m`` [kg], > 0.
+    stiffness : float
+        Spring stiffness ``k`` [N/m], >= 0.
+    zeta : float, optional
+        Damping ratio [-], >= 0 (needs ``k > 0``). Give either this or ``damping``.
+    damping : float, optional
+        Damping coefficient ``c`` [N s/m], >= 0.
+
+    Returns
+    -------
+    PlantModel
+        States ``[position_m, velocity_m_per_s]``, input ``force_N``; primitives
+        ``mass`` (storage), ``spring`` (storage), ``damper`` (dissipator) and
+        ``force`` (source, positive when it delivers power to the mass).
+
+    Raises
+    ------
+    ModelError
+        For a non-positive mass, negative stiffness or damping, or both/neither of
+        ``zeta`` and ``damping``.
+    """
+    for label, value in (("mass", mass), ("stiffness", stiffness)):
+        if not math.isfinite(value):
+            raise ModelError(f"system.{label} must be finite, got {value}")
+    if mass <= 0:
+        raise ModelError(f"system.mass must be positive [kg], got {mass}")
+    if stiffness < 0:
+        raise ModelError(f"system.stiffness must be non-negative [N/m], got {stiffness}")
+    if (zeta is None) == (damping is None):
+        raise ModelError("system: give exactly one of zeta (damping ratio) and damping [N s/m]")
+    if zeta is not None:
+        if not math.isfinite(zeta) or zeta < 0:
+            raise ModelError(f"system.zeta must be a non-negative damping ratio, got {zeta}")
+        if zeta > 0 and stiffness == 0:
+            raise ModelError("system.zeta needs a positive stiffness; give damping [N s/m] instead")
+        damping = damping_coefficient(mass=mass, stiffness=stiffness, zeta=zeta)
+    assert damping is not None
+    if not math.isfinite(damping) or damping < 0:
+        raise ModelError(f"system.damping must be non-negative [N s/m], got {damping}")
+
+    a = np.array([[0.0, 1.0], [-stiffness / mass, -damping / mass]])
+    b = np.array([[0.0], [1.0 / mass]])
+    generator = np.zeros((3, 3))
+    generator[:2, :2] = a
+    generator[:2, 2:] = b
+
+    # Rows over s = [x, v, F].
+    position = np.array([1.0, 0.0, 0.0])
+    velocity = np.array([0.0, 1.0, 0.0])
+    force = np.array([0.0, 0.0, 1.0])
+    primitives = (
+        Primitive.storage_element(
+            name="mass",
+            domain="mechanical",
+            energy=mass * np.outer(velocity, velocity),
+            generator=generator,
+            description="inertia: kinetic energy 1/2 m v^2",
+        ),
+        Primitive.storage_element(
+            name="spring",
+            domain="mechanical",
+            energy=stiffness * np.outer(position, position),
+            generator=generator,
+            description="capacitor: potential energy 1/2 k x^2",
+        ),
+        Primitive.from_port(
+            name="damper",
+            kind=Kind.DISSIPATOR,
+            domain="mechanical",
+            effort=damping * velocity,
+            flow=velocity,
+            description="resistor: dissipates c v^2",
+        ),
+        Primitive.from_port(
+            name="force",
+            kind=Kind.SOURCE,
+            domain="mechanical",
+            effort=force,
+            flow=velocity,
+            description="effort source: the control force, F v out of the source",
+        ),
+    )
+    # Undefined for a spring-less plant; None (not NaN) so that no NaN reaches a table.
+    zeta_value = zeta if zeta is not None else (
+        damping / (2.0 * math.sqrt(stiffness * mass)) if stiffness > 0 else None
+    )
+    return PlantModel(
+        name="smd",
+        a=a,
+        b=b,
+        state_names=STATE_NAMES,
+        input_names=INPUT_NAMES,
+        primitives=primitives,
+        parameters={
+            "mass_kg": float(mass),
+            "stiffness_N_per_m": float(stiffness),
+            "damping_N_s_per_m": float(damping),
+            "zeta": None if zeta_value is None else float(zeta_value),
+        },
+    )

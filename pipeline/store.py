@@ -1,0 +1,221 @@
+"""The parquet results store (schema in the README's "Conventions" section).
+
+Layout under ``root``::
+
+    store.json                 schema version of the store
+    runs/<run_id>.parquet      one row per run (written last: a run exists once it is here)
+    ledger/<run_id>.parquet    one row per sample and primitive
+    totals/<run_id>.parquet    one row per primitive
+    states/<run_id>.parquet    one row per sample and state/input channel
+    recordings/<run_id>.rrd    the rerun recording (optional)
+
+Every file belongs to exactly one run and is written to a hidden temporary name
+(``.<name>.tmp``, which pyarrow's dataset discovery skips) and renamed into place, so
+parallel writers never touch the same file and a reader never sees half a file. The
+``runs`` file is written after the run's other tables: a reader that starts from
+``runs`` never sees a partial run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+SCHEMA_VERSION = 1
+TABLES = ("runs", "ledger", "totals", "states")
+
+
+class StoreError(RuntimeError):
+    """The store cannot be read or written (version mismatch, bad root)."""
+
+
+RUNS_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("created_utc", pa.timestamp("us", tz="UTC")),
+        ("schema_version", pa.int32()),
+        ("system", pa.string()),
+        ("controller", pa.string()),
+        ("experiment", pa.string()),
+        ("status", pa.string()),
+        ("status_detail", pa.string()),
+        ("sweep_id", pa.string()),
+        ("job_num", pa.int32()),
+        ("horizon_s", pa.float64()),
+        ("samples", pa.int64()),
+        ("period_s", pa.float64()),
+        ("sampled_loop", pa.bool_()),
+        ("stable", pa.bool_()),
+        ("integrator", pa.string()),
+        ("initial_energy_J", pa.float64()),
+        ("residual_max_J", pa.float64()),
+        ("residual_max_rel", pa.float64()),
+        ("settling_time_1pct_s", pa.float64()),
+        ("source_energy_J", pa.float64()),
+        ("source_energy_total_J", pa.float64()),
+        ("dissipated_energy_J", pa.float64()),
+        ("peak_input", pa.float64()),
+        ("saturated_samples", pa.int64()),
+        # Physical parameters of every system, null where they do not apply, so that
+        # sweeps can be filtered on columns rather than inside a config blob.
+        ("mass_kg", pa.float64()),
+        ("stiffness_N_per_m", pa.float64()),
+        ("damping_N_s_per_m", pa.float64()),
+        ("zeta", pa.float64()),
+        # BPE (beam-piezoelectrics-electronics) parameters and figures.
+        ("n_modes", pa.int32()),
+        ("n_ratio", pa.float64()),
+        ("stiffness_form", pa.string()),
+        ("opamp_model", pa.string()),
+        ("settling_time_5pct_s", pa.float64()),
+        ("opamp_peak_power_W", pa.float64()),
+        ("actuator_peak_voltage_V", pa.float64()),
+        ("opamp_dissipation_ratio", pa.float64()),
+        ("rating_exceeded", pa.bool_()),
+        ("ic", pa.string()),
+        ("x0", pa.list_(pa.float64())),
+        ("gain", pa.list_(pa.float64())),
+        ("overrides", pa.list_(pa.string())),
+        ("config_json", pa.string()),
+        ("design_json", pa.string()),
+        ("code_version", pa.string()),
+        ("package_versions_json", pa.string()),
+        ("recording_path", pa.string()),
+    ]
+)
+
+_CATEGORY = pa.dictionary(pa.int32(), pa.string())
+
+LEDGER_SCHEMA = pa.schema(
+    [
+        ("run_id", _CATEGORY),
+        ("sample", pa.int64()),
+        ("time_s", pa.float64()),
+        ("primitive", _CATEGORY),
+        ("kind", _CATEGORY),
+        ("domain", _CATEGORY),
+        ("power_W", pa.float64()),
+        ("energy_J", pa.float64()),
+        ("energy_simpson_J", pa.float64()),
+        ("stored_J", pa.float64()),
+    ]
+)
+
+TOTALS_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("primitive", pa.string()),
+        ("kind", pa.string()),
+        ("domain", pa.string()),
+        ("energy_end_J", pa.float64()),
+        ("energy_total_J", pa.float64()),
+        ("share_of_initial", pa.float64()),
+        ("share_total_of_initial", pa.float64()),
+        ("energy_simpson_J", pa.float64()),
+        ("gross_supplied_J", pa.float64()),
+        ("gross_absorbed_J", pa.float64()),
+        ("sign_changes", pa.int64()),
+        ("peak_power_W", pa.float64()),
+    ]
+)
+
+STATES_SCHEMA = pa.schema(
+    [
+        ("run_id", _CATEGORY),
+        ("sample", pa.int64()),
+        ("time_s", pa.float64()),
+        ("channel", _CATEGORY),
+        ("value", pa.float64()),
+    ]
+)
+
+SCHEMAS = {"runs": RUNS_SCHEMA, "ledger": LEDGER_SCHEMA, "totals": TOTALS_SCHEMA, "states": STATES_SCHEMA}
+
+
+def new_run_id(*, now: datetime | None = None) -> str:
+    """A run id unique across processes and machines: UTC time plus random bits."""
+    now = now or datetime.now(timezone.utc)
+    return f"{now:%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:12]}"
+
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@dataclass(frozen=True)
+class Store:
+    """A results store rooted at ``root`` (created on first write)."""
+
+    root: Path
+
+    def table_dir(self, table: str) -> Path:
+        return self.root / table
+
+    def table_path(self, table: str, run_id: str) -> Path:
+        return self.root / table / f"{run_id}.parquet"
+
+    def recording_path(self, run_id: str) -> Path:
+        return self.root / "recordings" / f"{run_id}.rrd"
+
+    def check_version(self) -> None:
+        """Raise :class:`StoreError` if the store was written at another schema version."""
+        meta = self.root / "store.json"
+        if not meta.exists():
+            return
+        try:
+            found = int(json.loads(meta.read_text())["schema_version"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StoreError(f"{meta} is not a valid store description ({exc})") from None
+        if found != SCHEMA_VERSION:
+            raise StoreError(
+                f"store {self.root} has schema version {found}; this code reads and writes "
+                f"version {SCHEMA_VERSION}"
+            )
+
+    def ensure(self) -> None:
+        """Create the store's directories and version file if missing."""
+        self.check_version()
+        for table in (*TABLES, "recordings"):
+            self.table_dir(table).mkdir(parents=True, exist_ok=True)
+        meta = self.root / "store.json"
+        if not meta.exists():
+            text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(TABLES)}, indent=2)
+            _atomic_write(meta, lambda p: p.write_text(text + "\n"))
+
+    def write_run(self, *, run_id: str, tables: dict[str, pa.Table]) -> dict[str, Path]:
+        """Write one run's tables, ``runs`` last, each atomically.
+
+        Parameters
+        ----------
+        run_id : str
+        tables : dict of str to pyarrow.Table
+            ``runs`` (required) and any of ``ledger``, ``totals``, ``states``; each is
+            cast to its pinned schema.
+
+        Returns
+        -------
+        dict of str to Path
+            Where each table was written.
+        """
+        self.ensure()
+        written = {}
+        order = [t for t in TABLES if t != "runs" and t in tables] + ["runs"]
+        for name in order:
+            table = tables[name].cast(SCHEMAS[name])
+            path = self.table_path(name, run_id)
+            _atomic_write(path, lambda p, table=table: pq.write_table(table, p, compression="zstd"))
+            written[name] = path
+        return written

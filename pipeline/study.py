@@ -1,0 +1,341 @@
+"""One study: a model, a controller and an initial condition, simulated and accounted.
+
+:func:`build_study` turns a resolved configuration into plain objects and validates
+all of it (it raises on bad input before any work); :func:`execute_study` simulates
+and computes the ledger; :class:`StudyResult` knows how to become the store's tables.
+Nothing here touches the file system.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.controllers import ControllerError, FeedbackLaw, design_controller
+from pipeline.ledger import Ledger, compute_ledger, energy_settling_time, loop_is_stable
+from pipeline.primitives import Kind, ModelError, PlantModel, check_conservation
+from pipeline.simulate import Loop, SimulationError, Trajectory, build_loop, simulate_loop
+from pipeline.store import RUNS_SCHEMA
+
+log = logging.getLogger(__name__)
+
+#: Largest accepted ``max |residual| / initial energy`` for an ``ok`` run.
+RESIDUAL_TOLERANCE = 1e-9
+
+InputError = (ModelError, ControllerError, SimulationError)
+
+
+@dataclass(frozen=True)
+class Study:
+    """Everything needed to simulate one run (no results yet)."""
+
+    system: str
+    model: PlantModel
+    law: FeedbackLaw
+    loop: Loop
+    x0: np.ndarray
+    horizon: float
+    samples: int
+    ic_name: str
+    config: dict = field(default_factory=dict)
+
+
+def _to_plain(cfg: Any) -> dict:
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    return json.loads(json.dumps(cfg))
+
+
+def _float_list(values: Any, *, label: str) -> np.ndarray:
+    try:
+        arr = np.asarray(list(values), dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"{label} must be a list of numbers, got {values!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise SimulationError(f"{label} must be finite, got {values!r}")
+    return arr
+
+
+def _check_sim(sim: Mapping) -> tuple[float, int]:
+    horizon, samples = sim["horizon"], sim["samples"]
+    if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
+        raise SimulationError(f"sim.horizon must be a positive time [s], got {horizon}")
+    if not isinstance(samples, int) or samples < 2:
+        raise SimulationError(f"sim.samples must be an integer >= 2 (t = 0 and the horizon), got {samples}")
+    return float(horizon), int(samples)
+
+
+def _smd_parts(cfg: Mapping) -> tuple[PlantModel, np.ndarray, str]:
+    from pipeline.smd import build_smd
+
+    sys_cfg = cfg["system"]
+    model = build_smd(
+        mass=sys_cfg["mass"],
+        stiffness=sys_cfg["stiffness"],
+        zeta=sys_cfg.get("zeta"),
+        damping=sys_cfg.get("damping"),
+    )
+    ic = cfg["ic"]
+    if "x0" not in ic:
+        raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (needs x0)")
+    x0 = _float_list(ic["x0"], label="ic.x0")
+    if x0.shape != (model.n_states,):
+        raise SimulationError(
+            f"ic.x0 must hold {model.n_states} values [position_m, velocity_m_per_s], got {x0.size}"
+        )
+    return model, x0, str(ic.get("name"))
+
+
+#: Builders of (model, initial state, ic name) per system name.
+SYSTEM_BUILDERS: dict[str, Callable[[Mapping], tuple[PlantModel, np.ndarray, str]]] = {
+    "smd": _smd_parts,
+}
+
+
+def build_study(cfg: Any) -> Study:
+    """Validate a configuration and build its model, controller and loop.
+
+    Parameters
+    ----------
+    cfg : DictConfig or mapping
+        A resolved configuration shaped like :class:`pipeline.config.Config`.
+
+    Raises
+    ------
+    ModelError, ControllerError, SimulationError
+        With one line that names what is wrong.
+    """
+    plain = _to_plain(cfg)
+    horizon, samples = _check_sim(plain["sim"])
+    system = plain["system"]["name"]
+    if system not in SYSTEM_BUILDERS:
+        raise ModelError(f"unknown system {system!r} (known: {', '.join(sorted(SYSTEM_BUILDERS))})")
+    model, x0, ic_name = SYSTEM_BUILDERS[system](plain)
+    report = check_conservation(model)
+    if not report.ok:
+        raise ModelError(
+            f"model {model.name!r} violates its conservation identity "
+            f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
+        )
+    period = horizon / (samples - 1)
+    ctl = plain["controller"]
+    law = design_controller(
+        design=ctl["design"],
+        model=model,
+        period=period,
+        q=ctl.get("q"),
+        r=ctl.get("r", 1.0),
+        poles=ctl.get("poles"),
+        discrete=ctl.get("discrete", True),
+        force_limit=ctl.get("force_limit"),
+    )
+    loop = build_loop(model=model, law=law, period=period)
+    return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
+                 samples=samples, ic_name=ic_name, config=plain)
+
+
+def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
+    """Dictionary array of ``per_item[item_codes]`` without materialising the strings."""
+    levels = sorted(set(per_item))
+    code_of = np.array([levels.index(v) for v in per_item], dtype=np.int32)
+    return pa.DictionaryArray.from_arrays(code_of[item_codes], pa.array(levels))
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """A simulated study and its ledger; converts itself to the store's tables."""
+
+    study: Study
+    trajectory: Trajectory
+    ledger: Ledger
+    stable: bool
+    status: str
+    status_detail: str
+    settling_time_s: float | None
+
+    # ----------------------------------------------------------------- summaries
+    def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
+        mask = np.array([p.kind is kind for p in self.ledger.primitives])
+        return float(values[mask].sum()) if mask.any() else 0.0
+
+    @property
+    def source_energy_J(self) -> float:
+        """Net energy out of all sources over the horizon [J] (negative: absorbed)."""
+        return self._kind_sum(Kind.SOURCE, self.ledger.energy_J[-1])
+
+    @property
+    def dissipated_energy_J(self) -> float:
+        return self._kind_sum(Kind.DISSIPATOR, self.ledger.energy_J[-1])
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """Plant inputs at the samples, shape (N, m)."""
+        s = self.trajectory.z @ self.study.loop.signal_map.T
+        return s[:, self.study.model.n_states:]
+
+    def totals_frame(self):
+        """Per-primitive totals as a pandas DataFrame (one row per primitive)."""
+        return self.totals_table(run_id="").to_pandas().drop(columns="run_id")
+
+    # ----------------------------------------------------------------- tables
+    def totals_table(self, *, run_id: str) -> pa.Table:
+        led = self.ledger
+        w0 = led.initial_energy_J
+        names = led.names
+        end = led.energy_J[-1]
+        total = led.total_J
+        share = end / w0 if w0 > 0 else np.zeros_like(end)
+        return pa.table({
+            "run_id": [run_id] * len(names),
+            "primitive": list(names),
+            "kind": [p.kind.value for p in led.primitives],
+            "domain": [p.domain for p in led.primitives],
+            "energy_end_J": end,
+            "energy_total_J": pa.array(total if total is not None else [None] * len(names), pa.float64()),
+            "share_of_initial": share,
+            "share_total_of_initial": pa.array(
+                (total / w0).tolist() if (total is not None and w0 > 0) else [None] * len(names), pa.float64()
+            ),
+            "energy_simpson_J": led.energy_simpson_J[-1],
+            "gross_supplied_J": led.gross_supplied_J,
+            "gross_absorbed_J": led.gross_absorbed_J,
+            "sign_changes": led.sign_changes,
+            "peak_power_W": np.max(np.abs(led.power_W), axis=0),
+        })
+
+    def ledger_table(self, *, run_id: str) -> pa.Table:
+        led = self.ledger
+        n_samples, n_prims = led.power_W.shape
+        stored = np.full((n_samples, n_prims), np.nan)
+        storage_idx = [i for i, p in enumerate(led.primitives) if p.kind is Kind.STORAGE]
+        stored[:, storage_idx] = led.stored_J
+        # Primitive-major order: each primitive's series is contiguous (compresses well,
+        # reads fast per primitive).
+        prim_codes = np.repeat(np.arange(n_prims, dtype=np.int32), n_samples)
+        names = pa.array(list(led.names))
+        stored_flat = stored.T.ravel()
+        return pa.table({
+            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_prims, np.int32), pa.array([run_id])),
+            "sample": np.tile(np.arange(n_samples, dtype=np.int64), n_prims),
+            "time_s": np.tile(led.time_s, n_prims),
+            "primitive": pa.DictionaryArray.from_arrays(prim_codes, names),
+            "kind": _categorical([p.kind.value for p in led.primitives], prim_codes),
+            "domain": _categorical([p.domain for p in led.primitives], prim_codes),
+            "power_W": led.power_W.T.ravel(),
+            "energy_J": led.energy_J.T.ravel(),
+            "energy_simpson_J": led.energy_simpson_J.T.ravel(),
+            "stored_J": pa.array(stored_flat, mask=np.isnan(stored_flat)),
+        })
+
+    def states_table(self, *, run_id: str) -> pa.Table:
+        model = self.study.model
+        s = self.trajectory.z @ self.study.loop.signal_map.T
+        names = list(model.state_names) + list(model.input_names)
+        n_samples, n_ch = s.shape
+        codes = np.repeat(np.arange(n_ch, dtype=np.int32), n_samples)
+        return pa.table({
+            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_ch, np.int32), pa.array([run_id])),
+            "sample": np.tile(np.arange(n_samples, dtype=np.int64), n_ch),
+            "time_s": np.tile(self.trajectory.time_s, n_ch),
+            "channel": pa.DictionaryArray.from_arrays(codes, pa.array(names)),
+            "value": s.T.ravel(),
+        })
+
+    def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
+        """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
+        study, led = self.study, self.ledger
+        params = study.model.parameters
+        inputs = self.inputs
+        total_src = None
+        if led.total_J is not None:
+            mask = np.array([p.kind is Kind.SOURCE for p in led.primitives])
+            total_src = float(led.total_J[mask].sum())
+        row = {
+            "run_id": run_id,
+            "system": study.system,
+            "controller": study.law.design,
+            "status": self.status,
+            "status_detail": self.status_detail,
+            "horizon_s": study.horizon,
+            "samples": int(self.trajectory.time_s.size),
+            "period_s": study.loop.period,
+            "sampled_loop": study.law.sampled,
+            "stable": self.stable,
+            "integrator": led.integrator,
+            "initial_energy_J": led.initial_energy_J,
+            "residual_max_J": float(np.max(np.abs(led.residual_J))),
+            "residual_max_rel": led.max_relative_residual,
+            "settling_time_1pct_s": self.settling_time_s,
+            "source_energy_J": self.source_energy_J,
+            "source_energy_total_J": total_src,
+            "dissipated_energy_J": self.dissipated_energy_J,
+            "peak_input": float(np.max(np.abs(inputs))) if inputs.size else None,
+            "saturated_samples": self.trajectory.saturated_samples,
+            "ic": study.ic_name,
+            "x0": study.x0.tolist(),
+            "gain": study.law.gain.ravel().tolist(),
+            "config_json": json.dumps(study.config, sort_keys=True),
+            "design_json": json.dumps(study.law.info, sort_keys=True),
+        }
+        for key, value in params.items():
+            if key in RUNS_SCHEMA.names:
+                row[key] = value
+        row.update(meta)
+        return row
+
+    def to_tables(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, pa.Table]:
+        """All four tables of this run, ready for :meth:`pipeline.store.Store.write_run`."""
+        row = self.runs_row(run_id=run_id, meta=meta)
+        runs = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}], schema=RUNS_SCHEMA)
+        return {
+            "runs": runs,
+            "ledger": self.ledger_table(run_id=run_id),
+            "totals": self.totals_table(run_id=run_id),
+            "states": self.states_table(run_id=run_id),
+        }
+
+
+def execute_study(study: Study) -> StudyResult:
+    """Simulate ``study`` and compute its exact ledger.
+
+    Returns
+    -------
+    StudyResult
+        ``status`` is ``ok``, or ``unstable`` / ``overflow`` / ``inexact`` for runs that
+        completed but need the user's attention; ``status_detail`` says why.
+    """
+    trajectory = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
+    ledger = compute_ledger(loop=study.loop, trajectory=trajectory)
+    stable = loop_is_stable(study.loop)
+    notes = []
+    status = "ok"
+    if trajectory.overflowed:
+        status = "overflow"
+        notes.append(
+            f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s; the run is cut short there"
+        )
+    elif not stable:
+        status = "unstable"
+        notes.append("the loop is unstable: energy grows without bound")
+    if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
+        status = "inexact"
+    if ledger.max_relative_residual > RESIDUAL_TOLERANCE:
+        notes.append(f"balance residual {ledger.max_relative_residual:.2e} of the initial energy")
+    if trajectory.saturated_samples:
+        notes.append(f"force limit active at {trajectory.saturated_samples} samples")
+    settling = energy_settling_time(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
+    if settling is None and ledger.initial_energy_J > 0:
+        notes.append("stored energy has not settled to 1 % within the horizon")
+    return StudyResult(study=study, trajectory=trajectory, ledger=ledger, stable=stable,
+                       status=status, status_detail="; ".join(notes), settling_time_s=settling)
