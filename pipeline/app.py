@@ -188,7 +188,10 @@ def _one_line(exc: BaseException) -> str:
             key = [ln.split(":", 1)[1].strip() for ln in text if ln.strip().startswith("full_key:")]
             if key and key[0] and key[0] not in first:
                 first = f"{first} (key {key[0]})"
-        if first and first not in parts:
+        first = first.rstrip(".")
+        # OmegaConf chains a templated copy of its message ("Value '$VALUE' ...") and
+        # parse errors end in ": None"; neither helps a reader.
+        if first and first != "None" and "$VALUE" not in first and first not in parts:
             parts.append(first)
         exc = exc.__cause__ or exc.__context__
     return ": ".join(parts)
@@ -200,8 +203,10 @@ def _available_options(group: str) -> list[str]:
 
 
 def _describe_hydra_error(exc: BaseException) -> str:
-    from hydra.errors import MissingConfigException
+    from hydra.errors import MissingConfigException, OverrideParseException
 
+    if isinstance(exc, OverrideParseException):
+        return f"malformed override: {_one_line(exc)}"
     if isinstance(exc, MissingConfigException):
         text = str(exc).splitlines()[0]
         for line in str(exc).splitlines():

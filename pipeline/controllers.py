@@ -193,7 +193,9 @@ def design_controller(
         try:
             placed = scipy.signal.place_poles(phi, gamma, zpoles).gain_matrix
         except (ValueError, np.linalg.LinAlgError) as exc:
-            raise ControllerError(f"poles {list(np.real(requested))} cannot be placed: {exc}") from None
+            raise ControllerError(
+                f"controller.poles {[float(v) for v in np.real(requested)]} cannot be placed: {exc}"
+            ) from None
         gain, sampled = placed, True
         info.update(poles_s=np.real(requested).tolist())
     else:

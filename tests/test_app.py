@@ -1,0 +1,140 @@
+"""The command-line app: configs, bad input, what a run writes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline.app import CONF_DIR, BadInput, main, validate
+from tests.conftest import ROOT, run_cli, snapshot
+
+GROUPS = ("system", "controller", "ic", "sim", "store", "recording")
+
+
+def group_options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_every_option_of_every_group_composes_and_builds(group):
+    for option in group_options(group):
+        # An option may only fit one system; pair it with a compatible default.
+        validate([f"{group}={option}"])
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
+def test_every_experiment_composes_builds_and_is_documented(experiment):
+    validate([f"+experiment={experiment}"])
+    text = (CONF_DIR / "experiment" / f"{experiment}.yaml").read_text()
+    assert text.startswith("# @package _global_")
+    assert f"experiment: {experiment}" in text
+    readme = (ROOT / "README.md").read_text()
+    assert f"+experiment={experiment}" in readme
+
+
+BAD_INPUTS = [
+    (["system.mass=-1"], "system.mass must be positive"),
+    (["system.mass=0"], "system.mass must be positive"),
+    (["system.zeta=-0.2"], "system.zeta must be a non-negative"),
+    (["system.stiffness=-1"], "system.stiffness must be non-negative"),
+    (["sim.samples=0"], "sim.samples must be an integer >= 2"),
+    (["sim.samples=-5"], "sim.samples must be an integer >= 2"),
+    (["sim.horizon=0"], "sim.horizon must be a positive"),
+    (["sim.horizon=-4"], "sim.horizon must be a positive"),
+    (["controller=foo"], "unknown option 'foo' for config group 'controller'"),
+    (["ic.x0=[1,abc]"], "could not be converted to Float"),
+    (["ic.x0=[1,2,3]"], "ic.x0 must hold 2 values"),
+    (["ic.x0=[0.1]"], "ic.x0 must hold 2 values"),
+    (["controller=place", "controller.poles=[-1,-1]"], "cannot be placed"),
+    (["controller=place", "controller.poles=[-1]"], "controller.poles must hold 2 poles"),
+    (["controller=place", "controller.poles=[0.5,-1]"], "left half-plane"),
+    (["controller.r=-1"], "controller.r must be positive definite"),
+    (["controller.r=0"], "controller.r must be positive definite"),
+    (["controller=lqr", "controller.q=[1,-1]"], "controller.q must be positive semi-definite"),
+    (["controller=lqr", "controller.force_limit=0.5"], "force_limit needs a sampled"),
+    (["system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig'"),
+    (["system.mass=heavy"], "could not be converted to Float"),
+    (["sim.samples=[1"], "malformed override"),
+    (["system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
+]
+
+
+@pytest.mark.parametrize(("args", "message"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_bad_input_one_line_nonzero_exit_nothing_written(args, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    store = tmp_path / "store"
+    # A store that already holds a run must stay byte-for-byte as it was.
+    (store / "runs").mkdir(parents=True)
+    (store / "runs" / "existing.parquet").write_bytes(b"not touched")
+    before = snapshot(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, f"store.root={store}"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("error: ") and message in err, err
+    assert snapshot(tmp_path) == before
+
+
+def test_bad_value_inside_a_sweep_is_refused_before_any_job(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit):
+        main(["-m", "system.zeta=0.1,0.5,-1", f"store.root={tmp_path / 'store'}"])
+    err = capsys.readouterr().err
+    assert "system.zeta must be a non-negative" in err and "system.zeta=-1" in err
+    assert not (tmp_path / "store").exists() and not (tmp_path / "outputs").exists()
+
+
+def test_validate_raises_badinput_for_library_use():
+    with pytest.raises(BadInput, match="system.mass"):
+        validate(["system.mass=-3"])
+
+
+def test_a_run_writes_every_table_and_a_recording(tmp_path):
+    store = tmp_path / "store"
+    proc = run_cli([f"store.root={store}", "+experiment=fig4_1"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "status=ok" in out and "damper" in out and "force" in out
+    assert "open it with: rerun " in out
+    runs = pd.read_parquet(store / "runs")
+    assert len(runs) == 1
+    row = runs.iloc[0]
+    run_id = row["run_id"]
+    for table in ("ledger", "totals", "states"):
+        assert (store / table / f"{run_id}.parquet").is_file()
+        frame = pd.read_parquet(store / table)
+        assert len(frame) > 0
+    assert row["experiment"] == "fig4_1"
+    assert "+experiment=fig4_1" in list(row["overrides"])
+    config = json.loads(row["config_json"])
+    assert config["system"]["zeta"] == 0.15 and config["controller"]["design"] == "dlqr"
+    assert row["code_version"] and json.loads(row["package_versions_json"])["rerun-sdk"]
+    rrd = Path(row["recording_path"])
+    assert rrd.is_file() and rrd.stat().st_size > 1000
+    assert json.loads((store / "store.json").read_text())["schema_version"] == row["schema_version"]
+    assert not list(store.rglob(".*.tmp"))
+
+
+def test_recording_off_and_rerun_env_off(tmp_path):
+    store = tmp_path / "store"
+    proc = run_cli([f"store.root={store}", "recording=off"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = run_cli([f"store.root={store}"], cwd=tmp_path, env={"RERUN": "off"})
+    assert proc.returncode == 0, proc.stderr
+    assert not list((store / "recordings").glob("*.rrd"))
+    assert len(pd.read_parquet(store / "runs")) == 2
+
+
+def test_multirun_jobs_share_one_sweep_id_and_swept_values_are_columns(tmp_path):
+    store = tmp_path / "store"
+    proc = run_cli(["-m", "system.zeta=0.0,0.5", f"store.root={store}", "recording=off"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    runs = pd.read_parquet(store / "runs")
+    assert len(runs) == 2
+    assert runs["sweep_id"].nunique() == 1 and runs["sweep_id"].notna().all()
+    assert sorted(runs["zeta"]) == [0.0, 0.5]
+    assert sorted(runs["job_num"]) == [0, 1]
