@@ -135,6 +135,42 @@ def sample_times(*, horizon: float, samples: int) -> np.ndarray:
     return np.linspace(0.0, horizon, samples)
 
 
+def _propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.ndarray:
+    """``z_k = M^k z0`` for k < samples, in blocks of ``sqrt(samples)`` steps.
+
+    A Python loop of one matrix-vector product per sample costs microseconds each; here
+    the loop runs ``2 sqrt(N)`` times and the rest is one batched product. Rounding
+    grows like the iterated product's (a few eps per block).
+    """
+    block = max(1, int(np.ceil(np.sqrt(samples))))
+    head = np.empty((block, z0.size))
+    head[0] = z0
+    for i in range(1, block):
+        head[i] = step @ head[i - 1]
+    n_blocks = -(-samples // block)
+    jump = step @ np.linalg.matrix_power(step, block - 1) if block > 1 else step
+    powers = np.empty((n_blocks, z0.size, z0.size))
+    powers[0] = np.eye(z0.size)
+    for j in range(1, n_blocks):
+        powers[j] = jump @ powers[j - 1]
+    z = np.einsum("jab,ib->jia", powers, head).reshape(n_blocks * block, z0.size)
+    return z[:samples]
+
+
+def _propagate_saturating(*, loop: "Loop", z0: np.ndarray, samples: int) -> np.ndarray:
+    """One sample at a time: the saturated reset is not linear."""
+    n = loop.model.n_states
+    phi = loop.transition
+    z = np.empty((samples, z0.size))
+    z[0] = z0
+    for k in range(samples - 1):
+        z[k + 1] = loop.reset((phi @ z[k])[:n])
+        if not np.abs(z[k + 1]).max() < OVERFLOW_LIMIT:
+            z[k + 2:] = np.inf
+            break
+    return z
+
+
 def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
     """Simulate ``loop`` from the plant state ``x0`` at ``samples`` instants.
 
@@ -155,25 +191,24 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
     if x0.shape != (n,):
         raise SimulationError(f"ic has {x0.size} values, system {loop.model.name!r} needs {n}")
     phi = loop.transition
-    z = np.empty((samples, loop.n_loop_states))
-    z_end = np.empty_like(z)
+    z0 = loop.reset(x0)
     linear = not loop.sampled or loop.law.force_limit is None
-    step = loop.reset_matrix @ phi if linear else None
-    z[0] = loop.reset(x0)
-    saturated = 0
-    overflowed = False
-    last = samples - 1
-    for k in range(samples - 1):
-        z_end[k] = phi @ z[k]
-        z[k + 1] = step @ z[k] if linear else loop.reset(z_end[k][:n])
-        if not np.all(np.abs(z[k + 1]) < OVERFLOW_LIMIT):
-            overflowed, last = True, k
-            break
-    if loop.sampled and loop.law.force_limit is not None:
-        unsat = -(z[: last + 1, :n] @ loop.law.gain.T)
-        saturated = int(np.sum(np.any(np.abs(unsat) > loop.law.force_limit, axis=1)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        if linear:
+            z = _propagate_linear(step=loop.reset_matrix @ phi, z0=z0, samples=samples)
+        else:
+            z = _propagate_saturating(loop=loop, z0=z0, samples=samples)
+        bad = ~np.all(np.abs(z) < OVERFLOW_LIMIT, axis=1)
+        z_end = z @ phi.T
+    overflowed = bool(bad.any())
+    last = int(np.argmax(bad)) - 1 if overflowed else samples - 1
+    last = max(last, 0)
     z, z_end = z[: last + 1], z_end[: last + 1]
     z_end[last] = z[last]
+    saturated = 0
+    if loop.sampled and loop.law.force_limit is not None:
+        unsat = -(z[:, :n] @ loop.law.gain.T)
+        saturated = int(np.sum(np.any(np.abs(unsat) > loop.law.force_limit, axis=1)))
     if overflowed:
         log.warning("response overflowed after %d of %d samples; the run is cut short", last + 1, samples)
     time_s = np.arange(last + 1) * loop.period
