@@ -1,0 +1,86 @@
+"""The results store (atomic per-run files, pinned schemas, version check) and recordings."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.recording import write_recording
+from pipeline.store import SCHEMA_VERSION, SCHEMAS, Store, StoreError, new_run_id
+from pipeline.study import build_study, execute_study
+from tests.conftest import smd_config
+
+
+@pytest.fixture(scope="module")
+def result():
+    return execute_study(build_study(smd_config()))
+
+
+def write(store: Store, result, run_id: str):
+    return store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta={"schema_version": SCHEMA_VERSION}))
+
+
+def test_each_run_is_its_own_file_with_the_pinned_schema(tmp_path, result):
+    store = Store(tmp_path / "s")
+    ids = [new_run_id() for _ in range(3)]
+    assert len(set(ids)) == 3
+    for run_id in ids:
+        paths = write(store, result, run_id)
+        for table, path in paths.items():
+            assert path.name == f"{run_id}.parquet"
+            assert pq.read_schema(path).remove_metadata() == SCHEMAS[table].remove_metadata()
+    runs = pd.read_parquet(store.root / "runs")
+    assert sorted(runs["run_id"]) == sorted(ids)
+    ledger = pd.read_parquet(store.root / "ledger", filters=[("run_id", "==", ids[1])])
+    assert set(ledger["run_id"].astype(str)) == {ids[1]} and len(ledger) == 501 * 4
+    assert not list(store.root.rglob(".*"))  # no temporary files left behind
+
+
+def test_hidden_temporary_files_are_invisible_to_readers(tmp_path, result):
+    store = Store(tmp_path / "s")
+    write(store, result, "a")
+    # A writer that died mid-write leaves only a hidden temporary file behind.
+    (store.root / "runs" / ".b.parquet.1234.tmp").write_bytes(b"PAR1 half a file")
+    assert list(pd.read_parquet(store.root / "runs")["run_id"]) == ["a"]
+
+
+def test_runs_row_is_written_last(tmp_path, result, monkeypatch):
+    store = Store(tmp_path / "s")
+    order = []
+    real = pq.write_table
+
+    def spy(table, path, **kw):
+        order.append(Path(path).parent.name)
+        return real(table, path, **kw)
+
+    monkeypatch.setattr(pq, "write_table", spy)
+    write(store, result, "r")
+    assert order[-1] == "runs" and set(order) == {"runs", "ledger", "totals", "states"}
+
+
+def test_store_of_another_schema_version_is_refused_naming_both(tmp_path, result):
+    store = Store(tmp_path / "s")
+    store.ensure()
+    (store.root / "store.json").write_text(json.dumps({"schema_version": SCHEMA_VERSION + 1}))
+    with pytest.raises(StoreError, match=rf"version {SCHEMA_VERSION + 1}.*version {SCHEMA_VERSION}"):
+        write(store, result, "r")
+
+
+def test_recording_has_every_channel_on_the_time_timeline(tmp_path, result):
+    path = write_recording(result=result, path=tmp_path / "rec" / "r1.rrd", run_id="r1")
+    assert path.is_file() and not list(path.parent.glob(".*"))
+    rerun = Path(sys.executable).parent / "rerun"
+    verify = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run([rerun, "rrd", "print", str(path)], capture_output=True, text=True, timeout=60)
+    text = printed.stdout + printed.stderr
+    for entity in ("/states/position_m", "/states/velocity_m_per_s", "/states/force_N",
+                   "/power/source/force", "/energy/dissipator/damper", "/stored/spring", "/energy/residual"):
+        lines = [ln for ln in text.splitlines() if f"- {entity} -" in ln]
+        assert any("with 501 rows" in ln and "Scalars" in ln for ln in lines), (entity, lines)
