@@ -1,0 +1,510 @@
+"""Tests of the beam-piezoelectrics-electronics model against the thesis (section 4.2).
+
+Every figure is computed from the model and compared with the number the thesis
+prints; nothing here is a typed-in result. ``printed`` tolerances are half a unit in
+the last printed digit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.linalg
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline import beam as bm
+from pipeline import circuit as cc
+from pipeline import piezo as pz
+from pipeline.primitives import Kind, ModelError, check_conservation
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def printed_tolerance(text: str) -> float:
+    """Half a unit in the last digit of a number as printed (``"93.45"`` -> 0.005)."""
+    mantissa, _, exponent = text.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    return 0.5 * 10.0 ** (-decimals) * 10.0 ** (int(exponent) if exponent else 0)
+
+
+def assert_printed(value: float, text: str) -> None:
+    assert abs(value - float(text)) <= printed_tolerance(text), f"{value!r} does not print as {text}"
+
+
+def nearest(poles: np.ndarray, target: complex) -> complex:
+    return complex(poles[np.argmin(np.abs(poles - target))])
+
+
+def entrywise_balance_error(model) -> float:
+    """Largest |sum of signed Q| relative to the sum of |Q| at the same entry."""
+    total = sum(p.kind.balance_sign * p.power for p in model.primitives)
+    size = sum(abs(p.kind.balance_sign) * np.abs(p.power) for p in model.primitives)
+    mask = size > 0
+    return float((np.abs(total)[mask] / size[mask]).max())
+
+
+TIME_S = np.linspace(0.0, 4.0, 6001)  # BEAM2.M: 0 to 4 s, 6000 steps
+
+
+@pytest.fixture(scope="module")
+def structure() -> bm.Piezostructure:
+    return bm.assemble_piezostructure(
+        beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material()
+    )
+
+
+@pytest.fixture(scope="module")
+def loop(structure):
+    return cc.build_loop_model(structure=structure, circuit=cc.thesis_circuit())
+
+
+# ------------------------------------------------------------------ wavenumbers, shapes
+
+
+def test_wavenumbers_solve_the_frequency_equation_and_match_appendix_b():
+    beta = bm.cantilever_wavenumbers(n_modes=30)
+    # the bounded form of 1 + cos cosh = 0
+    # to rounding: an absolute root error of a few eps * beta
+    assert np.all(np.abs(np.cos(beta) + 1.0 / np.cosh(beta)) < 8 * np.finfo(float).eps * beta)
+    for value, text in zip(beta, ["1.8751041", "4.6940911", "7.8547574", "10.995541", "14.137168"]):
+        assert_printed(value, text)
+    n = np.arange(1, 31)
+    assert np.all(np.abs(beta - (2 * n - 1) * np.pi / 2)[5:] < 1e-5)
+
+
+def test_stable_mode_shapes_tip_boundary_and_orthogonality():
+    length = 0.3
+    beta = bm.cantilever_wavenumbers(n_modes=12)
+    psi, psi_dd = bm.mode_shapes(x=np.array([0.0, length]), wavenumbers=beta, length=length)
+    signs = (-1.0) ** np.arange(12)
+    np.testing.assert_allclose(psi[1], 2.0 * signs, rtol=0, atol=1e-10)  # "2 at the tip"
+    assert abs(psi[1, 9]) == pytest.approx(2.0, abs=1e-10)
+    assert abs(psi[1, 11]) == pytest.approx(2.0, abs=1e-10)
+    np.testing.assert_allclose(psi[0], 0.0, atol=1e-14)  # clamped at x = 0
+    np.testing.assert_allclose(psi_dd[1] / (beta / length) ** 2, 0.0, atol=1e-10)  # no tip moment
+    x, w = bm.gauss_legendre_nodes(start=0.0, end=length, points=200)
+    psi, _ = bm.mode_shapes(x=x, wavenumbers=beta, length=length)
+    np.testing.assert_allclose((psi.T * w) @ psi / length, np.eye(12), rtol=0, atol=1e-10)
+
+
+def test_stable_form_equals_textbook_form_for_low_modes():
+    length = 0.3
+    beta = bm.cantilever_wavenumbers(n_modes=4)
+    x = np.linspace(0.0, length, 41)
+    psi, psi_dd = bm.mode_shapes(x=x, wavenumbers=beta, length=length)
+    b = np.outer(x, beta / length)
+    sigma = (np.cosh(beta) + np.cos(beta)) / (np.sinh(beta) + np.sin(beta))
+    textbook = np.cosh(b) - np.cos(b) - sigma * (np.sinh(b) - np.sin(b))
+    textbook_dd = (beta / length) ** 2 * (np.cosh(b) + np.cos(b) - sigma * (np.sinh(b) + np.sin(b)))
+    np.testing.assert_allclose(psi, textbook, atol=1e-11)
+    np.testing.assert_allclose(psi_dd, textbook_dd, rtol=1e-9, atol=1e-9 * np.abs(textbook_dd).max())
+
+
+# ---------------------------------------------------------------------- piezo constants
+
+
+def test_effective_constants_follow_the_material_matrices():
+    material = pz.thesis_material()
+    constants = pz.compute_effective_constants(material=material)
+    vp, ex, ey = material.poisson, material.modulus_x, material.modulus_y
+    # by hand from BEAM1.M's matrices: the rotations pick the x and poling-axis terms
+    assert constants.bending_modulus == pytest.approx(ex / (1 - vp**2) + vp**2 * ey, rel=1e-12)
+    stress = -(ex * material.d31 + vp * ex * material.d32) / (1 - vp**2) + vp * ey * material.d33
+    assert constants.stress_constant == pytest.approx(stress, rel=1e-12)
+    assert 0 < constants.permittivity < material.relative_permittivity * pz.VACUUM_PERMITTIVITY
+    stronger = pz.compute_effective_constants(material=dataclasses.replace(material, d31=1.2 * material.d31))
+    assert stronger.stress_constant < constants.stress_constant < 0
+    assert stronger.permittivity < constants.permittivity
+    # a coupling larger than the dielectric constant allows is refused
+    with pytest.raises(ModelError) as err:
+        pz.compute_effective_constants(material=dataclasses.replace(material, d31=2 * material.d31))
+    _one_line(err, "permittivity")
+
+
+# ------------------------------------------------------------------- Rayleigh-Ritz matrices
+
+
+def test_matrices_are_converged_in_the_quadrature(structure):
+    for n_modes in (4, 10):
+        kwargs = dict(
+            beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material(), n_modes=n_modes
+        )
+        base = bm.assemble_piezostructure(**kwargs)
+        fine = bm.assemble_piezostructure(**kwargs, quadrature_points=2 * base.quadrature_points)
+        for name in ("mass", "stiffness", "coupling", "capacitance"):
+            a, b = getattr(base, name), getattr(fine, name)
+            assert np.abs(a - b).max() / np.abs(b).max() < 1e-12, name
+        assert abs(base.natural_frequencies[0] / fine.natural_frequencies[0] - 1) < 1e-9
+
+
+def test_natural_frequencies_match_section_4_2(structure):
+    f = cc.natural_frequencies_hz(structure=structure)
+    for value, text in zip(f, ["14.67", "113.9", "317.5", "612.7"]):
+        assert_printed(value, text)
+        assert value == pytest.approx(float(text), rel=5e-4)
+    np.testing.assert_allclose(structure.natural_frequencies / (2 * np.pi), f, rtol=1e-5)
+
+
+def test_open_loop_poles_match_section_4_2(structure):
+    poles = cc.open_loop_poles(structure=structure)
+    for re_text, im_text in [("-0.7368", "92.19"), ("-7.110", "715.6"), ("-20.00", "1995"), ("-38.68", "3850")]:
+        pole = nearest(poles, complex(float(re_text), float(im_text)))
+        assert_printed(pole.real, re_text)
+        assert_printed(pole.imag, im_text)
+
+
+def test_rayleigh_ritz_stiffness_is_stiffer_in_the_fundamental(structure):
+    rr = bm.assemble_piezostructure(
+        beam=bm.thesis_beam(),
+        patches=pz.thesis_patches(),
+        material=pz.thesis_material(),
+        stiffness_form="rayleigh_ritz",
+    )
+    ratio = rr.natural_frequencies / structure.natural_frequencies
+    # measured: 19.44 / 14.67 Hz, 121.5 / 113.9, 323.6 / 317.5, and 605.6 / 612.7
+    assert ratio[0] > 1.3
+    assert np.all(ratio[:3] > 1.0)
+    assert ratio[3] < 1.0
+
+
+def test_stiffness_forms_agree_on_a_bare_beam():
+    kwargs = dict(beam=bm.thesis_beam(), patches=(), material=pz.thesis_material(), n_modes=6)
+    thesis = bm.assemble_piezostructure(**kwargs, stiffness_form="thesis")
+    rr = bm.assemble_piezostructure(**kwargs, stiffness_form="rayleigh_ritz")
+    np.testing.assert_allclose(rr.stiffness, thesis.stiffness, atol=1e-10 * np.abs(thesis.stiffness).max())
+
+
+def test_bare_beam_has_the_euler_bernoulli_frequencies():
+    beam = bm.thesis_beam()
+    bare = bm.assemble_piezostructure(beam=beam, patches=(), material=pz.thesis_material(), n_modes=8)
+    rigidity = beam.second_moment * bm.compute_beam_bending_modulus(beam=beam)
+    expected = bare.wavenumbers**2 / beam.length**2 * np.sqrt(rigidity / (beam.density * beam.width * beam.thickness))
+    np.testing.assert_allclose(bare.natural_frequencies, expected, rtol=1e-12)
+    np.testing.assert_allclose(bare.mass, beam.density * beam.width * beam.thickness * beam.length * np.eye(8), atol=1e-15)
+
+
+def test_more_modes_build_and_move_the_fundamental_little(structure):
+    f1 = structure.natural_frequencies[0]
+    changes = {}
+    for n_modes in (6, 10):
+        more = bm.assemble_piezostructure(
+            beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material(), n_modes=n_modes
+        )
+        assert more.mass.shape == (n_modes, n_modes) and more.coupling.shape == (n_modes, 2)
+        changes[n_modes] = abs(more.natural_frequencies[0] / f1 - 1)
+    # measured: 0.42 % with 6 modes, 1.83 % with 10 (the "thesis" form is no upper bound)
+    assert changes[6] < 0.006
+    assert changes[10] < 0.025
+
+
+def test_damping_matrix_is_modal_and_only_its_symmetric_part_dissipates(structure):
+    m, d = structure.mass, structure.damping
+    np.testing.assert_allclose(np.linalg.solve(m, d), np.diag(2 * 0.01 * structure.natural_frequencies), atol=1e-12)
+    assert np.abs(d - d.T).max() > 1e-6 * np.abs(d).max()
+
+
+# --------------------------------------------------------------------------- closed loop
+
+
+def test_descriptor_solution_matches_beam2_closed_form(structure):
+    """BEAM2.M's hand-solved rows (Ar1, Av11, ...) agree with the solved descriptor."""
+    c = cc.thesis_circuit()
+    a = cc.closed_loop_matrix(structure=structure, circuit=c)
+    n, t1, t2 = 4, structure.coupling[:, 0], structure.coupling[:, 1]
+    cp1, cp2 = structure.capacitance[0, 0], structure.capacitance[1, 1]
+    N, cf, rf, ri, ro, k = c.n_ratio, c.c_f, c.r_f, c.r_i, c.r_o, c.k
+    d1 = N * cp1 + cf / N - cf**2 / (cf + cp2) / N
+    d2 = cf + cp2 - cf**2 / (cf + N**2 * cp1)
+    ar1 = (-N * t1 - cf * t2 / (cf + cp2)) / d1
+    ar2 = (-t2 - cf * N * t1 / (cf + N**2 * cp1)) / d2
+    av22 = -(1 / ri + 1 / rf + (cf * k / ro - cf / rf) / (cf + N**2 * cp1)) / d2
+    av21 = -(k / ro - 1 / rf + (cf / ri + cf / rf) / (cf + cp2)) / d1
+    av12 = (1 / N / rf - (cf / N / rf + cf / N / ro) / (cf + N**2 * cp1)) / d2
+    av11 = (-1 / N / rf - 1 / N / ro + cf / (cf + cp2) / N / rf) / d1
+    np.testing.assert_allclose(a[2 * n, n : 2 * n], ar1, rtol=1e-10)
+    np.testing.assert_allclose(a[2 * n + 1, n : 2 * n], ar2, rtol=1e-10)
+    np.testing.assert_allclose(a[2 * n, 2 * n :], [av11, av21], rtol=1e-10)
+    np.testing.assert_allclose(a[2 * n + 1, 2 * n :], [av12, av22], rtol=1e-10)
+    desc = cc.assemble_loop_descriptor(structure=structure, circuit=c)
+    assert np.abs(desc.e @ a - desc.f).max() < 1e-12 * np.abs(desc.f).max()
+
+
+def test_closed_loop_poles_at_n_minus_5(structure):
+    poles = cc.closed_loop_poles(structure=structure, circuit=cc.thesis_circuit())
+    assert poles.shape == (10,)
+    assert_printed(poles[np.argmin(poles.real)].real, "-1.642e9")
+    assert_printed(nearest(poles, -9.83).real, "-9.830")
+    for re_text, im_text in [("-38.67", "3847"), ("-20.01", "1995"), ("-7.050", "711.9")]:
+        pole = nearest(poles, complex(float(re_text), float(im_text)))
+        assert_printed(pole.real, re_text)
+        assert_printed(pole.imag, im_text)
+    first = nearest(poles, complex(-1.0, 93.45))
+    # printed -8.808 +- 93.45i; the model gives -0.8808 +- 93.48i (reading note 3)
+    assert first.real == pytest.approx(-0.88, rel=0.10)
+    assert first.imag == pytest.approx(93.45, rel=5e-4)
+
+
+def test_stability_limits_near_25_and_minus_249(structure):
+    limits = cc.stability_limits(structure=structure, circuit=cc.thesis_circuit())
+    assert limits.positive == pytest.approx(25.0, rel=0.02)
+    assert limits.negative == pytest.approx(-249.0, rel=0.02)
+    for ratio in (limits.positive, limits.negative):
+        poles = cc.closed_loop_poles(structure=structure, circuit=cc.CircuitSpec(n_ratio=ratio))
+        assert abs(poles.real.max()) < 1e-6
+
+
+def test_root_locus_rows_are_closed_loop_poles(structure):
+    ratios = [1.0, -1.0, -5.0, -100.0]
+    locus = cc.root_locus(structure=structure, circuit=cc.thesis_circuit(), n_ratios=ratios)
+    assert locus.shape == (4, 10)
+    np.testing.assert_allclose(locus[2], cc.closed_loop_poles(structure=structure, circuit=cc.thesis_circuit()))
+    first = [nearest(row, complex(-1, 93)).real for row in locus[1:]]
+    assert first[0] > first[1] > first[2]  # negative gain moves the first mode left
+
+
+def test_settling_times_open_and_closed_loop(structure, loop):
+    open_loop = cc.build_bpe_open_loop()
+    x0 = cc.thesis_initial_state(n_states=open_loop.n_states, n_modes=4, preset="beam2")
+    assert x0[0] == 0.025
+    step = TIME_S[1]
+    x = cc.simulate_free_response(a=open_loop.a, x0=x0, time_s=TIME_S)
+    opened = cc.settling_time_5pct(time_s=TIME_S, r1=x[:, 0])
+    assert opened.settled and abs(opened.time_s - 3.958) <= step
+    x0 = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="beam2")
+    x = cc.simulate_free_response(a=loop.a, x0=x0, time_s=TIME_S)
+    closed = cc.settling_time_5pct(time_s=TIME_S, r1=x[:, 0])
+    assert closed.settled and abs(closed.time_s - 3.363) <= step
+    # the propagator agrees with the (LAPACK-balanced) modal solution at the end
+    poles, vectors = np.linalg.eig(loop.a)
+    modal = (vectors @ (np.exp(poles * 4.0) * np.linalg.solve(vectors, x0))).real
+    assert np.abs(x[-1] - modal).max() < 1e-7 * np.abs(modal).max()
+
+
+def test_settling_time_reports_an_unsettled_signal():
+    t = np.linspace(0, 1, 11)
+    result = cc.settling_time_5pct(time_s=t, r1=np.ones(11))
+    assert result.time_s == 1.0 and not result.settled
+    result = cc.settling_time_5pct(time_s=t, r1=np.r_[1.0, 0.5, -0.9, np.zeros(8)])
+    assert result.time_s == pytest.approx(0.1) and result.settled  # signed comparison
+
+
+def test_initial_energy_of_section_4_2(structure, loop):
+    def stored(x0):
+        return sum(0.5 * x0 @ p.storage @ x0 for p in loop.primitives if p.kind is Kind.STORAGE)
+
+    half = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="section_4_2")
+    full = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="beam2")
+    # the thesis' 0.04942 J belongs to r1 = 0.0125 m (tip 2.5 cm), not the 5 cm it states
+    assert f"{stored(half):.4g}" == "0.04942"
+    assert stored(full) == pytest.approx(4 * stored(half), rel=1e-12)
+    assert cc.tip_to_modal_displacement(tip_displacement=0.05, structure=structure) == pytest.approx(0.025, rel=1e-12)
+    assert 2 * cc.SECTION_4_2_MODAL_DISPLACEMENT == cc.BEAM2_MODAL_DISPLACEMENT
+
+
+# ------------------------------------------------------------------- primitives, balance
+
+
+EXPECTED_NAMES = [
+    "beam_kinetic",
+    "beam_potential",
+    "beam_damping",
+    "piezo1_capacitance",
+    "piezo2_capacitance",
+    "piezo1_port",
+    "piezo2_port",
+    "feedback_capacitor",
+    "feedback_resistor",
+    "input_resistor",
+    "output_resistor",
+    "opamp_source",
+    "transformer",
+    "opamp",
+    "opamp_output",
+]
+
+
+def test_loop_model_shape_and_names(loop):
+    assert [p.name for p in loop.primitives] == EXPECTED_NAMES
+    assert loop.b.shape == (10, 0) and loop.input_names == ()
+    assert loop.state_names[-2:] == ("actuator_voltage_v1_V", "sensor_voltage_v2_V")
+    assert all(isinstance(v, (int, float, str)) for v in loop.parameters.values())
+    full = cc.build_bpe_loop()
+    assert full.parameters["n_ratio"] == -5.0 and full.parameters["stiffness_form"] == "thesis"
+    np.testing.assert_allclose(full.a, loop.a)
+
+
+@pytest.mark.parametrize("ratio", [-5.0, 1.0, 20.0, -100.0, -300.0])
+def test_closed_loop_conserves_energy(structure, ratio):
+    model = cc.build_loop_model(structure=structure, circuit=cc.CircuitSpec(n_ratio=ratio))
+    report = check_conservation(model)
+    assert report.ok and report.balance_error < 1e-12
+    assert entrywise_balance_error(model) < 1e-9
+    transformer = np.abs(model.primitive("transformer").power).max()
+    assert transformer < 1e-13 * np.abs(model.primitive("opamp_output").power).max()
+
+
+def test_six_modes_and_open_loop_conserve_energy():
+    six = cc.build_bpe_loop(n_modes=6)
+    assert six.n_states == 14 and check_conservation(six).ok
+    assert entrywise_balance_error(six) < 1e-9
+    open_loop = cc.build_bpe_open_loop()
+    assert [p.name for p in open_loop.primitives] == ["beam_kinetic", "beam_potential", "beam_damping"]
+    assert open_loop.b.shape == (8, 0)
+    report = check_conservation(open_loop)
+    assert report.ok and report.balance_error < 1e-12
+
+
+def test_port_signs_split_the_balance_into_its_two_domains(loop):
+    q = {p.name: p.power for p in loop.primitives}
+    scale = max(np.abs(v).max() for v in q.values())
+    ports = q["piezo1_port"] + q["piezo2_port"]
+    # the beam loses to the ports exactly what it does not store or dissipate
+    mechanical = q["beam_kinetic"] + q["beam_potential"] + q["beam_damping"] + ports
+    assert np.abs(mechanical).max() < 1e-12 * scale
+    electrical = (
+        q["piezo1_capacitance"]
+        + q["piezo2_capacitance"]
+        + q["feedback_capacitor"]
+        + q["feedback_resistor"]
+        + q["input_resistor"]
+        + q["output_resistor"]
+        - q["opamp_source"]
+    )
+    assert np.abs(electrical - ports).max() < 1e-12 * scale
+    np.testing.assert_allclose(
+        q["opamp"], q["output_resistor"] + q["input_resistor"] - q["opamp_source"], atol=1e-12 * scale
+    )
+
+
+def test_opamp_output_rows_are_the_terminal_voltage_and_current(structure, loop):
+    """v = v1/N and i (out of the op-amp) from KCL at node B, by finite differences."""
+    c = cc.thesis_circuit()
+    x0 = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="section_4_2")
+    t, h = 0.0123, 1e-6
+    x_minus, x_mid, x_plus = (scipy.linalg.expm(loop.a * s) @ x0 for s in (t - h, t, t + h))
+    dx = (x_plus - x_minus) / (2 * h)
+    port = loop.primitive("opamp_output")
+    v, v1, v2 = x_mid[8] / c.n_ratio, x_mid[8], x_mid[9]
+    assert port.effort @ x_mid == pytest.approx(v, rel=1e-12)
+    actuator_current = structure.coupling[:, 0] @ x_mid[4:8] + structure.capacitance[0, 0] * dx[8]
+    into_node_b = c.n_ratio * actuator_current
+    through_feedback = (v2 - v) / c.r_f + c.c_f * (dx[9] - dx[8] / c.n_ratio)
+    i = into_node_b - through_feedback
+    assert port.flow @ x_mid == pytest.approx(i, rel=1e-5)
+    assert port.flow @ x_mid == pytest.approx((-c.k * v2 - v) / c.r_o, rel=1e-9)
+    # source: effort -k v2, flow the same current, positive out of the source
+    source = loop.primitive("opamp_source")
+    assert source.effort @ x_mid == pytest.approx(-c.k * v2, rel=1e-12)
+    np.testing.assert_allclose(source.flow, port.flow)
+
+
+def test_other_patches_open_or_shorted_conserve_energy():
+    third = pz.PatchSpec(start=10 * pz.INCH, end=11.5 * pz.INCH, thickness=0.01 * pz.INCH, width=pz.INCH)
+    patches = pz.thesis_patches() + (third,)
+    shorted = cc.build_bpe_loop(patches=patches)
+    opened = cc.build_bpe_loop(patches=patches, circuit=cc.CircuitSpec(open_patches=(2,)))
+    assert shorted.n_states == 10 and opened.n_states == 11
+    assert opened.state_names[-1] == "piezo3_voltage_V"
+    for model in (shorted, opened):
+        assert check_conservation(model).ok and entrywise_balance_error(model) < 1e-9
+    assert np.abs(shorted.primitive("piezo3_capacitance").power).max() == 0.0
+    assert np.abs(opened.primitive("piezo3_port").power).max() > 0.0
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    ratio=st.floats(min_value=0.05, max_value=500.0) | st.floats(min_value=-500.0, max_value=-0.05),
+    r_f=st.floats(min_value=1e3, max_value=1e7),
+    c_f=st.floats(min_value=1e-9, max_value=1e-5),
+    r_o=st.floats(min_value=1.0, max_value=1e3),
+)
+def test_conservation_holds_over_circuit_values(structure, ratio, r_f, c_f, r_o):
+    circuit = cc.CircuitSpec(n_ratio=ratio, r_f=r_f, c_f=c_f, r_o=r_o)
+    model = cc.build_loop_model(structure=structure, circuit=circuit)
+    assert check_conservation(model).ok
+    assert entrywise_balance_error(model) < 1e-9
+
+
+# ---------------------------------------------------------------------------- open loop
+
+
+def test_bode_magnitude_peaks_at_the_natural_frequencies(structure):
+    f, mag = cc.sensor_bode_magnitude(structure=structure)
+    assert f.shape == mag.shape == (700,) and f[0] == 10.0 and f[-1] == 1000.0
+    peaks = f[1:-1][(mag[1:-1] > mag[:-2]) & (mag[1:-1] > mag[2:])]
+    for natural in cc.natural_frequencies_hz(structure=structure)[1:]:
+        assert np.min(np.abs(peaks - natural)) < 1.5  # grid spacing 1.42 Hz
+    control = pytest.importorskip("control")
+    sys = cc.open_loop_state_space(structure=structure, sensor=1)
+    reference = control.ss(sys.a, sys.b[:, :1], sys.c, sys.d[:, :1])
+    np.testing.assert_allclose(mag, np.abs(reference(2j * np.pi * f)).ravel(), rtol=1e-9)
+
+
+# ------------------------------------------------------------------------- bad input
+
+
+def _one_line(excinfo, word: str) -> None:
+    message = str(excinfo.value)
+    assert "\n" not in message and word in message
+
+
+def test_bad_geometry_is_refused():
+    beam, material = bm.thesis_beam(), pz.thesis_material()
+    outside = (pz.PatchSpec(start=0.2, end=0.4, thickness=1e-4, width=0.02),)
+    with pytest.raises(ModelError) as err:
+        bm.assemble_piezostructure(beam=beam, patches=outside, material=material)
+    _one_line(err, "outside the beam")
+    overlapping = pz.thesis_patches() + (pz.PatchSpec(start=0.2, end=0.25, thickness=1e-4, width=0.02),)
+    with pytest.raises(ModelError) as err:
+        bm.assemble_piezostructure(beam=beam, patches=overlapping, material=material)
+    _one_line(err, "overlap")
+    faces = (
+        pz.PatchSpec(start=0.1, end=0.2, thickness=1e-4, width=0.02, faces="top"),
+        pz.PatchSpec(start=0.1, end=0.2, thickness=1e-4, width=0.02, faces="bottom"),
+    )
+    assert bm.assemble_piezostructure(beam=beam, patches=faces, material=material).n_patches == 2
+    with pytest.raises(ModelError) as err:
+        pz.PatchSpec(start=0.1, end=0.2, thickness=0.0, width=0.02)
+    _one_line(err, "thickness")
+    with pytest.raises(ModelError) as err:
+        pz.PatchSpec(start=0.2, end=0.1, thickness=1e-4, width=0.02)
+    _one_line(err, "start")
+    with pytest.raises(ModelError) as err:
+        dataclasses.replace(beam, thickness=-1e-3)
+    _one_line(err, "thickness")
+    for name in ("length", "width", "density", "modulus"):
+        with pytest.raises(ModelError) as err:
+            dataclasses.replace(beam, **{name: 0.0})
+        _one_line(err, name)
+
+
+def test_bad_modes_and_quadrature_are_refused():
+    kwargs = dict(beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material())
+    with pytest.raises(ModelError) as err:
+        bm.assemble_piezostructure(**kwargs, n_modes=0)
+    _one_line(err, "n_modes")
+    with pytest.raises(ModelError) as err:
+        bm.assemble_piezostructure(**kwargs, quadrature_points=1)
+    _one_line(err, "quadrature_points")
+    with pytest.raises(ModelError) as err:
+        bm.assemble_piezostructure(**kwargs, stiffness_form="fem")
+    _one_line(err, "stiffness_form")
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("n_ratio", 0.0), ("r_i", 0.0), ("r_o", -75.0), ("r_f", 0.0), ("c_f", 0.0), ("c_f", -1e-6), ("k", 0.0)],
+)
+def test_bad_circuit_is_refused(field, value):
+    with pytest.raises(ModelError) as err:
+        cc.CircuitSpec(**{field: value})
+    _one_line(err, field)
+
+
+def test_circuit_indices_are_checked(structure):
+    with pytest.raises(ModelError) as err:
+        cc.build_loop_model(structure=structure, circuit=cc.CircuitSpec(sensor=5))
+    _one_line(err, "sensor")
