@@ -1,11 +1,14 @@
-# Default study. Every group's options live in conf/<group>/; named studies in
+# Default study: the thesis' BPE closed loop (N = -5, variable-source op-amp model) from
+# section 4.2's initial condition. `system=smd` switches to the SMD study, whose ic and
+# sim default to conf/ic/smd.yaml and conf/sim/smd.yaml.
+# Every group's options live in conf/<group>/; named studies in
 # conf/experiment/ (python -m pipeline +experiment=NAME).
 defaults:
   - config_schema
-  - system: smd
-  - controller: dlqr
-  - ic: smd_fig4_1
-  - sim: smd
+  - system: bpe
+  - controller: auto
+  - ic: ${system}
+  - sim: ${system}
   - store: default
   - recording: default
   - _self_

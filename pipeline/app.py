@@ -14,6 +14,7 @@ import functools
 import importlib.metadata
 import json
 import logging
+import math
 import subprocess
 import sys
 import uuid
@@ -155,7 +156,8 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
     for i, prim in enumerate(led.primitives):
         end = led.energy_J[-1, i]
         share = f"{100 * end / w0:8.2f}%" if w0 > 0 else f"{'-':>9}"
-        total = f"{totals[i]:21.6g}" if totals is not None else f"{'n/a':>21}"
+        known = totals is not None and math.isfinite(totals[i])
+        total = f"{totals[i]:21.6g}" if known else f"{'n/a':>21}"
         lines.append(f"{prim.name:<22}{prim.kind.value:<12}{end:14.6g}{share}"
                      f"{led.energy_simpson_J[-1, i]:14.6g}{total}")
     for i, prim in enumerate(led.primitives):

@@ -519,7 +519,7 @@ def sensor_bode_magnitude(
     return frequency_hz, magnitude
 
 
-def _structure_parameters(
+def structure_parameters(
     *,
     beam: BeamSpec,
     patches: Sequence[PatchSpec],
@@ -637,6 +637,13 @@ def build_bpe_open_loop(
         zeta=zeta,
         quadrature_points=quadrature_points,
     )
+    model = build_open_loop_model(structure=structure)
+    params = structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
+    return dataclasses.replace(model, parameters=params)
+
+
+def build_open_loop_model(*, structure: Piezostructure) -> PlantModel:
+    """The shorted open loop over already assembled matrices (see :func:`build_bpe_open_loop`)."""
     n = structure.n_modes
     a = _open_loop_matrix(structure)
     return PlantModel(
@@ -646,7 +653,7 @@ def build_bpe_open_loop(
         state_names=_mechanical_state_names(n),
         input_names=(),
         primitives=tuple(_mechanical_primitives(structure=structure, generator=a)),
-        parameters=_structure_parameters(beam=beam, patches=patches, material=material, structure=structure),
+        parameters={},
     )
 
 
@@ -698,7 +705,7 @@ def build_bpe_loop(
         quadrature_points=quadrature_points,
     )
     model = build_loop_model(structure=structure, circuit=circuit)
-    params = _structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
+    params = structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
     params.update(model.parameters)
     return dataclasses.replace(model, parameters=params)
 

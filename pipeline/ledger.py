@@ -17,6 +17,7 @@ rule is evaluated beside it for comparison.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -39,10 +40,11 @@ def _balance(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return scale, balanced
 
 
-def _sylvester_is_regular(eigenvalues: np.ndarray) -> bool:
+def _lyapunov_separation(eigenvalues: np.ndarray) -> float:
+    """``min |l_i + l_j|`` relative to the spectrum's size: 0 for a singular operator."""
     sums = eigenvalues[:, None] + eigenvalues[None, :]
     size = max(1.0, float(np.max(np.abs(eigenvalues))))
-    return float(np.min(np.abs(sums))) > 1e-7 * size
+    return float(np.min(np.abs(sums))) / size
 
 
 @dataclass(frozen=True)
@@ -68,8 +70,18 @@ class IntervalIntegrator:
     def for_loop(cls, *, generator: np.ndarray, period: float) -> "IntervalIntegrator":
         scale, balanced = _balance(generator)
         eig = np.linalg.eigvals(balanced)
-        method = "lyapunov" if _sylvester_is_regular(eig) else "van_loan"
-        if method == "van_loan" and float(np.max(np.abs(eig.real), initial=0.0)) * period > 200:
+        separation = _lyapunov_separation(eig)
+        # Van Loan's block exponential holds exp(+|Re l| T): safe only for non-stiff loops.
+        van_loan_safe = float(np.max(np.abs(eig.real), initial=0.0)) * period <= 200.0
+        if separation > 1e-7:
+            method = "lyapunov"
+        elif van_loan_safe:
+            method = "van_loan"
+        elif separation > 1e-12:
+            # Stiff and nearly singular: the Lyapunov route is the only one that does not
+            # overflow; its accuracy is checked by the run's residual.
+            method = "lyapunov"
+        else:
             raise ValueError(
                 "loop is both stiff and has a singular Lyapunov operator; "
                 "no exact integrator is available"
@@ -107,7 +119,58 @@ class IntervalIntegrator:
 
     def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
         """``exp(F t) z0``."""
-        return scipy.linalg.expm(self.generator * t) @ z0
+        zb = scipy.linalg.expm(self.balanced * t) @ (z0 / self.scale)
+        return zb * self.scale
+
+    def integral_map(self, *, t: float | None = None) -> np.ndarray:
+        """``Psi(t) = int_0^t exp(F s) ds``, shape (nz, nz): ``int z dt = Psi z0``."""
+        t = self.period if t is None else t
+        nz = self.generator.shape[0]
+        block = np.zeros((2 * nz, 2 * nz))
+        block[:nz, :nz] = self.balanced
+        block[:nz, nz:] = np.eye(nz)
+        psib = scipy.linalg.expm(block * t)[:nz, nz:]
+        return psib * self.scale[:, None] / self.scale[None, :]
+
+
+def integrate_abs_linear(
+    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory
+) -> tuple[np.ndarray, int]:
+    """Exact ``int_0^t |c^T z| dt`` at every sample, split at the sign changes of ``c^T z``.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+    row : ndarray, shape (nz,)
+        ``c`` (for example an op-amp output current row [A per state unit]).
+    trajectory : Trajectory
+
+    Returns
+    -------
+    cumulative : ndarray, shape (N,)
+        ``int_0^{t_k} |c^T z| dt`` [signal unit x s].
+    sign_changes : int
+        Number of sign changes found (inside intervals, located by root-finding on the
+        exact ``c^T exp(F t) z_k``, and at sample instants).
+    """
+    z, z_end = trajectory.z[:-1], trajectory.z_end[:-1]
+    signed = z @ (row @ integrator.integral_map())
+    start, end = z @ row, z_end @ row
+    scale = max(float(np.max(np.abs(start), initial=0.0)), 1e-300)
+    s0 = np.where(np.abs(start) <= 1e-13 * scale, 0.0, np.sign(start))
+    s1 = np.where(np.abs(end) <= 1e-13 * scale, 0.0, np.sign(end))
+    pieces = np.abs(signed)
+    crossing = np.nonzero(s0 * s1 < 0)[0]
+    for k in crossing:
+        zk = z[k]
+        t_star = scipy.optimize.brentq(lambda t, zk=zk: float(row @ integrator.state_at(zk, t)),
+                                       0.0, integrator.period, xtol=1e-14 * integrator.period)
+        first = float(row @ integrator.integral_map(t=t_star) @ zk)
+        pieces[k] = abs(first) + abs(float(signed[k]) - first)
+    cumulative = np.zeros(z.shape[0] + 1)
+    np.cumsum(pieces, out=cumulative[1:])
+    jumps = int(np.count_nonzero(s1[:-1] * s0[1:] < 0))
+    return cumulative, int(crossing.size) + jumps
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
@@ -133,6 +196,21 @@ def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class ChannelInfo:
+    """Label of a ledger channel that is not a quadratic-form primitive.
+
+    Same ``name``/``kind``/``domain`` attributes as :class:`~pipeline.primitives.Primitive`
+    (the ledger only needs those), for channels such as the constant-source op-amp
+    model whose power has a ``|i|`` term.
+    """
+
+    name: str
+    kind: Kind
+    domain: str
+    description: str = ""
+
+
 @dataclass(frozen=True)
 class Ledger:
     """Per-primitive power and energy of one run at every sample.
@@ -198,6 +276,41 @@ class Ledger:
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    def append_channels(
+        self,
+        *,
+        infos: list[ChannelInfo],
+        power_W: np.ndarray,
+        energy_J: np.ndarray,
+        gross_supplied_J: np.ndarray,
+        gross_absorbed_J: np.ndarray,
+        sign_changes: np.ndarray,
+    ) -> "Ledger":
+        """A ledger with extra channels (shape (N, C) arrays) that are not in the balance.
+
+        The channels must not be storage, dissipator or source kinds: the residual is
+        the balance of the quadratic-form primitives and stays as it is. Their Simpson
+        figure is computed here; their whole-transient total is unknown (NaN in memory,
+        null in the store).
+        """
+        if any(info.kind.balance_sign for info in infos):
+            raise ValueError("appended channels must be couplings or aggregates")
+        total = None
+        if self.total_J is not None:
+            total = np.concatenate([self.total_J, np.full(len(infos), np.nan)])
+        return dataclasses.replace(
+            self,
+            primitives=(*self.primitives, *infos),
+            power_W=np.hstack([self.power_W, power_W]),
+            energy_J=np.hstack([self.energy_J, energy_J]),
+            energy_simpson_J=np.hstack([self.energy_simpson_J,
+                                        simpson_cumulative(power_W, float(self.time_s[1] - self.time_s[0]))]),
+            total_J=total,
+            gross_supplied_J=np.concatenate([self.gross_supplied_J, gross_supplied_J]),
+            gross_absorbed_J=np.concatenate([self.gross_absorbed_J, gross_absorbed_J]),
+            sign_changes=np.concatenate([self.sign_changes, sign_changes]),
+        )
 
 
 def energy_settling_time(*, stored_J: np.ndarray, period: float, fraction: float = 0.01) -> float | None:

@@ -7,6 +7,8 @@ Layout under ``root``::
     ledger/<run_id>.parquet    one row per sample and primitive
     totals/<run_id>.parquet    one row per primitive
     states/<run_id>.parquet    one row per sample and state/input channel
+    root_locus/<run_id>.parquet          BPE stage output: closed-loop poles against N
+    frequency_response/<run_id>.parquet  BPE stage output: sensor/actuator Bode magnitude
     recordings/<run_id>.rrd    the rerun recording (optional)
 
 Every file belongs to exactly one run and is written to a hidden temporary name
@@ -29,7 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 SCHEMA_VERSION = 1
-TABLES = ("runs", "ledger", "totals", "states")
+TABLES = ("runs", "ledger", "totals", "states", "root_locus", "frequency_response")
 
 
 class StoreError(RuntimeError):
@@ -74,7 +76,18 @@ RUNS_SCHEMA = pa.schema(
         ("n_ratio", pa.float64()),
         ("stiffness_form", pa.string()),
         ("opamp_model", pa.string()),
+        ("loop", pa.string()),
         ("settling_time_5pct_s", pa.float64()),
+        ("settling_time_5pct_open_s", pa.float64()),
+        ("stability_limit_positive", pa.float64()),
+        ("stability_limit_negative", pa.float64()),
+        ("natural_frequencies_Hz", pa.list_(pa.float64())),
+        ("vcc_V", pa.float64()),
+        ("iq_A", pa.float64()),
+        ("opamp_cs_peak_power_W", pa.float64()),
+        ("opamp_peak_power_ratio", pa.float64()),
+        ("patch_peak_voltages_V", pa.list_(pa.float64())),
+        ("patch_voltage_limits_V", pa.list_(pa.float64())),
         ("opamp_peak_power_W", pa.float64()),
         ("actuator_peak_voltage_V", pa.float64()),
         ("opamp_dissipation_ratio", pa.float64()),
@@ -136,7 +149,32 @@ STATES_SCHEMA = pa.schema(
     ]
 )
 
-SCHEMAS = {"runs": RUNS_SCHEMA, "ledger": LEDGER_SCHEMA, "totals": TOTALS_SCHEMA, "states": STATES_SCHEMA}
+ROOT_LOCUS_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("n_ratio", pa.float64()),
+        ("pole", pa.int32()),
+        ("real_per_s", pa.float64()),
+        ("imag_rad_per_s", pa.float64()),
+    ]
+)
+
+FREQUENCY_RESPONSE_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("frequency_Hz", pa.float64()),
+        ("magnitude_V_per_V", pa.float64()),
+    ]
+)
+
+SCHEMAS = {
+    "runs": RUNS_SCHEMA,
+    "ledger": LEDGER_SCHEMA,
+    "totals": TOTALS_SCHEMA,
+    "states": STATES_SCHEMA,
+    "root_locus": ROOT_LOCUS_SCHEMA,
+    "frequency_response": FREQUENCY_RESPONSE_SCHEMA,
+}
 
 
 def new_run_id(*, now: datetime | None = None) -> str:
@@ -188,8 +226,7 @@ class Store:
     def ensure(self) -> None:
         """Create the store's directories and version file if missing."""
         self.check_version()
-        for table in (*TABLES, "recordings"):
-            self.table_dir(table).mkdir(parents=True, exist_ok=True)
+        self.root.mkdir(parents=True, exist_ok=True)
         meta = self.root / "store.json"
         if not meta.exists():
             text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(TABLES)}, indent=2)
@@ -216,6 +253,7 @@ class Store:
         for name in order:
             table = tables[name].cast(SCHEMAS[name])
             path = self.table_path(name, run_id)
+            path.parent.mkdir(exist_ok=True)
             _atomic_write(path, lambda p, table=table: pq.write_table(table, p, compression="zstd"))
             written[name] = path
         return written

@@ -44,6 +44,7 @@ class Study:
     samples: int
     ic_name: str
     config: dict = field(default_factory=dict)
+    parts: SystemParts | None = None
 
 
 def _to_plain(cfg: Any) -> dict:
@@ -76,7 +77,19 @@ def _check_sim(sim: Mapping) -> tuple[float, int]:
     return float(horizon), int(samples)
 
 
-def _smd_parts(cfg: Mapping) -> tuple[PlantModel, np.ndarray, str]:
+@dataclass(frozen=True)
+class SystemParts:
+    """A system's contribution to a study: its model, initial state and extras."""
+
+    model: PlantModel
+    x0: np.ndarray
+    ic_name: str
+    default_design: str
+    context: Any = None
+    postprocess: Callable[..., Any] | None = None
+
+
+def _smd_parts(cfg: Mapping) -> SystemParts:
     from pipeline.smd import build_smd
 
     sys_cfg = cfg["system"]
@@ -88,18 +101,27 @@ def _smd_parts(cfg: Mapping) -> tuple[PlantModel, np.ndarray, str]:
     )
     ic = cfg["ic"]
     if "x0" not in ic:
-        raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (needs x0)")
+        raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (use ic=smd_...)")
     x0 = _float_list(ic["x0"], label="ic.x0")
     if x0.shape != (model.n_states,):
         raise SimulationError(
             f"ic.x0 must hold {model.n_states} values [position_m, velocity_m_per_s], got {x0.size}"
         )
-    return model, x0, str(ic.get("name"))
+    return SystemParts(model=model, x0=x0, ic_name=str(ic.get("name")), default_design="dlqr")
 
 
-#: Builders of (model, initial state, ic name) per system name.
-SYSTEM_BUILDERS: dict[str, Callable[[Mapping], tuple[PlantModel, np.ndarray, str]]] = {
+def _bpe_parts(cfg: Mapping) -> SystemParts:
+    from pipeline.bpe import build_bpe_parts, postprocess_bpe
+
+    parts = build_bpe_parts(cfg)
+    return SystemParts(model=parts.model, x0=parts.x0, ic_name=parts.ic_name, default_design="none",
+                       context=parts, postprocess=postprocess_bpe)
+
+
+#: Builders of each system's part of a study, by system name.
+SYSTEM_BUILDERS: dict[str, Callable[[Mapping], SystemParts]] = {
     "smd": _smd_parts,
+    "bpe": _bpe_parts,
 }
 
 
@@ -121,7 +143,8 @@ def build_study(cfg: Any) -> Study:
     system = plain["system"]["name"]
     if system not in SYSTEM_BUILDERS:
         raise ModelError(f"unknown system {system!r} (known: {', '.join(sorted(SYSTEM_BUILDERS))})")
-    model, x0, ic_name = SYSTEM_BUILDERS[system](plain)
+    parts = SYSTEM_BUILDERS[system](plain)
+    model, x0, ic_name = parts.model, parts.x0, parts.ic_name
     report = check_conservation(model)
     if not report.ok:
         raise ModelError(
@@ -130,8 +153,9 @@ def build_study(cfg: Any) -> Study:
         )
     period = horizon / (samples - 1)
     ctl = plain["controller"]
+    design = parts.default_design if ctl["design"] == "auto" else ctl["design"]
     law = design_controller(
-        design=ctl["design"],
+        design=design,
         model=model,
         period=period,
         q=ctl.get("q"),
@@ -142,7 +166,7 @@ def build_study(cfg: Any) -> Study:
     )
     loop = build_loop(model=model, law=law, period=period)
     return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
-                 samples=samples, ic_name=ic_name, config=plain)
+                 samples=samples, ic_name=ic_name, config=plain, parts=parts)
 
 
 def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
@@ -163,6 +187,9 @@ class StudyResult:
     status: str
     status_detail: str
     settling_time_s: float | None
+    run_fields: dict = field(default_factory=dict)
+    stage_tables: dict = field(default_factory=dict)
+    extra_states: dict = field(default_factory=dict)
 
     # ----------------------------------------------------------------- summaries
     def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
@@ -194,19 +221,19 @@ class StudyResult:
         w0 = led.initial_energy_J
         names = led.names
         end = led.energy_J[-1]
-        total = led.total_J
+        total = led.total_J if led.total_J is not None else np.full(len(names), np.nan)
         share = end / w0 if w0 > 0 else np.zeros_like(end)
+        share_total = total / w0 if w0 > 0 else np.full(len(names), np.nan)
         return pa.table({
             "run_id": [run_id] * len(names),
             "primitive": list(names),
             "kind": [p.kind.value for p in led.primitives],
             "domain": [p.domain for p in led.primitives],
             "energy_end_J": end,
-            "energy_total_J": pa.array(total if total is not None else [None] * len(names), pa.float64()),
+            # NaN marks "no closed form" in memory; the store holds null instead.
+            "energy_total_J": pa.array(total, mask=~np.isfinite(total)),
             "share_of_initial": share,
-            "share_total_of_initial": pa.array(
-                (total / w0).tolist() if (total is not None and w0 > 0) else [None] * len(names), pa.float64()
-            ),
+            "share_total_of_initial": pa.array(share_total, mask=~np.isfinite(share_total)),
             "energy_simpson_J": led.energy_simpson_J[-1],
             "gross_supplied_J": led.gross_supplied_J,
             "gross_absorbed_J": led.gross_absorbed_J,
@@ -242,6 +269,9 @@ class StudyResult:
         model = self.study.model
         s = self.trajectory.z @ self.study.loop.signal_map.T
         names = list(model.state_names) + list(model.input_names)
+        if self.extra_states:
+            s = np.column_stack([s, *self.extra_states.values()])
+            names += list(self.extra_states)
         n_samples, n_ch = s.shape
         codes = np.repeat(np.arange(n_ch, dtype=np.int32), n_samples)
         return pa.table({
@@ -291,6 +321,12 @@ class StudyResult:
         for key, value in params.items():
             if key in RUNS_SCHEMA.names:
                 row[key] = value
+        row.update({k: v for k, v in self.run_fields.items() if k in RUNS_SCHEMA.names})
+        extra = {k: v for k, v in self.run_fields.items() if k not in RUNS_SCHEMA.names}
+        if extra:
+            design = json.loads(row["design_json"])
+            design.update(extra)
+            row["design_json"] = json.dumps(design, sort_keys=True)
         row.update(meta)
         return row
 
@@ -298,12 +334,15 @@ class StudyResult:
         """All four tables of this run, ready for :meth:`pipeline.store.Store.write_run`."""
         row = self.runs_row(run_id=run_id, meta=meta)
         runs = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}], schema=RUNS_SCHEMA)
-        return {
+        tables = {
             "runs": runs,
             "ledger": self.ledger_table(run_id=run_id),
             "totals": self.totals_table(run_id=run_id),
             "states": self.states_table(run_id=run_id),
         }
+        for name, table in self.stage_tables.items():
+            tables[name] = table.add_column(0, "run_id", pa.array([run_id] * table.num_rows, pa.string()))
+        return tables
 
 
 def execute_study(study: Study) -> StudyResult:
@@ -320,6 +359,11 @@ def execute_study(study: Study) -> StudyResult:
     stable = loop_is_stable(study.loop)
     notes = []
     status = "ok"
+    extras = None
+    if study.parts is not None and study.parts.postprocess is not None:
+        extras = study.parts.postprocess(parts=study.parts.context, loop=study.loop,
+                                         trajectory=trajectory, ledger=ledger)
+        ledger = extras.ledger
     if trajectory.overflowed:
         status = "overflow"
         notes.append(
@@ -328,6 +372,10 @@ def execute_study(study: Study) -> StudyResult:
     elif not stable:
         status = "unstable"
         notes.append("the loop is unstable: energy grows without bound")
+    if extras is not None and extras.rating_exceeded and status == "ok":
+        status = "rating_exceeded"
+    if extras is not None:
+        notes.extend(extras.notes)
     if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
         status = "inexact"
     if ledger.max_relative_residual > RESIDUAL_TOLERANCE:
@@ -337,5 +385,10 @@ def execute_study(study: Study) -> StudyResult:
     settling = energy_settling_time(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")
-    return StudyResult(study=study, trajectory=trajectory, ledger=ledger, stable=stable,
-                       status=status, status_detail="; ".join(notes), settling_time_s=settling)
+    return StudyResult(
+        study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=status,
+        status_detail="; ".join(notes), settling_time_s=settling,
+        run_fields=extras.run_fields if extras else {},
+        stage_tables=extras.tables if extras else {},
+        extra_states=extras.extra_states if extras else {},
+    )

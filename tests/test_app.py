@@ -18,11 +18,26 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
+def system_for(group: str, option: str) -> list[str]:
+    """Options that only fit one system say so by their name (smd_*, bpe_*)."""
+    if group == "controller" and option not in ("auto", "none"):
+        return ["system=smd"]
+    for system in ("smd", "bpe"):
+        if option == system or option.startswith(f"{system}_"):
+            return [f"system={system}"] if group != "system" else []
+    return []
+
+
 @pytest.mark.parametrize("group", GROUPS)
 def test_every_option_of_every_group_composes_and_builds(group):
     for option in group_options(group):
-        # An option may only fit one system; pair it with a compatible default.
-        validate([f"{group}={option}"])
+        validate([*system_for(group, option), f"{group}={option}"])
+
+
+@pytest.mark.parametrize("group", ["beam", "patches", "material", "circuit", "opamp"])
+def test_every_bpe_data_option_composes_and_builds(group):
+    for option in sorted(p.stem for p in (CONF_DIR / "system" / group).glob("*.yaml")):
+        validate([f"system/{group}={option}"])
 
 
 @pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
@@ -36,29 +51,47 @@ def test_every_experiment_composes_builds_and_is_documented(experiment):
 
 
 BAD_INPUTS = [
-    (["system.mass=-1"], "system.mass must be positive"),
-    (["system.mass=0"], "system.mass must be positive"),
-    (["system.zeta=-0.2"], "system.zeta must be a non-negative"),
-    (["system.stiffness=-1"], "system.stiffness must be non-negative"),
-    (["sim.samples=0"], "sim.samples must be an integer >= 2"),
-    (["sim.samples=-5"], "sim.samples must be an integer >= 2"),
-    (["sim.horizon=0"], "sim.horizon must be a positive"),
-    (["sim.horizon=-4"], "sim.horizon must be a positive"),
+    (["system=smd", "system.mass=-1"], "system.mass must be positive"),
+    (["system=smd", "system.mass=0"], "system.mass must be positive"),
+    (["system=smd", "system.zeta=-0.2"], "system.zeta must be a non-negative"),
+    (["system=smd", "system.stiffness=-1"], "system.stiffness must be non-negative"),
+    (["system=smd", "sim.samples=0"], "sim.samples must be an integer >= 2"),
+    (["system=smd", "sim.samples=-5"], "sim.samples must be an integer >= 2"),
+    (["system=smd", "sim.horizon=0"], "sim.horizon must be a positive"),
+    (["system=smd", "sim.horizon=-4"], "sim.horizon must be a positive"),
     (["controller=foo"], "unknown option 'foo' for config group 'controller'"),
-    (["ic.x0=[1,abc]"], "could not be converted to Float"),
-    (["ic.x0=[1,2,3]"], "ic.x0 must hold 2 values"),
-    (["ic.x0=[0.1]"], "ic.x0 must hold 2 values"),
-    (["controller=place", "controller.poles=[-1,-1]"], "cannot be placed"),
-    (["controller=place", "controller.poles=[-1]"], "controller.poles must hold 2 poles"),
-    (["controller=place", "controller.poles=[0.5,-1]"], "left half-plane"),
-    (["controller.r=-1"], "controller.r must be positive definite"),
-    (["controller.r=0"], "controller.r must be positive definite"),
-    (["controller=lqr", "controller.q=[1,-1]"], "controller.q must be positive semi-definite"),
-    (["controller=lqr", "controller.force_limit=0.5"], "force_limit needs a sampled"),
-    (["system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig'"),
-    (["system.mass=heavy"], "could not be converted to Float"),
+    (["system=smd", "ic.x0=[1,abc]"], "could not be converted to Float"),
+    (["system=smd", "ic.x0=[1,2,3]"], "ic.x0 must hold 2 values"),
+    (["system=smd", "ic.x0=[0.1]"], "ic.x0 must hold 2 values"),
+    (["system=smd", "controller=place", "controller.poles=[-1,-1]"], "cannot be placed"),
+    (["system=smd", "controller=place", "controller.poles=[-1]"], "controller.poles must hold 2 poles"),
+    (["system=smd", "controller=place", "controller.poles=[0.5,-1]"], "left half-plane"),
+    (["system=smd", "controller.r=-1"], "controller.r must be positive definite"),
+    (["system=smd", "controller.r=0"], "controller.r must be positive definite"),
+    (["system=smd", "controller=lqr", "controller.q=[1,-1]"], "controller.q must be positive semi-definite"),
+    (["system=smd", "controller=lqr", "controller.force_limit=0.5"], "force_limit needs a sampled"),
+    (["system=smd", "system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig'"),
+    (["system=smd", "system.mass=heavy"], "could not be converted to Float"),
     (["sim.samples=[1"], "malformed override"),
-    (["system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
+    (["system=smd", "system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
+    # BPE: physically impossible or inconsistent data.
+    (["system.patches.pair1.end=0.5"], "outside the beam"),
+    (["system.patches.pair2.end=0.05"], "overlap"),
+    (["system.patches.pair1.thickness=0"], "thickness must be positive"),
+    (["system.patches.pair2.thickness=-1e-4"], "thickness must be positive"),
+    (["system.circuit.n_ratio=0"], "n_ratio must be non-zero"),
+    (["system.circuit.r_f=0"], "r_f"),
+    (["system.circuit.r_o=-75"], "r_o"),
+    (["system.circuit.c_f=0"], "c_f"),
+    (["system.n_modes=0"], "n_modes must be at least 1"),
+    (["system.beam.length=-0.3"], "length must be positive"),
+    (["system.circuit.sensor=pair9"], "is not one of the patches"),
+    (["system.stiffness_form=exact"], "stiffness_form must be one of"),
+    (["system/opamp=ideal"], "unknown option 'ideal' for config group 'system/opamp'"),
+    (["system.opamp.vcc=-15"], "vcc must be 'auto' or a positive voltage"),
+    (["ic=smd_fig4_1"], "is not a BPE initial condition"),
+    (["system=smd", "ic=bpe_beam2"], "is not an SMD initial condition"),
+    (["controller=dlqr"], "needs an input"),
 ]
 
 
@@ -82,7 +115,7 @@ def test_bad_input_one_line_nonzero_exit_nothing_written(args, message, tmp_path
 def test_bad_value_inside_a_sweep_is_refused_before_any_job(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit):
-        main(["-m", "system.zeta=0.1,0.5,-1", f"store.root={tmp_path / 'store'}"])
+        main(["-m", "system=smd", "system.zeta=0.1,0.5,-1", f"store.root={tmp_path / 'store'}"])
     err = capsys.readouterr().err
     assert "system.zeta must be a non-negative" in err and "system.zeta=-1" in err
     assert not (tmp_path / "store").exists() and not (tmp_path / "outputs").exists()
@@ -90,7 +123,7 @@ def test_bad_value_inside_a_sweep_is_refused_before_any_job(tmp_path, monkeypatc
 
 def test_validate_raises_badinput_for_library_use():
     with pytest.raises(BadInput, match="system.mass"):
-        validate(["system.mass=-3"])
+        validate(["system=smd", "system.mass=-3"])
 
 
 def test_a_run_writes_every_table_and_a_recording(tmp_path):
@@ -121,9 +154,9 @@ def test_a_run_writes_every_table_and_a_recording(tmp_path):
 
 def test_recording_off_and_rerun_env_off(tmp_path):
     store = tmp_path / "store"
-    proc = run_cli([f"store.root={store}", "recording=off"], cwd=tmp_path)
+    proc = run_cli([f"store.root={store}", "system=smd", "recording=off"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    proc = run_cli([f"store.root={store}"], cwd=tmp_path, env={"RERUN": "off"})
+    proc = run_cli([f"store.root={store}", "system=smd"], cwd=tmp_path, env={"RERUN": "off"})
     assert proc.returncode == 0, proc.stderr
     assert not list((store / "recordings").glob("*.rrd"))
     assert len(pd.read_parquet(store / "runs")) == 2
@@ -131,7 +164,7 @@ def test_recording_off_and_rerun_env_off(tmp_path):
 
 def test_multirun_jobs_share_one_sweep_id_and_swept_values_are_columns(tmp_path):
     store = tmp_path / "store"
-    proc = run_cli(["-m", "system.zeta=0.0,0.5", f"store.root={store}", "recording=off"], cwd=tmp_path)
+    proc = run_cli(["-m", "system=smd", "system.zeta=0.0,0.5", f"store.root={store}", "recording=off"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     runs = pd.read_parquet(store / "runs")
     assert len(runs) == 2

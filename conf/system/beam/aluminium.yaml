@@ -1,0 +1,7 @@
+# Table 3.1 / BEAM1.M: 12 in x 1 in x 1/16 in aluminium.
+length: 0.3048        # [m] (12 in)
+width: 0.0254         # [m] (1 in)
+thickness: 0.0015875  # [m] (1/16 in)
+density: 2768.256     # [kg/m^3] (0.1 lb/in^3)
+modulus: 7.10185e10   # [Pa] (BEAM1.M: 1.4832e9 / 12^2 * 6895)
+poisson: 0.334

@@ -1,0 +1,6 @@
+# Fig. 3.4 model (BEAM3.M): internal source -k v2 behind R_o, input resistance R_i.
+# Both op-amp models are evaluated on every run; this names the one the run reports first.
+model: variable_source
+vcc: auto          # for the constant-source figures beside it
+iq: 1.0e-6         # [A]
+power_rating: 0.57 # [W] (741)

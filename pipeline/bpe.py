@@ -1,0 +1,351 @@
+"""The BPE study: configuration to model, and what a BPE run adds to the ledger.
+
+:func:`build_bpe_parts` turns ``cfg["system"]`` and ``cfg["ic"]`` into the closed
+charge-amplifier loop (or the shorted open loop) and its initial state.
+:func:`postprocess_bpe` adds, on the same simulated run:
+
+- the constant-source ("black box", Fig. 3.5, BEAM4.M) op-amp model,
+  ``P = 2 Vcc Iq + Vcc |i| - v i``, whose ``|i|`` term is integrated exactly between
+  the sign changes of the output current; the ratio of its op-amp dissipation to the
+  variable-source model's (the thesis says twice; the run reports what it is);
+- the ratings: the op-amp's power rating and each pair's voltage limit
+  (section 4.2: 2 V per 0.001 in of thickness, across the pair's two patches);
+- the 5 % settling time of the first modal displacement (BEAM2.M), for this loop and
+  for the open loop from the same initial state;
+- stage outputs: the root locus over N with the two stability limits, and the Bode
+  magnitude of the open-loop sensor voltage to the actuator voltage.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline import circuit as bpe_circuit
+from pipeline.beam import Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
+from pipeline.beam import BeamSpec
+from pipeline.ledger import ChannelInfo, IntervalIntegrator, Ledger, integrate_abs_linear
+from pipeline.piezo import PatchSpec, PiezoMaterial
+from pipeline.primitives import Kind, ModelError, PlantModel
+from pipeline.simulate import Trajectory, balanced_expm, propagate_linear
+
+log = logging.getLogger(__name__)
+
+STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")
+OPAMP_MODELS = ("variable_source", "constant_source")
+
+
+@dataclass(frozen=True)
+class BPEParts:
+    """What :func:`build_bpe_parts` returns."""
+
+    model: PlantModel
+    x0: np.ndarray
+    ic_name: str
+    structure: Piezostructure
+    circuit: bpe_circuit.CircuitSpec | None
+    patch_names: tuple[str, ...]
+    patches: tuple[PatchSpec, ...]
+    sensor: int
+    actuator: int
+    settings: dict = field(default_factory=dict)
+
+
+def _spec(cls, values: Mapping, *, where: str):
+    try:
+        return cls(**dict(values))
+    except ModelError as exc:
+        raise ModelError(f"{where}: {exc}") from None
+    except TypeError as exc:
+        raise ModelError(f"{where}: {exc}") from None
+
+
+def _patch_index(name: str, names: list[str], *, key: str) -> int:
+    if name not in names:
+        raise ModelError(f"{key} {name!r} is not one of the patches ({', '.join(names)})")
+    return names.index(name)
+
+
+def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
+    """Model and initial state of the BPE study from a plain configuration.
+
+    Raises
+    ------
+    ModelError
+        One line naming the bad setting.
+    """
+    sys_cfg = cfg["system"]
+    beam = _spec(BeamSpec, sys_cfg["beam"], where="system.beam")
+    names = list(sys_cfg["patches"])
+    if not names:
+        raise ModelError("system.patches must hold at least one patch")
+    patches = tuple(_spec(PatchSpec, sys_cfg["patches"][n], where=f"system.patches.{n}") for n in names)
+    mat_cfg = dict(sys_cfg["material"])
+    voltage_limit = mat_cfg.pop("voltage_limit_per_thickness")
+    if not voltage_limit > 0:
+        raise ModelError(f"system.material.voltage_limit_per_thickness must be positive [V/m], got {voltage_limit}")
+    material = _spec(PiezoMaterial, mat_cfg, where="system.material")
+    if sys_cfg["stiffness_form"] not in STIFFNESS_FORMS:
+        raise ModelError(f"system.stiffness_form must be one of {', '.join(STIFFNESS_FORMS)}, got {sys_cfg['stiffness_form']!r}")
+    n_modes = sys_cfg["n_modes"]
+    if not isinstance(n_modes, int) or n_modes < 1:
+        raise ModelError(f"system.n_modes must be at least 1, got {n_modes}")
+    zeta = sys_cfg["zeta"]
+    if not (math.isfinite(zeta) and zeta >= 0):
+        raise ModelError(f"system.zeta must be a non-negative damping ratio, got {zeta}")
+    opamp = sys_cfg["opamp"]
+    if opamp["model"] not in OPAMP_MODELS:
+        raise ModelError(f"system.opamp.model must be one of {', '.join(OPAMP_MODELS)}, got {opamp['model']!r}")
+    vcc = opamp["vcc"]
+    if not (vcc == "auto" or (isinstance(vcc, (int, float)) and vcc > 0)):
+        raise ModelError(f"system.opamp.vcc must be 'auto' or a positive voltage [V], got {vcc!r}")
+    if not opamp["iq"] >= 0:
+        raise ModelError(f"system.opamp.iq must be non-negative [A], got {opamp['iq']}")
+    if not opamp["power_rating"] > 0:
+        raise ModelError(f"system.opamp.power_rating must be positive [W], got {opamp['power_rating']}")
+    structure = assemble_piezostructure(
+        beam=beam, patches=patches, material=material, n_modes=n_modes,
+        stiffness_form=sys_cfg["stiffness_form"], zeta=zeta, quadrature_points=sys_cfg["quadrature_points"],
+    )
+    params = bpe_circuit.structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
+    loop_kind = sys_cfg["loop"]
+    ccfg = sys_cfg["circuit"]
+    sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
+    actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
+    if sensor == actuator:
+        raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
+    if loop_kind == "closed":
+        circuit = _spec(
+            bpe_circuit.CircuitSpec,
+            {
+                "k": ccfg["k"], "r_i": ccfg["r_i"], "r_o": ccfg["r_o"], "c_f": ccfg["c_f"],
+                "r_f": ccfg["r_f"], "n_ratio": ccfg["n_ratio"],
+                "sensor": sensor,
+                "actuator": actuator,
+                "open_patches": tuple(_patch_index(p, names, key="system.circuit.open_patches")
+                                      for p in ccfg["open_patches"]),
+            },
+            where="system.circuit",
+        )
+        model = bpe_circuit.build_loop_model(structure=structure, circuit=circuit)
+        params.update(model.parameters)
+    elif loop_kind == "open":
+        circuit = None
+        model = bpe_circuit.build_open_loop_model(structure=structure)
+    else:
+        raise ModelError(f"system.loop must be 'closed' or 'open', got {loop_kind!r}")
+    params["loop"] = loop_kind
+    model = PlantModel(name="bpe", a=model.a, b=model.b, state_names=model.state_names,
+                       input_names=model.input_names, primitives=model.primitives, parameters=params)
+    x0, ic_name = _initial_state(cfg["ic"], model=model, structure=structure)
+    return BPEParts(model=model, x0=x0, ic_name=ic_name, structure=structure, circuit=circuit,
+                    patch_names=tuple(names), patches=patches, sensor=sensor, actuator=actuator,
+                    settings={"voltage_limit_per_thickness": float(voltage_limit), "opamp": dict(opamp),
+                              "stages": dict(sys_cfg["stages"])})
+
+
+def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
+    if "modal_displacement" not in ic:
+        raise ModelError(f"ic {ic.get('name')!r} is not a BPE initial condition (use ic=bpe_...)")
+    n = structure.n_modes
+    r = [float(v) for v in ic["modal_displacement"]]
+    rdot = [float(v) for v in ic["modal_velocity"]]
+    tip = ic.get("tip_displacement")
+    if tip is not None:
+        if r:
+            raise ModelError("ic: give tip_displacement or modal_displacement, not both")
+        wavenumbers = cantilever_wavenumbers(n_modes=1)
+        psi, _ = mode_shapes(x=np.array([structure.length]), wavenumbers=wavenumbers, length=structure.length)
+        r = [float(tip) / float(psi[0, 0])]
+    if len(r) > n or len(rdot) > n:
+        raise ModelError(f"ic: more modal values than the model's {n} modes")
+    values = np.array(r + rdot, dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise ModelError("ic: modal values must be finite")
+    x0 = bpe_circuit.initial_state(n_states=model.n_states, n_modes=n, modal_displacement=r, modal_velocity=rdot)
+    return x0, str(ic.get("name"))
+
+
+# --------------------------------------------------------------------- post-processing
+@dataclass(frozen=True)
+class BPEExtras:
+    """What a BPE run adds to the generic study result."""
+
+    ledger: Ledger
+    run_fields: dict
+    tables: dict[str, pa.Table]
+    notes: list[str]
+    rating_exceeded: bool
+    extra_states: dict[str, np.ndarray]
+
+
+def constant_source_channels(
+    *, ledger: Ledger, model: PlantModel, trajectory: Trajectory, integrator: IntervalIntegrator,
+    vcc: float | str, iq: float,
+) -> tuple[Ledger, float]:
+    """Append the constant-source op-amp model to the ledger (same simulated run).
+
+    Two channels, both ``aggregate`` (not in the variable-source balance):
+    ``opamp_rails`` (power drawn from the rails, ``2 Vcc Iq + Vcc |i|``) and
+    ``opamp_constant_source`` (the op-amp as a whole, ``2 Vcc Iq + Vcc |i| - v i``,
+    positive when dissipated), with ``v`` and ``i`` the output terminal's voltage and
+    current (``i`` positive out of the op-amp).
+
+    Returns
+    -------
+    ledger : Ledger
+    vcc : float
+        The rail voltage used [V] (``auto``: the peak output voltage, as BEAM4.M).
+    """
+    out = model.primitive("opamp_output")
+    v_row, i_row = out.effort, out.flow
+    z = trajectory.z
+    v, i = z @ v_row, z @ i_row
+    vcc_value = float(np.max(np.abs(v))) if vcc == "auto" else float(vcc)
+    abs_i, changes = integrate_abs_linear(integrator=integrator, row=i_row, trajectory=trajectory)
+    t = ledger.time_s
+    e_out = ledger.energy_J[:, ledger.index("opamp_output")]
+    bias = 2.0 * vcc_value * iq
+    rails_power = bias + vcc_value * np.abs(i)
+    rails_energy = bias * t + vcc_value * abs_i
+    total_power = rails_power - v * i
+    total_energy = rails_energy - e_out
+    infos = [
+        ChannelInfo(name="opamp_rails", kind=Kind.AGGREGATE, domain="electrical",
+                    description="constant-source model: power drawn from the rails, 2 Vcc Iq + Vcc |i|"),
+        ChannelInfo(name="opamp_constant_source", kind=Kind.AGGREGATE, domain="electrical",
+                    description="constant-source model: op-amp dissipation 2 Vcc Iq + Vcc |i| - v i"),
+    ]
+    gross_pos = np.array([rails_energy[-1], max(total_energy[-1], 0.0)])
+    gross_neg = np.array([0.0, max(-total_energy[-1], 0.0)])
+    led = ledger.append_channels(
+        infos=infos,
+        power_W=np.column_stack([rails_power, total_power]),
+        energy_J=np.column_stack([rails_energy, total_energy]),
+        gross_supplied_J=gross_pos,
+        gross_absorbed_J=gross_neg,
+        sign_changes=np.array([changes, 0]),
+    )
+    return led, vcc_value
+
+
+def _peak_patch_voltages(model: PlantModel, z: np.ndarray, n_patches: int) -> np.ndarray:
+    peaks = np.zeros(n_patches)
+    for p in range(n_patches):
+        try:
+            port = model.primitive(f"piezo{p + 1}_port")
+        except KeyError:
+            continue
+        peaks[p] = float(np.max(np.abs(z @ port.effort)))
+    return peaks
+
+
+def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Ledger) -> BPEExtras:
+    """Everything a BPE run adds to the generic ledger (see the module docstring)."""
+    model, structure, circ = parts.model, parts.structure, parts.circuit
+    settings = parts.settings
+    z = trajectory.z
+    time_s = trajectory.time_s
+    fields: dict[str, Any] = {}
+    notes: list[str] = []
+    tables: dict[str, pa.Table] = {}
+    extra_states: dict[str, np.ndarray] = {}
+    exceeded = False
+
+    # 5 % settling of the first modal displacement, this loop and the open loop.
+    if time_s.size >= 3:
+        fields["settling_time_5pct_s"] = _settling(time_s, z[:, 0])
+        open_a = bpe_circuit.build_open_loop_model(structure=structure).a
+        x_open = _propagate(open_a, parts.x0[: 2 * structure.n_modes], time_s)
+        fields["settling_time_5pct_open_s"] = _settling(time_s, x_open[:, 0])
+
+    # Ratings: piezo voltage limits on every run.
+    limits = np.array([settings["voltage_limit_per_thickness"] * p.thickness * p.face_count for p in parts.patches])
+    peaks = _peak_patch_voltages(model, z, len(parts.patches))
+    for name, peak, limit in zip(parts.patch_names, peaks, limits):
+        if peak > limit:
+            exceeded = True
+            notes.append(f"{name} peak voltage {peak:.4g} V exceeds its {limit:.4g} V limit")
+    fields["patch_peak_voltages_V"] = peaks.tolist()
+    fields["patch_voltage_limits_V"] = limits.tolist()
+
+    sensor, actuator = parts.sensor, parts.actuator
+    if circ is not None:
+        fields["actuator_peak_voltage_V"] = float(peaks[actuator])
+        opamp = settings["opamp"]
+        integrator = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
+        ledger, vcc_value = constant_source_channels(ledger=ledger, model=model, trajectory=trajectory,
+                                                      integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"])
+        vs = ledger.index("opamp")
+        cs = ledger.index("opamp_constant_source")
+        peak_vs = float(np.max(ledger.power_W[:, vs]))
+        peak_cs = float(np.max(ledger.power_W[:, cs]))
+        e_vs, e_cs = float(ledger.energy_J[-1, vs]), float(ledger.energy_J[-1, cs])
+        fields.update(
+            opamp_model=opamp["model"],
+            vcc_V=vcc_value,
+            iq_A=float(opamp["iq"]),
+            opamp_peak_power_W=peak_vs,
+            opamp_cs_peak_power_W=peak_cs,
+            opamp_dissipation_ratio=(e_cs / e_vs) if e_vs != 0 else None,
+            opamp_peak_power_ratio=(peak_cs / peak_vs) if peak_vs != 0 else None,
+            n_ratio=float(circ.n_ratio),
+        )
+        rated = peak_cs if opamp["model"] == "constant_source" else peak_vs
+        if rated > opamp["power_rating"]:
+            exceeded = True
+            notes.append(f"op-amp peak dissipation {rated:.4g} W ({opamp['model']} model) exceeds "
+                         f"its {opamp['power_rating']:.4g} W rating")
+        stages = settings["stages"]
+        try:
+            limits_n = bpe_circuit.stability_limits(structure=structure, circuit=circ)
+            fields["stability_limit_positive"] = float(limits_n.positive)
+            fields["stability_limit_negative"] = float(limits_n.negative)
+            marks = [limits_n.positive, limits_n.negative]
+        except ModelError as exc:
+            # A loop that is unstable even at |N| = 1 (an undamped beam) has no limits to find.
+            notes.append(f"stability limits not found: {exc}")
+            marks = []
+        if stages["root_locus"]:
+            lo, hi = stages["root_locus_n"]
+            grid = np.linspace(lo, hi, int(stages["root_locus_points"]))
+            grid = np.unique(np.concatenate([grid[grid != 0], [circ.n_ratio, *marks]]))
+            poles = bpe_circuit.root_locus(structure=structure, circuit=circ, n_ratios=grid)
+            n_pts, n_poles = poles.shape
+            tables["root_locus"] = pa.table({
+                "n_ratio": np.repeat(grid, n_poles),
+                "pole": np.tile(np.arange(n_poles, dtype=np.int32), n_pts),
+                "real_per_s": poles.real.ravel(),
+                "imag_rad_per_s": poles.imag.ravel(),
+            })
+    else:
+        # Open loop: the sensor's open-circuit voltage, v2 = -Theta_s^T r / C_p,s (BEAM2O.M).
+        ss = bpe_circuit.open_loop_state_space(structure=structure, sensor=sensor)
+        extra_states["sensor_open_circuit_voltage_V"] = z[:, : ss.c.shape[1]] @ ss.c[0]
+
+    stages = settings["stages"]
+    if stages["bode"]:
+        lo, hi = stages["bode_hz"]
+        freq, mag = bpe_circuit.sensor_bode_magnitude(
+            structure=structure, sensor=sensor, actuator=actuator,
+            frequency_hz=np.linspace(lo, hi, int(stages["bode_points"])))
+        tables["frequency_response"] = pa.table({"frequency_Hz": freq, "magnitude_V_per_V": mag})
+    fields["natural_frequencies_Hz"] = bpe_circuit.natural_frequencies_hz(structure=structure).tolist()
+    fields["rating_exceeded"] = exceeded
+    return BPEExtras(ledger=ledger, run_fields=fields, tables=tables, notes=notes,
+                     rating_exceeded=exceeded, extra_states=extra_states)
+
+
+def _settling(time_s: np.ndarray, r1: np.ndarray) -> float | None:
+    result = bpe_circuit.settling_time_5pct(time_s=time_s, r1=r1)
+    return result.time_s if result.settled else None
+
+
+def _propagate(a: np.ndarray, x0: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    step = balanced_expm(a, float(time_s[1] - time_s[0]))
+    return propagate_linear(step=step, z0=x0, samples=time_s.size)
