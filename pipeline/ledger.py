@@ -21,6 +21,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.integrate
@@ -131,46 +132,6 @@ class IntervalIntegrator:
         block[:nz, nz:] = np.eye(nz)
         psib = scipy.linalg.expm(block * t)[:nz, nz:]
         return psib * self.scale[:, None] / self.scale[None, :]
-
-
-def integrate_abs_linear(
-    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory
-) -> tuple[np.ndarray, int]:
-    """Exact ``int_0^t |c^T z| dt`` at every sample, split at the sign changes of ``c^T z``.
-
-    Parameters
-    ----------
-    integrator : IntervalIntegrator
-    row : ndarray, shape (nz,)
-        ``c`` (for example an op-amp output current row [A per state unit]).
-    trajectory : Trajectory
-
-    Returns
-    -------
-    cumulative : ndarray, shape (N,)
-        ``int_0^{t_k} |c^T z| dt`` [signal unit x s].
-    sign_changes : int
-        Number of sign changes found (inside intervals, located by root-finding on the
-        exact ``c^T exp(F t) z_k``, and at sample instants).
-    """
-    z, z_end = trajectory.z[:-1], trajectory.z_end[:-1]
-    signed = z @ (row @ integrator.integral_map())
-    start, end = z @ row, z_end @ row
-    scale = max(float(np.max(np.abs(start), initial=0.0)), 1e-300)
-    s0 = np.where(np.abs(start) <= 1e-13 * scale, 0.0, np.sign(start))
-    s1 = np.where(np.abs(end) <= 1e-13 * scale, 0.0, np.sign(end))
-    pieces = np.abs(signed)
-    crossing = np.nonzero(s0 * s1 < 0)[0]
-    for k in crossing:
-        zk = z[k]
-        t_star = scipy.optimize.brentq(lambda t, zk=zk: float(row @ integrator.state_at(zk, t)),
-                                       0.0, integrator.period, xtol=1e-14 * integrator.period)
-        first = float(row @ integrator.integral_map(t=t_star) @ zk)
-        pieces[k] = abs(first) + abs(float(signed[k]) - first)
-    cumulative = np.zeros(z.shape[0] + 1)
-    np.cumsum(pieces, out=cumulative[1:])
-    jumps = int(np.count_nonzero(s1[:-1] * s0[1:] < 0))
-    return cumulative, int(crossing.size) + jumps
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
@@ -341,56 +302,148 @@ def energy_settling_time(*, stored_J: np.ndarray, period: float, fraction: float
     return period * (last + 1)
 
 
-def _signed_parts(
+def _subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> int:
+    """Sub-steps per interval so that the fastest oscillation that survives an interval
+    is sampled ``points_per_period`` times per period: a channel can then change sign
+    twice inside one sample interval and still be seen."""
+    eig = np.linalg.eigvals(integrator.balanced)
+    alive = np.abs(eig.real) * integrator.period < 50.0
+    omega = float(np.max(np.abs(eig.imag[alive]), initial=0.0))
+    return max(1, int(np.ceil(points_per_period * omega * integrator.period / (2 * np.pi))))
+
+
+def split_by_sign(
     *,
     integrator: IntervalIntegrator,
-    power: np.ndarray,
-    gramian: np.ndarray,
     trajectory: Trajectory,
-    interval_energy: np.ndarray,
-) -> tuple[float, float, int]:
-    """Split a channel's energy into its positive and negative parts, exactly.
+    value: Callable[[np.ndarray], np.ndarray],
+    integral: Callable[[np.ndarray, float], np.ndarray],
+    points_per_period: int,
+    chunk: int = 50_000,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Integrate a channel's positive and negative parts exactly, interval by interval.
 
-    In each interval whose end-point powers differ in sign, the crossing time is found
-    by root-finding on the exact power ``p(t) = z(t)^T Q z(t)`` and the interval is split
-    there; the energy of each piece is again an exact quadratic form.
+    Each sample interval is cut into sub-steps fine enough for its fastest surviving
+    oscillation (:func:`_subdivisions`); in a sub-step whose end values differ in sign
+    the crossing is found by root-finding on the exact channel ``value(exp(F t) z)`` and
+    the sub-step's exact integral is split there.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+    trajectory : Trajectory
+    value : callable
+        ``value(zs)``: the channel at states ``zs`` (shape (..., nz)) -> shape (...).
+    integral : callable
+        ``integral(zs, t)``: the channel's exact integral over ``[0, t]`` from each state.
+    points_per_period : int
+        Sub-steps per period of the fastest oscillation (linear channels need fewer than
+        quadratic ones, whose frequencies double).
+    chunk : int
+        Intervals processed at once (bounds memory for long runs).
+
+    Returns
+    -------
+    positive, negative : ndarray, shape (N - 1,)
+        Integral of the channel where it is positive, and of minus it where negative
+        (both >= 0), per interval.
+    sign_changes : int
+        Sign changes found inside intervals and at sample instants (a held input can
+        flip a channel's sign there).
     """
+    m = _subdivisions(integrator, points_per_period=points_per_period)
+    h = integrator.period / m
+    step = scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :]
     z, z_end = trajectory.z[:-1], trajectory.z_end[:-1]
-    p_start = np.einsum("ki,ij,kj->k", z, power, z)
-    p_end = np.einsum("ki,ij,kj->k", z_end, power, z_end)
-    scale = max(float(np.max(np.abs(p_start), initial=0.0)), 1e-300)
+    n_int = z.shape[0]
+    positive = np.zeros(n_int)
+    negative = np.zeros(n_int)
+    changes = 0
+    scale = max(float(np.max(np.abs(value(trajectory.z)), initial=0.0)), 1e-300)
     tiny = 1e-13 * scale
-    s0 = np.where(np.abs(p_start) <= tiny, 0.0, np.sign(p_start))
-    s1 = np.where(np.abs(p_end) <= tiny, 0.0, np.sign(p_end))
-    crossing = np.nonzero(s0 * s1 < 0)[0]
-    positive = np.where(interval_energy > 0, interval_energy, 0.0)
-    # Intervals without a crossing take the sign of their energy.
-    pos_total = float(positive.sum())
-    neg_total = float((interval_energy - positive).sum())
-    for k in crossing:
-        zk = z[k]
 
-        def p_of(t: float, zk=zk) -> float:
-            zt = integrator.state_at(zk, t)
-            return float(zt @ power @ zt)
+    def signs(v: np.ndarray) -> np.ndarray:
+        return np.where(np.abs(v) <= tiny, 0.0, np.sign(v))
 
-        t_star = scipy.optimize.brentq(p_of, 0.0, integrator.period, xtol=1e-14 * integrator.period)
-        (g_first,) = integrator.gramians([power], t=t_star)
-        first = float(zk @ g_first @ zk)
-        second = float(interval_energy[k]) - first
-        # Undo the interval's provisional classification, then add both pieces.
-        if interval_energy[k] > 0:
-            pos_total -= float(interval_energy[k])
-        else:
-            neg_total -= float(interval_energy[k])
-        for piece in (first, second):
-            if piece > 0:
-                pos_total += piece
-            else:
-                neg_total += piece
-    # A held input also flips the sign *at* sample instants (the power jumps there).
-    jumps = int(np.count_nonzero(s1[:-1] * s0[1:] < 0))
-    return pos_total, max(-neg_total, 0.0), int(crossing.size) + jumps
+    for lo in range(0, n_int, chunk):
+        hi = min(lo + chunk, n_int)
+        sub = np.empty((hi - lo, m + 1, z.shape[1]))
+        sub[:, 0] = z[lo:hi]
+        for j in range(m):
+            sub[:, j + 1] = sub[:, j] @ step.T
+        sub[:, m] = z_end[lo:hi]  # the exact end state (avoids drift of the sub-steps)
+        vals = signs(value(sub))
+        pieces = integral(sub[:, :m], h)
+        ks, js = np.nonzero(vals[:, :-1] * vals[:, 1:] < 0)
+        split_first = np.zeros_like(pieces)
+        for k, j in zip(ks, js):
+            zk = sub[k, j]
+            t_star = scipy.optimize.brentq(lambda t, zk=zk: float(value(integrator.state_at(zk, t))),
+                                           0.0, h, xtol=1e-14 * h)
+            split_first[k, j] = float(integral(zk[None, :], t_star)[0])
+        crossed = np.zeros(pieces.shape, dtype=bool)
+        crossed[ks, js] = True
+        second = pieces - split_first
+        pos = np.where(~crossed, np.clip(pieces, 0, None), np.clip(split_first, 0, None) + np.clip(second, 0, None))
+        neg = np.where(~crossed, np.clip(-pieces, 0, None), np.clip(-split_first, 0, None) + np.clip(-second, 0, None))
+        positive[lo:hi] = pos.sum(axis=1)
+        negative[lo:hi] = neg.sum(axis=1)
+        changes += int(ks.size)
+    start = signs(value(z))
+    end = signs(value(z_end))
+    changes += int(np.count_nonzero(end[:-1] * start[1:] < 0))
+    return positive, negative, changes
+
+
+def integrate_abs_linear(
+    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory
+) -> tuple[np.ndarray, int]:
+    """Exact ``int_0^t |c^T z| dt`` at every sample (see :func:`split_by_sign`).
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+    row : ndarray, shape (nz,)
+        ``c`` (for example an op-amp output current row [A per state unit]).
+    trajectory : Trajectory
+
+    Returns
+    -------
+    cumulative : ndarray, shape (N,)
+        ``int_0^{t_k} |c^T z| dt`` [signal unit x s].
+    sign_changes : int
+    """
+    cache: dict[float, np.ndarray] = {}
+
+    def integral(zs: np.ndarray, t: float) -> np.ndarray:
+        if t not in cache:
+            cache[t] = row @ integrator.integral_map(t=t)
+        return zs @ cache[t]
+
+    pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
+                                      value=lambda zs: zs @ row, integral=integral, points_per_period=8)
+    cumulative = np.zeros(pos.size + 1)
+    np.cumsum(pos + neg, out=cumulative[1:])
+    return cumulative, changes
+
+
+def _signed_parts(
+    *, integrator: IntervalIntegrator, power: np.ndarray, trajectory: Trajectory
+) -> tuple[float, float, int]:
+    """Gross supplied and absorbed energy of a quadratic channel (see :func:`split_by_sign`)."""
+    cache: dict[float, np.ndarray] = {}
+
+    def integral(zs: np.ndarray, t: float) -> np.ndarray:
+        if t not in cache:
+            (cache[t],) = integrator.gramians([power], t=t)
+        return np.einsum("...i,ij,...j->...", zs, cache[t], zs)
+
+    pos, neg, changes = split_by_sign(
+        integrator=integrator, trajectory=trajectory,
+        value=lambda zs: np.einsum("...i,ij,...j->...", zs, power, zs),
+        integral=integral, points_per_period=16,
+    )
+    return float(pos.sum()), float(neg.sum()), changes
 
 
 def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
@@ -430,9 +483,7 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
     for i, p in enumerate(prims):
         if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and z.shape[0] > 1:
             gross_pos[i], gross_neg[i], changes[i] = _signed_parts(
-                integrator=integrator, power=powers[i], gramian=gramians[i],
-                trajectory=trajectory, interval_energy=interval[:, i],
-            )
+                integrator=integrator, power=powers[i], trajectory=trajectory)
         else:
             total = float(energy[-1, i])
             gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
