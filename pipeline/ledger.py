@@ -66,6 +66,7 @@ class IntervalIntegrator:
     scale: np.ndarray
     balanced: np.ndarray
     method: str
+    modal: "_Modal | None" = None
 
     @classmethod
     def for_loop(cls, *, generator: np.ndarray, period: float) -> "IntervalIntegrator":
@@ -87,7 +88,8 @@ class IntervalIntegrator:
                 "loop is both stiff and has a singular Lyapunov operator; "
                 "no exact integrator is available"
             )
-        return cls(generator=generator, period=period, scale=scale, balanced=balanced, method=method)
+        return cls(generator=generator, period=period, scale=scale, balanced=balanced, method=method,
+                   modal=_Modal.of(balanced))
 
     def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
         """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method)."""
@@ -132,6 +134,55 @@ class IntervalIntegrator:
         block[:nz, nz:] = np.eye(nz)
         psib = scipy.linalg.expm(block * t)[:nz, nz:]
         return psib * self.scale[:, None] / self.scale[None, :]
+
+
+@dataclass(frozen=True)
+class _Modal:
+    """Eigendecomposition ``Fb = V diag(lam) V^-1`` of the balanced generator.
+
+    With it, a channel at any time inside an interval, and its integral from the
+    interval's start, cost O(n) (linear) or O(n^2) (quadratic) per state, vectorised
+    over many states: root-finding at thousands of sign changes needs no matrix
+    exponential per evaluation. Only used when ``V`` is well conditioned (not for
+    defective or nearly defective generators, such as a critically damped mode).
+    """
+
+    lam: np.ndarray
+    vec: np.ndarray
+    inv: np.ndarray
+
+    @classmethod
+    def of(cls, balanced: np.ndarray) -> "_Modal | None":
+        lam, vec = np.linalg.eig(balanced)
+        if not np.all(np.isfinite(vec)) or np.linalg.cond(vec) > 1e6:
+            return None
+        return cls(lam=lam, vec=vec, inv=np.linalg.inv(vec))
+
+    def coordinates(self, zb: np.ndarray) -> np.ndarray:
+        """Modal coordinates ``w = V^-1 zb`` of balanced states, shape (..., n)."""
+        return zb @ self.inv.T
+
+    @staticmethod
+    def phi1(mu: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """``(exp(mu t) - 1) / mu``, continuous at ``mu = 0`` (where it is ``t``)."""
+        mt = mu * t
+        small = np.abs(mt) < 1e-8
+        safe = np.where(small, 1.0, mu)
+        return np.where(small, t * (1 + mt / 2), np.expm1(mt) / safe)
+
+
+def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
+    """Vectorised bisection for many brackets ``[lo, hi]`` with ``f(lo) f(hi) < 0``."""
+    f_lo = f(lo)
+    width = hi - lo
+    while np.any(hi - lo > rtol * width):
+        mid = 0.5 * (lo + hi)
+        f_mid = f(mid)
+        left = np.sign(f_mid) == np.sign(f_lo)
+        lo = np.where(left, mid, lo)
+        f_lo = np.where(left, f_mid, f_lo)
+        hi = np.where(left, hi, mid)
+    return 0.5 * (lo + hi)
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
@@ -319,6 +370,8 @@ def split_by_sign(
     value: Callable[[np.ndarray], np.ndarray],
     integral: Callable[[np.ndarray, float], np.ndarray],
     points_per_period: int,
+    modal_value: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    modal_integral: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     chunk: int = 50_000,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Integrate a channel's positive and negative parts exactly, interval by interval.
@@ -339,6 +392,10 @@ def split_by_sign(
     points_per_period : int
         Sub-steps per period of the fastest oscillation (linear channels need fewer than
         quadratic ones, whose frequencies double).
+    modal_value, modal_integral : callable, optional
+        Vectorised ``(zs, t) -> channel at time t`` and ``-> integral over [0, t]`` for
+        states ``zs`` (shape (K, nz)) and times ``t`` (shape (K,)), from the generator's
+        eigendecomposition; when given, every crossing is located at once.
     chunk : int
         Intervals processed at once (bounds memory for long runs).
 
@@ -376,11 +433,16 @@ def split_by_sign(
         pieces = integral(sub[:, :m], h)
         ks, js = np.nonzero(vals[:, :-1] * vals[:, 1:] < 0)
         split_first = np.zeros_like(pieces)
-        for k, j in zip(ks, js):
-            zk = sub[k, j]
-            t_star = scipy.optimize.brentq(lambda t, zk=zk: float(value(integrator.state_at(zk, t))),
-                                           0.0, h, xtol=1e-14 * h)
-            split_first[k, j] = float(integral(zk[None, :], t_star)[0])
+        if ks.size and modal_value is not None:
+            starts = sub[ks, js]
+            t_star = _bisect(lambda t: modal_value(starts, t), np.zeros(ks.size), np.full(ks.size, h))
+            split_first[ks, js] = modal_integral(starts, t_star)
+        else:
+            for k, j in zip(ks, js):
+                zk = sub[k, j]
+                t_star = scipy.optimize.brentq(lambda t, zk=zk: float(value(integrator.state_at(zk, t))),
+                                               0.0, h, xtol=1e-14 * h)
+                split_first[k, j] = float(integral(zk[None, :], t_star)[0])
         crossed = np.zeros(pieces.shape, dtype=bool)
         crossed[ks, js] = True
         second = pieces - split_first
@@ -420,8 +482,23 @@ def integrate_abs_linear(
             cache[t] = row @ integrator.integral_map(t=t)
         return zs @ cache[t]
 
+    hooks = {}
+    modal = integrator.modal
+    if modal is not None:
+        cv = (row * integrator.scale) @ modal.vec  # c^T in modal coordinates
+
+        def modal_value(zs, t):
+            w = modal.coordinates(zs / integrator.scale)
+            return np.real(np.exp(np.outer(t, modal.lam)) * w @ cv)
+
+        def modal_integral(zs, t):
+            w = modal.coordinates(zs / integrator.scale)
+            return np.real(modal.phi1(modal.lam[None, :], t[:, None]) * w @ cv)
+
+        hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
     pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
-                                      value=lambda zs: zs @ row, integral=integral, points_per_period=8)
+                                      value=lambda zs: zs @ row, integral=integral, points_per_period=8,
+                                      **hooks)
     cumulative = np.zeros(pos.size + 1)
     np.cumsum(pos + neg, out=cumulative[1:])
     return cumulative, changes
@@ -438,10 +515,27 @@ def _signed_parts(
             (cache[t],) = integrator.gramians([power], t=t)
         return np.einsum("...i,ij,...j->...", zs, cache[t], zs)
 
+    hooks = {}
+    modal = integrator.modal
+    if modal is not None:
+        qb = power * integrator.scale[:, None] * integrator.scale[None, :]
+        qm = modal.vec.T @ qb @ modal.vec  # z^T Q z = w^T (V^T Qb V) w for real z
+        mu = modal.lam[:, None] + modal.lam[None, :]
+
+        def modal_value(zs, t):
+            y = np.exp(np.outer(t, modal.lam)) * modal.coordinates(zs / integrator.scale)
+            return np.real(np.einsum("ki,ij,kj->k", y, qm, y))
+
+        def modal_integral(zs, t):
+            w = modal.coordinates(zs / integrator.scale)
+            weights = modal.phi1(mu[None, :, :], t[:, None, None])
+            return np.real(np.einsum("ki,kij,kj->k", w, qm[None] * weights, w))
+
+        hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
     pos, neg, changes = split_by_sign(
         integrator=integrator, trajectory=trajectory,
         value=lambda zs: np.einsum("...i,ij,...j->...", zs, power, zs),
-        integral=integral, points_per_period=16,
+        integral=integral, points_per_period=16, **hooks,
     )
     return float(pos.sum()), float(neg.sum()), changes
 

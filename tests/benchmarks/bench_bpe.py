@@ -1,0 +1,100 @@
+"""BPE closed loop (4 modes, 6000 steps): the exact ledger against the thesis' method and
+python-control, on the same run (make bench).
+
+- exact: this project's simulation and ledger, every channel (both op-amp models);
+- thesis: BEAM2.M's ``expm(A t) x0`` at every time step, then every power and
+  Simpson's rule (BEAM3.M);
+- python-control: ``initial_response`` for the states, then every power and the
+  trapezoidal rule.
+
+Printed: time ratios (in this process) and each method's energy error against the exact
+figure at 4 s. Absolute times are labelled as such.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import control as ct
+import numpy as np
+import scipy.integrate
+from hydra import compose, initialize_config_dir
+
+from pipeline.app import CONF_DIR
+from pipeline.bpe import constant_source_channels
+from pipeline.config import register_configs
+from pipeline.ledger import IntervalIntegrator, compute_ledger, simpson_cumulative
+from pipeline.reference import thesis_expm_trajectory
+from pipeline.simulate import simulate_loop
+from pipeline.study import build_study
+
+CHANNELS = ("beam_damping", "feedback_resistor", "output_resistor", "opamp_source")
+
+
+def _study():
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["recording=off"])
+    return build_study(cfg)
+
+
+def _best_of(fn, repeat=3):
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
+    study = _study()
+    loop, model = study.loop, study.model
+    powers = np.stack([p.power for p in model.primitives])
+    names = [p.name for p in model.primitives]
+    time_s = np.arange(study.samples) * loop.period
+
+    def exact():
+        traj = simulate_loop(loop=loop, x0=study.x0, samples=study.samples)
+        led = compute_ledger(loop=loop, trajectory=traj)
+        integ = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
+        led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=integ,
+                                          vcc="auto", iq=1e-6)
+        return led
+
+    def thesis():
+        x = thesis_expm_trajectory(a=loop.generator, x0=study.x0, time_s=time_s)
+        p = np.einsum("ki,pij,kj->kp", x, powers, x)
+        return simpson_cumulative(p, loop.period)[-1]
+
+    sys = ct.ss(loop.generator, np.zeros((model.n_states, 1)), np.eye(model.n_states), 0)
+
+    def python_control():
+        resp = ct.initial_response(sys, T=time_s, X0=study.x0)
+        x = resp.states.T
+        p = np.einsum("ki,pij,kj->kp", x, powers, x)
+        return scipy.integrate.trapezoid(p, dx=loop.period, axis=0)
+
+    led = benchmark.pedantic(exact, rounds=3, iterations=1)
+    t_exact, led = _best_of(exact)
+    t_thesis, e_thesis = _best_of(thesis, repeat=1)
+    t_ctrl, e_ctrl = _best_of(python_control)
+    cores = os.cpu_count()
+    print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores]")
+    print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f}")
+    print(f"  time ratio python-control initial_response (states + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
+    print(f"  absolute times: exact {t_exact:.3f} s (every channel, both op-amp models), "
+          f"thesis {t_thesis:.3f} s, python-control {t_ctrl:.3f} s")
+    print(f"  exact ledger residual: {led.max_relative_residual:.2e} of the initial energy")
+    worst_simpson = 0.0
+    for name in CHANNELS:
+        i = names.index(name)
+        ref = led.energy_J[-1, led.index(name)]
+        err_t = abs(e_thesis[i] - ref)
+        err_c = abs(e_ctrl[i] - ref)
+        worst_simpson = max(worst_simpson, err_t / abs(ref))
+        print(f"  {name:<18} exact {ref:.9e} J; Simpson error {err_t:.2e} J ({err_t / abs(ref):.1e} rel); "
+              f"python-control+trapezoid error {err_c:.2e} J")
+    assert led.max_relative_residual < 1e-9
+    assert worst_simpson > 0  # the thesis method is not exact
