@@ -1,0 +1,647 @@
+"""Energy allocation: where the initial energy goes, for every initial condition at once.
+
+For a stable, unsaturated linear loop each primitive's energy over the whole
+(infinite) transient is a quadratic form of the initial plant state,
+
+    E_p(x0) = x0^T W_p x0   [J],
+
+and the initial stored energy is ``W0(x0) = x0^T E x0`` [J]. :func:`compute_allocation`
+finds every ``W_p`` once; afterwards the split of any number of initial conditions is
+a matrix product (:meth:`EnergyAllocation.split`), with no simulation.
+
+- Continuous loop (``z = x``, ``z' = F z``): ``F^T W + W F = -Q_z`` with
+  ``Q_z = L^T Q L`` (``L`` the loop's signal map).
+- Sampled (ZOH) loop: the energy of the interval that starts at the post-reset state
+  ``z_k`` is ``z_k^T G_p z_k`` (:meth:`pipeline.ledger.IntervalIntegrator.gramians`)
+  and ``z_{k+1} = J Phi z_k``. Every post-reset state is ``z = J0 x`` with
+  ``J0 = [I; -K]``, so the sum over intervals is the discrete Lyapunov equation of the
+  plant-state map ``A_d = [Phi J0]_x`` (the one-step map ``M = J Phi`` restricted to
+  the reset states, where ``M J0 = J0 A_d``): ``A_d^T W A_d - W + J0^T G_p J0 = 0``.
+
+Conditioning. The BPE loop's generator has eigenvalues from about 1 to 1.6e9 [1/s].
+Both Lyapunov equations are solved in the coordinates of
+:func:`scipy.linalg.matrix_balance` (a diagonal similarity by powers of two, so the
+balanced problem is *exactly* equivalent), then refined: the residual of the computed
+solution is evaluated in extended precision (``numpy.longdouble``; 64-bit mantissa on
+x86-64 Linux) and the correction solved for, until it is below rounding. Against a
+60-digit reference solution of the same equations this takes the BPE loop's worst
+error, over all initial states of unit stored energy, from about 6e-9 J per J
+(balancing alone) to about 2e-16 J per J; the op-amp source and output resistor, whose
+matrices reach 5e5 J per J (a voltage mismatch at the op-amp input, undone within
+nanoseconds), are exact to the rounding of their entries (2e-11 J per J). Where
+``longdouble`` is plain float64 the refinement still helps (about 1e-13 J per J).
+
+Sign convention and kinds: the README's "Conventions" (power positive into storage,
+dissipators and couplings, positive out of sources). For a storage primitive
+``W_p = -E_p`` (it ends empty); the balance reads
+``sum(W, dissipators) - sum(W, sources) = E``.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pyarrow as pa
+import scipy.linalg
+
+from pipeline.ledger import IntervalIntegrator, loop_is_stable
+from pipeline.primitives import Kind, symmetrize
+from pipeline.simulate import Loop
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+log = logging.getLogger(__name__)
+
+#: Pinned schema of the ``allocation`` table: one row per primitive and matrix entry.
+ALLOCATION_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("primitive", pa.string()),
+        ("kind", pa.string()),
+        ("domain", pa.string()),
+        ("i", pa.int64()),
+        ("j", pa.int64()),
+        ("value", pa.float64()),
+    ]
+)
+
+#: Most refinement steps of a Lyapunov solution (two suffice on every loop here).
+MAX_REFINEMENT_STEPS = 4
+
+#: Eigenvalues of the (diagonally scaled) stored-energy matrix below this fraction of
+#: the largest are taken as zero: such states store no energy.
+ENERGY_RANK_RTOL = 1e-12
+
+
+class AllocationError(ValueError):
+    """The loop has no finite, quadratic energy allocation (unstable or saturating)."""
+
+
+# --------------------------------------------------------------------------- solvers
+def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
+    """Solve a linear matrix equation and refine it with an extended-precision residual.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(r)`` returns the float64 solution for the right-hand side ``r``.
+    residual_of : callable
+        ``residual_of(w)`` returns the residual of ``w`` (evaluated in ``longdouble``,
+        rounded to float64), signed so that ``w + solve(residual_of(w))`` is the
+        refined solution.
+    rhs : ndarray, shape (n, n)
+        The equation's right-hand side.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        Symmetric solution.
+    """
+    w = symmetrize(solve(rhs))
+    eps = np.finfo(float).eps
+    for _ in range(MAX_REFINEMENT_STEPS):
+        correction = symmetrize(solve(residual_of(w)))
+        w = w + correction
+        if np.abs(correction).max() <= 4 * eps * np.abs(w).max():
+            break
+    return w
+
+
+def solve_continuous_energy(
+    *, generator: np.ndarray, powers: list[np.ndarray]
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Whole-transient energy matrices of a continuous loop: ``F^T W + W F = -Q``.
+
+    Solved in :func:`scipy.linalg.matrix_balance` coordinates and refined with an
+    extended-precision residual (module docstring).
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+        ``F`` with ``z' = F z`` [1/s]; all eigenvalues in the open left half-plane.
+    powers : list of ndarray, each shape (nz, nz)
+        Symmetric power matrices ``Q`` over ``z`` (``P = z^T Q z`` [W]).
+
+    Returns
+    -------
+    matrices : list of ndarray, each shape (nz, nz)
+        Symmetric ``W`` (energy ``z0^T W z0`` [J]).
+    backward_errors : ndarray, shape (P,)
+        ``max |F^T W + W F + Q| / (2 |F| |W| + |Q|)`` (max-norms, balanced
+        coordinates) [-].
+    """
+    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
+    outer = np.outer(scale, scale)
+    fb = balanced.astype(np.longdouble)
+    fnorm = float(np.abs(balanced).max())
+    out, errors = [], []
+    for power in powers:
+        qb = power * outer
+        qb_long = qb.astype(np.longdouble)
+
+        def residual_of(w: np.ndarray, qb_long=qb_long) -> np.ndarray:
+            wl = w.astype(np.longdouble)
+            return np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+
+        def solve(rhs: np.ndarray) -> np.ndarray:
+            return scipy.linalg.solve_continuous_lyapunov(balanced.T, -rhs)
+
+        wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
+        size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
+        errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
+        out.append(symmetrize(wb / outer))
+    return out, np.array(errors)
+
+
+def solve_discrete_energy(
+    *, step: np.ndarray, gramians: list[np.ndarray]
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Whole-transient energy matrices of a sampled loop: ``A_d^T W A_d - W + G = 0``.
+
+    Solved in :func:`scipy.linalg.matrix_balance` coordinates and refined with an
+    extended-precision residual (module docstring).
+
+    Parameters
+    ----------
+    step : ndarray, shape (n, n)
+        One-step map ``x_{k+1} = A_d x_k`` [-]; spectral radius below one.
+    gramians : list of ndarray, each shape (n, n)
+        Symmetric per-interval energy matrices ``G`` (energy ``x_k^T G x_k`` [J] over
+        the interval that starts at ``x_k``).
+
+    Returns
+    -------
+    matrices : list of ndarray, each shape (n, n)
+        Symmetric ``W`` (energy ``x0^T W x0`` [J] over all intervals).
+    backward_errors : ndarray, shape (P,)
+        ``max |A_d^T W A_d - W + G| / ((1 + |A_d|^2) |W| + |G|)`` (max-norms, balanced
+        coordinates) [-].
+    """
+    balanced, (scale, _) = scipy.linalg.matrix_balance(step, permute=False, separate=True)
+    outer = np.outer(scale, scale)
+    ab = balanced.astype(np.longdouble)
+    anorm = float(np.abs(balanced).max())
+    out, errors = [], []
+    for gram in gramians:
+        gb = gram * outer
+        gb_long = gb.astype(np.longdouble)
+
+        def residual_of(w: np.ndarray, gb_long=gb_long) -> np.ndarray:
+            wl = w.astype(np.longdouble)
+            return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
+
+        def solve(rhs: np.ndarray) -> np.ndarray:
+            return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
+
+        wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=gb)
+        size = (1.0 + anorm**2) * float(np.abs(wb).max()) + float(np.abs(gb).max())
+        errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
+        out.append(symmetrize(wb / outer))
+    return out, np.array(errors)
+
+
+# --------------------------------------------------------------------------- energy basis
+@dataclass(frozen=True, eq=False)
+class _EnergyBasis:
+    """Coordinates in which the stored energy is the identity.
+
+    ``x = basis @ y`` has ``x^T E x = y^T y``; ``basis`` spans E's range (all of state
+    space when ``E`` is positive definite).
+    """
+
+    basis: np.ndarray
+    rank: int
+    restricted: bool
+
+
+def _energy_basis(energy: np.ndarray) -> _EnergyBasis:
+    """Energy-orthonormal basis of the range of ``E`` (shape (n, r))."""
+    diag = np.sqrt(np.clip(np.diag(energy), 0.0, None))
+    # A state that stores nothing on its own has a zero row and column (E is PSD):
+    # scaling it by 1 keeps it in the null space.
+    diag = np.where(diag > 0, diag, 1.0)
+    scaled = symmetrize(energy / np.outer(diag, diag))
+    mu, vecs = np.linalg.eigh(scaled)
+    if mu[-1] <= 0:
+        raise AllocationError("the loop stores no energy in any state")
+    keep = mu > ENERGY_RANK_RTOL * mu[-1]
+    basis = (vecs[:, keep] / np.sqrt(mu[keep])) / diag[:, None]
+    return _EnergyBasis(basis=basis, rank=int(keep.sum()), restricted=bool(not keep.all()))
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class EnergyAllocation:
+    """Each primitive's whole-transient energy as a quadratic form of the initial state.
+
+    Parameters
+    ----------
+    names : tuple of str, length P
+        Primitive names, in the model's order.
+    kinds : tuple of Kind, length P
+    domains : tuple of str, length P
+    matrices : ndarray, shape (P, n, n)
+        Symmetric ``W_p`` in plant-state coordinates: primitive ``p`` takes
+        ``x0^T W_p x0`` [J] over the whole transient from the plant state ``x0`` (state
+        order and units: ``state_names``; sign convention: README "Conventions").
+        Entry units are J per product of the two states' units.
+    loop_matrices : ndarray, shape (P, nz, nz)
+        The same in loop coordinates: ``z0^T W_p z0`` [J] from any loop state ``z0``
+        (:class:`pipeline.simulate.Loop`; for a sampled loop ``z = [x; u]`` with any
+        held input, and ``matrices = J0^T loop_matrices J0``, ``J0 = [I; -K]``; for a
+        continuous loop the two are equal).
+    stored_energy : ndarray, shape (n, n)
+        Symmetric ``E`` with initial stored energy ``W0 = x0^T E x0`` [J]
+        (``E = S_x / 2`` for the model's summed storage matrix ``S_x``).
+    state_names : tuple of str, length n
+    sampled : bool
+        True for a ZOH loop (the held input at ``t = 0`` is ``-K x0``).
+    period : float
+        Sample period of the loop [s].
+    residuals : ndarray, shape (P,)
+        Backward error of each refined Lyapunov solution (residual relative to the
+        equation's terms) [-].
+    """
+
+    names: tuple[str, ...]
+    kinds: tuple[Kind, ...]
+    domains: tuple[str, ...]
+    matrices: np.ndarray
+    loop_matrices: np.ndarray
+    stored_energy: np.ndarray
+    state_names: tuple[str, ...]
+    sampled: bool
+    period: float
+    residuals: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.stored_energy.shape[0]
+
+    @property
+    def storage_matrix(self) -> np.ndarray:
+        """``S_x = 2 E``, shape (n, n): stored energy ``1/2 x^T S_x x`` [J]."""
+        return 2.0 * self.stored_energy
+
+    @property
+    def balance_signs(self) -> np.ndarray:
+        """Sign of each primitive in the balance, shape (P,) (0: coupling, aggregate)."""
+        return np.array([k.balance_sign for k in self.kinds], dtype=float)
+
+    def index(self, name: str) -> int:
+        """Position of primitive ``name`` in :attr:`names`."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no primitive {name!r} (known: {', '.join(self.names)})") from None
+
+    def matrix(self, name: str) -> np.ndarray:
+        """``W_p`` of primitive ``name``, shape (n, n) [J per state unit squared]."""
+        return self.matrices[self.index(name)]
+
+    @functools.cached_property
+    def _pair_weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Upper-triangle indices and weights: ``x^T W x = sum w_ij x_i x_j``, i <= j."""
+        iu, ju = np.triu_indices(self.n_states)
+        factor = np.where(iu == ju, 1.0, 2.0)
+        weights = (self.matrices[:, iu, ju] * factor).T
+        return iu, ju, np.ascontiguousarray(weights)
+
+    def _as_states(self, x0s: np.ndarray) -> tuple[np.ndarray, bool]:
+        x0s = np.asarray(x0s, dtype=float)
+        single = x0s.ndim == 1
+        x0s = np.atleast_2d(x0s)
+        if x0s.ndim != 2 or x0s.shape[1] != self.n_states:
+            raise ValueError(
+                f"initial conditions must have shape (K, {self.n_states}) "
+                f"[{', '.join(self.state_names)}], got {np.shape(x0s)}"
+            )
+        return x0s, single
+
+    def split(self, x0s: np.ndarray) -> np.ndarray:
+        """Whole-transient energy of every primitive from each initial condition.
+
+        Parameters
+        ----------
+        x0s : array_like, shape (K, n) or (n,)
+            Initial plant states (order and units: :attr:`state_names`).
+
+        Returns
+        -------
+        ndarray, shape (K, P) or (P,)
+            ``x0^T W_p x0`` [J] (sign convention of the README).
+        """
+        x0s, single = self._as_states(x0s)
+        iu, ju, weights = self._pair_weights
+        # One product over the n(n+1)/2 distinct monomials: a single GEMM for all K.
+        out = (x0s[:, iu] * x0s[:, ju]) @ weights
+        return out[0] if single else out
+
+    def initial_energy(self, x0s: np.ndarray) -> np.ndarray:
+        """Initial stored energy ``x0^T E x0``, shape (K,) or () [J]."""
+        x0s, single = self._as_states(x0s)
+        out = np.einsum("ki,ij,kj->k", x0s, self.stored_energy, x0s)
+        return out[0] if single else out
+
+    def shares(self, x0s: np.ndarray) -> np.ndarray:
+        """Whole-transient energy as a fraction of the initial stored energy.
+
+        Parameters
+        ----------
+        x0s : array_like, shape (K, n) or (n,)
+
+        Returns
+        -------
+        ndarray, shape (K, P) or (P,)
+            ``x0^T W_p x0 / x0^T E x0`` [-]; NaN where the initial energy is zero.
+        """
+        split = np.atleast_2d(self.split(x0s))
+        w0 = np.atleast_1d(self.initial_energy(x0s))[:, None]
+        out = np.full_like(split, np.nan)
+        np.divide(split, w0, out=out, where=w0 > 0)
+        return out[0] if np.asarray(x0s).ndim == 1 else out
+
+    def balance_error(self) -> float:
+        """How well the allocation conserves energy, over every initial state at once.
+
+        Returns
+        -------
+        float
+            ``max |x^T (sum_p sign_p W_p - E) x| / x^T E x`` over the states that store
+            energy, the sum over dissipators and sources (storage ends empty, so
+            this is the identity ``sum(W, dissipators) - sum(W, sources) = E``) [-].
+        """
+        mask = np.array([k in (Kind.DISSIPATOR, Kind.SOURCE) for k in self.kinds])
+        total = np.tensordot(self.balance_signs[mask], self.matrices[mask], axes=1)
+        return energy_norm(matrix=total - self.stored_energy, energy=self.stored_energy)
+
+    def to_frame(self) -> pd.DataFrame:
+        """The matrices as a long frame: one row per primitive and entry.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``primitive``, ``kind``, ``domain``, ``i``, ``j`` (0-based state
+            indices, :attr:`state_names`), ``value`` (``W_p[i, j]``, J per product of
+            the two states' units); ``P n^2`` rows, primitive-major.
+        """
+        return self.to_table(run_id="").to_pandas().drop(columns="run_id")
+
+    def to_table(self, *, run_id: str) -> pa.Table:
+        """The ``allocation`` table of a run (:data:`ALLOCATION_SCHEMA`).
+
+        Parameters
+        ----------
+        run_id : str
+
+        Returns
+        -------
+        pyarrow.Table
+            :meth:`to_frame`'s columns after a ``run_id`` column.
+        """
+        n_prims, n, _ = self.matrices.shape
+        prim = np.repeat(np.arange(n_prims), n * n)
+        ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        return pa.table(
+            {
+                "run_id": [run_id] * (n_prims * n * n),
+                "primitive": [self.names[p] for p in prim],
+                "kind": [self.kinds[p].value for p in prim],
+                "domain": [self.domains[p] for p in prim],
+                "i": np.tile(ii.ravel(), n_prims).astype(np.int64),
+                "j": np.tile(jj.ravel(), n_prims).astype(np.int64),
+                "value": self.matrices.reshape(-1),
+            },
+            schema=ALLOCATION_SCHEMA,
+        )
+
+
+def energy_norm(*, matrix: np.ndarray, energy: np.ndarray) -> float:
+    """Largest ``|x^T M x| / x^T E x`` over the states that store energy.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (n, n)
+        Symmetric part taken [J per state unit squared].
+    energy : ndarray, shape (n, n)
+        Positive semi-definite stored-energy matrix ``E`` [J per state unit squared].
+
+    Returns
+    -------
+    float
+        The energy-weighted spectral norm [-] (over E's range when E is singular).
+    """
+    basis = _energy_basis(energy).basis
+    reduced = symmetrize(basis.T @ symmetrize(matrix) @ basis)
+    return float(np.max(np.abs(np.linalg.eigvalsh(reduced)), initial=0.0))
+
+
+def _check_allocatable(loop: Loop) -> None:
+    if loop.sampled and loop.law.force_limit is not None:
+        raise AllocationError(
+            f"the loop saturates its input at {loop.law.force_limit} N: its energies are not "
+            "quadratic in the initial state, so there is no allocation"
+        )
+    if not np.all(np.isfinite(loop.generator)) or not np.all(np.isfinite(loop.transition)):
+        raise AllocationError("the loop's generator or transition matrix is not finite")
+    if not loop_is_stable(loop):
+        if loop.sampled:
+            step = loop.reset_matrix @ loop.transition
+            detail = f"spectral radius of the one-step map {np.max(np.abs(np.linalg.eigvals(step))):.6g} >= 1"
+        else:
+            detail = f"largest real part of a pole {np.max(np.linalg.eigvals(loop.generator).real):.6g} 1/s >= 0"
+        raise AllocationError(
+            f"the loop is not asymptotically stable ({detail}): the whole-transient energies "
+            "are unbounded, so there is no allocation"
+        )
+
+
+def compute_allocation(*, loop: Loop) -> EnergyAllocation:
+    """Every primitive's whole-transient energy matrix ``W_p`` of a stable linear loop.
+
+    Parameters
+    ----------
+    loop : Loop
+        A sampled (ZOH) or continuous loop (:func:`pipeline.simulate.build_loop`),
+        asymptotically stable and without a force limit.
+
+    Returns
+    -------
+    EnergyAllocation
+        ``W_p`` and ``E`` in plant-state coordinates (see the module docstring).
+
+    Raises
+    ------
+    AllocationError
+        (a ``ValueError``) for an unstable or marginally stable loop, or a saturating
+        one (its energies are not quadratic forms of the initial state).
+    """
+    _check_allocatable(loop)
+    model = loop.model
+    n = model.n_states
+    lmap = loop.signal_map
+    powers = [lmap.T @ p.power @ lmap for p in model.primitives]
+    if loop.sampled:
+        reset = np.vstack([np.eye(n), -loop.law.gain])
+        gramians = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period).gramians(powers)
+        plant_step = (loop.transition @ reset)[:n]
+        matrices, residuals = solve_discrete_energy(
+            step=plant_step, gramians=[symmetrize(reset.T @ g @ reset) for g in gramians]
+        )
+        # Any loop state z (held input not necessarily -K x): its first interval, then
+        # the plant state it reaches, x_1 = [Phi z]_x, starts a reset trajectory.
+        to_plant = loop.transition[:n]
+        loop_matrices = [symmetrize(g + to_plant.T @ w @ to_plant) for g, w in zip(gramians, matrices)]
+    else:
+        reset = np.eye(n)
+        matrices, residuals = solve_continuous_energy(generator=loop.generator, powers=powers)
+        loop_matrices = matrices
+    # Signals at t = 0+ from the plant state: [x; -K x] in both kinds of loop.
+    signal0 = lmap @ reset
+    storage = [p.storage for p in model.primitives if p.kind is Kind.STORAGE]
+    stored = symmetrize(0.5 * sum((signal0.T @ s @ signal0 for s in storage), np.zeros((n, n))))
+    allocation = EnergyAllocation(
+        names=tuple(p.name for p in model.primitives),
+        kinds=tuple(p.kind for p in model.primitives),
+        domains=tuple(p.domain for p in model.primitives),
+        matrices=np.stack(matrices),
+        loop_matrices=np.stack(loop_matrices),
+        stored_energy=stored,
+        state_names=tuple(model.state_names),
+        sampled=loop.sampled,
+        period=float(loop.period),
+        residuals=residuals,
+    )
+    log.debug("allocation of %s: %d primitives, backward error <= %.2e",
+              model.name, len(matrices), float(residuals.max(initial=0.0)))
+    return allocation
+
+
+# --------------------------------------------------------------------------- extremes
+@dataclass(frozen=True, eq=False)
+class ExtremeInitialConditions:
+    """Initial states of unit stored energy that send the most and least into a primitive.
+
+    Parameters
+    ----------
+    primitive : str
+    kind : Kind
+    shares : ndarray, shape (r,)
+        Eigenvalues of ``W_p v = lambda E v`` in ascending order: the whole-transient
+        energy of the primitive from the state ``states[i]``, as a fraction of its
+        initial stored energy [-]. Every initial state's share lies in
+        ``[min_share, max_share]``.
+    states : ndarray, shape (r, n)
+        The eigenvectors as plant states of unit stored energy, ``x^T E x = 1`` [J]
+        (order and units: ``state_names``); the sign of each is fixed so that its
+        largest energy-scaled component is positive.
+    state_names : tuple of str, length n
+    max_meaning, min_meaning : str
+        What the largest and smallest share mean for this kind of primitive (for a
+        source, "into" is out of the source: the largest share is the most supplied,
+        the smallest the most absorbed).
+    restricted : bool
+        True when ``E`` is singular (some states store no energy): the eigenproblem is
+        solved on E's range (r < n), and states in its null space, whose share is
+        undefined, are left out.
+    """
+
+    primitive: str
+    kind: Kind
+    shares: np.ndarray
+    states: np.ndarray
+    state_names: tuple[str, ...]
+    max_meaning: str
+    min_meaning: str
+    restricted: bool
+
+    @property
+    def max_share(self) -> float:
+        """Largest share of the initial energy [-]."""
+        return float(self.shares[-1])
+
+    @property
+    def min_share(self) -> float:
+        """Smallest share of the initial energy [-]."""
+        return float(self.shares[0])
+
+    @property
+    def max_state(self) -> np.ndarray:
+        """State of unit stored energy with the largest share, shape (n,)."""
+        return self.states[-1]
+
+    @property
+    def min_state(self) -> np.ndarray:
+        """State of unit stored energy with the smallest share, shape (n,)."""
+        return self.states[0]
+
+    @property
+    def always_negative(self) -> bool:
+        """True when the share is negative from every state (a source always absorbs)."""
+        return self.max_share < 0
+
+    @property
+    def always_positive(self) -> bool:
+        """True when the share is positive from every state (a source always supplies)."""
+        return self.min_share > 0
+
+
+_MEANINGS = {
+    Kind.SOURCE: ("most energy supplied by the source", "most energy absorbed by the source (least supplied)"),
+    Kind.STORAGE: ("least net energy out of storage", "most net energy out of storage"),
+}
+
+
+def extreme_initial_conditions(*, allocation: EnergyAllocation, primitive: str) -> ExtremeInitialConditions:
+    """The states of unit stored energy that send the most and least energy into ``primitive``.
+
+    Solves the symmetric-definite eigenproblem ``W_p v = lambda E v`` on E's range (in
+    energy-orthonormal coordinates, after scaling E to unit diagonal): the Rayleigh
+    quotient ``x^T W_p x / x^T E x`` is the primitive's share of the initial energy, so
+    its extreme eigenvalues bound the share of every initial state.
+
+    Parameters
+    ----------
+    allocation : EnergyAllocation
+    primitive : str
+        Name of a primitive of the allocation.
+
+    Returns
+    -------
+    ExtremeInitialConditions
+    """
+    index = allocation.index(primitive)
+    kind = allocation.kinds[index]
+    energy_basis = _energy_basis(allocation.stored_energy)
+    basis = energy_basis.basis
+    if energy_basis.restricted:
+        log.warning(
+            "the stored energy is singular (rank %d of %d): extremes of %r are over its range only",
+            energy_basis.rank, allocation.n_states, primitive,
+        )
+    reduced = symmetrize(basis.T @ allocation.matrices[index] @ basis)
+    shares, vecs = np.linalg.eigh(reduced)
+    states = (basis @ vecs).T
+    # Fix each eigenvector's arbitrary sign by its largest component in energy units.
+    weight = np.sqrt(np.clip(np.diag(allocation.stored_energy), 0.0, None))
+    lead = np.argmax(np.abs(states * weight), axis=1)
+    states = states * np.sign(states[np.arange(states.shape[0]), lead])[:, None]
+    max_meaning, min_meaning = _MEANINGS.get(
+        kind, (f"most energy into the {kind.value}", f"least energy into the {kind.value}")
+    )
+    return ExtremeInitialConditions(
+        primitive=primitive,
+        kind=kind,
+        shares=shares,
+        states=states,
+        state_names=allocation.state_names,
+        max_meaning=max_meaning,
+        min_meaning=min_meaning,
+        restricted=energy_basis.restricted,
+    )
