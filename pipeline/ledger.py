@@ -171,6 +171,21 @@ class _Modal:
         return np.where(small, t * (1 + mt / 2), np.expm1(mt) / safe)
 
 
+def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``z^T M z`` for every state in ``zs`` (shape (..., n)), through one matrix product."""
+    return np.sum((zs @ matrix) * zs, axis=-1)
+
+
+def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
+    """``z_k^T M_p z_k`` for states (K, n) and matrices (P, n, n): shape (K, P)."""
+    if matrices.shape[0] == 0:
+        return np.zeros((zs.shape[0], 0))
+    n = zs.shape[1]
+    # One (K, n) x (n, P n) product instead of P small ones.
+    stacked = zs @ matrices.transpose(1, 0, 2).reshape(n, -1)
+    return np.einsum("kpj,kj->kp", stacked.reshape(zs.shape[0], -1, n), zs)
+
+
 def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
     """Vectorised bisection for many brackets ``[lo, hi]`` with ``f(lo) f(hi) < 0``."""
     f_lo = f(lo)
@@ -513,7 +528,7 @@ def _signed_parts(
     def integral(zs: np.ndarray, t: float) -> np.ndarray:
         if t not in cache:
             (cache[t],) = integrator.gramians([power], t=t)
-        return np.einsum("...i,ij,...j->...", zs, cache[t], zs)
+        return quadratic_form(zs, cache[t])
 
     hooks = {}
     modal = integrator.modal
@@ -534,7 +549,7 @@ def _signed_parts(
         hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
     pos, neg, changes = split_by_sign(
         integrator=integrator, trajectory=trajectory,
-        value=lambda zs: np.einsum("...i,ij,...j->...", zs, power, zs),
+        value=lambda zs: quadratic_form(zs, power),
         integral=integral, points_per_period=16, **hooks,
     )
     return float(pos.sum()), float(neg.sum()), changes
@@ -559,13 +574,13 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
     gramians = integrator.gramians(powers)
     z = trajectory.z
     qstack = np.stack(powers)
-    power_w = np.einsum("ki,pij,kj->kp", z, qstack, z)
-    interval = np.einsum("ki,pij,kj->kp", z[:-1], np.stack(gramians), z[:-1])
+    power_w = quadratic_forms(z, qstack)
+    interval = quadratic_forms(z[:-1], np.stack(gramians))
     energy = np.zeros_like(power_w)
     np.cumsum(interval, axis=0, out=energy[1:])
 
     storage = [(i, lmap.T @ p.storage @ lmap) for i, p in enumerate(prims) if p.kind is Kind.STORAGE]
-    stored = np.stack([0.5 * np.einsum("ki,ij,kj->k", z, s, z) for _, s in storage], axis=1) \
+    stored = np.stack([0.5 * quadratic_form(z, s) for _, s in storage], axis=1) \
         if storage else np.zeros((z.shape[0], 0))
     signs = np.array([p.kind.balance_sign for p in prims], dtype=float)
     nonstorage = np.array([p.kind is not Kind.STORAGE for p in prims])
