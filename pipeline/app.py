@@ -129,7 +129,12 @@ def run(cfg: Any) -> dict[str, Any]:
         "status_detail": detail,
     }
     store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta))
-    print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
+    if job_num is None:
+        print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
+    else:
+        # One line per job: a sweep of hundreds of runs should not print hundreds of tables.
+        print(f"job {job_num}: run {run_id} status={result.status} "
+              f"W0={result.ledger.initial_energy_J:.6g} J residual={result.ledger.max_relative_residual:.2e}")
     if recording is not None and rec_cfg.get("spawn", False):
         spawn_viewer(recording)
     return {"run_id": run_id, "status": result.status, "store": str(store.root),
@@ -276,6 +281,16 @@ def expand_sweep(overrides: list[str]) -> list[list[str]]:
     return combos
 
 
+def _config_sweeps(base: list[str], *, config_name: str) -> list[str]:
+    """Sweeps an experiment declares in ``hydra.sweeper.params``, as override strings."""
+    from hydra import compose
+
+    cfg = compose(config_name=config_name, overrides=base, return_hydra_config=True)
+    params = cfg.hydra.sweeper.get("params") or {}
+    given = {ov.split("=", 1)[0].lstrip("+~") for ov in base}
+    return [f"{key}={value}" for key, value in params.items() if key not in given]
+
+
 def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME) -> None:
     """Compose and build every study the arguments describe, without running any.
 
@@ -293,11 +308,13 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
 
     register_configs()
     overrides = list(overrides)
-    try:
-        combos = expand_sweep(overrides) if multirun else [overrides]
-    except (HydraException, OmegaConfBaseException) as exc:
-        raise BadInput(f"malformed override: {_one_line(exc)}") from None
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="validate"):
+        try:
+            combos = expand_sweep(overrides) if multirun else [overrides]
+            if multirun:
+                combos = expand_sweep(overrides + _config_sweeps(combos[0], config_name=config_name))
+        except (HydraException, OmegaConfBaseException) as exc:
+            raise BadInput(_describe_hydra_error(exc)) from None
         for combo in combos:
             try:
                 cfg = compose(config_name=config_name, overrides=combo)
@@ -325,6 +342,11 @@ def _hydra_entry() -> Any:
 
 def main(argv: list[str] | None = None) -> None:
     """Console entry: validate the arguments, then hand them to Hydra."""
+    import os
+
+    # Joblib workers each run one job: one BLAS thread apiece, or they fight over cores.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
     overrides, multirun, info, config_name = _split_args(args)
     if not info:
@@ -333,16 +355,45 @@ def main(argv: list[str] | None = None) -> None:
         except BadInput as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(EXIT_BAD_INPUT) from None
-    if multirun and not any(a.split("=", 1)[0].lstrip("+") == "sweep_id" for a in overrides):
-        # Every job of one multirun shares this id (Hydra's own sweep dir is only
-        # timestamped to the second and its job numbers restart at 0).
-        sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
-        args.append(f"sweep_id={sweep_id}")
+    sweep_id = None
+    if multirun:
+        given = [a.split("=", 1)[1] for a in overrides if a.split("=", 1)[0].lstrip("+") == "sweep_id"]
+        if given:
+            sweep_id = given[0]
+        else:
+            # Every job of one multirun shares this id (Hydra's own sweep dir is only
+            # timestamped to the second and its job numbers restart at 0).
+            sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
+            args.append(f"sweep_id={sweep_id}")
     from pipeline.config import register_configs
 
     register_configs()
     sys.argv = [sys.argv[0], *args]
     _hydra_entry()()
+    if multirun and not info:
+        print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name))
+
+
+def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME) -> str:
+    """Where a finished multirun's runs are, read back from the store (not from the jobs)."""
+    import pyarrow.dataset as ds
+    from hydra import compose, initialize_config_dir
+
+    base = expand_sweep(overrides)[0]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="summary"):
+        root = Path(compose(config_name=config_name, overrides=base).store.root)
+    runs_dir = root / "runs"
+    count, statuses = 0, {}
+    if runs_dir.is_dir():
+        table = ds.dataset(runs_dir, format="parquet").to_table(
+            columns=["status"], filter=ds.field("sweep_id") == sweep_id)
+        count = table.num_rows
+        for status in table.column("status").to_pylist():
+            statuses[status] = statuses.get(status, 0) + 1
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+    return (f"sweep {sweep_id}: {count} runs in {root} ({tally or 'none'}); "
+            f"recordings in {root / 'recordings'}\n"
+            f"  load them: analysis.load_runs('{root}', sweep_id='{sweep_id}')")
 
 
 __all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput"]
