@@ -93,10 +93,21 @@ class IntervalIntegrator:
 
     def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
         """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method)."""
-        qb = power * self.scale[:, None] * self.scale[None, :]
-        xb = scipy.linalg.solve_continuous_lyapunov(self.balanced.T, -qb)
-        xb = 0.5 * (xb + xb.T)
-        return xb / self.scale[:, None] / self.scale[None, :]
+        return self._lyapunov_solutions([power])[0]
+
+    def _lyapunov_solutions(self, powers: list[np.ndarray]) -> list[np.ndarray]:
+        # Balanced, then refined with an extended-precision residual
+        # (pipeline.allocation): a stiff loop's plain float64 solution costs the ledger
+        # two to three digits. Cached per set of power matrices: the same solutions
+        # serve the interval Gramians, sub-step Gramians and whole-transient totals.
+        cache = self.__dict__.setdefault("_lyap_cache", {})
+        missing = [p for p in powers if p.tobytes() not in cache]
+        if missing:
+            from pipeline.allocation import solve_continuous_energy
+
+            for p, w in zip(missing, solve_continuous_energy(generator=self.generator, powers=missing)[0]):
+                cache[p.tobytes()] = w
+        return [cache[p.tobytes()] for p in powers]
 
     def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
         """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz)."""
@@ -104,10 +115,11 @@ class IntervalIntegrator:
         nz = self.generator.shape[0]
         phib = scipy.linalg.expm(self.balanced * t)
         out = []
-        for power in powers:
+        solutions = self._lyapunov_solutions(powers) if self.method == "lyapunov" else None
+        for index, power in enumerate(powers):
             qb = power * self.scale[:, None] * self.scale[None, :]
-            if self.method == "lyapunov":
-                xb = scipy.linalg.solve_continuous_lyapunov(self.balanced.T, -qb)
+            if solutions is not None:
+                xb = solutions[index] * self.scale[:, None] * self.scale[None, :]
                 gb = xb - phib.T @ xb @ phib
             else:
                 block = np.zeros((2 * nz, 2 * nz))
