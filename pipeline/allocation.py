@@ -48,6 +48,7 @@ import numpy as np
 import pyarrow as pa
 import scipy.linalg
 
+from pipeline.store import ALLOCATION_SCHEMA
 from pipeline.ledger import IntervalIntegrator, loop_is_stable
 from pipeline.primitives import Kind, symmetrize
 from pipeline.simulate import Loop
@@ -57,18 +58,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-#: Pinned schema of the ``allocation`` table: one row per primitive and matrix entry.
-ALLOCATION_SCHEMA = pa.schema(
-    [
-        ("run_id", pa.string()),
-        ("primitive", pa.string()),
-        ("kind", pa.string()),
-        ("domain", pa.string()),
-        ("i", pa.int64()),
-        ("j", pa.int64()),
-        ("value", pa.float64()),
-    ]
-)
+#: Rows of the ``allocation`` table that hold the stored-energy matrix ``E``.
+INITIAL_ENERGY_ROW = "initial_energy"
 
 #: Most refinement steps of a Lyapunov solution (two suffice on every loop here).
 MAX_REFINEMENT_STEPS = 4
@@ -135,28 +126,41 @@ def solve_continuous_energy(
         ``max |F^T W + W F + Q| / (2 |F| |W| + |Q|)`` (max-norms, balanced
         coordinates) [-].
     """
+    out, errors = [], []
+    for power in powers:
+        w, err = _solve_continuous_one(generator.tobytes(), generator.shape[0], np.asarray(power, float).tobytes())
+        out.append(w.copy())
+        errors.append(err)
+    return out, np.array(errors)
+
+
+@functools.lru_cache(maxsize=512)
+def _solve_continuous_one(generator_bytes: bytes, n: int, power_bytes: bytes) -> tuple[np.ndarray, float]:
+    # Memoised on the matrices' bytes: a run's ledger (interval Gramians, whole-transient
+    # totals) and its allocation need the same refined solutions.
+    generator = np.frombuffer(generator_bytes).reshape(n, n)
+    power = np.frombuffer(power_bytes).reshape(n, n)
     balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
     # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
     outer = np.outer(scale, scale)
     fb = balanced.astype(np.longdouble)
     fnorm = float(np.abs(balanced).max())
-    out, errors = [], []
-    for power in powers:
-        qb = power * outer
-        qb_long = qb.astype(np.longdouble)
+    qb = power * outer
+    qb_long = qb.astype(np.longdouble)
 
-        def residual_of(w: np.ndarray, qb_long=qb_long) -> np.ndarray:
-            wl = w.astype(np.longdouble)
-            return np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        wl = w.astype(np.longdouble)
+        return np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
 
-        def solve(rhs: np.ndarray) -> np.ndarray:
-            return scipy.linalg.solve_continuous_lyapunov(balanced.T, -rhs)
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        return scipy.linalg.solve_continuous_lyapunov(balanced.T, -rhs)
 
-        wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
-        size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
-        errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
-        out.append(symmetrize(wb / outer))
-    return out, np.array(errors)
+    wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
+    size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
+    error = float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0
+    w = symmetrize(wb / outer)
+    w.setflags(write=False)
+    return w, error
 
 
 def solve_discrete_energy(
@@ -405,21 +409,70 @@ class EnergyAllocation:
         pyarrow.Table
             :meth:`to_frame`'s columns after a ``run_id`` column.
         """
-        n_prims, n, _ = self.matrices.shape
+        matrices = np.concatenate([self.matrices, self.stored_energy[None]], axis=0)
+        names = [*self.names, INITIAL_ENERGY_ROW]
+        kinds = [*(k.value for k in self.kinds), "total"]
+        domains = [*self.domains, "all"]
+        n_prims, n, _ = matrices.shape
         prim = np.repeat(np.arange(n_prims), n * n)
         ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        ii, jj = np.tile(ii.ravel(), n_prims), np.tile(jj.ravel(), n_prims)
+        states = list(self.state_names)
         return pa.table(
             {
                 "run_id": [run_id] * (n_prims * n * n),
-                "primitive": [self.names[p] for p in prim],
-                "kind": [self.kinds[p].value for p in prim],
-                "domain": [self.domains[p] for p in prim],
-                "i": np.tile(ii.ravel(), n_prims).astype(np.int64),
-                "j": np.tile(jj.ravel(), n_prims).astype(np.int64),
-                "value": self.matrices.reshape(-1),
+                "primitive": [names[p] for p in prim],
+                "kind": [kinds[p] for p in prim],
+                "domain": [domains[p] for p in prim],
+                "i": ii.astype(np.int64),
+                "j": jj.astype(np.int64),
+                "state_i": [states[i] for i in ii],
+                "state_j": [states[j] for j in jj],
+                "value": matrices.reshape(-1),
             },
             schema=ALLOCATION_SCHEMA,
         )
+
+
+def allocation_from_frame(frame: "pd.DataFrame") -> "EnergyAllocation":
+    """Rebuild an :class:`EnergyAllocation` from one run's ``allocation`` table rows.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Rows of a single run (columns of :meth:`EnergyAllocation.to_table`).
+
+    Returns
+    -------
+    EnergyAllocation
+        With ``matrices``, ``stored_energy`` and labels; ``loop_matrices`` are not stored
+        and come back as the plant-state matrices, ``residuals`` as zeros.
+    """
+    if frame["run_id"].nunique() > 1:
+        raise ValueError("allocation_from_frame takes the rows of one run")
+    n = int(frame["i"].max()) + 1
+    order = list(dict.fromkeys(frame["primitive"]))
+    mats = {}
+    for name, rows in frame.groupby("primitive", sort=False):
+        mat = np.zeros((n, n))
+        mat[rows["i"].to_numpy(), rows["j"].to_numpy()] = rows["value"].to_numpy()
+        mats[name] = mat
+    names = [p for p in order if p != INITIAL_ENERGY_ROW]
+    first = frame.drop_duplicates("primitive").set_index("primitive")
+    states = frame[frame["primitive"] == names[0]].sort_values("i").drop_duplicates("i")["state_i"].tolist()
+    matrices = np.stack([mats[p] for p in names])
+    return EnergyAllocation(
+        names=tuple(names),
+        kinds=tuple(Kind(first.loc[p, "kind"]) for p in names),
+        domains=tuple(str(first.loc[p, "domain"]) for p in names),
+        matrices=matrices,
+        loop_matrices=matrices,
+        stored_energy=mats[INITIAL_ENERGY_ROW],
+        state_names=tuple(states),
+        sampled=False,
+        period=float("nan"),
+        residuals=np.zeros(len(names)),
+    )
 
 
 def energy_norm(*, matrix: np.ndarray, energy: np.ndarray) -> float:

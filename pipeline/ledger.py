@@ -97,17 +97,11 @@ class IntervalIntegrator:
 
     def _lyapunov_solutions(self, powers: list[np.ndarray]) -> list[np.ndarray]:
         # Balanced, then refined with an extended-precision residual
-        # (pipeline.allocation): a stiff loop's plain float64 solution costs the ledger
-        # two to three digits. Cached per set of power matrices: the same solutions
-        # serve the interval Gramians, sub-step Gramians and whole-transient totals.
-        cache = self.__dict__.setdefault("_lyap_cache", {})
-        missing = [p for p in powers if p.tobytes() not in cache]
-        if missing:
-            from pipeline.allocation import solve_continuous_energy
+        # (pipeline.allocation, memoised there): a stiff loop's plain float64 solution
+        # costs the ledger two to three digits.
+        from pipeline.allocation import solve_continuous_energy
 
-            for p, w in zip(missing, solve_continuous_energy(generator=self.generator, powers=missing)[0]):
-                cache[p.tobytes()] = w
-        return [cache[p.tobytes()] for p in powers]
+        return solve_continuous_energy(generator=self.generator, powers=list(powers))[0]
 
     def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
         """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz)."""
@@ -390,6 +384,48 @@ def _subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> 
     return max(1, int(np.ceil(points_per_period * omega * integrator.period / (2 * np.pi))))
 
 
+class SubGrid:
+    """States at the sub-steps of every sample interval, in chunks of intervals.
+
+    Shared by all the channels of one run whose sign changes are searched. A run's grid
+    is kept in memory when small (the usual case) and recomputed chunk by chunk for long
+    runs, so memory stays bounded.
+    """
+
+    #: Intervals per chunk, and the largest grid [bytes] kept between channels.
+    CHUNK = 50_000
+    KEEP_BYTES = 64 * 2**20
+
+    def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory, points_per_period: int = 16):
+        self.m = _subdivisions(integrator, points_per_period=points_per_period)
+        self.h = integrator.period / self.m
+        self._step = scipy.linalg.expm(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
+        self._z, self._z_end = trajectory.z[:-1], trajectory.z_end[:-1]
+        size = self._z.shape[0] * (self.m + 1) * self._z.shape[1] * 8
+        self._kept: list | None = [] if size <= self.KEEP_BYTES else None
+
+    def _build(self, lo: int, hi: int) -> np.ndarray:
+        sub = np.empty((hi - lo, self.m + 1, self._z.shape[1]))
+        sub[:, 0] = self._z[lo:hi]
+        for j in range(self.m):
+            sub[:, j + 1] = sub[:, j] @ self._step.T
+        sub[:, self.m] = self._z_end[lo:hi]  # the exact end state (avoids drift of the sub-steps)
+        return sub
+
+    def chunks(self):
+        """Yield ``(lo, hi, states)``; states shape (hi - lo, m + 1, nz)."""
+        if self._kept:
+            yield from self._kept
+            return
+        n_int = self._z.shape[0]
+        for lo in range(0, n_int, self.CHUNK):
+            hi = min(lo + self.CHUNK, n_int)
+            item = (lo, hi, self._build(lo, hi))
+            if self._kept is not None:
+                self._kept.append(item)
+            yield item
+
+
 def split_by_sign(
     *,
     integrator: IntervalIntegrator,
@@ -399,7 +435,7 @@ def split_by_sign(
     points_per_period: int,
     modal_value: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     modal_integral: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-    chunk: int = 50_000,
+    grid: "SubGrid | None" = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Integrate a channel's positive and negative parts exactly, interval by interval.
 
@@ -423,8 +459,8 @@ def split_by_sign(
         Vectorised ``(zs, t) -> channel at time t`` and ``-> integral over [0, t]`` for
         states ``zs`` (shape (K, nz)) and times ``t`` (shape (K,)), from the generator's
         eigendecomposition; when given, every crossing is located at once.
-    chunk : int
-        Intervals processed at once (bounds memory for long runs).
+    grid : SubGrid, optional
+        Sub-step states shared by every channel of a run (built here when not given).
 
     Returns
     -------
@@ -435,9 +471,9 @@ def split_by_sign(
         Sign changes found inside intervals and at sample instants (a held input can
         flip a channel's sign there).
     """
-    m = _subdivisions(integrator, points_per_period=points_per_period)
-    h = integrator.period / m
-    step = scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :]
+    grid = grid if grid is not None else SubGrid(integrator=integrator, trajectory=trajectory,
+                                                points_per_period=points_per_period)
+    m, h = grid.m, grid.h
     z, z_end = trajectory.z[:-1], trajectory.z_end[:-1]
     n_int = z.shape[0]
     positive = np.zeros(n_int)
@@ -449,13 +485,7 @@ def split_by_sign(
     def signs(v: np.ndarray) -> np.ndarray:
         return np.where(np.abs(v) <= tiny, 0.0, np.sign(v))
 
-    for lo in range(0, n_int, chunk):
-        hi = min(lo + chunk, n_int)
-        sub = np.empty((hi - lo, m + 1, z.shape[1]))
-        sub[:, 0] = z[lo:hi]
-        for j in range(m):
-            sub[:, j + 1] = sub[:, j] @ step.T
-        sub[:, m] = z_end[lo:hi]  # the exact end state (avoids drift of the sub-steps)
+    for lo, hi, sub in grid.chunks():
         vals = signs(value(sub))
         pieces = integral(sub[:, :m], h)
         ks, js = np.nonzero(vals[:, :-1] * vals[:, 1:] < 0)
@@ -485,7 +515,7 @@ def split_by_sign(
 
 
 def integrate_abs_linear(
-    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory
+    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None
 ) -> tuple[np.ndarray, int]:
     """Exact ``int_0^t |c^T z| dt`` at every sample (see :func:`split_by_sign`).
 
@@ -525,14 +555,14 @@ def integrate_abs_linear(
         hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
     pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
                                       value=lambda zs: zs @ row, integral=integral, points_per_period=8,
-                                      **hooks)
+                                      grid=grid, **hooks)
     cumulative = np.zeros(pos.size + 1)
     np.cumsum(pos + neg, out=cumulative[1:])
     return cumulative, changes
 
 
 def _signed_parts(
-    *, integrator: IntervalIntegrator, power: np.ndarray, trajectory: Trajectory
+    *, integrator: IntervalIntegrator, power: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None
 ) -> tuple[float, float, int]:
     """Gross supplied and absorbed energy of a quadratic channel (see :func:`split_by_sign`)."""
     cache: dict[float, np.ndarray] = {}
@@ -562,7 +592,7 @@ def _signed_parts(
     pos, neg, changes = split_by_sign(
         integrator=integrator, trajectory=trajectory,
         value=lambda zs: quadratic_form(zs, power),
-        integral=integral, points_per_period=16, **hooks,
+        integral=integral, points_per_period=16, grid=grid, **hooks,
     )
     return float(pos.sum()), float(neg.sum()), changes
 
@@ -601,10 +631,11 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
     gross_pos = np.zeros(len(prims))
     gross_neg = np.zeros(len(prims))
     changes = np.zeros(len(prims), dtype=int)
+    grid = SubGrid(integrator=integrator, trajectory=trajectory) if z.shape[0] > 1 else None
     for i, p in enumerate(prims):
-        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and z.shape[0] > 1:
+        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and grid is not None:
             gross_pos[i], gross_neg[i], changes[i] = _signed_parts(
-                integrator=integrator, power=powers[i], trajectory=trajectory)
+                integrator=integrator, power=powers[i], trajectory=trajectory, grid=grid)
         else:
             total = float(energy[-1, i])
             gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0

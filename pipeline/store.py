@@ -9,6 +9,7 @@ Layout under ``root``::
     states/<run_id>.parquet    one row per sample and state/input channel
     root_locus/<run_id>.parquet          BPE stage output: closed-loop poles against N
     frequency_response/<run_id>.parquet  BPE stage output: sensor/actuator Bode magnitude
+    allocation/<run_id>.parquet  whole-transient energy matrices W_p (stable runs)
     recordings/<run_id>.rrd    the rerun recording (optional)
 
 Every file belongs to exactly one run and is written to a hidden temporary name
@@ -31,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 SCHEMA_VERSION = 1
-TABLES = ("runs", "ledger", "totals", "states", "root_locus", "frequency_response")
+TABLES = ("runs", "ledger", "totals", "states", "root_locus", "frequency_response", "allocation")
 
 
 class StoreError(RuntimeError):
@@ -167,6 +168,23 @@ FREQUENCY_RESPONSE_SCHEMA = pa.schema(
     ]
 )
 
+#: One row per primitive and entry of its whole-transient energy matrix ``W_p`` (plant
+#: state coordinates, ``E_p = x0^T W_p x0`` [J]); the ``initial_energy`` rows hold ``E``
+#: with ``W0 = x0^T E x0`` (see :mod:`pipeline.allocation`).
+ALLOCATION_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("primitive", pa.string()),
+        ("kind", pa.string()),
+        ("domain", pa.string()),
+        ("i", pa.int64()),
+        ("j", pa.int64()),
+        ("state_i", pa.string()),
+        ("state_j", pa.string()),
+        ("value", pa.float64()),
+    ]
+)
+
 SCHEMAS = {
     "runs": RUNS_SCHEMA,
     "ledger": LEDGER_SCHEMA,
@@ -174,6 +192,7 @@ SCHEMAS = {
     "states": STATES_SCHEMA,
     "root_locus": ROOT_LOCUS_SCHEMA,
     "frequency_response": FREQUENCY_RESPONSE_SCHEMA,
+    "allocation": ALLOCATION_SCHEMA,
 }
 
 

@@ -190,6 +190,7 @@ class StudyResult:
     run_fields: dict = field(default_factory=dict)
     stage_tables: dict = field(default_factory=dict)
     extra_states: dict = field(default_factory=dict)
+    allocation: Any = None
 
     # ----------------------------------------------------------------- summaries
     def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
@@ -340,6 +341,8 @@ class StudyResult:
             "totals": self.totals_table(run_id=run_id),
             "states": self.states_table(run_id=run_id),
         }
+        if self.allocation is not None:
+            tables["allocation"] = self.allocation.to_table(run_id=run_id)
         for name, table in self.stage_tables.items():
             tables[name] = table.add_column(0, "run_id", pa.array([run_id] * table.num_rows, pa.string()))
         return tables
@@ -382,6 +385,15 @@ def execute_study(study: Study) -> StudyResult:
         notes.append(f"balance residual {ledger.max_relative_residual:.2e} of the initial energy")
     if trajectory.saturated_samples:
         notes.append(f"force limit active at {trajectory.saturated_samples} samples")
+    allocation = None
+    saturating = study.law.sampled and study.law.force_limit is not None
+    if stable and not saturating and not trajectory.overflowed:
+        from pipeline.allocation import AllocationError, compute_allocation
+
+        try:
+            allocation = compute_allocation(loop=study.loop)
+        except AllocationError as exc:  # marginal loops: no whole-transient matrices
+            notes.append(f"no energy allocation: {exc}")
     settling = energy_settling_time(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")
@@ -391,4 +403,5 @@ def execute_study(study: Study) -> StudyResult:
         run_fields=extras.run_fields if extras else {},
         stage_tables=extras.tables if extras else {},
         extra_states=extras.extra_states if extras else {},
+        allocation=allocation,
     )
