@@ -25,5 +25,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pytest tests/benchmarks -q -s -o python_files='bench_*.py' --benchmark-enable --benchmark-columns=min,mean,rounds $(PYTEST_ARGS)
 
+# The thesis' figures from the runs in the store (make the runs first: see the README).
+figures: $(STAMP)
+	$(BIN)/python -m analysis.figures --store outputs/store --out outputs/figures
+
 clean-outputs:
 	rm -rf outputs/store outputs/hydra outputs/figures

@@ -1,1 +1,56 @@
-"""Loaders and plots over the results store (see the README)."""
+"""Loaders and plots over the results store (see the README).
+
+Modules, one concept each (importing this package loads none of them; the names
+below are also reachable as ``analysis.<name>``, imported on first use):
+
+- :mod:`analysis.loaders`: ``load_runs``, ``load_ledger``, ``load_totals``,
+  ``load_states`` read ``<store>/<table>/<run_id>.parquet`` into pandas frames, with
+  filters evaluated inside pyarrow; only runs with a ``runs`` row count, and the
+  store's schema version is checked first.
+- :mod:`analysis.frames`: ``pivot_ledger`` (wide, one column per primitive),
+  ``stored_energy``, ``energy_shares``, ``energy_budget``, ``sweep_frame``.
+- :mod:`analysis.selection`: the latest run of an experiment, the latest sweep over a
+  parameter, a run's configuration.
+- :mod:`analysis.crossover`: where a source's net energy changes sign along a
+  parameter (thesis Fig. 4.3), from a sweep or by root-finding on in-process studies.
+- :mod:`analysis.plots`: frames in, matplotlib figures out (no pyplot, no display).
+- :mod:`analysis.figures`: the thesis' figures as a registry, and the command
+  ``python -m analysis.figures [--store outputs/store] [--out outputs/figures]``.
+
+Sign convention, units and column names are the README's "Conventions".
+"""
+
+from importlib import import_module as _import_module
+
+#: Public names re-exported lazily (``analysis.load_runs`` works without importing
+#: pandas, pyarrow or matplotlib when the package is imported).
+_EXPORTS = {
+    "load_runs": "analysis.loaders",
+    "load_ledger": "analysis.loaders",
+    "load_totals": "analysis.loaders",
+    "load_states": "analysis.loaders",
+    "StoreVersionError": "analysis.loaders",
+    "StoreMissingError": "analysis.loaders",
+    "pivot_ledger": "analysis.frames",
+    "stored_energy": "analysis.frames",
+    "energy_shares": "analysis.frames",
+    "energy_budget": "analysis.frames",
+    "sweep_frame": "analysis.frames",
+    "Crossover": "analysis.crossover",
+    "crossover_from_sweep": "analysis.crossover",
+    "crossover_by_root": "analysis.crossover",
+    "select_latest_run": "analysis.selection",
+    "select_latest_sweep": "analysis.selection",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(_import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'analysis' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + list(_EXPORTS))

@@ -222,16 +222,29 @@ def test_split_shapes_frame_and_table(thesis_allocation):
     with pytest.raises(ValueError, match=r"shape \(K, 2\)"):
         alloc.split(np.ones((3, 3)))
     frame = alloc.to_frame()
-    assert list(frame.columns) == ["primitive", "kind", "domain", "i", "j", "value"]
-    assert len(frame) == 4 * 2 * 2
+    assert list(frame.columns) == ["primitive", "kind", "domain", "i", "j", "state_i", "state_j", "value"]
+    assert len(frame) == (4 + 1) * 2 * 2  # four primitives and the stored-energy matrix E
     force = frame[frame.primitive == "force"].pivot(index="i", columns="j", values="value").to_numpy()
     np.testing.assert_array_equal(force, alloc.matrix("force"))
-    assert set(frame.kind) == {"storage", "dissipator", "source"}
+    assert set(frame.kind) == {"storage", "dissipator", "source", "total"}
+    energy = frame[frame.primitive == "initial_energy"].pivot(index="i", columns="j", values="value").to_numpy()
+    np.testing.assert_array_equal(energy, alloc.stored_energy)
     table = alloc.to_table(run_id="run-1")
     assert table.schema.equals(ALLOCATION_SCHEMA)
     assert set(table.column("run_id").to_pylist()) == {"run-1"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         alloc.period = 1.0  # type: ignore[misc]
+
+
+def test_allocation_round_trips_through_its_table(thesis_allocation):
+    from pipeline.allocation import allocation_from_frame
+
+    _, alloc = thesis_allocation
+    back = allocation_from_frame(alloc.to_table(run_id="r").to_pandas())
+    x0s = np.random.default_rng(3).normal(size=(50, 2))
+    np.testing.assert_array_equal(back.split(x0s), alloc.split(x0s))
+    np.testing.assert_array_equal(back.shares(x0s), alloc.shares(x0s))
+    assert back.names == alloc.names and back.state_names == alloc.state_names
 
 
 # ---------------------------------------------------------------------------- BPE

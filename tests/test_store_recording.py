@@ -61,7 +61,7 @@ def test_runs_row_is_written_last(tmp_path, result, monkeypatch):
 
     monkeypatch.setattr(pq, "write_table", spy)
     write(store, result, "r")
-    assert order[-1] == "runs" and set(order) == {"runs", "ledger", "totals", "states"}
+    assert order[-1] == "runs" and set(order) == {"runs", "ledger", "totals", "states", "allocation"}
 
 
 def test_store_of_another_schema_version_is_refused_naming_both(tmp_path, result):

@@ -1,0 +1,657 @@
+"""The thesis' figures, regenerated from runs already in the store.
+
+``python -m analysis.figures [--store outputs/store] [--out outputs/figures]`` draws
+every figure in :data:`FIGURES` whose runs exist and writes ``<out>/<name>.png``; for
+a figure whose run is missing it says which experiment makes it and skips it. It
+exits with status 1 when nothing could be drawn or a figure failed with an error
+(a bug; the other figures are still written), 0 otherwise. It never simulates: the
+store's figures come from the store, and the three model figures (root loci
+``fig4_7``/``fig4_8`` and mode shapes ``figB_1``) evaluate the BPE model's matrices
+(eigenvalues and mode shapes, no time response) with the thesis' parameters.
+
+Which run a figure shows: the latest run (``created_utc``) whose ``experiment``
+column names the figure (preferring runs outside a sweep), else the latest run that
+fits the figure's description (e.g. an open-loop BPE run). ``fig4_3`` shows the latest
+sweep whose runs vary ``zeta``. Every figure names its run id(s) in its caption.
+
+Besides the thesis' figures, two per-run figures are drawn for the latest run of each
+experiment in the store and for the newest run (``<kind>_latest``, when no experiment
+names it), or for the runs named with ``--run`` (``<kind>_<run_id>``):
+``shares_<name>``, each primitive's share of the initial energy and the balance, and
+``panels_<name>``, power and energy of every primitive in small multiples
+(:data:`RUN_FIGURES`).
+
+To add a figure, decorate a function ``draw(*, root) -> Figure`` with
+:func:`register_figure`; raise :class:`MissingRunError` with a hint when its run is
+not in the store.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import sys
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from analysis import plots
+from analysis.crossover import crossover_from_sweep
+from analysis.frames import energy_budget, energy_shares, order_primitives, primitive_kinds, sweep_frame
+from analysis.loaders import load_ledger, load_runs, load_states, load_totals
+from analysis.selection import read_config_value, select_latest_run, select_latest_sweep
+from pipeline.store import StoreError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+log = logging.getLogger(__name__)
+
+DEFAULT_STORE = Path("outputs/store")
+DEFAULT_OUT = Path("outputs/figures")
+
+#: Rating of the thesis' 741 op-amp [W] (section 4.2, Franco 1988), used when a run's
+#: configuration does not carry ``system.opamp.power_rating``.
+OPAMP_RATING_W = 0.57
+
+#: Experiments whose runs the BPE figures can be drawn from, in order of preference.
+BPE_OPEN_LOOP_EXPERIMENTS = ("fig4_5", "fig4_6", "fig4_9")
+BPE_CLOSED_LOOP_EXPERIMENTS = ("fig4_10", "fig4_11", "fig4_12", "fig4_13", "fig4_14")
+BPE_CONSTANT_SOURCE_EXPERIMENTS = ("fig4_15",)
+
+#: Primitive names that may carry the constant-source ("black box", Fig. 3.5) op-amp
+#: power when a run evaluates both op-amp models; the first present is used.
+CONSTANT_SOURCE_PRIMITIVES = ("opamp_constant_source", "opamp_black_box")
+
+#: The sweep that makes Fig. 4.3 (31 damping ratios, 0 to 1.5).
+FIG4_3_COMMAND = "python -m pipeline -m +experiment=zeta_sweep"
+
+
+class MissingRunError(LookupError):
+    """The store has no run a figure needs; the message says how to make one."""
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One entry of the figure registry.
+
+    Parameters
+    ----------
+    name : str
+        File stem, e.g. ``fig4_1``.
+    title : str
+        What the figure shows (for ``--list``).
+    draw : callable
+        ``draw(*, root: Path) -> matplotlib.figure.Figure``; raises
+        :class:`MissingRunError` when its run is not in the store.
+    source : str
+        ``store`` (drawn from runs) or ``model`` (from the model's matrices).
+    """
+
+    name: str
+    title: str
+    draw: Callable[..., "Figure"]
+    source: str = "store"
+
+
+#: name -> figure; filled by :func:`register_figure`.
+FIGURES: dict[str, FigureSpec] = {}
+
+
+def register_figure(name: str, *, title: str, source: str = "store") -> Callable:
+    """Decorator adding ``draw(*, root) -> Figure`` to :data:`FIGURES` as ``name``."""
+
+    def wrap(func: Callable) -> Callable:
+        FIGURES[name] = FigureSpec(name=name, title=title, draw=func, source=source)
+        return func
+
+    return wrap
+
+
+# --------------------------------------------------------------------- run choice
+def experiment_hint(experiments: Sequence[str]) -> str:
+    """How to make a run of one of ``experiments`` (names an existing config if any)."""
+    from pipeline.app import CONF_DIR
+
+    for name in experiments:
+        if (CONF_DIR / "experiment" / f"{name}.yaml").is_file():
+            return f"run `python -m pipeline +experiment={name}` first"
+    names = ", ".join(experiments)
+    return (f"no run of experiment {names} in the store, and no conf/experiment/{experiments[0]}.yaml "
+            f"defines it yet")
+
+
+def pick_run(
+    root: Path,
+    *,
+    experiments: Sequence[str],
+    predicate: Callable[[pd.Series], bool] | None = None,
+    hint: str | None = None,
+) -> pd.Series:
+    """The runs row a figure is drawn from (see the module docstring).
+
+    Raises
+    ------
+    MissingRunError
+        With ``hint`` (default: :func:`experiment_hint`).
+    """
+    runs = load_runs(root)
+    row = select_latest_run(runs, experiments=experiments, predicate=predicate)
+    if row is None:
+        raise MissingRunError(hint or experiment_hint(experiments))
+    return row
+
+
+def describe_run(run: pd.Series) -> str:
+    """One line naming a run and its settings, for captions."""
+    parts = [f"run {run['run_id']}"]
+    if isinstance(run.get("experiment"), str):
+        parts.append(f"experiment {run['experiment']}")
+    parts.append(f"{run['system']}, controller {run['controller']}")
+    if isinstance(run.get("ic"), str):
+        parts.append(f"ic {run['ic']}")
+    zeta = run.get("zeta")
+    if zeta is not None and not (isinstance(zeta, float) and math.isnan(zeta)):
+        parts.append(f"\u03b6 = {zeta:g}")
+    ratio = run.get("n_ratio")
+    if ratio is not None and not (isinstance(ratio, float) and math.isnan(ratio)):
+        parts.append(f"N = {ratio:g}")
+    if isinstance(run.get("opamp_model"), str):
+        parts.append(f"op-amp {run['opamp_model']}")
+    parts.append(f"{int(run['samples'])} samples over {run['horizon_s']:g} s")
+    if run.get("status") != "ok":
+        parts.append(f"status {run.get('status')}")
+    return " \u00b7 ".join(parts)
+
+
+def _x0_text(run: pd.Series) -> str:
+    x0 = run.get("x0")
+    if x0 is None or len(x0) != 2 or run.get("system") != "smd":
+        return ""
+    return f" from x0 = ({x0[0]:g} m, {x0[1]:g} m/s)"
+
+
+def _is_bpe(run: pd.Series, *, loop: str) -> bool:
+    if run.get("system") != "bpe":
+        return False
+    return read_config_value(run, "system.loop", "closed") == loop
+
+
+def _opamp_model(run: pd.Series) -> str | None:
+    model = run.get("opamp_model")
+    if isinstance(model, str):
+        return model
+    return read_config_value(run, "system.opamp.model")
+
+
+# --------------------------------------------------------------------- SMD figures
+def _draw_smd_power_energy(*, root: Path, experiment: str, figure: str, what: str) -> "Figure":
+    run = pick_run(root, experiments=(experiment,))
+    ledger = load_ledger(root, run_ids=[run["run_id"]])
+    kinds = primitive_kinds(ledger)
+    shown = [p for p in order_primitives(ledger) if kinds[p] in ("dissipator", "source")]
+    sources = [p for p in shown if kinds[p] == "source"]
+    return plots.plot_power_energy(
+        ledger=ledger,
+        primitives=shown,
+        title=f"Thesis Fig. {figure}: {what}{_x0_text(run)}",
+        caption=describe_run(run),
+        annotate_sign_change=sources,
+    )
+
+
+@register_figure("fig4_1", title="SMD power and energy of damper and source, zeta = 0.15, x0 = (0.1, 0)")
+def draw_fig4_1(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.1 from the latest ``fig4_1`` run."""
+    return _draw_smd_power_energy(root=root, experiment="fig4_1", figure="4.1",
+                                  what="SMD power and energy under dlqr")
+
+
+@register_figure("fig4_2", title="SMD power and energy without damping (zeta = 0)")
+def draw_fig4_2(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.2 from the latest ``fig4_2`` run."""
+    return _draw_smd_power_energy(root=root, experiment="fig4_2", figure="4.2",
+                                  what="SMD power and energy with no damping")
+
+
+@register_figure("fig4_3", title="SMD energy of damper and source against damping ratio, crossover marked")
+def draw_fig4_3(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.3 from the latest SMD sweep over ``zeta`` (energies over 0-4 s)."""
+    runs = load_runs(root, system="smd")
+    sweep = select_latest_sweep(runs, parameter="zeta", system="smd", prefer_experiment="zeta_sweep")
+    if sweep is None:
+        raise MissingRunError(f"no SMD sweep over zeta in the store; run `{FIG4_3_COMMAND}` first")
+    members = runs[runs["sweep_id"] == sweep]
+    totals = load_totals(root, run_ids=members["run_id"])
+    kinds = primitive_kinds(totals)
+    shown = [p for p in order_primitives(totals) if kinds[p] in ("dissipator", "source")]
+    sources = [p for p in shown if kinds[p] == "source"]
+    if not sources:
+        raise MissingRunError(f"sweep {sweep} has no source primitive to find a crossover of")
+    source = sources[0]
+    horizon = sweep_frame(members, totals, parameter="zeta", primitive=shown, value="energy_end_J")
+    transient = sweep_frame(members, totals, parameter="zeta", primitive=shown, value="energy_total_J")
+    try:
+        cross = crossover_from_sweep(horizon, parameter="zeta", value=source)
+    except ValueError as exc:
+        log.warning("fig4_3: %s", exc)
+        cross = None
+    w0 = members["initial_energy_J"].unique()
+    first = members.iloc[0]
+    caption = (f"sweep {sweep}: {len(horizon)} runs ({members['run_id'].iloc[0]} .. {members['run_id'].iloc[-1]}), "
+               f"\u03b6 = {horizon['zeta'].min():g} .. {horizon['zeta'].max():g} \u00b7 {first['system']}, "
+               f"controller {first['controller']}, ic {first['ic']} \u00b7 {int(first['samples'])} samples over "
+               f"{first['horizon_s']:g} s")
+    if cross is not None:
+        caption += (f" \u00b7 crossover between sweep points \u03b6 = {cross.lower:g} and {cross.upper:g} "
+                    "(the thesis: about 0.7)")
+    return plots.plot_sweep(
+        frame=horizon,
+        parameter="zeta",
+        primitives=shown,
+        title=f"Thesis Fig. 4.3: SMD energy against damping ratio (over {first['horizon_s']:g} s)",
+        caption=caption,
+        parameter_label="damping ratio \u03b6 [-]",
+        parameter_symbol="\u03b6",
+        crossover=cross,
+        transient=transient,
+        initial_energy=float(w0[0]) if len(w0) == 1 else None,
+        regions=(f"{source} absorbs net energy", f"{source} adds net energy"),
+    )
+
+
+@register_figure("fig4_4", title="SMD power and energy from x0 = (-1, -0.5)")
+def draw_fig4_4(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.4 from the latest ``fig4_4`` run."""
+    return _draw_smd_power_energy(root=root, experiment="fig4_4", figure="4.4",
+                                  what="SMD power and energy under dlqr")
+
+
+# --------------------------------------------------------------------- BPE figures
+def _open_loop_run(root: Path, name: str) -> pd.Series:
+    order = (name, *[e for e in BPE_OPEN_LOOP_EXPERIMENTS if e != name])
+    return pick_run(root, experiments=order, predicate=lambda r: _is_bpe(r, loop="open"),
+                    hint=experiment_hint(order) + " (an open-loop BPE run, system.loop=open)")
+
+
+def _closed_loop_run(root: Path, name: str) -> pd.Series:
+    order = (name, *[e for e in BPE_CLOSED_LOOP_EXPERIMENTS if e != name])
+    return pick_run(
+        root, experiments=order,
+        predicate=lambda r: _is_bpe(r, loop="closed") and _opamp_model(r) in (None, "variable_source"),
+        hint=experiment_hint(order) + " (a closed-loop BPE run)",
+    )
+
+
+@register_figure("fig4_5", title="Open-loop BPE: energy dissipated by beam damping and stored energy")
+def draw_fig4_5(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.5: energy transfer in the open-loop BPE system."""
+    run = _open_loop_run(root, "fig4_5")
+    ledger = load_ledger(root, run_ids=[run["run_id"]])
+    return plots.plot_energy_balance(ledger=ledger, title="Thesis Fig. 4.5: energy transfer in the open-loop BPE system",
+                                     caption=describe_run(run))
+
+
+@register_figure("fig4_6", title="Open-loop BPE: power into beam damping (with a zoom)")
+def draw_fig4_6(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.6: power flow in the open-loop BPE system."""
+    run = _open_loop_run(root, "fig4_6")
+    ledger = load_ledger(root, run_ids=[run["run_id"]])
+    return plots.plot_power_zoom(ledger=ledger, primitive="beam_damping",
+                                 title="Thesis Fig. 4.6: power flow into beam damping, open-loop BPE system",
+                                 caption=describe_run(run))
+
+
+def _settling(run: pd.Series, states: pd.DataFrame, channel: str) -> tuple[float, float, bool] | None:
+    """5 % settling as BEAM2.M: the time of the last sample with r1 >= 0.05 r1(0)."""
+    series = states[states["channel"].astype(str) == channel].sort_values("time_s")
+    values = series["value"].to_numpy()
+    times = series["time_s"].to_numpy()
+    if values.size < 3 or values[0] == 0:
+        return None
+    stored = run.get("settling_time_5pct_s")
+    above = np.nonzero(values >= 0.05 * values[0])[0]
+    last = int(above[-1]) if above.size else 0
+    settled = last < values.size - 2
+    time_s = float(stored) if stored is not None and np.isfinite(stored) else float(times[last])
+    return time_s, float(values[0]), settled
+
+
+def _draw_modal(*, root: Path, run: pd.Series, title: str) -> "Figure":
+    states = load_states(root, run_ids=[run["run_id"]])
+    channels = [c for c in dict.fromkeys(states["channel"].astype(str)) if c.startswith("modal_displacement_")]
+    if not channels:
+        raise MissingRunError(f"run {run['run_id']} has no modal_displacement_* channels")
+    labels = {c: f"mode {c.split('_')[2]}" for c in channels}
+    return plots.plot_channels(states=states, channels=channels, title=title, caption=describe_run(run),
+                               labels=labels, settling=_settling(run, states, channels[0]))
+
+
+@register_figure("fig4_9", title="Open-loop BPE: modal displacements")
+def draw_fig4_9(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.9: open-loop modal displacement response."""
+    run = _open_loop_run(root, "fig4_9")
+    return _draw_modal(root=root, run=run, title="Thesis Fig. 4.9: open-loop modal displacements of the piezostructure")
+
+
+@register_figure("fig4_10", title="Closed-loop BPE: stored energy and energy that left storage")
+def draw_fig4_10(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.10: total energy transfer in the closed-loop BPE system."""
+    run = _closed_loop_run(root, "fig4_10")
+    ledger = load_ledger(root, run_ids=[run["run_id"]])
+    return plots.plot_energy_balance(ledger=ledger,
+                                     title="Thesis Fig. 4.10: total energy transfer in the closed-loop BPE system",
+                                     caption=describe_run(run))
+
+
+@register_figure("fig4_11", title="Closed-loop BPE: modal displacements")
+def draw_fig4_11(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.11: closed-loop modal displacement response."""
+    run = _closed_loop_run(root, "fig4_11")
+    return _draw_modal(root=root, run=run,
+                       title="Thesis Fig. 4.11: closed-loop modal displacements of the piezostructure")
+
+
+def _draw_bpe_primitive(*, root: Path, name: str, primitive: str, title: str,
+                        time_limit: float | None = None, rating: bool = False, run: pd.Series | None = None) -> "Figure":
+    run = _closed_loop_run(root, name) if run is None else run
+    ledger = load_ledger(root, run_ids=[run["run_id"]])
+    if primitive not in set(ledger["primitive"].astype(str)):
+        raise MissingRunError(f"run {run['run_id']} has no primitive {primitive!r}")
+    limit = None
+    if rating:
+        value = read_config_value(run, "system.opamp.power_rating", OPAMP_RATING_W)
+        limit = (float(value), f"op-amp rating {value:g} W")
+    # W(t) would dwarf a single primitive's energy; the beam's figures show it.
+    return plots.plot_power_energy(ledger=ledger, primitives=[primitive], title=title, caption=describe_run(run),
+                                   show_stored=False, time_limit=time_limit, power_limit=limit)
+
+
+@register_figure("fig4_12", title="Closed-loop BPE: power and energy of the op-amp internal source")
+def draw_fig4_12(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.12 (variable-source op-amp model, Fig. 3.4)."""
+    return _draw_bpe_primitive(root=root, name="fig4_12", primitive="opamp_source",
+                               title="Thesis Fig. 4.12: power and energy of the op-amp internal source")
+
+
+@register_figure("fig4_13", title="Closed-loop BPE: power and energy of the op-amp output resistor")
+def draw_fig4_13(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.13."""
+    return _draw_bpe_primitive(root=root, name="fig4_13", primitive="output_resistor",
+                               title="Thesis Fig. 4.13: power and energy of the op-amp output resistor")
+
+
+@register_figure("fig4_14", title="Closed-loop BPE: total op-amp power (variable-source model), first 2 s")
+def draw_fig4_14(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.14: R_o + R_i - source power over the first two seconds."""
+    return _draw_bpe_primitive(root=root, name="fig4_14", primitive="opamp", time_limit=2.0, rating=True,
+                               title="Thesis Fig. 4.14: total op-amp power, variable-source model (Fig. 3.4)")
+
+
+@register_figure("fig4_15", title="Closed-loop BPE: total op-amp power (constant-source model), first 2 s")
+def draw_fig4_15(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.15: op-amp power of the constant-source ("black box") model."""
+    runs = load_runs(root, system="bpe")
+    run = select_latest_run(runs, experiments=BPE_CONSTANT_SOURCE_EXPERIMENTS,
+                            predicate=lambda r: _is_bpe(r, loop="closed") and _opamp_model(r) == "constant_source")
+    candidates = [] if run is None else [run]
+    # A run evaluates both op-amp models when it carries the constant-source power as
+    # a primitive of its own; the latest closed-loop run will do then.
+    candidates += [runs.iloc[i] for i in range(len(runs) - 1, -1, -1) if _is_bpe(runs.iloc[i], loop="closed")]
+    for row in candidates:
+        names = set(load_totals(root, run_ids=[row["run_id"]], columns=["primitive"])["primitive"].astype(str))
+        found = [p for p in CONSTANT_SOURCE_PRIMITIVES if p in names]
+        if found:
+            run, primitive = row, found[0]
+            break
+        if _opamp_model(row) == "constant_source" and "opamp" in names:
+            run, primitive = row, "opamp"
+            break
+    else:
+        raise MissingRunError(experiment_hint(BPE_CONSTANT_SOURCE_EXPERIMENTS)
+                              + " (a closed-loop BPE run with the constant-source op-amp power)")
+    return _draw_bpe_primitive(root=root, name="fig4_15", primitive=primitive, time_limit=2.0, rating=True, run=run,
+                               title="Thesis Fig. 4.15: total op-amp power, constant-source model (Fig. 3.5)")
+
+
+# --------------------------------------------------------------------- model figures
+def _thesis_structure():
+    from pipeline.beam import assemble_piezostructure, thesis_beam
+    from pipeline.piezo import thesis_material, thesis_patches
+
+    return assemble_piezostructure(beam=thesis_beam(), patches=thesis_patches(), material=thesis_material(),
+                                   n_modes=4, stiffness_form="thesis", zeta=0.01)
+
+
+def _draw_root_locus(*, ratios: np.ndarray, sign: float, figure: str) -> "Figure":
+    from pipeline.circuit import open_loop_poles, root_locus, stability_limits, thesis_circuit
+
+    structure = _thesis_structure()
+    circuit = thesis_circuit()
+    poles = root_locus(structure=structure, circuit=circuit, n_ratios=ratios)
+    limits = stability_limits(structure=structure, circuit=circuit)
+    limit = limits.positive if sign > 0 else limits.negative
+    side = "positive" if sign > 0 else "negative"
+    return plots.plot_root_locus(
+        ratios=ratios, poles=poles, open_loop=open_loop_poles(structure=structure), unstable_at=limit,
+        title=f"Thesis Fig. {figure}: root locus of V/V1 for {side} turns ratio N",
+        caption=(f"BPE model with the thesis' parameters (BEAM1.M stiffness, 4 modes, \u03b6 = 0.01, Table 4.1), "
+                 f"N = {ratios[0]:g} .. {ratios[-1]:g}; computed from the model's matrices, not from a run; "
+                 f"the fast electrical pole (about -1.6e9 1/s) lies off the axes"),
+    )
+
+
+@register_figure("fig4_7", title="BPE root locus over positive turns ratio N", source="model")
+def draw_fig4_7(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.7 (N = 1 .. 40; the loop turns unstable near N = 25)."""
+    return _draw_root_locus(ratios=np.arange(1.0, 40.25, 0.25), sign=1.0, figure="4.7")
+
+
+@register_figure("fig4_8", title="BPE root locus over negative turns ratio N", source="model")
+def draw_fig4_8(*, root: Path) -> "Figure":
+    """Thesis Fig. 4.8 (N = -1 .. -300, as BEAM2.M's -1 .. -250 and beyond the limit)."""
+    return _draw_root_locus(ratios=-np.arange(1.0, 301.0, 1.0), sign=-1.0, figure="4.8")
+
+
+@register_figure("figB_1", title="First four cantilever mode shapes", source="model")
+def draw_figB_1(*, root: Path) -> "Figure":
+    """Appendix B, Fig. B.1, with the thesis' piezo pairs shaded."""
+    from pipeline.beam import cantilever_wavenumbers, mode_shapes, thesis_beam
+    from pipeline.piezo import thesis_patches
+
+    beam = thesis_beam()
+    x = np.linspace(0.0, beam.length, 401)
+    psi, _ = mode_shapes(x=x, wavenumbers=cantilever_wavenumbers(n_modes=4), length=beam.length)
+    patches = [(p.start, p.end, f"pair #{i + 1}") for i, p in enumerate(thesis_patches())]
+    return plots.plot_mode_shapes(
+        x=x, shapes=psi, patches=patches,
+        title="Thesis Fig. B.1: first four mode shapes of the cantilevered beam",
+        caption=f"clamped at x = 0, free at x = l = {beam.length:.4g} m; normalised to |\u03c8\u2099(l)| = 2; "
+                "computed from pipeline.beam.mode_shapes, not from a run",
+    )
+
+
+# --------------------------------------------------------------------- per-run figures
+def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
+    """Energy shares and balance of one run (:func:`analysis.plots.plot_energy_shares`)."""
+    runs = load_runs(root, run_ids=[run_id])
+    if runs.empty:
+        raise MissingRunError(f"no completed run {run_id} in {root}")
+    run = runs.iloc[0]
+    totals = load_totals(root, run_ids=[run_id])
+    shares = energy_shares(totals, measure="horizon")
+    transient = energy_shares(totals, measure="transient")
+    # Aggregates without a whole-transient total (NaN) just get no marker.
+    has_transient = bool(np.isfinite(transient["share"].astype(float)).any())
+    name = run["experiment"] if isinstance(run.get("experiment"), str) else run["system"]
+    return plots.plot_energy_shares(
+        shares=shares, budget=energy_budget(shares), transient=transient if has_transient else None,
+        title=f"Where the initial energy went: {name}, {format_w0(run)} over {run['horizon_s']:g} s",
+        caption=describe_run(run),
+    )
+
+
+def draw_run_panels(*, root: Path, run_id: str) -> "Figure":
+    """Power and energy of every primitive of one run (:func:`analysis.plots.plot_primitive_panels`)."""
+    runs = load_runs(root, run_ids=[run_id])
+    if runs.empty:
+        raise MissingRunError(f"no completed run {run_id} in {root}")
+    run = runs.iloc[0]
+    ledger = load_ledger(root, run_ids=[run_id])
+    name = run["experiment"] if isinstance(run.get("experiment"), str) else run["system"]
+    return plots.plot_primitive_panels(ledger=ledger, title=f"Power and energy of every primitive: {name}",
+                                       caption=describe_run(run))
+
+
+def format_w0(run: pd.Series) -> str:
+    """``W(0) = 5 mJ`` for a runs row."""
+    return f"W(0) = {plots.format_quantity(float(run['initial_energy_J']), unit='J')}"
+
+
+#: kind -> ``draw(*, root, run_id) -> Figure``, drawn as ``<kind>_<experiment or run id>.png``.
+RUN_FIGURES: dict[str, Callable[..., "Figure"]] = {"shares": draw_run_shares, "panels": draw_run_panels}
+
+
+# --------------------------------------------------------------------- writing
+@dataclass
+class FigureReport:
+    """What :func:`write_figures` did: files written and figures skipped (with why)."""
+
+    written: dict[str, Path] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
+
+    def _draw(self, key: str, draw: Callable[[], "Figure"], path: Path) -> None:
+        try:
+            figure = draw()
+        except (MissingRunError, StoreError) as exc:
+            self.skipped[key] = str(exc)
+            log.info("skipped %s: %s", key, exc)
+            return
+        except Exception as exc:  # one broken figure must not cost the others
+            log.exception("figure %s failed", key)
+            self.failed[key] = f"{type(exc).__name__}: {exc}"
+            return
+        self.written[key] = save_figure(figure, path)
+
+
+def save_figure(figure: "Figure", path: Path) -> Path:
+    """Write a figure as PNG atomically (a hidden temporary name, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        figure.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _run_figure_targets(root: Path, run_ids: Sequence[str] | None) -> dict[str, str]:
+    """Stem -> run id of the per-run figures to draw."""
+    if run_ids:
+        return {run_id: run_id for run_id in run_ids}
+    runs = load_runs(root, columns=["run_id", "created_utc", "experiment", "sweep_id"])
+    targets = {}
+    for name in dict.fromkeys(runs["experiment"].dropna()):
+        row = select_latest_run(runs, experiments=(name,))
+        if row is not None:
+            targets[str(name)] = str(row["run_id"])
+    if not runs.empty and str(runs["run_id"].iloc[-1]) not in targets.values():
+        # The newest run, when no experiment names it (e.g. a plain `python -m pipeline`).
+        targets["latest"] = str(runs["run_id"].iloc[-1])
+    return targets
+
+
+def write_figures(
+    *,
+    root: Path,
+    out: Path,
+    names: Sequence[str] | None = None,
+    run_ids: Sequence[str] | None = None,
+    per_run: bool = True,
+) -> FigureReport:
+    """Draw figures from the store and write them as ``<out>/<name>.png``.
+
+    Parameters
+    ----------
+    root : Path
+        Store root.
+    out : Path
+        Folder for the PNG files (created if missing).
+    names : sequence of str, optional
+        Registry entries to draw (default: all of :data:`FIGURES`).
+    run_ids : sequence of str, optional
+        Runs to draw per-run figures for (default: the latest run of each experiment).
+    per_run : bool
+        Draw the per-run figures (:data:`RUN_FIGURES`) at all.
+
+    Returns
+    -------
+    FigureReport
+    """
+    report = FigureReport()
+    wanted = list(FIGURES) if names is None else list(names)
+    for name in wanted:
+        if name not in FIGURES:
+            raise KeyError(f"unknown figure {name!r}; known: {', '.join(FIGURES)}")
+        spec = FIGURES[name]
+        report._draw(name, lambda spec=spec: spec.draw(root=root), out / f"{name}.png")
+    if per_run:
+        try:
+            targets = _run_figure_targets(root, run_ids)
+        except StoreError as exc:
+            targets = {}
+            report.skipped["per-run figures"] = str(exc)
+        for stem, run_id in targets.items():
+            for kind, draw in RUN_FIGURES.items():
+                key = f"{kind}_{stem}"
+                report._draw(key, lambda draw=draw, run_id=run_id: draw(root=root, run_id=run_id),
+                             out / f"{key}.png")
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m analysis.figures``: regenerate the figures; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m analysis.figures", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--store", type=Path, default=DEFAULT_STORE, help="store root (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)")
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="draw only these figures (see --list)")
+    parser.add_argument("--run", nargs="+", metavar="RUN_ID", dest="run_ids",
+                        help="draw the per-run figures for these runs (default: latest run of each experiment)")
+    parser.add_argument("--no-run-figures", action="store_true", help="skip the per-run figures")
+    parser.add_argument("--list", action="store_true", help="list the figures and exit")
+    args = parser.parse_args(argv)
+    if args.list:
+        for spec in FIGURES.values():
+            print(f"{spec.name:<8} [{spec.source}] {spec.title}")
+        print("per run: " + ", ".join(f"{k}_<experiment>" for k in RUN_FIGURES))
+        return 0
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        report = write_figures(root=args.store, out=args.out, names=args.only, run_ids=args.run_ids,
+                               per_run=not args.no_run_figures)
+    except KeyError as exc:
+        print(f"error: {exc.args[0]}", file=sys.stderr)
+        return 2
+    for name, path in report.written.items():
+        print(f"wrote   {path}")
+    for name, reason in report.skipped.items():
+        print(f"skipped {name}: {reason}")
+    for name, reason in report.failed.items():
+        print(f"FAILED  {name}: {reason}", file=sys.stderr)
+    if not report.written:
+        print("nothing could be drawn", file=sys.stderr)
+        return 1
+    return 1 if report.failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,367 @@
+"""Read the parquet results store into pandas frames, filtering inside pyarrow.
+
+The store (``pipeline/store.py``, the README's "What a run writes") holds one parquet
+file per run and table: ``<root>/<table>/<run_id>.parquet``. A run exists once its
+``runs`` file does (that file is written last), so every loader here starts from the
+``runs`` table:
+
+- :func:`load_runs` reads only ``<root>/runs``; filters are pyarrow expressions
+  evaluated while scanning, and hidden temporary files (``.<name>.tmp``) are skipped
+  by pyarrow's dataset discovery.
+- :func:`load_ledger`, :func:`load_totals` and :func:`load_states` resolve the
+  selected run ids against the runs table first, then open exactly those runs'
+  files. A ledger (totals, states) file without a runs row belongs to an incomplete
+  run and is never read; no other run's file is opened.
+
+Every loader checks ``store.json`` against :data:`pipeline.store.SCHEMA_VERSION`
+first and raises :class:`StoreVersionError` naming both versions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import pandas as pd
+import pyarrow.compute as pc
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+
+from pipeline.store import SCHEMA_VERSION, SCHEMAS, StoreError
+
+log = logging.getLogger(__name__)
+
+#: A filter as pyarrow takes it: an expression, or pandas-style DNF tuples
+#: (``[("zeta", ">=", 0.5)]`` or ``[[...], [...]]`` for OR of ANDs).
+Filters = ds.Expression | Sequence[tuple] | Sequence[Sequence[tuple]]
+
+
+class StoreVersionError(StoreError):
+    """The store was written with another schema version than this code reads."""
+
+
+class StoreMissingError(StoreError):
+    """``root`` is not a results store (no ``store.json``)."""
+
+
+# --------------------------------------------------------------------- checks
+def read_schema_version(root: str | Path) -> int:
+    """Schema version recorded in ``<root>/store.json``.
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    StoreMissingError
+        If there is no ``store.json`` under ``root``.
+    StoreError
+        If ``store.json`` cannot be parsed.
+    """
+    meta = Path(root) / "store.json"
+    if not meta.is_file():
+        raise StoreMissingError(
+            f"{Path(root)} is not a results store (no store.json); "
+            f"make a run first, e.g. `python -m pipeline store.root={Path(root)}`"
+        )
+    try:
+        return int(json.loads(meta.read_text())["schema_version"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise StoreError(f"{meta} is not a valid store description ({exc})") from None
+
+
+def check_schema_version(root: str | Path) -> None:
+    """Raise :class:`StoreVersionError` unless the store is at :data:`SCHEMA_VERSION`.
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+    """
+    found = read_schema_version(root)
+    if found != SCHEMA_VERSION:
+        raise StoreVersionError(
+            f"store {Path(root)} has schema version {found}, but this code reads schema "
+            f"version {SCHEMA_VERSION}; regenerate the store or use a matching checkout"
+        )
+
+
+# --------------------------------------------------------------------- helpers
+def _as_expression(filters: Filters | None) -> ds.Expression | None:
+    if filters is None:
+        return None
+    if isinstance(filters, ds.Expression):
+        return filters
+    return pq.filters_to_expression(filters)
+
+
+def _and(*parts: ds.Expression | None) -> ds.Expression | None:
+    present = [p for p in parts if p is not None]
+    if not present:
+        return None
+    out = present[0]
+    for part in present[1:]:
+        out = out & part
+    return out
+
+
+def _equals_or_isin(column: str, value: str | Iterable[str] | None) -> ds.Expression | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        return pc.field(column) == value
+    return pc.field(column).isin(list(value))
+
+
+def _empty_frame(table: str, columns: Sequence[str] | None) -> pd.DataFrame:
+    schema = SCHEMAS[table]
+    names = list(columns) if columns is not None else schema.names
+    return schema.empty_table().select(names).to_pandas()
+
+
+def _scan(dataset: ds.Dataset, *, table: str, columns: Sequence[str] | None,
+          expression: ds.Expression | None) -> pd.DataFrame:
+    if columns is not None:
+        unknown = sorted(set(columns) - set(SCHEMAS[table].names))
+        if unknown:
+            raise KeyError(f"table {table!r} has no column(s) {unknown}; "
+                           f"known: {', '.join(SCHEMAS[table].names)}")
+    arrow = dataset.to_table(columns=list(columns) if columns is not None else None,
+                             filter=expression)
+    # Each run's file carries its own dictionary for the categorical columns; unify
+    # them so that pandas gets one set of categories per column.
+    arrow = arrow.unify_dictionaries()
+    return arrow.to_pandas()
+
+
+def _run_files(root: Path, table: str, run_ids: Sequence[str]) -> list[str]:
+    folder = root / table
+    files = []
+    for run_id in run_ids:
+        path = folder / f"{run_id}.parquet"
+        if path.is_file():
+            files.append(str(path))
+        else:
+            log.warning("run %s has a runs row but no %s file; skipped", run_id, table)
+    return files
+
+
+# --------------------------------------------------------------------- loaders
+def load_runs(
+    root: str | Path,
+    *,
+    sweep_id: str | Iterable[str] | None = None,
+    system: str | Iterable[str] | None = None,
+    controller: str | Iterable[str] | None = None,
+    experiment: str | Iterable[str] | None = None,
+    run_ids: Iterable[str] | None = None,
+    filters: Filters | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """The runs table: one row per completed run, oldest first.
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root (the folder holding ``store.json``).
+    sweep_id, system, controller, experiment : str or iterable of str, optional
+        Keep runs whose column equals the value (or is one of the values).
+    run_ids : iterable of str, optional
+        Keep only these runs; only their files are opened.
+    filters : pyarrow Expression or list of tuples, optional
+        Further conditions on any runs column, e.g. ``[("zeta", ">=", 0.5)]``
+        (pandas/pyarrow DNF form) or ``pyarrow.compute.field("stable")``.
+    columns : sequence of str, optional
+        Columns to read (all by default). Filters may use columns not read.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns of :data:`pipeline.store.RUNS_SCHEMA` (or ``columns``), sorted by
+        ``created_utc`` then ``run_id`` when those are read; empty (with the columns)
+        when nothing matches.
+
+    Raises
+    ------
+    StoreMissingError, StoreVersionError
+    """
+    root = Path(root)
+    check_schema_version(root)
+    folder = root / "runs"
+    if run_ids is not None:
+        ids = list(dict.fromkeys(str(r) for r in run_ids))
+        files = [str(folder / f"{r}.parquet") for r in ids if (folder / f"{r}.parquet").is_file()]
+        if not files:
+            return _empty_frame("runs", columns)
+        source: Any = files
+    else:
+        if not folder.is_dir():
+            return _empty_frame("runs", columns)
+        source = str(folder)
+    dataset = ds.dataset(source, format="parquet", schema=SCHEMAS["runs"])
+    expression = _and(
+        _equals_or_isin("sweep_id", sweep_id),
+        _equals_or_isin("system", system),
+        _equals_or_isin("controller", controller),
+        _equals_or_isin("experiment", experiment),
+        _as_expression(filters),
+    )
+    frame = _scan(dataset, table="runs", columns=columns, expression=expression)
+    order = [c for c in ("created_utc", "run_id") if c in frame.columns]
+    if order:
+        frame = frame.sort_values(order, kind="stable").reset_index(drop=True)
+    return frame
+
+
+def _load_run_table(
+    root: str | Path,
+    *,
+    table: str,
+    run_ids: Iterable[str] | None,
+    selector: tuple[str, str | Iterable[str] | None] | None,
+    filters: Filters | None,
+    columns: Sequence[str] | None,
+) -> pd.DataFrame:
+    root = Path(root)
+    run_ids = None if run_ids is None else [str(r) for r in run_ids]
+    # Resolving against the runs table drops files of incomplete runs (no runs row).
+    runs = load_runs(root, run_ids=run_ids, columns=["run_id"])
+    ids = runs["run_id"].tolist()
+    if run_ids is not None:
+        missing = sorted(set(run_ids) - set(ids))
+        if missing:
+            log.warning("no completed run with id(s) %s in %s", missing, root)
+    files = _run_files(root, table, ids)
+    if not files:
+        return _empty_frame(table, columns)
+    dataset = ds.dataset(files, format="parquet", schema=SCHEMAS[table])
+    column_filter = _equals_or_isin(*selector) if selector is not None else None
+    frame = _scan(dataset, table=table, columns=columns,
+                  expression=_and(column_filter, _as_expression(filters)))
+    return frame.reset_index(drop=True)
+
+
+def load_ledger(
+    root: str | Path,
+    *,
+    run_ids: Iterable[str] | None = None,
+    primitives: str | Iterable[str] | None = None,
+    filters: Filters | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """Per-sample power and energy of each primitive (the ``ledger`` table).
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+    run_ids : iterable of str, optional
+        Runs to read (default: every completed run). Only these runs' ledger files
+        are opened; ids without a runs row are ignored with a warning.
+    primitives : str or iterable of str, optional
+        Keep these primitives (e.g. ``["damper", "force"]``).
+    filters : pyarrow Expression or list of tuples, optional
+        Further conditions, e.g. ``[("time_s", "<=", 2.0)]``.
+    columns : sequence of str, optional
+        Columns to read (all by default).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run, primitive and sample (N samples x P primitives per run):
+        ``run_id``, ``sample``, ``time_s`` [s], ``primitive``, ``kind``, ``domain``
+        (categorical), ``power_W`` [W], ``energy_J`` [J], ``energy_simpson_J`` [J],
+        ``stored_J`` [J] (NaN except for storage primitives). Signs as in the
+        README's "Conventions".
+    """
+    return _load_run_table(root, table="ledger", run_ids=run_ids,
+                           selector=("primitive", primitives), filters=filters, columns=columns)
+
+
+def load_totals(
+    root: str | Path,
+    *,
+    run_ids: Iterable[str] | None = None,
+    primitives: str | Iterable[str] | None = None,
+    filters: Filters | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """Per-primitive totals of each run (the ``totals`` table).
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+    run_ids : iterable of str, optional
+        Runs to read (default: every completed run).
+    primitives : str or iterable of str, optional
+        Keep these primitives.
+    filters : pyarrow Expression or list of tuples, optional
+        Further conditions on totals columns.
+    columns : sequence of str, optional
+        Columns to read (all by default).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run and primitive: ``energy_end_J`` (energy over the simulated
+        horizon) [J], ``energy_total_J`` (over the whole transient; NaN for unstable
+        or saturating loops) [J], ``share_of_initial`` and ``share_total_of_initial``
+        [-], ``energy_simpson_J`` [J], ``gross_supplied_J``, ``gross_absorbed_J`` [J],
+        ``sign_changes``, ``peak_power_W`` [W].
+    """
+    return _load_run_table(root, table="totals", run_ids=run_ids,
+                           selector=("primitive", primitives), filters=filters, columns=columns)
+
+
+def load_states(
+    root: str | Path,
+    *,
+    run_ids: Iterable[str] | None = None,
+    channels: str | Iterable[str] | None = None,
+    filters: Filters | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """States and inputs at the samples (the ``states`` table).
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+    run_ids : iterable of str, optional
+        Runs to read (default: every completed run).
+    channels : str or iterable of str, optional
+        Keep these channels (e.g. ``"position_m"``; names carry their SI unit).
+    filters : pyarrow Expression or list of tuples, optional
+        Further conditions.
+    columns : sequence of str, optional
+        Columns to read (all by default).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run, channel and sample: ``run_id``, ``sample``, ``time_s`` [s],
+        ``channel``, ``value`` [unit in the channel name].
+    """
+    return _load_run_table(root, table="states", run_ids=run_ids,
+                           selector=("channel", channels), filters=filters, columns=columns)
+
+
+__all__ = [
+    "StoreVersionError",
+    "StoreMissingError",
+    "read_schema_version",
+    "check_schema_version",
+    "load_runs",
+    "load_ledger",
+    "load_totals",
+    "load_states",
+]
