@@ -128,7 +128,7 @@ def run(cfg: Any) -> dict[str, Any]:
         "recording_path": str(recording) if recording else None,
         "status_detail": detail,
     }
-    store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta))
+    store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta, streaming=True))
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:

@@ -158,6 +158,7 @@ class SimConfig:
 
     horizon: float = 4.0  # [s]
     samples: int = 501  # [-], >= 2; any count, odd or even
+    ledger_stride: int = 1  # keep every k-th sample in the ledger/states tables (totals stay exact)
 
 
 @dataclass

@@ -184,12 +184,19 @@ def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:
 
 def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
     """``z_k^T M_p z_k`` for states (K, n) and matrices (P, n, n): shape (K, P)."""
+    k, n = zs.shape
+    out = np.zeros((k, matrices.shape[0]))
     if matrices.shape[0] == 0:
-        return np.zeros((zs.shape[0], 0))
-    n = zs.shape[1]
-    # One (K, n) x (n, P n) product instead of P small ones.
-    stacked = zs @ matrices.transpose(1, 0, 2).reshape(n, -1)
-    return np.einsum("kpj,kj->kp", stacked.reshape(zs.shape[0], -1, n), zs)
+        return out
+    # One (K, n) x (n, P n) product instead of P small ones, in row chunks so that the
+    # (K, P n) intermediate stays small for long runs.
+    flat = matrices.transpose(1, 0, 2).reshape(n, -1)
+    rows = max(1, 2**22 // flat.shape[1])
+    for lo in range(0, k, rows):
+        part = zs[lo:lo + rows]
+        stacked = (part @ flat).reshape(part.shape[0], -1, n)
+        out[lo:lo + rows] = np.einsum("kpj,kj->kp", stacked, part)
+    return out
 
 
 def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:

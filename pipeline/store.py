@@ -212,6 +212,16 @@ def _atomic_write(path: Path, write) -> None:
             tmp.unlink()
 
 
+def _write_parquet(path: Path, data, schema: pa.Schema) -> None:
+    """One table, or an iterable of tables written as consecutive row groups."""
+    if isinstance(data, pa.Table):
+        pq.write_table(data.cast(schema), path, compression="zstd")
+        return
+    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+        for piece in data:
+            writer.write_table(piece.cast(schema))
+
+
 @dataclass(frozen=True)
 class Store:
     """A results store rooted at ``root`` (created on first write)."""
@@ -257,9 +267,9 @@ class Store:
         Parameters
         ----------
         run_id : str
-        tables : dict of str to pyarrow.Table
-            ``runs`` (required) and any of ``ledger``, ``totals``, ``states``; each is
-            cast to its pinned schema.
+        tables : dict of str to pyarrow.Table or iterable of pyarrow.Table
+            ``runs`` (required) and any other table of :data:`TABLES`; each is cast to
+            its pinned schema. An iterable is written piece by piece (row groups).
 
         Returns
         -------
@@ -270,9 +280,8 @@ class Store:
         written = {}
         order = [t for t in TABLES if t != "runs" and t in tables] + ["runs"]
         for name in order:
-            table = tables[name].cast(SCHEMAS[name])
             path = self.table_path(name, run_id)
             path.parent.mkdir(exist_ok=True)
-            _atomic_write(path, lambda p, table=table: pq.write_table(table, p, compression="zstd"))
+            _atomic_write(path, lambda p, data=tables[name], schema=SCHEMAS[name]: _write_parquet(p, data, schema))
             written[name] = path
         return written

@@ -74,6 +74,9 @@ def _check_sim(sim: Mapping) -> tuple[float, int]:
         raise SimulationError(f"sim.horizon must be a positive time [s], got {horizon}")
     if not isinstance(samples, int) or samples < 2:
         raise SimulationError(f"sim.samples must be an integer >= 2 (t = 0 and the horizon), got {samples}")
+    stride = sim.get("ledger_stride", 1)
+    if not isinstance(stride, int) or stride < 1:
+        raise SimulationError(f"sim.ledger_stride must be an integer >= 1, got {stride}")
     return float(horizon), int(samples)
 
 
@@ -169,6 +172,11 @@ def build_study(cfg: Any) -> Study:
                  samples=samples, ic_name=ic_name, config=plain, parts=parts)
 
 
+def _concat(tables) -> pa.Table:
+    # Each piece has its own one-word dictionary; unify them into one per column.
+    return pa.concat_tables(list(tables)).unify_dictionaries().combine_chunks()
+
+
 def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
     """Dictionary array of ``per_item[item_codes]`` without materialising the strings."""
     levels = sorted(set(per_item))
@@ -242,46 +250,65 @@ class StudyResult:
             "peak_power_W": np.max(np.abs(led.power_W), axis=0),
         })
 
-    def ledger_table(self, *, run_id: str) -> pa.Table:
+    @property
+    def kept_samples(self) -> np.ndarray:
+        """Indices of the samples the ledger and states tables keep (``sim.ledger_stride``;
+        the last sample always), shape (K,). Totals and residuals use every sample."""
+        n = self.trajectory.time_s.size
+        stride = int(self.study.config.get("sim", {}).get("ledger_stride", 1) or 1)
+        idx = np.arange(0, n, stride)
+        return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+    def ledger_batches(self, *, run_id: str):
+        """The ledger table one primitive at a time (bounded memory for long runs)."""
         led = self.ledger
-        n_samples, n_prims = led.power_W.shape
-        stored = np.full((n_samples, n_prims), np.nan)
-        storage_idx = [i for i, p in enumerate(led.primitives) if p.kind is Kind.STORAGE]
-        stored[:, storage_idx] = led.stored_J
-        # Primitive-major order: each primitive's series is contiguous (compresses well,
-        # reads fast per primitive).
-        prim_codes = np.repeat(np.arange(n_prims, dtype=np.int32), n_samples)
-        names = pa.array(list(led.names))
-        stored_flat = stored.T.ravel()
-        return pa.table({
-            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_prims, np.int32), pa.array([run_id])),
-            "sample": np.tile(np.arange(n_samples, dtype=np.int64), n_prims),
-            "time_s": np.tile(led.time_s, n_prims),
-            "primitive": pa.DictionaryArray.from_arrays(prim_codes, names),
-            "kind": _categorical([p.kind.value for p in led.primitives], prim_codes),
-            "domain": _categorical([p.domain for p in led.primitives], prim_codes),
-            "power_W": led.power_W.T.ravel(),
-            "energy_J": led.energy_J.T.ravel(),
-            "energy_simpson_J": led.energy_simpson_J.T.ravel(),
-            "stored_J": pa.array(stored_flat, mask=np.isnan(stored_flat)),
-        })
+        idx = self.kept_samples
+        storage = {p.name: j for j, p in enumerate(p for p in led.primitives if p.kind is Kind.STORAGE)}
+        zeros = np.zeros(idx.size, np.int32)
+
+        def label(value: str) -> pa.DictionaryArray:
+            return pa.DictionaryArray.from_arrays(zeros, pa.array([value]))
+
+        for i, prim in enumerate(led.primitives):
+            stored = (led.stored_J[idx, storage[prim.name]] if prim.name in storage
+                      else pa.nulls(idx.size, pa.float64()))
+            yield pa.table({
+                "run_id": label(run_id),
+                "sample": idx.astype(np.int64),
+                "time_s": led.time_s[idx],
+                "primitive": label(prim.name),
+                "kind": label(prim.kind.value),
+                "domain": label(prim.domain),
+                "power_W": led.power_W[idx, i],
+                "energy_J": led.energy_J[idx, i],
+                "energy_simpson_J": led.energy_simpson_J[idx, i],
+                "stored_J": stored,
+            })
+
+    def states_batches(self, *, run_id: str):
+        """The states table one channel at a time (states, inputs, derived channels)."""
+        model = self.study.model
+        idx = self.kept_samples
+        z = self.trajectory.z[idx]
+        s = z @ self.study.loop.signal_map.T
+        channels = {name: s[:, i] for i, name in enumerate((*model.state_names, *model.input_names))}
+        channels.update({name: values[idx] for name, values in self.extra_states.items()})
+        zeros = np.zeros(idx.size, np.int32)
+        for name, values in channels.items():
+            yield pa.table({
+                "run_id": pa.DictionaryArray.from_arrays(zeros, pa.array([run_id])),
+                "sample": idx.astype(np.int64),
+                "time_s": self.trajectory.time_s[idx],
+                "channel": pa.DictionaryArray.from_arrays(zeros, pa.array([name])),
+                "value": values,
+            })
+
+    def ledger_table(self, *, run_id: str) -> pa.Table:
+        """The whole ledger table (one row per kept sample and primitive, primitive-major)."""
+        return _concat(self.ledger_batches(run_id=run_id))
 
     def states_table(self, *, run_id: str) -> pa.Table:
-        model = self.study.model
-        s = self.trajectory.z @ self.study.loop.signal_map.T
-        names = list(model.state_names) + list(model.input_names)
-        if self.extra_states:
-            s = np.column_stack([s, *self.extra_states.values()])
-            names += list(self.extra_states)
-        n_samples, n_ch = s.shape
-        codes = np.repeat(np.arange(n_ch, dtype=np.int32), n_samples)
-        return pa.table({
-            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_ch, np.int32), pa.array([run_id])),
-            "sample": np.tile(np.arange(n_samples, dtype=np.int64), n_ch),
-            "time_s": np.tile(self.trajectory.time_s, n_ch),
-            "channel": pa.DictionaryArray.from_arrays(codes, pa.array(names)),
-            "value": s.T.ravel(),
-        })
+        return _concat(self.states_batches(run_id=run_id))
 
     def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
         """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
@@ -331,15 +358,20 @@ class StudyResult:
         row.update(meta)
         return row
 
-    def to_tables(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, pa.Table]:
-        """All four tables of this run, ready for :meth:`pipeline.store.Store.write_run`."""
+    def to_tables(self, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False) -> dict[str, Any]:
+        """All tables of this run, ready for :meth:`pipeline.store.Store.write_run`.
+
+        With ``streaming=True`` the ledger and states are generators of per-primitive
+        (per-channel) tables, which the store writes as row groups without holding the
+        whole long table in memory.
+        """
         row = self.runs_row(run_id=run_id, meta=meta)
         runs = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}], schema=RUNS_SCHEMA)
         tables = {
             "runs": runs,
-            "ledger": self.ledger_table(run_id=run_id),
+            "ledger": self.ledger_batches(run_id=run_id) if streaming else self.ledger_table(run_id=run_id),
             "totals": self.totals_table(run_id=run_id),
-            "states": self.states_table(run_id=run_id),
+            "states": self.states_batches(run_id=run_id) if streaming else self.states_table(run_id=run_id),
         }
         if self.allocation is not None:
             tables["allocation"] = self.allocation.to_table(run_id=run_id)

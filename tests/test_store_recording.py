@@ -84,3 +84,29 @@ def test_recording_has_every_channel_on_the_time_timeline(tmp_path, result):
                    "/power/source/force", "/energy/dissipator/damper", "/stored/spring", "/energy/residual"):
         lines = [ln for ln in text.splitlines() if f"- {entity} -" in ln]
         assert any("with 501 rows" in ln and "Scalars" in ln for ln in lines), (entity, lines)
+
+
+def test_ledger_stride_decimates_tables_but_not_totals(tmp_path):
+    full = execute_study(build_study(smd_config(sim__samples=1001)))
+    cfg = smd_config(sim__samples=1001)
+    cfg["sim"]["ledger_stride"] = 10
+    thin = execute_study(build_study(cfg))
+    tables = thin.to_tables(run_id="t", meta={})
+    ledger = tables["ledger"].to_pandas()
+    assert sorted(ledger["sample"].unique()) == list(range(0, 1001, 10))
+    assert len(tables["states"].to_pandas()) == 101 * 3
+    # Totals and the residual use every sample: identical to the undecimated run.
+    pd.testing.assert_frame_equal(thin.totals_frame(), full.totals_frame())
+    assert thin.ledger.max_relative_residual == full.ledger.max_relative_residual
+
+
+def test_streamed_tables_equal_whole_tables(tmp_path, result):
+    store = Store(tmp_path / "s")
+    store.write_run(run_id="a", tables=result.to_tables(run_id="a", meta={"schema_version": SCHEMA_VERSION}))
+    store.write_run(run_id="b", tables=result.to_tables(run_id="b", meta={"schema_version": SCHEMA_VERSION},
+                                                        streaming=True))
+    for table in ("ledger", "states"):
+        a = pd.read_parquet(store.table_path(table, "a")).drop(columns="run_id")
+        b = pd.read_parquet(store.table_path(table, "b")).drop(columns="run_id")
+        pd.testing.assert_frame_equal(a, b)
+    assert pq.ParquetFile(store.table_path("ledger", "b")).metadata.num_row_groups == 4

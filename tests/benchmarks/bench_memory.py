@@ -1,0 +1,37 @@
+"""Long horizons in bounded memory: a BPE run of 10^6 samples writes its whole ledger
+(make bench). Printed: the child process' peak resident memory, and its wall time
+(absolute, not asserted). The goal, asserted here: peak below 1.5 GB."""
+
+from __future__ import annotations
+
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import pyarrow.parquet as pq
+
+GOAL_BYTES = 1.5e9
+
+
+def test_bpe_million_samples_peak_memory(tmp_path):
+    store = tmp_path / "store"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "pipeline", "sim.samples=1000001", "recording=off", f"store.root={store}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=900,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    wall = time.perf_counter() - t0
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
+    ledger = next((store / "ledger").glob("*.parquet"))
+    meta = pq.ParquetFile(ledger).metadata
+    print(f"\n[BPE, 10^6 samples, {os.cpu_count()} cores] peak resident memory {peak / 1e9:.2f} GB "
+          f"(goal < {GOAL_BYTES / 1e9:.1f} GB); ledger {meta.num_rows} rows in {meta.num_row_groups} row groups, "
+          f"{ledger.stat().st_size / 1e6:.0f} MB; wall time {wall:.1f} s (absolute)")
+    assert before <= peak  # the measurement is this child's (RUSAGE_CHILDREN keeps the max)
+    assert meta.num_rows == 1000001 * 19
+    assert peak < GOAL_BYTES
