@@ -191,6 +191,18 @@ def solve_discrete_energy(
     outer = np.outer(scale, scale)
     ab = balanced.astype(np.longdouble)
     anorm = float(np.abs(balanced).max())
+    n = balanced.shape[0]
+    if n <= 12:
+        # Small loops (the SMD): factor I - kron(A^T, A^T) once for every primitive and
+        # refinement step, instead of one scipy call (and factorisation) per solve.
+        lu = scipy.linalg.lu_factor(np.eye(n * n) - np.kron(balanced.T, balanced.T))
+
+        def solve(rhs: np.ndarray) -> np.ndarray:
+            return scipy.linalg.lu_solve(lu, rhs.reshape(-1)).reshape(n, n)
+    else:
+        def solve(rhs: np.ndarray) -> np.ndarray:
+            return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
+
     out, errors = [], []
     for gram in gramians:
         gb = gram * outer
@@ -199,9 +211,6 @@ def solve_discrete_energy(
         def residual_of(w: np.ndarray, gb_long=gb_long) -> np.ndarray:
             wl = w.astype(np.longdouble)
             return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
-
-        def solve(rhs: np.ndarray) -> np.ndarray:
-            return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
 
         wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=gb)
         size = (1.0 + anorm**2) * float(np.abs(wb).max()) + float(np.abs(gb).max())

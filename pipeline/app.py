@@ -98,6 +98,8 @@ def run(cfg: Any) -> dict[str, Any]:
     from pipeline.store import SCHEMA_VERSION, Store, new_run_id
     from pipeline.study import build_study, execute_study
 
+    if _batch_parameter(cfg):
+        return _run_batch(cfg)
     study = build_study(cfg)
     store = Store(Path(study.config["store"]["root"]))
     store.check_version()
@@ -139,6 +141,34 @@ def run(cfg: Any) -> dict[str, Any]:
         spawn_viewer(recording)
     return {"run_id": run_id, "status": result.status, "store": str(store.root),
             "recording": str(recording) if recording else None}
+
+
+def _batch_parameter(cfg: Any) -> str | None:
+    batch = cfg.get("batch") if hasattr(cfg, "get") else None
+    return batch.get("parameter") if batch else None
+
+
+def _run_batch(cfg: Any) -> dict[str, Any]:
+    from pipeline.batch import run_batch
+    from pipeline.store import SCHEMA_VERSION
+    from pipeline.study import _to_plain
+
+    plain = _to_plain(cfg)
+    overrides, _ = _hydra_runtime()
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "experiment": plain.get("experiment"),
+        "overrides": overrides,
+        "code_version": code_version(),
+        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
+        "recording_path": None,
+    }
+    out = run_batch(plain, meta=meta)
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
+    print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
+          f"in {out['store']}/{{runs,ledger,totals,states,...}}/{out['batch_id']}.parquet\n"
+          f"  load them: analysis.load_runs('{out['store']}', sweep_id='{out['batch_id']}')")
+    return out
 
 
 def format_summary(*, result, run_id: str, store_root: Path, recording: Path | None) -> str:
@@ -321,7 +351,13 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc)) from None
             try:
-                build_study(cfg)
+                if cfg.batch.parameter:
+                    from pipeline.batch import validate_batch
+                    from pipeline.study import _to_plain
+
+                    validate_batch(_to_plain(cfg))
+                else:
+                    build_study(cfg)
             except InputError as exc:
                 where = f" (with {' '.join(combo)})" if multirun and combo else ""
                 raise BadInput(f"{exc}{where}") from None

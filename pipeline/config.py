@@ -174,6 +174,17 @@ class RecordingConfig:
 
 
 @dataclass
+class BatchConfig:
+    """An in-process sweep over one parameter: every point in one process, one file per
+    table for the whole batch (Hydra multirun stays the way to fan out across machines)."""
+
+    parameter: Optional[str] = None  # dotted config key, e.g. system.zeta
+    values: Optional[list[float]] = None  # explicit points
+    linspace: Optional[list[float]] = None  # [start, stop, count], ends included
+    progress: bool = True  # progress bar on stderr (off when not a terminal)
+
+
+@dataclass
 class Config:
     system: Any = MISSING
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -183,6 +194,7 @@ class Config:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     experiment: Optional[str] = None  # set by conf/experiment/*.yaml
     sweep_id: Optional[str] = None  # set by the app for every job of one multirun
+    batch: BatchConfig = field(default_factory=BatchConfig)
 
 
 def register_configs() -> None:

@@ -101,12 +101,48 @@ def _weights(*, q: list[float] | None, r: float, n: int) -> tuple[np.ndarray, np
     return qmat, rmat
 
 
+def _dare_doubling(a, b, q, r, *, max_iter: int = 80) -> np.ndarray | None:
+    """The discrete Riccati solution by the structure-preserving doubling algorithm.
+
+    For the small plants of a batch sweep this is several times faster than scipy's
+    generalised-eigenvalue solver (each step is a few n x n products). Returns None when
+    it does not converge or its residual is not at rounding level; the caller then uses
+    scipy.
+    """
+    n = a.shape[0]
+    eye = np.eye(n)
+    ak, gk, hk = a.copy(), b @ np.linalg.solve(r, b.T), q.copy()
+    for _ in range(max_iter):
+        w = eye + gk @ hk
+        try:
+            w_a = np.linalg.solve(w, ak)
+            w_g = np.linalg.solve(w, gk)
+        except np.linalg.LinAlgError:
+            return None
+        h_next = hk + ak.T @ hk @ w_a
+        gk = gk + ak @ w_g @ ak.T
+        ak = ak @ w_a
+        converged = np.abs(h_next - hk).max() <= 1e-15 * max(1.0, np.abs(h_next).max())
+        hk = h_next
+        if converged:
+            break
+    else:
+        return None
+    p = 0.5 * (hk + hk.T)
+    resid = a.T @ p @ a - p - a.T @ p @ b @ np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a) + q
+    if not np.all(np.isfinite(p)) or np.abs(resid).max() > 1e-10 * max(1.0, np.abs(p).max()):
+        return None
+    return p
+
+
 def _riccati_gain(*, a, b, q, r, discrete: bool) -> np.ndarray:
     # scipy's solvers raise on a Riccati equation with no stabilising solution, which
     # python-control would re-raise less clearly; call them directly.
     try:
         if discrete:
-            p = scipy.linalg.solve_discrete_are(a, b, q, r)
+            p = _dare_doubling(a, b, q, r) if a.shape[0] <= 8 else None
+            if p is None:
+                p = scipy.linalg.solve_discrete_are(a, b, q, r)
             return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
         p = scipy.linalg.solve_continuous_are(a, b, q, r)
         return np.linalg.solve(r, b.T @ p)

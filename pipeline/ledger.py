@@ -195,22 +195,36 @@ def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
     for lo in range(0, k, rows):
         part = zs[lo:lo + rows]
         stacked = (part @ flat).reshape(part.shape[0], -1, n)
-        out[lo:lo + rows] = np.einsum("kpj,kj->kp", stacked, part)
+        out[lo:lo + rows] = (stacked * part[:, None, :]).sum(axis=2)
     return out
 
 
 def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
-    """Vectorised bisection for many brackets ``[lo, hi]`` with ``f(lo) f(hi) < 0``."""
-    f_lo = f(lo)
+    """Roots of ``f`` in many brackets ``[lo, hi]`` (``f(lo) f(hi) < 0``) at once.
+
+    The Illinois variant of regula falsi: superlinear for the smooth channels here
+    (about ten evaluations instead of bisection's 47), and it never leaves its bracket.
+    """
+    f_lo, f_hi = f(lo), f(hi)
     width = hi - lo
-    while np.any(hi - lo > rtol * width):
-        mid = 0.5 * (lo + hi)
-        f_mid = f(mid)
-        left = np.sign(f_mid) == np.sign(f_lo)
-        lo = np.where(left, mid, lo)
-        f_lo = np.where(left, f_mid, f_lo)
-        hi = np.where(left, hi, mid)
-    return 0.5 * (lo + hi)
+    side = np.zeros(lo.shape, dtype=np.int8)
+    x = 0.5 * (lo + hi)
+    for _ in range(100):
+        denom = f_hi - f_lo
+        x = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
+        x = np.clip(x, lo, hi)
+        f_x = f(x)
+        left = np.sign(f_x) == np.sign(f_lo)
+        # Move the bracket end on the root's side; halve the stale end's value when the
+        # same end is kept twice (Illinois), which restores superlinear convergence.
+        lo = np.where(left, x, lo)
+        f_lo = np.where(left, f_x, np.where(side == -1, 0.5 * f_lo, f_lo))
+        hi = np.where(left, hi, x)
+        f_hi = np.where(left, np.where(side == 1, 0.5 * f_hi, f_hi), f_x)
+        side = np.where(left, 1, -1).astype(np.int8)
+        if np.all((hi - lo <= rtol * width) | (f_x == 0)):
+            break
+    return x
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
@@ -604,13 +618,16 @@ def _signed_parts(
     return float(pos.sum()), float(neg.sum()), changes
 
 
-def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
+def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -> Ledger:
     """Evaluate the exact ledger of a simulated run.
 
     Parameters
     ----------
     loop : Loop
     trajectory : Trajectory
+    totals : bool
+        Compute the whole-transient totals here (a caller that has the run's energy
+        allocation takes them from it instead).
 
     Returns
     -------
@@ -647,8 +664,8 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory) -> Ledger:
             total = float(energy[-1, i])
             gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
 
-    total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians,
-                                integrator=integrator, z0=z[0], overflowed=trajectory.overflowed)
+    total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians, integrator=integrator,
+                                z0=z[0], overflowed=trajectory.overflowed) if totals else None
     return Ledger(
         time_s=trajectory.time_s,
         primitives=prims,

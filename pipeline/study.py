@@ -8,6 +8,7 @@ Nothing here touches the file system.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -55,7 +56,8 @@ def _to_plain(cfg: Any) -> dict:
             return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     except ImportError:  # pragma: no cover - omegaconf is a dependency
         pass
-    return json.loads(json.dumps(cfg))
+    # A plain mapping is used read-only below; no copy needed.
+    return dict(cfg)
 
 
 def _float_list(values: Any, *, label: str) -> np.ndarray:
@@ -170,11 +172,6 @@ def build_study(cfg: Any) -> Study:
     loop = build_loop(model=model, law=law, period=period)
     return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
                  samples=samples, ic_name=ic_name, config=plain, parts=parts)
-
-
-def _concat(tables) -> pa.Table:
-    # Each piece has its own one-word dictionary; unify them into one per column.
-    return pa.concat_tables(list(tables)).unify_dictionaries().combine_chunks()
 
 
 def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
@@ -304,11 +301,50 @@ class StudyResult:
             })
 
     def ledger_table(self, *, run_id: str) -> pa.Table:
-        """The whole ledger table (one row per kept sample and primitive, primitive-major)."""
-        return _concat(self.ledger_batches(run_id=run_id))
+        """The whole ledger table (one row per kept sample and primitive, primitive-major).
+
+        Built in one go (faster than joining :meth:`ledger_batches` for the short runs of
+        a batch); the two give the same rows.
+        """
+        led = self.ledger
+        idx = self.kept_samples
+        n_samples, n_prims = idx.size, len(led.primitives)
+        stored = np.full((n_samples, n_prims), np.nan)
+        storage_idx = [i for i, p in enumerate(led.primitives) if p.kind is Kind.STORAGE]
+        stored[:, storage_idx] = led.stored_J[idx]
+        prim_codes = np.repeat(np.arange(n_prims, dtype=np.int32), n_samples)
+        stored_flat = stored.T.ravel()
+        return pa.table({
+            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_prims, np.int32), pa.array([run_id])),
+            "sample": np.tile(idx.astype(np.int64), n_prims),
+            "time_s": np.tile(led.time_s[idx], n_prims),
+            "primitive": pa.DictionaryArray.from_arrays(prim_codes, pa.array(list(led.names))),
+            "kind": _categorical([p.kind.value for p in led.primitives], prim_codes),
+            "domain": _categorical([p.domain for p in led.primitives], prim_codes),
+            "power_W": led.power_W[idx].T.ravel(),
+            "energy_J": led.energy_J[idx].T.ravel(),
+            "energy_simpson_J": led.energy_simpson_J[idx].T.ravel(),
+            "stored_J": pa.array(stored_flat, mask=np.isnan(stored_flat)),
+        })
 
     def states_table(self, *, run_id: str) -> pa.Table:
-        return _concat(self.states_batches(run_id=run_id))
+        """The whole states table (see :meth:`states_batches`)."""
+        model = self.study.model
+        idx = self.kept_samples
+        s = self.trajectory.z[idx] @ self.study.loop.signal_map.T
+        names = list(model.state_names) + list(model.input_names)
+        if self.extra_states:
+            s = np.column_stack([s, *(v[idx] for v in self.extra_states.values())])
+            names += list(self.extra_states)
+        n_samples, n_ch = s.shape
+        codes = np.repeat(np.arange(n_ch, dtype=np.int32), n_samples)
+        return pa.table({
+            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_ch, np.int32), pa.array([run_id])),
+            "sample": np.tile(idx.astype(np.int64), n_ch),
+            "time_s": np.tile(self.trajectory.time_s[idx], n_ch),
+            "channel": pa.DictionaryArray.from_arrays(codes, pa.array(names)),
+            "value": s.T.ravel(),
+        })
 
     def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
         """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
@@ -358,17 +394,20 @@ class StudyResult:
         row.update(meta)
         return row
 
-    def to_tables(self, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False) -> dict[str, Any]:
+    def to_tables(self, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False,
+                  runs: bool = True) -> dict[str, Any]:
         """All tables of this run, ready for :meth:`pipeline.store.Store.write_run`.
 
         With ``streaming=True`` the ledger and states are generators of per-primitive
         (per-channel) tables, which the store writes as row groups without holding the
         whole long table in memory.
         """
-        row = self.runs_row(run_id=run_id, meta=meta)
-        runs = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}], schema=RUNS_SCHEMA)
-        tables = {
-            "runs": runs,
+        tables = {}
+        if runs:
+            row = self.runs_row(run_id=run_id, meta=meta)
+            tables["runs"] = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}],
+                                                  schema=RUNS_SCHEMA)
+        tables |= {
             "ledger": self.ledger_batches(run_id=run_id) if streaming else self.ledger_table(run_id=run_id),
             "totals": self.totals_table(run_id=run_id),
             "states": self.states_batches(run_id=run_id) if streaming else self.states_table(run_id=run_id),
@@ -390,8 +429,20 @@ def execute_study(study: Study) -> StudyResult:
         completed but need the user's attention; ``status_detail`` says why.
     """
     trajectory = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
-    ledger = compute_ledger(loop=study.loop, trajectory=trajectory)
     stable = loop_is_stable(study.loop)
+    saturating = study.law.sampled and study.law.force_limit is not None
+    allocation, allocation_note = None, None
+    if stable and not saturating and not trajectory.overflowed:
+        from pipeline.allocation import AllocationError, compute_allocation
+
+        try:
+            allocation = compute_allocation(loop=study.loop)
+        except AllocationError as exc:  # marginal loops: no whole-transient matrices
+            allocation_note = f"no energy allocation: {exc}"
+    ledger = compute_ledger(loop=study.loop, trajectory=trajectory, totals=allocation is None)
+    if allocation is not None:
+        # The same whole-transient totals, from the allocation's refined solutions.
+        ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
     notes = []
     status = "ok"
     extras = None
@@ -417,15 +468,8 @@ def execute_study(study: Study) -> StudyResult:
         notes.append(f"balance residual {ledger.max_relative_residual:.2e} of the initial energy")
     if trajectory.saturated_samples:
         notes.append(f"force limit active at {trajectory.saturated_samples} samples")
-    allocation = None
-    saturating = study.law.sampled and study.law.force_limit is not None
-    if stable and not saturating and not trajectory.overflowed:
-        from pipeline.allocation import AllocationError, compute_allocation
-
-        try:
-            allocation = compute_allocation(loop=study.loop)
-        except AllocationError as exc:  # marginal loops: no whole-transient matrices
-            notes.append(f"no energy allocation: {exc}")
+    if allocation_note:
+        notes.append(allocation_note)
     settling = energy_settling_time(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")

@@ -1,0 +1,145 @@
+"""Batch sweeps: many points of one parameter in one process, written as one file per table.
+
+``python -m pipeline system=smd batch.parameter=system.zeta batch.linspace=[0,1.5,1000]``
+evaluates every point with the same exact ledger as a single run, in a tight loop with a
+progress bar, and writes the same rows as single runs would (one runs row, ledger,
+totals, ... per point, each with its own run id), but into one file per table for the
+whole batch. The batch id is every point's ``sweep_id``; ``job_num`` is the point's
+index. No recordings are written for a batch.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Any, Iterator
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.simulate import SimulationError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BatchPoint:
+    """One evaluated point: its parameter value and result."""
+
+    index: int
+    value: float
+    run_id: str
+    result: Any
+
+
+def batch_values(batch: dict) -> np.ndarray:
+    """The points of a batch from ``batch.values`` or ``batch.linspace``.
+
+    Raises
+    ------
+    SimulationError
+        When neither or both are given, or linspace is malformed.
+    """
+    values, spaced = batch.get("values"), batch.get("linspace")
+    if (values is None) == (spaced is None):
+        raise SimulationError("batch: give exactly one of batch.values and batch.linspace")
+    if spaced is not None:
+        if len(spaced) != 3 or int(spaced[2]) != spaced[2] or spaced[2] < 1:
+            raise SimulationError(f"batch.linspace must be [start, stop, count], got {spaced}")
+        return np.linspace(float(spaced[0]), float(spaced[1]), int(spaced[2]))
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1 or arr.size == 0:
+        raise SimulationError("batch.values must be a non-empty list of numbers")
+    return arr
+
+
+def set_dotted(cfg: dict, key: str, value: Any) -> dict:
+    """A copy of ``cfg`` with ``a.b.c`` set to ``value``; the key must exist."""
+    out = copy.deepcopy(cfg)
+    node = out
+    parts = key.split(".")
+    for part in parts[:-1]:
+        if not isinstance(node, dict) or part not in node:
+            raise SimulationError(f"batch.parameter {key!r} is not a key of the configuration")
+        node = node[part]
+    if not isinstance(node, dict) or parts[-1] not in node:
+        raise SimulationError(f"batch.parameter {key!r} is not a key of the configuration")
+    node[parts[-1]] = value
+    return out
+
+
+def validate_batch(plain: dict) -> None:
+    """Build the first and last point's studies (bad input fails before any work)."""
+    from pipeline.study import build_study
+
+    values = batch_values(plain["batch"])
+    for value in {float(values[0]), float(values[-1])}:
+        build_study(set_dotted(plain, plain["batch"]["parameter"], value))
+
+
+def iterate_batch(plain: dict, *, batch_id: str) -> Iterator[BatchPoint]:
+    """Evaluate every point of the batch (a generator, so progress can be shown)."""
+    from pipeline.store import new_run_id
+    from pipeline.study import build_study, execute_study
+
+    key = plain["batch"]["parameter"]
+    for index, value in enumerate(batch_values(plain["batch"])):
+        cfg = set_dotted(plain, key, float(value))
+        cfg["sweep_id"] = batch_id
+        result = execute_study(build_study(cfg))
+        yield BatchPoint(index=index, value=float(value), run_id=new_run_id(), result=result)
+
+
+def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
+    """Run a batch and write it to the store: one file per table for the whole batch.
+
+    Parameters
+    ----------
+    plain : dict
+        The resolved configuration with ``batch.parameter`` set.
+    meta : dict
+        Run metadata shared by every point (code version, overrides, ...).
+
+    Returns
+    -------
+    dict
+        ``batch_id``, ``points``, ``statuses`` (count per status), ``store``.
+    """
+    from pathlib import Path
+
+    from pipeline.store import Store, new_run_id
+
+    store = Store(Path(plain["store"]["root"]))
+    store.check_version()
+    batch_id = "batch-" + new_run_id()
+    points = batch_values(plain["batch"])
+    iterator = iterate_batch(plain, batch_id=batch_id)
+    if plain["batch"].get("progress", True):
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
+                        unit="pt", disable=None)
+    from pipeline.store import RUNS_SCHEMA
+
+    pieces: dict[str, list[pa.Table]] = {}
+    rows: list[dict] = []
+    statuses: dict[str, int] = {}
+    for point in iterator:
+        result = point.result
+        point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "created_utc": datetime.now(timezone.utc),
+                      "status_detail": result.status_detail}
+        # Runs rows are gathered as dicts and made one table at the end: one arrow
+        # conversion for the batch instead of one per point.
+        row = result.runs_row(run_id=point.run_id, meta=point_meta)
+        rows.append({name: row.get(name) for name in RUNS_SCHEMA.names})
+        tables = result.to_tables(run_id=point.run_id, meta=point_meta, runs=False)
+        for name, table in tables.items():
+            pieces.setdefault(name, []).append(table)
+        statuses[result.status] = statuses.get(result.status, 0) + 1
+    tables = {name: pa.concat_tables(parts).unify_dictionaries() for name, parts in pieces.items()}
+    tables["runs"] = pa.Table.from_pylist(rows, schema=RUNS_SCHEMA)
+    store.write_run(run_id=batch_id, tables=tables)
+    log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
+    return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}

@@ -1,0 +1,54 @@
+"""In-process batch sweeps: same rows as single runs, one file per table per batch."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.app import BadInput, main, validate
+from pipeline.batch import batch_values, set_dotted
+from pipeline.simulate import SimulationError
+from pipeline.study import build_study, execute_study
+from tests.conftest import smd_config
+
+
+def test_batch_writes_one_file_per_table_with_the_rows_of_single_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    store = tmp_path / "store"
+    main(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,7]", "batch.progress=false",
+          f"store.root={store}"])
+    out = capsys.readouterr().out
+    assert "7 points of system.zeta (7 ok)" in out
+    for table in ("runs", "ledger", "totals", "states", "allocation"):
+        assert len(list((store / table).glob("*.parquet"))) == 1
+    runs = pd.read_parquet(store / "runs")
+    assert len(runs) == 7 and runs["run_id"].is_unique and runs["sweep_id"].nunique() == 1
+    assert np.allclose(sorted(runs["zeta"]), np.linspace(0, 1.5, 7))
+    assert sorted(runs["job_num"]) == list(range(7))
+    # Each point equals the single run with the same configuration.
+    row = runs.sort_values("zeta").iloc[3]
+    single = execute_study(build_study(smd_config(system__zeta=0.75)))
+    totals = pd.read_parquet(store / "totals").query("run_id == @row.run_id").set_index("primitive")
+    for i, name in enumerate(single.ledger.names):
+        assert totals.loc[name, "energy_end_J"] == single.ledger.energy_J[-1, i]
+    ledger = pd.read_parquet(store / "ledger").query("run_id == @row.run_id")
+    assert len(ledger) == 501 * 4
+
+
+def test_batch_values_and_parameter_checks():
+    assert np.allclose(batch_values({"values": [1, 2], "linspace": None}), [1, 2])
+    assert batch_values({"values": None, "linspace": [0, 1, 5]}).size == 5
+    with pytest.raises(SimulationError, match="exactly one of"):
+        batch_values({"values": [1], "linspace": [0, 1, 2]})
+    with pytest.raises(SimulationError, match="not a key"):
+        set_dotted(smd_config(), "system.zetaa", 1.0)
+
+
+def test_bad_batch_is_refused_before_any_work(tmp_path):
+    with pytest.raises(BadInput, match="system.zeta must be a non-negative"):
+        validate(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[-1,1,5]",
+                  f"store.root={tmp_path}"])
+    with pytest.raises(BadInput, match="not a key"):
+        validate(["system=smd", "batch.parameter=system.nope", "batch.values=[1]"])
+    assert not any(tmp_path.iterdir())
