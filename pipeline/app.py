@@ -81,13 +81,15 @@ def _hydra_runtime() -> tuple[list[str], int | None]:
 
 
 # --------------------------------------------------------------------- the job
-def run(cfg: Any) -> dict[str, Any]:
+def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     """Run one study end to end and write it to the store.
 
     Parameters
     ----------
     cfg : DictConfig or mapping
         Shaped like :class:`pipeline.config.Config`.
+    extra_meta : dict, optional
+        More runs-table fields (``rerun_of``).
 
     Returns
     -------
@@ -129,6 +131,7 @@ def run(cfg: Any) -> dict[str, Any]:
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
         "recording_path": str(recording) if recording else None,
         "status_detail": detail,
+        **(extra_meta or {}),
     }
     store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta, streaming=True))
     if job_num is None:

@@ -102,6 +102,7 @@ RUNS_SCHEMA = pa.schema(
         ("code_version", pa.string()),
         ("package_versions_json", pa.string()),
         ("recording_path", pa.string()),
+        ("rerun_of", pa.string()),
     ]
 )
 
