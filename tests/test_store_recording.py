@@ -106,7 +106,11 @@ def test_streamed_tables_equal_whole_tables(tmp_path, result):
     store.write_run(run_id="b", tables=result.to_tables(run_id="b", meta={"schema_version": SCHEMA_VERSION},
                                                         streaming=True))
     for table in ("ledger", "states"):
+        # Same rows; the category order of the dictionary columns may differ.
         a = pd.read_parquet(store.table_path(table, "a")).drop(columns="run_id")
         b = pd.read_parquet(store.table_path(table, "b")).drop(columns="run_id")
+        for frame in (a, b):
+            for col in frame.select_dtypes("category"):
+                frame[col] = frame[col].astype(str)
         pd.testing.assert_frame_equal(a, b)
     assert pq.ParquetFile(store.table_path("ledger", "b")).metadata.num_row_groups == 4
