@@ -179,7 +179,8 @@ class _Modal:
 
 def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """``z^T M z`` for every state in ``zs`` (shape (..., n)), through one matrix product."""
-    return np.sum((zs @ matrix) * zs, axis=-1)
+    flat = np.ascontiguousarray(zs).reshape(-1, zs.shape[-1])
+    return np.einsum("ij,ij->i", flat @ matrix, flat).reshape(zs.shape[:-1])
 
 
 def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
@@ -426,12 +427,14 @@ class SubGrid:
         self._kept: list | None = [] if size <= self.KEEP_BYTES else None
 
     def _build(self, lo: int, hi: int) -> np.ndarray:
-        sub = np.empty((hi - lo, self.m + 1, self._z.shape[1]))
-        sub[:, 0] = self._z[lo:hi]
+        # Sub-step-major while stepping (each product on a contiguous block), then
+        # interval-major for the consumers.
+        sub = np.empty((self.m + 1, hi - lo, self._z.shape[1]))
+        sub[0] = self._z[lo:hi]
         for j in range(self.m):
-            sub[:, j + 1] = sub[:, j] @ self._step.T
-        sub[:, self.m] = self._z_end[lo:hi]  # the exact end state (avoids drift of the sub-steps)
-        return sub
+            np.matmul(sub[j], self._step.T, out=sub[j + 1])
+        sub[self.m] = self._z_end[lo:hi]  # the exact end state (avoids drift of the sub-steps)
+        return np.ascontiguousarray(sub.transpose(1, 0, 2))
 
     def chunks(self):
         """Yield ``(lo, hi, states)``; states shape (hi - lo, m + 1, nz)."""
@@ -656,8 +659,12 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     gross_neg = np.zeros(len(prims))
     changes = np.zeros(len(prims), dtype=int)
     grid = SubGrid(integrator=integrator, trajectory=trajectory) if z.shape[0] > 1 else None
+    biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
     for i, p in enumerate(prims):
-        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and grid is not None:
+        # A channel that is identically zero (an ideal transformer's net power) has only
+        # rounding for a sign: nothing to split.
+        negligible = float(np.abs(powers[i]).max()) <= 1e-12 * biggest
+        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and grid is not None and not negligible:
             gross_pos[i], gross_neg[i], changes[i] = _signed_parts(
                 integrator=integrator, power=powers[i], trajectory=trajectory, grid=grid)
         else:
