@@ -122,6 +122,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
         iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
                         unit="pt", disable=None)
     from pipeline.store import RUNS_SCHEMA
+    from pipeline.study import rows_table
 
     pieces: dict[str, list[pa.Table]] = {}
     rows: list[dict] = []
@@ -139,7 +140,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
             pieces.setdefault(name, []).append(table)
         statuses[result.status] = statuses.get(result.status, 0) + 1
     tables = {name: pa.concat_tables(parts).unify_dictionaries() for name, parts in pieces.items()}
-    tables["runs"] = pa.Table.from_pylist(rows, schema=RUNS_SCHEMA)
+    tables["runs"] = rows_table(rows)
     store.write_run(run_id=batch_id, tables=tables)
     log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
     return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from pipeline.primitives import Kind, PlantModel
 
@@ -226,6 +225,10 @@ def design_controller(
             raise ControllerError(f"controller.poles must lie in the left half-plane, got {poles}")
         _check_controllable(phi, gamma)
         zpoles = np.exp(requested * period)
+        # scipy.signal costs half a second to import (it pulls in scipy.stats); only
+        # pole placement needs it.
+        import scipy.signal
+
         try:
             placed = scipy.signal.place_poles(phi, gamma, zpoles).gain_matrix
         except (ValueError, np.linalg.LinAlgError) as exc:

@@ -174,6 +174,18 @@ def build_study(cfg: Any) -> Study:
                  samples=samples, ic_name=ic_name, config=plain, parts=parts)
 
 
+def rows_table(rows: list[Mapping[str, Any]]) -> pa.Table:
+    """Runs rows (dicts) as a table of the pinned runs schema; missing fields are null.
+
+    Built column by column: ``Table.from_pylist`` imports pandas (a fifth of a second
+    of a run's start-up) to look for pandas objects among the values.
+    """
+    return pa.table(
+        [pa.array([row.get(f.name) for row in rows], type=f.type) for f in RUNS_SCHEMA],
+        schema=RUNS_SCHEMA,
+    )
+
+
 def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
     """Dictionary array of ``per_item[item_codes]`` without materialising the strings."""
     levels = sorted(set(per_item))
@@ -405,8 +417,7 @@ class StudyResult:
         tables = {}
         if runs:
             row = self.runs_row(run_id=run_id, meta=meta)
-            tables["runs"] = pa.Table.from_pylist([{name: row.get(name) for name in RUNS_SCHEMA.names}],
-                                                  schema=RUNS_SCHEMA)
+            tables["runs"] = rows_table([row])
         tables |= {
             "ledger": self.ledger_batches(run_id=run_id) if streaming else self.ledger_table(run_id=run_id),
             "totals": self.totals_table(run_id=run_id),

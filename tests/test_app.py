@@ -171,3 +171,21 @@ def test_multirun_jobs_share_one_sweep_id_and_swept_values_are_columns(tmp_path)
     assert runs["sweep_id"].nunique() == 1 and runs["sweep_id"].notna().all()
     assert sorted(runs["zeta"]) == [0.0, 0.5]
     assert sorted(runs["job_num"]) == [0, 1]
+
+
+def test_a_run_imports_only_what_it_uses(tmp_path):
+    """Lazy imports: a recording-off SMD dlqr run loads neither the rerun SDK, nor
+    python-control, nor scipy.signal (half a second of start-up)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from pipeline.app import main\n"
+        "try:\n"
+        f"    main(['system=smd', 'recording=off', 'store.root={tmp_path / 's'}'])\n"
+        "finally:\n"
+        "    print('LOADED', sorted(m for m in ('rerun', 'control', 'scipy.signal') if m in sys.modules))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert "LOADED []" in proc.stdout, proc.stdout + proc.stderr
