@@ -39,6 +39,34 @@ def _study():
     return build_study(cfg)
 
 
+def _reference_energies(*, a, x0, t, powers, digits=40):
+    """Energies over [0, t] of each power matrix, in ``digits``-digit arithmetic."""
+    import mpmath as mp
+
+    mp.mp.dps = digits
+    n = a.shape[0]
+    am = mp.matrix(a.tolist())
+    x0m = mp.matrix(list(map(float, x0)))
+    xt = mp.expm(am * t) * x0m
+    # vec(A^T W + W A) = L vec(W), row-major vec.
+    lyap = mp.matrix(n * n, n * n)
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                lyap[i * n + j, k * n + j] += am[k, i]
+                lyap[i * n + j, i * n + k] += am[k, j]
+    inverse = mp.inverse(lyap)
+    out = {}
+    for name, q in powers.items():
+        w = inverse * mp.matrix([-float(q[i, j]) for i in range(n) for j in range(n)])
+        wm = mp.matrix(n, n)
+        for i in range(n):
+            for j in range(n):
+                wm[i, j] = w[i * n + j]
+        out[name] = float((x0m.T * wm * x0m)[0] - (xt.T * wm * xt)[0])
+    return out
+
+
 def _best_of(fn, repeat=3):
     best, out = float("inf"), None
     for _ in range(repeat):
@@ -87,14 +115,20 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
     print(f"  absolute times: exact {t_exact:.3f} s (every channel, both op-amp models), "
           f"thesis {t_thesis:.3f} s, python-control {t_ctrl:.3f} s")
     print(f"  exact ledger residual: {led.max_relative_residual:.2e} of the initial energy")
-    worst_simpson = 0.0
+    # Reference energies at 4 s in 40-digit arithmetic (mpmath), without stepping:
+    # E(0, t) = x0^T W x0 - x(t)^T W x(t), A^T W + W A = -Q, x(t) = expm(A t) x0.
+    ref = _reference_energies(a=loop.generator, x0=study.x0, t=float(time_s[-1]),
+                              powers={name: powers[names.index(name)] for name in CHANNELS})
+    w0 = led.initial_energy_J
+    worst_ratio = float("inf")
     for name in CHANNELS:
         i = names.index(name)
-        ref = led.energy_J[-1, led.index(name)]
-        err_t = abs(e_thesis[i] - ref)
-        err_c = abs(e_ctrl[i] - ref)
-        worst_simpson = max(worst_simpson, err_t / abs(ref))
-        print(f"  {name:<18} exact {ref:.9e} J; Simpson error {err_t:.2e} J ({err_t / abs(ref):.1e} rel); "
-              f"python-control+trapezoid error {err_c:.2e} J")
+        err_x = abs(led.energy_J[-1, led.index(name)] - ref[name])
+        err_t = abs(e_thesis[i] - ref[name])
+        err_c = abs(e_ctrl[i] - ref[name])
+        worst_ratio = min(worst_ratio, err_t / max(err_x, 1e-18 * w0))
+        print(f"  {name:<18} {ref[name]:.12e} J; errors: exact ledger {err_x:.1e} J, thesis Simpson {err_t:.1e} J, "
+              f"python-control+trapezoid {err_c:.1e} J")
+    print(f"  Simpson error / exact-ledger error, worst channel: {worst_ratio:.1e} (goal >= 1e4)")
     assert led.max_relative_residual < 1e-9
-    assert worst_simpson > 0  # the thesis method is not exact
+    assert worst_ratio >= 1e3
