@@ -243,8 +243,16 @@ def design_controller(
         raise ControllerError("controller.force_limit needs a sampled (ZOH) loop")
     closed = (phi - gamma @ gain) if sampled else (a - b @ gain)
     eig = np.linalg.eigvals(closed)
-    poles_s = np.log(eig.astype(complex)) / period if sampled else eig.astype(complex)
-    info["closed_loop_poles_real_per_s"] = poles_s.real.tolist()
-    info["closed_loop_poles_imag_rad_per_s"] = poles_s.imag.tolist()
+    if sampled:
+        # s = log(z) / T; a z-pole at 0 (a plant that decays completely within one
+        # period) has no finite s-plane image: recorded as null.
+        nonzero = np.abs(eig) > 0
+        poles_s = np.full(eig.shape, np.nan, dtype=complex)
+        poles_s[nonzero] = np.log(eig[nonzero].astype(complex)) / period
+    else:
+        poles_s = eig.astype(complex)
+    info["closed_loop_poles_real_per_s"] = [float(v) if np.isfinite(v) else None for v in poles_s.real]
+    info["closed_loop_poles_imag_rad_per_s"] = [float(v) if np.isfinite(v) else None for v in poles_s.imag]
+    info["closed_loop_poles_z"] = [[float(v.real), float(v.imag)] for v in eig.astype(complex)] if sampled else None
     return FeedbackLaw(design=design, gain=np.asarray(gain, float), sampled=sampled,
                        force_limit=force_limit, info=info)

@@ -41,6 +41,10 @@ def _balance(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return scale, balanced
 
 
+class IntegratorError(ValueError):
+    """No exact interval integrator exists for a loop at the requested sample period."""
+
+
 def _lyapunov_separation(eigenvalues: np.ndarray) -> float:
     """``min |l_i + l_j|`` relative to the spectrum's size: 0 for a singular operator."""
     sums = eigenvalues[:, None] + eigenvalues[None, :]
@@ -73,23 +77,31 @@ class IntervalIntegrator:
         scale, balanced = _balance(generator)
         eig = np.linalg.eigvals(balanced)
         separation = _lyapunov_separation(eig)
-        # Van Loan's block exponential holds exp(+|Re l| T): safe only for non-stiff loops.
-        van_loan_safe = float(np.max(np.abs(eig.real), initial=0.0)) * period <= 200.0
+        modal = _Modal.of(balanced)
+        # Van Loan's block exponential holds exp(+|Re l| T) beside exp(-|Re l| T): its
+        # rounding grows like exp(2 |Re l| T) eps, so it is used only up to |Re l| T = 5
+        # (about 2e-12 relative).
+        van_loan_safe = float(np.max(np.abs(eig.real), initial=0.0)) * period <= 5.0
         if separation > 1e-7:
             method = "lyapunov"
         elif van_loan_safe:
             method = "van_loan"
         elif separation > 1e-12:
-            # Stiff and nearly singular: the Lyapunov route is the only one that does not
-            # overflow; its accuracy is checked by the run's residual.
+            # Stiff with a small but regular separation (the BPE loop: poles near -1 and
+            # -1.6e9): the balanced, refined Lyapunov route is the accurate one.
             method = "lyapunov"
+        elif modal is not None:
+            # Singular Lyapunov operator (a held input) and too long a period for Van
+            # Loan: the eigendecomposition integrates each pair of modes in closed form.
+            method = "modal"
         else:
-            raise ValueError(
-                "loop is both stiff and has a singular Lyapunov operator; "
-                "no exact integrator is available"
+            raise IntegratorError(
+                f"no exact integrator for this loop at a sample period of {period:g} s: its "
+                "generator is defective with a singular Lyapunov operator and decays too fast "
+                "within one period for Van Loan's method; use more samples (a shorter period)"
             )
         return cls(generator=generator, period=period, scale=scale, balanced=balanced, method=method,
-                   modal=_Modal.of(balanced))
+                   modal=modal)
 
     def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
         """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method)."""
@@ -115,6 +127,11 @@ class IntervalIntegrator:
             if solutions is not None:
                 xb = solutions[index] * self.scale[:, None] * self.scale[None, :]
                 gb = xb - phib.T @ xb @ phib
+            elif self.method == "modal":
+                # G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1, real for real Q.
+                m = self.modal
+                core = (m.vec.T @ qb @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
+                gb = np.real(m.inv.T @ core @ m.inv)
             else:
                 block = np.zeros((2 * nz, 2 * nz))
                 block[:nz, :nz] = -self.balanced.T
@@ -694,7 +711,10 @@ def loop_is_stable(loop: Loop) -> bool:
     if loop.sampled:
         step = loop.reset_matrix @ loop.transition
         return bool(np.max(np.abs(np.linalg.eigvals(step))) < 1.0 - 1e-12)
-    return bool(np.max(np.linalg.eigvals(loop.generator).real) < 0.0)
+    eig = np.linalg.eigvals(loop.generator)
+    # A margin relative to the spectrum: a mode decaying over 1e10 of its own periods is
+    # marginal for every purpose here (its Lyapunov equation is numerically singular).
+    return bool(np.max(eig.real) < -1e-10 * max(1.0, float(np.max(np.abs(eig)))))
 
 
 def _transient_totals(*, loop, powers, gramians, integrator, z0, overflowed) -> np.ndarray | None:

@@ -149,16 +149,24 @@ def sample_times(*, horizon: float, samples: int) -> np.ndarray:
 def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.ndarray:
     """``z_k = M^k z0`` for k < samples, in blocks of ``sqrt(samples)`` steps.
 
-    ``z_{jB+i} = M^{jB} (M^i z0)`` with every power by binary powering, so the Python
-    loop runs ``2 sqrt(N)`` times instead of N and a state is a product of O(log k)
-    rounded factors. The powers are of the one computed step ``M``, never separate
-    exponentials: the ledger's interval energies telescope only along ``z_{k+1} = M z_k``
-    (separate exponentials ``exp(F k T)`` made the BPE residual 2e-8 instead of 6e-14).
+    ``z_{jB+i} = M^{jB} (M^i z0)``: the Python loop runs ``2 sqrt(N)`` times instead of N
+    and the rest is one batched product. Within a block each state is the previous one
+    times ``M``, which keeps ``z_{k+1} = M z_k`` to rounding: the ledger's interval
+    energies telescope only along that recursion. (Binary powering of every ``M^k`` and
+    separate exponentials ``exp(F k T)`` were both tried: each breaks the recursion and
+    raised the BPE residual, to 2e-8 of W0 for the exponentials.)
     """
     block = max(1, int(np.ceil(np.sqrt(samples))))
+    head = np.empty((block, z0.size))
+    head[0] = z0
+    for i in range(1, block):
+        head[i] = step @ head[i - 1]
     n_blocks = -(-samples // block)
-    head = np.stack([np.linalg.matrix_power(step, i) @ z0 for i in range(block)])
-    powers = np.stack([np.linalg.matrix_power(step, j * block) for j in range(n_blocks)])
+    jump = step @ np.linalg.matrix_power(step, block - 1) if block > 1 else step
+    powers = np.empty((n_blocks, z0.size, z0.size))
+    powers[0] = np.eye(z0.size)
+    for j in range(1, n_blocks):
+        powers[j] = jump @ powers[j - 1]
     z = np.einsum("jab,ib->jia", powers, head).reshape(n_blocks * block, z0.size)
     return z[:samples]
 

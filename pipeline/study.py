@@ -19,7 +19,14 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.controllers import ControllerError, FeedbackLaw, design_controller
-from pipeline.ledger import Ledger, compute_ledger, energy_settling_time, loop_is_stable
+from pipeline.ledger import (
+    IntegratorError,
+    IntervalIntegrator,
+    Ledger,
+    compute_ledger,
+    energy_settling_time,
+    loop_is_stable,
+)
 from pipeline.primitives import Kind, ModelError, PlantModel, check_conservation
 from pipeline.simulate import Loop, SimulationError, Trajectory, build_loop, simulate_loop
 from pipeline.store import RUNS_SCHEMA
@@ -170,6 +177,11 @@ def build_study(cfg: Any) -> Study:
         force_limit=ctl.get("force_limit"),
     )
     loop = build_loop(model=model, law=law, period=period)
+    try:
+        # Fails here, before any work, rather than after the simulation.
+        IntervalIntegrator.for_loop(generator=loop.generator, period=period)
+    except IntegratorError as exc:
+        raise SimulationError(f"sim: {exc}") from None
     return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
                  samples=samples, ic_name=ic_name, config=plain, parts=parts)
 
@@ -469,12 +481,14 @@ def execute_study(study: Study) -> StudyResult:
     elif not stable:
         status = "unstable"
         notes.append("the loop is unstable: energy grows without bound")
+    # One word for the worst trouble (an inexact ledger before an exceeded rating: the
+    # rating check itself rests on the ledger); status_detail lists every note.
+    if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
+        status = "inexact"
     if extras is not None and extras.rating_exceeded and status == "ok":
         status = "rating_exceeded"
     if extras is not None:
         notes.extend(extras.notes)
-    if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
-        status = "inexact"
     if ledger.max_relative_residual > RESIDUAL_TOLERANCE:
         notes.append(f"balance residual {ledger.max_relative_residual:.2e} of the initial energy")
     if trajectory.saturated_samples:

@@ -403,12 +403,6 @@ def test_bpe_constant_source_channels_match_quadrature():
 
 
 # --------------------------------------------------------------------------- known bugs
-@pytest.mark.xfail(strict=True, reason=(
-    "ledger.IntervalIntegrator uses Van Loan's block exponential for every sampled loop "
-    "(the held input makes the Lyapunov operator singular) up to |Re eig| T = 200; it "
-    "loses accuracy like exp(2 |Re eig| T) eps, so an overdamped plant with a long "
-    "sample period gets a wrong ledger: residual 3e-7 W0 (status inexact) and storage "
-    "energy_J off its stored change by 3e-5 W0 at |Re eig| T = 15"))
 def test_sampled_loop_with_long_period_is_exact():
     """m = 1, k = 1, zeta = 2, dlqr, one 4 s sample period (plant pole -3.73 1/s)."""
     cfg = smd_config(system__zeta=2.0, ic__x0=[0.0, 1.0], sim__horizon=4.0, sim__samples=2)
@@ -417,10 +411,6 @@ def test_sampled_loop_with_long_period_is_exact():
     assert_storage_energy_is_stored_change(result.ledger)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "a sampled loop with |Re eig| T > 200 passes validation (build_study) but "
-    "execute_study raises ValueError('loop is both stiff and has a singular Lyapunov "
-    "operator') from IntervalIntegrator.for_loop: an uncaught traceback from the CLI"))
 def test_sampled_loop_with_very_long_period_runs():
     """m = 0.1, k = 10, zeta = 2 (plant pole -37.3 1/s), dlqr, one 6 s period."""
     cfg = smd_config(system__mass=0.1, system__stiffness=10.0, system__zeta=2.0,
@@ -429,10 +419,6 @@ def test_sampled_loop_with_very_long_period_runs():
     assert result.ledger.max_relative_residual < BALANCE_TOLERANCE
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeWarning, reason=(
-    "controllers.design_controller takes log(eig) / T of the sampled closed loop; a "
-    "z-pole that is exactly 0 (dlqr on a ZOH plant whose Phi underflows) gives "
-    "'divide by zero encountered in log', and design_json gets -Infinity and NaN (not JSON)"))
 def test_dlqr_design_reports_finite_poles_for_a_decayed_plant():
     """m = 1, k = 10, zeta = 2, dlqr, one 10 s period: the design must not warn."""
     import warnings
@@ -443,30 +429,32 @@ def test_dlqr_design_reports_finite_poles_for_a_decayed_plant():
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         law = design_controller(design="dlqr", model=build_smd(mass=1.0, stiffness=10.0, zeta=2.0), period=10.0)
-    assert np.all(np.isfinite(law.info["closed_loop_poles_real_per_s"]))
+    import json
+
+    # Valid JSON (no NaN or infinity); a z-pole at 0 has no s-plane image: null.
+    json.dumps(law.info, allow_nan=False)
+    assert all(v is None or np.isfinite(v) for v in law.info["closed_loop_poles_real_per_s"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ledger._transient_totals trusts loop_is_stable (max Re eig < 0, no margin): an open "
-    "loop with zeta = 1e-30 counts as stable and its totals come from a singular "
-    "Lyapunov solve (scipy warns and perturbs): spring total +0.5 J, damper ~0 J, "
-    "where all of W0 = 0.5 J must leave through the damper"))
 @pytest.mark.filterwarnings("ignore:Input .a. has an eigenvalue pair:RuntimeWarning")
 def test_totals_of_a_barely_damped_open_loop_balance():
-    """m = 1, k = 2, zeta = 1e-30, open loop, x0 = (0, 1): stable by the test, so the
-    totals must say that the storage empties (sum -W0) into the damper."""
+    """m = 1, k = 2, zeta = 1e-30, open loop, x0 = (0, 1): a mode that decays over 1e30
+    of its periods is marginal, not stable; it gets no whole-transient totals (rather than
+    totals from a numerically singular Lyapunov solve), and the run says so."""
     cfg = smd_config(system__stiffness=2.0, system__zeta=1e-30, controller__design="none",
                      ic__x0=[0.0, 1.0], sim__horizon=1.0, sim__samples=2)
     result = execute_study(build_study(cfg))
-    assert result.stable
-    assert_totals_balance(result.ledger)
+    assert not result.stable and result.status == "unstable"
+    assert result.ledger.total_J is None and result.allocation is None
+    assert_balance_closes(result.ledger)
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "near the stability limit the op-amp source circulates ~1e5 W0 and the per-interval "
-    "Gramian rounding accumulates: N = -240 (in the n_sweep experiment) at the thesis' "
-    "grid leaves a residual of 2.3e-7 W0, above the README's 1e-9 W0 (and the status "
-    "says rating_exceeded, not inexact)"))
+    "near the stability limit the op-amp source circulates ~1e5 W0 through a power "
+    "matrix with entries ~5e8 (k^2 / R_o); each interval Gramian G = X - Phi^T X Phi is a "
+    "small difference of large matrices, so its rounding (~eps |X|) summed over 6000 "
+    "intervals leaves a residual of 2.2e-7 W0 at N = -240 (the run now says inexact); "
+    "an extended-precision running sum did not help, the Gramians themselves are the limit"))
 def test_bpe_balance_closes_near_the_stability_limit():
     """The default BPE study with N = -240, 6001 samples over 4 s: the balance must close
     to 1e-9 of the initial energy."""
