@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
@@ -196,18 +197,25 @@ def load_runs(
     root = Path(root)
     check_schema_version(root)
     folder = root / "runs"
+    id_filter = None
     if run_ids is not None:
         ids = list(dict.fromkeys(str(r) for r in run_ids))
         files = [str(folder / f"{r}.parquet") for r in ids if (folder / f"{r}.parquet").is_file()]
-        if not files:
-            return _empty_frame("runs", columns)
-        source: Any = files
+        if len(files) == len(ids):
+            source: Any = files  # every id has its own runs file: open only those
+        else:
+            # Points of a batch share the batch's runs file: scan, filtered by id.
+            if not folder.is_dir():
+                return _empty_frame("runs", columns)
+            source = str(folder)
+            id_filter = _equals_or_isin("run_id", ids)
     else:
         if not folder.is_dir():
             return _empty_frame("runs", columns)
         source = str(folder)
     dataset = ds.dataset(source, format="parquet", schema=SCHEMAS["runs"])
     expression = _and(
+        id_filter,
         _equals_or_isin("sweep_id", sweep_id),
         _equals_or_isin("system", system),
         _equals_or_isin("controller", controller),
@@ -233,19 +241,24 @@ def _load_run_table(
     root = Path(root)
     run_ids = None if run_ids is None else [str(r) for r in run_ids]
     # Resolving against the runs table drops files of incomplete runs (no runs row).
-    runs = load_runs(root, run_ids=run_ids, columns=["run_id"])
+    runs = load_runs(root, run_ids=run_ids, columns=["run_id", "file_id"])
     ids = runs["run_id"].tolist()
     if run_ids is not None:
         missing = sorted(set(run_ids) - set(ids))
         if missing:
             log.warning("no completed run with id(s) %s in %s", missing, root)
-    files = _run_files(root, table, ids)
+    # A point of a batch lives in the batch's file (file_id); a single run in its own.
+    file_ids = runs["file_id"].where(runs["file_id"].notna(), runs["run_id"]).astype(str)
+    shared = bool((file_ids != runs["run_id"].astype(str)).any())
+    files = _run_files(root, table, list(dict.fromkeys(file_ids)))
     if not files:
         return _empty_frame(table, columns)
     dataset = ds.dataset(files, format="parquet", schema=SCHEMAS[table])
     column_filter = _equals_or_isin(*selector) if selector is not None else None
+    # run_id is dictionary-encoded in the long tables: compare it as a string.
+    id_filter = pc.field("run_id").cast(pa.string()).isin(ids) if shared else None
     frame = _scan(dataset, table=table, columns=columns,
-                  expression=_and(column_filter, _as_expression(filters)))
+                  expression=_and(_and(id_filter, column_filter), _as_expression(filters)))
     return frame.reset_index(drop=True)
 
 
@@ -365,3 +378,45 @@ __all__ = [
     "load_totals",
     "load_states",
 ]
+
+
+def load_allocation(root: str | Path, *, run_ids: Iterable[str] | None = None,
+                    primitives: str | Iterable[str] | None = None) -> pd.DataFrame:
+    """Whole-transient energy matrices of stable runs (the ``allocation`` table).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run, primitive and matrix entry: ``primitive`` (``initial_energy``
+        rows hold E, with W0 = x0^T E x0), ``kind``, ``domain``, ``i``, ``j``,
+        ``state_i``, ``state_j``, ``value`` [J per product of the states' units].
+    """
+    return _load_run_table(root, table="allocation", run_ids=run_ids,
+                           selector=("primitive", primitives), filters=None, columns=None)
+
+
+def load_energy_allocation(root: str | Path, *, run_id: str):
+    """The :class:`pipeline.allocation.EnergyAllocation` of one stored run.
+
+    Its ``split(x0s)`` evaluates where the energy of any initial conditions goes, without
+    simulating; :func:`pipeline.allocation.extreme_initial_conditions` takes it too.
+    """
+    from pipeline.allocation import allocation_from_frame
+
+    frame = load_allocation(root, run_ids=[run_id])
+    if frame.empty:
+        raise LookupError(f"run {run_id!r} has no allocation in {root} (only stable runs do)")
+    return allocation_from_frame(frame)
+
+
+def load_root_locus(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+    """Closed-loop poles against the turns ratio N of BPE runs (``root_locus`` table):
+    ``n_ratio``, ``pole``, ``real_per_s`` [1/s], ``imag_rad_per_s`` [rad/s]."""
+    return _load_run_table(root, table="root_locus", run_ids=run_ids, selector=None, filters=None, columns=None)
+
+
+def load_frequency_response(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+    """Open-loop sensor/actuator Bode magnitude of BPE runs (``frequency_response``):
+    ``frequency_Hz`` [Hz], ``magnitude_V_per_V`` [V/V]."""
+    return _load_run_table(root, table="frequency_response", run_ids=run_ids, selector=None,
+                           filters=None, columns=None)

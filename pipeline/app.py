@@ -131,6 +131,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
         "recording_path": str(recording) if recording else None,
         "status_detail": detail,
+        "file_id": run_id,
         **(extra_meta or {}),
     }
     store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta, streaming=True))

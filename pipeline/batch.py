@@ -129,7 +129,8 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
     statuses: dict[str, int] = {}
     for point in iterator:
         result = point.result
-        point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "created_utc": datetime.now(timezone.utc),
+        point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "file_id": batch_id,
+                      "created_utc": datetime.now(timezone.utc),
                       "status_detail": result.status_detail}
         # Runs rows are gathered as dicts and made one table at the end: one arrow
         # conversion for the batch instead of one per point.

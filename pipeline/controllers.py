@@ -214,8 +214,18 @@ def design_controller(
             sampled = design == "dlqr"
         if sampled:
             gain = _riccati_gain(a=phi, b=gamma, q=qmat, r=rmat, discrete=True)
+            closed_radius = float(np.max(np.abs(np.linalg.eigvals(phi - gamma @ gain))))
+            stabilising = closed_radius < 1.0
         else:
             gain = _riccati_gain(a=a, b=b, q=qmat, r=rmat, discrete=False)
+            stabilising = float(np.max(np.linalg.eigvals(a - b @ gain).real)) < 0.0
+        if not stabilising:
+            # A solver can return a non-stabilising solution (P = 0 for Q = 0 on an
+            # undamped plant): LQR is only defined by the stabilising one.
+            raise ControllerError(
+                "the Riccati equation has no stabilising solution for this plant and Q, R "
+                "(is every undamped mode weighted in Q?)"
+            )
         info.update(q_diag=np.diag(qmat).tolist(), r=float(r))
     elif design == "place":
         requested = np.asarray([-1.0, -2.0] if poles is None else poles, dtype=complex)

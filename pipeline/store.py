@@ -103,6 +103,9 @@ RUNS_SCHEMA = pa.schema(
         ("package_versions_json", pa.string()),
         ("recording_path", pa.string()),
         ("rerun_of", pa.string()),
+        # The name of the files holding this run's tables: the run id, or the batch id
+        # for a point of an in-process batch (one file per table for the whole batch).
+        ("file_id", pa.string()),
     ]
 )
 

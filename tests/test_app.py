@@ -74,6 +74,8 @@ BAD_INPUTS = [
     (["system=smd", "system.mass=heavy"], "could not be converted to Float"),
     (["sim.samples=[1"], "malformed override"),
     (["system=smd", "system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
+    (["system=smd", "system.zeta=0", "controller.q=[0,0]"], "no stabilising solution"),
+    (["system=smd", "system.zeta=0", "controller=lqr", "controller.q=[0,0]"], "no stabilising solution"),
     # BPE: physically impossible or inconsistent data.
     (["system.patches.pair1.end=0.5"], "outside the beam"),
     (["system.patches.pair2.end=0.05"], "overlap"),

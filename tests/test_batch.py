@@ -52,3 +52,23 @@ def test_bad_batch_is_refused_before_any_work(tmp_path):
     with pytest.raises(BadInput, match="not a key"):
         validate(["system=smd", "batch.parameter=system.nope", "batch.values=[1]"])
     assert not any(tmp_path.iterdir())
+
+
+def test_analysis_loaders_find_batch_points_in_the_batch_files(tmp_path, monkeypatch):
+    from analysis import load_energy_allocation, load_ledger, load_runs, load_totals
+
+    monkeypatch.chdir(tmp_path)
+    store = tmp_path / "store"
+    main(["system=smd", "batch.parameter=system.zeta", "batch.values=[0.1,0.7]", "batch.progress=false",
+          f"store.root={store}"])
+    main(["system=smd", "system.zeta=0.3", "recording=off", f"store.root={store}"])
+    runs = load_runs(store)
+    assert len(runs) == 3 and runs["file_id"].nunique() == 2
+    point = runs.loc[runs["zeta"] == 0.7, "run_id"].iloc[0]
+    ledger = load_ledger(store, run_ids=[point], primitives=["force"])
+    assert set(ledger["run_id"].astype(str)) == {point} and len(ledger) == 501
+    assert len(load_totals(store)) == 3 * 4
+    alloc = load_energy_allocation(store, run_id=point)
+    x0 = np.array([[0.1, 0.0]])
+    totals = load_totals(store, run_ids=[point]).set_index("primitive")
+    assert alloc.split(x0)[0][alloc.index("force")] == pytest.approx(totals.loc["force", "energy_total_J"], rel=1e-12)

@@ -155,3 +155,21 @@ def test_open_loop_run_has_damping_only_and_sensor_voltage():
     assert led.total_J[led.index("beam_damping")] == pytest.approx(led.initial_energy_J, rel=1e-9)
     assert "sensor_open_circuit_voltage_V" in result.extra_states
     assert np.max(np.abs(result.extra_states["sensor_open_circuit_voltage_V"])) > 0
+
+
+def test_response_that_overflows_completes_cut_short(tmp_path):
+    """N = -300 over 60 s: the response leaves float64's useful range (about 23 s); the
+    run completes with status overflow, cut short there, with no NaN or inf stored."""
+    out = run(compose_cfg("system.circuit.n_ratio=-300", "sim.horizon=60", "sim.samples=3001",
+                          f"store.root={tmp_path}", "recording=off"))
+    assert out["status"] == "overflow"
+    runs = pd.read_parquet(tmp_path / "runs")
+    assert "overflowed at t = " in runs.loc[0, "status_detail"]
+    assert 1 < runs.loc[0, "samples"] < 3001
+    assert_no_nan_or_inf(tmp_path)
+
+
+@pytest.mark.parametrize("samples", [61, 6001])
+def test_residual_below_1e9_at_60_samples_as_at_6000(samples):
+    result = execute_study(build_study(compose_cfg(f"sim.samples={samples}")))
+    assert result.ledger.max_relative_residual < 1e-9
