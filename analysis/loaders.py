@@ -223,6 +223,9 @@ def load_runs(
         _as_expression(filters),
     )
     frame = _scan(dataset, table="runs", columns=columns, expression=expression)
+    if "run_id" in frame.columns:
+        # A compaction in progress can show a run in two files for a moment.
+        frame = frame.drop_duplicates("run_id", keep="first")
     order = [c for c in ("created_utc", "run_id") if c in frame.columns]
     if order:
         frame = frame.sort_values(order, kind="stable").reset_index(drop=True)

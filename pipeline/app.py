@@ -431,6 +431,10 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
         for status in table.column("status").to_pylist():
             statuses[status] = statuses.get(status, 0) + 1
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+    # One runs file per job would make every later read of a large store open them all.
+    from pipeline.store import Store
+
+    Store(root).compact_runs()
     return (f"sweep {sweep_id}: {count} runs in {root} ({tally or 'none'}); "
             f"recordings in {root / 'recordings'}\n"
             f"  load them: analysis.load_runs('{root}', sweep_id='{sweep_id}')")

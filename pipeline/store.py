@@ -216,6 +216,19 @@ def _atomic_write(path: Path, write) -> None:
             tmp.unlink()
 
 
+def main(argv: list[str] | None = None) -> int:
+    """``python -m pipeline.store compact ROOT``: merge a store's runs files into one."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m pipeline.store")
+    parser.add_argument("command", choices=["compact"])
+    parser.add_argument("root", nargs="?", default="outputs/store")
+    args = parser.parse_args(argv)
+    merged = Store(Path(args.root)).compact_runs()
+    print(f"merged {merged} runs files in {args.root}")
+    return 0
+
+
 def _write_parquet(path: Path, data, schema: pa.Schema) -> None:
     """One table, or an iterable of tables written as consecutive row groups."""
     if isinstance(data, pa.Table):
@@ -265,6 +278,36 @@ class Store:
             text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(TABLES)}, indent=2)
             _atomic_write(meta, lambda p: p.write_text(text + "\n"))
 
+    def compact_runs(self) -> int:
+        """Merge the runs table's files into one (reads of a large store then open one file).
+
+        Safe beside writers and readers: the merged file is written atomically before any
+        original is removed, so a reader sees every run at least once (readers drop
+        duplicate run ids), and a run written meanwhile keeps its own file until the next
+        compaction.
+
+        Returns
+        -------
+        int
+            Number of files merged (0 when there was nothing to merge).
+        """
+        import pyarrow.dataset as ds
+
+        self.check_version()
+        folder = self.table_dir("runs")
+        files = sorted(p for p in folder.glob("*.parquet")) if folder.is_dir() else []
+        if len(files) < 2:
+            return 0
+        table = ds.dataset([str(f) for f in files], format="parquet", schema=RUNS_SCHEMA).to_table()
+        ids = table.column("run_id").to_pylist()
+        first = sorted({run_id: i for i, run_id in reversed(list(enumerate(ids)))}.values())
+        table = table.take(pa.array(first, pa.int64()))
+        target = folder / f"compact-{new_run_id()}.parquet"
+        _atomic_write(target, lambda p: pq.write_table(table, p, compression="zstd"))
+        for f in files:
+            f.unlink(missing_ok=True)
+        return len(files)
+
     def write_run(self, *, run_id: str, tables: dict[str, pa.Table]) -> dict[str, Path]:
         """Write one run's tables, ``runs`` last, each atomically.
 
@@ -289,3 +332,7 @@ class Store:
             _atomic_write(path, lambda p, data=tables[name], schema=SCHEMAS[name]: _write_parquet(p, data, schema))
             written[name] = path
         return written
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

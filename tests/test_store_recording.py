@@ -114,3 +114,23 @@ def test_streamed_tables_equal_whole_tables(tmp_path, result):
                 frame[col] = frame[col].astype(str)
         pd.testing.assert_frame_equal(a, b)
     assert pq.ParquetFile(store.table_path("ledger", "b")).metadata.num_row_groups == 4
+
+
+def test_compacting_the_runs_table_keeps_every_run_once(tmp_path, result):
+    from analysis import load_ledger, load_runs
+
+    store = Store(tmp_path / "s")
+    for run_id in ("a", "b", "c"):
+        write(store, result, run_id)
+    assert store.compact_runs() == 3
+    assert len(list((store.root / "runs").glob("*.parquet"))) == 1
+    write(store, result, "d")  # a run written after the compaction keeps its own file
+    runs = load_runs(store.root)
+    assert sorted(runs["run_id"]) == ["a", "b", "c", "d"]
+    assert len(load_ledger(store.root, run_ids=["b"])) == 501 * 4
+    # A reader during a compaction may see a run in two files: it is reported once.
+    import shutil
+
+    merged = next((store.root / "runs").glob("compact-*.parquet"))
+    shutil.copy(merged, store.root / "runs" / "compact-copy.parquet")
+    assert sorted(load_runs(store.root)["run_id"]) == ["a", "b", "c", "d"]
