@@ -213,7 +213,7 @@ def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
     for lo in range(0, k, rows):
         part = zs[lo:lo + rows]
         stacked = (part @ flat).reshape(part.shape[0], -1, n)
-        out[lo:lo + rows] = (stacked * part[:, None, :]).sum(axis=2)
+        out[lo:lo + rows] = np.einsum("kpj,kj->kp", stacked, part)
     return out
 
 
@@ -638,6 +638,79 @@ def _signed_parts(
     return float(pos.sum()), float(neg.sum()), changes
 
 
+def gross_energies(
+    *, integrator: IntervalIntegrator, powers: list[np.ndarray], trajectory: Trajectory, grid: SubGrid
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gross supplied and absorbed energy of several quadratic channels in one pass.
+
+    The same method as :func:`_signed_parts` (sub-steps, exact sub-step integrals, each
+    crossing located on the exact channel and the sub-step split there), with every
+    channel evaluated by one matrix product over the shared sub-step grid and every
+    crossing of every channel located at once.
+
+    Returns
+    -------
+    positive, negative : ndarray, shape (P,)
+        [J], both >= 0.
+    sign_changes : ndarray of int, shape (P,)
+    """
+    n_ch = len(powers)
+    qstack = np.stack(powers)
+    gh = np.stack(integrator.gramians(powers, t=grid.h))
+    positive, negative = np.zeros(n_ch), np.zeros(n_ch)
+    changes = np.zeros(n_ch, dtype=int)
+    values_all = quadratic_forms(trajectory.z, qstack)
+    tiny = 1e-13 * np.maximum(np.max(np.abs(values_all), axis=0), 1e-300)
+    modal = integrator.modal
+    if modal is not None:
+        qb = qstack * integrator.scale[None, :, None] * integrator.scale[None, None, :]
+        qm = np.einsum("ia,pij,jb->pab", modal.vec, qb, modal.vec)
+        mu = modal.lam[:, None] + modal.lam[None, :]
+
+    def signs(v: np.ndarray) -> np.ndarray:
+        return np.where(np.abs(v) <= tiny, 0.0, np.sign(v))
+
+    for lo, hi, sub in grid.chunks():
+        k_int, m1, nz = sub.shape
+        flat = sub.reshape(-1, nz)
+        vals = signs(quadratic_forms(flat, qstack).reshape(k_int, m1, n_ch))
+        pieces = quadratic_forms(sub[:, :-1].reshape(-1, nz), gh).reshape(k_int, m1 - 1, n_ch)
+        ks, js, ps = np.nonzero(vals[:, :-1] * vals[:, 1:] < 0)
+        first = np.zeros_like(pieces)
+        if ks.size:
+            starts = sub[ks, js]
+            if modal is not None:
+                w = modal.coordinates(starts / integrator.scale)
+                qsel = qm[ps]
+
+                def value_at(t):
+                    y = np.exp(np.outer(t, modal.lam)) * w
+                    return np.real(np.einsum("ki,kij,kj->k", y, qsel, y))
+
+                t_star = _bisect(value_at, np.zeros(ks.size), np.full(ks.size, grid.h))
+                weights = modal.phi1(mu[None, :, :], t_star[:, None, None])
+                first[ks, js, ps] = np.real(np.einsum("ki,kij,kj->k", w, qsel * weights, w))
+            else:
+                for c, (zk, p) in enumerate(zip(starts, ps)):
+                    t_star = scipy.optimize.brentq(
+                        lambda t, zk=zk, p=p: float(quadratic_form(integrator.state_at(zk, t), powers[p])),
+                        0.0, grid.h, xtol=1e-14 * grid.h)
+                    (g_first,) = integrator.gramians([powers[p]], t=t_star)
+                    first[ks[c], js[c], p] = float(zk @ g_first @ zk)
+        crossed = np.zeros(pieces.shape, dtype=bool)
+        crossed[ks, js, ps] = True
+        second = pieces - first
+        pos = np.where(~crossed, np.clip(pieces, 0, None), np.clip(first, 0, None) + np.clip(second, 0, None))
+        neg = np.where(~crossed, np.clip(-pieces, 0, None), np.clip(-first, 0, None) + np.clip(-second, 0, None))
+        positive += pos.sum(axis=(0, 1))
+        negative += neg.sum(axis=(0, 1))
+        changes += np.bincount(ps, minlength=n_ch)
+    start = signs(values_all[:-1])
+    end = signs(quadratic_forms(trajectory.z_end[:-1], qstack))
+    changes += np.count_nonzero(end[:-1] * start[1:] < 0, axis=0)
+    return positive, negative, changes
+
+
 def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -> Ledger:
     """Evaluate the exact ledger of a simulated run.
 
@@ -677,16 +750,18 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     changes = np.zeros(len(prims), dtype=int)
     grid = SubGrid(integrator=integrator, trajectory=trajectory) if z.shape[0] > 1 else None
     biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
-    for i, p in enumerate(prims):
-        # A channel that is identically zero (an ideal transformer's net power) has only
-        # rounding for a sign: nothing to split.
-        negligible = float(np.abs(powers[i]).max()) <= 1e-12 * biggest
-        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE) and grid is not None and not negligible:
-            gross_pos[i], gross_neg[i], changes[i] = _signed_parts(
-                integrator=integrator, power=powers[i], trajectory=trajectory, grid=grid)
-        else:
-            total = float(energy[-1, i])
-            gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
+    # Channels whose power changes sign: sources, couplings, aggregates. One that is
+    # identically zero (an ideal transformer's net power) has only rounding for a sign.
+    split = [i for i, p in enumerate(prims)
+             if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE)
+             and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
+    for i in range(len(prims)):
+        total = float(energy[-1, i])
+        gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
+    if split and grid is not None:
+        pos, neg, ch = gross_energies(integrator=integrator, powers=[powers[i] for i in split],
+                                      trajectory=trajectory, grid=grid)
+        gross_pos[split], gross_neg[split], changes[split] = pos, neg, ch
 
     total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians, integrator=integrator,
                                 z0=z[0], overflowed=trajectory.overflowed) if totals else None
