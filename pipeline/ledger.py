@@ -128,10 +128,7 @@ class IntervalIntegrator:
                 xb = solutions[index] * self.scale[:, None] * self.scale[None, :]
                 gb = xb - phib.T @ xb @ phib
             elif self.method == "modal":
-                # G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1, real for real Q.
-                m = self.modal
-                core = (m.vec.T @ qb @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
-                gb = np.real(m.inv.T @ core @ m.inv)
+                gb = self._modal_gramian(qb, t)
             else:
                 block = np.zeros((2 * nz, 2 * nz))
                 block[:nz, :nz] = -self.balanced.T
@@ -141,6 +138,22 @@ class IntervalIntegrator:
                 gb = exp[nz:, nz:].T @ exp[:nz, nz:]
             gb = 0.5 * (gb + gb.T)
             out.append(gb / self.scale[:, None] / self.scale[None, :])
+        return out
+
+    def _modal_gramian(self, qb: np.ndarray, t: float) -> np.ndarray:
+        # G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1, real for real Q.
+        m = self.modal
+        core = (m.vec.T @ qb @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
+        return np.real(m.inv.T @ core @ m.inv)
+
+    def modal_gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
+        """The Gramians of :meth:`gramians` from the eigendecomposition (needs ``modal``)."""
+        t = self.period if t is None else t
+        out = []
+        for power in powers:
+            qb = power * self.scale[:, None] * self.scale[None, :]
+            gb = self._modal_gramian(qb, t)
+            out.append(0.5 * (gb + gb.T) / self.scale[:, None] / self.scale[None, :])
         return out
 
     def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
@@ -638,6 +651,22 @@ def _signed_parts(
     return float(pos.sum()), float(neg.sum()), changes
 
 
+def _gramian_balance_error(prims, gramians, loop: Loop) -> float:
+    """``max |sum(sign G_p, non-storage) + (Phi^T S Phi - S) / 2|``: zero for exact
+    interval Gramians (what leaves through dissipators and sources over an interval is
+    what the storage loses) [J per squared state unit]."""
+    lmap, phi = loop.signal_map, loop.transition
+    total = np.zeros_like(gramians[0])
+    storage = np.zeros_like(gramians[0])
+    for p, g in zip(prims, gramians):
+        if p.kind is Kind.STORAGE:
+            storage += lmap.T @ p.storage @ lmap
+        else:
+            total += p.kind.balance_sign * g
+    total += 0.5 * (phi.T @ storage @ phi - storage)
+    return float(np.abs(total).max())
+
+
 def gross_energies(
     *, integrator: IntervalIntegrator, powers: list[np.ndarray], trajectory: Trajectory, grid: SubGrid
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -731,6 +760,14 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     powers = [lmap.T @ p.power @ lmap for p in prims]
     integrator = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
     gramians = integrator.gramians(powers)
+    if integrator.method == "lyapunov" and integrator.modal is not None:
+        # Two exact routes to the interval Gramians round differently: X - Phi^T X Phi
+        # cancels when X is large (the op-amp source near a stability limit), the modal
+        # formula pays the eigenvectors' conditioning. Keep the one whose Gramians satisfy
+        # the conservation identity better, as matrices, on this loop.
+        alternative = integrator.modal_gramians(powers)
+        if _gramian_balance_error(prims, alternative, loop) < _gramian_balance_error(prims, gramians, loop):
+            gramians = alternative
     z = trajectory.z
     qstack = np.stack(powers)
     power_w = quadratic_forms(z, qstack)

@@ -449,15 +449,11 @@ def test_totals_of_a_barely_damped_open_loop_balance():
     assert_balance_closes(result.ledger)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "near the stability limit the op-amp source circulates ~1e5 W0 through a power "
-    "matrix with entries ~5e8 (k^2 / R_o); each interval Gramian G = X - Phi^T X Phi is a "
-    "small difference of large matrices, so its rounding (~eps |X|) summed over 6000 "
-    "intervals leaves a residual of 2.2e-7 W0 at N = -240 (the run now says inexact); "
-    "an extended-precision running sum did not help, the Gramians themselves are the limit"))
 def test_bpe_balance_closes_near_the_stability_limit():
     """The default BPE study with N = -240, 6001 samples over 4 s: the balance must close
-    to 1e-9 of the initial energy."""
+    to 1e-9 of the initial energy. (The op-amp source circulates ~1e5 W0 there; the
+    interval Gramians X - Phi^T X Phi lost 2.2e-7 W0 to cancellation, so the ledger now
+    takes the modal Gramians whenever they satisfy the conservation identity better.)"""
     cfg = copy.deepcopy(_bpe_base())  # thesis amplitude (2.5 cm tip), 6001 samples, 4 s
     cfg["system"]["circuit"]["n_ratio"] = -240.0
     assert (cfg["sim"]["horizon"], cfg["sim"]["samples"]) == (4.0, 6001)
