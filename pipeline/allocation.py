@@ -551,7 +551,7 @@ def compute_allocation(*, loop: Loop) -> EnergyAllocation:
     powers = [lmap.T @ p.power @ lmap for p in model.primitives]
     if loop.sampled:
         reset = np.vstack([np.eye(n), -loop.law.gain])
-        gramians = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period).gramians(powers)
+        gramians = loop.integrator.gramians(powers)
         plant_step = (loop.transition @ reset)[:n]
         matrices, residuals = solve_discrete_energy(
             step=plant_step, gramians=[symmetrize(reset.T @ g @ reset) for g in gramians]

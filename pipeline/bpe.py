@@ -278,7 +278,7 @@ def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Le
     if circ is not None:
         fields["actuator_peak_voltage_V"] = float(peaks[actuator])
         opamp = settings["opamp"]
-        integrator = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
+        integrator = loop.integrator
         ledger, vcc_value = constant_source_channels(ledger=ledger, model=model, trajectory=trajectory,
                                                       integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"])
         vs = ledger.index("opamp")

@@ -758,7 +758,7 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     prims = loop.model.primitives
     lmap = loop.signal_map
     powers = [lmap.T @ p.power @ lmap for p in prims]
-    integrator = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
+    integrator = loop.integrator
     gramians = integrator.gramians(powers)
     if integrator.method == "lyapunov" and integrator.modal is not None:
         # Two exact routes to the interval Gramians round differently: X - Phi^T X Phi

@@ -12,6 +12,7 @@ the trajectory at the samples is exact (no integration error) for any sample cou
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -60,6 +61,14 @@ class Loop:
     @property
     def sampled(self) -> bool:
         return self.law.sampled
+
+    @functools.cached_property
+    def integrator(self):
+        """The loop's :class:`pipeline.ledger.IntervalIntegrator` (built once: study
+        validation, the ledger, the allocation and the op-amp models all need it)."""
+        from pipeline.ledger import IntervalIntegrator
+
+        return IntervalIntegrator.for_loop(generator=self.generator, period=self.period)
 
     @property
     def n_loop_states(self) -> int:

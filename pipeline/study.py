@@ -21,7 +21,6 @@ import pyarrow as pa
 from pipeline.controllers import ControllerError, FeedbackLaw, design_controller
 from pipeline.ledger import (
     IntegratorError,
-    IntervalIntegrator,
     Ledger,
     compute_ledger,
     energy_settling_time,
@@ -179,7 +178,7 @@ def build_study(cfg: Any) -> Study:
     loop = build_loop(model=model, law=law, period=period)
     try:
         # Fails here, before any work, rather than after the simulation.
-        IntervalIntegrator.for_loop(generator=loop.generator, period=period)
+        loop.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
     return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
