@@ -625,21 +625,24 @@ def build_bpe_open_loop(
         ``bpe_open_loop``: states ``[r; r']``, no inputs, primitives
         ``beam_kinetic``, ``beam_potential``, ``beam_damping``.
     """
+    structure, params = _structure_with_defaults(
+        beam=beam, patches=patches, material=material, n_modes=n_modes,
+        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
+    )
+    return dataclasses.replace(build_open_loop_model(structure=structure), parameters=params)
+
+
+def _structure_with_defaults(*, beam, patches, material, n_modes, stiffness_form, zeta, quadrature_points):
+    """Assemble the piezostructure, the thesis' beam, patches and material standing in for
+    any not given; also its parameters for :attr:`PlantModel.parameters`."""
     beam = thesis_beam() if beam is None else beam
     patches = thesis_patches() if patches is None else tuple(patches)
     material = thesis_material() if material is None else material
     structure = assemble_piezostructure(
-        beam=beam,
-        patches=patches,
-        material=material,
-        n_modes=n_modes,
-        stiffness_form=stiffness_form,
-        zeta=zeta,
-        quadrature_points=quadrature_points,
+        beam=beam, patches=patches, material=material, n_modes=n_modes,
+        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
     )
-    model = build_open_loop_model(structure=structure)
-    params = structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
-    return dataclasses.replace(model, parameters=params)
+    return structure, structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
 
 
 def build_open_loop_model(*, structure: Piezostructure) -> PlantModel:
@@ -691,21 +694,12 @@ def build_bpe_loop(
         ``bpe``: states in the module's order, no inputs, the primitives of the
         module docstring.
     """
-    beam = thesis_beam() if beam is None else beam
-    patches = thesis_patches() if patches is None else tuple(patches)
-    material = thesis_material() if material is None else material
     circuit = thesis_circuit() if circuit is None else circuit
-    structure = assemble_piezostructure(
-        beam=beam,
-        patches=patches,
-        material=material,
-        n_modes=n_modes,
-        stiffness_form=stiffness_form,
-        zeta=zeta,
-        quadrature_points=quadrature_points,
+    structure, params = _structure_with_defaults(
+        beam=beam, patches=patches, material=material, n_modes=n_modes,
+        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
     )
     model = build_loop_model(structure=structure, circuit=circuit)
-    params = structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
     params.update(model.parameters)
     return dataclasses.replace(model, parameters=params)
 
