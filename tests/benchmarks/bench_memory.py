@@ -33,5 +33,6 @@ def test_bpe_million_samples_peak_memory(tmp_path):
           f"(goal < {GOAL_BYTES / 1e9:.1f} GB); ledger {meta.num_rows} rows in {meta.num_row_groups} row groups, "
           f"{ledger.stat().st_size / 1e6:.0f} MB; wall time {wall:.1f} s (absolute)")
     assert before <= peak  # the measurement is this child's (RUSAGE_CHILDREN keeps the max)
-    assert meta.num_rows == 1000001 * 19
+    n_channels = len(pq.read_table(next((store / "totals").glob("*.parquet"))))
+    assert meta.num_rows == 1000001 * n_channels
     assert peak < GOAL_BYTES
