@@ -116,8 +116,21 @@ class IntervalIntegrator:
         return solve_continuous_energy(generator=self.generator, powers=list(powers))[0]
 
     def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
-        """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz)."""
-        t = self.period if t is None else t
+        """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz).
+
+        Those of a whole sample period are kept: the ledger and the allocation both need
+        them.
+        """
+        if t is None:
+            cache = self.__dict__.setdefault("_period_gramians", {})
+            missing = [p for p in powers if p.tobytes() not in cache]
+            if missing:
+                for p, g in zip(missing, self._gramians(missing, t=self.period)):
+                    cache[p.tobytes()] = g
+            return [cache[p.tobytes()] for p in powers]
+        return self._gramians(powers, t=t)
+
+    def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
         nz = self.generator.shape[0]
         phib = scipy.linalg.expm(self.balanced * t)
         out = []
