@@ -18,18 +18,12 @@ import numpy as np
 from pipeline.allocation import compute_allocation
 from pipeline.study import build_study, execute_study
 from tests.conftest import smd_config
+from tests.benchmarks.timing import best_of
 
 SPLIT_COUNT = 100_000
 SIMULATED_COUNT = 100
 
 
-def _best_of(fn, repeat=5):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def test_split_vs_simulation(benchmark):
@@ -44,8 +38,8 @@ def test_split_vs_simulation(benchmark):
         return [execute_study(dataclasses.replace(study, x0=x0)) for x0 in x0s[:SIMULATED_COUNT]]
 
     split = benchmark(split_all)
-    t_split, _ = _best_of(split_all)
-    t_sim, results = _best_of(simulate_some, repeat=2)
+    t_split, _ = best_of(split_all, repeat=5)
+    t_sim, results = best_of(simulate_some, repeat=2)
     simulated = np.stack([r.ledger.total_J for r in results])
     rel = np.abs(split[:SIMULATED_COUNT] - simulated) / np.abs(simulated)
     # The storage primitives' totals are -E_p; a state at rest stores (almost) nothing.

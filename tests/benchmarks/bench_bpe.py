@@ -28,6 +28,7 @@ from pipeline.ledger import IntervalIntegrator, compute_ledger, simpson_cumulati
 from pipeline.reference import thesis_expm_trajectory
 from pipeline.simulate import simulate_loop
 from pipeline.study import build_study
+from tests.benchmarks.timing import best_of
 
 CHANNELS = ("beam_damping", "feedback_resistor", "output_resistor", "opamp_source")
 
@@ -67,13 +68,6 @@ def _reference_energies(*, a, x0, t, powers, digits=40):
     return out
 
 
-def _best_of(fn, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
@@ -105,9 +99,9 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
         return scipy.integrate.trapezoid(p, dx=loop.period, axis=0)
 
     led = benchmark.pedantic(exact, rounds=3, iterations=1)
-    t_exact, led = _best_of(exact)
-    t_thesis, e_thesis = _best_of(thesis, repeat=1)
-    t_ctrl, e_ctrl = _best_of(python_control)
+    t_exact, led = best_of(exact, repeat=3)
+    t_thesis, e_thesis = best_of(thesis, repeat=1)
+    t_ctrl, e_ctrl = best_of(python_control, repeat=3)
     cores = os.cpu_count()
     print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores]")
     print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f}")

@@ -16,15 +16,9 @@ from pipeline.controllers import discretize_zoh
 from pipeline.reference import thesis_smd_energy
 from pipeline.study import build_study, execute_study
 from tests.conftest import smd_config
+from tests.benchmarks.timing import best_of
 
 
-def _best_of(fn, repeat=7):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 @pytest.mark.parametrize("samples", [51, 501, 6001])
@@ -42,8 +36,8 @@ def test_smd_exact_ledger_vs_thesis_method(benchmark, samples):
                                  samples=samples, period=study.loop.period)
 
     result = benchmark(exact)
-    t_exact, _ = _best_of(exact)
-    t_thesis, ref = _best_of(thesis)
+    t_exact, _ = best_of(exact, repeat=7)
+    t_thesis, ref = best_of(thesis, repeat=7)
     led = result.ledger
     e_damper = led.energy_J[-1, led.index("damper")]
     e_source = led.energy_J[-1, led.index("force")]

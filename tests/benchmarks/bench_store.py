@@ -17,6 +17,7 @@ from analysis import load_runs
 from pipeline.store import SCHEMA_VERSION, Store
 from pipeline.study import build_study, execute_study
 from tests.conftest import smd_config
+from tests.benchmarks.timing import best_of
 
 N_RUNS = 10_000
 
@@ -41,13 +42,6 @@ def _make_store(root):
         pq.write_table(led, root / "ledger" / f"{run_id}.parquet")
 
 
-def _timed(fn, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def test_read_runs_table_of_10000_runs(tmp_path):
@@ -55,18 +49,18 @@ def test_read_runs_table_of_10000_runs(tmp_path):
     t0 = time.perf_counter()
     _make_store(root)
     t_make = time.perf_counter() - t0
-    t_all, runs = _timed(lambda: load_runs(root))
-    t_sweep, sweep = _timed(lambda: load_runs(root, sweep_id="s3"))
-    t_param, high = _timed(lambda: load_runs(root, filters=[("zeta", ">", 1.0)], columns=["run_id", "zeta"]))
-    t_ids, some = _timed(lambda: load_runs(root, run_ids=[f"r{k:05d}" for k in range(0, N_RUNS, 100)]))
+    t_all, runs = best_of(lambda: load_runs(root))
+    t_sweep, sweep = best_of(lambda: load_runs(root, sweep_id="s3"))
+    t_param, high = best_of(lambda: load_runs(root, filters=[("zeta", ">", 1.0)], columns=["run_id", "zeta"]))
+    t_ids, some = best_of(lambda: load_runs(root, run_ids=[f"r{k:05d}" for k in range(0, N_RUNS, 100)]))
     assert len(runs) == N_RUNS and len(sweep) == N_RUNS // 10 and len(some) == 100
     assert (high["zeta"] > 1.0).all() and 0 < len(high) < N_RUNS
     t0 = time.perf_counter()
     merged = Store(root).compact_runs()
     t_compact = time.perf_counter() - t0
-    c_all, runs_c = _timed(lambda: load_runs(root))
-    c_sweep, sweep_c = _timed(lambda: load_runs(root, sweep_id="s3"))
-    c_param, _ = _timed(lambda: load_runs(root, filters=[("zeta", ">", 1.0)], columns=["run_id", "zeta"]))
+    c_all, runs_c = best_of(lambda: load_runs(root))
+    c_sweep, sweep_c = best_of(lambda: load_runs(root, sweep_id="s3"))
+    c_param, _ = best_of(lambda: load_runs(root, filters=[("zeta", ">", 1.0)], columns=["run_id", "zeta"]))
     assert merged == N_RUNS and len(runs_c) == N_RUNS and len(sweep_c) == N_RUNS // 10
     print(f"\n[store of {N_RUNS} runs, {os.cpu_count()} cores] (absolute times; store made in {t_make:.0f} s)"
           f"\n  one file per run: whole runs table {t_all:.2f} s; one sweep (sweep_id filter) {t_sweep:.2f} s; "
