@@ -10,7 +10,6 @@ index. No recordings are written for a batch.
 
 from __future__ import annotations
 
-import copy
 import logging
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -57,12 +56,14 @@ def batch_values(batch: dict) -> np.ndarray:
 
 def set_dotted(cfg: dict, key: str, value: Any) -> dict:
     """A copy of ``cfg`` with ``a.b.c`` set to ``value``; the key must exist."""
-    out = copy.deepcopy(cfg)
+    # Copy only the mappings on the key's path: the rest is shared, read-only.
+    out = dict(cfg)
     node = out
     parts = key.split(".")
     for part in parts[:-1]:
-        if not isinstance(node, dict) or part not in node:
+        if not isinstance(node, dict) or part not in node or not isinstance(node[part], dict):
             raise SimulationError(f"batch.parameter {key!r} is not a key of the configuration")
+        node[part] = dict(node[part])
         node = node[part]
     if not isinstance(node, dict) or parts[-1] not in node:
         raise SimulationError(f"batch.parameter {key!r} is not a key of the configuration")

@@ -112,12 +112,11 @@ def _dare_doubling(a, b, q, r, *, max_iter: int = 80) -> np.ndarray | None:
     eye = np.eye(n)
     ak, gk, hk = a.copy(), b @ np.linalg.solve(r, b.T), q.copy()
     for _ in range(max_iter):
-        w = eye + gk @ hk
         try:
-            w_a = np.linalg.solve(w, ak)
-            w_g = np.linalg.solve(w, gk)
+            w_inv = np.linalg.inv(eye + gk @ hk)
         except np.linalg.LinAlgError:
             return None
+        w_a, w_g = w_inv @ ak, w_inv @ gk
         h_next = hk + ak.T @ hk @ w_a
         gk = gk + ak @ w_g @ ak.T
         ak = ak @ w_a

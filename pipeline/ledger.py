@@ -75,9 +75,9 @@ class IntervalIntegrator:
     @classmethod
     def for_loop(cls, *, generator: np.ndarray, period: float) -> "IntervalIntegrator":
         scale, balanced = _balance(generator)
-        eig = np.linalg.eigvals(balanced)
-        separation = _lyapunov_separation(eig)
         modal = _Modal.of(balanced)
+        eig = modal.lam if modal is not None else np.linalg.eigvals(balanced)
+        separation = _lyapunov_separation(eig)
         # Van Loan's block exponential holds exp(+|Re l| T) beside exp(-|Re l| T): its
         # rounding grows like exp(2 |Re l| T) eps, so it is used only up to |Re l| T = 5
         # (about 2e-12 relative).
@@ -443,7 +443,7 @@ def _subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> 
     """Sub-steps per interval so that the fastest oscillation that survives an interval
     is sampled ``points_per_period`` times per period: a channel can then change sign
     twice inside one sample interval and still be seen."""
-    eig = np.linalg.eigvals(integrator.balanced)
+    eig = integrator.modal.lam if integrator.modal is not None else np.linalg.eigvals(integrator.balanced)
     alive = np.abs(eig.real) * integrator.period < 50.0
     omega = float(np.max(np.abs(eig.imag[alive]), initial=0.0))
     return max(1, int(np.ceil(points_per_period * omega * integrator.period / (2 * np.pi))))
