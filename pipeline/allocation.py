@@ -193,15 +193,10 @@ def solve_discrete_energy(
     anorm = float(np.abs(balanced).max())
     n = balanced.shape[0]
     if n <= 12:
-        # Small loops (the SMD): factor I - kron(A^T, A^T) once for every primitive and
-        # refinement step, instead of one scipy call (and factorisation) per solve.
-        lu = scipy.linalg.lu_factor(np.eye(n * n) - np.kron(balanced.T, balanced.T))
+        return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
 
-        def solve(rhs: np.ndarray) -> np.ndarray:
-            return scipy.linalg.lu_solve(lu, rhs.reshape(-1)).reshape(n, n)
-    else:
-        def solve(rhs: np.ndarray) -> np.ndarray:
-            return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
 
     out, errors = [], []
     for gram in gramians:
@@ -217,6 +212,39 @@ def solve_discrete_energy(
         errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
         out.append(symmetrize(wb / outer))
     return out, np.array(errors)
+
+
+def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray], np.ndarray]:
+    """:func:`solve_discrete_energy` for small loops (the SMD): ``I - kron(A^T, A^T)``
+    factored once, every primitive solved and refined together (one triangular solve
+    per step for all right-hand sides, the residual in extended precision)."""
+    n = balanced.shape[0]
+    lu = scipy.linalg.lu_factor(np.eye(n * n) - np.kron(balanced.T, balanced.T))
+    gb = np.stack([g * outer for g in gramians])  # (P, n, n)
+    ab = balanced.astype(np.longdouble)
+    gb_long = gb.astype(np.longdouble)
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        sol = scipy.linalg.lu_solve(lu, rhs.reshape(len(gramians), -1).T).T
+        sol = sol.reshape(-1, n, n)
+        return 0.5 * (sol + sol.transpose(0, 2, 1))
+
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        wl = w.astype(np.longdouble)
+        return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
+
+    w = solve(gb)
+    eps = np.finfo(float).eps
+    for _ in range(MAX_REFINEMENT_STEPS):
+        correction = solve(residual_of(w))
+        w = w + correction
+        if np.all(np.abs(correction).max(axis=(1, 2)) <= 4 * eps * np.abs(w).max(axis=(1, 2))):
+            break
+    anorm = float(np.abs(balanced).max())
+    size = (1.0 + anorm**2) * np.abs(w).max(axis=(1, 2)) + np.abs(gb).max(axis=(1, 2))
+    resid = np.abs(residual_of(w)).max(axis=(1, 2))
+    errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
+    return [symmetrize(wi / outer) for wi in w], errors
 
 
 # --------------------------------------------------------------------------- energy basis

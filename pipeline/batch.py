@@ -10,6 +10,7 @@ index. No recordings are written for a batch.
 
 from __future__ import annotations
 
+import gc
 import logging
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -122,12 +123,32 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
 
         iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
                         unit="pt", disable=None)
-    from pipeline.store import RUNS_SCHEMA
     from pipeline.study import rows_table
 
     pieces: dict[str, list[pa.Table]] = {}
     rows: list[dict] = []
     statuses: dict[str, int] = {}
+    # The cyclic garbage collector rescans the growing lists of kept tables over and
+    # over (0.5 ms a point at 1,000 points); nothing here makes reference cycles, so it
+    # is paused for the loop and reference counting frees each point's result.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        _collect(iterator, meta=meta, batch_id=batch_id, pieces=pieces, rows=rows, statuses=statuses)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    tables = {name: pa.concat_tables(parts).unify_dictionaries() for name, parts in pieces.items()}
+    tables["runs"] = rows_table(rows)
+    store.write_run(run_id=batch_id, tables=tables)
+    log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
+    return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}
+
+
+def _collect(iterator, *, meta, batch_id, pieces, rows, statuses) -> None:
+    """Each point's runs row and tables, appended to ``rows`` and ``pieces``."""
+    from pipeline.store import RUNS_SCHEMA
+
     for point in iterator:
         result = point.result
         point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "file_id": batch_id,
@@ -141,8 +162,3 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
         for name, table in tables.items():
             pieces.setdefault(name, []).append(table)
         statuses[result.status] = statuses.get(result.status, 0) + 1
-    tables = {name: pa.concat_tables(parts).unify_dictionaries() for name, parts in pieces.items()}
-    tables["runs"] = rows_table(rows)
-    store.write_run(run_id=batch_id, tables=tables)
-    log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
-    return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}
