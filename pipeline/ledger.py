@@ -628,42 +628,6 @@ def integrate_abs_linear(
     return cumulative, changes
 
 
-def _signed_parts(
-    *, integrator: IntervalIntegrator, power: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None
-) -> tuple[float, float, int]:
-    """Gross supplied and absorbed energy of a quadratic channel (see :func:`split_by_sign`)."""
-    cache: dict[float, np.ndarray] = {}
-
-    def integral(zs: np.ndarray, t: float) -> np.ndarray:
-        if t not in cache:
-            (cache[t],) = integrator.gramians([power], t=t)
-        return quadratic_form(zs, cache[t])
-
-    hooks = {}
-    modal = integrator.modal
-    if modal is not None:
-        qb = power * integrator.scale[:, None] * integrator.scale[None, :]
-        qm = modal.vec.T @ qb @ modal.vec  # z^T Q z = w^T (V^T Qb V) w for real z
-        mu = modal.lam[:, None] + modal.lam[None, :]
-
-        def modal_value(zs, t):
-            y = np.exp(np.outer(t, modal.lam)) * modal.coordinates(zs / integrator.scale)
-            return np.real(np.einsum("ki,ij,kj->k", y, qm, y))
-
-        def modal_integral(zs, t):
-            w = modal.coordinates(zs / integrator.scale)
-            weights = modal.phi1(mu[None, :, :], t[:, None, None])
-            return np.real(np.einsum("ki,kij,kj->k", w, qm[None] * weights, w))
-
-        hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
-    pos, neg, changes = split_by_sign(
-        integrator=integrator, trajectory=trajectory,
-        value=lambda zs: quadratic_form(zs, power),
-        integral=integral, points_per_period=16, grid=grid, **hooks,
-    )
-    return float(pos.sum()), float(neg.sum()), changes
-
-
 def _gramian_balance_error(prims, gramians, loop: Loop) -> float:
     """``max |sum(sign G_p, non-storage) + (Phi^T S Phi - S) / 2|``: zero for exact
     interval Gramians (what leaves through dissipators and sources over an interval is
@@ -685,7 +649,7 @@ def gross_energies(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gross supplied and absorbed energy of several quadratic channels in one pass.
 
-    The same method as :func:`_signed_parts` (sub-steps, exact sub-step integrals, each
+    The method of :func:`split_by_sign` (sub-steps, exact sub-step integrals, each
     crossing located on the exact channel and the sub-step split there), with every
     channel evaluated by one matrix product over the shared sub-step grid and every
     crossing of every channel located at once.
