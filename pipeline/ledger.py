@@ -29,7 +29,7 @@ import scipy.linalg
 import scipy.optimize
 
 from pipeline.primitives import Kind, Primitive
-from pipeline.simulate import Loop, Trajectory
+from pipeline.simulate import Loop, Trajectory, expm_extended
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +132,7 @@ class IntervalIntegrator:
 
     def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
         nz = self.generator.shape[0]
-        phib = scipy.linalg.expm(self.balanced * t)
+        phib = expm_extended(self.balanced * t)
         out = []
         solutions = self._lyapunov_solutions(powers) if self.method == "lyapunov" else None
         for index, power in enumerate(powers):
@@ -147,7 +147,7 @@ class IntervalIntegrator:
                 block[:nz, :nz] = -self.balanced.T
                 block[:nz, nz:] = qb
                 block[nz:, nz:] = self.balanced
-                exp = scipy.linalg.expm(block * t)
+                exp = expm_extended(block * t)
                 gb = exp[nz:, nz:].T @ exp[:nz, nz:]
             gb = 0.5 * (gb + gb.T)
             out.append(gb / self.scale[:, None] / self.scale[None, :])
@@ -171,7 +171,7 @@ class IntervalIntegrator:
 
     def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
         """``exp(F t) z0``."""
-        zb = scipy.linalg.expm(self.balanced * t) @ (z0 / self.scale)
+        zb = expm_extended(self.balanced * t) @ (z0 / self.scale)
         return zb * self.scale
 
     def integral_map(self, *, t: float | None = None) -> np.ndarray:
@@ -181,7 +181,7 @@ class IntervalIntegrator:
         block = np.zeros((2 * nz, 2 * nz))
         block[:nz, :nz] = self.balanced
         block[:nz, nz:] = np.eye(nz)
-        psib = scipy.linalg.expm(block * t)[:nz, nz:]
+        psib = expm_extended(block * t)[:nz, nz:]
         return psib * self.scale[:, None] / self.scale[None, :]
 
 
@@ -464,7 +464,7 @@ class SubGrid:
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory, points_per_period: int = 16):
         self.m = _subdivisions(integrator, points_per_period=points_per_period)
         self.h = integrator.period / self.m
-        self._step = scipy.linalg.expm(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
+        self._step = expm_extended(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
         self._z, self._z_end = trajectory.z[:-1], trajectory.z_end[:-1]
         size = self._z.shape[0] * (self.m + 1) * self._z.shape[1] * 8
         self._kept: list | None = [] if size <= self.KEEP_BYTES else None

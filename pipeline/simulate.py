@@ -118,10 +118,54 @@ def balanced_expm(generator: np.ndarray, t: float) -> np.ndarray:
 
     A loop that mixes a ~-1.6e9 1/s electrical pole with ~1 1/s structural modes has
     entries spanning many decades; the exponential of the balanced matrix is more
-    accurate (about 20 times for the thesis' BPE loop).
+    accurate (about 20 times for the thesis' BPE loop), and :func:`expm_extended` gains
+    two more digits.
     """
     balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
-    return scipy.linalg.expm(balanced * t) * scale[:, None] / scale[None, :]
+    return expm_extended(balanced * t) * scale[:, None] / scale[None, :]
+
+
+#: Largest state count for which :func:`expm_extended` works in extended precision (its
+#: products run outside BLAS).
+EXTENDED_EXPM_MAX_STATES = 64
+
+
+def expm_extended(matrix: np.ndarray) -> np.ndarray:
+    """``exp(M)`` by Taylor series and squaring in extended precision, rounded to float64.
+
+    A run's states are one transition matrix raised to thousands of powers, so its
+    rounding compounds: scipy's float64 ``expm`` of the stiff BPE loop (``|M|`` about 1e6)
+    is good to 2e-12, which after 6000 steps is the whole error of the exact ledger
+    (1.5e-12 J on the beam damping at 4 s). Here the series runs on ``M / 2^s`` with
+    ``|M / 2^s|_1 <= 4`` (its terms stay below ``e^4``, so cancellation costs little of
+    the 64-bit mantissa) and the ``s`` squarings round at ``1e-19``: about 1e-14 on that
+    loop. Where ``numpy.longdouble`` is plain double (some platforms), or the matrix is
+    large, this is scipy's ``expm``.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (n, n)
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+    """
+    n = matrix.shape[0]
+    if n > EXTENDED_EXPM_MAX_STATES or np.finfo(np.longdouble).eps > 1e-18 or not np.all(np.isfinite(matrix)):
+        return scipy.linalg.expm(matrix)
+    norm = float(np.abs(matrix).sum(axis=0).max())
+    squarings = max(0, int(np.ceil(np.log2(norm / 4.0)))) if norm > 4.0 else 0
+    x = matrix.astype(np.longdouble) / np.longdouble(2.0) ** squarings
+    term = np.eye(n, dtype=np.longdouble)
+    out = term.copy()
+    for k in range(1, 80):
+        term = term @ x / k
+        out += term
+        if np.abs(term).max() <= 1e-22 * np.abs(out).max():
+            break
+    for _ in range(squarings):
+        out = out @ out
+    return np.asarray(out, dtype=float)
 
 
 @dataclass(frozen=True)
