@@ -103,6 +103,41 @@ def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
     return w
 
 
+def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``operator @ vec(W_p) = vec(rhs_p)`` for every ``p`` with one LU factorisation,
+    refined together with ``residual_of`` (extended precision; signed so that
+    ``W + solve(residual_of(W))`` is the refined solution).
+
+    Parameters
+    ----------
+    operator : ndarray, shape (n^2, n^2)
+        The equation's Kronecker form (row-major ``vec``).
+    residual_of : callable
+        ``(P, n, n) -> (P, n, n)``.
+    rhs : ndarray, shape (P, n, n)
+
+    Returns
+    -------
+    ndarray, shape (P, n, n)
+        Symmetric solutions.
+    """
+    p, n, _ = rhs.shape
+    lu = scipy.linalg.lu_factor(operator)
+
+    def solve(r: np.ndarray) -> np.ndarray:
+        sol = scipy.linalg.lu_solve(lu, r.reshape(p, -1).T).T.reshape(-1, n, n)
+        return 0.5 * (sol + sol.transpose(0, 2, 1))
+
+    w = solve(rhs)
+    eps = np.finfo(float).eps
+    for _ in range(MAX_REFINEMENT_STEPS):
+        correction = solve(residual_of(w))
+        w = w + correction
+        if np.all(np.abs(correction).max(axis=(1, 2)) <= 4 * eps * np.abs(w).max(axis=(1, 2))):
+            break
+    return w
+
+
 def solve_continuous_energy(
     *, generator: np.ndarray, powers: list[np.ndarray]
 ) -> tuple[list[np.ndarray], np.ndarray]:
@@ -126,23 +161,43 @@ def solve_continuous_energy(
         ``max |F^T W + W F + Q| / (2 |F| |W| + |Q|)`` (max-norms, balanced
         coordinates) [-].
     """
-    out, errors = [], []
-    for power in powers:
-        w, err = _solve_continuous_one(generator.tobytes(), generator.shape[0], np.asarray(power, float).tobytes())
-        out.append(w.copy())
-        errors.append(err)
-    return out, np.array(errors)
+    n = generator.shape[0]
+    key_f = generator.tobytes()
+    powers = [np.asarray(power, float) for power in powers]
+    missing = [q for q in powers if (key_f, q.tobytes()) not in _CONTINUOUS_MEMO]
+    if missing:
+        if n <= SMALL_LOOP_STATES:
+            solved = _solve_continuous_small(generator=generator, powers=missing)
+        else:
+            solved = [_solve_continuous_one(generator=generator, power=q) for q in missing]
+        for q, (w, err) in zip(missing, solved):
+            w.setflags(write=False)
+            _CONTINUOUS_MEMO[(key_f, q.tobytes())] = (w, err)
+        while len(_CONTINUOUS_MEMO) > CONTINUOUS_MEMO_SIZE:
+            _CONTINUOUS_MEMO.pop(next(iter(_CONTINUOUS_MEMO)))
+    results = [_CONTINUOUS_MEMO[(key_f, q.tobytes())] for q in powers]
+    return [w.copy() for w, _ in results], np.array([err for _, err in results])
 
 
-@functools.lru_cache(maxsize=512)
-def _solve_continuous_one(generator_bytes: bytes, n: int, power_bytes: bytes) -> tuple[np.ndarray, float]:
-    # Memoised on the matrices' bytes: a run's ledger (interval Gramians, whole-transient
-    # totals) and its allocation need the same refined solutions.
-    generator = np.frombuffer(generator_bytes).reshape(n, n)
-    power = np.frombuffer(power_bytes).reshape(n, n)
+#: Loops up to this many states solve their Lyapunov equations as one Kronecker system
+#: (factored once for every primitive) instead of a Schur decomposition per solve.
+SMALL_LOOP_STATES = 12
+
+#: Solutions kept, keyed by the generator's and the power matrix's bytes: a run's ledger
+#: (interval Gramians, whole-transient totals) and its allocation need the same refined
+#: solutions.
+CONTINUOUS_MEMO_SIZE = 512
+_CONTINUOUS_MEMO: dict[tuple[bytes, bytes], tuple[np.ndarray, float]] = {}
+
+
+def _balanced_problem(generator: np.ndarray):
     balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
     # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
-    outer = np.outer(scale, scale)
+    return balanced, np.outer(scale, scale)
+
+
+def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, float]:
+    balanced, outer = _balanced_problem(generator)
     fb = balanced.astype(np.longdouble)
     fnorm = float(np.abs(balanced).max())
     qb = power * outer
@@ -158,9 +213,32 @@ def _solve_continuous_one(generator_bytes: bytes, n: int, power_bytes: bytes) ->
     wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
     size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
     error = float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0
-    w = symmetrize(wb / outer)
-    w.setflags(write=False)
-    return w, error
+    return symmetrize(wb / outer), error
+
+
+def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
+    """:func:`solve_continuous_energy` for small loops: ``I (x) Fb^T + Fb^T (x) I``
+    factored once, every primitive solved and refined together (one triangular solve
+    per step for all right-hand sides, the residual in extended precision)."""
+    balanced, outer = _balanced_problem(generator)
+    n = balanced.shape[0]
+    eye = np.eye(n)
+    qb = np.stack([q * outer for q in powers])  # (P, n, n)
+    fb = balanced.astype(np.longdouble)
+    qb_long = qb.astype(np.longdouble)
+
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        wl = w.astype(np.longdouble)
+        return -np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+
+    # Row-major vec: vec(Fb^T W + W Fb) = (Fb^T (x) I + I (x) Fb^T) vec(W) = -vec(Qb).
+    w = _solve_kronecker_batch(operator=np.kron(eye, balanced.T) + np.kron(balanced.T, eye),
+                               residual_of=residual_of, rhs=-qb)
+    fnorm = float(np.abs(balanced).max())
+    size = 2.0 * fnorm * np.abs(w).max(axis=(1, 2)) + np.abs(qb).max(axis=(1, 2))
+    resid = np.abs(residual_of(w)).max(axis=(1, 2))
+    errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
+    return [(symmetrize(wi / outer), float(err)) for wi, err in zip(w, errors)]
 
 
 def solve_discrete_energy(
@@ -219,27 +297,16 @@ def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray
     factored once, every primitive solved and refined together (one triangular solve
     per step for all right-hand sides, the residual in extended precision)."""
     n = balanced.shape[0]
-    lu = scipy.linalg.lu_factor(np.eye(n * n) - np.kron(balanced.T, balanced.T))
     gb = np.stack([g * outer for g in gramians])  # (P, n, n)
     ab = balanced.astype(np.longdouble)
     gb_long = gb.astype(np.longdouble)
-
-    def solve(rhs: np.ndarray) -> np.ndarray:
-        sol = scipy.linalg.lu_solve(lu, rhs.reshape(len(gramians), -1).T).T
-        sol = sol.reshape(-1, n, n)
-        return 0.5 * (sol + sol.transpose(0, 2, 1))
 
     def residual_of(w: np.ndarray) -> np.ndarray:
         wl = w.astype(np.longdouble)
         return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
 
-    w = solve(gb)
-    eps = np.finfo(float).eps
-    for _ in range(MAX_REFINEMENT_STEPS):
-        correction = solve(residual_of(w))
-        w = w + correction
-        if np.all(np.abs(correction).max(axis=(1, 2)) <= 4 * eps * np.abs(w).max(axis=(1, 2))):
-            break
+    w = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
+                               residual_of=residual_of, rhs=gb)
     anorm = float(np.abs(balanced).max())
     size = (1.0 + anorm**2) * np.abs(w).max(axis=(1, 2)) + np.abs(gb).max(axis=(1, 2))
     resid = np.abs(residual_of(w)).max(axis=(1, 2))
