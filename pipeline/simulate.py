@@ -68,7 +68,9 @@ class Loop:
         validation, the ledger, the allocation and the op-amp models all need it)."""
         from pipeline.ledger import IntervalIntegrator
 
-        return IntervalIntegrator.for_loop(generator=self.generator, period=self.period)
+        integrator = IntervalIntegrator.for_loop(generator=self.generator, period=self.period)
+        integrator.seed_transition(t=self.period, transition=self.transition)
+        return integrator
 
     @property
     def n_loop_states(self) -> int:
@@ -220,7 +222,7 @@ def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.nd
     powers[0] = np.eye(z0.size)
     for j in range(1, n_blocks):
         powers[j] = jump @ powers[j - 1]
-    z = np.einsum("jab,ib->jia", powers, head).reshape(n_blocks * block, z0.size)
+    z = np.matmul(powers, head.T).transpose(0, 2, 1).reshape(n_blocks * block, z0.size)
     return z[:samples]
 
 
