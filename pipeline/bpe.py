@@ -186,7 +186,7 @@ class BPEExtras:
 
 def constant_source_channels(
     *, ledger: Ledger, model: PlantModel, trajectory: Trajectory, integrator: IntervalIntegrator,
-    vcc: float | str, iq: float,
+    vcc: float | str, iq: float, resets: bool = True,
 ) -> tuple[Ledger, float]:
     """Append the constant-source op-amp model to the ledger (same simulated run).
 
@@ -194,7 +194,8 @@ def constant_source_channels(
     ``opamp_rails`` (power drawn from the rails, ``2 Vcc Iq + Vcc |i|``) and
     ``opamp_constant_source`` (the op-amp as a whole, ``2 Vcc Iq + Vcc |i| - v i``,
     positive when dissipated), with ``v`` and ``i`` the output terminal's voltage and
-    current (``i`` positive out of the op-amp).
+    current (``i`` positive out of the op-amp). ``resets``: the loop's state jumps at
+    sample instants (a sampled controller), so ``i`` can change sign there too.
 
     Returns
     -------
@@ -207,7 +208,8 @@ def constant_source_channels(
     z = trajectory.z
     v, i = z @ v_row, z @ i_row
     vcc_value = float(np.max(np.abs(v))) if vcc == "auto" else float(vcc)
-    abs_i, changes = integrate_abs_linear(integrator=integrator, row=i_row, trajectory=trajectory)
+    abs_i, changes = integrate_abs_linear(integrator=integrator, row=i_row, trajectory=trajectory, resets=resets,
+                                          crossings=ledger.crossings)
     t = ledger.time_s
     e_out = ledger.energy_J[:, ledger.index("opamp_output")]
     bias = 2.0 * vcc_value * iq
@@ -280,7 +282,8 @@ def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Le
         opamp = settings["opamp"]
         integrator = loop.integrator
         ledger, vcc_value = constant_source_channels(ledger=ledger, model=model, trajectory=trajectory,
-                                                      integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"])
+                                                      integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"],
+                                                      resets=loop.sampled)
         vs = ledger.index("opamp")
         cs = ledger.index("opamp_constant_source")
         peak_vs = float(np.max(ledger.power_W[:, vs]))

@@ -132,7 +132,9 @@ class IntervalIntegrator:
 
     def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
         nz = self.generator.shape[0]
-        phib = expm_extended(self.balanced * t)
+        # The same matrix the run was propagated with (the interval energies telescope
+        # along that recursion).
+        phib = self.transition_at(t) * self.scale[None, :] / self.scale[:, None]
         out = []
         solutions = self._lyapunov_solutions(powers) if self.method == "lyapunov" else None
         for index, power in enumerate(powers):
@@ -162,12 +164,26 @@ class IntervalIntegrator:
     def modal_gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
         """The Gramians of :meth:`gramians` from the eigendecomposition (needs ``modal``)."""
         t = self.period if t is None else t
-        out = []
-        for power in powers:
-            qb = power * self.scale[:, None] * self.scale[None, :]
-            gb = self._modal_gramian(qb, t)
-            out.append(0.5 * (gb + gb.T) / self.scale[:, None] / self.scale[None, :])
-        return out
+        m = self.modal
+        outer = self.scale[:, None] * self.scale[None, :]
+        # Every primitive at once: G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1.
+        core = (m.vec.T @ (np.stack(powers) * outer) @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
+        gb = np.real(m.inv.T @ core @ m.inv)
+        gb = 0.5 * (gb + gb.transpose(0, 2, 1)) / outer
+        return list(gb)
+
+    def transition_at(self, t: float) -> np.ndarray:
+        """``exp(F t)`` in extended precision (:func:`pipeline.simulate.expm_extended`),
+        shape (nz, nz); kept per ``t``."""
+        cache = self.__dict__.setdefault("_transitions", {})
+        if t not in cache:
+            cache[t] = expm_extended(self.balanced * t) * self.scale[:, None] / self.scale[None, :]
+        return cache[t]
+
+    def seed_transition(self, *, t: float, transition: np.ndarray) -> None:
+        """Give :meth:`transition_at` a matrix already computed the same way (a loop's
+        ``Phi``), so it is neither recomputed nor different by a rounding."""
+        self.__dict__.setdefault("_transitions", {})[t] = transition
 
     def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
         """``exp(F t) z0``."""
@@ -176,12 +192,22 @@ class IntervalIntegrator:
 
     def integral_map(self, *, t: float | None = None) -> np.ndarray:
         """``Psi(t) = int_0^t exp(F s) ds``, shape (nz, nz): ``int z dt = Psi z0``."""
-        t = self.period if t is None else t
-        nz = self.generator.shape[0]
-        block = np.zeros((2 * nz, 2 * nz))
-        block[:nz, :nz] = self.balanced
-        block[:nz, nz:] = np.eye(nz)
-        psib = expm_extended(block * t)[:nz, nz:]
+        if t is None:
+            cache = self.__dict__
+            if "_period_integral_map" not in cache:
+                cache["_period_integral_map"] = self.integral_map(t=self.period)
+            return cache["_period_integral_map"]
+        if self.modal is not None:
+            # V diag(phi1(lam, t)) V^-1: exact to the eigenvectors' conditioning, and no
+            # exponential of a doubled block.
+            m = self.modal
+            psib = np.real((m.vec * m.phi1(m.lam, t)[None, :]) @ m.inv)
+        else:
+            nz = self.generator.shape[0]
+            block = np.zeros((2 * nz, 2 * nz))
+            block[:nz, :nz] = self.balanced
+            block[:nz, nz:] = np.eye(nz)
+            psib = expm_extended(block * t)[:nz, nz:]
         return psib * self.scale[:, None] / self.scale[None, :]
 
 
@@ -227,19 +253,32 @@ def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:
 
 
 def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
-    """``z_k^T M_p z_k`` for states (K, n) and matrices (P, n, n): shape (K, P)."""
+    """``z_k^T M_p z_k`` for states (K, n) and symmetric matrices (P, n, n): shape (K, P).
+
+    Through the products ``z_i z_j`` (i <= j) once per state, then one (K, n(n+1)/2) x
+    (n(n+1)/2, P) product for every matrix at once: half the multiplications of
+    ``z^T (M z)`` and a single BLAS call, in row chunks so the intermediate stays small
+    for long runs.
+    """
     k, n = zs.shape
-    out = np.zeros((k, matrices.shape[0]))
-    if matrices.shape[0] == 0:
+    p = matrices.shape[0]
+    out = np.empty((k, p))
+    if p == 0 or k == 0:
         return out
-    # One (K, n) x (n, P n) product instead of P small ones, in row chunks so that the
-    # (K, P n) intermediate stays small for long runs.
-    flat = matrices.transpose(1, 0, 2).reshape(n, -1)
-    rows = max(1, 2**22 // flat.shape[1])
-    for lo in range(0, k, rows):
-        part = zs[lo:lo + rows]
-        stacked = (part @ flat).reshape(part.shape[0], -1, n)
-        out[lo:lo + rows] = np.einsum("kpj,kj->kp", stacked, part)
+    rows_i, rows_j = np.triu_indices(n)
+    weights = np.where(rows_i == rows_j, 1.0, 2.0)
+    flat = np.ascontiguousarray((matrices[:, rows_i, rows_j] * weights[None, :]).T)  # (n(n+1)/2, P)
+    chunk = max(1, 2**16 // rows_i.size)
+    pairs = np.empty((rows_i.size, min(chunk, k)))
+    for lo in range(0, k, chunk):
+        hi = min(lo + chunk, k)
+        # State-major rows make each product z_i * z_{i..n} one contiguous operation.
+        part = np.ascontiguousarray(zs[lo:hi].T)
+        col = 0
+        for i in range(n):
+            np.multiply(part[i], part[i:], out=pairs[col:col + n - i, : hi - lo])
+            col += n - i
+        np.matmul(pairs[:, : hi - lo].T, flat, out=out[lo:hi])
     return out
 
 
@@ -285,12 +324,28 @@ def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
     -------
     ndarray, shape (N, ...)
         Energy from ``t = 0`` [J]. At even sample indices (0, 2, 4, ...) it is the
-        composite Simpson rule; at odd indices, scipy's cumulative Simpson
-        (the thesis' script leaves those points unusable, "ignore every other point").
+        composite Simpson rule; at odd indices, the rule of
+        :func:`scipy.integrate.cumulative_simpson` (each interval from the parabola
+        through it and a neighbour; the thesis' script leaves those points unusable,
+        "ignore every other point"). The same arithmetic as scipy's, along axis 0 and
+        without its copies.
     """
-    if power.shape[0] < 3:
+    n = power.shape[0]
+    if n < 3:
         return scipy.integrate.cumulative_trapezoid(power, dx=period, axis=0, initial=0.0)
-    return scipy.integrate.cumulative_simpson(power, dx=period, axis=0, initial=0.0)
+    d = period / 3
+    pieces = np.empty((n,) + power.shape[1:])
+    pieces[0] = 0.0
+    # Interval [x_i, x_i+1] for even i from the parabola through x_i..x_i+2, for odd i
+    # from the one through x_i-1..x_i+1; the last interval always from the latter.
+    f1, f2, f3 = power[0:-2:2], power[1:-1:2], power[2::2]
+    pieces[1:-1:2] = d * (5 * f1 / 4 + 2 * f2 - f3 / 4)
+    g1, g2, g3 = power[0:-2:2], power[1:-1:2], power[2::2]
+    pieces[2::2] = d * (5 * g3 / 4 + 2 * g2 - g1 / 4)
+    if n % 2 == 0:
+        pieces[-1] = d * (5 * power[-1] / 4 + 2 * power[-2] - power[-3] / 4)
+    np.cumsum(pieces, axis=0, out=pieces)
+    return pieces
 
 
 # --------------------------------------------------------------------------- results
@@ -338,7 +393,10 @@ class Ledger:
     sign_changes : ndarray of int, shape (P,)
         Number of sign changes of the power found (sources and couplings).
     integrator : str
-        ``lyapunov`` or ``van_loan``.
+        ``lyapunov``, ``van_loan`` or ``modal``.
+    crossings : SignalCrossings or None
+        Where the port signals change sign (kept for other channels of the same run,
+        such as the constant-source op-amp model's ``|i|``; not stored).
     """
 
     time_s: np.ndarray
@@ -353,6 +411,7 @@ class Ledger:
     gross_absorbed_J: np.ndarray
     sign_changes: np.ndarray
     integrator: str
+    crossings: "SignalCrossings | None" = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -582,9 +641,10 @@ def split_by_sign(
 
 
 def integrate_abs_linear(
-    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None
+    *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None,
+    resets: bool = True, crossings: "SignalCrossings | None" = None,
 ) -> tuple[np.ndarray, int]:
-    """Exact ``int_0^t |c^T z| dt`` at every sample (see :func:`split_by_sign`).
+    """Exact ``int_0^t |c^T z| dt`` at every sample (see :func:`split_factored`).
 
     Parameters
     ----------
@@ -592,6 +652,12 @@ def integrate_abs_linear(
     row : ndarray, shape (nz,)
         ``c`` (for example an op-amp output current row [A per state unit]).
     trajectory : Trajectory
+    grid : SubGrid, optional
+        Sub-step states, for a loop without a usable eigendecomposition.
+    resets : bool
+        The state jumps at sample instants (see :func:`split_factored`).
+    crossings : SignalCrossings, optional
+        The run's crossings (:attr:`Ledger.crossings`): reused when ``c`` is among them.
 
     Returns
     -------
@@ -599,30 +665,29 @@ def integrate_abs_linear(
         ``int_0^{t_k} |c^T z| dt`` [signal unit x s].
     sign_changes : int
     """
-    cache: dict[float, np.ndarray] = {}
-
-    def integral(zs: np.ndarray, t: float) -> np.ndarray:
-        if t not in cache:
-            cache[t] = row @ integrator.integral_map(t=t)
-        return zs @ cache[t]
-
-    hooks = {}
+    per_interval = trajectory.z[:-1] @ (row @ integrator.integral_map())
     modal = integrator.modal
     if modal is not None:
         cv = (row * integrator.scale) @ modal.vec  # c^T in modal coordinates
 
-        def modal_value(zs, t):
-            w = modal.coordinates(zs / integrator.scale)
-            return np.real(np.exp(np.outer(t, modal.lam)) * w @ cv)
+        def integral_at(_channel, root, _zk, w, t):
+            return np.real((modal.phi1(modal.lam[None, :], t[:, None]) * w) @ cv)[root]
 
-        def modal_integral(zs, t):
-            w = modal.coordinates(zs / integrator.scale)
-            return np.real(modal.phi1(modal.lam[None, :], t[:, None]) * w @ cv)
+        pos, neg, changes, _ = split_factored(integrator=integrator, trajectory=trajectory,
+                                              factors=[row[None, :]], integral_at=integral_at,
+                                              interval=per_interval[:, None], resets=resets, crossings=crossings)
+        pos, neg, changes = pos[:, 0], neg[:, 0], int(changes[0])
+    else:
+        cache: dict[float, np.ndarray] = {}
 
-        hooks = {"modal_value": modal_value, "modal_integral": modal_integral}
-    pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
-                                      value=lambda zs: zs @ row, integral=integral, points_per_period=8,
-                                      grid=grid, **hooks)
+        def integral(zs: np.ndarray, t: float) -> np.ndarray:
+            if t not in cache:
+                cache[t] = row @ integrator.integral_map(t=t)
+            return zs @ cache[t]
+
+        pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
+                                          value=lambda zs: zs @ row, integral=integral, points_per_period=8,
+                                          grid=grid)
     cumulative = np.zeros(pos.size + 1)
     np.cumsum(pos + neg, out=cumulative[1:])
     return cumulative, changes
@@ -717,6 +782,437 @@ def gross_energies(
     return positive, negative, changes
 
 
+# ------------------------------------------------------------- sign splits by factors
+def sign_factors(power: np.ndarray, *, rtol: float = 1e-12) -> tuple[int, np.ndarray | None]:
+    """How the sign of ``z^T Q z`` is decided, from the eigenvalues of ``Q``.
+
+    A port's power matrix ``sym(e f^T)`` has one positive and one negative eigenvalue,
+    and then ``z^T Q z = (g^T z)(h^T z)`` with ``g, h = sqrt(s+) u+ +- sqrt(-s-) u-``:
+    the power changes sign exactly where one of two *linear* signals does, which is
+    cheaper to locate (a linear form per evaluation, not a quadratic one) and needs
+    half the sub-steps (the signals oscillate at the modes' frequencies, not twice them).
+
+    Parameters
+    ----------
+    power : ndarray, shape (nz, nz)
+        Symmetric ``Q``.
+    rtol : float
+        Eigenvalues below ``rtol`` times the largest are rounding.
+
+    Returns
+    -------
+    sign : int
+        ``+1`` or ``-1`` for a semidefinite ``Q`` (the power never changes sign), ``0``
+        for the product form, ``2`` for anything else (more than two signed terms).
+    rows : ndarray or None, shape (2, nz)
+        ``[g; h]`` for the product form.
+    """
+    values, vectors = np.linalg.eigh(power)
+    big = float(np.max(np.abs(values), initial=0.0))
+    keep = np.abs(values) > rtol * big
+    n_pos = int(np.count_nonzero(keep & (values > 0)))
+    n_neg = int(np.count_nonzero(keep & (values < 0)))
+    if n_neg == 0:
+        return 1, None
+    if n_pos == 0:
+        return -1, None
+    if n_pos == 1 and n_neg == 1:
+        a = np.sqrt(values[-1]) * vectors[:, -1]
+        b = np.sqrt(-values[0]) * vectors[:, 0]
+        return 0, np.stack([a + b, a - b])
+    return 2, None
+
+
+def _phi_matrix(mu: np.ndarray, small: np.ndarray, t: np.ndarray, growth: np.ndarray) -> np.ndarray:
+    """``(exp(mu_ij t) - 1) / mu_ij`` for many ``t`` (shape (R,)), shape (R, n, n).
+
+    ``growth`` is ``exp(lam t)`` (R, n), so ``exp(mu_ij t) = growth_i growth_j`` costs a
+    product instead of an exponential. That difference loses about ``eps / |mu|`` of
+    absolute accuracy, at most ``100 eps T`` outside ``small`` (``|mu| T < 1e-2``);
+    there a Taylor series in ``x = mu t`` (``|x| < 1e-2``, seven terms) is exact to
+    rounding.
+    """
+    out = growth[:, :, None] * growth[:, None, :] - 1.0
+    out /= np.where(small, 1.0, mu)[None]
+    if np.any(small):
+        ii, jj = np.nonzero(small)
+        x = mu[ii, jj][None, :] * t[:, None]
+        series = np.ones_like(x)
+        for k in range(8, 1, -1):
+            series = 1.0 + series * x / k
+        out[:, ii, jj] = t[:, None] * series
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SignalCrossings:
+    """Where linear signals ``row @ z(t)`` of one run change sign inside its intervals.
+
+    Parameters
+    ----------
+    rows : ndarray, shape (F, nz)
+        The signals, each scaled to a largest entry of 1 (distinct up to scale).
+    interval : ndarray of int, shape (R,)
+        Index ``k`` of the interval of each crossing.
+    offset_s : ndarray, shape (R,)
+        Time of each crossing after the interval's start [s].
+    signal : ndarray of int, shape (R,)
+        Row of each crossing.
+    tiny : ndarray, shape (F,)
+        Each signal's rounding level (values below it have no sign).
+    """
+
+    rows: np.ndarray
+    interval: np.ndarray
+    offset_s: np.ndarray
+    signal: np.ndarray
+    tiny: np.ndarray
+
+    def index_of(self, row: np.ndarray) -> int | None:
+        """Index of the signal parallel to ``row``, or None."""
+        unit = row / max(float(np.abs(row).max()), 1e-300)
+        for j, other in enumerate(self.rows):
+            if min(np.abs(unit - other).max(), np.abs(unit + other).max()) <= DIRECTION_RTOL:
+                return j
+        return None
+
+
+#: Rows that agree to this (relative, after scaling to a largest entry of 1) are one signal.
+DIRECTION_RTOL = 1e-12
+
+
+def find_crossings(
+    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray, points_per_period: int = 8,
+) -> SignalCrossings:
+    """Every sign change of the linear signals ``rows @ z(t)`` inside the run's intervals.
+
+    Each interval is cut into sub-steps fine enough for its fastest surviving oscillation
+    (:func:`_subdivisions`); the signals' values there (one matrix product for all:
+    ``row @ Phi_h^j`` is formed once) bracket every crossing, and each is located by
+    safeguarded Halley iteration on the exact signal ``row @ exp(F t) z_k`` (modal
+    coordinates; needs the integrator's eigendecomposition).
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+    trajectory : Trajectory
+    rows : ndarray, shape (F, nz)
+        Signal rows (parallel rows are merged).
+    points_per_period : int
+        Sub-steps per period of the fastest oscillation (8 suit linear signals).
+
+    Returns
+    -------
+    SignalCrossings
+    """
+    modal = integrator.modal
+    rows, _ = _distinct_directions(rows)
+    n_f = rows.shape[0]
+    z = trajectory.z
+    n_int = z.shape[0] - 1
+    m = _subdivisions(integrator, points_per_period=points_per_period)
+    h = integrator.period / m
+    # rows @ Phi_h^j for j = 0..m: every sub-step value of every signal is one product
+    # (they only bracket the crossings, so float64's expm is plenty).
+    cache = integrator.__dict__.setdefault("_substeps", {})
+    if h not in cache:
+        cache[h] = scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :]
+    step = cache[h]
+    stacked = [rows]
+    for _ in range(m):
+        stacked.append(stacked[-1] @ step)
+    sub_rows = np.ascontiguousarray(np.concatenate(stacked, axis=0).T)  # (nz, (m + 1) F)
+    # Rounding level of each signal: 1e-13 of a bound on its largest value.
+    tiny = 1e-13 * np.maximum(np.abs(rows) @ np.maximum(z.max(axis=0), -z.min(axis=0)), 1e-300)
+    # Modal amplitudes of each signal: row @ z(t) = Re(sum_i amp_i w_i exp(lam_i t)).
+    # Modes that die within a small fraction of a sub-step (the BPE's -1.6e9 1/s pole)
+    # are left out: at a continuous loop's sample instants they hold only rounding, and
+    # their derivative would throw the iteration off. Of a complex-conjugate pair one
+    # mode is kept, twice (the signal is real).
+    kept = (modal.lam.real * h > -50.0) & (modal.lam.imag >= 0)
+    lam = modal.lam[kept]
+    amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * np.where(lam.imag > 0, 2.0, 1.0)
+
+    found_k, found_t, found_f = [np.zeros(0, dtype=int)], [np.zeros(0)], [np.zeros(0, dtype=int)]
+    rows_per_chunk = max(1, 2**21 // ((m + 1) * n_f))
+    for lo in range(0, n_int, rows_per_chunk):
+        hi = min(lo + rows_per_chunk, n_int)
+        vals = (z[lo:hi] @ sub_rows).reshape(hi - lo, m + 1, n_f)
+        # Sign bits first (cheap), then drop brackets with an end at rounding level.
+        negative_bit = np.signbit(vals)
+        flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
+        ks, js, fs = np.unravel_index(np.flatnonzero(flips), flips.shape)
+        v0, v1 = vals[ks, js, fs], vals[ks, js + 1, fs]
+        keep = (np.abs(v0) > tiny[fs]) & (np.abs(v1) > tiny[fs])
+        ks, js, fs, v0, v1 = ks[keep], js[keep], fs[keep], v0[keep], v1[keep]
+        if not ks.size:
+            continue
+        a, b = js * h, (js + 1) * h
+        coef = amp[fs] * ((z[lo + ks] / integrator.scale) @ modal.inv[kept].T)
+        # Start from the chord between the bracket's grid values.
+        t = a + h * v0 / (v0 - v1)
+        f_a = np.sign(v0)
+        for _ in range(60):
+            e = np.exp(t[:, None] * lam[None, :]) * coef
+            f = np.real(e.sum(axis=1))
+            e *= lam[None, :]
+            df = np.real(e.sum(axis=1))
+            e *= lam[None, :]
+            ddf = np.real(e.sum(axis=1))
+            same = np.sign(f) == f_a
+            a = np.where(same, t, a)
+            b = np.where(same, b, t)
+            # Halley's step (cubic convergence: two or three iterates from the chord).
+            denom = 2 * df * df - f * ddf
+            step_t = np.where(denom != 0, 2 * f * df / np.where(denom != 0, denom, 1.0), np.inf)
+            t_new = t - step_t
+            outside = ~((t_new >= a) & (t_new <= b))
+            t = np.where(outside, 0.5 * (a + b), t_new)
+            # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
+            # sub-step is far below rounding.
+            if np.all((~outside & (np.abs(step_t) <= 1e-9 * h)) | (b - a <= 1e-9 * h)):
+                break
+        found_k.append(lo + ks)
+        found_t.append(t)
+        found_f.append(fs)
+    return SignalCrossings(rows=rows, interval=np.concatenate(found_k), offset_s=np.concatenate(found_t),
+                           signal=np.concatenate(found_f), tiny=tiny)
+
+
+def split_factored(
+    *,
+    integrator: IntervalIntegrator,
+    trajectory: Trajectory,
+    factors: list[np.ndarray],
+    integral_at: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    interval: np.ndarray,
+    resets: bool = True,
+    crossings: SignalCrossings | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, SignalCrossings]:
+    """Positive and negative parts of channels whose sign is a product of linear signals.
+
+    Channel ``c`` changes sign exactly where one of its factor rows ``factors[c]``
+    (shape (r, nz), r = 1 or 2) does (:func:`find_crossings`); each crossed interval's
+    exact integral is cut there. An interval with no crossing is all-positive or
+    all-negative: its exact interval integral needs nothing more.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+        Needs its modal decomposition.
+    trajectory : Trajectory
+    factors : list of ndarray, each shape (r, nz)
+    integral_at : callable
+        ``integral_at(channel, root, zk, w, t)``: for each cut (``channel`` and
+        ``root``, shape (R,)), the channel's exact integral over ``[0, t[root]]`` from
+        the interval start ``zk[root]``; ``zk`` (shape (U, nz)), its modal coordinates
+        ``w`` (shape (U, n)) and ``t`` (shape (U,)) are per distinct root.
+    interval : ndarray, shape (N - 1, C)
+        Each channel's exact integral over each interval.
+    resets : bool
+        The loop's state jumps at sample instants (a held input is recomputed), so a
+        channel can also change sign there.
+    crossings : SignalCrossings, optional
+        Crossings already found on this run; used when they cover every factor.
+
+    Returns
+    -------
+    positive, negative : ndarray, shape (N - 1, C)
+        Per interval, the integral where the channel is positive and minus it where
+        negative (both >= 0).
+    sign_changes : ndarray of int, shape (C,)
+    crossings : SignalCrossings
+        Those used (for reuse by other channels of the run).
+    """
+    modal = integrator.modal
+    every_row = np.concatenate(factors, axis=0)
+    every_owner = np.concatenate([np.full(f.shape[0], c) for c, f in enumerate(factors)])
+    # Channels share signals (one current is the flow of several ports): each distinct
+    # signal's crossings are found once and handed to every channel that has it.
+    which = None if crossings is None else [crossings.index_of(row) for row in every_row]
+    if which is None or any(j is None for j in which):
+        crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row)
+        which = [crossings.index_of(row) for row in every_row]
+    n_ch = len(factors)
+    z, z_end = trajectory.z, trajectory.z_end
+    n_int = z.shape[0] - 1
+    positive = np.maximum(interval, 0.0)
+    negative = np.maximum(-interval, 0.0)
+    changes = np.zeros(n_ch, dtype=int)
+    picks = [np.flatnonzero(crossings.signal == which[f]) for f in range(every_row.shape[0])]
+    if sum(i.size for i in picks):
+        # Roots only in the intervals some channel needs: restrict to the distinct ones.
+        used = np.unique(np.concatenate(picks))
+        k_u, t_u = crossings.interval[used], crossings.offset_s[used]
+        position = np.searchsorted(used, np.concatenate(picks))
+        c_all = np.concatenate([np.full(i.size, every_owner[f]) for f, i in enumerate(picks)])
+        order = np.lexsort((t_u[position], k_u[position], c_all))
+        root, c_all = position[order], c_all[order]
+        k_all = k_u[root]
+        zk = z[k_u]
+        at = integral_at(c_all, root, zk, modal.coordinates(zk / integrator.scale), t_u)
+        changes += np.bincount(c_all, minlength=n_ch)
+        # Cut each crossed interval at its roots: segments between consecutive roots,
+        # the last one ending at the interval's exact integral.
+        key = c_all * n_int + k_all
+        first = np.r_[True, key[1:] != key[:-1]]
+        last = np.r_[key[1:] != key[:-1], True]
+        seg = at - np.where(first, 0.0, np.r_[0.0, at[:-1]])
+        tail = interval[k_all[last], c_all[last]] - at[last]
+        positive[k_all[last], c_all[last]] = np.maximum(tail, 0.0)
+        negative[k_all[last], c_all[last]] = np.maximum(-tail, 0.0)
+        np.add.at(positive, (k_all, c_all), np.maximum(seg, 0.0))
+        np.add.at(negative, (k_all, c_all), np.maximum(-seg, 0.0))
+    if resets:
+        # A held input can flip a channel's sign at a sample instant.
+        rows, tiny = crossings.rows, crossings.tiny
+        start_vals, end_vals = z @ rows.T, z_end @ rows.T
+        start_sign = np.where(np.abs(start_vals) <= tiny, 0.0, np.sign(start_vals))
+        end_sign = np.where(np.abs(end_vals) <= tiny, 0.0, np.sign(end_vals))
+        start_c = np.ones((z.shape[0], n_ch))
+        end_c = np.ones((z.shape[0], n_ch))
+        for f, c in enumerate(every_owner):
+            start_c[:, c] *= start_sign[:, which[f]]
+            end_c[:, c] *= end_sign[:, which[f]]
+        changes += np.count_nonzero(end_c[:-2] * start_c[1:-1] < 0, axis=0)
+    return positive, negative, changes, crossings
+
+
+def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """Rows up to a nonzero factor: ``(distinct, which)`` with ``rows[i]`` parallel to
+    ``distinct[which[i]]`` (a signal's sign changes do not depend on its scale)."""
+    distinct: list[np.ndarray] = []
+    which = np.empty(rows.shape[0], dtype=int)
+    for i, row in enumerate(rows):
+        unit = row / max(float(np.abs(row).max()), 1e-300)
+        for j, other in enumerate(distinct):
+            if min(np.abs(unit - other).max(), np.abs(unit + other).max()) <= rtol:
+                which[i] = j
+                break
+        else:
+            which[i] = len(distinct)
+            distinct.append(unit)
+    return np.array(distinct), which
+
+
+def _modal_pairs(integrator: IntervalIntegrator) -> tuple[np.ndarray, np.ndarray]:
+    """``mu_ij = lam_i + lam_j`` and the pairs with ``|mu| T < 1e-2`` (cached)."""
+    cache = integrator.__dict__
+    if "_modal_pairs" not in cache:
+        lam = integrator.modal.lam
+        mu = lam[:, None] + lam[None, :]
+        cache["_modal_pairs"] = (mu, np.abs(mu) * integrator.period < 1e-2)
+    return cache["_modal_pairs"]
+
+
+def split_quadratic(
+    *, integrator: IntervalIntegrator, powers: list[np.ndarray], interval: np.ndarray, trajectory: Trajectory,
+    ports: list[np.ndarray | None] | None = None, resets: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gross positive and negative energy of quadratic channels over the whole run.
+
+    Semidefinite channels never change sign; port-like channels (one positive and one
+    negative eigenvalue, :func:`sign_factors`) go through :func:`split_factored`; any
+    other, or a loop without a usable eigendecomposition, through
+    :func:`gross_energies`.
+
+    Parameters
+    ----------
+    powers : list of ndarray, each shape (nz, nz)
+    interval : ndarray, shape (N - 1, P)
+        Each channel's exact energy over each interval [J].
+    ports : list, optional
+        Per channel, its port's ``[effort; flow]`` rows over ``z`` (shape (2, nz)), or
+        None: the power is their product, exactly (no eigenvalue threshold).
+    resets : bool
+        See :func:`split_factored`.
+
+    Returns
+    -------
+    positive, negative : ndarray, shape (P,)
+        [J], both >= 0.
+    sign_changes : ndarray of int, shape (P,)
+    crossings : SignalCrossings or None
+        The port signals' crossings, for reuse (:attr:`Ledger.crossings`).
+    """
+    n_ch = len(powers)
+    positive = np.maximum(interval, 0.0).sum(axis=0)
+    negative = np.maximum(-interval, 0.0).sum(axis=0)
+    changes = np.zeros(n_ch, dtype=int)
+    crossings = None
+    outer = integrator.scale[:, None] * integrator.scale[None, :]
+    ports = ports if ports is not None else [None] * n_ch
+    kinds = []
+    for q, port in zip(powers, ports):
+        if port is not None and _distinct_directions(port)[0].shape[0] == 2:
+            kinds.append((0, port))
+            continue
+        # Inertia is invariant under congruence: the balanced matrix has the same signs
+        # with its entries evened out (the eigenvalue threshold then means something).
+        kind, rows = sign_factors(q * outer)
+        kinds.append((kind, None if rows is None else rows / integrator.scale[None, :]))
+    factored = [c for c, (kind, _) in enumerate(kinds) if kind == 0 and integrator.modal is not None]
+    general = [c for c, (kind, _) in enumerate(kinds) if kind == 2 or (kind == 0 and integrator.modal is None)]
+    if factored:
+        modal = integrator.modal
+        if integrator.method == "lyapunov":
+            # int_0^t z^T Q z = z0^T X z0 - z(t)^T X z(t) = -d^T X (2 z0 + d) with
+            # d = z(t) - z0 = V (expm1(lam t) w): one state per cut, no (n, n) table of
+            # exponentials, and d is accurate however short t is.
+            solutions = [integrator.lyapunov_solution(powers[c]) for c in factored]
+            vec = modal.vec * integrator.scale[:, None]
+
+            def integral_at(channel, root, zk, w, t):
+                d = np.real((np.expm1(t[:, None] * modal.lam[None, :]) * w) @ vec.T)
+                out = np.empty(channel.size)
+                for c, x in enumerate(solutions):
+                    sel = channel == c
+                    d_c, z_c = d[root[sel]], zk[root[sel]]
+                    out[sel] = -((d_c @ x) * (2.0 * z_c + d_c)).sum(axis=1)
+                return out
+        else:
+            mu, small = _modal_pairs(integrator)
+            qm = np.stack([modal.vec.T @ (powers[c] * outer) @ modal.vec for c in factored])
+
+            def integral_at(channel, root, _zk, w, t):
+                w, t = w[root], t[root]
+                growth = np.exp(t[:, None] * modal.lam[None, :])
+                weighted = qm[channel] * _phi_matrix(mu, small, t, growth)
+                return np.real(((weighted @ w[:, :, None])[:, :, 0] * w).sum(axis=1))
+
+        pos, neg, ch, crossings = split_factored(integrator=integrator, trajectory=trajectory,
+                                                 factors=[kinds[c][1] for c in factored], integral_at=integral_at,
+                                                 interval=interval[:, factored], resets=resets)
+        positive[factored], negative[factored], changes[factored] = pos.sum(axis=0), neg.sum(axis=0), ch
+    if general:
+        fine = SubGrid(integrator=integrator, trajectory=trajectory)
+        pos, neg, ch = gross_energies(integrator=integrator, powers=[powers[c] for c in general],
+                                      trajectory=trajectory, grid=fine)
+        positive[general], negative[general], changes[general] = pos, neg, ch
+    return positive, negative, changes, crossings
+
+
+def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray]:
+    """The interval Gramians of a loop's primitives (kept on its integrator)."""
+    integrator = loop.integrator
+    cache = integrator.__dict__.setdefault("_ledger_gramians", {})
+    key = b"".join(q.tobytes() for q in powers)
+    if key in cache:
+        return cache[key]
+    gramians = integrator.gramians(powers)
+    if integrator.method == "lyapunov" and integrator.modal is not None:
+        # Two exact routes to the interval Gramians round differently: X - Phi^T X Phi
+        # cancels when X is large (the op-amp source near a stability limit), the modal
+        # formula pays the eigenvectors' conditioning. Keep the one whose Gramians satisfy
+        # the conservation identity better, as matrices, on this loop.
+        alternative = integrator.modal_gramians(powers)
+        prims = loop.model.primitives
+        if _gramian_balance_error(prims, alternative, loop) < _gramian_balance_error(prims, gramians, loop):
+            gramians = alternative
+    cache[key] = gramians
+    return gramians
+
+
 def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -> Ledger:
     """Evaluate the exact ledger of a simulated run.
 
@@ -736,33 +1232,26 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     lmap = loop.signal_map
     powers = [lmap.T @ p.power @ lmap for p in prims]
     integrator = loop.integrator
-    gramians = integrator.gramians(powers)
-    if integrator.method == "lyapunov" and integrator.modal is not None:
-        # Two exact routes to the interval Gramians round differently: X - Phi^T X Phi
-        # cancels when X is large (the op-amp source near a stability limit), the modal
-        # formula pays the eigenvectors' conditioning. Keep the one whose Gramians satisfy
-        # the conservation identity better, as matrices, on this loop.
-        alternative = integrator.modal_gramians(powers)
-        if _gramian_balance_error(prims, alternative, loop) < _gramian_balance_error(prims, gramians, loop):
-            gramians = alternative
+    gramians = _ledger_gramians(loop=loop, powers=powers)
     z = trajectory.z
-    qstack = np.stack(powers)
-    power_w = quadratic_forms(z, qstack)
-    interval = quadratic_forms(z[:-1], np.stack(gramians))
+    n_p = len(prims)
+    storage = [0.5 * (lmap.T @ p.storage @ lmap) for p in prims if p.kind is Kind.STORAGE]
+    # Every power, interval energy and stored energy of every sample in one product.
+    forms = quadratic_forms(z, np.stack([*powers, *gramians, *storage]))
+    power_w = np.ascontiguousarray(forms[:, :n_p])
+    interval = forms[:-1, n_p:2 * n_p]
+    stored = np.ascontiguousarray(forms[:, 2 * n_p:])
     energy = np.zeros_like(power_w)
     np.cumsum(interval, axis=0, out=energy[1:])
 
-    storage = [(i, lmap.T @ p.storage @ lmap) for i, p in enumerate(prims) if p.kind is Kind.STORAGE]
-    stored = np.stack([0.5 * quadratic_form(z, s) for _, s in storage], axis=1) \
-        if storage else np.zeros((z.shape[0], 0))
     signs = np.array([p.kind.balance_sign for p in prims], dtype=float)
     nonstorage = np.array([p.kind is not Kind.STORAGE for p in prims])
     residual = (stored.sum(axis=1) - stored[0].sum()) + energy[:, nonstorage] @ signs[nonstorage]
 
     gross_pos = np.zeros(len(prims))
     gross_neg = np.zeros(len(prims))
+    crossings = None
     changes = np.zeros(len(prims), dtype=int)
-    grid = SubGrid(integrator=integrator, trajectory=trajectory) if z.shape[0] > 1 else None
     biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
     # Channels whose power changes sign: sources, couplings, aggregates. One that is
     # identically zero (an ideal transformer's net power) has only rounding for a sign.
@@ -772,9 +1261,12 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     for i in range(len(prims)):
         total = float(energy[-1, i])
         gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
-    if split and grid is not None:
-        pos, neg, ch = gross_energies(integrator=integrator, powers=[powers[i] for i in split],
-                                      trajectory=trajectory, grid=grid)
+    if split and z.shape[0] > 1:
+        ports = [None if prims[i].effort is None or prims[i].flow is None
+                 else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
+        pos, neg, ch, crossings = split_quadratic(integrator=integrator, powers=[powers[i] for i in split],
+                                                  interval=interval[:, split], trajectory=trajectory, ports=ports,
+                                                  resets=loop.sampled)
         gross_pos[split], gross_neg[split], changes[split] = pos, neg, ch
 
     total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians, integrator=integrator,
@@ -792,6 +1284,7 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
         gross_absorbed_J=gross_neg,
         sign_changes=changes,
         integrator=integrator.method,
+        crossings=crossings,
     )
 
 

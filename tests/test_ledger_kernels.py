@@ -1,0 +1,193 @@
+"""The ledger's numerical kernels, each against an independent route to the same number.
+
+- the extended-precision transition matrix against a 40-digit one;
+- the batched small-loop Lyapunov solver against the per-primitive Schur solver;
+- quadratic forms by pair products against ``einsum``; our Simpson against scipy's;
+- the gross split by linear factors (:func:`pipeline.ledger.split_quadratic`) against
+  the general quadratic route (:func:`pipeline.ledger.gross_energies`), on the BPE and
+  SMD loops, and against dense sampling of the exact trajectory;
+- the constant-source ``|i|`` integral reusing the ledger's crossings.
+"""
+
+from __future__ import annotations
+
+import mpmath as mp
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from pipeline import allocation
+from pipeline.ledger import (
+    SubGrid,
+    compute_ledger,
+    gross_energies,
+    integrate_abs_linear,
+    quadratic_forms,
+    sign_factors,
+    simpson_cumulative,
+    split_quadratic,
+)
+from pipeline.primitives import Kind
+from pipeline.simulate import build_loop, expm_extended, simulate_loop
+from pipeline.study import build_study
+from tests.test_bpe_study import compose_cfg
+
+
+@pytest.fixture(scope="module")
+def bpe():
+    study = build_study(compose_cfg("recording=off"))
+    traj = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
+    return study, traj
+
+
+@pytest.fixture(scope="module", params=["smd_fig4_1", "smd_fig4_4"])
+def smd(request):
+    study = build_study(compose_cfg("system=smd", f"ic={request.param}", "recording=off"))
+    traj = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
+    return study, traj
+
+
+def _split_channels(loop):
+    """Power matrices and port rows of the channels whose sign is split."""
+    lmap = loop.signal_map
+    out = []
+    for p in loop.model.primitives:
+        if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE):
+            q = lmap.T @ p.power @ lmap
+            if np.abs(q).max() > 0:
+                port = None if p.effort is None else np.stack([p.effort @ lmap, p.flow @ lmap])
+                out.append((p.name, q, port))
+    return out
+
+
+def test_extended_transition_matches_a_40_digit_exponential(bpe):
+    study, _ = bpe
+    loop = study.loop
+    mp.mp.dps = 40
+    exact = np.array(mp.expm(mp.matrix(loop.generator.tolist()) * loop.period).tolist(), dtype=float)
+    float64 = scipy.linalg.expm(loop.generator * loop.period)
+    err = np.abs(loop.transition - exact).max() / np.abs(exact).max()
+    # scipy's float64 expm of this stiff loop is good to about 2e-12 (balanced) or worse.
+    assert err < 1e-13
+    assert err < 0.1 * np.abs(float64 - exact).max() / np.abs(exact).max()
+
+
+def test_extended_expm_of_a_plain_matrix_is_expm():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(6, 6))
+    assert np.allclose(expm_extended(a), scipy.linalg.expm(a), rtol=1e-12, atol=1e-14)
+    assert np.array_equal(expm_extended(np.zeros((3, 3))), np.eye(3))
+
+
+def test_small_loop_lyapunov_batch_matches_the_schur_solver(bpe):
+    study, _ = bpe
+    loop = study.loop
+    lmap = loop.signal_map
+    powers = [lmap.T @ p.power @ lmap for p in loop.model.primitives]
+    batch = allocation._solve_continuous_small(generator=loop.generator, powers=powers)
+    for q, (w, err) in zip(powers, batch):
+        w_one, _ = allocation._solve_continuous_one(generator=loop.generator, power=q)
+        # The refined residuals are both at rounding; the solutions agree to the
+        # rounding of their largest entries.
+        assert err < 1e-15
+        assert np.abs(w - w_one).max() <= 1e-6 * np.abs(w_one).max()
+
+
+def test_quadratic_forms_by_pair_products():
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=(2**16 // 10 + 37, 7))  # more than one chunk
+    m = rng.normal(size=(4, 7, 7))
+    m = m + m.transpose(0, 2, 1)
+    ref = np.einsum("ki,pij,kj->kp", z, m, z)
+    assert np.allclose(quadratic_forms(z, m), ref, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 101, 1000])
+def test_simpson_is_scipys_cumulative_simpson(n):
+    rng = np.random.default_rng(n)
+    y = rng.normal(size=(n, 3))
+    ours = simpson_cumulative(y, 0.37)
+    theirs = scipy.integrate.cumulative_simpson(y, dx=0.37, axis=0, initial=0.0)
+    assert np.array_equal(ours, theirs)
+
+
+def test_sign_factors_classify_and_factor():
+    rng = np.random.default_rng(7)
+    e, f = rng.normal(size=5), rng.normal(size=5)
+    port = 0.5 * (np.outer(e, f) + np.outer(f, e))
+    kind, rows = sign_factors(port)
+    assert kind == 0
+    z = rng.normal(size=(50, 5))
+    assert np.allclose((z @ rows[0]) * (z @ rows[1]), np.einsum("ki,ij,kj->k", z, port, z))
+    assert sign_factors(np.outer(e, e))[0] == 1
+    assert sign_factors(-np.outer(e, e) - np.outer(f, f))[0] == -1
+    g = rng.normal(size=5)
+    assert sign_factors(np.outer(e, e) + np.outer(f, f) - np.outer(g, g))[0] == 2
+
+
+def _both_routes(study, traj):
+    loop = study.loop
+    integ = loop.integrator
+    channels = _split_channels(loop)
+    qs = [q for _, q, _ in channels]
+    ports = [port for _, _, port in channels]
+    interval = quadratic_forms(traj.z[:-1], np.stack(integ.gramians(qs)))
+    fast = split_quadratic(integrator=integ, powers=qs, interval=interval, trajectory=traj, ports=ports,
+                           resets=loop.sampled)
+    general = gross_energies(integrator=integ, powers=qs, trajectory=traj,
+                             grid=SubGrid(integrator=integ, trajectory=traj))
+    return channels, fast, general
+
+
+def test_factored_split_matches_the_quadratic_route_on_the_bpe(bpe):
+    study, traj = bpe
+    channels, fast, general = _both_routes(study, traj)
+    w0 = compute_ledger(loop=study.loop, trajectory=traj, totals=False).initial_energy_J
+    for c, (name, _, _) in enumerate(channels):
+        for k in (0, 1):
+            # 1e-9 of the channel's gross energy (seen: 1e-10 and below), or 1e-13 of
+            # the initial energy for the sensor patch's port, which carries almost none
+            # (seen: 3e-15 of W0).
+            assert fast[k][c] == pytest.approx(general[k][c], rel=1e-9, abs=1e-13 * w0), name
+        # Double crossings inside one quadratic sub-step are seen only by the linear
+        # factors (a few in 300).
+        assert abs(int(fast[2][c]) - int(general[2][c])) <= 3, name
+        assert fast[2][c] > 100, name
+
+
+def test_factored_split_matches_the_quadratic_route_on_the_smd(smd):
+    study, traj = smd
+    channels, fast, general = _both_routes(study, traj)
+    for c, (name, _, _) in enumerate(channels):
+        assert fast[0][c] == pytest.approx(general[0][c], rel=1e-10), name
+        assert fast[1][c] == pytest.approx(general[1][c], rel=1e-10), name
+        assert fast[2][c] == general[2][c] >= 1, name
+
+
+def test_gross_split_against_dense_sampling_of_the_exact_trajectory(bpe):
+    """Positive part of the op-amp source's power, against 64 times denser samples."""
+    study, traj = bpe
+    led = compute_ledger(loop=study.loop, trajectory=traj)
+    i = led.index("opamp_source")
+    fine = build_loop(model=study.model, law=study.law, period=study.loop.period / 64)
+    ftraj = simulate_loop(loop=fine, x0=study.x0, samples=64 * (study.samples - 1) + 1)
+    q = fine.signal_map.T @ study.model.primitives[i].power @ fine.signal_map
+    p = np.einsum("ki,ij,kj->k", ftraj.z, q, ftraj.z)
+    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=fine.period)
+    assert led.gross_supplied_J[i] == pytest.approx(dense, rel=1e-6)
+    assert led.gross_supplied_J[i] - led.gross_absorbed_J[i] == pytest.approx(led.energy_J[-1, i], rel=1e-12)
+
+
+def test_abs_current_reuses_the_ledgers_crossings(bpe):
+    study, traj = bpe
+    loop = study.loop
+    led = compute_ledger(loop=loop, trajectory=traj)
+    assert led.crossings is not None
+    row = study.model.primitive("opamp_output").flow
+    assert led.crossings.index_of(row) is not None
+    reused, n_reused = integrate_abs_linear(integrator=loop.integrator, row=row, trajectory=traj, resets=False,
+                                            crossings=led.crossings)
+    alone, n_alone = integrate_abs_linear(integrator=loop.integrator, row=row, trajectory=traj, resets=False)
+    assert n_reused == n_alone > 100
+    assert np.allclose(reused, alone, rtol=1e-14, atol=0.0)
