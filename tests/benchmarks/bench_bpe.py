@@ -1,11 +1,12 @@
 """BPE closed loop (4 modes, 6000 steps): the exact ledger against the thesis' method and
 python-control, on the same run (make bench).
 
-- exact: this project's simulation and ledger, every channel (both op-amp models);
+- exact: this project's simulation and ledger, every channel with its gross split (both
+  op-amp models), on a new system (set-up included) and on a known one;
 - thesis: BEAM2.M's ``expm(A t) x0`` at every time step, then every power and
   Simpson's rule (BEAM3.M);
-- python-control: ``initial_response`` for the states, then every power and the
-  trapezoidal rule.
+- python-control: ``initial_response`` for the states alone (the goal's yardstick), and
+  with every power and the trapezoidal rule.
 
 Printed: time ratios (in this process) and each method's energy error against the exact
 figure at 4 s. Absolute times are labelled as such.
@@ -24,9 +25,10 @@ from hydra import compose, initialize_config_dir
 from pipeline.app import CONF_DIR
 from pipeline.bpe import constant_source_channels
 from pipeline.config import register_configs
-from pipeline.ledger import IntervalIntegrator, compute_ledger, simpson_cumulative
+from pipeline import allocation
+from pipeline.ledger import compute_ledger, simpson_cumulative
 from pipeline.reference import thesis_expm_trajectory
-from pipeline.simulate import simulate_loop
+from pipeline.simulate import build_loop, simulate_loop
 from pipeline.study import build_study
 from tests.benchmarks.timing import best_of
 
@@ -77,12 +79,18 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
     names = [p.name for p in model.primitives]
     time_s = np.arange(study.samples) * loop.period
 
-    def exact():
-        traj = simulate_loop(loop=loop, x0=study.x0, samples=study.samples)
-        led = compute_ledger(loop=loop, trajectory=traj)
-        integ = IntervalIntegrator.for_loop(generator=loop.generator, period=loop.period)
-        led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=integ,
-                                          vcc="auto", iq=1e-6)
+    def exact(*, fresh: bool = True):
+        # Cold (the default): a new loop and no memoised Lyapunov solutions, so the
+        # per-system set-up (transition matrix, eigendecomposition, Lyapunov solutions,
+        # interval Gramians) is paid as a single run pays it. Warm: the same loop again
+        # (another initial condition on a known system).
+        run_loop = build_loop(model=model, law=study.law, period=loop.period) if fresh else loop
+        if fresh:
+            allocation._CONTINUOUS_MEMO.clear()
+        traj = simulate_loop(loop=run_loop, x0=study.x0, samples=study.samples)
+        led = compute_ledger(loop=run_loop, trajectory=traj)
+        led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=run_loop.integrator,
+                                          vcc="auto", iq=1e-6, resets=False)
         return led
 
     def thesis():
@@ -92,22 +100,31 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
 
     sys = ct.ss(loop.generator, np.zeros((model.n_states, 1)), np.eye(model.n_states), 0)
 
+    def python_control_states():
+        return ct.initial_response(sys, T=time_s, X0=study.x0).states
+
     def python_control():
-        resp = ct.initial_response(sys, T=time_s, X0=study.x0)
-        x = resp.states.T
+        x = python_control_states().T
         p = np.einsum("ki,pij,kj->kp", x, powers, x)
         return scipy.integrate.trapezoid(p, dx=loop.period, axis=0)
 
     led = benchmark.pedantic(exact, rounds=3, iterations=1)
-    t_exact, led = best_of(exact, repeat=3)
-    t_thesis, e_thesis = best_of(thesis, repeat=1)
-    t_ctrl, e_ctrl = best_of(python_control, repeat=3)
+    # Best of many: this machine's timings wander by tens of per cent between calls.
+    t_exact, led = best_of(exact, repeat=30)
+    t_warm, _ = best_of(lambda: exact(fresh=False), repeat=30)
+    t_thesis, e_thesis = best_of(thesis, repeat=3)
+    t_states, _ = best_of(python_control_states, repeat=30)
+    t_ctrl, e_ctrl = best_of(python_control, repeat=30)
     cores = os.cpu_count()
-    print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores]")
-    print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f}")
-    print(f"  time ratio python-control initial_response (states + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
-    print(f"  absolute times: exact {t_exact:.3f} s (every channel, both op-amp models), "
-          f"thesis {t_thesis:.3f} s, python-control {t_ctrl:.3f} s")
+    print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores; every ledger channel, "
+          "gross split, both op-amp models]")
+    print(f"  time ratio python-control initial_response (states alone) / exact ledger: {t_states / t_exact:.2f}"
+          " (goal >= 1)")
+    print(f"  time ratio python-control (states + powers + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
+    print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f} (goal >= 30)")
+    print(f"  absolute times: exact {1e3 * t_exact:.1f} ms (new system), {1e3 * t_warm:.1f} ms (known system); "
+          f"python-control {1e3 * t_states:.1f} ms (states), {1e3 * t_ctrl:.1f} ms (with powers); "
+          f"thesis {1e3 * t_thesis:.0f} ms")
     print(f"  exact ledger residual: {led.max_relative_residual:.2e} of the initial energy")
     # Reference energies at 4 s in 40-digit arithmetic (mpmath), without stepping:
     # E(0, t) = x0^T W x0 - x(t)^T W x(t), A^T W + W A = -Q, x(t) = expm(A t) x0.
@@ -125,4 +142,4 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
               f"python-control+trapezoid {err_c:.1e} J")
     print(f"  Simpson error / exact-ledger error, worst channel: {worst_ratio:.1e} (goal >= 1e4)")
     assert led.max_relative_residual < 1e-9
-    assert worst_ratio >= 1e3
+    assert worst_ratio >= 1e4
