@@ -229,12 +229,29 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _parquet_options(schema: pa.Schema) -> dict:
+    """Writer settings for a table of ``schema``.
+
+    Dictionary encoding only where the schema has dictionary (categorical) columns:
+    pyarrow's default tries it on every column, and on float columns, whose values are
+    all distinct, that work is wasted (it was half of a batch's write time). Float
+    columns use the byte-stream-split encoding, which zstd compresses about 20 %
+    better.
+    """
+    return {
+        "compression": "zstd",
+        "use_dictionary": [f.name for f in schema if pa.types.is_dictionary(f.type)],
+        "use_byte_stream_split": [f.name for f in schema if pa.types.is_floating(f.type)] or False,
+    }
+
+
 def _write_parquet(path: Path, data, schema: pa.Schema) -> None:
     """One table, or an iterable of tables written as consecutive row groups."""
+    options = _parquet_options(schema)
     if isinstance(data, pa.Table):
-        pq.write_table(data.cast(schema), path, compression="zstd")
+        pq.write_table(data.cast(schema), path, **options)
         return
-    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+    with pq.ParquetWriter(path, schema, **options) as writer:
         for piece in data:
             writer.write_table(piece.cast(schema))
 
@@ -303,7 +320,7 @@ class Store:
         first = sorted({run_id: i for i, run_id in reversed(list(enumerate(ids)))}.values())
         table = table.take(pa.array(first, pa.int64()))
         target = folder / f"compact-{new_run_id()}.parquet"
-        _atomic_write(target, lambda p: pq.write_table(table, p, compression="zstd"))
+        _atomic_write(target, lambda p: pq.write_table(table, p, **_parquet_options(RUNS_SCHEMA)))
         for f in files:
             f.unlink(missing_ok=True)
         return len(files)
