@@ -149,7 +149,9 @@ class IntervalIntegrator:
                 block[:nz, :nz] = -self.balanced.T
                 block[:nz, nz:] = qb
                 block[nz:, nz:] = self.balanced
-                exp = expm_extended(block * t)
+                # float64 suffices here: a Gramian's rounding does not compound over
+                # the run the way the transition matrix's does.
+                exp = scipy.linalg.expm(block * t)
                 gb = exp[nz:, nz:].T @ exp[:nz, nz:]
             gb = 0.5 * (gb + gb.T)
             out.append(gb / self.scale[:, None] / self.scale[None, :])
@@ -229,9 +231,17 @@ class _Modal:
     @classmethod
     def of(cls, balanced: np.ndarray) -> "_Modal | None":
         lam, vec = np.linalg.eig(balanced)
-        if not np.all(np.isfinite(vec)) or np.linalg.cond(vec) > 1e6:
+        if not np.all(np.isfinite(vec)):
             return None
-        return cls(lam=lam, vec=vec, inv=np.linalg.inv(vec))
+        try:
+            inv = np.linalg.inv(vec)
+        except np.linalg.LinAlgError:
+            return None
+        # The 1-norm condition number (an SVD would cost more than the rest of a small
+        # loop's set-up).
+        if np.abs(vec).sum(axis=0).max() * np.abs(inv).sum(axis=0).max() > 1e6:
+            return None
+        return cls(lam=lam, vec=vec, inv=inv)
 
     def coordinates(self, zb: np.ndarray) -> np.ndarray:
         """Modal coordinates ``w = V^-1 zb`` of balanced states, shape (..., n)."""
