@@ -4,8 +4,11 @@
 evaluates every point with the same exact ledger as a single run, in a tight loop with a
 progress bar, and writes the same rows as single runs would (one runs row, ledger,
 totals, ... per point, each with its own run id), but into one file per table for the
-whole batch. The batch id is every point's ``sweep_id``; ``job_num`` is the point's
-index. No recordings are written for a batch.
+whole batch. The files are written in row groups of :data:`CHUNK_POINTS` points by a
+background thread while the next points are computed, so memory stays bounded however
+long the batch; the run appears in the store only when the batch completes (``runs``
+last). The batch id is every point's ``sweep_id``; ``job_num`` is the point's index. No
+recordings are written for a batch.
 """
 
 from __future__ import annotations
@@ -125,40 +128,66 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
                         unit="pt", disable=None)
     from pipeline.study import rows_table
 
-    pieces: dict[str, list[pa.Table]] = {}
     rows: list[dict] = []
     statuses: dict[str, int] = {}
-    # The cyclic garbage collector rescans the growing lists of kept tables over and
-    # over (0.5 ms a point at 1,000 points); nothing here makes reference cycles, so it
-    # is paused for the loop and reference counting frees each point's result.
+    writer = store.open_run(run_id=batch_id)
+    # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
+    # tables over and over (0.5 ms a point at 1,000 points); nothing here makes reference
+    # cycles, so it is paused for the loop and reference counting frees each point's
+    # result.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        _collect(iterator, meta=meta, batch_id=batch_id, pieces=pieces, rows=rows, statuses=statuses)
+        _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, statuses=statuses)
+        writer.commit(runs=rows_table(rows))
+    except BaseException:
+        writer.abort()
+        raise
     finally:
         if gc_was_enabled:
             gc.enable()
-    tables = {name: pa.concat_tables(parts).unify_dictionaries() for name, parts in pieces.items()}
-    tables["runs"] = rows_table(rows)
-    store.write_run(run_id=batch_id, tables=tables)
     log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
     return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}
 
 
-def _collect(iterator, *, meta, batch_id, pieces, rows, statuses) -> None:
-    """Each point's runs row and tables, appended to ``rows`` and ``pieces``."""
+#: Points per row group of a batch's files: each chunk is written by a background thread
+#: while the next is computed (pyarrow encodes and compresses without the GIL), and a
+#: batch of any length holds at most two chunks of tables in memory.
+CHUNK_POINTS = 50
+
+
+def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
+    """Each point's runs row (appended to ``rows``) and tables (written by ``writer`` in
+    chunks of :data:`CHUNK_POINTS` points, from one background thread)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from pipeline.store import RUNS_SCHEMA
 
-    for point in iterator:
-        result = point.result
-        point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "file_id": batch_id,
-                      "created_utc": datetime.now(timezone.utc),
-                      "status_detail": result.status_detail}
-        # Runs rows are gathered as dicts and made one table at the end: one arrow
-        # conversion for the batch instead of one per point.
-        row = result.runs_row(run_id=point.run_id, meta=point_meta)
-        rows.append({name: row.get(name) for name in RUNS_SCHEMA.names})
-        tables = result.to_tables(run_id=point.run_id, meta=point_meta, runs=False)
-        for name, table in tables.items():
-            pieces.setdefault(name, []).append(table)
-        statuses[result.status] = statuses.get(result.status, 0) + 1
+    def write(chunk: dict[str, list[pa.Table]]) -> None:
+        for name, parts in chunk.items():
+            writer.append(name, pa.concat_tables(parts).unify_dictionaries())
+
+    pending = None
+    chunk: dict[str, list[pa.Table]] = {}
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
+        for n, point in enumerate(iterator, start=1):
+            result = point.result
+            point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "file_id": batch_id,
+                          "created_utc": datetime.now(timezone.utc),
+                          "status_detail": result.status_detail}
+            # Runs rows are gathered as dicts and made one table at the end: one arrow
+            # conversion for the batch instead of one per point.
+            row = result.runs_row(run_id=point.run_id, meta=point_meta)
+            rows.append({name: row.get(name) for name in RUNS_SCHEMA.names})
+            for name, table in result.to_tables(run_id=point.run_id, meta=point_meta, runs=False).items():
+                chunk.setdefault(name, []).append(table)
+            statuses[result.status] = statuses.get(result.status, 0) + 1
+            if n % CHUNK_POINTS == 0:
+                if pending is not None:
+                    pending.result()  # at most one chunk in flight; re-raises its error
+                pending = pool.submit(write, chunk)
+                chunk = {}
+        if pending is not None:
+            pending.result()
+        if chunk:
+            write(chunk)

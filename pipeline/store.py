@@ -350,6 +350,71 @@ class Store:
             written[name] = path
         return written
 
+    def open_run(self, *, run_id: str) -> "RunWriter":
+        """A writer for one run whose tables arrive piece by piece (see :class:`RunWriter`)."""
+        self.ensure()
+        return RunWriter(store=self, run_id=run_id)
+
+
+class RunWriter:
+    """One run's tables written as row groups while they are produced, committed together.
+
+    Each table goes to a hidden temporary file; :meth:`commit` renames them into place and
+    writes ``runs`` last, so a reader sees the run whole or not at all (as
+    :meth:`Store.write_run`). :meth:`abort` removes the temporary files. Not thread-safe:
+    one thread appends.
+
+    Parameters
+    ----------
+    store : Store
+    run_id : str
+    """
+
+    def __init__(self, *, store: "Store", run_id: str):
+        self.store = store
+        self.run_id = run_id
+        self._writers: dict[str, tuple[pq.ParquetWriter, Path, Path]] = {}
+
+    def append(self, name: str, table: pa.Table) -> None:
+        """Write ``table`` as the next row group of table ``name`` (cast to its schema)."""
+        if name == "runs" or name not in SCHEMAS:
+            raise ValueError(f"{name!r} is not a table a run writer appends to")
+        if name not in self._writers:
+            path = self.store.table_path(name, self.run_id)
+            path.parent.mkdir(exist_ok=True)
+            tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+            schema = SCHEMAS[name]
+            self._writers[name] = (pq.ParquetWriter(tmp, schema, **_parquet_options(schema)), tmp, path)
+        writer = self._writers[name][0]
+        writer.write_table(table.cast(SCHEMAS[name]))
+
+    def commit(self, *, runs: pa.Table) -> dict[str, Path]:
+        """Close every table, move them into place, then write ``runs``."""
+        written = {}
+        try:
+            for name, (writer, tmp, path) in list(self._writers.items()):
+                writer.close()
+                os.replace(tmp, path)
+                written[name] = path
+                del self._writers[name]
+        except BaseException:
+            self.abort()
+            raise
+        path = self.store.table_path("runs", self.run_id)
+        path.parent.mkdir(exist_ok=True)
+        _atomic_write(path, lambda p: _write_parquet(p, runs, SCHEMAS["runs"]))
+        written["runs"] = path
+        return written
+
+    def abort(self) -> None:
+        """Close and delete every temporary file (nothing of the run stays)."""
+        for writer, tmp, _ in self._writers.values():
+            try:
+                writer.close()
+            finally:
+                tmp.unlink(missing_ok=True)
+        self._writers.clear()
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

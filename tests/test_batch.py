@@ -72,3 +72,45 @@ def test_analysis_loaders_find_batch_points_in_the_batch_files(tmp_path, monkeyp
     x0 = np.array([[0.1, 0.0]])
     totals = load_totals(store, run_ids=[point]).set_index("primitive")
     assert alloc.split(x0)[0][alloc.index("force")] == pytest.approx(totals.loc["force", "energy_total_J"], rel=1e-12)
+
+
+def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    from pipeline import batch
+
+    monkeypatch.setattr(batch, "CHUNK_POINTS", 8)
+    store = tmp_path / "store"
+    main(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,30]", "batch.progress=false",
+          f"store.root={store}"])
+    (ledger_file,) = (store / "ledger").glob("*.parquet")
+    assert pq.ParquetFile(ledger_file).metadata.num_row_groups == 4  # 8 + 8 + 8 + 6 points
+    ledger = pd.read_parquet(store / "ledger")
+    runs = pd.read_parquet(store / "runs")
+    assert len(runs) == 30 and set(ledger["run_id"]) == set(runs["run_id"])
+    assert ledger.groupby("run_id", observed=True).size().eq(501 * 4).all()
+
+
+def test_batch_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
+    from pipeline import batch, study
+
+    monkeypatch.setattr(batch, "CHUNK_POINTS", 4)
+    real = study.execute_study
+    calls = {"n": 0}
+
+    def failing(s):
+        calls["n"] += 1
+        if calls["n"] == 11:  # after two chunks were handed to the writer
+            raise RuntimeError("simulated failure")
+        return real(s)
+
+    monkeypatch.setattr(study, "execute_study", failing)
+    store = tmp_path / "store"
+    plain = smd_config()
+    plain["batch"] = {"parameter": "system.zeta", "values": None, "linspace": [0, 1.5, 20], "progress": False}
+    plain["store"] = {**plain.get("store", {}), "root": str(store)}
+    with pytest.raises(RuntimeError, match="simulated failure"):
+        batch.run_batch(plain, meta={})
+    assert calls["n"] == 11
+    # Only the store's own metadata file: no table file, no temporary file.
+    assert sorted(p.name for p in store.rglob("*") if p.is_file()) == ["store.json"]
