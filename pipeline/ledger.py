@@ -18,6 +18,7 @@ rule is evaluated beside it for comparison.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -131,12 +132,12 @@ class IntervalIntegrator:
         return self._gramians(powers, t=t)
 
     def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
-        nz = self.generator.shape[0]
         # The same matrix the run was propagated with (the interval energies telescope
         # along that recursion).
         phib = self.transition_at(t) * self.scale[None, :] / self.scale[:, None]
         out = []
         solutions = self._lyapunov_solutions(powers) if self.method == "lyapunov" else None
+        van_loan = self._van_loan_blocks(powers, t=t) if self.method == "van_loan" else None
         for index, power in enumerate(powers):
             qb = power * self.scale[:, None] * self.scale[None, :]
             if solutions is not None:
@@ -145,17 +146,31 @@ class IntervalIntegrator:
             elif self.method == "modal":
                 gb = self._modal_gramian(qb, t)
             else:
-                block = np.zeros((2 * nz, 2 * nz))
-                block[:nz, :nz] = -self.balanced.T
-                block[:nz, nz:] = qb
-                block[nz:, nz:] = self.balanced
-                # float64 suffices here: a Gramian's rounding does not compound over
-                # the run the way the transition matrix's does.
-                exp = scipy.linalg.expm(block * t)
-                gb = exp[nz:, nz:].T @ exp[:nz, nz:]
+                gb = van_loan[index]
             gb = 0.5 * (gb + gb.T)
             out.append(gb / self.scale[:, None] / self.scale[None, :])
         return out
+
+    def _van_loan_blocks(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
+        """Balanced Gramians by Van Loan's method, every power matrix in one exponential.
+
+        ``exp([[-F^T, Q_1 .. Q_P], [0, I (x) F]] t)`` holds ``int exp(-F^T (t - s)) Q_p
+        exp(F s) ds`` in its first block row (the lower part is block diagonal, so the
+        columns do not mix); times ``exp(F t)^T`` that is each Gramian. float64
+        suffices: a Gramian's rounding does not compound over the run the way the
+        transition matrix's does.
+        """
+        nz, n_p = self.generator.shape[0], len(powers)
+        outer = self.scale[:, None] * self.scale[None, :]
+        block = np.zeros((nz * (n_p + 1), nz * (n_p + 1)))
+        block[:nz, :nz] = -self.balanced.T
+        for p, power in enumerate(powers):
+            lo = nz * (p + 1)
+            block[:nz, lo:lo + nz] = power * outer
+            block[lo:lo + nz, lo:lo + nz] = self.balanced
+        exp = scipy.linalg.expm(block * t)
+        return [exp[nz * (p + 1):nz * (p + 2), nz * (p + 1):nz * (p + 2)].T @ exp[:nz, nz * (p + 1):nz * (p + 2)]
+                for p in range(n_p)]
 
     def _modal_gramian(self, qb: np.ndarray, t: float) -> np.ndarray:
         # G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1, real for real Q.
@@ -262,6 +277,16 @@ def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", flat @ matrix, flat).reshape(zs.shape[:-1])
 
 
+@functools.lru_cache(maxsize=64)
+def _pair_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(i, j, weight)`` over ``i <= j``: the off-diagonal pairs count twice."""
+    rows_i, rows_j = np.triu_indices(n)
+    weights = np.where(rows_i == rows_j, 1.0, 2.0)
+    for a in (rows_i, rows_j, weights):
+        a.setflags(write=False)
+    return rows_i, rows_j, weights
+
+
 def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
     """``z_k^T M_p z_k`` for states (K, n) and symmetric matrices (P, n, n): shape (K, P).
 
@@ -275,8 +300,7 @@ def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
     out = np.empty((k, p))
     if p == 0 or k == 0:
         return out
-    rows_i, rows_j = np.triu_indices(n)
-    weights = np.where(rows_i == rows_j, 1.0, 2.0)
+    rows_i, rows_j, weights = _pair_indices(n)
     flat = np.ascontiguousarray((matrices[:, rows_i, rows_j] * weights[None, :]).T)  # (n(n+1)/2, P)
     chunk = max(1, 2**16 // rows_i.size)
     pairs = np.empty((rows_i.size, min(chunk, k)))
@@ -926,7 +950,8 @@ def find_crossings(
     # (they only bracket the crossings, so float64's expm is plenty).
     cache = integrator.__dict__.setdefault("_substeps", {})
     if h not in cache:
-        cache[h] = scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :]
+        cache[h] = (integrator.transition_at(h) if m == 1 else
+                    scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :])
     step = cache[h]
     stacked = [rows]
     for _ in range(m):

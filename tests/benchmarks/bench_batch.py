@@ -3,8 +3,8 @@
 - a 1,000-point SMD zeta sweep with exact totals as one in-process batch
   (``batch.parameter=system.zeta``), against the same kind of sweep through Hydra
   multirun on the joblib launcher (31 points, so that the benchmark stays short; the
-  comparison is per point). Printed: time per point of each and their ratio (goal: the
-  batch at least 100 times faster per point).
+  comparison is per point), each the best of two. Printed: time per point of each and
+  their ratio (goal: the batch at least 100 times faster per point).
 - the 31-point ``zeta_sweep`` experiment through the joblib launcher: wall time and
   time per run (absolute).
 """
@@ -33,14 +33,16 @@ def test_batch_sweep_against_multirun(tmp_path):
     store = tmp_path / "store"
     # Start-up (imports, composing the config) is paid once by either route; measure it
     # with a one-point batch and take it off the batch's time.
-    startup = _cli(["system=smd", "batch.parameter=system.zeta", "batch.values=[0.5]",
-                    f"store.root={tmp_path / 'warm'}", "batch.progress=false"], tmp_path)
-    t_batch = _cli(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,1000]",
-                    f"store.root={store}", "batch.progress=false"], tmp_path)
-    runs = pd.read_parquet(store / "runs")
+    # Best of two of each (this machine's timings wander by 10-20 % between runs).
+    startup = min(_cli(["system=smd", "batch.parameter=system.zeta", "batch.values=[0.5]",
+                        f"store.root={tmp_path / f'warm{i}'}", "batch.progress=false"], tmp_path) for i in range(2))
+    t_batch = min(_cli(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,1000]",
+                        f"store.root={store}{i}", "batch.progress=false"], tmp_path) for i in range(2))
+    runs = pd.read_parquet(f"{store}0/runs")
     assert len(runs) == 1000 and runs["source_energy_total_J"].notna().all()
     per_batch = (t_batch - startup) / 1000
-    t_multi = _cli(["-m", "+experiment=zeta_sweep", f"store.root={tmp_path / 'multi'}"], tmp_path)
+    t_multi = min(_cli(["-m", "+experiment=zeta_sweep", f"store.root={tmp_path / f'multi{i}'}"], tmp_path)
+                  for i in range(2))
     per_multi = t_multi / 31
     print(f"\n[batch vs multirun, {os.cpu_count()} cores] batch {per_batch * 1e3:.2f} ms per point "
           f"(1000 points, {t_batch:.1f} s wall incl. {startup:.1f} s start-up); multirun (joblib) "
