@@ -375,6 +375,10 @@ def _hydra_entry() -> Any:
 
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)
     def hydra_main(cfg) -> dict[str, Any]:
+        # Every job's process, the launcher's workers included (pipeline.allocator).
+        from pipeline.allocator import configure_allocator
+
+        configure_allocator()
         return run(cfg)
 
     return hydra_main

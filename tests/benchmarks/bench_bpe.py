@@ -26,6 +26,7 @@ from pipeline.app import CONF_DIR
 from pipeline.bpe import constant_source_channels
 from pipeline.config import register_configs
 from pipeline import allocation
+from pipeline.allocator import configure_allocator
 from pipeline.ledger import compute_ledger, simpson_cumulative
 from pipeline.reference import thesis_expm_trajectory
 from pipeline.simulate import build_loop, simulate_loop
@@ -73,6 +74,9 @@ def _reference_energies(*, a, x0, t, powers, digits=40):
 
 
 def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
+    # The allocator settings every pipeline job runs with (python -m pipeline); they
+    # apply to this whole process, python-control's and the thesis' method included.
+    allocator = configure_allocator()
     study = _study()
     loop, model = study.loop, study.model
     powers = np.stack([p.power for p in model.primitives])
@@ -117,7 +121,7 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
     t_ctrl, e_ctrl = best_of(python_control, repeat=30)
     cores = os.cpu_count()
     print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores; every ledger channel, "
-          "gross split, both op-amp models]")
+          f"gross split, both op-amp models; pipeline allocator settings {'on' if allocator else 'unavailable'}]")
     print(f"  time ratio python-control initial_response (states alone) / exact ledger: {t_states / t_exact:.2f}"
           " (goal >= 1)")
     print(f"  time ratio python-control (states + powers + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
