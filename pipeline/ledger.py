@@ -372,10 +372,14 @@ def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
     pieces[0] = 0.0
     # Interval [x_i, x_i+1] for even i from the parabola through x_i..x_i+2, for odd i
     # from the one through x_i-1..x_i+1; the last interval always from the latter.
+    # Scaling by 5/4 is 5 then /4 to the bit (powers of two commute with rounding), so
+    # each piece is scipy's d * ((5 f1 / 4 + 2 f2) - f3 / 4), computed in place.
     f1, f2, f3 = power[0:-2:2], power[1:-1:2], power[2::2]
-    pieces[1:-1:2] = d * (5 * f1 / 4 + 2 * f2 - f3 / 4)
-    g1, g2, g3 = power[0:-2:2], power[1:-1:2], power[2::2]
-    pieces[2::2] = d * (5 * g3 / 4 + 2 * g2 - g1 / 4)
+    for out, near, far in ((pieces[1:-1:2], f1, f3), (pieces[2::2], f3, f1)):
+        np.multiply(near, 1.25, out=out)
+        out += 2.0 * f2
+        out -= 0.25 * far
+        out *= d
     if n % 2 == 0:
         pieces[-1] = d * (5 * power[-1] / 4 + 2 * power[-2] - power[-3] / 4)
     np.cumsum(pieces, axis=0, out=pieces)
@@ -904,11 +908,14 @@ class SignalCrossings:
 
     def index_of(self, row: np.ndarray) -> int | None:
         """Index of the signal parallel to ``row``, or None."""
-        unit = row / max(float(np.abs(row).max()), 1e-300)
-        for j, other in enumerate(self.rows):
-            if min(np.abs(unit - other).max(), np.abs(unit + other).max()) <= DIRECTION_RTOL:
-                return j
-        return None
+        found = self.indices_of(np.atleast_2d(row))[0]
+        return None if found < 0 else int(found)
+
+    def indices_of(self, rows: np.ndarray) -> np.ndarray:
+        """:meth:`index_of` for each row of ``rows`` (shape (R, nz)); -1 for none."""
+        units = _unit_directions(rows)
+        same = np.abs(units[:, None, :] - self.rows[None, :, :]).max(axis=2) <= DIRECTION_RTOL
+        return np.where(same.any(axis=1), np.argmax(same, axis=1), -1)
 
 
 #: Rows that agree to this (relative, after scaling to a largest entry of 1) are one signal.
@@ -950,15 +957,17 @@ def find_crossings(
     # (they only bracket the crossings, so float64's expm is plenty).
     cache = integrator.__dict__.setdefault("_substeps", {})
     if h not in cache:
-        cache[h] = (integrator.transition_at(h) if m == 1 else
-                    scipy.linalg.expm(integrator.balanced * h) * integrator.scale[:, None] / integrator.scale[None, :])
+        # From the eigendecomposition (float64 is plenty: these only bracket).
+        stepb = np.real((modal.vec * np.exp(modal.lam * h)[None, :]) @ modal.inv)
+        cache[h] = integrator.transition_at(h) if m == 1 else stepb * integrator.scale[:, None] / integrator.scale[None, :]
     step = cache[h]
     stacked = [rows]
     for _ in range(m):
         stacked.append(stacked[-1] @ step)
     sub_rows = np.ascontiguousarray(np.concatenate(stacked, axis=0).T)  # (nz, (m + 1) F)
-    # Rounding level of each signal: 1e-13 of a bound on its largest value.
-    tiny = 1e-13 * np.maximum(np.abs(rows) @ np.maximum(z.max(axis=0), -z.min(axis=0)), 1e-300)
+    # Rounding level of each signal: 1e-13 of a bound on its largest value (the states'
+    # 2-norms over the run bound their largest entries, and cost one pass).
+    tiny = 1e-13 * np.maximum(np.abs(rows) @ np.sqrt(np.einsum("ij,ij->j", z, z)), 1e-300)
     # Modal amplitudes of each signal: row @ z(t) = Re(sum_i amp_i w_i exp(lam_i t)).
     # Modes that die within a small fraction of a sub-step (the BPE's -1.6e9 1/s pole)
     # are left out: at a continuous loop's sample instants they hold only rounding, and
@@ -1064,10 +1073,10 @@ def split_factored(
     every_owner = np.concatenate([np.full(f.shape[0], c) for c, f in enumerate(factors)])
     # Channels share signals (one current is the flow of several ports): each distinct
     # signal's crossings are found once and handed to every channel that has it.
-    which = None if crossings is None else [crossings.index_of(row) for row in every_row]
-    if which is None or any(j is None for j in which):
+    which = None if crossings is None else crossings.indices_of(every_row)
+    if which is None or np.any(which < 0):
         crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row)
-        which = [crossings.index_of(row) for row in every_row]
+        which = crossings.indices_of(every_row)
     n_ch = len(factors)
     z, z_end = trajectory.z, trajectory.z_end
     n_int = z.shape[0] - 1
@@ -1113,21 +1122,22 @@ def split_factored(
     return positive, negative, changes, crossings
 
 
+def _unit_directions(rows: np.ndarray) -> np.ndarray:
+    """Rows scaled to a largest entry of +1 (the sign of the largest-magnitude entry)."""
+    rows = np.atleast_2d(rows)
+    big = np.take_along_axis(rows, np.argmax(np.abs(rows), axis=1)[:, None], axis=1)
+    return rows / np.where(big == 0, 1.0, big)
+
+
 def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> tuple[np.ndarray, np.ndarray]:
     """Rows up to a nonzero factor: ``(distinct, which)`` with ``rows[i]`` parallel to
     ``distinct[which[i]]`` (a signal's sign changes do not depend on its scale)."""
-    distinct: list[np.ndarray] = []
-    which = np.empty(rows.shape[0], dtype=int)
-    for i, row in enumerate(rows):
-        unit = row / max(float(np.abs(row).max()), 1e-300)
-        for j, other in enumerate(distinct):
-            if min(np.abs(unit - other).max(), np.abs(unit + other).max()) <= rtol:
-                which[i] = j
-                break
-        else:
-            which[i] = len(distinct)
-            distinct.append(unit)
-    return np.array(distinct), which
+    units = _unit_directions(rows)
+    same = np.abs(units[:, None, :] - units[None, :, :]).max(axis=2) <= rtol
+    first = np.argmax(same, axis=1)  # the first row each one is parallel to
+    keep = np.flatnonzero(first == np.arange(units.shape[0]))
+    which = np.searchsorted(keep, first)
+    return units[keep], which
 
 
 def _modal_pairs(integrator: IntervalIntegrator) -> tuple[np.ndarray, np.ndarray]:

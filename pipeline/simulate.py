@@ -158,13 +158,19 @@ def expm_extended(matrix: np.ndarray) -> np.ndarray:
     norm = float(np.abs(matrix).sum(axis=0).max())
     squarings = max(0, int(np.ceil(np.log2(norm / 4.0)))) if norm > 4.0 else 0
     x = matrix.astype(np.longdouble) / np.longdouble(2.0) ** squarings
-    term = np.eye(n, dtype=np.longdouble)
-    out = term.copy()
-    for k in range(1, 80):
-        term = term @ x / k
-        out += term
-        if np.abs(term).max() <= 1e-22 * np.abs(out).max():
-            break
+    # Degree 40 (|x| <= 4: the first term left out is below 1e-24) by Paterson and
+    # Stockmeyer's scheme: powers up to x^7, then Horner in x^7 (11 products, not 40).
+    degree, step = 40, 7
+    coef = [np.longdouble(1)]
+    for k in range(1, degree + 1):
+        coef.append(coef[-1] / k)
+    powers = [np.eye(n, dtype=np.longdouble), x]
+    for _ in range(2, step + 1):
+        powers.append(powers[-1] @ x)
+    out = None
+    for block in range(degree // step, -1, -1):
+        part = sum(coef[block * step + j] * powers[j] for j in range(step) if block * step + j <= degree)
+        out = part if out is None else out @ powers[step] + part
     for _ in range(squarings):
         out = out @ out
     return np.asarray(out, dtype=float)
