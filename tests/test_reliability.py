@@ -77,3 +77,14 @@ def test_a_failing_table_write_leaves_no_run_and_no_partial_file(tmp_path, monke
         run(smd_config(store__root=str(tmp_path)))
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*.parquet"))
     assert not list(tmp_path.rglob(".*.tmp"))
+
+
+def test_allocator_settings_apply_once_per_process():
+    import sys
+
+    from pipeline import allocator
+
+    applied = allocator.configure_allocator()
+    if sys.platform.startswith("linux"):
+        assert applied is True  # glibc's mallopt accepted both settings
+    assert allocator.configure_allocator() is applied  # idempotent
