@@ -724,7 +724,7 @@ def integrate_abs_linear(
             return zs @ cache[t]
 
         pos, neg, changes = split_by_sign(integrator=integrator, trajectory=trajectory,
-                                          value=lambda zs: zs @ row, integral=integral, points_per_period=8,
+                                          value=lambda zs: zs @ row, integral=integral, points_per_period=16,
                                           grid=grid)
     cumulative = np.zeros(pos.size + 1)
     np.cumsum(pos + neg, out=cumulative[1:])
@@ -923,7 +923,7 @@ DIRECTION_RTOL = 1e-12
 
 
 def find_crossings(
-    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray, points_per_period: int = 8,
+    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray, points_per_period: int = 16,
 ) -> SignalCrossings:
     """Every sign change of the linear signals ``rows @ z(t)`` inside the run's intervals.
 
@@ -940,7 +940,9 @@ def find_crossings(
     rows : ndarray, shape (F, nz)
         Signal rows (parallel rows are merged).
     points_per_period : int
-        Sub-steps per period of the fastest oscillation (8 suit linear signals).
+        Sub-steps per period of the fastest oscillation. 16, twice what the Nyquist
+        rate asks of a linear signal: at 8, two modes on a coarse grid (5 ms samples)
+        hid pairs of crossings a sub-step apart (``tests/test_ledger_kernels.py``).
 
     Returns
     -------

@@ -191,3 +191,24 @@ def test_abs_current_reuses_the_ledgers_crossings(bpe):
     alone, n_alone = integrate_abs_linear(integrator=loop.integrator, row=row, trajectory=traj, resets=False)
     assert n_reused == n_alone > 100
     assert np.allclose(reused, alone, rtol=1e-14, atol=0.0)
+
+
+def test_close_double_crossings_on_a_coarse_grid_are_found():
+    """Two modes on 5 ms samples (hypothesis found it): the sensor-side port's power dips
+    below zero twice inside sub-steps that a sparser search stepped over. Its gross
+    energy and sign changes against 1600-fold dense sampling of the exact trajectory."""
+    from pipeline.study import execute_study
+    from tests.test_properties import bpe_config
+
+    result = execute_study(build_study(bpe_config(n_ratio=-2.0, zeta=0.03125, n_modes=2, r=(0.0, 0.0),
+                                                  rdot=(0.0, 1.0), samples=200, horizon=1.0)))
+    study, led = result.study, result.ledger
+    i = led.index("piezo1_port")
+    fine = build_loop(model=study.model, law=study.law, period=study.loop.period / 1600)
+    ftraj = simulate_loop(loop=fine, x0=study.x0, samples=1600 * (study.samples - 1) + 1)
+    q = fine.signal_map.T @ study.model.primitives[i].power @ fine.signal_map
+    p = np.einsum("ki,ij,kj->k", ftraj.z, q, ftraj.z)
+    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=fine.period)
+    assert led.gross_supplied_J[i] == pytest.approx(dense, rel=1e-7)
+    signs = np.sign(p)[p != 0]  # p(0) = 0 here: the start is no sign change
+    assert led.sign_changes[i] == np.count_nonzero(signs[1:] != signs[:-1])

@@ -200,8 +200,19 @@ def assert_totals_balance(ledger, *, circulation_rounding: float = 0.0) -> None:
             assert t >= -ROUNDING * w0, name
 
 
+#: Gross energies against the fine quadrature of |p|: its Gauss-Legendre nodes converge
+#: slowly across |p|'s kinks (one per sign change), which limits that reference to about
+#: 1.4e-5 of W0 + gross on the coarsest grids drawn (seen; there the exact split agrees
+#: with the general quadratic route to 3e-11 and with 1600-fold dense sampling to 3e-8).
+#: This catches a lost lobe or a sign error, not rounding; tests/test_ledger_kernels.py
+#: holds the precise comparisons.
+GROSS_QUADRATURE_TOLERANCE = 1e-4
+
+
 def assert_matches_quadrature(result, *, tolerance: float) -> None:
-    """Each quadratic primitive's exact energy at the horizon equals the fine quadrature."""
+    """Each quadratic primitive's exact energy at the horizon equals the fine quadrature;
+    its gross energies are non-negative, differ by its net energy, and (for the channels
+    whose sign is split) sum to the fine quadrature of |p|."""
     study, led = result.study, result.ledger
     prims = study.model.primitives
     energy, gross = fine_quadrature(study.loop, result.trajectory, quadratic_channels(study.loop))
@@ -212,6 +223,12 @@ def assert_matches_quadrature(result, *, tolerance: float) -> None:
         scale = w0 + gross[i]
         assert abs(exact - energy[i]) <= tolerance * scale, (
             prim.name, exact, energy[i], abs(exact - energy[i]) / scale)
+        supplied, absorbed = led.gross_supplied_J[i], led.gross_absorbed_J[i]
+        assert supplied >= 0 and absorbed >= 0, prim.name
+        assert abs((supplied - absorbed) - exact) <= ROUNDING * scale, prim.name
+        if prim.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE):
+            err = abs((supplied + absorbed) - gross[i])
+            assert err <= max(tolerance, GROSS_QUADRATURE_TOLERANCE) * scale, (prim.name, err / scale)
 
 
 # --------------------------------------------------------------------------- SMD
