@@ -165,16 +165,21 @@ def test_factored_split_matches_the_quadratic_route_on_the_smd(smd):
         assert fast[2][c] == general[2][c] >= 1, name
 
 
+def _dense_power(study, i: int, *, factor: int) -> tuple[np.ndarray, float]:
+    """Primitive ``i``'s power on ``factor`` times denser exact samples, and their spacing."""
+    fine = build_loop(model=study.model, law=study.law, period=study.loop.period / factor)
+    ftraj = simulate_loop(loop=fine, x0=study.x0, samples=factor * (study.samples - 1) + 1)
+    q = fine.signal_map.T @ study.model.primitives[i].power @ fine.signal_map
+    return np.einsum("ki,ij,kj->k", ftraj.z, q, ftraj.z), fine.period
+
+
 def test_gross_split_against_dense_sampling_of_the_exact_trajectory(bpe):
     """Positive part of the op-amp source's power, against 64 times denser samples."""
     study, traj = bpe
     led = compute_ledger(loop=study.loop, trajectory=traj)
     i = led.index("opamp_source")
-    fine = build_loop(model=study.model, law=study.law, period=study.loop.period / 64)
-    ftraj = simulate_loop(loop=fine, x0=study.x0, samples=64 * (study.samples - 1) + 1)
-    q = fine.signal_map.T @ study.model.primitives[i].power @ fine.signal_map
-    p = np.einsum("ki,ij,kj->k", ftraj.z, q, ftraj.z)
-    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=fine.period)
+    p, dt = _dense_power(study, i, factor=64)
+    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=dt)
     assert led.gross_supplied_J[i] == pytest.approx(dense, rel=1e-6)
     assert led.gross_supplied_J[i] - led.gross_absorbed_J[i] == pytest.approx(led.energy_J[-1, i], rel=1e-12)
 
@@ -204,11 +209,8 @@ def test_close_double_crossings_on_a_coarse_grid_are_found():
                                                   rdot=(0.0, 1.0), samples=200, horizon=1.0)))
     study, led = result.study, result.ledger
     i = led.index("piezo1_port")
-    fine = build_loop(model=study.model, law=study.law, period=study.loop.period / 1600)
-    ftraj = simulate_loop(loop=fine, x0=study.x0, samples=1600 * (study.samples - 1) + 1)
-    q = fine.signal_map.T @ study.model.primitives[i].power @ fine.signal_map
-    p = np.einsum("ki,ij,kj->k", ftraj.z, q, ftraj.z)
-    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=fine.period)
+    p, dt = _dense_power(study, i, factor=1600)
+    dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=dt)
     assert led.gross_supplied_J[i] == pytest.approx(dense, rel=1e-7)
     signs = np.sign(p)[p != 0]  # p(0) = 0 here: the start is no sign change
     assert led.sign_changes[i] == np.count_nonzero(signs[1:] != signs[:-1])
