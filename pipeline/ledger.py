@@ -13,6 +13,12 @@ which includes stiff loops) or, where that is singular (held inputs, undamped mo
 from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
 involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
 rule is evaluated beside it for comparison.
+
+Gross energies (supplied and absorbed separately) are split where the power changes
+sign: for a port, where its effort or its flow does (:func:`find_crossings`,
+:func:`split_factored`); for any other quadratic channel, on the power itself
+(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
+and where a fixed sub-step can still miss a pair of crossings.
 """
 
 from __future__ import annotations
@@ -1155,7 +1161,7 @@ def _modal_pairs(integrator: IntervalIntegrator) -> tuple[np.ndarray, np.ndarray
 def split_quadratic(
     *, integrator: IntervalIntegrator, powers: list[np.ndarray], interval: np.ndarray, trajectory: Trajectory,
     ports: list[np.ndarray | None] | None = None, resets: bool = True,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, "SignalCrossings | None"]:
     """Gross positive and negative energy of quadratic channels over the whole run.
 
     Semidefinite channels never change sign; port-like channels (one positive and one
