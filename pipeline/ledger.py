@@ -209,8 +209,9 @@ class IntervalIntegrator:
         self.__dict__.setdefault("_transitions", {})[t] = transition
 
     def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
-        """``exp(F t) z0``."""
-        zb = expm_extended(self.balanced * t) @ (z0 / self.scale)
+        """``exp(F t) z0`` (float64: root-finding evaluates it many times, and its
+        rounding does not compound the way the run's transition matrix's does)."""
+        zb = scipy.linalg.expm(self.balanced * t) @ (z0 / self.scale)
         return zb * self.scale
 
     def integral_map(self, *, t: float | None = None) -> np.ndarray:
@@ -230,7 +231,7 @@ class IntervalIntegrator:
             block = np.zeros((2 * nz, 2 * nz))
             block[:nz, :nz] = self.balanced
             block[:nz, nz:] = np.eye(nz)
-            psib = expm_extended(block * t)[:nz, nz:]
+            psib = scipy.linalg.expm(block * t)[:nz, nz:]
         return psib * self.scale[:, None] / self.scale[None, :]
 
 
@@ -567,7 +568,8 @@ class SubGrid:
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory, points_per_period: int = 16):
         self.m = _subdivisions(integrator, points_per_period=points_per_period)
         self.h = integrator.period / self.m
-        self._step = expm_extended(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
+        # float64: the sub-steps only bracket crossings (the exact end state is put back).
+        self._step = scipy.linalg.expm(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
         self._z, self._z_end = trajectory.z[:-1], trajectory.z_end[:-1]
         size = self._z.shape[0] * (self.m + 1) * self._z.shape[1] * 8
         self._kept: list | None = [] if size <= self.KEEP_BYTES else None
