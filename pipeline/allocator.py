@@ -7,8 +7,14 @@ freed at the top of its heap back to the operating system once more than
 next run touches fresh pages and pays a page fault for each: about 2.5 ms of a 10 ms BPE
 run measured on the benchmark machine. :func:`configure_allocator` keeps up to
 :data:`TRIM_THRESHOLD_BYTES` of freed memory for reuse and grows the heap in steps of
-:data:`TOP_PAD_BYTES`. Allocations above glibc's mmap threshold (large arrays of long
-runs) are unaffected and still returned at once.
+:data:`TOP_PAD_BYTES`.
+
+Setting any of these turns off glibc's sliding mmap threshold, which otherwise rises
+(to 32 MiB) as mmapped blocks are freed. Frozen at its 128 KiB start, every array of a
+few megabytes would be a fresh ``mmap`` and a page fault per 4 KiB page each time it is
+allocated (a 2.3 MB product: 0.75 ms instead of 0.22 ms). So the threshold is set to
+:data:`MMAP_THRESHOLD_BYTES`, the sliding threshold's ceiling; larger arrays (long runs)
+are still mapped and returned at once.
 
 This is the entry points' business (``python -m pipeline``, Hydra jobs, the benchmarks),
 never done at import: a program that embeds the library keeps its own settings.
@@ -27,10 +33,13 @@ log = logging.getLogger(__name__)
 TRIM_THRESHOLD_BYTES = 128 * 2**20
 #: Extra memory obtained whenever the heap grows [bytes].
 TOP_PAD_BYTES = 16 * 2**20
+#: Blocks at least this large are mapped on their own and unmapped when freed [bytes].
+MMAP_THRESHOLD_BYTES = 32 * 2**20
 
 # glibc's mallopt parameters (malloc.h).
 _M_TRIM_THRESHOLD = -1
 _M_TOP_PAD = -2
+_M_MMAP_THRESHOLD = -3
 
 _configured = False
 
@@ -56,7 +65,11 @@ def configure_allocator() -> bool:
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    ok = bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES)) and bool(mallopt(_M_TOP_PAD, TOP_PAD_BYTES))
+    ok = all(bool(mallopt(option, value)) for option, value in (
+        (_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES),
+        (_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES),
+        (_M_TOP_PAD, TOP_PAD_BYTES),
+    ))
     if not ok:
         log.debug("mallopt refused the allocator settings; glibc defaults stay")
     _configured = ok
