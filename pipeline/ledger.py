@@ -421,8 +421,6 @@ class Ledger:
         Power of each primitive at each sample (sign convention of the README) [W].
     energy_J : ndarray, shape (N, P)
         Exact energy into each primitive (out of each source) since ``t = 0`` [J].
-    energy_simpson_J : ndarray, shape (N, P)
-        The same by the thesis' Simpson's rule on the sampled power [J].
     stored_J : ndarray, shape (N, S)
         Stored energy of each storage primitive [J], in the order of
         :attr:`storage_names`.
@@ -448,7 +446,6 @@ class Ledger:
     primitives: tuple[Primitive, ...]
     power_W: np.ndarray
     energy_J: np.ndarray
-    energy_simpson_J: np.ndarray
     stored_J: np.ndarray
     residual_J: np.ndarray
     total_J: np.ndarray | None
@@ -457,6 +454,14 @@ class Ledger:
     sign_changes: np.ndarray
     integrator: str
     crossings: "SignalCrossings | None" = dataclasses.field(default=None, repr=False, compare=False)
+
+    @functools.cached_property
+    def energy_simpson_J(self) -> np.ndarray:
+        """Energy of each channel by the thesis' Simpson's rule on the sampled power,
+        shape (N, P) [J]: the comparison figure, computed when first asked for (the
+        exact ledger does not need it)."""
+        period = float(self.time_s[1] - self.time_s[0]) if self.time_s.size > 1 else 0.0
+        return simpson_cumulative(self.power_W, period)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -492,9 +497,8 @@ class Ledger:
         """A ledger with extra channels (shape (N, C) arrays) that are not in the balance.
 
         The channels must not be storage, dissipator or source kinds: the residual is
-        the balance of the quadratic-form primitives and stays as it is. Their Simpson
-        figure is computed here; their whole-transient total is unknown (NaN in memory,
-        null in the store).
+        the balance of the quadratic-form primitives and stays as it is. Their
+        whole-transient total is unknown (NaN in memory, null in the store).
         """
         if any(info.kind.balance_sign for info in infos):
             raise ValueError("appended channels must be couplings or aggregates")
@@ -506,8 +510,6 @@ class Ledger:
             primitives=(*self.primitives, *infos),
             power_W=np.hstack([self.power_W, power_W]),
             energy_J=np.hstack([self.energy_J, energy_J]),
-            energy_simpson_J=np.hstack([self.energy_simpson_J,
-                                        simpson_cumulative(power_W, float(self.time_s[1] - self.time_s[0]))]),
             total_J=total,
             gross_supplied_J=np.concatenate([self.gross_supplied_J, gross_supplied_J]),
             gross_absorbed_J=np.concatenate([self.gross_absorbed_J, gross_absorbed_J]),
@@ -1331,7 +1333,6 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
         primitives=prims,
         power_W=power_w,
         energy_J=energy,
-        energy_simpson_J=simpson_cumulative(power_w, loop.period),
         stored_J=stored,
         residual_J=residual,
         total_J=total_j,
