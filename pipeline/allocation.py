@@ -103,7 +103,7 @@ def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
     return w
 
 
-def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray) -> np.ndarray:
+def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``operator @ vec(W_p) = vec(rhs_p)`` for every ``p`` with one LU factorisation,
     refined together with ``residual_of`` (extended precision; signed so that
     ``W + solve(residual_of(W))`` is the refined solution).
@@ -118,8 +118,12 @@ def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray
 
     Returns
     -------
-    ndarray, shape (P, n, n)
+    solutions : ndarray, shape (P, n, n)
         Symmetric solutions.
+    residuals : ndarray, shape (P, n, n)
+        ``residual_of(solutions)``. Refinement stops once a correction is below 4 ulps
+        of the solution; that last correction is not applied, so the residual already
+        evaluated is the returned solutions' own.
     """
     p, n, _ = rhs.shape
     lu = scipy.linalg.lu_factor(operator)
@@ -131,11 +135,19 @@ def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray
     w = solve(rhs)
     eps = np.finfo(float).eps
     for _ in range(MAX_REFINEMENT_STEPS):
-        correction = solve(residual_of(w))
-        w = w + correction
+        residual = residual_of(w)
+        correction = solve(residual)
         if np.all(np.abs(correction).max(axis=(1, 2)) <= 4 * eps * np.abs(w).max(axis=(1, 2))):
-            break
-    return w
+            return w, residual
+        w = w + correction
+    return w, residual_of(w)
+
+
+def _kronecker_sum(a: np.ndarray) -> np.ndarray:
+    """``kron(I, a) + kron(a, I)``, shape (n^2, n^2), without forming either product."""
+    n = a.shape[0]
+    eye = np.eye(n)
+    return (eye[:, None, :, None] * a[None, :, None, :] + a[:, None, :, None] * eye[None, :, None, :]).reshape(n * n, n * n)
 
 
 def solve_continuous_energy(
@@ -221,22 +233,21 @@ def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray]) 
     factored once, every primitive solved and refined together (one triangular solve
     per step for all right-hand sides, the residual in extended precision)."""
     balanced, outer = _balanced_problem(generator)
-    n = balanced.shape[0]
-    eye = np.eye(n)
     qb = np.stack([q * outer for q in powers])  # (P, n, n)
-    fb = balanced.astype(np.longdouble)
+    fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
     qb_long = qb.astype(np.longdouble)
 
     def residual_of(w: np.ndarray) -> np.ndarray:
-        wl = w.astype(np.longdouble)
-        return -np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+        # W is symmetric, so W Fb = (Fb^T W)^T to the bit (the same products summed in
+        # the same order): one extended-precision product instead of two.
+        product = fbt @ w.astype(np.longdouble)
+        return -np.asarray(product + product.transpose(0, 2, 1) + qb_long, dtype=float)
 
     # Row-major vec: vec(Fb^T W + W Fb) = (Fb^T (x) I + I (x) Fb^T) vec(W) = -vec(Qb).
-    w = _solve_kronecker_batch(operator=np.kron(eye, balanced.T) + np.kron(balanced.T, eye),
-                               residual_of=residual_of, rhs=-qb)
+    w, residual = _solve_kronecker_batch(operator=_kronecker_sum(balanced.T), residual_of=residual_of, rhs=-qb)
     fnorm = float(np.abs(balanced).max())
     size = 2.0 * fnorm * np.abs(w).max(axis=(1, 2)) + np.abs(qb).max(axis=(1, 2))
-    resid = np.abs(residual_of(w)).max(axis=(1, 2))
+    resid = np.abs(residual).max(axis=(1, 2))
     errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
     return [(symmetrize(wi / outer), float(err)) for wi, err in zip(w, errors)]
 
@@ -305,11 +316,11 @@ def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray
         wl = w.astype(np.longdouble)
         return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
 
-    w = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
-                               residual_of=residual_of, rhs=gb)
+    w, residual = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
+                                         residual_of=residual_of, rhs=gb)
     anorm = float(np.abs(balanced).max())
     size = (1.0 + anorm**2) * np.abs(w).max(axis=(1, 2)) + np.abs(gb).max(axis=(1, 2))
-    resid = np.abs(residual_of(w)).max(axis=(1, 2))
+    resid = np.abs(residual).max(axis=(1, 2))
     errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
     return [symmetrize(wi / outer) for wi in w], errors
 
