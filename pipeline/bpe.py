@@ -227,8 +227,8 @@ def constant_source_channels(
     gross_neg = np.array([0.0, max(-total_energy[-1], 0.0)])
     led = ledger.append_channels(
         infos=infos,
-        power_W=np.column_stack([rails_power, total_power]),
-        energy_J=np.column_stack([rails_energy, total_energy]),
+        power_W=np.array([rails_power, total_power]).T,
+        energy_J=np.array([rails_energy, total_energy]).T,
         gross_supplied_J=gross_pos,
         gross_absorbed_J=gross_neg,
         sign_changes=np.array([changes, 0]),

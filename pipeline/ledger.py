@@ -140,22 +140,19 @@ class IntervalIntegrator:
     def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
         # The same matrix the run was propagated with (the interval energies telescope
         # along that recursion).
+        if not powers:
+            return []
         phib = self.transition_at(t) * self.scale[None, :] / self.scale[:, None]
-        out = []
-        solutions = self._lyapunov_solutions(powers) if self.method == "lyapunov" else None
-        van_loan = self._van_loan_blocks(powers, t=t) if self.method == "van_loan" else None
-        for index, power in enumerate(powers):
-            qb = power * self.scale[:, None] * self.scale[None, :]
-            if solutions is not None:
-                xb = solutions[index] * self.scale[:, None] * self.scale[None, :]
-                gb = xb - phib.T @ xb @ phib
-            elif self.method == "modal":
-                gb = self._modal_gramian(qb, t)
-            else:
-                gb = van_loan[index]
-            gb = 0.5 * (gb + gb.T)
-            out.append(gb / self.scale[:, None] / self.scale[None, :])
-        return out
+        outer = self.scale[:, None] * self.scale[None, :]
+        if self.method == "lyapunov":
+            xb = np.stack(self._lyapunov_solutions(powers)) * outer
+            gb = xb - phib.T @ xb @ phib
+        elif self.method == "modal":
+            gb = np.stack([self._modal_gramian(power * outer, t) for power in powers])
+        else:
+            gb = np.stack(self._van_loan_blocks(powers, t=t))
+        gb = 0.5 * (gb + gb.transpose(0, 2, 1)) / outer
+        return list(gb)
 
     def _van_loan_blocks(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
         """Balanced Gramians by Van Loan's method, every power matrix in one exponential.
@@ -294,21 +291,31 @@ def _pair_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows_i, rows_j, weights
 
 
-def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
+def pair_coefficients(matrices: np.ndarray) -> np.ndarray:
+    """Coefficients of ``z_i z_j`` (i <= j) in ``z^T M_p z``: shape (P, n(n+1)/2), for
+    :func:`quadratic_forms` (a caller that evaluates the same matrices often keeps them)."""
+    rows_i, rows_j, weights = _pair_indices(matrices.shape[-1])
+    return np.ascontiguousarray(matrices[:, rows_i, rows_j] * weights[None, :])
+
+
+def quadratic_forms(zs: np.ndarray, matrices: np.ndarray | None = None, *,
+                    coefficients: np.ndarray | None = None) -> np.ndarray:
     """``z_k^T M_p z_k`` for states (K, n) and symmetric matrices (P, n, n): shape (K, P).
 
-    Through the products ``z_i z_j`` (i <= j) once per state, then one (K, n(n+1)/2) x
-    (n(n+1)/2, P) product for every matrix at once: half the multiplications of
+    Through the products ``z_i z_j`` (i <= j) once per state, then one (P, n(n+1)/2) x
+    (n(n+1)/2, K) product for every matrix at once: half the multiplications of
     ``z^T (M z)`` and a single BLAS call, in row chunks so the intermediate stays small
-    for long runs.
+    for long runs. The result is column-major (each matrix's values contiguous, the
+    layout of the ledger's per-channel columns); ``coefficients`` from
+    :func:`pair_coefficients` may stand in for ``matrices``.
     """
     k, n = zs.shape
-    p = matrices.shape[0]
-    out = np.empty((k, p))
+    flat = pair_coefficients(matrices) if coefficients is None else coefficients
+    p = flat.shape[0]
+    out = np.empty((p, k))
     if p == 0 or k == 0:
-        return out
-    rows_i, rows_j, weights = _pair_indices(n)
-    flat = np.ascontiguousarray((matrices[:, rows_i, rows_j] * weights[None, :]).T)  # (n(n+1)/2, P)
+        return out.T
+    rows_i = _pair_indices(n)[0]
     chunk = max(1, 2**16 // rows_i.size)
     pairs = np.empty((rows_i.size, min(chunk, k)))
     for lo in range(0, k, chunk):
@@ -319,8 +326,8 @@ def quadratic_forms(zs: np.ndarray, matrices: np.ndarray) -> np.ndarray:
         for i in range(n):
             np.multiply(part[i], part[i:], out=pairs[col:col + n - i, : hi - lo])
             col += n - i
-        np.matmul(pairs[:, : hi - lo].T, flat, out=out[lo:hi])
-    return out
+        np.matmul(flat, pairs[:, : hi - lo], out=out[:, lo:hi])
+    return out.T
 
 
 def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
@@ -508,8 +515,9 @@ class Ledger:
         return dataclasses.replace(
             self,
             primitives=(*self.primitives, *infos),
-            power_W=np.hstack([self.power_W, power_W]),
-            energy_J=np.hstack([self.energy_J, energy_J]),
+            # Column-major like the ledger's own arrays (one contiguous block per channel).
+            power_W=np.concatenate([self.power_W.T, np.asarray(power_W).T]).T,
+            energy_J=np.concatenate([self.energy_J.T, np.asarray(energy_J).T]).T,
             total_J=total,
             gross_supplied_J=np.concatenate([self.gross_supplied_J, gross_supplied_J]),
             gross_absorbed_J=np.concatenate([self.gross_absorbed_J, gross_absorbed_J]),
@@ -1025,8 +1033,11 @@ def find_crossings(
             outside = ~((t_new >= a) & (t_new <= b))
             t = np.where(outside, 0.5 * (a + b), t_new)
             # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
-            # sub-step is far below rounding.
-            if np.all((~outside & (np.abs(step_t) <= 1e-9 * h)) | (b - a <= 1e-9 * h)):
+            # sub-step is far below rounding. Halley's error after a step of size s is
+            # of order (omega s)^2 s, with omega h < 1 on this grid: a step below 1e-5 h
+            # leaves far less than 1e-9 h (on the BPE run, the next steps are all below
+            # 3e-14 h), so the iterate it produced is accepted without another evaluation.
+            if np.all((~outside & (np.abs(step_t) <= 1e-5 * h)) | (b - a <= 1e-9 * h)):
                 break
         found_k.append(lo + ks)
         found_t.append(t)
@@ -1162,6 +1173,28 @@ def _modal_pairs(integrator: IntervalIntegrator) -> tuple[np.ndarray, np.ndarray
     return cache["_modal_pairs"]
 
 
+def _channel_kinds(*, integrator: IntervalIntegrator, powers: list[np.ndarray],
+                   ports: list[np.ndarray | None]) -> list[tuple[int, np.ndarray | None]]:
+    """:func:`sign_factors` of each channel (a port's rows when it has two distinct
+    ones), in the integrator's state scaling; kept on the integrator per set of channels."""
+    cache = integrator.__dict__.setdefault("_channel_kinds", {})
+    key = b"".join([q.tobytes() for q in powers] + [b"-" if f is None else f.tobytes() for f in ports])
+    if key in cache:
+        return cache[key]
+    outer = integrator.scale[:, None] * integrator.scale[None, :]
+    kinds = []
+    for q, port in zip(powers, ports):
+        if port is not None and _distinct_directions(port)[0].shape[0] == 2:
+            kinds.append((0, port))
+            continue
+        # Inertia is invariant under congruence: the balanced matrix has the same signs
+        # with its entries evened out (the eigenvalue threshold then means something).
+        kind, rows = sign_factors(q * outer)
+        kinds.append((kind, None if rows is None else rows / integrator.scale[None, :]))
+    cache[key] = kinds
+    return kinds
+
+
 def split_quadratic(
     *, integrator: IntervalIntegrator, powers: list[np.ndarray], interval: np.ndarray, trajectory: Trajectory,
     ports: list[np.ndarray | None] | None = None, resets: bool = True,
@@ -1199,15 +1232,7 @@ def split_quadratic(
     crossings = None
     outer = integrator.scale[:, None] * integrator.scale[None, :]
     ports = ports if ports is not None else [None] * n_ch
-    kinds = []
-    for q, port in zip(powers, ports):
-        if port is not None and _distinct_directions(port)[0].shape[0] == 2:
-            kinds.append((0, port))
-            continue
-        # Inertia is invariant under congruence: the balanced matrix has the same signs
-        # with its entries evened out (the eigenvalue threshold then means something).
-        kind, rows = sign_factors(q * outer)
-        kinds.append((kind, None if rows is None else rows / integrator.scale[None, :]))
+    kinds = _channel_kinds(integrator=integrator, powers=powers, ports=ports)
     factored = [c for c, (kind, _) in enumerate(kinds) if kind == 0 and integrator.modal is not None]
     general = [c for c, (kind, _) in enumerate(kinds) if kind == 2 or (kind == 0 and integrator.modal is None)]
     if factored:
@@ -1216,7 +1241,7 @@ def split_quadratic(
             # int_0^t z^T Q z = z0^T X z0 - z(t)^T X z(t) = -d^T X (2 z0 + d) with
             # d = z(t) - z0 = V (expm1(lam t) w): one state per cut, no (n, n) table of
             # exponentials, and d is accurate however short t is.
-            solutions = [integrator.lyapunov_solution(powers[c]) for c in factored]
+            solutions = integrator._lyapunov_solutions([powers[c] for c in factored])
             vec = modal.vec * integrator.scale[:, None]
 
             def integral_at(channel, root, zk, w, t):
@@ -1270,6 +1295,66 @@ def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray
     return gramians
 
 
+@dataclass(frozen=True)
+class _LedgerPlan:
+    """What :func:`compute_ledger` derives from a loop alone (kept on the loop: another
+    run of the same loop, such as another initial condition, reuses it)."""
+
+    generator: np.ndarray
+    powers: list[np.ndarray]
+    gramians: list[np.ndarray]
+    #: Pair coefficients of every power, interval Gramian and stored-energy matrix.
+    coefficients: np.ndarray
+    signs: np.ndarray
+    nonstorage: np.ndarray
+    #: Channels whose power changes sign, and their ports' [effort; flow] rows.
+    split: list[int]
+    ports: list[np.ndarray | None]
+    stable: bool
+
+    @classmethod
+    def of(cls, loop: Loop) -> "_LedgerPlan":
+        if "_ledger_plan" in loop.__dict__:
+            return loop.__dict__["_ledger_plan"]
+        prims = loop.model.primitives
+        lmap = loop.signal_map
+        powers = [lmap.T @ p.power @ lmap for p in prims]
+        gramians = _ledger_gramians(loop=loop, powers=powers)
+        storage = [0.5 * (lmap.T @ p.storage @ lmap) for p in prims if p.kind is Kind.STORAGE]
+        biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
+        # Channels whose power changes sign: sources, couplings, aggregates. One that is
+        # identically zero (an ideal transformer's net power) has only rounding for a sign.
+        split = [i for i, p in enumerate(prims)
+                 if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE)
+                 and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
+        ports = [None if prims[i].effort is None or prims[i].flow is None
+                 else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
+        plan = cls(
+            generator=loop.generator,
+            powers=powers,
+            gramians=gramians,
+            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage])),
+            signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
+            nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
+            split=split,
+            ports=ports,
+            stable=loop_is_stable(loop),
+        )
+        loop.__dict__["_ledger_plan"] = plan
+        return plan
+
+    @functools.cached_property
+    def energy_matrices(self) -> np.ndarray:
+        """``W_p`` of each primitive over the whole transient of a stable continuous
+        loop, shape (P, nz, nz) (Lyapunov solutions, memoised in the allocation)."""
+        from pipeline.allocation import solve_continuous_energy
+
+        nz = self.generator.shape[0]
+        if not self.powers:
+            return np.zeros((0, nz, nz))
+        return np.stack(solve_continuous_energy(generator=self.generator, powers=self.powers)[0])
+
+
 def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -> Ledger:
     """Evaluate the exact ledger of a simulated run.
 
@@ -1286,48 +1371,34 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     Ledger
     """
     prims = loop.model.primitives
-    lmap = loop.signal_map
-    powers = [lmap.T @ p.power @ lmap for p in prims]
+    plan = _LedgerPlan.of(loop)
+    powers = plan.powers
     integrator = loop.integrator
-    gramians = _ledger_gramians(loop=loop, powers=powers)
     z = trajectory.z
     n_p = len(prims)
-    storage = [0.5 * (lmap.T @ p.storage @ lmap) for p in prims if p.kind is Kind.STORAGE]
-    # Every power, interval energy and stored energy of every sample in one product.
-    forms = quadratic_forms(z, np.stack([*powers, *gramians, *storage]))
-    power_w = np.ascontiguousarray(forms[:, :n_p])
+    # Every power, interval energy and stored energy of every sample in one product
+    # (column-major: each channel's values contiguous).
+    forms = quadratic_forms(z, coefficients=plan.coefficients)
+    power_w = forms[:, :n_p]
     interval = forms[:-1, n_p:2 * n_p]
-    stored = np.ascontiguousarray(forms[:, 2 * n_p:])
-    energy = np.zeros_like(power_w)
+    stored = forms[:, 2 * n_p:]
+    energy = np.zeros((n_p, z.shape[0])).T
     np.cumsum(interval, axis=0, out=energy[1:])
+    residual = (stored.sum(axis=1) - stored[0].sum()) + energy[:, plan.nonstorage] @ plan.signs[plan.nonstorage]
 
-    signs = np.array([p.kind.balance_sign for p in prims], dtype=float)
-    nonstorage = np.array([p.kind is not Kind.STORAGE for p in prims])
-    residual = (stored.sum(axis=1) - stored[0].sum()) + energy[:, nonstorage] @ signs[nonstorage]
-
-    gross_pos = np.zeros(len(prims))
-    gross_neg = np.zeros(len(prims))
+    total = energy[-1]
+    gross_pos = np.maximum(total, 0.0)
+    gross_neg = np.maximum(-total, 0.0) + 0.0
+    changes = np.zeros(n_p, dtype=int)
     crossings = None
-    changes = np.zeros(len(prims), dtype=int)
-    biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
-    # Channels whose power changes sign: sources, couplings, aggregates. One that is
-    # identically zero (an ideal transformer's net power) has only rounding for a sign.
-    split = [i for i, p in enumerate(prims)
-             if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE)
-             and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
-    for i in range(len(prims)):
-        total = float(energy[-1, i])
-        gross_pos[i], gross_neg[i] = max(total, 0.0), max(-total, 0.0) + 0.0
+    split = plan.split
     if split and z.shape[0] > 1:
-        ports = [None if prims[i].effort is None or prims[i].flow is None
-                 else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
         pos, neg, ch, crossings = split_quadratic(integrator=integrator, powers=[powers[i] for i in split],
-                                                  interval=interval[:, split], trajectory=trajectory, ports=ports,
-                                                  resets=loop.sampled)
+                                                  interval=interval[:, split], trajectory=trajectory,
+                                                  ports=plan.ports, resets=loop.sampled)
         gross_pos[split], gross_neg[split], changes[split] = pos, neg, ch
 
-    total_j = _transient_totals(loop=loop, powers=powers, gramians=gramians, integrator=integrator,
-                                z0=z[0], overflowed=trajectory.overflowed) if totals else None
+    total_j = _transient_totals(loop=loop, plan=plan, z0=z[0], overflowed=trajectory.overflowed) if totals else None
     return Ledger(
         time_s=trajectory.time_s,
         primitives=prims,
@@ -1355,20 +1426,19 @@ def loop_is_stable(loop: Loop) -> bool:
     return bool(np.max(eig.real) < -1e-10 * max(1.0, float(np.max(np.abs(eig)))))
 
 
-def _transient_totals(*, loop, powers, gramians, integrator, z0, overflowed) -> np.ndarray | None:
+def _transient_totals(*, loop: Loop, plan: _LedgerPlan, z0: np.ndarray, overflowed: bool) -> np.ndarray | None:
     """``z0^T W_p z0``: each primitive's energy over the whole (infinite) transient."""
     saturating = loop.sampled and loop.law.force_limit is not None
-    if overflowed or saturating or not loop_is_stable(loop):
+    if overflowed or saturating or not plan.stable:
         return None
     if loop.sampled:
         step = loop.reset_matrix @ loop.transition
         totals = []
-        for g in gramians:
+        for g in plan.gramians:
             x = scipy.linalg.solve_discrete_lyapunov(step.T, g)
             totals.append(float(z0 @ x @ z0))
         return np.array(totals)
-    totals = [float(z0 @ integrator.lyapunov_solution(q) @ z0) for q in powers]
-    return np.array(totals)
+    return (plan.energy_matrices @ z0) @ z0
 
 
 def total_relative_error(value: float, reference: float) -> float:
