@@ -316,7 +316,9 @@ def quadratic_forms(zs: np.ndarray, matrices: np.ndarray | None = None, *,
     if p == 0 or k == 0:
         return out.T
     rows_i = _pair_indices(n)[0]
-    chunk = max(1, 2**16 // rows_i.size)
+    # About 4 MiB of pair products per chunk: few enough calls for a 6000-sample run to
+    # be one chunk, and bounded for long runs.
+    chunk = max(1, 2**19 // rows_i.size)
     pairs = np.empty((rows_i.size, min(chunk, k)))
     for lo in range(0, k, chunk):
         hi = min(lo + chunk, k)
@@ -749,20 +751,23 @@ def integrate_abs_linear(
     return cumulative, changes
 
 
-def _gramian_balance_error(prims, gramians, loop: Loop) -> float:
+def _gramian_balance_error(prims, gramians, loop: Loop) -> tuple[float, float]:
     """``max |sum(sign G_p, non-storage) + (Phi^T S Phi - S) / 2|``: zero for exact
     interval Gramians (what leaves through dissipators and sources over an interval is
-    what the storage loses) [J per squared state unit]."""
+    what the storage loses) [J per squared state unit], and the size of the terms
+    (``max |S|`` and every ``max |G_p|``) it is rounding against."""
     lmap, phi = loop.signal_map, loop.transition
-    total = np.zeros_like(gramians[0])
-    storage = np.zeros_like(gramians[0])
-    for p, g in zip(prims, gramians):
-        if p.kind is Kind.STORAGE:
-            storage += lmap.T @ p.storage @ lmap
-        else:
-            total += p.kind.balance_sign * g
+    signs = np.array([0.0 if p.kind is Kind.STORAGE else p.kind.balance_sign for p in prims])
+    stacked = np.stack(gramians)
+    total = np.tensordot(signs, stacked, axes=1)
+    storage = lmap.T @ sum((p.storage for p in prims if p.kind is Kind.STORAGE), np.zeros((lmap.shape[0],) * 2)) @ lmap
     total += 0.5 * (phi.T @ storage @ phi - storage)
-    return float(np.abs(total).max())
+    return float(np.abs(total).max()), max(float(np.abs(storage).max()), float(np.abs(stacked).max()))
+
+
+#: A Gramian balance error below this many ulps of its terms is rounding: the second
+#: route to the interval Gramians is then not tried.
+GRAMIAN_ROUNDING_ULPS = 64
 
 
 def gross_energies(
@@ -940,8 +945,45 @@ class SignalCrossings:
 DIRECTION_RTOL = 1e-12
 
 
+def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_per_period: int):
+    """What :func:`find_crossings` needs of a set of signals on a loop, kept on the
+    integrator: the distinct rows, the sub-step count and length, ``rows @ Phi_h^j``
+    for j = 0..m (shape (nz, (m + 1) F); also without j = m), and the signals' modal
+    amplitudes."""
+    cache = integrator.__dict__.setdefault("_crossing_setup", {})
+    key = (rows.tobytes(), rows.shape, points_per_period)
+    if key in cache:
+        return cache[key]
+    modal = integrator.modal
+    rows, _ = _distinct_directions(rows)
+    m = _subdivisions(integrator, points_per_period=points_per_period)
+    h = integrator.period / m
+    # rows @ Phi_h^j for j = 0..m: every sub-step value of every signal is one product.
+    # From the eigendecomposition (float64 is plenty: these only bracket).
+    stepb = np.real((modal.vec * np.exp(modal.lam * h)[None, :]) @ modal.inv)
+    step = integrator.transition_at(h) if m == 1 else stepb * integrator.scale[:, None] / integrator.scale[None, :]
+    stacked = [rows]
+    for _ in range(m):
+        stacked.append(stacked[-1] @ step)
+    sub_rows = np.ascontiguousarray(np.concatenate(stacked, axis=0).T)  # (nz, (m + 1) F)
+    # Without resets an interval ends where the next begins: its last sub-step value is
+    # the next sample's first, so j = 0..m-1 suffice (and the brackets run on unbroken).
+    sub_rows_open = np.ascontiguousarray(sub_rows[:, :m * rows.shape[0]])
+    # Modal amplitudes of each signal: row @ z(t) = Re(sum_i amp_i w_i exp(lam_i t)).
+    # Modes that die within a small fraction of a sub-step (the BPE's -1.6e9 1/s pole)
+    # are left out: at a continuous loop's sample instants they hold only rounding, and
+    # their derivative would throw the iteration off. Of a complex-conjugate pair one
+    # mode is kept, twice (the signal is real).
+    kept = (modal.lam.real * h > -50.0) & (modal.lam.imag >= 0)
+    lam = modal.lam[kept]
+    amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * np.where(lam.imag > 0, 2.0, 1.0)
+    cache[key] = (rows, m, h, sub_rows, sub_rows_open, lam, amp, np.ascontiguousarray(modal.inv[kept]))
+    return cache[key]
+
+
 def find_crossings(
     *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray, points_per_period: int = 16,
+    resets: bool = True,
 ) -> SignalCrossings:
     """Every sign change of the linear signals ``rows @ z(t)`` inside the run's intervals.
 
@@ -961,58 +1003,48 @@ def find_crossings(
         Sub-steps per period of the fastest oscillation. 16, twice what the Nyquist
         rate asks of a linear signal: at 8, two modes on a coarse grid (5 ms samples)
         hid pairs of crossings a sub-step apart (``tests/test_ledger_kernels.py``).
+    resets : bool
+        Whether the state jumps at sample instants (a held input). Without, each
+        interval's end value is taken from the next sample.
 
     Returns
     -------
     SignalCrossings
     """
-    modal = integrator.modal
-    rows, _ = _distinct_directions(rows)
-    n_f = rows.shape[0]
     z = trajectory.z
     n_int = z.shape[0] - 1
-    m = _subdivisions(integrator, points_per_period=points_per_period)
-    h = integrator.period / m
-    # rows @ Phi_h^j for j = 0..m: every sub-step value of every signal is one product
-    # (they only bracket the crossings, so float64's expm is plenty).
-    cache = integrator.__dict__.setdefault("_substeps", {})
-    if h not in cache:
-        # From the eigendecomposition (float64 is plenty: these only bracket).
-        stepb = np.real((modal.vec * np.exp(modal.lam * h)[None, :]) @ modal.inv)
-        cache[h] = integrator.transition_at(h) if m == 1 else stepb * integrator.scale[:, None] / integrator.scale[None, :]
-    step = cache[h]
-    stacked = [rows]
-    for _ in range(m):
-        stacked.append(stacked[-1] @ step)
-    sub_rows = np.ascontiguousarray(np.concatenate(stacked, axis=0).T)  # (nz, (m + 1) F)
+    rows, m, h, sub_rows, sub_rows_open, lam, amp, inv_kept = _crossing_setup(
+        integrator=integrator, rows=rows, points_per_period=points_per_period)
+    n_f = rows.shape[0]
     # Rounding level of each signal: 1e-13 of a bound on its largest value (the states'
     # 2-norms over the run bound their largest entries, and cost one pass).
     tiny = 1e-13 * np.maximum(np.abs(rows) @ np.sqrt(np.einsum("ij,ij->j", z, z)), 1e-300)
-    # Modal amplitudes of each signal: row @ z(t) = Re(sum_i amp_i w_i exp(lam_i t)).
-    # Modes that die within a small fraction of a sub-step (the BPE's -1.6e9 1/s pole)
-    # are left out: at a continuous loop's sample instants they hold only rounding, and
-    # their derivative would throw the iteration off. Of a complex-conjugate pair one
-    # mode is kept, twice (the signal is real).
-    kept = (modal.lam.real * h > -50.0) & (modal.lam.imag >= 0)
-    lam = modal.lam[kept]
-    amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * np.where(lam.imag > 0, 2.0, 1.0)
 
     found_k, found_t, found_f = [np.zeros(0, dtype=int)], [np.zeros(0)], [np.zeros(0, dtype=int)]
     rows_per_chunk = max(1, 2**21 // ((m + 1) * n_f))
     for lo in range(0, n_int, rows_per_chunk):
         hi = min(lo + rows_per_chunk, n_int)
-        vals = (z[lo:hi] @ sub_rows).reshape(hi - lo, m + 1, n_f)
-        # Sign bits first (cheap), then drop brackets with an end at rounding level.
-        negative_bit = np.signbit(vals)
-        flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
-        ks, js, fs = np.unravel_index(np.flatnonzero(flips), flips.shape)
-        v0, v1 = vals[ks, js, fs], vals[ks, js + 1, fs]
+        if resets:
+            vals = (z[lo:hi] @ sub_rows).reshape(hi - lo, m + 1, n_f)
+            # Sign bits first (cheap), then drop brackets with an end at rounding level.
+            negative_bit = np.signbit(vals)
+            flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
+            ks, js, fs = np.unravel_index(np.flatnonzero(flips), flips.shape)
+            v0, v1 = vals[ks, js, fs], vals[ks, js + 1, fs]
+        else:
+            # Sub-step values in time order, one row per sub-step (the next chunk's first
+            # sample closes this one's last interval).
+            vals = (z[lo:hi + 1] @ sub_rows_open).reshape(-1, n_f)[: (hi - lo) * m + 1]
+            negative_bit = np.signbit(vals)
+            at, fs = np.divmod(np.flatnonzero(negative_bit[:-1] ^ negative_bit[1:]), n_f)
+            v0, v1 = vals[at, fs], vals[at + 1, fs]
+            ks, js = np.divmod(at, m)
         keep = (np.abs(v0) > tiny[fs]) & (np.abs(v1) > tiny[fs])
         ks, js, fs, v0, v1 = ks[keep], js[keep], fs[keep], v0[keep], v1[keep]
         if not ks.size:
             continue
         a, b = js * h, (js + 1) * h
-        coef = amp[fs] * ((z[lo + ks] / integrator.scale) @ modal.inv[kept].T)
+        coef = amp[fs] * ((z[lo + ks] / integrator.scale) @ inv_kept.T)
         # Start from the chord between the bracket's grid values.
         t = a + h * v0 / (v0 - v1)
         f_a = np.sign(v0)
@@ -1098,7 +1130,7 @@ def split_factored(
     # signal's crossings are found once and handed to every channel that has it.
     which = None if crossings is None else crossings.indices_of(every_row)
     if which is None or np.any(which < 0):
-        crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row)
+        crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row, resets=resets)
         which = crossings.indices_of(every_row)
     n_ch = len(factors)
     z, z_end = trajectory.z, trajectory.z_end
@@ -1109,9 +1141,12 @@ def split_factored(
     picks = [np.flatnonzero(crossings.signal == which[f]) for f in range(every_row.shape[0])]
     if sum(i.size for i in picks):
         # Roots only in the intervals some channel needs: restrict to the distinct ones.
-        used = np.unique(np.concatenate(picks))
+        picked = np.concatenate(picks)
+        mask = np.zeros(crossings.signal.size, dtype=bool)
+        mask[picked] = True
+        used = np.flatnonzero(mask)
         k_u, t_u = crossings.interval[used], crossings.offset_s[used]
-        position = np.searchsorted(used, np.concatenate(picks))
+        position = (np.cumsum(mask) - 1)[picked]
         c_all = np.concatenate([np.full(i.size, every_owner[f]) for f, i in enumerate(picks)])
         order = np.lexsort((t_u[position], k_u[position], c_all))
         root, c_all = position[order], c_all[order]
@@ -1152,6 +1187,12 @@ def _unit_directions(rows: np.ndarray) -> np.ndarray:
     return rows / np.where(big == 0, 1.0, big)
 
 
+def _parallel(a: np.ndarray, b: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> bool:
+    """Whether two rows are equal up to a nonzero factor (as :func:`_distinct_directions`)."""
+    units = _unit_directions(np.stack([a, b]))
+    return bool(np.abs(units[0] - units[1]).max() <= rtol)
+
+
 def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> tuple[np.ndarray, np.ndarray]:
     """Rows up to a nonzero factor: ``(distinct, which)`` with ``rows[i]`` parallel to
     ``distinct[which[i]]`` (a signal's sign changes do not depend on its scale)."""
@@ -1184,7 +1225,7 @@ def _channel_kinds(*, integrator: IntervalIntegrator, powers: list[np.ndarray],
     outer = integrator.scale[:, None] * integrator.scale[None, :]
     kinds = []
     for q, port in zip(powers, ports):
-        if port is not None and _distinct_directions(port)[0].shape[0] == 2:
+        if port is not None and not _parallel(port[0], port[1]):
             kinds.append((0, port))
             continue
         # Inertia is invariant under congruence: the balanced matrix has the same signs
@@ -1241,16 +1282,20 @@ def split_quadratic(
             # int_0^t z^T Q z = z0^T X z0 - z(t)^T X z(t) = -d^T X (2 z0 + d) with
             # d = z(t) - z0 = V (expm1(lam t) w): one state per cut, no (n, n) table of
             # exponentials, and d is accurate however short t is.
-            solutions = integrator._lyapunov_solutions([powers[c] for c in factored])
+            # Every channel's X side by side: one product gives d^T X_c for every cut.
+            solutions = np.concatenate(integrator._lyapunov_solutions([powers[c] for c in factored]), axis=1)
             vec = modal.vec * integrator.scale[:, None]
+            nz = vec.shape[0]
 
             def integral_at(channel, root, zk, w, t):
-                d = np.real((np.expm1(t[:, None] * modal.lam[None, :]) * w) @ vec.T)
-                out = np.empty(channel.size)
-                for c, x in enumerate(solutions):
-                    sel = channel == c
-                    d_c, z_c = d[root[sel]], zk[root[sel]]
-                    out[sel] = -((d_c @ x) * (2.0 * z_c + d_c)).sum(axis=1)
+                d_all = np.real((np.expm1(t[:, None] * modal.lam[None, :]) * w) @ vec.T)
+                out = np.empty(root.size)
+                # Chunks bound the (cuts, channels * nz) product on long runs.
+                for lo in range(0, root.size, 2**15):
+                    r = root[lo:lo + 2**15]
+                    d = d_all[r]
+                    dx = (d @ solutions).reshape(r.size, -1, nz)[np.arange(r.size), channel[lo:lo + 2**15]]
+                    out[lo:lo + 2**15] = -(dx * (2.0 * zk[r] + d)).sum(axis=1)
                 return out
         else:
             mu, small = _modal_pairs(integrator)
@@ -1286,11 +1331,14 @@ def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray
         # Two exact routes to the interval Gramians round differently: X - Phi^T X Phi
         # cancels when X is large (the op-amp source near a stability limit), the modal
         # formula pays the eigenvectors' conditioning. Keep the one whose Gramians satisfy
-        # the conservation identity better, as matrices, on this loop.
-        alternative = integrator.modal_gramians(powers)
+        # the conservation identity better, as matrices, on this loop (the first route's
+        # is usually at rounding level already; then it stands).
         prims = loop.model.primitives
-        if _gramian_balance_error(prims, alternative, loop) < _gramian_balance_error(prims, gramians, loop):
-            gramians = alternative
+        error, size = _gramian_balance_error(prims, gramians, loop)
+        if error > GRAMIAN_ROUNDING_ULPS * np.finfo(float).eps * size:
+            alternative = integrator.modal_gramians(powers)
+            if _gramian_balance_error(prims, alternative, loop)[0] < error:
+                gramians = alternative
     cache[key] = gramians
     return gramians
 
@@ -1420,7 +1468,11 @@ def loop_is_stable(loop: Loop) -> bool:
     if loop.sampled:
         step = loop.reset_matrix @ loop.transition
         return bool(np.max(np.abs(np.linalg.eigvals(step))) < 1.0 - 1e-12)
-    eig = np.linalg.eigvals(loop.generator)
+    integrator = loop.__dict__.get("integrator")  # built already: its eigenvalues are F's
+    if integrator is not None and integrator.modal is not None:
+        eig = integrator.modal.lam
+    else:
+        eig = np.linalg.eigvals(loop.generator)
     # A margin relative to the spectrum: a mode decaying over 1e10 of its own periods is
     # marginal for every purpose here (its Lyapunov equation is numerically singular).
     return bool(np.max(eig.real) < -1e-10 * max(1.0, float(np.max(np.abs(eig)))))
