@@ -48,6 +48,7 @@ import numpy as np
 import pyarrow as pa
 import scipy.linalg
 
+from pipeline.columns import Categorical, build_table
 from pipeline.store import ALLOCATION_SCHEMA
 from pipeline.ledger import IntervalIntegrator, loop_is_stable
 from pipeline.primitives import Kind, symmetrize
@@ -512,6 +513,28 @@ class EnergyAllocation:
         """
         return self.to_table(run_id="").to_pandas().drop(columns="run_id")
 
+    def to_columns(self, *, run_id: str) -> dict:
+        """The ``allocation`` table as columns (:mod:`pipeline.columns`)."""
+        matrices = np.concatenate([self.matrices, self.stored_energy[None]], axis=0)
+        names = [*self.names, INITIAL_ENERGY_ROW]
+        kinds = [*(k.value for k in self.kinds), "total"]
+        domains = [*self.domains, "all"]
+        n_prims, n, _ = matrices.shape
+        prim = np.repeat(np.arange(n_prims, dtype=np.int32), n * n)
+        ii, jj = np.divmod(np.tile(np.arange(n * n), n_prims), n)
+        states = tuple(self.state_names)
+        return {
+            "run_id": Categorical.constant(run_id, n_prims * n * n),
+            "primitive": Categorical(codes=prim, levels=tuple(names)),
+            "kind": Categorical.of(kinds, prim),
+            "domain": Categorical.of(domains, prim),
+            "i": ii.astype(np.int64),
+            "j": jj.astype(np.int64),
+            "state_i": Categorical(codes=ii.astype(np.int32), levels=states),
+            "state_j": Categorical(codes=jj.astype(np.int32), levels=states),
+            "value": matrices.reshape(-1),
+        }
+
     def to_table(self, *, run_id: str) -> pa.Table:
         """The ``allocation`` table of a run (:data:`ALLOCATION_SCHEMA`).
 
@@ -524,29 +547,7 @@ class EnergyAllocation:
         pyarrow.Table
             :meth:`to_frame`'s columns after a ``run_id`` column.
         """
-        matrices = np.concatenate([self.matrices, self.stored_energy[None]], axis=0)
-        names = [*self.names, INITIAL_ENERGY_ROW]
-        kinds = [*(k.value for k in self.kinds), "total"]
-        domains = [*self.domains, "all"]
-        n_prims, n, _ = matrices.shape
-        prim = np.repeat(np.arange(n_prims), n * n)
-        ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        ii, jj = np.tile(ii.ravel(), n_prims), np.tile(jj.ravel(), n_prims)
-        states = list(self.state_names)
-        return pa.table(
-            {
-                "run_id": [run_id] * (n_prims * n * n),
-                "primitive": [names[p] for p in prim],
-                "kind": [kinds[p] for p in prim],
-                "domain": [domains[p] for p in prim],
-                "i": ii.astype(np.int64),
-                "j": jj.astype(np.int64),
-                "state_i": [states[i] for i in ii],
-                "state_j": [states[j] for j in jj],
-                "value": matrices.reshape(-1),
-            },
-            schema=ALLOCATION_SCHEMA,
-        )
+        return build_table(self.to_columns(run_id=run_id), ALLOCATION_SCHEMA)
 
 
 def allocation_from_frame(frame: "pd.DataFrame") -> "EnergyAllocation":

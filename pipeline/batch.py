@@ -161,14 +161,22 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
     chunks of :data:`CHUNK_POINTS` points, from one background thread)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipeline.store import RUNS_SCHEMA
+    from pipeline.columns import build_table, concat_columns
+    from pipeline.store import RUNS_SCHEMA, SCHEMAS
 
-    def write(chunk: dict[str, list[pa.Table]]) -> None:
-        for name, parts in chunk.items():
-            writer.append(name, pa.concat_tables(parts).unify_dictionaries())
+    def tables_of(chunk: dict[str, list]) -> dict[str, pa.Table]:
+        # The points' columns are joined, then converted once per chunk (a table per
+        # point cost a fifth of the point's time); stage tables come as tables. In this
+        # thread: the many small steps would each wait for the GIL in the writer's.
+        return {name: pa.concat_tables(parts).unify_dictionaries() if isinstance(parts[0], pa.Table)
+                else build_table(concat_columns(parts), SCHEMAS[name]) for name, parts in chunk.items()}
+
+    def write(tables: dict[str, pa.Table]) -> None:
+        for name, table in tables.items():
+            writer.append(name, table)
 
     pending = None
-    chunk: dict[str, list[pa.Table]] = {}
+    chunk: dict[str, list] = {}
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
         for n, point in enumerate(iterator, start=1):
             result = point.result
@@ -179,15 +187,16 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
             # conversion for the batch instead of one per point.
             row = result.runs_row(run_id=point.run_id, meta=point_meta)
             rows.append({name: row.get(name) for name in RUNS_SCHEMA.names})
-            for name, table in result.to_tables(run_id=point.run_id, meta=point_meta, runs=False).items():
-                chunk.setdefault(name, []).append(table)
+            parts = result.to_columns(run_id=point.run_id) | result.stage_tables_of(run_id=point.run_id)
+            for name, part in parts.items():
+                chunk.setdefault(name, []).append(part)
             statuses[result.status] = statuses.get(result.status, 0) + 1
             if n % CHUNK_POINTS == 0:
                 if pending is not None:
                     pending.result()  # at most one chunk in flight; re-raises its error
-                pending = pool.submit(write, chunk)
+                pending = pool.submit(write, tables_of(chunk))
                 chunk = {}
         if pending is not None:
             pending.result()
         if chunk:
-            write(chunk)
+            write(tables_of(chunk))

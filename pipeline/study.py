@@ -28,7 +28,8 @@ from pipeline.ledger import (
 )
 from pipeline.primitives import Kind, ModelError, PlantModel, check_conservation
 from pipeline.simulate import Loop, SimulationError, Trajectory, build_loop, simulate_loop
-from pipeline.store import RUNS_SCHEMA
+from pipeline.columns import Categorical, Nullable, build_table
+from pipeline.store import LEDGER_SCHEMA, RUNS_SCHEMA, SCHEMAS, STATES_SCHEMA, TOTALS_SCHEMA
 
 log = logging.getLogger(__name__)
 
@@ -197,13 +198,6 @@ def rows_table(rows: list[Mapping[str, Any]]) -> pa.Table:
     )
 
 
-def _categorical(per_item: list[str], item_codes: np.ndarray) -> pa.DictionaryArray:
-    """Dictionary array of ``per_item[item_codes]`` without materialising the strings."""
-    levels = sorted(set(per_item))
-    code_of = np.array([levels.index(v) for v in per_item], dtype=np.int32)
-    return pa.DictionaryArray.from_arrays(code_of[item_codes], pa.array(levels))
-
-
 @dataclass(frozen=True)
 class StudyResult:
     """A simulated study and its ledger; converts itself to the store's tables."""
@@ -245,30 +239,36 @@ class StudyResult:
         return self.totals_table(run_id="").to_pandas().drop(columns="run_id")
 
     # ----------------------------------------------------------------- tables
-    def totals_table(self, *, run_id: str) -> pa.Table:
+    def totals_columns(self, *, run_id: str) -> dict:
+        """The ``totals`` table as columns (:mod:`pipeline.columns`)."""
         led = self.ledger
         w0 = led.initial_energy_J
         names = led.names
+        n = len(names)
         end = led.energy_J[-1]
-        total = led.total_J if led.total_J is not None else np.full(len(names), np.nan)
+        total = led.total_J if led.total_J is not None else np.full(n, np.nan)
         share = end / w0 if w0 > 0 else np.zeros_like(end)
-        share_total = total / w0 if w0 > 0 else np.full(len(names), np.nan)
-        return pa.table({
-            "run_id": [run_id] * len(names),
-            "primitive": list(names),
-            "kind": [p.kind.value for p in led.primitives],
-            "domain": [p.domain for p in led.primitives],
+        share_total = total / w0 if w0 > 0 else np.full(n, np.nan)
+        items = np.arange(n)
+        return {
+            "run_id": Categorical.constant(run_id, n),
+            "primitive": Categorical(codes=items.astype(np.int32), levels=tuple(names)),
+            "kind": Categorical.of([p.kind.value for p in led.primitives], items),
+            "domain": Categorical.of([p.domain for p in led.primitives], items),
             "energy_end_J": end,
             # NaN marks "no closed form" in memory; the store holds null instead.
-            "energy_total_J": pa.array(total, mask=~np.isfinite(total)),
+            "energy_total_J": Nullable(np.asarray(total, float)),
             "share_of_initial": share,
-            "share_total_of_initial": pa.array(share_total, mask=~np.isfinite(share_total)),
+            "share_total_of_initial": Nullable(np.asarray(share_total, float)),
             "energy_simpson_J": led.energy_simpson_J[-1],
             "gross_supplied_J": led.gross_supplied_J,
             "gross_absorbed_J": led.gross_absorbed_J,
             "sign_changes": led.sign_changes,
             "peak_power_W": np.max(np.abs(led.power_W), axis=0),
-        })
+        }
+
+    def totals_table(self, *, run_id: str) -> pa.Table:
+        return build_table(self.totals_columns(run_id=run_id), TOTALS_SCHEMA)
 
     @property
     def kept_samples(self) -> np.ndarray:
@@ -323,12 +323,10 @@ class StudyResult:
                 "value": values,
             })
 
-    def ledger_table(self, *, run_id: str) -> pa.Table:
-        """The whole ledger table (one row per kept sample and primitive, primitive-major).
-
-        Built in one go (faster than joining :meth:`ledger_batches` for the short runs of
-        a batch); the two give the same rows.
-        """
+    def ledger_columns(self, *, run_id: str) -> dict:
+        """The whole ledger table as columns (one row per kept sample and primitive,
+        primitive-major); the same rows as :meth:`ledger_batches`, in one go (faster
+        for the short runs of a batch)."""
         led = self.ledger
         idx = self.kept_samples
         n_samples, n_prims = idx.size, len(led.primitives)
@@ -336,22 +334,25 @@ class StudyResult:
         storage_idx = [i for i, p in enumerate(led.primitives) if p.kind is Kind.STORAGE]
         stored[:, storage_idx] = led.stored_J[idx]
         prim_codes = np.repeat(np.arange(n_prims, dtype=np.int32), n_samples)
-        stored_flat = stored.T.ravel()
-        return pa.table({
-            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_prims, np.int32), pa.array([run_id])),
+        return {
+            "run_id": Categorical.constant(run_id, n_samples * n_prims),
             "sample": np.tile(idx.astype(np.int64), n_prims),
             "time_s": np.tile(led.time_s[idx], n_prims),
-            "primitive": pa.DictionaryArray.from_arrays(prim_codes, pa.array(list(led.names))),
-            "kind": _categorical([p.kind.value for p in led.primitives], prim_codes),
-            "domain": _categorical([p.domain for p in led.primitives], prim_codes),
+            "primitive": Categorical(codes=prim_codes, levels=tuple(led.names)),
+            "kind": Categorical.of([p.kind.value for p in led.primitives], prim_codes),
+            "domain": Categorical.of([p.domain for p in led.primitives], prim_codes),
             "power_W": led.power_W[idx].T.ravel(),
             "energy_J": led.energy_J[idx].T.ravel(),
             "energy_simpson_J": led.energy_simpson_J[idx].T.ravel(),
-            "stored_J": pa.array(stored_flat, mask=np.isnan(stored_flat)),
-        })
+            "stored_J": Nullable(stored.T.ravel()),
+        }
 
-    def states_table(self, *, run_id: str) -> pa.Table:
-        """The whole states table (see :meth:`states_batches`)."""
+    def ledger_table(self, *, run_id: str) -> pa.Table:
+        """The whole ledger table (:meth:`ledger_columns`)."""
+        return build_table(self.ledger_columns(run_id=run_id), LEDGER_SCHEMA)
+
+    def states_columns(self, *, run_id: str) -> dict:
+        """The whole states table as columns (see :meth:`states_batches`)."""
         model = self.study.model
         idx = self.kept_samples
         s = self.trajectory.z[idx] @ self.study.loop.signal_map.T
@@ -360,14 +361,17 @@ class StudyResult:
             s = np.column_stack([s, *(v[idx] for v in self.extra_states.values())])
             names += list(self.extra_states)
         n_samples, n_ch = s.shape
-        codes = np.repeat(np.arange(n_ch, dtype=np.int32), n_samples)
-        return pa.table({
-            "run_id": pa.DictionaryArray.from_arrays(np.zeros(n_samples * n_ch, np.int32), pa.array([run_id])),
+        return {
+            "run_id": Categorical.constant(run_id, n_samples * n_ch),
             "sample": np.tile(idx.astype(np.int64), n_ch),
             "time_s": np.tile(self.trajectory.time_s[idx], n_ch),
-            "channel": pa.DictionaryArray.from_arrays(codes, pa.array(names)),
+            "channel": Categorical(codes=np.repeat(np.arange(n_ch, dtype=np.int32), n_samples), levels=tuple(names)),
             "value": s.T.ravel(),
-        })
+        }
+
+    def states_table(self, *, run_id: str) -> pa.Table:
+        """The whole states table (:meth:`states_columns`)."""
+        return build_table(self.states_columns(run_id=run_id), STATES_SCHEMA)
 
     def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
         """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
@@ -429,16 +433,33 @@ class StudyResult:
         if runs:
             row = self.runs_row(run_id=run_id, meta=meta)
             tables["runs"] = rows_table([row])
-        tables |= {
-            "ledger": self.ledger_batches(run_id=run_id) if streaming else self.ledger_table(run_id=run_id),
-            "totals": self.totals_table(run_id=run_id),
-            "states": self.states_batches(run_id=run_id) if streaming else self.states_table(run_id=run_id),
+        if streaming:
+            tables |= {"ledger": self.ledger_batches(run_id=run_id), "totals": self.totals_table(run_id=run_id),
+                       "states": self.states_batches(run_id=run_id)}
+            if self.allocation is not None:
+                tables["allocation"] = self.allocation.to_table(run_id=run_id)
+        else:
+            tables |= {name: build_table(columns, SCHEMAS[name])
+                       for name, columns in self.to_columns(run_id=run_id).items()}
+        tables |= self.stage_tables_of(run_id=run_id)
+        return tables
+
+    def to_columns(self, *, run_id: str) -> dict[str, dict]:
+        """The ledger, totals, states and allocation tables as columns
+        (:mod:`pipeline.columns`; a batch joins many runs' before converting)."""
+        columns = {
+            "ledger": self.ledger_columns(run_id=run_id),
+            "totals": self.totals_columns(run_id=run_id),
+            "states": self.states_columns(run_id=run_id),
         }
         if self.allocation is not None:
-            tables["allocation"] = self.allocation.to_table(run_id=run_id)
-        for name, table in self.stage_tables.items():
-            tables[name] = table.add_column(0, "run_id", pa.array([run_id] * table.num_rows, pa.string()))
-        return tables
+            columns["allocation"] = self.allocation.to_columns(run_id=run_id)
+        return columns
+
+    def stage_tables_of(self, *, run_id: str) -> dict[str, pa.Table]:
+        """The study's stage tables (root locus, frequency response) with their run id."""
+        return {name: table.add_column(0, "run_id", pa.array([run_id] * table.num_rows, pa.string()))
+                for name, table in self.stage_tables.items()}
 
 
 def execute_study(study: Study) -> StudyResult:

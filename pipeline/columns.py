@@ -1,0 +1,82 @@
+"""Store tables as plain columns, so that many runs' rows become one table in one go.
+
+A run's tables (:meth:`pipeline.study.StudyResult.to_columns`) are first dicts of
+columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
+:class:`Nullable` (floats whose NaN is stored as null). :func:`build_table` makes a
+pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
+dicts of many runs first, which is what a batch does for each row group (one arrow
+conversion per column and chunk of points instead of one per point: the conversions'
+fixed cost was a fifth of a batch point's time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+
+@dataclass(frozen=True)
+class Categorical:
+    """``levels[codes]`` without the strings: codes shape (K,) int32, levels distinct."""
+
+    codes: np.ndarray
+    levels: tuple[str, ...]
+
+    @classmethod
+    def constant(cls, value: str, size: int) -> "Categorical":
+        return cls(codes=np.zeros(size, np.int32), levels=(value,))
+
+    @classmethod
+    def of(cls, per_item: list[str], item_codes: np.ndarray) -> "Categorical":
+        """``per_item[item_codes]`` (labels may repeat across items; levels sorted)."""
+        levels = tuple(sorted(set(per_item)))
+        code_of = np.array([levels.index(v) for v in per_item], dtype=np.int32)
+        return cls(codes=code_of[item_codes], levels=levels)
+
+
+@dataclass(frozen=True)
+class Nullable:
+    """Float values, shape (K,), with NaN (and infinities) stored as null."""
+
+    values: np.ndarray
+
+
+def _to_arrow(column, field: pa.Field) -> pa.Array:
+    if isinstance(column, Categorical):
+        array = pa.DictionaryArray.from_arrays(column.codes.astype(np.int32, copy=False),
+                                               pa.array(list(column.levels), pa.string()))
+        return array if pa.types.is_dictionary(field.type) else array.dictionary_decode().cast(field.type)
+    if isinstance(column, Nullable):
+        return pa.array(column.values, type=field.type, mask=~np.isfinite(column.values))
+    return pa.array(np.asarray(column), type=field.type)
+
+
+def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
+    """The table of ``schema`` from a dict of columns (every field of the schema)."""
+    return pa.Table.from_arrays([_to_arrow(columns[f.name], f) for f in schema], schema=schema)
+
+
+def concat_columns(parts: list[dict]) -> dict:
+    """The rows of several column dicts (same keys and kinds) one after the other;
+    categorical levels are merged (each label once)."""
+    out = {}
+    for name, first in parts[0].items():
+        if isinstance(first, Categorical):
+            if all(part[name].levels == first.levels for part in parts):  # the usual case
+                out[name] = Categorical(codes=np.concatenate([part[name].codes for part in parts]),
+                                        levels=first.levels)
+                continue
+            index: dict[str, int] = {}
+            codes = []
+            for part in parts:
+                column = part[name]
+                remap = np.array([index.setdefault(level, len(index)) for level in column.levels], dtype=np.int32)
+                codes.append(remap[column.codes])
+            out[name] = Categorical(codes=np.concatenate(codes), levels=tuple(index))
+        elif isinstance(first, Nullable):
+            out[name] = Nullable(np.concatenate([part[name].values for part in parts]))
+        else:
+            out[name] = np.concatenate([np.asarray(part[name]) for part in parts])
+    return out
