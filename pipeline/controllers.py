@@ -113,10 +113,11 @@ def _dare_doubling(a, b, q, r, *, max_iter: int = 80) -> np.ndarray | None:
     ak, gk, hk = a.copy(), b @ np.linalg.solve(r, b.T), q.copy()
     for _ in range(max_iter):
         try:
-            w_inv = np.linalg.inv(eye + gk @ hk)
+            # (I + G H)^-1 [A, G] in one solve.
+            w_ag = np.linalg.solve(eye + gk @ hk, np.concatenate([ak, gk], axis=1))
         except np.linalg.LinAlgError:
             return None
-        w_a, w_g = w_inv @ ak, w_inv @ gk
+        w_a, w_g = w_ag[:, :n], w_ag[:, n:]
         h_next = hk + ak.T @ hk @ w_a
         gk = gk + ak @ w_g @ ak.T
         ak = ak @ w_a

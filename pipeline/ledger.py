@@ -36,18 +36,12 @@ import scipy.linalg
 import scipy.optimize
 
 from pipeline.primitives import Kind, Primitive
-from pipeline.simulate import Loop, Trajectory, expm_extended
+from pipeline.simulate import Loop, Trajectory, balance_generator, expm_extended
 
 log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------- kernels
-def _balance(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonal similarity ``F = D Fb D^-1`` that evens out the scales of a stiff loop."""
-    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
-    return scale, balanced
-
-
 class IntegratorError(ValueError):
     """No exact interval integrator exists for a loop at the requested sample period."""
 
@@ -80,8 +74,11 @@ class IntervalIntegrator:
     modal: "_Modal | None" = None
 
     @classmethod
-    def for_loop(cls, *, generator: np.ndarray, period: float) -> "IntervalIntegrator":
-        scale, balanced = _balance(generator)
+    def for_loop(cls, *, generator: np.ndarray, period: float,
+                 balancing: tuple[np.ndarray, np.ndarray] | None = None) -> "IntervalIntegrator":
+        """The integrator of ``z' = F z`` at the sample ``period`` [s]; ``balancing``:
+        :func:`pipeline.simulate.balance_generator` of ``F``, when already at hand."""
+        scale, balanced = balance_generator(generator) if balancing is None else balancing
         modal = _Modal.of(balanced)
         eig = modal.lam if modal is not None else np.linalg.eigvals(balanced)
         separation = _lyapunov_separation(eig)
@@ -1464,7 +1461,14 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
 
 
 def loop_is_stable(loop: Loop) -> bool:
-    """True when the (unsaturated) loop's state decays from every initial condition."""
+    """True when the (unsaturated) loop's state decays from every initial condition
+    (kept on the loop: study checks, the allocation and the ledger all ask)."""
+    if "_stable" not in loop.__dict__:
+        loop.__dict__["_stable"] = _loop_is_stable(loop)
+    return loop.__dict__["_stable"]
+
+
+def _loop_is_stable(loop: Loop) -> bool:
     if loop.sampled:
         step = loop.reset_matrix @ loop.transition
         return bool(np.max(np.abs(np.linalg.eigvals(step))) < 1.0 - 1e-12)

@@ -68,7 +68,8 @@ class Loop:
         validation, the ledger, the allocation and the op-amp models all need it)."""
         from pipeline.ledger import IntervalIntegrator
 
-        integrator = IntervalIntegrator.for_loop(generator=self.generator, period=self.period)
+        integrator = IntervalIntegrator.for_loop(generator=self.generator, period=self.period,
+                                                 balancing=self.__dict__.get("_balancing"))
         integrator.seed_transition(t=self.period, transition=self.transition)
         return integrator
 
@@ -105,25 +106,37 @@ def build_loop(*, model: PlantModel, law: FeedbackLaw, period: float) -> Loop:
     else:
         generator = model.a - model.b @ law.gain
         signal_map = np.vstack([np.eye(n), -law.gain])
-    return Loop(
+    scale, balanced = balance_generator(generator)
+    loop = Loop(
         model=model,
         law=law,
         period=period,
         generator=generator,
         signal_map=signal_map,
-        transition=balanced_expm(generator, period),
+        transition=balanced_expm(generator, period, balancing=(scale, balanced)),
     )
+    loop.__dict__["_balancing"] = (scale, balanced)  # the integrator balances the same matrix
+    return loop
 
 
-def balanced_expm(generator: np.ndarray, t: float) -> np.ndarray:
+def balance_generator(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal similarity ``F = D B D^-1`` (powers of two) that evens out the scales of
+    a stiff loop: ``(scale, balanced)``, ``D = diag(scale)``."""
+    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    return scale, balanced
+
+
+def balanced_expm(generator: np.ndarray, t: float, *,
+                  balancing: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """``exp(F t)`` through a diagonal balancing ``F = D B D^-1``.
 
     A loop that mixes a ~-1.6e9 1/s electrical pole with ~1 1/s structural modes has
     entries spanning many decades; the exponential of the balanced matrix is more
     accurate (about 20 times for the thesis' BPE loop), and :func:`expm_extended` gains
-    two more digits.
+    two more digits. ``balancing``: :func:`balance_generator` of ``generator``, when
+    already at hand.
     """
-    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    scale, balanced = balance_generator(generator) if balancing is None else balancing
     return expm_extended(balanced * t) * scale[:, None] / scale[None, :]
 
 
