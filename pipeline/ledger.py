@@ -263,6 +263,19 @@ class _Modal:
         """Modal coordinates ``w = V^-1 zb`` of balanced states, shape (..., n)."""
         return zb @ self.inv.T
 
+    @functools.cached_property
+    def real_half(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(modes, weight)`` with ``Re(sum_i c_i) = Re(sum_modes weight c_i)`` for any
+        real signal ``c_i`` of the modes: each complex-conjugate pair once (weight 2),
+        real modes with weight 1; every mode, weight 1, when the spectrum is not made
+        of exact conjugate pairs."""
+        upper, lower = self.lam.imag > 0, self.lam.imag < 0
+        paired = np.array_equal(np.sort_complex(self.lam[upper]), np.sort_complex(np.conj(self.lam[lower])))
+        if not paired:
+            return np.arange(self.lam.size), np.ones(self.lam.size)
+        modes = np.flatnonzero(~lower)
+        return modes, np.where(upper[modes], 2.0, 1.0)
+
     @staticmethod
     def phi1(mu: np.ndarray, t: np.ndarray) -> np.ndarray:
         """``(exp(mu t) - 1) / mu``, continuous at ``mu = 0`` (where it is ``t``)."""
@@ -723,10 +736,11 @@ def integrate_abs_linear(
     per_interval = trajectory.z[:-1] @ (row @ integrator.integral_map())
     modal = integrator.modal
     if modal is not None:
-        cv = (row * integrator.scale) @ modal.vec  # c^T in modal coordinates
+        modes, weight = modal.real_half  # each conjugate pair once (the signal is real)
+        cv = ((row * integrator.scale) @ modal.vec)[modes] * weight  # c^T in modal coordinates
 
         def integral_at(_channel, root, _zk, w, t):
-            return np.real((modal.phi1(modal.lam[None, :], t[:, None]) * w) @ cv)[root]
+            return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * w[:, modes]) @ cv)[root]
 
         pos, neg, changes, _ = split_factored(integrator=integrator, trajectory=trajectory,
                                               factors=[row[None, :]], integral_at=integral_at,
@@ -1045,13 +1059,10 @@ def find_crossings(
         # Start from the chord between the bracket's grid values.
         t = a + h * v0 / (v0 - v1)
         f_a = np.sign(v0)
+        # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
+        derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
         for _ in range(60):
-            e = np.exp(t[:, None] * lam[None, :]) * coef
-            f = np.real(e.sum(axis=1))
-            e *= lam[None, :]
-            df = np.real(e.sum(axis=1))
-            e *= lam[None, :]
-            ddf = np.real(e.sum(axis=1))
+            f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
             same = np.sign(f) == f_a
             a = np.where(same, t, a)
             b = np.where(same, b, t)
@@ -1284,8 +1295,12 @@ def split_quadratic(
             vec = modal.vec * integrator.scale[:, None]
             nz = vec.shape[0]
 
+            modes, weight = modal.real_half
+            vec_half = (vec[:, modes] * weight[None, :]).T
+
             def integral_at(channel, root, zk, w, t):
-                d_all = np.real((np.expm1(t[:, None] * modal.lam[None, :]) * w) @ vec.T)
+                # Each conjugate pair once (the state is real): half the exponentials.
+                d_all = np.real((np.expm1(t[:, None] * modal.lam[None, modes]) * w[:, modes]) @ vec_half)
                 out = np.empty(root.size)
                 # Chunks bound the (cuts, channels * nz) product on long runs.
                 for lo in range(0, root.size, 2**15):
@@ -1427,9 +1442,11 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     power_w = forms[:, :n_p]
     interval = forms[:-1, n_p:2 * n_p]
     stored = forms[:, 2 * n_p:]
-    energy = np.zeros((n_p, z.shape[0])).T
+    energy = np.empty((n_p, z.shape[0])).T
+    energy[0] = 0.0
     np.cumsum(interval, axis=0, out=energy[1:])
-    residual = (stored.sum(axis=1) - stored[0].sum()) + energy[:, plan.nonstorage] @ plan.signs[plan.nonstorage]
+    # Storage channels carry a zero sign: one product over every column, no gather.
+    residual = (stored.sum(axis=1) - stored[0].sum()) + energy @ np.where(plan.nonstorage, plan.signs, 0.0)
 
     total = energy[-1]
     gross_pos = np.maximum(total, 0.0)

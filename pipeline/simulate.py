@@ -145,6 +145,19 @@ def balanced_expm(generator: np.ndarray, t: float, *,
 EXTENDED_EXPM_MAX_STATES = 64
 
 
+@functools.lru_cache(maxsize=4)
+def _taylor_blocks(degree: int, step: int) -> np.ndarray:
+    """``1/k!`` for k = 0..degree as (blocks, step): row b holds k = b step .. b step + step - 1
+    (zero past ``degree``), extended precision."""
+    coef = np.zeros(((degree // step + 1) * step,), dtype=np.longdouble)
+    coef[0] = 1
+    for k in range(1, degree + 1):
+        coef[k] = coef[k - 1] / k
+    out = coef.reshape(-1, step)
+    out.setflags(write=False)
+    return out
+
+
 def expm_extended(matrix: np.ndarray) -> np.ndarray:
     """``exp(M)`` by Taylor series and squaring in extended precision, rounded to float64.
 
@@ -174,16 +187,14 @@ def expm_extended(matrix: np.ndarray) -> np.ndarray:
     # Degree 40 (|x| <= 4: the first term left out is below 1e-24) by Paterson and
     # Stockmeyer's scheme: powers up to x^7, then Horner in x^7 (11 products, not 40).
     degree, step = 40, 7
-    coef = [np.longdouble(1)]
-    for k in range(1, degree + 1):
-        coef.append(coef[-1] / k)
     powers = [np.eye(n, dtype=np.longdouble), x]
     for _ in range(2, step + 1):
         powers.append(powers[-1] @ x)
-    out = None
-    for block in range(degree // step, -1, -1):
-        part = sum(coef[block * step + j] * powers[j] for j in range(step) if block * step + j <= degree)
-        out = part if out is None else out @ powers[step] + part
+    # Every block's polynomial in x (degree < 7) in one contraction.
+    parts = np.tensordot(_taylor_blocks(degree, step), np.stack(powers[:step]), axes=1)
+    out = parts[-1]
+    for block in range(degree // step - 1, -1, -1):
+        out = out @ powers[step] + parts[block]
     for _ in range(squarings):
         out = out @ out
     return np.asarray(out, dtype=float)
@@ -286,9 +297,11 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
             z = propagate_linear(step=loop.reset_matrix @ phi, z0=z0, samples=samples)
         else:
             z = _propagate_saturating(loop=loop, z0=z0, samples=samples)
-        bad = ~np.all(np.abs(z) < OVERFLOW_LIMIT, axis=1)
+        # One reduction for the usual all-finite run; the row check only when it fails.
+        overflowed = not float(np.max(np.abs(z), initial=0.0)) < OVERFLOW_LIMIT
+        if overflowed:
+            bad = ~np.all(np.abs(z) < OVERFLOW_LIMIT, axis=1)
         z_end = z @ phi.T
-    overflowed = bool(bad.any())
     last = int(np.argmax(bad)) - 1 if overflowed else samples - 1
     last = max(last, 0)
     z, z_end = z[: last + 1], z_end[: last + 1]
