@@ -1355,6 +1355,11 @@ def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray
     return gramians
 
 
+#: A storage channel whose power matrix is its stored energy's rate to this (relative)
+#: takes its energy from its stored energy (:class:`_LedgerPlan`).
+STORAGE_RATE_RTOL = 1e-12
+
+
 @dataclass(frozen=True)
 class _LedgerPlan:
     """What :func:`compute_ledger` derives from a loop alone (kept on the loop: another
@@ -1367,6 +1372,10 @@ class _LedgerPlan:
     coefficients: np.ndarray
     signs: np.ndarray
     nonstorage: np.ndarray
+    #: Channels whose energy is the running sum of interval Gramian forms (the
+    #: coefficients' second block, in this order); the others are storage channels of a
+    #: loop without resets, whose energy is the change of their stored energy.
+    integrated: np.ndarray
     #: Channels whose power changes sign, and their ports' [effort; flow] rows.
     split: list[int]
     ports: list[np.ndarray | None]
@@ -1389,13 +1398,26 @@ class _LedgerPlan:
                  and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
         ports = [None if prims[i].effort is None or prims[i].flow is None
                  else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
+        # A storage channel's power is d/dt of its stored energy, S F + F^T S (to the bit
+        # on the thesis' models): without resets its energy over [0, t] is then the change
+        # of what it stores, exactly, and needs no interval Gramian.
+        storage_of = dict(zip((i for i, p in enumerate(prims) if p.kind is Kind.STORAGE), storage))
+        by_difference = set()
+        if not loop.sampled:
+            f = loop.generator
+            for i, s in storage_of.items():
+                rate = s @ f + f.T @ s
+                if np.abs(powers[i] - rate).max() <= STORAGE_RATE_RTOL * np.abs(rate).max():
+                    by_difference.add(i)
+        integrated = np.array([i for i in range(len(prims)) if i not in by_difference], dtype=int)
         plan = cls(
             generator=loop.generator,
             powers=powers,
             gramians=gramians,
-            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage])),
+            coefficients=pair_coefficients(np.stack([*powers, *(gramians[i] for i in integrated), *storage])),
             signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
             nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
+            integrated=integrated,
             split=split,
             ports=ports,
             stable=loop_is_stable(loop),
@@ -1439,12 +1461,19 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     # Every power, interval energy and stored energy of every sample in one product
     # (column-major: each channel's values contiguous).
     forms = quadratic_forms(z, coefficients=plan.coefficients)
+    n_i = plan.integrated.size
     power_w = forms[:, :n_p]
-    interval = forms[:-1, n_p:2 * n_p]
-    stored = forms[:, 2 * n_p:]
+    stored = forms[:, n_p + n_i:]
     energy = np.empty((n_p, z.shape[0])).T
     energy[0] = 0.0
-    np.cumsum(interval, axis=0, out=energy[1:])
+    interval = forms[:-1, n_p:n_p + n_i]  # the integrated channels' interval energies
+    if n_i == n_p:
+        np.cumsum(interval, axis=0, out=energy[1:])
+    else:
+        energy[1:, plan.integrated] = np.cumsum(interval, axis=0)
+        storage = np.flatnonzero(~plan.nonstorage)
+        by_difference = ~np.isin(storage, plan.integrated)
+        energy[:, storage[by_difference]] = stored[:, by_difference] - stored[0, by_difference]
     # Storage channels carry a zero sign: one product over every column, no gather.
     residual = (stored.sum(axis=1) - stored[0].sum()) + energy @ np.where(plan.nonstorage, plan.signs, 0.0)
 
@@ -1455,8 +1484,10 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     crossings = None
     split = plan.split
     if split and z.shape[0] > 1:
+        # Split channels are never storage: all of them are integrated.
+        column = np.searchsorted(plan.integrated, split)
         pos, neg, ch, crossings = split_quadratic(integrator=integrator, powers=[powers[i] for i in split],
-                                                  interval=interval[:, split], trajectory=trajectory,
+                                                  interval=interval[:, column], trajectory=trajectory,
                                                   ports=plan.ports, resets=loop.sampled)
         gross_pos[split], gross_neg[split], changes[split] = pos, neg, ch
 
