@@ -956,17 +956,23 @@ class SignalCrossings:
 DIRECTION_RTOL = 1e-12
 
 
+#: Sub-steps per period of the fastest oscillation when bracketing crossings
+#: (:func:`find_crossings`).
+CROSSING_POINTS_PER_PERIOD = 16
+
+
 def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_per_period: int):
     """What :func:`find_crossings` needs of a set of signals on a loop, kept on the
-    integrator: the distinct rows, the sub-step count and length, ``rows @ Phi_h^j``
-    for j = 0..m (shape (nz, (m + 1) F); also without j = m), and the signals' modal
-    amplitudes."""
+    integrator: the distinct rows (and which one each given row is), the sub-step count
+    and length, ``rows @ Phi_h^j``
+    for j = 0..m (shape (nz, (m + 1) F); also without j = m), the signals' modal
+    amplitudes, and the kept modes' powers 0..2 (for the derivatives)."""
     cache = integrator.__dict__.setdefault("_crossing_setup", {})
     key = (rows.tobytes(), rows.shape, points_per_period)
     if key in cache:
         return cache[key]
     modal = integrator.modal
-    rows, _ = _distinct_directions(rows)
+    rows, which = _distinct_directions(rows)
     m = _subdivisions(integrator, points_per_period=points_per_period)
     h = integrator.period / m
     # rows @ Phi_h^j for j = 0..m: every sub-step value of every signal is one product.
@@ -988,13 +994,16 @@ def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_
     kept = (modal.lam.real * h > -50.0) & (modal.lam.imag >= 0)
     lam = modal.lam[kept]
     amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * np.where(lam.imag > 0, 2.0, 1.0)
-    cache[key] = (rows, m, h, sub_rows, sub_rows_open, lam, amp, np.ascontiguousarray(modal.inv[kept]))
+    # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
+    derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
+    cache[key] = (rows, which, m, h, sub_rows, sub_rows_open, lam, amp, np.ascontiguousarray(modal.inv[kept]),
+                  derivatives)
     return cache[key]
 
 
 def find_crossings(
-    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray, points_per_period: int = 16,
-    resets: bool = True,
+    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray,
+    points_per_period: int = CROSSING_POINTS_PER_PERIOD, resets: bool = True,
 ) -> SignalCrossings:
     """Every sign change of the linear signals ``rows @ z(t)`` inside the run's intervals.
 
@@ -1024,7 +1033,7 @@ def find_crossings(
     """
     z = trajectory.z
     n_int = z.shape[0] - 1
-    rows, m, h, sub_rows, sub_rows_open, lam, amp, inv_kept = _crossing_setup(
+    rows, _, m, h, sub_rows, sub_rows_open, lam, amp, inv_kept, derivatives = _crossing_setup(
         integrator=integrator, rows=rows, points_per_period=points_per_period)
     n_f = rows.shape[0]
     # Rounding level of each signal: 1e-13 of a bound on its largest value (the states'
@@ -1059,8 +1068,6 @@ def find_crossings(
         # Start from the chord between the bracket's grid values.
         t = a + h * v0 / (v0 - v1)
         f_a = np.sign(v0)
-        # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
-        derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
         for _ in range(60):
             f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
             same = np.sign(f) == f_a
@@ -1139,7 +1146,8 @@ def split_factored(
     which = None if crossings is None else crossings.indices_of(every_row)
     if which is None or np.any(which < 0):
         crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row, resets=resets)
-        which = crossings.indices_of(every_row)
+        # Its signals are every_row's distinct directions, in the set-up's order.
+        which = _crossing_setup(integrator=integrator, rows=every_row, points_per_period=CROSSING_POINTS_PER_PERIOD)[1]
     n_ch = len(factors)
     z, z_end = trajectory.z, trajectory.z_end
     n_int = z.shape[0] - 1
@@ -1376,6 +1384,8 @@ class _LedgerPlan:
     #: coefficients' second block, in this order); the others are storage channels of a
     #: loop without resets, whose energy is the change of their stored energy.
     integrated: np.ndarray
+    #: Storage channels by difference: their indices, and their stored-energy columns.
+    by_difference: tuple[np.ndarray, np.ndarray]
     #: Channels whose power changes sign, and their ports' [effort; flow] rows.
     split: list[int]
     ports: list[np.ndarray | None]
@@ -1418,6 +1428,8 @@ class _LedgerPlan:
             signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
             nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
             integrated=integrated,
+            by_difference=(np.array(sorted(by_difference), dtype=int),
+                           np.array([j for j, i in enumerate(storage_of) if i in by_difference], dtype=int)),
             split=split,
             ports=ports,
             stable=loop_is_stable(loop),
@@ -1471,9 +1483,8 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
         np.cumsum(interval, axis=0, out=energy[1:])
     else:
         energy[1:, plan.integrated] = np.cumsum(interval, axis=0)
-        storage = np.flatnonzero(~plan.nonstorage)
-        by_difference = ~np.isin(storage, plan.integrated)
-        energy[:, storage[by_difference]] = stored[:, by_difference] - stored[0, by_difference]
+        channels, columns = plan.by_difference
+        energy[:, channels] = stored[:, columns] - stored[0, columns]
     # Storage channels carry a zero sign: one product over every column, no gather.
     residual = (stored.sum(axis=1) - stored[0].sum()) + energy @ np.where(plan.nonstorage, plan.signs, 0.0)
 
