@@ -762,13 +762,15 @@ def integrate_abs_linear(
     return cumulative, changes
 
 
-def _gramian_balance_error(prims, gramians, loop: Loop) -> tuple[float, float]:
+def _gramian_balance_error(*, loop: Loop, channels: np.ndarray, gramians) -> tuple[float, float]:
     """``max |sum(sign G_p, non-storage) + (Phi^T S Phi - S) / 2|``: zero for exact
     interval Gramians (what leaves through dissipators and sources over an interval is
     what the storage loses) [J per squared state unit], and the size of the terms
-    (``max |S|`` and every ``max |G_p|``) it is rounding against."""
+    (``max |S|`` and every ``max |G_p|``) it is rounding against. ``gramians``: those of
+    the primitives ``channels`` (every non-storage one among them)."""
     lmap, phi = loop.signal_map, loop.transition
-    signs = np.array([0.0 if p.kind is Kind.STORAGE else p.kind.balance_sign for p in prims])
+    prims = loop.model.primitives
+    signs = np.array([0.0 if prims[i].kind is Kind.STORAGE else prims[i].kind.balance_sign for i in channels])
     stacked = np.stack(gramians)
     total = np.tensordot(signs, stacked, axes=1)
     storage = lmap.T @ sum((p.storage for p in prims if p.kind is Kind.STORAGE), np.zeros((lmap.shape[0],) * 2)) @ lmap
@@ -1339,8 +1341,9 @@ def split_quadratic(
     return positive, negative, changes, crossings
 
 
-def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray]:
-    """The interval Gramians of a loop's primitives (kept on its integrator)."""
+def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray], channels: np.ndarray) -> list[np.ndarray]:
+    """The interval Gramians of the primitives ``channels`` (``powers``: theirs; every
+    non-storage primitive is among them), kept on the loop's integrator."""
     integrator = loop.integrator
     cache = integrator.__dict__.setdefault("_ledger_gramians", {})
     key = b"".join(q.tobytes() for q in powers)
@@ -1353,19 +1356,51 @@ def _ledger_gramians(*, loop: Loop, powers: list[np.ndarray]) -> list[np.ndarray
         # formula pays the eigenvectors' conditioning. Keep the one whose Gramians satisfy
         # the conservation identity better, as matrices, on this loop (the first route's
         # is usually at rounding level already; then it stands).
-        prims = loop.model.primitives
-        error, size = _gramian_balance_error(prims, gramians, loop)
+        error, size = _gramian_balance_error(loop=loop, channels=channels, gramians=gramians)
         if error > GRAMIAN_ROUNDING_ULPS * np.finfo(float).eps * size:
             alternative = integrator.modal_gramians(powers)
-            if _gramian_balance_error(prims, alternative, loop)[0] < error:
+            if _gramian_balance_error(loop=loop, channels=channels, gramians=alternative)[0] < error:
                 gramians = alternative
     cache[key] = gramians
     return gramians
 
 
 #: A storage channel whose power matrix is its stored energy's rate to this (relative)
-#: takes its energy from its stored energy (:class:`_LedgerPlan`).
+#: takes its energy from its stored energy (:func:`storage_by_difference`).
 STORAGE_RATE_RTOL = 1e-12
+
+
+def storage_by_difference(*, loop: Loop, powers: list[np.ndarray], storage: dict[int, np.ndarray]) -> set[int]:
+    """Storage primitives whose energy over any interval is the change of what they store.
+
+    A storage channel's power is d/dt of its stored energy, ``A F + F^T A`` (to the bit
+    on the thesis' models): without resets its energy over [0, t] is then exactly
+    ``E(t) - E(0)``, and ``-E(0)`` over the whole transient, with no interval Gramian or
+    Lyapunov solution.
+
+    Parameters
+    ----------
+    loop : Loop
+    powers : list of ndarray, each shape (nz, nz)
+        Every primitive's power matrix over the loop state.
+    storage : dict
+        Storage primitive index -> its stored-energy matrix ``A`` over the loop state
+        (energy ``z^T A z`` [J]).
+
+    Returns
+    -------
+    set of int
+        Empty for a loop with resets (a sampled controller).
+    """
+    if loop.sampled:
+        return set()
+    f = loop.generator
+    out = set()
+    for i, a in storage.items():
+        rate = a @ f + f.T @ a
+        if np.abs(powers[i] - rate).max() <= STORAGE_RATE_RTOL * np.abs(rate).max():
+            out.add(i)
+    return out
 
 
 @dataclass(frozen=True)
@@ -1375,6 +1410,7 @@ class _LedgerPlan:
 
     generator: np.ndarray
     powers: list[np.ndarray]
+    #: Interval Gramians of the integrated channels (every channel of a loop with resets).
     gramians: list[np.ndarray]
     #: Pair coefficients of every power, interval Gramian and stored-energy matrix.
     coefficients: np.ndarray
@@ -1386,6 +1422,8 @@ class _LedgerPlan:
     integrated: np.ndarray
     #: Storage channels by difference: their indices, and their stored-energy columns.
     by_difference: tuple[np.ndarray, np.ndarray]
+    #: Their stored-energy matrices (energy ``z^T A z`` [J]).
+    stored_matrices: dict[int, np.ndarray]
     #: Channels whose power changes sign, and their ports' [effort; flow] rows.
     split: list[int]
     ports: list[np.ndarray | None]
@@ -1398,7 +1436,6 @@ class _LedgerPlan:
         prims = loop.model.primitives
         lmap = loop.signal_map
         powers = [lmap.T @ p.power @ lmap for p in prims]
-        gramians = _ledger_gramians(loop=loop, powers=powers)
         storage = [0.5 * (lmap.T @ p.storage @ lmap) for p in prims if p.kind is Kind.STORAGE]
         biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
         # Channels whose power changes sign: sources, couplings, aggregates. One that is
@@ -1408,28 +1445,21 @@ class _LedgerPlan:
                  and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
         ports = [None if prims[i].effort is None or prims[i].flow is None
                  else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
-        # A storage channel's power is d/dt of its stored energy, S F + F^T S (to the bit
-        # on the thesis' models): without resets its energy over [0, t] is then the change
-        # of what it stores, exactly, and needs no interval Gramian.
         storage_of = dict(zip((i for i, p in enumerate(prims) if p.kind is Kind.STORAGE), storage))
-        by_difference = set()
-        if not loop.sampled:
-            f = loop.generator
-            for i, s in storage_of.items():
-                rate = s @ f + f.T @ s
-                if np.abs(powers[i] - rate).max() <= STORAGE_RATE_RTOL * np.abs(rate).max():
-                    by_difference.add(i)
+        by_difference = storage_by_difference(loop=loop, powers=powers, storage=storage_of)
         integrated = np.array([i for i in range(len(prims)) if i not in by_difference], dtype=int)
+        gramians = _ledger_gramians(loop=loop, powers=[powers[i] for i in integrated], channels=integrated)
         plan = cls(
             generator=loop.generator,
             powers=powers,
             gramians=gramians,
-            coefficients=pair_coefficients(np.stack([*powers, *(gramians[i] for i in integrated), *storage])),
+            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage])),
             signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
             nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
             integrated=integrated,
             by_difference=(np.array(sorted(by_difference), dtype=int),
                            np.array([j for j, i in enumerate(storage_of) if i in by_difference], dtype=int)),
+            stored_matrices={i: storage_of[i] for i in by_difference},
             split=split,
             ports=ports,
             stable=loop_is_stable(loop),
@@ -1446,7 +1476,11 @@ class _LedgerPlan:
         nz = self.generator.shape[0]
         if not self.powers:
             return np.zeros((0, nz, nz))
-        return np.stack(solve_continuous_energy(generator=self.generator, powers=self.powers)[0])
+        # A storage channel by difference takes -E(0) over the whole transient: -A.
+        solved = iter(solve_continuous_energy(generator=self.generator,
+                                              powers=[self.powers[i] for i in self.integrated])[0])
+        return np.stack([-self.stored_matrices[i] if i in self.stored_matrices else next(solved)
+                         for i in range(len(self.powers))])
 
 
 def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -> Ledger:
