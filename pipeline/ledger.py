@@ -1122,7 +1122,8 @@ def split_factored(
         ``integral_at(channel, root, zk, w, t)``: for each cut (``channel`` and
         ``root``, shape (R,)), the channel's exact integral over ``[0, t[root]]`` from
         the interval start ``zk[root]``; ``zk`` (shape (U, nz)), its modal coordinates
-        ``w`` (shape (U, n)) and ``t`` (shape (U,)) are per distinct root.
+        ``w`` (shape (U, n)) and ``t`` (shape (U,)) are per distinct root. The cuts
+        come sorted by channel.
     interval : ndarray, shape (N - 1, C)
         Each channel's exact integral over each interval.
     resets : bool
@@ -1207,8 +1208,8 @@ def _unit_directions(rows: np.ndarray) -> np.ndarray:
 
 def _parallel(a: np.ndarray, b: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> bool:
     """Whether two rows are equal up to a nonzero factor (as :func:`_distinct_directions`)."""
-    units = _unit_directions(np.stack([a, b]))
-    return bool(np.abs(units[0] - units[1]).max() <= rtol)
+    big_a, big_b = a[np.argmax(np.abs(a))], b[np.argmax(np.abs(b))]
+    return bool(np.abs(a / (big_a or 1.0) - b / (big_b or 1.0)).max() <= rtol)
 
 
 def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> tuple[np.ndarray, np.ndarray]:
@@ -1300,10 +1301,8 @@ def split_quadratic(
             # int_0^t z^T Q z = z0^T X z0 - z(t)^T X z(t) = -d^T X (2 z0 + d) with
             # d = z(t) - z0 = V (expm1(lam t) w): one state per cut, no (n, n) table of
             # exponentials, and d is accurate however short t is.
-            # Every channel's X side by side: one product gives d^T X_c for every cut.
-            solutions = np.concatenate(integrator._lyapunov_solutions([powers[c] for c in factored]), axis=1)
+            solutions = integrator._lyapunov_solutions([powers[c] for c in factored])
             vec = modal.vec * integrator.scale[:, None]
-            nz = vec.shape[0]
 
             modes, weight = modal.real_half
             vec_half = (vec[:, modes] * weight[None, :]).T
@@ -1311,13 +1310,13 @@ def split_quadratic(
             def integral_at(channel, root, zk, w, t):
                 # Each conjugate pair once (the state is real): half the exponentials.
                 d_all = np.real((np.expm1(t[:, None] * modal.lam[None, modes]) * w[:, modes]) @ vec_half)
+                d, z_cut = d_all[root], zk[root]
                 out = np.empty(root.size)
-                # Chunks bound the (cuts, channels * nz) product on long runs.
-                for lo in range(0, root.size, 2**15):
-                    r = root[lo:lo + 2**15]
-                    d = d_all[r]
-                    dx = (d @ solutions).reshape(r.size, -1, nz)[np.arange(r.size), channel[lo:lo + 2**15]]
-                    out[lo:lo + 2**15] = -(dx * (2.0 * zk[r] + d)).sum(axis=1)
+                # The cuts come grouped by channel (split_factored sorts them so): one
+                # product with each channel's X over its own block.
+                bounds = np.searchsorted(channel, np.arange(len(solutions) + 1))
+                for c, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+                    out[lo:hi] = -((d[lo:hi] @ solutions[c]) * (2.0 * z_cut[lo:hi] + d[lo:hi])).sum(axis=1)
                 return out
         else:
             mu, small = _modal_pairs(integrator)
