@@ -1104,6 +1104,7 @@ def split_factored(
     interval: np.ndarray,
     resets: bool = True,
     crossings: SignalCrossings | None = None,
+    totals: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, SignalCrossings]:
     """Positive and negative parts of channels whose sign is a product of linear signals.
 
@@ -1131,10 +1132,12 @@ def split_factored(
         channel can also change sign there.
     crossings : SignalCrossings, optional
         Crossings already found on this run; used when they cover every factor.
+    totals : bool
+        Return the sums over the run (shape (C,)) instead of per interval.
 
     Returns
     -------
-    positive, negative : ndarray, shape (N - 1, C)
+    positive, negative : ndarray, shape (N - 1, C), or (C,) with ``totals``
         Per interval, the integral where the channel is positive and minus it where
         negative (both >= 0).
     sign_changes : ndarray of int, shape (C,)
@@ -1156,17 +1159,25 @@ def split_factored(
     n_int = z.shape[0] - 1
     positive = np.maximum(interval, 0.0)
     negative = np.maximum(-interval, 0.0)
+    if totals:
+        positive, negative = positive.sum(axis=0), negative.sum(axis=0)
     changes = np.zeros(n_ch, dtype=int)
-    picks = [np.flatnonzero(crossings.signal == which[f]) for f in range(every_row.shape[0])]
-    if sum(i.size for i in picks):
+    # Every factor row's crossings (those of its signal), factor after factor: each
+    # signal's crossings in one block of a sort by signal.
+    signal_order = np.argsort(crossings.signal, kind="stable")
+    counts = np.bincount(crossings.signal, minlength=crossings.rows.shape[0])
+    lens = counts[which]
+    n_cuts = int(lens.sum())
+    if n_cuts:
+        block_start = np.concatenate([[0], np.cumsum(counts)[:-1]])[which]
+        picked = signal_order[np.arange(n_cuts) + np.repeat(block_start - (np.cumsum(lens) - lens), lens)]
         # Roots only in the intervals some channel needs: restrict to the distinct ones.
-        picked = np.concatenate(picks)
         mask = np.zeros(crossings.signal.size, dtype=bool)
         mask[picked] = True
         used = np.flatnonzero(mask)
         k_u, t_u = crossings.interval[used], crossings.offset_s[used]
         position = (np.cumsum(mask) - 1)[picked]
-        c_all = np.concatenate([np.full(i.size, every_owner[f]) for f, i in enumerate(picks)])
+        c_all = np.repeat(every_owner, lens)
         order = np.lexsort((t_u[position], k_u[position], c_all))
         root, c_all = position[order], c_all[order]
         k_all = k_u[root]
@@ -1179,11 +1190,23 @@ def split_factored(
         first = np.r_[True, key[1:] != key[:-1]]
         last = np.r_[key[1:] != key[:-1], True]
         seg = at - np.where(first, 0.0, np.r_[0.0, at[:-1]])
-        tail = interval[k_all[last], c_all[last]] - at[last]
-        positive[k_all[last], c_all[last]] = np.maximum(tail, 0.0)
-        negative[k_all[last], c_all[last]] = np.maximum(-tail, 0.0)
-        np.add.at(positive, (k_all, c_all), np.maximum(seg, 0.0))
-        np.add.at(negative, (k_all, c_all), np.maximum(-seg, 0.0))
+        k_last, c_last = k_all[last], c_all[last]
+        whole = interval[k_last, c_last]
+        tail = whole - at[last]
+        if totals:
+            # Each cut interval's uncut parts out, its pieces in.
+            def per_channel(values, channels):
+                return np.bincount(channels, weights=values, minlength=n_ch)
+
+            positive += (per_channel(np.maximum(seg, 0.0), c_all) + per_channel(np.maximum(tail, 0.0), c_last)
+                         - per_channel(np.maximum(whole, 0.0), c_last))
+            negative += (per_channel(np.maximum(-seg, 0.0), c_all) + per_channel(np.maximum(-tail, 0.0), c_last)
+                         - per_channel(np.maximum(-whole, 0.0), c_last))
+        else:
+            positive[k_last, c_last] = np.maximum(tail, 0.0)
+            negative[k_last, c_last] = np.maximum(-tail, 0.0)
+            np.add.at(positive, (k_all, c_all), np.maximum(seg, 0.0))
+            np.add.at(negative, (k_all, c_all), np.maximum(-seg, 0.0))
     if resets:
         # A held input can flip a channel's sign at a sample instant.
         rows, tiny = crossings.rows, crossings.tiny
@@ -1330,8 +1353,8 @@ def split_quadratic(
 
         pos, neg, ch, crossings = split_factored(integrator=integrator, trajectory=trajectory,
                                                  factors=[kinds[c][1] for c in factored], integral_at=integral_at,
-                                                 interval=interval[:, factored], resets=resets)
-        positive[factored], negative[factored], changes[factored] = pos.sum(axis=0), neg.sum(axis=0), ch
+                                                 interval=interval[:, factored], resets=resets, totals=True)
+        positive[factored], negative[factored], changes[factored] = pos, neg, ch
     if general:
         fine = SubGrid(integrator=integrator, trajectory=trajectory)
         pos, neg, ch = gross_energies(integrator=integrator, powers=[powers[c] for c in general],
