@@ -738,9 +738,10 @@ def integrate_abs_linear(
     if modal is not None:
         modes, weight = modal.real_half  # each conjugate pair once (the signal is real)
         cv = ((row * integrator.scale) @ modal.vec)[modes] * weight  # c^T in modal coordinates
+        to_modes = (modal.inv[modes] / integrator.scale[None, :]).T  # z -> w of those modes
 
-        def integral_at(_channel, root, _zk, w, t):
-            return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * w[:, modes]) @ cv)[root]
+        def integral_at(_channel, root, zk, t):
+            return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * (zk @ to_modes)) @ cv)[root]
 
         pos, neg, changes, _ = split_factored(integrator=integrator, trajectory=trajectory,
                                               factors=[row[None, :]], integral_at=integral_at,
@@ -1100,7 +1101,7 @@ def split_factored(
     integrator: IntervalIntegrator,
     trajectory: Trajectory,
     factors: list[np.ndarray],
-    integral_at: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    integral_at: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray],
     interval: np.ndarray,
     resets: bool = True,
     crossings: SignalCrossings | None = None,
@@ -1120,11 +1121,10 @@ def split_factored(
     trajectory : Trajectory
     factors : list of ndarray, each shape (r, nz)
     integral_at : callable
-        ``integral_at(channel, root, zk, w, t)``: for each cut (``channel`` and
-        ``root``, shape (R,)), the channel's exact integral over ``[0, t[root]]`` from
-        the interval start ``zk[root]``; ``zk`` (shape (U, nz)), its modal coordinates
-        ``w`` (shape (U, n)) and ``t`` (shape (U,)) are per distinct root. The cuts
-        come sorted by channel.
+        ``integral_at(channel, root, zk, t)``: for each cut (``channel`` and ``root``,
+        shape (R,)), the channel's exact integral over ``[0, t[root]]`` from the
+        interval start ``zk[root]``; ``zk`` (shape (U, nz)) and ``t`` (shape (U,)) are
+        per distinct root. The cuts come sorted by channel.
     interval : ndarray, shape (N - 1, C)
         Each channel's exact integral over each interval.
     resets : bool
@@ -1144,7 +1144,6 @@ def split_factored(
     crossings : SignalCrossings
         Those used (for reuse by other channels of the run).
     """
-    modal = integrator.modal
     every_row = np.concatenate(factors, axis=0)
     every_owner = np.concatenate([np.full(f.shape[0], c) for c, f in enumerate(factors)])
     # Channels share signals (one current is the flow of several ports): each distinct
@@ -1178,18 +1177,19 @@ def split_factored(
         k_u, t_u = crossings.interval[used], crossings.offset_s[used]
         position = (np.cumsum(mask) - 1)[picked]
         c_all = np.repeat(every_owner, lens)
-        order = np.lexsort((t_u[position], k_u[position], c_all))
+        order = np.lexsort((t_u[position], c_all * n_int + k_u[position]))
         root, c_all = position[order], c_all[order]
         k_all = k_u[root]
         zk = z[k_u]
-        at = integral_at(c_all, root, zk, modal.coordinates(zk / integrator.scale), t_u)
+        at = integral_at(c_all, root, zk, t_u)
         changes += np.bincount(c_all, minlength=n_ch)
         # Cut each crossed interval at its roots: segments between consecutive roots,
         # the last one ending at the interval's exact integral.
         key = c_all * n_int + k_all
-        first = np.r_[True, key[1:] != key[:-1]]
-        last = np.r_[key[1:] != key[:-1], True]
-        seg = at - np.where(first, 0.0, np.r_[0.0, at[:-1]])
+        new_key = key[1:] != key[:-1]
+        first = np.concatenate(([True], new_key))
+        last = np.concatenate((new_key, [True]))
+        seg = at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1])))
         k_last, c_last = k_all[last], c_all[last]
         whole = interval[k_last, c_last]
         tail = whole - at[last]
@@ -1329,10 +1329,11 @@ def split_quadratic(
 
             modes, weight = modal.real_half
             vec_half = (vec[:, modes] * weight[None, :]).T
+            to_modes = (modal.inv[modes] / integrator.scale[None, :]).T  # z -> w of those modes
 
-            def integral_at(channel, root, zk, w, t):
+            def integral_at(channel, root, zk, t):
                 # Each conjugate pair once (the state is real): half the exponentials.
-                d_all = np.real((np.expm1(t[:, None] * modal.lam[None, modes]) * w[:, modes]) @ vec_half)
+                d_all = np.real((np.expm1(t[:, None] * modal.lam[None, modes]) * (zk @ to_modes)) @ vec_half)
                 d, z_cut = d_all[root], zk[root]
                 out = np.empty(root.size)
                 # The cuts come grouped by channel (split_factored sorts them so): one
@@ -1345,8 +1346,8 @@ def split_quadratic(
             mu, small = _modal_pairs(integrator)
             qm = np.stack([modal.vec.T @ (powers[c] * outer) @ modal.vec for c in factored])
 
-            def integral_at(channel, root, _zk, w, t):
-                w, t = w[root], t[root]
+            def integral_at(channel, root, zk, t):
+                w, t = modal.coordinates(zk / integrator.scale)[root], t[root]
                 growth = np.exp(t[:, None] * modal.lam[None, :])
                 weighted = qm[channel] * _phi_matrix(mu, small, t, growth)
                 return np.real(((weighted @ w[:, :, None])[:, :, 0] * w).sum(axis=1))
