@@ -123,7 +123,9 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
     print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores; every ledger channel, "
           f"gross split, both op-amp models; pipeline allocator settings {'on' if allocator else 'unavailable'}]")
     print(f"  time ratio python-control initial_response (states alone) / exact ledger: {t_states / t_exact:.2f}"
-          " (goal >= 1)")
+          " (goal >= 1; new system, set-up included)")
+    print(f"  ... the same against the exact ledger of another initial condition on a known system: "
+          f"{t_states / t_warm:.2f}")
     print(f"  time ratio python-control (states + powers + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
     print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f} (goal >= 30)")
     print(f"  absolute times: exact {1e3 * t_exact:.1f} ms (new system), {1e3 * t_warm:.1f} ms (known system); "
