@@ -31,7 +31,7 @@ from pipeline.ledger import compute_ledger, simpson_cumulative
 from pipeline.reference import thesis_expm_trajectory
 from pipeline.simulate import build_loop, simulate_loop
 from pipeline.study import build_study
-from tests.benchmarks.timing import best_of
+from tests.benchmarks.timing import best_of, best_of_interleaved
 
 CHANNELS = ("beam_damping", "feedback_resistor", "output_resistor", "opamp_source")
 
@@ -114,11 +114,12 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
 
     led = benchmark.pedantic(exact, rounds=3, iterations=1)
     # Best of many: this machine's timings wander by tens of per cent between calls.
-    t_exact, led = best_of(exact, repeat=30)
-    t_warm, _ = best_of(lambda: exact(fresh=False), repeat=30)
+    # The contenders take turns (see best_of_interleaved), best of 30 each.
+    best, last = best_of_interleaved({"exact": exact, "warm": lambda: exact(fresh=False),
+                                      "states": python_control_states, "ctrl": python_control}, repeat=30)
+    t_exact, t_warm, t_states, t_ctrl = best["exact"], best["warm"], best["states"], best["ctrl"]
+    led, e_ctrl = last["exact"], last["ctrl"]
     t_thesis, e_thesis = best_of(thesis, repeat=3)
-    t_states, _ = best_of(python_control_states, repeat=30)
-    t_ctrl, e_ctrl = best_of(python_control, repeat=30)
     cores = os.cpu_count()
     print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores; every ledger channel, "
           f"gross split, both op-amp models; pipeline allocator settings {'on' if allocator else 'unavailable'}]")

@@ -13,3 +13,21 @@ def best_of(fn, repeat: int = 3):
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def best_of_interleaved(fns: dict, repeat: int = 30) -> tuple[dict, dict]:
+    """Shortest wall time [s] of each of ``fns`` (name -> callable) over ``repeat``
+    rounds that call each once in turn, and each one's last result.
+
+    Taking turns puts every contender through the same phases of a machine whose speed
+    wanders (a virtual machine's neighbours), so their ratio does not depend on which
+    ran during a slow spell.
+    """
+    best = {name: float("inf") for name in fns}
+    out = {}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            out[name] = fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best, out
