@@ -108,16 +108,25 @@ class IntervalIntegrator:
                    modal=modal)
 
     def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
-        """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method)."""
+        """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method; read-only)."""
         return self._lyapunov_solutions([power])[0]
 
     def _lyapunov_solutions(self, powers: list[np.ndarray]) -> list[np.ndarray]:
         # Balanced, then refined with an extended-precision residual
         # (pipeline.allocation, memoised there): a stiff loop's plain float64 solution
-        # costs the ledger two to three digits.
+        # costs the ledger two to three digits. Kept here too, read-only: a run asks for
+        # the same solutions three times (Gramians, totals, cut integrals).
         from pipeline.allocation import solve_continuous_energy
 
-        return solve_continuous_energy(generator=self.generator, powers=list(powers))[0]
+        cache = self.__dict__.setdefault("_solutions", {})
+        keys = [q.tobytes() for q in powers]
+        missing = [q for q, key in zip(powers, keys) if key not in cache]
+        if missing:
+            for key, x in zip([q.tobytes() for q in missing],
+                              solve_continuous_energy(generator=self.generator, powers=missing)[0]):
+                x.setflags(write=False)
+                cache[key] = x
+        return [cache[key] for key in keys]
 
     def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
         """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz).
@@ -1432,6 +1441,7 @@ class _LedgerPlan:
     run of the same loop, such as another initial condition, reuses it)."""
 
     generator: np.ndarray
+    integrator: IntervalIntegrator
     powers: list[np.ndarray]
     #: Interval Gramians of the integrated channels (every channel of a loop with resets).
     gramians: list[np.ndarray]
@@ -1474,6 +1484,7 @@ class _LedgerPlan:
         gramians = _ledger_gramians(loop=loop, powers=[powers[i] for i in integrated], channels=integrated)
         plan = cls(
             generator=loop.generator,
+            integrator=loop.integrator,
             powers=powers,
             gramians=gramians,
             coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage])),
@@ -1493,15 +1504,12 @@ class _LedgerPlan:
     @functools.cached_property
     def energy_matrices(self) -> np.ndarray:
         """``W_p`` of each primitive over the whole transient of a stable continuous
-        loop, shape (P, nz, nz) (Lyapunov solutions, memoised in the allocation)."""
-        from pipeline.allocation import solve_continuous_energy
-
+        loop, shape (P, nz, nz) (Lyapunov solutions, kept by the integrator)."""
         nz = self.generator.shape[0]
         if not self.powers:
             return np.zeros((0, nz, nz))
         # A storage channel by difference takes -E(0) over the whole transient: -A.
-        solved = iter(solve_continuous_energy(generator=self.generator,
-                                              powers=[self.powers[i] for i in self.integrated])[0])
+        solved = iter(self.integrator._lyapunov_solutions([self.powers[i] for i in self.integrated]))
         return np.stack([-self.stored_matrices[i] if i in self.stored_matrices else next(solved)
                          for i in range(len(self.powers))])
 
