@@ -1163,7 +1163,7 @@ def split_factored(
         # Its signals are every_row's distinct directions, in the set-up's order.
         which = _crossing_setup(integrator=integrator, rows=every_row, points_per_period=CROSSING_POINTS_PER_PERIOD)[1]
     n_ch = len(factors)
-    z, z_end = trajectory.z, trajectory.z_end
+    z = trajectory.z
     n_int = z.shape[0] - 1
     positive = np.maximum(interval, 0.0)
     negative = np.maximum(-interval, 0.0)
@@ -1219,7 +1219,7 @@ def split_factored(
     if resets:
         # A held input can flip a channel's sign at a sample instant.
         rows, tiny = crossings.rows, crossings.tiny
-        start_vals, end_vals = z @ rows.T, z_end @ rows.T
+        start_vals, end_vals = z @ rows.T, trajectory.z_end @ rows.T
         start_sign = np.where(np.abs(start_vals) <= tiny, 0.0, np.sign(start_vals))
         end_sign = np.where(np.abs(end_vals) <= tiny, 0.0, np.sign(end_vals))
         start_c = np.ones((z.shape[0], n_ch))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -210,9 +210,8 @@ class Trajectory:
         Sample times [s].
     z : ndarray, shape (N, nz)
         Loop state just after each sample instant (the held input already updated).
-    z_end : ndarray, shape (N, nz)
-        Loop state at the end of the interval that starts at each sample (the last row
-        repeats the last state; it starts no interval).
+    transition : ndarray, shape (nz, nz)
+        The loop's ``exp(F T)`` (for :attr:`z_end`).
     overflowed : bool
         True when the response left float64's useful range and was cut short.
     saturated_samples : int
@@ -221,9 +220,19 @@ class Trajectory:
 
     time_s: np.ndarray
     z: np.ndarray
-    z_end: np.ndarray
-    overflowed: bool
-    saturated_samples: int
+    transition: np.ndarray = field(repr=False)
+    overflowed: bool = False
+    saturated_samples: int = 0
+
+    @functools.cached_property
+    def z_end(self) -> np.ndarray:
+        """Loop state at the end of the interval that starts at each sample, shape
+        (N, nz) (the last row repeats the last state; it starts no interval). Computed
+        when first asked for: only loops with resets and the general sign route need it."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            z_end = self.z @ self.transition.T
+        z_end[-1] = self.z[-1]
+        return z_end
 
 
 def sample_times(*, horizon: float, samples: int) -> np.ndarray:
@@ -301,11 +310,9 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
         overflowed = not float(np.max(np.abs(z), initial=0.0)) < OVERFLOW_LIMIT
         if overflowed:
             bad = ~np.all(np.abs(z) < OVERFLOW_LIMIT, axis=1)
-        z_end = z @ phi.T
     last = int(np.argmax(bad)) - 1 if overflowed else samples - 1
     last = max(last, 0)
-    z, z_end = z[: last + 1], z_end[: last + 1]
-    z_end[last] = z[last]
+    z = z[: last + 1]
     saturated = 0
     if loop.sampled and loop.law.force_limit is not None:
         unsat = -(z[:, :n] @ loop.law.gain.T)
@@ -313,4 +320,4 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
     if overflowed:
         log.warning("response overflowed after %d of %d samples; the run is cut short", last + 1, samples)
     time_s = np.arange(last + 1) * loop.period
-    return Trajectory(time_s=time_s, z=z, z_end=z_end, overflowed=overflowed, saturated_samples=saturated)
+    return Trajectory(time_s=time_s, z=z, transition=phi, overflowed=overflowed, saturated_samples=saturated)
