@@ -752,6 +752,23 @@ def integrate_abs_linear(
         def integral_at(_channel, root, zk, t):
             return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * (zk @ to_modes)) @ cv)[root]
 
+        signal = None if crossings is None or resets else crossings.index_of(row)
+        if signal is not None:
+            # The run's crossings of this signal, in time order (find_crossings keeps
+            # each signal's in order): cut each crossed interval at its roots directly.
+            pick = np.flatnonzero(crossings.signal == signal)
+            k = crossings.interval[pick]
+            at = integral_at(None, np.arange(k.size), trajectory.z[k], crossings.offset_s[pick])
+            new_interval = k[1:] != k[:-1]
+            first, last = np.concatenate(([True], new_interval)), np.concatenate((new_interval, [True]))
+            pieces = np.abs(at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1]))))
+            absolute = np.abs(per_interval)
+            k_last = k[last]
+            absolute[k_last] = (np.bincount(k, weights=pieces, minlength=per_interval.size)[k_last]
+                                + np.abs(per_interval[k_last] - at[last]))
+            cumulative = np.zeros(per_interval.size + 1)
+            np.cumsum(absolute, out=cumulative[1:])
+            return cumulative, int(k.size)
         pos, neg, changes, _ = split_factored(integrator=integrator, trajectory=trajectory,
                                               factors=[row[None, :]], integral_at=integral_at,
                                               interval=per_interval[:, None], resets=resets, crossings=crossings)
