@@ -1097,24 +1097,27 @@ def find_crossings(
         # Start from the chord between the bracket's grid values.
         t = a + h * v0 / (v0 - v1)
         f_a = np.sign(v0)
-        for _ in range(60):
-            f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
-            same = np.sign(f) == f_a
-            a = np.where(same, t, a)
-            b = np.where(same, b, t)
-            # Halley's step (cubic convergence: two or three iterates from the chord).
-            denom = 2 * df * df - f * ddf
-            step_t = np.where(denom != 0, 2 * f * df / np.where(denom != 0, denom, 1.0), np.inf)
-            t_new = t - step_t
-            outside = ~((t_new >= a) & (t_new <= b))
-            t = np.where(outside, 0.5 * (a + b), t_new)
-            # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
-            # sub-step is far below rounding. Halley's error after a step of size s is
-            # of order (omega s)^2 s, with omega h < 1 on this grid: a step below 1e-5 h
-            # leaves far less than 1e-9 h (on the BPE run, the next steps are all below
-            # 3e-14 h), so the iterate it produced is accepted without another evaluation.
-            if np.all((~outside & (np.abs(step_t) <= 1e-5 * h)) | (b - a <= 1e-9 * h)):
-                break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for _ in range(60):
+                f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
+                same = np.sign(f) == f_a
+                a = np.where(same, t, a)
+                b = np.where(same, b, t)
+                # Halley's step (cubic convergence: two or three iterates from the chord);
+                # a zero denominator gives an infinite or undefined step, which is not
+                # inside the bracket, so that iterate bisects instead.
+                step_t = 2 * f * df / (2 * df * df - f * ddf)
+                t_new = t - step_t
+                inside = (t_new >= a) & (t_new <= b)
+                t = np.where(inside, t_new, 0.5 * (a + b))
+                # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
+                # sub-step is far below rounding. Halley's error after a step of size s
+                # is of order (omega s)^2 s, with omega h < 1 on this grid: a step below
+                # 1e-5 h leaves far less than 1e-9 h (on the BPE run, the next steps are
+                # all below 3e-14 h), so the iterate it produced is accepted without
+                # another evaluation.
+                if np.all((inside & (np.abs(step_t) <= 1e-5 * h)) | (b - a <= 1e-9 * h)):
+                    break
         found_k.append(lo + ks)
         found_t.append(t)
         found_f.append(fs)
