@@ -21,12 +21,21 @@ def best_of_interleaved(fns: dict, repeat: int = 30) -> tuple[dict, dict]:
 
     Taking turns puts every contender through the same phases of a machine whose speed
     wanders (a virtual machine's neighbours), so their ratio does not depend on which
-    ran during a slow spell.
+    ran during a slow spell. Each round takes them in a new order (shuffled, fixed
+    seed), so that each follows every other about equally often: what ran just before
+    leaves the caches to the next (after python-control with its powers, the BPE ledger
+    ran 1 ms slower than after python-control alone).
     """
+    import random
+
     best = {name: float("inf") for name in fns}
     out = {}
+    names = list(fns)
+    shuffle = random.Random(0).shuffle
     for _ in range(repeat):
-        for name, fn in fns.items():
+        shuffle(names)
+        for name in names:
+            fn = fns[name]
             t0 = time.perf_counter()
             out[name] = fn()
             best[name] = min(best[name], time.perf_counter() - t0)
