@@ -717,6 +717,18 @@ def split_by_sign(
     return positive, negative, changes
 
 
+def _cut_segments(key: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pieces of cut intervals: for cuts sorted by ``key`` (one key per channel and
+    interval) and then by time, ``at`` the integral from the interval's start to each
+    cut, returns each piece up to a cut (``at`` minus the previous cut's in the same
+    interval) and a mask of each interval's last cut (its tail runs to the interval's
+    end)."""
+    new_key = key[1:] != key[:-1]
+    first = np.concatenate(([True], new_key))
+    last = np.concatenate((new_key, [True]))
+    return at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1]))), last
+
+
 def integrate_abs_linear(
     *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None,
     resets: bool = True, crossings: "SignalCrossings | None" = None,
@@ -749,8 +761,11 @@ def integrate_abs_linear(
         cv = ((row * integrator.scale) @ modal.vec)[modes] * weight  # c^T in modal coordinates
         to_modes = (modal.inv[modes] / integrator.scale[None, :]).T  # z -> w of those modes
 
+        def integral_from_start(zk, t):
+            return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * (zk @ to_modes)) @ cv)
+
         def integral_at(_channel, root, zk, t):
-            return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * (zk @ to_modes)) @ cv)[root]
+            return integral_from_start(zk, t)[root]
 
         signal = None if crossings is None or resets else crossings.index_of(row)
         if signal is not None:
@@ -758,13 +773,11 @@ def integrate_abs_linear(
             # each signal's in order): cut each crossed interval at its roots directly.
             pick = np.flatnonzero(crossings.signal == signal)
             k = crossings.interval[pick]
-            at = integral_at(None, np.arange(k.size), trajectory.z[k], crossings.offset_s[pick])
-            new_interval = k[1:] != k[:-1]
-            first, last = np.concatenate(([True], new_interval)), np.concatenate((new_interval, [True]))
-            pieces = np.abs(at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1]))))
+            at = integral_from_start(trajectory.z[k], crossings.offset_s[pick])
+            pieces, last = _cut_segments(k, at)
             absolute = np.abs(per_interval)
             k_last = k[last]
-            absolute[k_last] = (np.bincount(k, weights=pieces, minlength=per_interval.size)[k_last]
+            absolute[k_last] = (np.bincount(k, weights=np.abs(pieces), minlength=per_interval.size)[k_last]
                                 + np.abs(per_interval[k_last] - at[last]))
             cumulative = np.zeros(per_interval.size + 1)
             np.cumsum(absolute, out=cumulative[1:])
@@ -1020,9 +1033,11 @@ def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_
     # are left out: at a continuous loop's sample instants they hold only rounding, and
     # their derivative would throw the iteration off. Of a complex-conjugate pair one
     # mode is kept, twice (the signal is real).
-    kept = (modal.lam.real * h > -50.0) & (modal.lam.imag >= 0)
+    modes, weight = modal.real_half
+    alive = modal.lam[modes].real * h > -50.0
+    kept, weight = modes[alive], weight[alive]
     lam = modal.lam[kept]
-    amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * np.where(lam.imag > 0, 2.0, 1.0)
+    amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * weight
     # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
     derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
     cache[key] = (rows, which, m, h, sub_rows, sub_rows_open, lam, amp, np.ascontiguousarray(modal.inv[kept]),
@@ -1214,11 +1229,7 @@ def split_factored(
         changes += np.bincount(c_all, minlength=n_ch)
         # Cut each crossed interval at its roots: segments between consecutive roots,
         # the last one ending at the interval's exact integral.
-        key = c_all * n_int + k_all
-        new_key = key[1:] != key[:-1]
-        first = np.concatenate(([True], new_key))
-        last = np.concatenate((new_key, [True]))
-        seg = at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1])))
+        seg, last = _cut_segments(c_all * n_int + k_all, at)
         k_last, c_last = k_all[last], c_all[last]
         whole = interval[k_last, c_last]
         tail = whole - at[last]
@@ -1489,7 +1500,7 @@ class _LedgerPlan:
         prims = loop.model.primitives
         lmap = loop.signal_map
         powers = [lmap.T @ p.power @ lmap for p in prims]
-        storage = [0.5 * (lmap.T @ p.storage @ lmap) for p in prims if p.kind is Kind.STORAGE]
+        storage_of = {i: 0.5 * (lmap.T @ p.storage @ lmap) for i, p in enumerate(prims) if p.kind is Kind.STORAGE}
         biggest = max((float(np.abs(q).max()) for q in powers), default=0.0)
         # Channels whose power changes sign: sources, couplings, aggregates. One that is
         # identically zero (an ideal transformer's net power) has only rounding for a sign.
@@ -1498,7 +1509,6 @@ class _LedgerPlan:
                  and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
         ports = [None if prims[i].effort is None or prims[i].flow is None
                  else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
-        storage_of = dict(zip((i for i, p in enumerate(prims) if p.kind is Kind.STORAGE), storage))
         by_difference = storage_by_difference(loop=loop, powers=powers, storage=storage_of)
         integrated = np.array([i for i in range(len(prims)) if i not in by_difference], dtype=int)
         gramians = _ledger_gramians(loop=loop, powers=[powers[i] for i in integrated], channels=integrated)
@@ -1507,7 +1517,7 @@ class _LedgerPlan:
             integrator=loop.integrator,
             powers=powers,
             gramians=gramians,
-            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage])),
+            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage_of.values()])),
             signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
             nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
             integrated=integrated,

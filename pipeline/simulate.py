@@ -69,9 +69,15 @@ class Loop:
         from pipeline.ledger import IntervalIntegrator
 
         integrator = IntervalIntegrator.for_loop(generator=self.generator, period=self.period,
-                                                 balancing=self.__dict__.get("_balancing"))
+                                                 balancing=self.balancing)
         integrator.seed_transition(t=self.period, transition=self.transition)
         return integrator
+
+    @functools.cached_property
+    def balancing(self) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`balance_generator` of the generator (the transition matrix and the
+        integrator both work in these coordinates)."""
+        return balance_generator(self.generator)
 
     @property
     def n_loop_states(self) -> int:
@@ -106,16 +112,16 @@ def build_loop(*, model: PlantModel, law: FeedbackLaw, period: float) -> Loop:
     else:
         generator = model.a - model.b @ law.gain
         signal_map = np.vstack([np.eye(n), -law.gain])
-    scale, balanced = balance_generator(generator)
+    balancing = balance_generator(generator)
     loop = Loop(
         model=model,
         law=law,
         period=period,
         generator=generator,
         signal_map=signal_map,
-        transition=balanced_expm(generator, period, balancing=(scale, balanced)),
+        transition=balanced_expm(generator, period, balancing=balancing),
     )
-    loop.__dict__["_balancing"] = (scale, balanced)  # the integrator balances the same matrix
+    loop.__dict__["balancing"] = balancing  # the cached property, already at hand
     return loop
 
 
@@ -221,8 +227,8 @@ class Trajectory:
     time_s: np.ndarray
     z: np.ndarray
     transition: np.ndarray = field(repr=False)
-    overflowed: bool = False
-    saturated_samples: int = 0
+    overflowed: bool
+    saturated_samples: int
 
     @functools.cached_property
     def z_end(self) -> np.ndarray:
