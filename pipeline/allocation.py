@@ -145,14 +145,19 @@ def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray
 
 
 def _kronecker_sum(a: np.ndarray) -> np.ndarray:
-    """``kron(I, a) + kron(a, I)``, shape (n^2, n^2), without forming either product."""
+    """``kron(I, a) + kron(a, I)``, shape (n^2, n^2), written into its nonzero entries
+    (each term has n^3 of them; neither product is formed)."""
     n = a.shape[0]
-    eye = np.eye(n)
-    return (eye[:, None, :, None] * a[None, :, None, :] + a[:, None, :, None] * eye[None, :, None, :]).reshape(n * n, n * n)
+    out = np.zeros((n, n, n, n))
+    idx = np.arange(n)
+    out[idx, :, idx, :] += a  # kron(I, a)[(i, j), (i, l)] = a[j, l]
+    out[:, idx, :, idx] += a  # kron(a, I)[(i, j), (k, j)] = a[i, k]
+    return out.reshape(n * n, n * n)
 
 
 def solve_continuous_energy(
-    *, generator: np.ndarray, powers: list[np.ndarray]
+    *, generator: np.ndarray, powers: list[np.ndarray],
+    balancing: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """Whole-transient energy matrices of a continuous loop: ``F^T W + W F = -Q``.
 
@@ -165,6 +170,9 @@ def solve_continuous_energy(
         ``F`` with ``z' = F z`` [1/s]; all eigenvalues in the open left half-plane.
     powers : list of ndarray, each shape (nz, nz)
         Symmetric power matrices ``Q`` over ``z`` (``P = z^T Q z`` [W]).
+    balancing : tuple of ndarray, optional
+        ``(scale, balanced)``, :func:`pipeline.simulate.balance_generator` of
+        ``generator``, when already at hand (a loop keeps it).
 
     Returns
     -------
@@ -180,9 +188,9 @@ def solve_continuous_energy(
     missing = [q for q in powers if (key_f, q.tobytes()) not in _CONTINUOUS_MEMO]
     if missing:
         if n <= SMALL_LOOP_STATES:
-            solved = _solve_continuous_small(generator=generator, powers=missing)
+            solved = _solve_continuous_small(generator=generator, powers=missing, balancing=balancing)
         else:
-            solved = [_solve_continuous_one(generator=generator, power=q) for q in missing]
+            solved = [_solve_continuous_one(generator=generator, power=q, balancing=balancing) for q in missing]
         for q, (w, err) in zip(missing, solved):
             w.setflags(write=False)
             _CONTINUOUS_MEMO[(key_f, q.tobytes())] = (w, err)
@@ -203,14 +211,18 @@ CONTINUOUS_MEMO_SIZE = 512
 _CONTINUOUS_MEMO: dict[tuple[bytes, bytes], tuple[np.ndarray, float]] = {}
 
 
-def _balanced_problem(generator: np.ndarray):
-    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.ndarray] | None = None):
+    if balancing is None:
+        balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    else:
+        scale, balanced = balancing
     # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
     return balanced, np.outer(scale, scale)
 
 
-def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, float]:
-    balanced, outer = _balanced_problem(generator)
+def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray,
+                          balancing: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+    balanced, outer = _balanced_problem(generator, balancing)
     fb = balanced.astype(np.longdouble)
     fnorm = float(np.abs(balanced).max())
     qb = power * outer
@@ -229,11 +241,12 @@ def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray) -> tuple[
     return symmetrize(wb / outer), error
 
 
-def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
+def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
+                            balancing: tuple[np.ndarray, np.ndarray] | None = None) -> list[tuple[np.ndarray, float]]:
     """:func:`solve_continuous_energy` for small loops: ``I (x) Fb^T + Fb^T (x) I``
     factored once, every primitive solved and refined together (one triangular solve
     per step for all right-hand sides, the residual in extended precision)."""
-    balanced, outer = _balanced_problem(generator)
+    balanced, outer = _balanced_problem(generator, balancing)
     qb = np.stack([q * outer for q in powers])  # (P, n, n)
     fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
     qb_long = qb.astype(np.longdouble)
@@ -669,7 +682,8 @@ def compute_allocation(*, loop: Loop) -> EnergyAllocation:
         loop_matrices = [symmetrize(g + to_plant.T @ w @ to_plant) for g, w in zip(gramians, matrices)]
     else:
         reset = np.eye(n)
-        matrices, residuals = solve_continuous_energy(generator=loop.generator, powers=powers)
+        matrices, residuals = solve_continuous_energy(generator=loop.generator, powers=powers,
+                                                      balancing=loop.balancing)
         loop_matrices = matrices
     # Signals at t = 0+ from the plant state: [x; -K x] in both kinds of loop.
     signal0 = lmap @ reset

@@ -123,7 +123,8 @@ class IntervalIntegrator:
         missing = [q for q, key in zip(powers, keys) if key not in cache]
         if missing:
             for key, x in zip([q.tobytes() for q in missing],
-                              solve_continuous_energy(generator=self.generator, powers=missing)[0]):
+                              solve_continuous_energy(generator=self.generator, powers=missing,
+                                                      balancing=(self.scale, self.balanced))[0]):
                 x.setflags(write=False)
                 cache[key] = x
         return [cache[key] for key in keys]
