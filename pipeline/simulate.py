@@ -259,15 +259,19 @@ def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.nd
     block = max(1, int(np.ceil(np.sqrt(samples))))
     head = np.empty((block, z0.size))
     head[0] = z0
+    # np.dot into the preallocated row: the same BLAS product as ``@``, without a
+    # temporary per step (the loops are most of this function's time).
+    dot = np.dot
     for i in range(1, block):
-        head[i] = step @ head[i - 1]
+        dot(step, head[i - 1], out=head[i])
     n_blocks = -(-samples // block)
     jump = step @ np.linalg.matrix_power(step, block - 1) if block > 1 else step
     powers = np.empty((n_blocks, z0.size, z0.size))
     powers[0] = np.eye(z0.size)
     for j in range(1, n_blocks):
-        powers[j] = jump @ powers[j - 1]
-    z = np.matmul(powers, head.T).transpose(0, 2, 1).reshape(n_blocks * block, z0.size)
+        dot(jump, powers[j - 1], out=powers[j])
+    # head M^{jB T} for every block j: already in sample order, no transposed copy.
+    z = np.matmul(head[None], powers.transpose(0, 2, 1)).reshape(n_blocks * block, z0.size)
     return z[:samples]
 
 
