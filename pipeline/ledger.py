@@ -1350,8 +1350,6 @@ def split_quadratic(
         The port signals' crossings, for reuse (:attr:`Ledger.crossings`).
     """
     n_ch = len(powers)
-    positive = np.maximum(interval, 0.0).sum(axis=0)
-    negative = np.maximum(-interval, 0.0).sum(axis=0)
     changes = np.zeros(n_ch, dtype=int)
     crossings = None
     outer = integrator.scale[:, None] * integrator.scale[None, :]
@@ -1359,6 +1357,11 @@ def split_quadratic(
     kinds = _channel_kinds(integrator=integrator, powers=powers, ports=ports)
     factored = [c for c, (kind, _) in enumerate(kinds) if kind == 0 and integrator.modal is not None]
     general = [c for c, (kind, _) in enumerate(kinds) if kind == 2 or (kind == 0 and integrator.modal is None)]
+    # Whole intervals by their sign; split_factored sums its own channels.
+    rest = np.setdiff1d(np.arange(n_ch), factored)
+    positive, negative = np.zeros(n_ch), np.zeros(n_ch)
+    positive[rest] = np.maximum(interval[:, rest], 0.0).sum(axis=0)
+    negative[rest] = np.maximum(-interval[:, rest], 0.0).sum(axis=0)
     if factored:
         modal = integrator.modal
         if integrator.method == "lyapunov":
