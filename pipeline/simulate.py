@@ -193,16 +193,19 @@ def expm_extended(matrix: np.ndarray) -> np.ndarray:
     # Degree 40 (|x| <= 4: the first term left out is below 1e-24) by Paterson and
     # Stockmeyer's scheme: powers up to x^7, then Horner in x^7 (11 products, not 40).
     degree, step = 40, 7
+    # np.dot, not @: for extended precision (no BLAS) its inner-product loop is twice as
+    # fast as matmul's, with the same sums in the same order.
+    dot = np.dot
     powers = [np.eye(n, dtype=np.longdouble), x]
     for _ in range(2, step + 1):
-        powers.append(powers[-1] @ x)
+        powers.append(dot(powers[-1], x))
     # Every block's polynomial in x (degree < 7) in one contraction.
     parts = np.tensordot(_taylor_blocks(degree, step), np.stack(powers[:step]), axes=1)
     out = parts[-1]
     for block in range(degree // step - 1, -1, -1):
-        out = out @ powers[step] + parts[block]
+        out = dot(out, powers[step]) + parts[block]
     for _ in range(squarings):
-        out = out @ out
+        out = dot(out, out)
     return np.asarray(out, dtype=float)
 
 
