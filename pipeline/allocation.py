@@ -253,8 +253,9 @@ def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
 
     def residual_of(w: np.ndarray) -> np.ndarray:
         # W is symmetric, so W Fb = (Fb^T W)^T to the bit (the same products summed in
-        # the same order): one extended-precision product instead of two.
-        product = fbt @ w.astype(np.longdouble)
+        # the same order): one extended-precision product instead of two. np.dot, not @:
+        # without BLAS its inner-product loop is twice as fast, same sums, same order.
+        product = np.dot(fbt, w.astype(np.longdouble)).transpose(1, 0, 2)
         return -np.asarray(product + product.transpose(0, 2, 1) + qb_long, dtype=float)
 
     # Row-major vec: vec(Fb^T W + W Fb) = (Fb^T (x) I + I (x) Fb^T) vec(W) = -vec(Qb).
@@ -328,7 +329,8 @@ def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray
 
     def residual_of(w: np.ndarray) -> np.ndarray:
         wl = w.astype(np.longdouble)
-        return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
+        # A^T W A for every W, by np.dot as in _solve_continuous_small.
+        return np.asarray(np.dot(np.dot(ab.T, wl).transpose(1, 0, 2), ab) - wl + gb_long, dtype=float)
 
     w, residual = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
                                          residual_of=residual_of, rhs=gb)
