@@ -1358,10 +1358,11 @@ def split_quadratic(
     factored = [c for c, (kind, _) in enumerate(kinds) if kind == 0 and integrator.modal is not None]
     general = [c for c, (kind, _) in enumerate(kinds) if kind == 2 or (kind == 0 and integrator.modal is None)]
     # Whole intervals by their sign; split_factored sums its own channels.
-    rest = np.setdiff1d(np.arange(n_ch), factored)
+    rest = [c for c in range(n_ch) if c not in factored]
     positive, negative = np.zeros(n_ch), np.zeros(n_ch)
-    positive[rest] = np.maximum(interval[:, rest], 0.0).sum(axis=0)
-    negative[rest] = np.maximum(-interval[:, rest], 0.0).sum(axis=0)
+    if rest:
+        positive[rest] = np.maximum(interval[:, rest], 0.0).sum(axis=0)
+        negative[rest] = np.maximum(-interval[:, rest], 0.0).sum(axis=0)
     if factored:
         modal = integrator.modal
         if integrator.method == "lyapunov":
