@@ -1266,7 +1266,7 @@ def split_factored(
 def _unit_directions(rows: np.ndarray) -> np.ndarray:
     """Rows scaled to a largest entry of +1 (the sign of the largest-magnitude entry)."""
     rows = np.atleast_2d(rows)
-    big = np.take_along_axis(rows, np.argmax(np.abs(rows), axis=1)[:, None], axis=1)
+    big = rows[np.arange(rows.shape[0]), np.argmax(np.abs(rows), axis=1)][:, None]
     return rows / np.where(big == 0, 1.0, big)
 
 
@@ -1584,7 +1584,8 @@ def compute_ledger(*, loop: Loop, trajectory: Trajectory, totals: bool = True) -
     else:
         energy[1:, plan.integrated] = np.cumsum(interval, axis=0)
         channels, columns = plan.by_difference
-        energy[:, channels] = stored[:, columns] - stored[0, columns]
+        for c, j in zip(channels.tolist(), columns.tolist()):  # contiguous columns, no gather
+            np.subtract(stored[:, j], stored[0, j], out=energy[:, c])
     # Storage channels carry a zero sign: one product over every column, no gather.
     residual = (stored.sum(axis=1) - stored[0].sum()) + energy @ np.where(plan.nonstorage, plan.signs, 0.0)
 

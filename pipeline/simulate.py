@@ -319,8 +319,9 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
             z = propagate_linear(step=loop.reset_matrix @ phi, z0=z0, samples=samples)
         else:
             z = _propagate_saturating(loop=loop, z0=z0, samples=samples)
-        # One reduction for the usual all-finite run; the row check only when it fails.
-        overflowed = not float(np.max(np.abs(z), initial=0.0)) < OVERFLOW_LIMIT
+        # Max and min (no temporary, unlike max |z|) for the usual all-finite run, where a
+        # NaN fails the comparison; the row check only when it fails.
+        overflowed = not (z.max(initial=0.0) < OVERFLOW_LIMIT and -z.min(initial=0.0) < OVERFLOW_LIMIT)
         if overflowed:
             bad = ~np.all(np.abs(z) < OVERFLOW_LIMIT, axis=1)
     last = int(np.argmax(bad)) - 1 if overflowed else samples - 1
