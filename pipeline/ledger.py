@@ -730,6 +730,22 @@ def _cut_segments(key: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return at - np.where(first, 0.0, np.concatenate(([0.0], at[:-1]))), last
 
 
+def _order_by_key_then_time(key: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``np.lexsort((t, key))`` for keys that are mostly distinct (one per channel and
+    interval; the cuts of a run): a stable sort on the integer keys, then the few runs
+    of equal keys by time. numpy's stable sort of a thousand unordered times costs
+    about thirty times the integer sort of nearly sorted keys."""
+    order = np.argsort(key, kind="stable")
+    tied = np.flatnonzero(key[order][1:] == key[order][:-1])
+    if tied.size:
+        members = np.zeros(order.size, dtype=bool)
+        members[tied] = members[tied + 1] = True
+        at = np.flatnonzero(members)  # whole runs of equal keys, in key order
+        sub = order[at]
+        order[at] = sub[np.lexsort((t[sub], key[sub]))]
+    return order
+
+
 def integrate_abs_linear(
     *, integrator: IntervalIntegrator, row: np.ndarray, trajectory: Trajectory, grid: SubGrid | None = None,
     resets: bool = True, crossings: "SignalCrossings | None" = None,
@@ -1222,7 +1238,7 @@ def split_factored(
         k_u, t_u = crossings.interval[used], crossings.offset_s[used]
         position = (np.cumsum(mask) - 1)[picked]
         c_all = np.repeat(every_owner, lens)
-        order = np.lexsort((t_u[position], c_all * n_int + k_u[position]))
+        order = _order_by_key_then_time(c_all * n_int + k_u[position], t_u[position])
         root, c_all = position[order], c_all[order]
         k_all = k_u[root]
         zk = z[k_u]

@@ -6,7 +6,8 @@
 - the gross split by linear factors (:func:`pipeline.ledger.split_quadratic`) against
   the general quadratic route (:func:`pipeline.ledger.gross_energies`), on the BPE and
   SMD loops, and against dense sampling of the exact trajectory;
-- the constant-source ``|i|`` integral reusing the ledger's crossings.
+- the constant-source ``|i|`` integral reusing the ledger's crossings;
+- the cuts' ordering against ``numpy.lexsort``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import scipy.linalg
 from pipeline import allocation
 from pipeline.ledger import (
     SubGrid,
+    _order_by_key_then_time,
     compute_ledger,
     gross_energies,
     integrate_abs_linear,
@@ -101,6 +103,17 @@ def test_quadratic_forms_by_pair_products():
     m = m + m.transpose(0, 2, 1)
     ref = np.einsum("ki,pij,kj->kp", z, m, z)
     assert np.allclose(quadratic_forms(z, m), ref, rtol=1e-12, atol=1e-12)
+
+
+def test_cut_order_is_lexsort_by_key_then_time():
+    # Mostly distinct keys (as a run's cuts), many ties, equal times within ties, and
+    # empty and single inputs: the same permutation as np.lexsort((t, key)).
+    rng = np.random.default_rng(7)
+    for trial in range(500):
+        n = int(rng.integers(0, 80))
+        key = rng.integers(0, int(rng.integers(1, 200)), n)
+        t = rng.choice([0.0, 1e-4, 2e-4], n) if trial % 2 else rng.uniform(0.0, 1e-3, n)
+        assert np.array_equal(_order_by_key_then_time(key, t), np.lexsort((t, key)))
 
 
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 101, 1000])
