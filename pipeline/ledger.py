@@ -1224,7 +1224,8 @@ def split_factored(
     changes = np.zeros(n_ch, dtype=int)
     # Every factor row's crossings (those of its signal), factor after factor: each
     # signal's crossings in one block of a sort by signal.
-    signal_order = np.argsort(crossings.signal, kind="stable")
+    # The smallest integer type: numpy's stable sort is a radix sort up to 16 bits.
+    signal_order = np.argsort(crossings.signal.astype(np.min_scalar_type(crossings.rows.shape[0])), kind="stable")
     counts = np.bincount(crossings.signal, minlength=crossings.rows.shape[0])
     lens = counts[which]
     n_cuts = int(lens.sum())
