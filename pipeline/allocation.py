@@ -247,7 +247,7 @@ def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
     factored once, every primitive solved and refined together (one triangular solve
     per step for all right-hand sides, the residual in extended precision)."""
     balanced, outer = _balanced_problem(generator, balancing)
-    qb = np.stack([q * outer for q in powers])  # (P, n, n)
+    qb = np.array([q * outer for q in powers])  # (P, n, n)
     fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
     qb_long = qb.astype(np.longdouble)
 

@@ -152,7 +152,7 @@ class IntervalIntegrator:
         phib = self.transition_at(t) * self.scale[None, :] / self.scale[:, None]
         outer = self.scale[:, None] * self.scale[None, :]
         if self.method == "lyapunov":
-            xb = np.stack(self._lyapunov_solutions(powers)) * outer
+            xb = np.array(self._lyapunov_solutions(powers)) * outer
             gb = xb - phib.T @ xb @ phib
         elif self.method == "modal":
             gb = np.stack([self._modal_gramian(power * outer, t) for power in powers])
@@ -828,8 +828,8 @@ def _gramian_balance_error(*, loop: Loop, channels: np.ndarray, gramians) -> tup
     lmap, phi = loop.signal_map, loop.transition
     prims = loop.model.primitives
     signs = np.array([0.0 if prims[i].kind is Kind.STORAGE else prims[i].kind.balance_sign for i in channels])
-    stacked = np.stack(gramians)
-    total = np.tensordot(signs, stacked, axes=1)
+    stacked = np.array(gramians)
+    total = (signs @ stacked.reshape(signs.size, -1)).reshape(stacked.shape[1:])
     storage = lmap.T @ sum((p.storage for p in prims if p.kind is Kind.STORAGE), np.zeros((lmap.shape[0],) * 2)) @ lmap
     total += 0.5 * (phi.T @ storage @ phi - storage)
     return float(np.abs(total).max()), max(float(np.abs(storage).max()), float(np.abs(stacked).max()))
@@ -1530,7 +1530,7 @@ class _LedgerPlan:
                  if p.kind in (Kind.SOURCE, Kind.COUPLING, Kind.AGGREGATE)
                  and float(np.abs(powers[i]).max()) > 1e-12 * biggest]
         ports = [None if prims[i].effort is None or prims[i].flow is None
-                 else np.stack([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
+                 else np.array([prims[i].effort @ lmap, prims[i].flow @ lmap]) for i in split]
         by_difference = storage_by_difference(loop=loop, powers=powers, storage=storage_of)
         integrated = np.array([i for i in range(len(prims)) if i not in by_difference], dtype=int)
         gramians = _ledger_gramians(loop=loop, powers=[powers[i] for i in integrated], channels=integrated)
@@ -1539,7 +1539,7 @@ class _LedgerPlan:
             integrator=loop.integrator,
             powers=powers,
             gramians=gramians,
-            coefficients=pair_coefficients(np.stack([*powers, *gramians, *storage_of.values()])),
+            coefficients=pair_coefficients(np.array([*powers, *gramians, *storage_of.values()])),
             signs=np.array([p.kind.balance_sign for p in prims], dtype=float),
             nonstorage=np.array([p.kind is not Kind.STORAGE for p in prims]),
             integrated=integrated,
@@ -1562,7 +1562,7 @@ class _LedgerPlan:
             return np.zeros((0, nz, nz))
         # A storage channel by difference takes -E(0) over the whole transient: -A.
         solved = iter(self.integrator._lyapunov_solutions([self.powers[i] for i in self.integrated]))
-        return np.stack([-self.stored_matrices[i] if i in self.stored_matrices else next(solved)
+        return np.array([-self.stored_matrices[i] if i in self.stored_matrices else next(solved)
                          for i in range(len(self.powers))])
 
 

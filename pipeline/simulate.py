@@ -200,7 +200,7 @@ def expm_extended(matrix: np.ndarray) -> np.ndarray:
     for _ in range(2, step + 1):
         powers.append(dot(powers[-1], x))
     # Every block's polynomial in x (degree < 7) in one contraction.
-    parts = np.tensordot(_taylor_blocks(degree, step), np.stack(powers[:step]), axes=1)
+    parts = dot(_taylor_blocks(degree, step), np.array(powers[:step]).reshape(step, -1)).reshape(-1, n, n)
     out = parts[-1]
     for block in range(degree // step - 1, -1, -1):
         out = dot(out, powers[step]) + parts[block]
