@@ -42,7 +42,12 @@ class Kind(str, enum.Enum):
     @property
     def balance_sign(self) -> int:
         """Sign with which the primitive's power enters the balance (0: not at all)."""
-        return {"storage": 1, "dissipator": 1, "source": -1}.get(self.value, 0)
+        return _BALANCE_SIGNS.get(self, 0)
+
+
+#: Kept outside the enum (members cannot hold a table); a ledger asks for every
+#: primitive's sign on each new loop.
+_BALANCE_SIGNS = {Kind.STORAGE: 1, Kind.DISSIPATOR: 1, Kind.SOURCE: -1}
 
 
 class ModelError(ValueError):
