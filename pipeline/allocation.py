@@ -52,7 +52,7 @@ from pipeline.columns import Categorical, build_table
 from pipeline.store import ALLOCATION_SCHEMA
 from pipeline.ledger import IntervalIntegrator, loop_is_stable
 from pipeline.primitives import Kind, symmetrize
-from pipeline.simulate import Loop
+from pipeline.simulate import Loop, balance_generator
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -212,10 +212,7 @@ _CONTINUOUS_MEMO: dict[tuple[bytes, bytes], tuple[np.ndarray, float]] = {}
 
 
 def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.ndarray] | None = None):
-    if balancing is None:
-        balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
-    else:
-        scale, balanced = balancing
+    scale, balanced = balance_generator(generator) if balancing is None else balancing
     # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
     return balanced, np.outer(scale, scale)
 
@@ -291,7 +288,7 @@ def solve_discrete_energy(
         ``max |A_d^T W A_d - W + G| / ((1 + |A_d|^2) |W| + |G|)`` (max-norms, balanced
         coordinates) [-].
     """
-    balanced, (scale, _) = scipy.linalg.matrix_balance(step, permute=False, separate=True)
+    scale, balanced = balance_generator(step)
     outer = np.outer(scale, scale)
     ab = balanced.astype(np.longdouble)
     anorm = float(np.abs(balanced).max())

@@ -128,7 +128,17 @@ def build_loop(*, model: PlantModel, law: FeedbackLaw, period: float) -> Loop:
 def balance_generator(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Diagonal similarity ``F = D B D^-1`` (powers of two) that evens out the scales of
     a stiff loop: ``(scale, balanced)``, ``D = diag(scale)``."""
-    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+    generator = np.asarray(generator, dtype=float)
+    if generator.ndim != 2 or generator.shape[0] != generator.shape[1] or generator.size == 0 \
+            or not np.all(np.isfinite(generator)):
+        # scipy's wrapper, for its checks and messages.
+        balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
+        return scale, balanced
+    # Otherwise LAPACK's gebal directly, scaling only (what matrix_balance(permute=False)
+    # calls, to the bit): the wrapper costs five times the balancing of a small loop.
+    balanced, lo, hi, scale, info = scipy.linalg.lapack.dgebal(generator, scale=1, permute=0)
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK dgebal")
     return scale, balanced
 
 
