@@ -31,7 +31,7 @@ from pipeline.ledger import compute_ledger, simpson_cumulative
 from pipeline.reference import thesis_expm_trajectory
 from pipeline.simulate import build_loop, simulate_loop
 from pipeline.study import build_study
-from tests.benchmarks.timing import best_of, best_of_interleaved
+from tests.benchmarks.timing import best_of_interleaved
 
 CHANNELS = ("beam_damping", "feedback_resistor", "output_resistor", "opamp_source")
 
@@ -114,21 +114,37 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
 
     led = benchmark.pedantic(exact, rounds=3, iterations=1)
     # Best of many: this machine's timings wander by tens of per cent between calls.
-    # The contenders take turns (see best_of_interleaved), best of 30 each.
-    best, last = best_of_interleaved({"exact": exact, "warm": lambda: exact(fresh=False),
-                                      "states": python_control_states, "ctrl": python_control}, repeat=30)
-    t_exact, t_warm, t_states, t_ctrl = best["exact"], best["warm"], best["states"], best["ctrl"]
-    led, e_ctrl = last["exact"], last["ctrl"]
-    t_thesis, e_thesis = best_of(thesis, repeat=3)
+    # Each ratio is timed between its own two contenders, which alternate (see
+    # best_of_interleaved), best of 30 each: a contender's time depends on what ran
+    # just before it (the new-system ledger, best of 40 on 2026-12-15: 5.4 ms right
+    # after itself, 6.7 ms after python-control's states, 6.3 to 7.1 ms after
+    # python-control with its powers), so the goal's figure has each run right after
+    # the other and no third one between. The same pair in turns of five calls (each
+    # mostly after itself, as in a sweep of many designs) is printed beside it.
+    goal, last = best_of_interleaved({"exact": exact, "states": python_control_states}, repeat=30)
+    sweep, _ = best_of_interleaved({"exact": exact, "states": python_control_states}, repeat=8, run_length=5)
+    known, _ = best_of_interleaved({"warm": lambda: exact(fresh=False), "states": python_control_states}, repeat=30)
+    powers_too, last_ctrl = best_of_interleaved({"exact": exact, "ctrl": python_control}, repeat=30)
+    t_exact, t_states = goal["exact"], goal["states"]
+    t_warm, t_states_known = known["warm"], known["states"]
+    t_exact_ctrl, t_ctrl = powers_too["exact"], powers_too["ctrl"]
+    led, e_ctrl = last["exact"], last_ctrl["ctrl"]
+    # The thesis' method against the ledger in turns as well (a quarter of a second a
+    # call, so five rounds): timed on its own, a fast spell for one and a slow one for
+    # the other moved this ratio by a third.
+    thesis_pair, last_thesis = best_of_interleaved({"exact": exact, "thesis": thesis}, repeat=5)
+    t_thesis, t_exact_thesis, e_thesis = thesis_pair["thesis"], thesis_pair["exact"], last_thesis["thesis"]
     cores = os.cpu_count()
     print(f"\n[BPE closed loop, 4 modes, {study.samples - 1} steps, {cores} cores; every ledger channel, "
           f"gross split, both op-amp models; pipeline allocator settings {'on' if allocator else 'unavailable'}]")
     print(f"  time ratio python-control initial_response (states alone) / exact ledger: {t_states / t_exact:.2f}"
           " (goal >= 1; new system, set-up included)")
+    print(f"  ... the same, each timed mostly right after itself (turns of five calls, as in a sweep): "
+          f"{sweep['states'] / sweep['exact']:.2f}")
     print(f"  ... the same against the exact ledger of another initial condition on a known system: "
-          f"{t_states / t_warm:.2f}")
-    print(f"  time ratio python-control (states + powers + trapezoid) / exact ledger: {t_ctrl / t_exact:.2f}")
-    print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact:.1f} (goal >= 30)")
+          f"{t_states_known / t_warm:.2f}")
+    print(f"  time ratio python-control (states + powers + trapezoid) / exact ledger: {t_ctrl / t_exact_ctrl:.2f}")
+    print(f"  time ratio thesis method / exact ledger: {t_thesis / t_exact_thesis:.1f} (goal >= 30)")
     print(f"  absolute times: exact {1e3 * t_exact:.1f} ms (new system), {1e3 * t_warm:.1f} ms (known system); "
           f"python-control {1e3 * t_states:.1f} ms (states), {1e3 * t_ctrl:.1f} ms (with powers); "
           f"thesis {1e3 * t_thesis:.0f} ms")
