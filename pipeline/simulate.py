@@ -136,7 +136,7 @@ def balance_generator(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return scale, balanced
     # Otherwise LAPACK's gebal directly, scaling only (what matrix_balance(permute=False)
     # calls, to the bit): the wrapper costs five times the balancing of a small loop.
-    balanced, lo, hi, scale, info = scipy.linalg.lapack.dgebal(generator, scale=1, permute=0)
+    balanced, _, _, scale, info = scipy.linalg.lapack.dgebal(generator, scale=1, permute=0)
     if info < 0:
         raise ValueError(f"illegal value in argument {-info} of LAPACK dgebal")
     return scale, balanced
@@ -283,7 +283,8 @@ def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.nd
     powers[0] = np.eye(z0.size)
     for j in range(1, n_blocks):
         dot(jump, powers[j - 1], out=powers[j])
-    # head M^{jB T} for every block j: already in sample order, no transposed copy.
+    # z_{jB+i} = M^{jB} head_i, as head @ (M^{jB})^T for every block j: the result is
+    # already in sample order (no transposed copy).
     z = np.matmul(head[None], powers.transpose(0, 2, 1)).reshape(n_blocks * block, z0.size)
     return z[:samples]
 
