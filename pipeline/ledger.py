@@ -28,7 +28,7 @@ import functools
 import logging
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import scipy.integrate
@@ -198,6 +198,14 @@ class IntervalIntegrator:
         gb = np.real(m.inv.T @ core @ m.inv)
         gb = 0.5 * (gb + gb.transpose(0, 2, 1)) / outer
         return list(gb)
+
+    @functools.cached_property
+    def half_modes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(modes, weight, to_modes)``: :attr:`_Modal.real_half` (each conjugate pair
+        once) and the map from loop states to those modes' coordinates,
+        ``w = z @ to_modes``, shape (nz, M) (needs ``modal``)."""
+        modes, weight = self.modal.real_half
+        return modes, weight, (self.modal.inv[modes] / self.scale[None, :]).T
 
     def transition_at(self, t: float) -> np.ndarray:
         """``exp(F t)`` in extended precision (:func:`pipeline.simulate.expm_extended`),
@@ -736,7 +744,8 @@ def _order_by_key_then_time(key: np.ndarray, t: np.ndarray) -> np.ndarray:
     of equal keys by time. numpy's stable sort of a thousand unordered times costs
     about thirty times the integer sort of nearly sorted keys."""
     order = np.argsort(key, kind="stable")
-    tied = np.flatnonzero(key[order][1:] == key[order][:-1])
+    sorted_key = key[order]
+    tied = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
     if tied.size:
         members = np.zeros(order.size, dtype=bool)
         members[tied] = members[tied + 1] = True
@@ -774,9 +783,8 @@ def integrate_abs_linear(
     per_interval = trajectory.z[:-1] @ (row @ integrator.integral_map())
     modal = integrator.modal
     if modal is not None:
-        modes, weight = modal.real_half  # each conjugate pair once (the signal is real)
+        modes, weight, to_modes = integrator.half_modes  # each conjugate pair once (the signal is real)
         cv = ((row * integrator.scale) @ modal.vec)[modes] * weight  # c^T in modal coordinates
-        to_modes = (modal.inv[modes] / integrator.scale[None, :]).T  # z -> w of those modes
 
         def integral_from_start(zk, t):
             return np.real((modal.phi1(modal.lam[None, modes], t[:, None]) * (zk @ to_modes)) @ cv)
@@ -1020,12 +1028,23 @@ DIRECTION_RTOL = 1e-12
 CROSSING_POINTS_PER_PERIOD = 16
 
 
-def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_per_period: int):
-    """What :func:`find_crossings` needs of a set of signals on a loop, kept on the
-    integrator: the distinct rows (and which one each given row is), the sub-step count
-    and length, ``rows @ Phi_h^j``
-    for j = 0..m (shape (nz, (m + 1) F); also without j = m), the signals' modal
-    amplitudes, and the kept modes' powers 0..2 (for the derivatives)."""
+class _CrossingSetup(NamedTuple):
+    """What :func:`find_crossings` needs of a set of signals on a loop."""
+
+    rows: np.ndarray  # the distinct signal rows, shape (F, nz)
+    which: np.ndarray  # which distinct row each given row is
+    m: int  # sub-steps per interval
+    h: float  # sub-step length [s]
+    sub_rows: np.ndarray  # rows @ Phi_h^j for j = 0..m, shape (nz, (m + 1) F)
+    sub_rows_open: np.ndarray  # the same without j = m, shape (nz, m F)
+    lam: np.ndarray  # the kept modes' eigenvalues
+    amp: np.ndarray  # the signals' amplitudes on them, shape (F, kept)
+    inv_kept: np.ndarray  # their rows of V^-1
+    derivatives: np.ndarray  # powers 0..2 of lam, shape (kept, 3)
+
+
+def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_per_period: int) -> _CrossingSetup:
+    """:class:`_CrossingSetup` of a set of signals on a loop, kept on the integrator."""
     cache = integrator.__dict__.setdefault("_crossing_setup", {})
     key = (rows.tobytes(), rows.shape, points_per_period)
     if key in cache:
@@ -1057,8 +1076,9 @@ def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_
     amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * weight
     # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
     derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
-    cache[key] = (rows, which, m, h, sub_rows, sub_rows_open, lam, amp, np.ascontiguousarray(modal.inv[kept]),
-                  derivatives)
+    cache[key] = _CrossingSetup(rows=rows, which=which, m=m, h=h, sub_rows=sub_rows, sub_rows_open=sub_rows_open,
+                                lam=lam, amp=amp, inv_kept=np.ascontiguousarray(modal.inv[kept]),
+                                derivatives=derivatives)
     return cache[key]
 
 
@@ -1094,8 +1114,9 @@ def find_crossings(
     """
     z = trajectory.z
     n_int = z.shape[0] - 1
-    rows, _, m, h, sub_rows, sub_rows_open, lam, amp, inv_kept, derivatives = _crossing_setup(
-        integrator=integrator, rows=rows, points_per_period=points_per_period)
+    setup = _crossing_setup(integrator=integrator, rows=rows, points_per_period=points_per_period)
+    rows, m, h, lam, amp, inv_kept, derivatives = (setup.rows, setup.m, setup.h, setup.lam, setup.amp,
+                                                   setup.inv_kept, setup.derivatives)
     n_f = rows.shape[0]
     # Rounding level of each signal: 1e-13 of a bound on its largest value (the states'
     # 2-norms over the run bound their largest entries, and cost one pass).
@@ -1106,7 +1127,7 @@ def find_crossings(
     for lo in range(0, n_int, rows_per_chunk):
         hi = min(lo + rows_per_chunk, n_int)
         if resets:
-            vals = (z[lo:hi] @ sub_rows).reshape(hi - lo, m + 1, n_f)
+            vals = (z[lo:hi] @ setup.sub_rows).reshape(hi - lo, m + 1, n_f)
             # Sign bits first (cheap), then drop brackets with an end at rounding level.
             negative_bit = np.signbit(vals)
             flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
@@ -1115,7 +1136,7 @@ def find_crossings(
         else:
             # Sub-step values in time order, one row per sub-step (the next chunk's first
             # sample closes this one's last interval).
-            vals = (z[lo:hi + 1] @ sub_rows_open).reshape(-1, n_f)[: (hi - lo) * m + 1]
+            vals = (z[lo:hi + 1] @ setup.sub_rows_open).reshape(-1, n_f)[: (hi - lo) * m + 1]
             negative_bit = np.signbit(vals)
             at, fs = np.divmod(np.flatnonzero(negative_bit[:-1] ^ negative_bit[1:]), n_f)
             v0, v1 = vals[at, fs], vals[at + 1, fs]
@@ -1213,7 +1234,7 @@ def split_factored(
     if which is None or np.any(which < 0):
         crossings = find_crossings(integrator=integrator, trajectory=trajectory, rows=every_row, resets=resets)
         # Its signals are every_row's distinct directions, in the set-up's order.
-        which = _crossing_setup(integrator=integrator, rows=every_row, points_per_period=CROSSING_POINTS_PER_PERIOD)[1]
+        which = _crossing_setup(integrator=integrator, rows=every_row, points_per_period=CROSSING_POINTS_PER_PERIOD).which
     n_ch = len(factors)
     z = trajectory.z
     n_int = z.shape[0] - 1
@@ -1389,9 +1410,8 @@ def split_quadratic(
             solutions = integrator._lyapunov_solutions([powers[c] for c in factored])
             vec = modal.vec * integrator.scale[:, None]
 
-            modes, weight = modal.real_half
+            modes, weight, to_modes = integrator.half_modes
             vec_half = (vec[:, modes] * weight[None, :]).T
-            to_modes = (modal.inv[modes] / integrator.scale[None, :]).T  # z -> w of those modes
 
             def integral_at(channel, root, zk, t):
                 # Each conjugate pair once (the state is real): half the exponentials.
