@@ -1,0 +1,141 @@
+"""Golden stores: studies run through the CLI, reduced to a small fingerprint.
+
+A refactor must keep every number bit for bit. The fingerprint of a store holds, for
+every numeric column of every table of every case, a SHA-256 digest of the whole
+column's float64 (or int64) bytes and an evenly spaced sample of its values, so that a
+test can say *which* column moved and by how much (``np.array_equal`` on the samples,
+digest equality on the whole column) while the files in the repository stay small.
+
+Regenerate (only when a change is *meant* to move numbers, and say so in the commit)::
+
+    python -m tests.golden.cases tests/golden/fingerprint
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: name -> CLI overrides. The 10-point batch writes ten runs of one sweep.
+CASES: dict[str, list[str]] = {
+    "bpe_default": [],
+    "fig4_1": ["+experiment=fig4_1"],
+    "fig4_4": ["+experiment=fig4_4"],
+    "fig4_5": ["+experiment=fig4_5"],
+    "place_zeta05_fig4_4": ["system=smd", "controller=place", "system.zeta=0.5", "ic=smd_fig4_4"],
+    "lqr_zeta07": ["system=smd", "controller=lqr", "system.zeta=0.7"],
+    "energy_lqr_zeta0": ["system=smd", "controller=energy_lqr", "system.zeta=0.0"],
+    "smd_batch10": ["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,10]"],
+}
+
+#: Runs-table columns that differ between two runs of the same study by design.
+VOLATILE = {"run_id", "created_utc", "code_version", "package_versions_json", "recording_path",
+            "file_id", "sweep_id", "config_json", "overrides"}
+
+#: Values kept per column for a readable comparison (the digest covers the rest).
+SAMPLES_PER_COLUMN = 64
+
+
+def run_case(name: str, store_root: Path) -> None:
+    """Run one case into ``store_root`` (a subprocess, as a user would)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RERUN": "off"}
+    args = [sys.executable, "-m", "pipeline", *CASES[name], f"store.root={store_root}", "recording=off"]
+    proc = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"case {name} failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
+
+
+def _read_table(root: Path, table: str) -> pa.Table | None:
+    folder = root / table
+    files = sorted(p for p in folder.glob("*.parquet") if not p.name.startswith((".", "_"))) \
+        if folder.is_dir() else []
+    if not files:
+        return None
+    return pa.concat_tables([pq.read_table(p) for p in files], promote_options="default")
+
+
+def _numeric_columns(table: pa.Table) -> dict[str, np.ndarray]:
+    out = {}
+    for name in table.column_names:
+        col = table.column(name)
+        typ = col.type
+        if pa.types.is_list(typ) or pa.types.is_large_list(typ):
+            flat = pa.compute.list_flatten(col)
+            lengths = pa.compute.list_value_length(col).fill_null(-1)
+            out[f"{name}[len]"] = lengths.to_numpy().astype(np.int64)
+            typ, col = flat.type, flat
+        if pa.types.is_floating(typ):
+            # Null as NaN with a fixed bit pattern.
+            out[name] = col.to_numpy(zero_copy_only=False).astype(np.float64) if col.null_count == 0 \
+                else np.where(col.is_null().to_numpy(zero_copy_only=False), np.nan,
+                              col.fill_null(0.0).to_numpy(zero_copy_only=False)).astype(np.float64)
+        elif pa.types.is_integer(typ) or pa.types.is_boolean(typ):
+            values = [(-(2**31) if v is None else int(v)) for v in col.to_pylist()]
+            out[name] = np.array(values, dtype=np.int64)
+        elif name in ("primitive", "kind", "domain", "channel", "status", "controller", "system"):
+            # Labels: order and content matter to a reader; digest their text.
+            out[name] = np.frombuffer("\x00".join(str(v) for v in col.to_pylist()).encode(), dtype=np.uint8)
+    return out
+
+
+def fingerprint(root: Path) -> dict[str, dict[str, dict]]:
+    """{table: {column: {"digest": hex, "n": rows, "sample": list}}} over a store's runs.
+
+    Runs are ordered by their creation order in a batch (job_num) or their only row;
+    each table's rows follow that run order, and the file's own row order within a run.
+    """
+    runs = _read_table(root, "runs")
+    if runs is None:
+        raise RuntimeError(f"no runs under {root}")
+    order_key = runs.column("job_num").fill_null(0).to_pylist()
+    run_ids = [rid for _, rid in sorted(zip(order_key, runs.column("run_id").to_pylist()))]
+    result: dict[str, dict[str, dict]] = {}
+    for table in ("runs", "ledger", "totals", "states", "allocation", "root_locus", "frequency_response"):
+        data = _read_table(root, table)
+        if data is None:
+            continue
+        ids = [str(v) for v in data.column("run_id").to_pylist()]
+        rows = np.concatenate([np.flatnonzero(np.array(ids) == rid) for rid in run_ids]) if ids else []
+        data = data.take(pa.array(rows, pa.int64()))
+        cols = {}
+        for name, values in _numeric_columns(data).items():
+            if name in VOLATILE:
+                continue
+            step = max(1, values.size // SAMPLES_PER_COLUMN)
+            cols[name] = {
+                "digest": hashlib.sha256(np.ascontiguousarray(values).tobytes()).hexdigest(),
+                "n": int(values.size),
+                "dtype": str(values.dtype),
+                "sample": values[::step].tolist(),
+            }
+        result[table] = cols
+    return result
+
+
+def case_fingerprint(name: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Path(tmp) / "store"
+        run_case(name, store)
+        return fingerprint(store)
+
+
+def main(out_dir: str) -> None:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in CASES:
+        (out / f"{name}.json").write_text(json.dumps(case_fingerprint(name), indent=0, sort_keys=True))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
