@@ -233,7 +233,8 @@ def compute_energy(
         For an unknown measure or primitive, or ``transient`` on a loop that has no
         whole-transient total (unstable, overflowing or saturating).
     """
-    from pipeline.study import build_study, execute_study
+    from pipeline.study.build import build_study
+    from pipeline.study.result import execute_study
 
     if measure not in MEASURE_COLUMNS:
         raise ValueError(f"measure must be one of {sorted(MEASURE_COLUMNS)}, got {measure!r}")

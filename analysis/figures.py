@@ -46,7 +46,7 @@ from analysis.crossover import crossover_from_sweep
 from analysis.frames import energy_budget, energy_shares, order_primitives, primitive_kinds, sweep_frame
 from analysis.loaders import load_ledger, load_runs, load_states, load_totals
 from analysis.selection import read_config_value, select_latest_run, select_latest_sweep
-from pipeline.store import StoreError
+from pipeline.io.schema import StoreError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -117,7 +117,7 @@ def register_figure(name: str, *, title: str, source: str = "store") -> Callable
 # --------------------------------------------------------------------- run choice
 def experiment_hint(experiments: Sequence[str]) -> str:
     """How to make a run of one of ``experiments`` (names an existing config if any)."""
-    from pipeline.app import CONF_DIR
+    from pipeline.cli.app import CONF_DIR
 
     for name in experiments:
         if (CONF_DIR / "experiment" / f"{name}.yaml").is_file():
@@ -422,15 +422,15 @@ def draw_fig4_15(*, root: Path) -> "Figure":
 
 # --------------------------------------------------------------------- model figures
 def _thesis_structure():
-    from pipeline.beam import assemble_piezostructure, thesis_beam
-    from pipeline.piezo import thesis_material, thesis_patches
+    from pipeline.systems.bpe.beam import assemble_piezostructure, thesis_beam
+    from pipeline.systems.bpe.piezo import thesis_material, thesis_patches
 
     return assemble_piezostructure(beam=thesis_beam(), patches=thesis_patches(), material=thesis_material(),
                                    n_modes=4, stiffness_form="thesis", zeta=0.01)
 
 
 def _draw_root_locus(*, ratios: np.ndarray, sign: float, figure: str) -> "Figure":
-    from pipeline.circuit import open_loop_poles, root_locus, stability_limits, thesis_circuit
+    from pipeline.systems.bpe.circuit import open_loop_poles, root_locus, stability_limits, thesis_circuit
 
     structure = _thesis_structure()
     circuit = thesis_circuit()
@@ -462,8 +462,8 @@ def draw_fig4_8(*, root: Path) -> "Figure":
 @register_figure("figB_1", title="First four cantilever mode shapes", source="model")
 def draw_figB_1(*, root: Path) -> "Figure":
     """Appendix B, Fig. B.1, with the thesis' piezo pairs shaded."""
-    from pipeline.beam import cantilever_wavenumbers, mode_shapes, thesis_beam
-    from pipeline.piezo import thesis_patches
+    from pipeline.systems.bpe.beam import cantilever_wavenumbers, mode_shapes, thesis_beam
+    from pipeline.systems.bpe.piezo import thesis_patches
 
     beam = thesis_beam()
     x = np.linspace(0.0, beam.length, 401)

@@ -30,7 +30,7 @@ import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pipeline.store import SCHEMA_VERSION, SCHEMAS, StoreError
+from pipeline.io.schema import SCHEMA_VERSION, SCHEMAS, StoreError
 
 log = logging.getLogger(__name__)
 
@@ -404,7 +404,7 @@ def load_energy_allocation(root: str | Path, *, run_id: str):
     Its ``split(x0s)`` evaluates where the energy of any initial conditions goes, without
     simulating; :func:`pipeline.allocation.extreme_initial_conditions` takes it too.
     """
-    from pipeline.allocation import allocation_from_frame
+    from pipeline.energy.allocation import allocation_from_frame
 
     frame = load_allocation(root, run_ids=[run_id])
     if frame.empty:

@@ -19,20 +19,17 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from pipeline import circuit as cc
-from pipeline.allocation import (
-    ALLOCATION_SCHEMA,
-    AllocationError,
-    solve_continuous_energy,
-    compute_allocation,
-    energy_norm,
-    extreme_initial_conditions,
-)
-from pipeline.controllers import FeedbackLaw, design_controller
-from pipeline.ledger import IntervalIntegrator, compute_ledger
-from pipeline.primitives import Kind
-from pipeline.simulate import build_loop, simulate_loop
-from pipeline.smd import build_smd
+from pipeline.systems.bpe import circuit as cc
+from pipeline.io.schema import ALLOCATION_SCHEMA
+from pipeline.energy.allocation import AllocationError, compute_allocation, energy_norm, extreme_initial_conditions
+from pipeline.core.lyapunov import solve_continuous_energy
+from pipeline.control.designs import FeedbackLaw, design_controller
+from pipeline.energy.integrator import IntervalIntegrator
+from pipeline.energy.ledger import compute_ledger
+from pipeline.core.primitives import Kind
+from pipeline.dynamics.loop import build_loop
+from pipeline.dynamics.simulate import simulate_loop
+from pipeline.systems.smd import build_smd
 
 #: The thesis' SMD sample period: 4 s in 501 samples (ENERGY1A.M) [s].
 SMD_PERIOD = 4.0 / 500
@@ -203,7 +200,7 @@ def test_singular_stored_energy_restricts_extremes_to_its_range(caplog):
     model = build_smd(mass=1.0, stiffness=0.0, damping=0.3)
     loop = build_loop(model=model, law=design_controller(design="lqr", model=model, period=0.01), period=0.01)
     alloc = compute_allocation(loop=loop)
-    with caplog.at_level(logging.WARNING, logger="pipeline.allocation"):
+    with caplog.at_level(logging.WARNING, logger="pipeline.energy.allocation"):
         ext = extreme_initial_conditions(allocation=alloc, primitive="force")
     assert ext.restricted and ext.states.shape == (1, 2)
     assert "singular" in caplog.text
@@ -237,7 +234,7 @@ def test_split_shapes_frame_and_table(thesis_allocation):
 
 
 def test_allocation_round_trips_through_its_table(thesis_allocation):
-    from pipeline.allocation import allocation_from_frame
+    from pipeline.energy.allocation import allocation_from_frame
 
     _, alloc = thesis_allocation
     back = allocation_from_frame(alloc.to_table(run_id="r").to_pandas())

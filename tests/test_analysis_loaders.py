@@ -20,7 +20,7 @@ from analysis.loaders import (
     load_totals,
 )
 from analysis.selection import select_latest_run, select_latest_sweep
-from pipeline.store import SCHEMA_VERSION
+from pipeline.io.schema import SCHEMA_VERSION
 from tests.test_analysis_support import smd_run
 
 

@@ -22,7 +22,7 @@ SWEEP_ID = "test-zeta-sweep"
 
 def run_quietly(cfg: dict) -> str:
     """``pipeline.app.run`` without its printed summary; returns the run id."""
-    from pipeline.app import run
+    from pipeline.cli.app import run
 
     with contextlib.redirect_stdout(io.StringIO()):
         return run(cfg)["run_id"]
@@ -44,8 +44,8 @@ def bpe_run(root: Path, *, experiment: str, samples: int = 2001) -> str:
     """
     from hydra import compose, initialize_config_dir
 
-    from pipeline.app import CONF_DIR, CONFIG_NAME
-    from pipeline.config import register_configs
+    from pipeline.cli.app import CONF_DIR, CONFIG_NAME
+    from pipeline.cli.config import register_configs
 
     register_configs()
     overrides = [f"+experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off"]

@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.app import CONF_DIR, BadInput, main, validate
+from pipeline.cli.app import CONF_DIR, BadInput, main, validate
 from tests.conftest import ROOT, run_cli, snapshot
 
 GROUPS = ("system", "controller", "ic", "sim", "store", "recording")
@@ -183,7 +183,7 @@ def test_a_run_imports_only_what_it_uses(tmp_path):
 
     code = (
         "import sys\n"
-        "from pipeline.app import main\n"
+        "from pipeline.cli.app import main\n"
         "try:\n"
         f"    main(['system=smd', 'recording=off', 'store.root={tmp_path / 's'}'])\n"
         "finally:\n"

@@ -6,10 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.app import BadInput, main, validate
-from pipeline.batch import batch_values, set_dotted
-from pipeline.simulate import SimulationError
-from pipeline.study import build_study, execute_study
+from pipeline.cli.app import BadInput, main, validate
+from pipeline.cli.batch import batch_values, set_dotted
+from pipeline.dynamics.simulate import SimulationError
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 
 
@@ -77,7 +78,7 @@ def test_analysis_loaders_find_batch_points_in_the_batch_files(tmp_path, monkeyp
 def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
-    from pipeline import batch
+    from pipeline.cli import batch
 
     monkeypatch.setattr(batch, "CHUNK_POINTS", 8)
     store = tmp_path / "store"
@@ -92,7 +93,8 @@ def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
 
 
 def test_batch_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
-    from pipeline import batch, study
+    from pipeline.cli import batch
+    from pipeline.study import result as study
 
     monkeypatch.setattr(batch, "CHUNK_POINTS", 4)
     real = study.execute_study

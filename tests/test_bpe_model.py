@@ -15,10 +15,10 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline import beam as bm
-from pipeline import circuit as cc
-from pipeline import piezo as pz
-from pipeline.primitives import Kind, ModelError, check_conservation
+from pipeline.systems.bpe import beam as bm
+from pipeline.systems.bpe import circuit as cc
+from pipeline.systems.bpe import piezo as pz
+from pipeline.core.primitives import Kind, ModelError, check_conservation
 
 # ---------------------------------------------------------------------------- helpers
 

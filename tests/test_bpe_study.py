@@ -7,9 +7,10 @@ import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
-from pipeline.app import CONF_DIR, run
-from pipeline.config import register_configs
-from pipeline.study import build_study, execute_study
+from pipeline.cli.app import CONF_DIR, run
+from pipeline.cli.config import register_configs
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 
 
 def compose_cfg(*overrides: str):
@@ -73,8 +74,10 @@ def test_opamp_models_ratio_and_ratings_are_reported(thesis_run):
 
 def test_abs_current_integral_is_exact_against_fine_quadrature(thesis_run):
     """The |i| term: compare with a dense evaluation of the exact trajectory."""
-    from pipeline.ledger import IntervalIntegrator, integrate_abs_linear
-    from pipeline.simulate import build_loop, simulate_loop
+    from pipeline.energy.integrator import IntervalIntegrator
+    from pipeline.energy.gross_split import integrate_abs_linear
+    from pipeline.dynamics.loop import build_loop
+    from pipeline.dynamics.simulate import simulate_loop
 
     study = thesis_run.study
     row = study.model.primitive("opamp_output").flow

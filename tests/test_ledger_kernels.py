@@ -18,21 +18,17 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from pipeline import allocation
-from pipeline.ledger import (
-    SubGrid,
-    _order_by_key_then_time,
-    compute_ledger,
-    gross_energies,
-    integrate_abs_linear,
-    quadratic_forms,
-    sign_factors,
-    simpson_cumulative,
-    split_quadratic,
-)
-from pipeline.primitives import Kind
-from pipeline.simulate import build_loop, expm_extended, simulate_loop
-from pipeline.study import build_study
+from pipeline.core import lyapunov
+from pipeline.energy.crossings import SubGrid
+from pipeline.energy.gross_split import _order_by_key_then_time, gross_energies, integrate_abs_linear, sign_factors, split_quadratic
+from pipeline.energy.ledger import compute_ledger
+from pipeline.core.quadratic import quadratic_forms
+from pipeline.core.quadrature import simpson_cumulative
+from pipeline.core.primitives import Kind
+from pipeline.dynamics.loop import build_loop
+from pipeline.core.expm import expm_extended
+from pipeline.dynamics.simulate import simulate_loop
+from pipeline.study.build import build_study
 from tests.test_bpe_study import compose_cfg
 
 
@@ -87,9 +83,9 @@ def test_small_loop_lyapunov_batch_matches_the_schur_solver(bpe):
     loop = study.loop
     lmap = loop.signal_map
     powers = [lmap.T @ p.power @ lmap for p in loop.model.primitives]
-    batch = allocation._solve_continuous_small(generator=loop.generator, powers=powers)
+    batch = lyapunov._solve_continuous_small(generator=loop.generator, powers=powers)
     for q, (w, err) in zip(powers, batch):
-        w_one, _ = allocation._solve_continuous_one(generator=loop.generator, power=q)
+        w_one, _ = lyapunov._solve_continuous_one(generator=loop.generator, power=q)
         # The refined residuals are both at rounding; the solutions agree to the
         # rounding of their largest entries.
         assert err < 1e-15
@@ -215,7 +211,7 @@ def test_close_double_crossings_on_a_coarse_grid_are_found():
     """Two modes on 5 ms samples (hypothesis found it): the sensor-side port's power dips
     below zero twice inside sub-steps that a sparser search stepped over. Its gross
     energy and sign changes against 1600-fold dense sampling of the exact trajectory."""
-    from pipeline.study import execute_study
+    from pipeline.study.result import execute_study
     from tests.test_properties import bpe_config
 
     result = execute_study(build_study(bpe_config(n_ratio=-2.0, zeta=0.03125, n_modes=2, r=(0.0, 0.0),

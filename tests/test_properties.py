@@ -33,8 +33,9 @@ import scipy.linalg
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from pipeline.primitives import Kind
-from pipeline.study import build_study, execute_study
+from pipeline.core.primitives import Kind
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 
 #: Deterministic, database-free hypothesis settings shared by every property here.
@@ -302,8 +303,8 @@ def _bpe_base() -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pipeline.app import CONF_DIR
-    from pipeline.config import register_configs
+    from pipeline.cli.app import CONF_DIR
+    from pipeline.cli.config import register_configs
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -440,8 +441,8 @@ def test_dlqr_design_reports_finite_poles_for_a_decayed_plant():
     """m = 1, k = 10, zeta = 2, dlqr, one 10 s period: the design must not warn."""
     import warnings
 
-    from pipeline.controllers import design_controller
-    from pipeline.smd import build_smd
+    from pipeline.control.designs import design_controller
+    from pipeline.systems.smd import build_smd
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)

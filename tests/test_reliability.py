@@ -7,9 +7,10 @@ import json
 import pandas as pd
 import pytest
 
-from pipeline.app import run
-from pipeline.rerun import main as rerun_main
-from pipeline.store import SCHEMA_VERSION, Store, StoreError
+from pipeline.cli.app import run
+from pipeline.cli.replay import main as rerun_main
+from pipeline.io.schema import SCHEMA_VERSION, StoreError
+from pipeline.io.store import Store
 from tests.conftest import smd_config
 
 
@@ -47,7 +48,7 @@ def test_store_of_another_version_fails_naming_both_versions(tmp_path, version):
 
 
 def test_a_failing_recording_does_not_lose_the_runs_tables(tmp_path, monkeypatch):
-    import pipeline.recording as recording
+    import pipeline.io.recording as recording
 
     def broken(**kwargs):
         raise OSError("disk full")
@@ -82,7 +83,7 @@ def test_a_failing_table_write_leaves_no_run_and_no_partial_file(tmp_path, monke
 def test_allocator_settings_apply_once_per_process():
     import sys
 
-    from pipeline import allocator
+    from pipeline.cli import memory as allocator
 
     applied = allocator.configure_allocator()
     if sys.platform.startswith("linux"):

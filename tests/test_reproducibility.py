@@ -27,7 +27,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.study import build_study, execute_study
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import run_cli, smd_config
 
 #: Ledger table columns that must agree bit for bit between two runs of one config.
@@ -47,8 +48,8 @@ def small_bpe_config(store_root: Path | None = None) -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pipeline.app import CONF_DIR
-    from pipeline.config import register_configs
+    from pipeline.cli.app import CONF_DIR
+    from pipeline.cli.config import register_configs
 
     register_configs()
     overrides = ["recording=off", "sim.samples=601", "sim.horizon=0.6", "system.n_modes=3",
@@ -142,7 +143,7 @@ def cli_store(tmp_path_factory) -> tuple[Path, list[str]]:
 @pytest.fixture(scope="module")
 def bpe_store(tmp_path_factory) -> tuple[Path, list[str]]:
     """One store holding two in-process ``pipeline.app.run`` calls of one BPE config."""
-    from pipeline.app import run
+    from pipeline.cli.app import run
 
     root = tmp_path_factory.mktemp("repro_bpe") / "store"
     cfg = small_bpe_config(root)
@@ -202,8 +203,8 @@ def test_cli_run_record_holds_what_is_needed_to_rerun_it(cli_store):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pipeline.app import CONF_DIR, package_versions
-    from pipeline.config import register_configs
+    from pipeline.cli.app import CONF_DIR, package_versions
+    from pipeline.cli.config import register_configs
 
     root, ids = cli_store
     row = runs_table(root).set_index("run_id").loc[ids[0]]

@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.controllers import design_controller
-from pipeline.ledger import compute_ledger
-from pipeline.primitives import Kind, check_conservation
-from pipeline.simulate import build_loop, simulate_loop
-from pipeline.smd import build_smd
-from pipeline.study import build_study, execute_study
+from pipeline.control.designs import design_controller
+from pipeline.energy.ledger import compute_ledger
+from pipeline.core.primitives import Kind, check_conservation
+from pipeline.dynamics.loop import build_loop
+from pipeline.dynamics.simulate import simulate_loop
+from pipeline.systems.smd import build_smd
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 
 
@@ -90,7 +92,7 @@ def test_other_designs_close_their_balance(design):
 
 
 def test_energy_lqr_weights_stored_energy():
-    from pipeline.controllers import energy_weight
+    from pipeline.control.designs import energy_weight
 
     model = build_smd(mass=2.0, stiffness=5.0, zeta=0.1)
     assert np.allclose(energy_weight(model), 0.5 * np.diag([5.0, 2.0]))

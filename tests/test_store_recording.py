@@ -11,9 +11,11 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.recording import write_recording
-from pipeline.store import SCHEMA_VERSION, SCHEMAS, Store, StoreError, new_run_id
-from pipeline.study import build_study, execute_study
+from pipeline.io.recording import write_recording
+from pipeline.io.schema import SCHEMA_VERSION, SCHEMAS, StoreError
+from pipeline.io.store import Store, new_run_id
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 
 

@@ -15,8 +15,9 @@ import time
 
 import numpy as np
 
-from pipeline.allocation import compute_allocation
-from pipeline.study import build_study, execute_study
+from pipeline.energy.allocation import compute_allocation
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 from tests.benchmarks.timing import best_of
 

@@ -22,15 +22,17 @@ import numpy as np
 import scipy.integrate
 from hydra import compose, initialize_config_dir
 
-from pipeline.app import CONF_DIR
-from pipeline.bpe import constant_source_channels
-from pipeline.config import register_configs
-from pipeline import allocation
-from pipeline.allocator import configure_allocator
-from pipeline.ledger import compute_ledger, simpson_cumulative
-from pipeline.reference import thesis_expm_trajectory
-from pipeline.simulate import build_loop, simulate_loop
-from pipeline.study import build_study
+from pipeline.cli.app import CONF_DIR
+from pipeline.systems.bpe.study import constant_source_channels
+from pipeline.cli.config import register_configs
+from pipeline.core import lyapunov
+from pipeline.cli.memory import configure_allocator
+from pipeline.energy.ledger import compute_ledger
+from pipeline.core.quadrature import simpson_cumulative
+from pipeline.energy.thesis_method import thesis_expm_trajectory
+from pipeline.dynamics.loop import build_loop
+from pipeline.dynamics.simulate import simulate_loop
+from pipeline.study.build import build_study
 from tests.benchmarks.timing import best_of_interleaved
 
 CHANNELS = ("beam_damping", "feedback_resistor", "output_resistor", "opamp_source")
@@ -90,7 +92,7 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
         # (another initial condition on a known system).
         run_loop = build_loop(model=model, law=study.law, period=loop.period) if fresh else loop
         if fresh:
-            allocation._CONTINUOUS_MEMO.clear()
+            lyapunov._CONTINUOUS_MEMO.clear()
         traj = simulate_loop(loop=run_loop, x0=study.x0, samples=study.samples)
         led = compute_ledger(loop=run_loop, trajectory=traj)
         led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=run_loop.integrator,

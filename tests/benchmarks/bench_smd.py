@@ -12,9 +12,10 @@ import time
 import numpy as np
 import pytest
 
-from pipeline.controllers import discretize_zoh
-from pipeline.reference import thesis_smd_energy
-from pipeline.study import build_study, execute_study
+from pipeline.control.designs import discretize_zoh
+from pipeline.energy.thesis_method import thesis_smd_energy
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 from tests.benchmarks.timing import best_of
 

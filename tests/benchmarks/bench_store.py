@@ -14,8 +14,10 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from analysis import load_runs
-from pipeline.store import SCHEMA_VERSION, Store
-from pipeline.study import build_study, execute_study
+from pipeline.io.schema import SCHEMA_VERSION
+from pipeline.io.store import Store
+from pipeline.study.build import build_study
+from pipeline.study.result import execute_study
 from tests.conftest import smd_config
 from tests.benchmarks.timing import best_of
 

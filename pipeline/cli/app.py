@@ -22,19 +22,30 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable
 
+
+
 log = logging.getLogger(__name__)
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+
 CONFIG_NAME = "config"
+
+
 EXIT_BAD_INPUT = 2
+
 
 #: Packages whose versions every run records.
 RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
                      "hydra-core", "omegaconf")
 
+
 # Hydra flags that take a value (the value is not an override).
 _VALUE_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd",
                 "--experimental-rerun", "--info", "-i"}
+
+
 # Hydra flags that print something instead of running a study.
 _INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "--resolve",
                "--shell-completion", "-sc", "--version"}
@@ -44,7 +55,7 @@ _INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "-
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """``git describe`` of the source tree, or the installed package version."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     try:
         out = subprocess.run(
             ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
@@ -96,9 +107,11 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     dict
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
-    from pipeline.recording import recordings_disabled_by_env, spawn_viewer, write_recording
-    from pipeline.store import SCHEMA_VERSION, Store, new_run_id
-    from pipeline.study import build_study, execute_study
+    from pipeline.io.recording import recordings_disabled_by_env, spawn_viewer, write_recording
+    from pipeline.io.schema import SCHEMA_VERSION
+    from pipeline.io.store import Store, new_run_id
+    from pipeline.study.build import build_study
+    from pipeline.study.result import execute_study
 
     if _batch_parameter(cfg):
         return _run_batch(cfg)
@@ -153,9 +166,9 @@ def _batch_parameter(cfg: Any) -> str | None:
 
 
 def _run_batch(cfg: Any) -> dict[str, Any]:
-    from pipeline.batch import run_batch
-    from pipeline.store import SCHEMA_VERSION
-    from pipeline.study import _to_plain
+    from pipeline.cli.batch import run_batch
+    from pipeline.io.schema import SCHEMA_VERSION
+    from pipeline.study.build import _to_plain
 
     plain = _to_plain(cfg)
     overrides, _ = _hydra_runtime()
@@ -337,8 +350,8 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from pipeline.config import register_configs
-    from pipeline.study import InputError, build_study
+    from pipeline.cli.config import register_configs
+    from pipeline.study.build import InputError, build_study
 
     register_configs()
     overrides = list(overrides)
@@ -356,8 +369,8 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                 raise BadInput(_describe_hydra_error(exc)) from None
             try:
                 if cfg.batch.parameter:
-                    from pipeline.batch import validate_batch
-                    from pipeline.study import _to_plain
+                    from pipeline.cli.batch import validate_batch
+                    from pipeline.study.build import _to_plain
 
                     validate_batch(_to_plain(cfg))
                 else:
@@ -376,7 +389,7 @@ def _hydra_entry() -> Any:
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)
     def hydra_main(cfg) -> dict[str, Any]:
         # Every job's process, the launcher's workers included (pipeline.allocator).
-        from pipeline.allocator import configure_allocator
+        from pipeline.cli.memory import configure_allocator
 
         configure_allocator()
         return run(cfg)
@@ -409,7 +422,7 @@ def main(argv: list[str] | None = None) -> None:
             # timestamped to the second and its job numbers restart at 0).
             sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
             args.append(f"sweep_id={sweep_id}")
-    from pipeline.config import register_configs
+    from pipeline.cli.config import register_configs
 
     register_configs()
     sys.argv = [sys.argv[0], *args]
@@ -436,7 +449,7 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
             statuses[status] = statuses.get(status, 0) + 1
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
     # One runs file per job would make every later read of a large store open them all.
-    from pipeline.store import Store
+    from pipeline.io.store import Store
 
     Store(root).compact_runs()
     return (f"sweep {sweep_id}: {count} runs in {root} ({tally or 'none'}); "

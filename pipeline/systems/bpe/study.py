@@ -26,17 +26,23 @@ from typing import Any, Mapping
 import numpy as np
 import pyarrow as pa
 
-from pipeline import circuit as bpe_circuit
-from pipeline.beam import Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
-from pipeline.beam import BeamSpec
-from pipeline.ledger import ChannelInfo, IntervalIntegrator, Ledger, integrate_abs_linear
-from pipeline.piezo import PatchSpec, PiezoMaterial
-from pipeline.primitives import Kind, ModelError, PlantModel
-from pipeline.simulate import Trajectory, balanced_expm, propagate_linear
+from pipeline.core.expm import balanced_expm
+from pipeline.core.primitives import Kind, ModelError, PlantModel
+from pipeline.dynamics.simulate import Trajectory, propagate_linear
+from pipeline.energy.gross_split import integrate_abs_linear
+from pipeline.energy.integrator import IntervalIntegrator
+from pipeline.energy.ledger import ChannelInfo, Ledger
+from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
+from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
+from pipeline.systems.bpe import circuit as bpe_circuit
+
 
 log = logging.getLogger(__name__)
 
+
 STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")
+
+
 OPAMP_MODELS = ("variable_source", "constant_source")
 
 

@@ -67,20 +67,17 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import brentq
 
-from pipeline.beam import (
-    BeamSpec,
-    Piezostructure,
-    assemble_piezostructure,
-    mode_shapes,
-    thesis_beam,
-)
-from pipeline.piezo import PatchSpec, PiezoMaterial, thesis_material, thesis_patches
-from pipeline.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
+from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
+from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, mode_shapes, thesis_beam
+from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial, thesis_material, thesis_patches
+
 
 logger = logging.getLogger(__name__)
 
+
 #: BEAM2.M's initial modal displacement of the first mode [m] (tip 5 cm).
 BEAM2_MODAL_DISPLACEMENT = 0.025
+
 
 #: Section 4.2's energy figures (0.04942 J initial energy) start from half of it [m]
 #: (reading note 4).

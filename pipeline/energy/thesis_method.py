@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from pipeline.ledger import simpson_cumulative
+from pipeline.core.quadrature import simpson_cumulative
 
 
 @dataclass(frozen=True)

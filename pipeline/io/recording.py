@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+
+
 log = logging.getLogger(__name__)
 
 

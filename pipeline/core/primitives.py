@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+
 class Kind(str, enum.Enum):
     """Role of a primitive in the energy balance."""
 

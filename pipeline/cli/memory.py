@@ -27,19 +27,32 @@ import ctypes.util
 import logging
 import sys
 
+
+
 log = logging.getLogger(__name__)
+
 
 #: Freed memory kept at the top of the heap before any is returned [bytes].
 TRIM_THRESHOLD_BYTES = 128 * 2**20
+
+
 #: Extra memory obtained whenever the heap grows [bytes].
 TOP_PAD_BYTES = 16 * 2**20
+
+
 #: Blocks at least this large are mapped on their own and unmapped when freed [bytes].
 MMAP_THRESHOLD_BYTES = 32 * 2**20
 
+
 # glibc's mallopt parameters (malloc.h).
 _M_TRIM_THRESHOLD = -1
+
+
 _M_TOP_PAD = -2
+
+
 _M_MMAP_THRESHOLD = -3
+
 
 _configured = False
 

@@ -44,16 +44,12 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import brentq
 
-from pipeline.piezo import (
-    INCH,
-    PatchSpec,
-    PiezoMaterial,
-    compute_effective_constants,
-    compute_section_properties,
-)
-from pipeline.primitives import ModelError
+from pipeline.core.primitives import ModelError
+from pipeline.systems.bpe.piezo import INCH, PatchSpec, PiezoMaterial, compute_effective_constants, compute_section_properties
+
 
 logger = logging.getLogger(__name__)
+
 
 #: Stiffness forms understood by :func:`assemble_piezostructure`.
 STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow as pa
+
 
 
 @dataclass(frozen=True)
@@ -41,21 +41,6 @@ class Nullable:
     """Float values, shape (K,), with NaN (and infinities) stored as null."""
 
     values: np.ndarray
-
-
-def _to_arrow(column, field: pa.Field) -> pa.Array:
-    if isinstance(column, Categorical):
-        array = pa.DictionaryArray.from_arrays(column.codes.astype(np.int32, copy=False),
-                                               pa.array(list(column.levels), pa.string()))
-        return array if pa.types.is_dictionary(field.type) else array.dictionary_decode().cast(field.type)
-    if isinstance(column, Nullable):
-        return pa.array(column.values, type=field.type, mask=~np.isfinite(column.values))
-    return pa.array(np.asarray(column), type=field.type)
-
-
-def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
-    """The table of ``schema`` from a dict of columns (every field of the schema)."""
-    return pa.Table.from_arrays([_to_arrow(columns[f.name], f) for f in schema], schema=schema)
 
 
 def concat_columns(parts: list[dict]) -> dict:

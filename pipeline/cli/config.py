@@ -14,6 +14,7 @@ from typing import Any, Optional
 from omegaconf import MISSING
 
 
+
 @dataclass
 class SMDSystemConfig:
     """Spring-mass-damper (thesis section 3.1). Give ``zeta`` or ``damping``."""

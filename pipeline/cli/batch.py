@@ -22,7 +22,8 @@ from typing import Any, Iterator
 import numpy as np
 import pyarrow as pa
 
-from pipeline.simulate import SimulationError
+from pipeline.dynamics.simulate import SimulationError
+
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +78,7 @@ def set_dotted(cfg: dict, key: str, value: Any) -> dict:
 
 def validate_batch(plain: dict) -> None:
     """Build the first and last point's studies (bad input fails before any work)."""
-    from pipeline.study import build_study
+    from pipeline.study.build import build_study
 
     values = batch_values(plain["batch"])
     for value in {float(values[0]), float(values[-1])}:
@@ -86,8 +87,9 @@ def validate_batch(plain: dict) -> None:
 
 def iterate_batch(plain: dict, *, batch_id: str) -> Iterator[BatchPoint]:
     """Evaluate every point of the batch (a generator, so progress can be shown)."""
-    from pipeline.store import new_run_id
-    from pipeline.study import build_study, execute_study
+    from pipeline.io.store import new_run_id
+    from pipeline.study.build import build_study
+    from pipeline.study.result import execute_study
 
     key = plain["batch"]["parameter"]
     for index, value in enumerate(batch_values(plain["batch"])):
@@ -114,7 +116,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
     """
     from pathlib import Path
 
-    from pipeline.store import Store, new_run_id
+    from pipeline.io.store import Store, new_run_id
 
     store = Store(Path(plain["store"]["root"]))
     store.check_version()
@@ -126,7 +128,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
 
         iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
                         unit="pt", disable=None)
-    from pipeline.study import rows_table
+    from pipeline.study.result import rows_table
 
     rows: list[dict] = []
     statuses: dict[str, int] = {}
@@ -161,8 +163,9 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
     chunks of :data:`CHUNK_POINTS` points, from one background thread)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipeline.columns import build_table, concat_columns
-    from pipeline.store import RUNS_SCHEMA, SCHEMAS
+    from pipeline.io.tables import build_table
+    from pipeline.core.columns import concat_columns
+    from pipeline.io.schema import RUNS_SCHEMA, SCHEMAS
 
     def tables_of(chunk: dict[str, list]) -> dict[str, pa.Table]:
         # The points' columns are joined, then converted once per chunk (a table per

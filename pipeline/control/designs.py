@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from pipeline.primitives import Kind, PlantModel
+from pipeline.core.primitives import Kind, PlantModel
 
 
 class ControllerError(ValueError):

@@ -8,13 +8,38 @@ only input. Its primitives are the mass (inertia), the spring (capacitor), the d
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional
 
 import numpy as np
+from omegaconf import MISSING
 
-from pipeline.primitives import Kind, ModelError, PlantModel, Primitive
+from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
+from pipeline.dynamics.simulate import SimulationError
+from pipeline.systems.base import FieldType, RunField, SystemParts, float_list
 
 STATE_NAMES = ("position_m", "velocity_m_per_s")
 INPUT_NAMES = ("force_N",)
+
+
+@dataclass
+class SMDSystemConfig:
+    """Spring-mass-damper (thesis section 3.1). Give ``zeta`` or ``damping``; the values
+    are in ``conf/system/smd.yaml``."""
+
+    name: str = "smd"
+    mass: float = MISSING  # [kg]
+    stiffness: float = MISSING  # [N/m]
+    zeta: Optional[float] = None  # damping ratio [-]
+    damping: Optional[float] = None  # damping coefficient [N s/m]
+
+
+@dataclass
+class SMDInitialConfig:
+    """Initial state of the SMD: ``[position_m, velocity_m_per_s]``."""
+
+    name: str = MISSING
+    x0: list[float] = field(default_factory=lambda: [0.1, 0.0])
 
 
 def damping_coefficient(*, mass: float, stiffness: float, zeta: float) -> float:
@@ -149,3 +174,39 @@ def build_smd(
             "zeta": None if zeta_value is None else float(zeta_value),
         },
     )
+
+
+class SMDSystem:
+    """The spring-mass-damper as a :class:`~pipeline.systems.base.System`."""
+
+    name = "smd"
+    config_schema = SMDSystemConfig
+    ic_schema = SMDInitialConfig
+    default_design = "dlqr"
+    run_fields = (
+        RunField("mass_kg", FieldType.FLOAT, "mass [kg]"),
+        RunField("stiffness_N_per_m", FieldType.FLOAT, "spring stiffness [N/m]"),
+        RunField("damping_N_s_per_m", FieldType.FLOAT, "damping coefficient [N s/m]"),
+        RunField("zeta", FieldType.FLOAT, "damping ratio [-]"),
+    )
+
+    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
+        sys_cfg = cfg["system"]
+        model = build_smd(mass=sys_cfg["mass"], stiffness=sys_cfg["stiffness"],
+                          zeta=sys_cfg.get("zeta"), damping=sys_cfg.get("damping"))
+        ic = cfg["ic"]
+        if "x0" not in ic:
+            raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (use ic=smd_...)")
+        x0 = float_list(ic["x0"], label="ic.x0")
+        if x0.shape != (model.n_states,):
+            raise SimulationError(
+                f"ic.x0 must hold {model.n_states} values [position_m, velocity_m_per_s], got {x0.size}"
+            )
+        return SystemParts(model=model, x0=x0, ic_name=str(ic.get("name")))
+
+    def postprocess(self, *, parts: SystemParts, loop: Any, trajectory: Any, ledger: Any) -> None:
+        """The SMD adds nothing to the generic ledger."""
+        return None
+
+
+SYSTEM = SMDSystem()

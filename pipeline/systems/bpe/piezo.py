@@ -30,13 +30,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.primitives import ModelError
+from pipeline.core.primitives import ModelError
+
 
 #: Inch [m]; the thesis geometry is given in inches.
 INCH = 0.0254
 
+
 #: Permittivity of free space as BEAM1.M types it [F/m].
 VACUUM_PERMITTIVITY = 8.854e-12
+
 
 #: Allowed values of :attr:`PatchSpec.faces` and how many patches each means.
 FACE_COUNTS = {"pair": 2, "top": 1, "bottom": 1}

@@ -1,0 +1,2 @@
+"""Command line: the Hydra app (``python -m pipeline``), batches, reruns of stored runs, and
+the typed configuration schemas."""

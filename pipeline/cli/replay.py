@@ -1,0 +1,89 @@
+"""Rerun a stored run from its record: ``python -m pipeline.rerun RUN_ID [--store ROOT]``.
+
+A run's row in the ``runs`` table holds its resolved configuration (``config_json``), its
+overrides, code version and package versions. This command rebuilds the study from
+that configuration, runs it again into the same store (a new run id; the new row's
+``rerun_of`` names the old one), and with ``--check`` compares the new
+ledger with the stored one value for value, exiting 1 if they differ. It says when the
+code or package versions differ from the recorded ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+
+EXIT_DIFFERENT = 1
+
+
+EXIT_BAD_INPUT = 2
+
+
+def load_record(*, store: Path, run_id: str) -> dict:
+    """The runs row of ``run_id`` as a dict; raises KeyError if there is none."""
+    import pyarrow.dataset as ds
+
+    runs = store / "runs"
+    if not runs.is_dir():
+        raise KeyError(f"no runs table in {store}")
+    table = ds.dataset(runs, format="parquet").to_table(filter=ds.field("run_id") == run_id)
+    if table.num_rows == 0:
+        raise KeyError(f"no run {run_id!r} in {store}")
+    return table.slice(0, 1).to_pylist()[0]
+
+
+def compare_ledgers(*, store: Path, old: str, new: str) -> list[str]:
+    """Columns whose values differ between two runs' ledgers (empty: identical)."""
+    import pandas as pd
+
+    def read(run_id: str) -> pd.DataFrame:
+        frame = pd.read_parquet(store / "ledger" / f"{run_id}.parquet").drop(columns="run_id")
+        return frame.sort_values(["primitive", "sample"], kind="stable").reset_index(drop=True)
+
+    a, b = read(old), read(new)
+    if a.shape != b.shape:
+        return ["shape"]
+    return [c for c in a.columns if not a[c].astype(object).equals(b[c].astype(object))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.rerun", description=__doc__.splitlines()[0])
+    parser.add_argument("run_id")
+    parser.add_argument("--store", default="outputs/store", help="store root (default outputs/store)")
+    parser.add_argument("--check", action="store_true", help="compare the new ledger with the stored one")
+    args = parser.parse_args(argv)
+    store = Path(args.store)
+    try:
+        record = load_record(store=store, run_id=args.run_id)
+    except KeyError as exc:
+        print(f"error: {exc.args[0]}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    from pipeline.cli.app import code_version, package_versions, run
+
+    config = json.loads(record["config_json"])
+    config["store"]["root"] = str(store)
+    recorded = json.loads(record.get("package_versions_json") or "{}")
+    now = package_versions()
+    changed = sorted(k for k in recorded if recorded.get(k) != now.get(k))
+    if record.get("code_version") != code_version():
+        print(f"note: recorded code version {record.get('code_version')}, running {code_version()}")
+    if changed:
+        print("note: package versions differ: " + ", ".join(f"{k} {recorded[k]} -> {now.get(k)}" for k in changed))
+    out = run(config, extra_meta={"rerun_of": args.run_id})
+    print(f"rerun of {args.run_id}: new run {out['run_id']} (status {out['status']})")
+    if args.check:
+        differing = compare_ledgers(store=store, old=args.run_id, new=out["run_id"])
+        if differing:
+            print(f"ledgers differ in: {', '.join(differing)}")
+            return EXIT_DIFFERENT
+        print("ledgers identical, value for value")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

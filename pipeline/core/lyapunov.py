@@ -1,0 +1,317 @@
+"""Energy allocation: where the initial energy goes, for every initial condition at once.
+
+For a stable, unsaturated linear loop each primitive's energy over the whole
+(infinite) transient is a quadratic form of the initial plant state,
+
+    E_p(x0) = x0^T W_p x0   [J],
+
+and the initial stored energy is ``W0(x0) = x0^T E x0`` [J]. :func:`compute_allocation`
+finds every ``W_p`` once; afterwards the split of any number of initial conditions is
+a matrix product (:meth:`EnergyAllocation.split`), with no simulation.
+
+- Continuous loop (``z = x``, ``z' = F z``): ``F^T W + W F = -Q_z`` with
+  ``Q_z = L^T Q L`` (``L`` the loop's signal map).
+- Sampled (ZOH) loop: the energy of the interval that starts at the post-reset state
+  ``z_k`` is ``z_k^T G_p z_k`` (:meth:`pipeline.ledger.IntervalIntegrator.gramians`)
+  and ``z_{k+1} = J Phi z_k``. Every post-reset state is ``z = J0 x`` with
+  ``J0 = [I; -K]``, so the sum over intervals is the discrete Lyapunov equation of the
+  plant-state map ``A_d = [Phi J0]_x`` (the one-step map ``M = J Phi`` restricted to
+  the reset states, where ``M J0 = J0 A_d``): ``A_d^T W A_d - W + J0^T G_p J0 = 0``.
+
+Conditioning. The BPE loop's generator has eigenvalues from about 1 to 1.6e9 [1/s].
+Both Lyapunov equations are solved in the coordinates of
+:func:`scipy.linalg.matrix_balance` (a diagonal similarity by powers of two, so the
+balanced problem is *exactly* equivalent), then refined: the residual of the computed
+solution is evaluated in extended precision (``numpy.longdouble``; 64-bit mantissa on
+x86-64 Linux) and the correction solved for, until it is below rounding. Against a
+60-digit reference solution of the same equations this takes the BPE loop's worst
+error, over all initial states of unit stored energy, from about 6e-9 J per J
+(balancing alone) to about 2e-16 J per J; the op-amp source and output resistor, whose
+matrices reach 5e5 J per J (a voltage mismatch at the op-amp input, undone within
+nanoseconds), are exact to the rounding of their entries (2e-11 J per J). Where
+``longdouble`` is plain float64 the refinement still helps (about 1e-13 J per J).
+
+Sign convention and kinds: the README's "Conventions" (power positive into storage,
+dissipators and couplings, positive out of sources). For a storage primitive
+``W_p = -E_p`` (it ends empty); the balance reads
+``sum(W, dissipators) - sum(W, sources) = E``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from pipeline.core.expm import balance_generator
+from pipeline.core.primitives import symmetrize
+
+
+#: Most refinement steps of a Lyapunov solution (two suffice on every loop here).
+MAX_REFINEMENT_STEPS = 4
+
+
+# --------------------------------------------------------------------------- solvers
+def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
+    """Solve a linear matrix equation and refine it with an extended-precision residual.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(r)`` returns the float64 solution for the right-hand side ``r``.
+    residual_of : callable
+        ``residual_of(w)`` returns the residual of ``w`` (evaluated in ``longdouble``,
+        rounded to float64), signed so that ``w + solve(residual_of(w))`` is the
+        refined solution.
+    rhs : ndarray, shape (n, n)
+        The equation's right-hand side.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        Symmetric solution.
+    """
+    w = symmetrize(solve(rhs))
+    eps = np.finfo(float).eps
+    for _ in range(MAX_REFINEMENT_STEPS):
+        correction = symmetrize(solve(residual_of(w)))
+        w = w + correction
+        if np.abs(correction).max() <= 4 * eps * np.abs(w).max():
+            break
+    return w
+
+
+def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``operator @ vec(W_p) = vec(rhs_p)`` for every ``p`` with one LU factorisation,
+    refined together with ``residual_of`` (extended precision; signed so that
+    ``W + solve(residual_of(W))`` is the refined solution).
+
+    Parameters
+    ----------
+    operator : ndarray, shape (n^2, n^2)
+        The equation's Kronecker form (row-major ``vec``).
+    residual_of : callable
+        ``(P, n, n) -> (P, n, n)``.
+    rhs : ndarray, shape (P, n, n)
+
+    Returns
+    -------
+    solutions : ndarray, shape (P, n, n)
+        Symmetric solutions.
+    residuals : ndarray, shape (P, n, n)
+        ``residual_of(solutions)``. Refinement stops once a correction is below 4 ulps
+        of the solution; that last correction is not applied, so the residual already
+        evaluated is the returned solutions' own.
+    """
+    p, n, _ = rhs.shape
+    lu = scipy.linalg.lu_factor(operator)
+
+    def solve(r: np.ndarray) -> np.ndarray:
+        sol = scipy.linalg.lu_solve(lu, r.reshape(p, -1).T).T.reshape(-1, n, n)
+        return 0.5 * (sol + sol.transpose(0, 2, 1))
+
+    w = solve(rhs)
+    eps = np.finfo(float).eps
+    for _ in range(MAX_REFINEMENT_STEPS):
+        residual = residual_of(w)
+        correction = solve(residual)
+        if np.all(np.abs(correction).max(axis=(1, 2)) <= 4 * eps * np.abs(w).max(axis=(1, 2))):
+            return w, residual
+        w = w + correction
+    return w, residual_of(w)
+
+
+def _kronecker_sum(a: np.ndarray) -> np.ndarray:
+    """``kron(I, a) + kron(a, I)``, shape (n^2, n^2), written into its nonzero entries
+    (each term has n^3 of them; neither product is formed)."""
+    n = a.shape[0]
+    out = np.zeros((n, n, n, n))
+    idx = np.arange(n)
+    out[idx, :, idx, :] += a  # kron(I, a)[(i, j), (i, l)] = a[j, l]
+    out[:, idx, :, idx] += a  # kron(a, I)[(i, j), (k, j)] = a[i, k]
+    return out.reshape(n * n, n * n)
+
+
+def solve_continuous_energy(
+    *, generator: np.ndarray, powers: list[np.ndarray],
+    balancing: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Whole-transient energy matrices of a continuous loop: ``F^T W + W F = -Q``.
+
+    Solved in :func:`scipy.linalg.matrix_balance` coordinates and refined with an
+    extended-precision residual (module docstring).
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+        ``F`` with ``z' = F z`` [1/s]; all eigenvalues in the open left half-plane.
+    powers : list of ndarray, each shape (nz, nz)
+        Symmetric power matrices ``Q`` over ``z`` (``P = z^T Q z`` [W]).
+    balancing : tuple of ndarray, optional
+        ``(scale, balanced)``, :func:`pipeline.simulate.balance_generator` of
+        ``generator``, when already at hand (a loop keeps it).
+
+    Returns
+    -------
+    matrices : list of ndarray, each shape (nz, nz)
+        Symmetric ``W`` (energy ``z0^T W z0`` [J]).
+    backward_errors : ndarray, shape (P,)
+        ``max |F^T W + W F + Q| / (2 |F| |W| + |Q|)`` (max-norms, balanced
+        coordinates) [-].
+    """
+    n = generator.shape[0]
+    key_f = generator.tobytes()
+    powers = [np.asarray(power, float) for power in powers]
+    missing = [q for q in powers if (key_f, q.tobytes()) not in _CONTINUOUS_MEMO]
+    if missing:
+        if n <= SMALL_LOOP_STATES:
+            solved = _solve_continuous_small(generator=generator, powers=missing, balancing=balancing)
+        else:
+            solved = [_solve_continuous_one(generator=generator, power=q, balancing=balancing) for q in missing]
+        for q, (w, err) in zip(missing, solved):
+            w.setflags(write=False)
+            _CONTINUOUS_MEMO[(key_f, q.tobytes())] = (w, err)
+        while len(_CONTINUOUS_MEMO) > CONTINUOUS_MEMO_SIZE:
+            _CONTINUOUS_MEMO.pop(next(iter(_CONTINUOUS_MEMO)))
+    results = [_CONTINUOUS_MEMO[(key_f, q.tobytes())] for q in powers]
+    return [w.copy() for w, _ in results], np.array([err for _, err in results])
+
+
+#: Loops up to this many states solve their Lyapunov equations as one Kronecker system
+#: (factored once for every primitive) instead of a Schur decomposition per solve.
+SMALL_LOOP_STATES = 12
+
+
+#: Solutions kept, keyed by the generator's and the power matrix's bytes: a run's ledger
+#: (interval Gramians, whole-transient totals) and its allocation need the same refined
+#: solutions.
+CONTINUOUS_MEMO_SIZE = 512
+
+
+_CONTINUOUS_MEMO: dict[tuple[bytes, bytes], tuple[np.ndarray, float]] = {}
+
+
+def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.ndarray] | None = None):
+    scale, balanced = balance_generator(generator) if balancing is None else balancing
+    # Powers of two: ``F = T Fb T^-1`` exactly, so W = T^-1 Wb T^-1 with Qb = T Q T.
+    return balanced, np.outer(scale, scale)
+
+
+def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray,
+                          balancing: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+    balanced, outer = _balanced_problem(generator, balancing)
+    fb = balanced.astype(np.longdouble)
+    fnorm = float(np.abs(balanced).max())
+    qb = power * outer
+    qb_long = qb.astype(np.longdouble)
+
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        wl = w.astype(np.longdouble)
+        return np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        return scipy.linalg.solve_continuous_lyapunov(balanced.T, -rhs)
+
+    wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
+    size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
+    error = float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0
+    return symmetrize(wb / outer), error
+
+
+def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
+                            balancing: tuple[np.ndarray, np.ndarray] | None = None) -> list[tuple[np.ndarray, float]]:
+    """:func:`solve_continuous_energy` for small loops: ``I (x) Fb^T + Fb^T (x) I``
+    factored once, every primitive solved and refined together (one triangular solve
+    per step for all right-hand sides, the residual in extended precision)."""
+    balanced, outer = _balanced_problem(generator, balancing)
+    qb = np.array([q * outer for q in powers])  # (P, n, n)
+    fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
+    qb_long = qb.astype(np.longdouble)
+
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        # W is symmetric, so W Fb = (Fb^T W)^T to the bit (the same products summed in
+        # the same order): one extended-precision product instead of two. np.dot, not @:
+        # without BLAS its inner-product loop is twice as fast, same sums, same order.
+        product = np.dot(fbt, w.astype(np.longdouble)).transpose(1, 0, 2)
+        return -np.asarray(product + product.transpose(0, 2, 1) + qb_long, dtype=float)
+
+    # Row-major vec: vec(Fb^T W + W Fb) = (Fb^T (x) I + I (x) Fb^T) vec(W) = -vec(Qb).
+    w, residual = _solve_kronecker_batch(operator=_kronecker_sum(balanced.T), residual_of=residual_of, rhs=-qb)
+    fnorm = float(np.abs(balanced).max())
+    size = 2.0 * fnorm * np.abs(w).max(axis=(1, 2)) + np.abs(qb).max(axis=(1, 2))
+    resid = np.abs(residual).max(axis=(1, 2))
+    errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
+    return [(symmetrize(wi / outer), float(err)) for wi, err in zip(w, errors)]
+
+
+def solve_discrete_energy(
+    *, step: np.ndarray, gramians: list[np.ndarray]
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Whole-transient energy matrices of a sampled loop: ``A_d^T W A_d - W + G = 0``.
+
+    Solved in :func:`scipy.linalg.matrix_balance` coordinates and refined with an
+    extended-precision residual (module docstring).
+
+    Parameters
+    ----------
+    step : ndarray, shape (n, n)
+        One-step map ``x_{k+1} = A_d x_k`` [-]; spectral radius below one.
+    gramians : list of ndarray, each shape (n, n)
+        Symmetric per-interval energy matrices ``G`` (energy ``x_k^T G x_k`` [J] over
+        the interval that starts at ``x_k``).
+
+    Returns
+    -------
+    matrices : list of ndarray, each shape (n, n)
+        Symmetric ``W`` (energy ``x0^T W x0`` [J] over all intervals).
+    backward_errors : ndarray, shape (P,)
+        ``max |A_d^T W A_d - W + G| / ((1 + |A_d|^2) |W| + |G|)`` (max-norms, balanced
+        coordinates) [-].
+    """
+    scale, balanced = balance_generator(step)
+    outer = np.outer(scale, scale)
+    ab = balanced.astype(np.longdouble)
+    anorm = float(np.abs(balanced).max())
+    n = balanced.shape[0]
+    if n <= 12:
+        return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
+
+    out, errors = [], []
+    for gram in gramians:
+        gb = gram * outer
+        gb_long = gb.astype(np.longdouble)
+
+        def residual_of(w: np.ndarray, gb_long=gb_long) -> np.ndarray:
+            wl = w.astype(np.longdouble)
+            return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
+
+        wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=gb)
+        size = (1.0 + anorm**2) * float(np.abs(wb).max()) + float(np.abs(gb).max())
+        errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
+        out.append(symmetrize(wb / outer))
+    return out, np.array(errors)
+
+
+def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray], np.ndarray]:
+    """:func:`solve_discrete_energy` for small loops (the SMD): ``I - kron(A^T, A^T)``
+    factored once, every primitive solved and refined together (one triangular solve
+    per step for all right-hand sides, the residual in extended precision)."""
+    n = balanced.shape[0]
+    gb = np.stack([g * outer for g in gramians])  # (P, n, n)
+    ab = balanced.astype(np.longdouble)
+    gb_long = gb.astype(np.longdouble)
+
+    def residual_of(w: np.ndarray) -> np.ndarray:
+        wl = w.astype(np.longdouble)
+        # A^T W A for every W, by np.dot as in _solve_continuous_small.
+        return np.asarray(np.dot(np.dot(ab.T, wl).transpose(1, 0, 2), ab) - wl + gb_long, dtype=float)
+
+    w, residual = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
+                                         residual_of=residual_of, rhs=gb)
+    anorm = float(np.abs(balanced).max())
+    size = (1.0 + anorm**2) * np.abs(w).max(axis=(1, 2)) + np.abs(gb).max(axis=(1, 2))
+    resid = np.abs(residual).max(axis=(1, 2))
+    errors = np.where(size > 0, resid / np.where(size > 0, size, 1.0), 0.0)
+    return [symmetrize(wi / outer) for wi in w], errors

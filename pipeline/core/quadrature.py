@@ -1,0 +1,72 @@
+"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+
+Every port power is ``P = s^T Q s`` and the loop is linear between samples
+(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
+``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
+``z_k`` is exactly
+
+    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
+
+computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
+(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
+which includes stiff loops) or, where that is singular (held inputs, undamped modes),
+from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
+involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
+rule is evaluated beside it for comparison.
+
+Gross energies (supplied and absorbed separately) are split where the power changes
+sign: for a port, where its effort or its flow does (:func:`find_crossings`,
+:func:`split_factored`); for any other quadratic channel, on the power itself
+(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
+and where a fixed sub-step can still miss a pair of crossings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+import scipy.optimize
+
+
+
+def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
+    """Cumulative Simpson's 1/3 rule of sampled power, as the thesis' ``integral.m``.
+
+    Parameters
+    ----------
+    power : ndarray, shape (N, ...)
+        Power at equally spaced samples [W].
+    period : float
+        Sample spacing [s].
+
+    Returns
+    -------
+    ndarray, shape (N, ...)
+        Energy from ``t = 0`` [J]. At even sample indices (0, 2, 4, ...) it is the
+        composite Simpson rule; at odd indices, the rule of
+        :func:`scipy.integrate.cumulative_simpson` (each interval from the parabola
+        through it and a neighbour; the thesis' script leaves those points unusable,
+        "ignore every other point"). The same arithmetic as scipy's, along axis 0 and
+        without its copies.
+    """
+    n = power.shape[0]
+    if n < 3:
+        return scipy.integrate.cumulative_trapezoid(power, dx=period, axis=0, initial=0.0)
+    d = period / 3
+    pieces = np.empty((n,) + power.shape[1:])
+    pieces[0] = 0.0
+    # Interval [x_i, x_i+1] for even i from the parabola through x_i..x_i+2, for odd i
+    # from the one through x_i-1..x_i+1; the last interval always from the latter.
+    # Scaling by 5/4 is 5 then /4 to the bit (powers of two commute with rounding), so
+    # each piece is scipy's d * ((5 f1 / 4 + 2 f2) - f3 / 4), computed in place.
+    f1, f2, f3 = power[0:-2:2], power[1:-1:2], power[2::2]
+    for out, near, far in ((pieces[1:-1:2], f1, f3), (pieces[2::2], f3, f1)):
+        np.multiply(near, 1.25, out=out)
+        out += 2.0 * f2
+        out -= 0.25 * far
+        out *= d
+    if n % 2 == 0:
+        pieces[-1] = d * (5 * power[-1] / 4 + 2 * power[-2] - power[-3] / 4)
+    np.cumsum(pieces, axis=0, out=pieces)
+    return pieces

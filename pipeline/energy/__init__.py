@@ -1,0 +1,5 @@
+"""Energy: the exact ledger of a simulated loop.
+
+The interval integrator (Gramians of every power), the crossing search and gross split
+(supplied and absorbed energy), the ledger itself and the whole-transient allocation over
+initial conditions. See the README's "How the ledger is exact"."""

@@ -1,0 +1,296 @@
+"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+
+Every port power is ``P = s^T Q s`` and the loop is linear between samples
+(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
+``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
+``z_k`` is exactly
+
+    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
+
+computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
+(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
+which includes stiff loops) or, where that is singular (held inputs, undamped modes),
+from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
+involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
+rule is evaluated beside it for comparison.
+
+Gross energies (supplied and absorbed separately) are split where the power changes
+sign: for a port, where its effort or its flow does (:func:`find_crossings`,
+:func:`split_factored`); for any other quadratic channel, on the power itself
+(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
+and where a fixed sub-step can still miss a pair of crossings.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+import scipy.optimize
+
+from pipeline.core.expm import balance_generator, expm_extended
+
+
+# --------------------------------------------------------------------------- kernels
+class IntegratorError(ValueError):
+    """No exact interval integrator exists for a loop at the requested sample period."""
+
+
+def _lyapunov_separation(eigenvalues: np.ndarray) -> float:
+    """``min |l_i + l_j|`` relative to the spectrum's size: 0 for a singular operator."""
+    sums = eigenvalues[:, None] + eigenvalues[None, :]
+    size = max(1.0, float(np.max(np.abs(eigenvalues))))
+    return float(np.min(np.abs(sums))) / size
+
+
+@dataclass(frozen=True)
+class IntervalIntegrator:
+    """Exact integrals of quadratic forms of ``z(t) = exp(F t) z0`` over ``[0, t]``.
+
+    Built once per loop; :meth:`gramian` gives ``G(t)`` for any power matrix.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+    period : float
+        Default interval length [s].
+    """
+
+    generator: np.ndarray
+    period: float
+    scale: np.ndarray
+    balanced: np.ndarray
+    method: str
+    modal: "_Modal | None" = None
+
+    @classmethod
+    def for_loop(cls, *, generator: np.ndarray, period: float,
+                 balancing: tuple[np.ndarray, np.ndarray] | None = None) -> "IntervalIntegrator":
+        """The integrator of ``z' = F z`` at the sample ``period`` [s]; ``balancing``:
+        :func:`pipeline.simulate.balance_generator` of ``F``, when already at hand."""
+        scale, balanced = balance_generator(generator) if balancing is None else balancing
+        modal = _Modal.of(balanced)
+        eig = modal.lam if modal is not None else np.linalg.eigvals(balanced)
+        separation = _lyapunov_separation(eig)
+        # Van Loan's block exponential holds exp(+|Re l| T) beside exp(-|Re l| T): its
+        # rounding grows like exp(2 |Re l| T) eps, so it is used only up to |Re l| T = 5
+        # (about 2e-12 relative).
+        van_loan_safe = float(np.max(np.abs(eig.real), initial=0.0)) * period <= 5.0
+        if separation > 1e-7:
+            method = "lyapunov"
+        elif van_loan_safe:
+            method = "van_loan"
+        elif separation > 1e-12:
+            # Stiff with a small but regular separation (the BPE loop: poles near -1 and
+            # -1.6e9): the balanced, refined Lyapunov route is the accurate one.
+            method = "lyapunov"
+        elif modal is not None:
+            # Singular Lyapunov operator (a held input) and too long a period for Van
+            # Loan: the eigendecomposition integrates each pair of modes in closed form.
+            method = "modal"
+        else:
+            raise IntegratorError(
+                f"no exact integrator for this loop at a sample period of {period:g} s: its "
+                "generator is defective with a singular Lyapunov operator and decays too fast "
+                "within one period for Van Loan's method; use more samples (a shorter period)"
+            )
+        return cls(generator=generator, period=period, scale=scale, balanced=balanced, method=method,
+                   modal=modal)
+
+    def lyapunov_solution(self, power: np.ndarray) -> np.ndarray:
+        """``X`` with ``F^T X + X F = -Q`` (only for the ``lyapunov`` method; read-only)."""
+        return self._lyapunov_solutions([power])[0]
+
+    def _lyapunov_solutions(self, powers: list[np.ndarray]) -> list[np.ndarray]:
+        # Balanced, then refined with an extended-precision residual
+        # (pipeline.allocation, memoised there): a stiff loop's plain float64 solution
+        # costs the ledger two to three digits. Kept here too, read-only: a run asks for
+        # the same solutions three times (Gramians, totals, cut integrals).
+        from pipeline.core.lyapunov import solve_continuous_energy
+
+        cache = self.__dict__.setdefault("_solutions", {})
+        keys = [q.tobytes() for q in powers]
+        missing = [q for q, key in zip(powers, keys) if key not in cache]
+        if missing:
+            for key, x in zip([q.tobytes() for q in missing],
+                              solve_continuous_energy(generator=self.generator, powers=missing,
+                                                      balancing=(self.scale, self.balanced))[0]):
+                x.setflags(write=False)
+                cache[key] = x
+        return [cache[key] for key in keys]
+
+    def gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
+        """``G(t) = int_0^t exp(F^T s) Q exp(F s) ds`` for each power matrix, shape (nz, nz).
+
+        Those of a whole sample period are kept: the ledger and the allocation both need
+        them.
+        """
+        if t is None:
+            cache = self.__dict__.setdefault("_period_gramians", {})
+            missing = [p for p in powers if p.tobytes() not in cache]
+            if missing:
+                for p, g in zip(missing, self._gramians(missing, t=self.period)):
+                    cache[p.tobytes()] = g
+            return [cache[p.tobytes()] for p in powers]
+        return self._gramians(powers, t=t)
+
+    def _gramians(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
+        # The same matrix the run was propagated with (the interval energies telescope
+        # along that recursion).
+        if not powers:
+            return []
+        phib = self.transition_at(t) * self.scale[None, :] / self.scale[:, None]
+        outer = self.scale[:, None] * self.scale[None, :]
+        if self.method == "lyapunov":
+            xb = np.array(self._lyapunov_solutions(powers)) * outer
+            gb = xb - phib.T @ xb @ phib
+        elif self.method == "modal":
+            gb = np.stack([self._modal_gramian(power * outer, t) for power in powers])
+        else:
+            gb = np.stack(self._van_loan_blocks(powers, t=t))
+        gb = 0.5 * (gb + gb.transpose(0, 2, 1)) / outer
+        return list(gb)
+
+    def _van_loan_blocks(self, powers: list[np.ndarray], *, t: float) -> list[np.ndarray]:
+        """Balanced Gramians by Van Loan's method, every power matrix in one exponential.
+
+        ``exp([[-F^T, Q_1 .. Q_P], [0, I (x) F]] t)`` holds ``int exp(-F^T (t - s)) Q_p
+        exp(F s) ds`` in its first block row (the lower part is block diagonal, so the
+        columns do not mix); times ``exp(F t)^T`` that is each Gramian. float64
+        suffices: a Gramian's rounding does not compound over the run the way the
+        transition matrix's does.
+        """
+        nz, n_p = self.generator.shape[0], len(powers)
+        outer = self.scale[:, None] * self.scale[None, :]
+        block = np.zeros((nz * (n_p + 1), nz * (n_p + 1)))
+        block[:nz, :nz] = -self.balanced.T
+        for p, power in enumerate(powers):
+            lo = nz * (p + 1)
+            block[:nz, lo:lo + nz] = power * outer
+            block[lo:lo + nz, lo:lo + nz] = self.balanced
+        exp = scipy.linalg.expm(block * t)
+        return [exp[nz * (p + 1):nz * (p + 2), nz * (p + 1):nz * (p + 2)].T @ exp[:nz, nz * (p + 1):nz * (p + 2)]
+                for p in range(n_p)]
+
+    def _modal_gramian(self, qb: np.ndarray, t: float) -> np.ndarray:
+        # G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1, real for real Q.
+        m = self.modal
+        core = (m.vec.T @ qb @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
+        return np.real(m.inv.T @ core @ m.inv)
+
+    def modal_gramians(self, powers: list[np.ndarray], *, t: float | None = None) -> list[np.ndarray]:
+        """The Gramians of :meth:`gramians` from the eigendecomposition (needs ``modal``)."""
+        t = self.period if t is None else t
+        m = self.modal
+        outer = self.scale[:, None] * self.scale[None, :]
+        # Every primitive at once: G = V^-T [ (V^T Q V)_ij phi1(l_i + l_j, t) ] V^-1.
+        core = (m.vec.T @ (np.stack(powers) * outer) @ m.vec) * m.phi1(m.lam[:, None] + m.lam[None, :], t)
+        gb = np.real(m.inv.T @ core @ m.inv)
+        gb = 0.5 * (gb + gb.transpose(0, 2, 1)) / outer
+        return list(gb)
+
+    @functools.cached_property
+    def half_modes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(modes, weight, to_modes)``: :attr:`_Modal.real_half` (each conjugate pair
+        once) and the map from loop states to those modes' coordinates,
+        ``w = z @ to_modes``, shape (nz, M) (needs ``modal``)."""
+        modes, weight = self.modal.real_half
+        return modes, weight, (self.modal.inv[modes] / self.scale[None, :]).T
+
+    def transition_at(self, t: float) -> np.ndarray:
+        """``exp(F t)`` in extended precision (:func:`pipeline.simulate.expm_extended`),
+        shape (nz, nz); kept per ``t``."""
+        cache = self.__dict__.setdefault("_transitions", {})
+        if t not in cache:
+            cache[t] = expm_extended(self.balanced * t) * self.scale[:, None] / self.scale[None, :]
+        return cache[t]
+
+    def seed_transition(self, *, t: float, transition: np.ndarray) -> None:
+        """Give :meth:`transition_at` a matrix already computed the same way (a loop's
+        ``Phi``), so it is neither recomputed nor different by a rounding."""
+        self.__dict__.setdefault("_transitions", {})[t] = transition
+
+    def state_at(self, z0: np.ndarray, t: float) -> np.ndarray:
+        """``exp(F t) z0`` (float64: root-finding evaluates it many times, and its
+        rounding does not compound the way the run's transition matrix's does)."""
+        zb = scipy.linalg.expm(self.balanced * t) @ (z0 / self.scale)
+        return zb * self.scale
+
+    def integral_map(self, *, t: float | None = None) -> np.ndarray:
+        """``Psi(t) = int_0^t exp(F s) ds``, shape (nz, nz): ``int z dt = Psi z0``."""
+        if t is None:
+            cache = self.__dict__
+            if "_period_integral_map" not in cache:
+                cache["_period_integral_map"] = self.integral_map(t=self.period)
+            return cache["_period_integral_map"]
+        if self.modal is not None:
+            # V diag(phi1(lam, t)) V^-1: exact to the eigenvectors' conditioning, and no
+            # exponential of a doubled block.
+            m = self.modal
+            psib = np.real((m.vec * m.phi1(m.lam, t)[None, :]) @ m.inv)
+        else:
+            nz = self.generator.shape[0]
+            block = np.zeros((2 * nz, 2 * nz))
+            block[:nz, :nz] = self.balanced
+            block[:nz, nz:] = np.eye(nz)
+            psib = scipy.linalg.expm(block * t)[:nz, nz:]
+        return psib * self.scale[:, None] / self.scale[None, :]
+
+
+@dataclass(frozen=True)
+class _Modal:
+    """Eigendecomposition ``Fb = V diag(lam) V^-1`` of the balanced generator.
+
+    With it, a channel at any time inside an interval, and its integral from the
+    interval's start, cost O(n) (linear) or O(n^2) (quadratic) per state, vectorised
+    over many states: root-finding at thousands of sign changes needs no matrix
+    exponential per evaluation. Only used when ``V`` is well conditioned (not for
+    defective or nearly defective generators, such as a critically damped mode).
+    """
+
+    lam: np.ndarray
+    vec: np.ndarray
+    inv: np.ndarray
+
+    @classmethod
+    def of(cls, balanced: np.ndarray) -> "_Modal | None":
+        lam, vec = np.linalg.eig(balanced)
+        if not np.all(np.isfinite(vec)):
+            return None
+        try:
+            inv = np.linalg.inv(vec)
+        except np.linalg.LinAlgError:
+            return None
+        # The 1-norm condition number (an SVD would cost more than the rest of a small
+        # loop's set-up).
+        if np.abs(vec).sum(axis=0).max() * np.abs(inv).sum(axis=0).max() > 1e6:
+            return None
+        return cls(lam=lam, vec=vec, inv=inv)
+
+    def coordinates(self, zb: np.ndarray) -> np.ndarray:
+        """Modal coordinates ``w = V^-1 zb`` of balanced states, shape (..., n)."""
+        return zb @ self.inv.T
+
+    @functools.cached_property
+    def real_half(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(modes, weight)`` with ``Re(sum_i c_i) = Re(sum_modes weight c_i)`` for any
+        real signal ``c_i`` of the modes: each complex-conjugate pair once (weight 2),
+        real modes with weight 1; every mode, weight 1, when the spectrum is not made
+        of exact conjugate pairs."""
+        upper, lower = self.lam.imag > 0, self.lam.imag < 0
+        paired = np.array_equal(np.sort_complex(self.lam[upper]), np.sort_complex(np.conj(self.lam[lower])))
+        if not paired:
+            return np.arange(self.lam.size), np.ones(self.lam.size)
+        modes = np.flatnonzero(~lower)
+        return modes, np.where(upper[modes], 2.0, 1.0)
+
+    @staticmethod
+    def phi1(mu: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """``(exp(mu t) - 1) / mu``, continuous at ``mu = 0`` (where it is ``t``)."""
+        mt = mu * t
+        small = np.abs(mt) < 1e-8
+        safe = np.where(small, 1.0, mu)
+        return np.where(small, t * (1 + mt / 2), np.expm1(mt) / safe)

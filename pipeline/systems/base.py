@@ -1,0 +1,144 @@
+"""What a system is to the rest of the project: the :class:`System` protocol.
+
+A system is one physical model offered as a plug-in: the study layer builds it from its
+configuration, the store derives the runs table's columns from its :attr:`System.run_fields`,
+and nothing else in the package knows its name. See :mod:`pipeline.systems` for the
+registry and the README's "Adding a system" for a walk through the chain system's files.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Protocol
+
+import numpy as np
+
+from pipeline.core.primitives import PlantModel
+from pipeline.dynamics.loop import Loop
+from pipeline.dynamics.simulate import SimulationError, Trajectory
+from pipeline.energy.ledger import Ledger
+
+
+class FieldType(str, enum.Enum):
+    """Type of a runs-table column a system contributes (the store maps it to arrow)."""
+
+    FLOAT = "float64"
+    INT = "int32"
+    TEXT = "string"
+    BOOL = "bool"
+    FLOAT_LIST = "list<float64>"
+    TEXT_LIST = "list<string>"
+
+
+@dataclass(frozen=True)
+class RunField:
+    """One runs-table column that a system fills for its runs.
+
+    Parameters
+    ----------
+    name : str
+        Column name, with its SI unit as a suffix (``mass_kg``, ``r_f_ohm``).
+    type : FieldType
+    description : str
+        One line for the README and ``--help``.
+    """
+
+    name: str
+    type: FieldType
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class SystemParts:
+    """What a system builds for one study: its plant model and initial state.
+
+    Parameters
+    ----------
+    model : PlantModel
+    x0 : ndarray, shape (n,)
+        Initial plant state (order and units: the model's ``state_names``).
+    ic_name : str
+        Name of the initial condition (the ``ic`` option).
+    context : object, optional
+        The system's own data for :meth:`System.postprocess` (geometry, circuit, ...).
+    """
+
+    model: PlantModel
+    x0: np.ndarray
+    ic_name: str
+    context: Any = None
+
+
+@dataclass(frozen=True)
+class PostProcessed:
+    """What a system adds to a run after the generic ledger.
+
+    Parameters
+    ----------
+    ledger : Ledger
+        The ledger, with any channels the system appends.
+    run_fields : dict
+        Values of the system's :attr:`System.run_fields` (others go to ``design_json``).
+    tables : dict of str to dict
+        Stage tables as plain columns (name -> {column: ndarray}), written beside the run.
+    notes : list of str
+        Lines for ``status_detail``.
+    rating_exceeded : bool
+        A rating or limit was exceeded (status ``rating_exceeded``).
+    extra_states : dict of str to ndarray
+        More channels for the states table, each shape (N,).
+    """
+
+    ledger: Ledger
+    run_fields: dict = field(default_factory=dict)
+    tables: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    rating_exceeded: bool = False
+    extra_states: dict = field(default_factory=dict)
+
+
+class System(Protocol):
+    """A physical model as a plug-in.
+
+    Attributes
+    ----------
+    name : str
+        The ``system`` option (``conf/system/<name>.yaml``).
+    config_schema : type
+        Dataclass that types ``cfg["system"]`` (registered as ``<name>_schema``).
+    ic_schema : type
+        Dataclass that types ``cfg["ic"]`` for this system (``<name>_ic_schema``).
+    default_design : str
+        The controller design ``controller=auto`` means for this system.
+    run_fields : tuple of RunField
+        The runs-table columns this system fills (from its model's ``parameters`` and
+        from :meth:`postprocess`); every key the system reports must be declared here.
+    """
+
+    name: str
+    config_schema: type
+    ic_schema: type
+    default_design: str
+    run_fields: tuple[RunField, ...]
+
+    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
+        """Model and initial state from a plain configuration (raises ModelError or
+        SimulationError with one line naming the bad setting)."""
+        ...
+
+    def postprocess(self, *, parts: SystemParts, loop: Loop, trajectory: Trajectory,
+                    ledger: Ledger) -> PostProcessed | None:
+        """What the system adds to a simulated run (None: nothing)."""
+        ...
+
+
+def float_list(values: Any, *, label: str) -> np.ndarray:
+    """``values`` as a finite float array, or SimulationError naming ``label``."""
+    try:
+        arr = np.asarray(list(values), dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"{label} must be a list of numbers, got {values!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise SimulationError(f"{label} must be finite, got {values!r}")
+    return arr
