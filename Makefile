@@ -1,33 +1,42 @@
 # The README's first two commands: `make run` and `make test`. Both create .venv with
-# the project installed (editable, so conf/ is found beside the package) when missing.
+# the project installed (editable, so conf/ is found beside the package) when missing:
+# `make run` only what a run imports, `make test` the test extra on top.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+RUN_STAMP := $(VENV)/.installed-run
+TEST_STAMP := $(VENV)/.installed-test
+STORE ?= outputs/store
 export OMP_NUM_THREADS ?= 1
 
 .PHONY: run test bench figures clean-outputs venv
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(RUN_STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(RUN_STAMP)
+
+$(TEST_STAMP): pyproject.toml $(RUN_STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	touch $(TEST_STAMP)
 
-venv: $(STAMP)
+venv: $(RUN_STAMP)
 
-run: $(STAMP)
+run: $(RUN_STAMP)
 	$(BIN)/python -m pipeline $(ARGS)
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: $(TEST_STAMP)
 	$(BIN)/python -m pytest tests/benchmarks -q -s -o python_files='bench_*.py' --benchmark-enable --benchmark-columns=min,mean,rounds $(PYTEST_ARGS)
 
 # The thesis' figures from the runs in the store (make the runs first: see the README).
-figures: $(STAMP)
-	$(BIN)/python -m analysis.figures --store outputs/store --out outputs/figures
+figures: $(RUN_STAMP)
+	$(BIN)/python -m analysis.figures --store $(STORE) --out outputs/figures
 
 clean-outputs:
 	rm -rf outputs/store outputs/hydra outputs/figures

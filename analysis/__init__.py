@@ -6,13 +6,15 @@ below are also reachable as ``analysis.<name>``, imported on first use):
 - :mod:`analysis.loaders`: ``load_runs``, ``load_ledger``, ``load_totals``,
   ``load_states`` read ``<store>/<table>/<run_id>.parquet`` into pandas frames, with
   filters evaluated inside pyarrow; only runs with a ``runs`` row count, and the
-  store's schema version is checked first.
+  store's schema version is checked first; the stage tables of BPE runs too
+  (``load_root_locus``, ``load_open_loop_poles``, ``load_mode_shapes``, ...).
 - :mod:`analysis.frames`: ``pivot_ledger`` (wide, one column per primitive),
   ``stored_energy``, ``energy_shares``, ``energy_budget``, ``sweep_frame``.
 - :mod:`analysis.selection`: the latest run of an experiment, the latest sweep over a
   parameter, a run's configuration.
 - :mod:`analysis.crossover`: where a source's net energy changes sign along a
-  parameter (thesis Fig. 4.3), from a sweep or by root-finding on in-process studies.
+  parameter (thesis Fig. 4.3), from a stored sweep (refined by root-finding on
+  in-process studies in :mod:`pipeline.study.crossover`, which is no reading of the store).
 - :mod:`analysis.plots`: frames in, matplotlib figures out (no pyplot, no display).
 - :mod:`analysis.figures`: the thesis' figures as a registry, and the command
   ``python -m analysis.figures [--store outputs/store] [--out outputs/figures]``.
@@ -33,6 +35,8 @@ _EXPORTS = {
     "load_energy_allocation": "analysis.loaders",
     "load_root_locus": "analysis.loaders",
     "load_frequency_response": "analysis.loaders",
+    "load_open_loop_poles": "analysis.loaders",
+    "load_mode_shapes": "analysis.loaders",
     "StoreVersionError": "analysis.loaders",
     "StoreMissingError": "analysis.loaders",
     "pivot_ledger": "analysis.frames",
@@ -42,7 +46,6 @@ _EXPORTS = {
     "sweep_frame": "analysis.frames",
     "Crossover": "analysis.crossover",
     "crossover_from_sweep": "analysis.crossover",
-    "crossover_by_root": "analysis.crossover",
     "select_latest_run": "analysis.selection",
     "select_latest_sweep": "analysis.selection",
 }

@@ -4,15 +4,16 @@
 every figure in :data:`FIGURES` whose runs exist and writes ``<out>/<name>.png``; for
 a figure whose run is missing it says which experiment makes it and skips it. It
 exits with status 1 when nothing could be drawn or a figure failed with an error
-(a bug; the other figures are still written), 0 otherwise. It never simulates: the
-store's figures come from the store, and the three model figures (root loci
-``fig4_7``/``fig4_8`` and mode shapes ``figB_1``) evaluate the BPE model's matrices
-(eigenvalues and mode shapes, no time response) with the thesis' parameters.
+(a bug; the other figures are still written), 0 otherwise. It never simulates nor
+builds a model: every figure reads the store, the model figures too (root loci
+``fig4_7``/``fig4_8`` and mode shapes ``figB_1``: the ``root_locus``,
+``open_loop_poles`` and ``mode_shapes`` stage tables every BPE run writes).
 
 Which run a figure shows: the latest run (``created_utc``) whose ``experiment``
 column names the figure (preferring runs outside a sweep), else the latest run that
 fits the figure's description (e.g. an open-loop BPE run). ``fig4_3`` shows the latest
-sweep whose runs vary ``zeta``. Every figure names its run id(s) in its caption.
+sweep whose runs vary ``zeta``; the model figures the latest BPE run (closed loop for
+the root loci) with the thesis' model (:data:`THESIS_MODEL`), such as the default study. Every figure names its run id(s) in its caption.
 
 Besides the thesis' figures, two per-run figures are drawn for the latest run of each
 experiment in the store and for the newest run (``<kind>_latest``, when no experiment
@@ -44,16 +45,17 @@ import pandas as pd
 from analysis import plots
 from analysis.crossover import crossover_from_sweep
 from analysis.frames import energy_budget, energy_shares, order_primitives, primitive_kinds, sweep_frame
-from analysis.loaders import load_ledger, load_runs, load_states, load_totals
+from analysis.loaders import (load_ledger, load_mode_shapes, load_open_loop_poles, load_root_locus, load_runs,
+                              load_states, load_totals)
 from analysis.selection import read_config_value, select_latest_run, select_latest_sweep
-from pipeline.io.schema import StoreError
+from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STORE = Path("outputs/store")
+DEFAULT_STORE = Path(DEFAULT_STORE_ROOT)
 DEFAULT_OUT = Path("outputs/figures")
 
 #: Rating of the thesis' 741 op-amp [W] (section 4.2, Franco 1988), used when a run's
@@ -90,25 +92,22 @@ class FigureSpec:
     draw : callable
         ``draw(*, root: Path) -> matplotlib.figure.Figure``; raises
         :class:`MissingRunError` when its run is not in the store.
-    source : str
-        ``store`` (drawn from runs) or ``model`` (from the model's matrices).
     """
 
     name: str
     title: str
     draw: Callable[..., "Figure"]
-    source: str = "store"
 
 
 #: name -> figure; filled by :func:`register_figure`.
 FIGURES: dict[str, FigureSpec] = {}
 
 
-def register_figure(name: str, *, title: str, source: str = "store") -> Callable:
+def register_figure(name: str, *, title: str) -> Callable:
     """Decorator adding ``draw(*, root) -> Figure`` to :data:`FIGURES` as ``name``."""
 
     def wrap(func: Callable) -> Callable:
-        FIGURES[name] = FigureSpec(name=name, title=title, draw=func, source=source)
+        FIGURES[name] = FigureSpec(name=name, title=title, draw=func)
         return func
 
     return wrap
@@ -116,15 +115,9 @@ def register_figure(name: str, *, title: str, source: str = "store") -> Callable
 
 # --------------------------------------------------------------------- run choice
 def experiment_hint(experiments: Sequence[str]) -> str:
-    """How to make a run of one of ``experiments`` (names an existing config if any)."""
-    from pipeline.cli.app import CONF_DIR
-
-    for name in experiments:
-        if (CONF_DIR / "experiment" / f"{name}.yaml").is_file():
-            return f"run `python -m pipeline +experiment={name}` first"
-    names = ", ".join(experiments)
-    return (f"no run of experiment {names} in the store, and no conf/experiment/{experiments[0]}.yaml "
-            f"defines it yet")
+    """How to make a run of the first of ``experiments`` (every experiment a figure
+    names has its ``conf/experiment/<name>.yaml``: tests/test_analysis_figures.py)."""
+    return f"run `python -m pipeline +experiment={experiments[0]}` first"
 
 
 def pick_run(
@@ -421,59 +414,147 @@ def draw_fig4_15(*, root: Path) -> "Figure":
 
 
 # --------------------------------------------------------------------- model figures
-def _thesis_structure():
-    from pipeline.systems.bpe.beam import assemble_piezostructure, thesis_beam
-    from pipeline.systems.bpe.piezo import thesis_material, thesis_patches
+#: The thesis' model of Figs. 4.7, 4.8 and B.1 as the runs table shows it (BEAM1.M's
+#: stiffness, four modes, 1 % modal damping); a run's other parameters are the
+#: defaults unless it overrides them (:func:`_keeps_thesis_model`).
+THESIS_MODEL = {"n_modes": 4, "stiffness_form": "thesis", "zeta": 0.01}
 
-    return assemble_piezostructure(beam=thesis_beam(), patches=thesis_patches(), material=thesis_material(),
-                                   n_modes=4, stiffness_form="thesis", zeta=0.01)
+#: Overrides that leave the model of those figures alone: the turns ratio is the root
+#: locus' own axis, and the op-amp model and the stage settings do not enter it.
+MODEL_NEUTRAL_OVERRIDES = ("system.circuit.n_ratio", "system/opamp", "system.opamp.", "system.stages.")
+
+#: The command whose run the model figures read (the default study is the thesis' loop).
+MODEL_FIGURES_COMMAND = "python -m pipeline"
 
 
-def _draw_root_locus(*, ratios: np.ndarray, sign: float, figure: str) -> "Figure":
-    from pipeline.systems.bpe.circuit import open_loop_poles, root_locus, stability_limits, thesis_circuit
+def _keeps_thesis_model(run: pd.Series) -> bool:
+    """A single BPE run (not a sweep point) with :data:`THESIS_MODEL` and no override
+    of the model's parameters."""
+    if run.get("system") != "bpe" or isinstance(run.get("sweep_id"), str):
+        return False
+    for column, value in THESIS_MODEL.items():
+        have = run.get(column)
+        if have is None or (isinstance(value, float) and not math.isclose(float(have), value)) or (
+                not isinstance(value, float) and have != value):
+            return False
+    for override in run.get("overrides") if run.get("overrides") is not None else ():
+        key, _, value = str(override).lstrip("+~").partition("=")
+        if key == "system" and value != "bpe":
+            return False
+        if key.startswith(("system.", "system/")) and not key.startswith(MODEL_NEUTRAL_OVERRIDES):
+            return False
+    return True
 
-    structure = _thesis_structure()
-    circuit = thesis_circuit()
-    poles = root_locus(structure=structure, circuit=circuit, n_ratios=ratios)
-    limits = stability_limits(structure=structure, circuit=circuit)
-    limit = limits.positive if sign > 0 else limits.negative
+
+def _model_run(root: Path, *, closed: bool) -> pd.Series:
+    """The latest BPE run with the thesis' model (closed loop only, when ``closed``)."""
+    runs = load_runs(root, system="bpe")
+    row = select_latest_run(
+        runs, predicate=lambda r: _keeps_thesis_model(r) and (not closed or _is_bpe(r, loop="closed")))
+    if row is None:
+        loop = "a closed-loop BPE run" if closed else "a BPE run"
+        raise MissingRunError(f"run `{MODEL_FIGURES_COMMAND}` first ({loop} with the thesis' model: "
+                              f"{', '.join(f'{k} = {v}' for k, v in THESIS_MODEL.items())}, not in a sweep)")
+    return row
+
+
+def _stage_table(frame: pd.DataFrame, *, run: pd.Series, table: str) -> pd.DataFrame:
+    if frame.empty:
+        raise MissingRunError(f"run {run['run_id']} has no {table} table (stored before runs wrote it, or "
+                              f"with its stage turned off); run `{MODEL_FIGURES_COMMAND}` to make one")
+    return frame
+
+
+def _complex(frame: pd.DataFrame) -> np.ndarray:
+    return frame["real_per_s"].to_numpy() + 1j * frame["imag_rad_per_s"].to_numpy()
+
+
+def locus_arrays(locus: pd.DataFrame, *, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """One side of a run's ``root_locus`` table as arrays, nearest N = 0 first.
+
+    Parameters
+    ----------
+    locus : pandas.DataFrame
+        The ``root_locus`` rows of one run (:func:`analysis.loaders.load_root_locus`).
+    sign : float
+        ``+1`` for N > 0, ``-1`` for N < 0.
+
+    Returns
+    -------
+    ratios : ndarray, shape (G,)
+        Turns ratios N on that side, by growing ``|N|`` [-].
+    poles : ndarray of complex, shape (G, n)
+        Closed-loop poles at each ratio [1/s].
+    """
+    side = locus[np.sign(locus["n_ratio"].to_numpy()) == np.sign(sign)].copy()
+    side["abs_n"] = side["n_ratio"].abs()
+    side = side.sort_values(["abs_n", "pole"], kind="stable")
+    ratios = side["n_ratio"].drop_duplicates().to_numpy()
+    if ratios.size == 0 or len(side) % ratios.size:
+        raise ValueError(f"root locus has {len(side)} rows for {ratios.size} turns ratios on the side N {sign:+g}")
+    return ratios, _complex(side).reshape(ratios.size, -1)
+
+
+def _draw_root_locus(*, root: Path, sign: float, figure: str, thesis_range: str) -> "Figure":
+    run = _model_run(root, closed=True)
+    run_id = run["run_id"]
+    locus = _stage_table(load_root_locus(root, run_ids=[run_id]), run=run, table="root_locus")
+    open_loop = _stage_table(load_open_loop_poles(root, run_ids=[run_id]), run=run, table="open_loop_poles")
+    ratios, poles = locus_arrays(locus, sign=sign)
+    limit = run.get("stability_limit_positive" if sign > 0 else "stability_limit_negative")
+    limit = float(limit) if limit is not None and np.isfinite(limit) else None
     side = "positive" if sign > 0 else "negative"
+    limit_text = f"unstable beyond N = {limit:.4g}" if limit is not None else "no stability limit stored"
     return plots.plot_root_locus(
-        ratios=ratios, poles=poles, open_loop=open_loop_poles(structure=structure), unstable_at=limit,
+        ratios=ratios, poles=poles, open_loop=_complex(open_loop.sort_values("pole")), unstable_at=limit,
         title=f"Thesis Fig. {figure}: root locus of V/V1 for {side} turns ratio N",
-        caption=(f"BPE model with the thesis' parameters (BEAM1.M stiffness, 4 modes, \u03b6 = 0.01, Table 4.1), "
-                 f"N = {ratios[0]:g} .. {ratios[-1]:g}; computed from the model's matrices, not from a run; "
-                 f"the fast electrical pole (about -1.6e9 1/s) lies off the axes"),
+        caption=(f"{describe_run(run)} \u00b7 the run's root_locus table: N = {ratios[0]:g} .. {ratios[-1]:g} "
+                 f"({ratios.size} ratios, with the stability limit; {thesis_range}); {limit_text}; "
+                 f"open-loop poles from its open_loop_poles table; the fastest pole "
+                 f"({poles.real.min():.2g} 1/s) lies off the axes"),
     )
 
 
-@register_figure("fig4_7", title="BPE root locus over positive turns ratio N", source="model")
+@register_figure("fig4_7", title="BPE root locus over positive turns ratio N (from a run's root_locus table)")
 def draw_fig4_7(*, root: Path) -> "Figure":
-    """Thesis Fig. 4.7 (N = 1 .. 40; the loop turns unstable near N = 25)."""
-    return _draw_root_locus(ratios=np.arange(1.0, 40.25, 0.25), sign=1.0, figure="4.7")
+    """Thesis Fig. 4.7: the stored locus over N > 0 (to +30 by default; the loop turns
+    unstable near N = 25)."""
+    return _draw_root_locus(root=root, sign=1.0, figure="4.7",
+                            thesis_range="the thesis plots N = 1 .. 40; runs store the locus to "
+                                         "system.stages.root_locus_n's upper end")
 
 
-@register_figure("fig4_8", title="BPE root locus over negative turns ratio N", source="model")
+@register_figure("fig4_8", title="BPE root locus over negative turns ratio N (from a run's root_locus table)")
 def draw_fig4_8(*, root: Path) -> "Figure":
-    """Thesis Fig. 4.8 (N = -1 .. -300, as BEAM2.M's -1 .. -250 and beyond the limit)."""
-    return _draw_root_locus(ratios=-np.arange(1.0, 301.0, 1.0), sign=-1.0, figure="4.8")
+    """Thesis Fig. 4.8: the stored locus over N < 0 (to -260 by default, past BEAM2.M's
+    -250 and the limit near -249)."""
+    return _draw_root_locus(root=root, sign=-1.0, figure="4.8", thesis_range="BEAM2.M plots N = -1 .. -250")
 
 
-@register_figure("figB_1", title="First four cantilever mode shapes", source="model")
+@register_figure("figB_1", title="Cantilever mode shapes of a run's model, piezo pairs shaded")
 def draw_figB_1(*, root: Path) -> "Figure":
-    """Appendix B, Fig. B.1, with the thesis' piezo pairs shaded."""
-    from pipeline.systems.bpe.beam import cantilever_wavenumbers, mode_shapes, thesis_beam
-    from pipeline.systems.bpe.piezo import thesis_patches
-
-    beam = thesis_beam()
-    x = np.linspace(0.0, beam.length, 401)
-    psi, _ = mode_shapes(x=x, wavenumbers=cantilever_wavenumbers(n_modes=4), length=beam.length)
-    patches = [(p.start, p.end, f"pair #{i + 1}") for i, p in enumerate(thesis_patches())]
+    """Appendix B, Fig. B.1: a run's ``mode_shapes`` table, its patches (runs row) shaded."""
+    run = _model_run(root, closed=False)
+    frame = _stage_table(load_mode_shapes(root, run_ids=[run["run_id"]]), run=run, table="mode_shapes")
+    frame = frame.sort_values(["mode", "x_m"], kind="stable")
+    modes = frame["mode"].drop_duplicates().to_numpy()
+    x = frame.loc[frame["mode"] == modes[0], "x_m"].to_numpy()
+    shapes = frame["shape"].to_numpy().reshape(modes.size, x.size).T
+    roles = {run.get("actuator_patch"): "actuator", run.get("sensor_patch"): "sensor"}
+    names = run.get("patch_names")
+    starts, ends = run.get("patch_start_m"), run.get("patch_end_m")
+    patches = []
+    if names is not None and starts is not None and ends is not None:
+        for k, (name, start, end) in enumerate(zip(names, starts, ends)):
+            role = roles.get(k + 1)
+            patches.append((float(start), float(end), f"{name} ({role})" if role else str(name)))
+    length = run.get("beam_length_m")
+    length_text = f"{float(length):.4g} m" if length is not None and np.isfinite(length) else f"{x[-1]:.4g} m"
     return plots.plot_mode_shapes(
-        x=x, shapes=psi, patches=patches,
-        title="Thesis Fig. B.1: first four mode shapes of the cantilevered beam",
-        caption=f"clamped at x = 0, free at x = l = {beam.length:.4g} m; normalised to |\u03c8\u2099(l)| = 2; "
-                "computed from pipeline.beam.mode_shapes, not from a run",
+        x=x, shapes=shapes, patches=patches,
+        title=f"Thesis Fig. B.1: first {modes.size} mode shapes of the cantilevered beam",
+        caption=(f"{describe_run(run)} \u00b7 clamped at x = 0, free at x = l = {length_text}; \u03c8\u2099(l) = \u00b12; "
+                 f"the run's mode_shapes table ({x.size} points per mode), patches from its runs row"),
     )
 
 
@@ -631,7 +712,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.list:
         for spec in FIGURES.values():
-            print(f"{spec.name:<8} [{spec.source}] {spec.title}")
+            print(f"{spec.name:<8} {spec.title}")
         print("per run: " + ", ".join(f"{k}_<experiment>" for k in RUN_FIGURES))
         return 0
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

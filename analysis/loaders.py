@@ -30,7 +30,7 @@ import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pipeline.io.schema import SCHEMA_VERSION, SCHEMAS, StoreError
+from pipeline.io.schema import SCHEMA_VERSION, StoreError, table_schema
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +123,7 @@ def _equals_or_isin(column: str, value: str | Iterable[str] | None) -> ds.Expres
 
 
 def _empty_frame(table: str, columns: Sequence[str] | None) -> pd.DataFrame:
-    schema = SCHEMAS[table]
+    schema = table_schema(table)
     names = list(columns) if columns is not None else schema.names
     return schema.empty_table().select(names).to_pandas()
 
@@ -131,10 +131,10 @@ def _empty_frame(table: str, columns: Sequence[str] | None) -> pd.DataFrame:
 def _scan(dataset: ds.Dataset, *, table: str, columns: Sequence[str] | None,
           expression: ds.Expression | None) -> pd.DataFrame:
     if columns is not None:
-        unknown = sorted(set(columns) - set(SCHEMAS[table].names))
+        unknown = sorted(set(columns) - set(table_schema(table).names))
         if unknown:
             raise KeyError(f"table {table!r} has no column(s) {unknown}; "
-                           f"known: {', '.join(SCHEMAS[table].names)}")
+                           f"known: {', '.join(table_schema(table).names)}")
     arrow = dataset.to_table(columns=list(columns) if columns is not None else None,
                              filter=expression)
     # Each run's file carries its own dictionary for the categorical columns; unify
@@ -186,7 +186,7 @@ def load_runs(
     Returns
     -------
     pandas.DataFrame
-        Columns of :data:`pipeline.store.RUNS_SCHEMA` (or ``columns``), sorted by
+        Columns of :func:`pipeline.io.schema.runs_schema` (or ``columns``), sorted by
         ``created_utc`` then ``run_id`` when those are read; empty (with the columns)
         when nothing matches.
 
@@ -213,7 +213,7 @@ def load_runs(
         if not folder.is_dir():
             return _empty_frame("runs", columns)
         source = str(folder)
-    dataset = ds.dataset(source, format="parquet", schema=SCHEMAS["runs"])
+    dataset = ds.dataset(source, format="parquet", schema=table_schema("runs"))
     expression = _and(
         id_filter,
         _equals_or_isin("sweep_id", sweep_id),
@@ -256,7 +256,7 @@ def _load_run_table(
     files = _run_files(root, table, list(dict.fromkeys(file_ids)))
     if not files:
         return _empty_frame(table, columns)
-    dataset = ds.dataset(files, format="parquet", schema=SCHEMAS[table])
+    dataset = ds.dataset(files, format="parquet", schema=table_schema(table))
     column_filter = _equals_or_isin(*selector) if selector is not None else None
     # run_id is dictionary-encoded in the long tables: compare it as a string.
     id_filter = pc.field("run_id").cast(pa.string()).isin(ids) if shared else None
@@ -371,16 +371,6 @@ def load_states(
                            selector=("channel", channels), filters=filters, columns=columns)
 
 
-__all__ = [
-    "StoreVersionError",
-    "StoreMissingError",
-    "read_schema_version",
-    "check_schema_version",
-    "load_runs",
-    "load_ledger",
-    "load_totals",
-    "load_states",
-]
 
 
 def load_allocation(root: str | Path, *, run_ids: Iterable[str] | None = None,
@@ -399,17 +389,26 @@ def load_allocation(root: str | Path, *, run_ids: Iterable[str] | None = None,
 
 
 def load_energy_allocation(root: str | Path, *, run_id: str):
-    """The :class:`pipeline.allocation.EnergyAllocation` of one stored run.
+    """The :class:`pipeline.energy.allocation.EnergyAllocation` of one stored run.
 
     Its ``split(x0s)`` evaluates where the energy of any initial conditions goes, without
-    simulating; :func:`pipeline.allocation.extreme_initial_conditions` takes it too.
+    simulating; :func:`pipeline.energy.allocation.extreme_initial_conditions` takes it too.
+    The rows become the object in the store layer
+    (:func:`pipeline.io.tables.allocation_from_table`).
+
+    Raises
+    ------
+    LookupError
+        If the run has no allocation (only stable, unsaturated runs do).
     """
-    from pipeline.energy.allocation import allocation_from_frame
+    # Imported on use: pipeline.io.tables loads the study layer, which none of the
+    # other loaders needs.
+    from pipeline.io.tables import allocation_from_table
 
     frame = load_allocation(root, run_ids=[run_id])
     if frame.empty:
         raise LookupError(f"run {run_id!r} has no allocation in {root} (only stable runs do)")
-    return allocation_from_frame(frame)
+    return allocation_from_table(frame)
 
 
 def load_root_locus(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
@@ -423,3 +422,37 @@ def load_frequency_response(root: str | Path, *, run_ids: Iterable[str] | None =
     ``frequency_Hz`` [Hz], ``magnitude_V_per_V`` [V/V]."""
     return _load_run_table(root, table="frequency_response", run_ids=run_ids, selector=None,
                            filters=None, columns=None)
+
+
+def load_open_loop_poles(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+    """Open-loop poles of BPE runs (``open_loop_poles`` table; BEAM2O.M's ``A_o``, the
+    beam with its electrodes shorted): ``pole`` (index, sorted by magnitude then angle),
+    ``real_per_s`` [1/s], ``imag_rad_per_s`` [rad/s]; 2 n_modes rows per run."""
+    return _load_run_table(root, table="open_loop_poles", run_ids=run_ids, selector=None,
+                           filters=None, columns=None)
+
+
+def load_mode_shapes(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+    """Cantilever mode shapes of BPE runs' models (``mode_shapes`` table): ``mode``
+    (1 = fundamental), ``x_m`` [m] from the clamp to the tip, ``shape`` [-] with
+    ``psi_n(l) = 2 (-1)^(n+1)``; n_modes x 201 rows per run, mode by mode."""
+    return _load_run_table(root, table="mode_shapes", run_ids=run_ids, selector=None,
+                           filters=None, columns=None)
+
+
+__all__ = [
+    "StoreVersionError",
+    "StoreMissingError",
+    "read_schema_version",
+    "check_schema_version",
+    "load_runs",
+    "load_ledger",
+    "load_totals",
+    "load_states",
+    "load_allocation",
+    "load_energy_allocation",
+    "load_root_locus",
+    "load_frequency_response",
+    "load_open_loop_poles",
+    "load_mode_shapes",
+]

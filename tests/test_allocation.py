@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from pipeline.io.tables import allocation_table
 from pipeline.systems.bpe import circuit as cc
 from pipeline.io.schema import ALLOCATION_SCHEMA
 from pipeline.energy.allocation import AllocationError, compute_allocation, energy_norm, extreme_initial_conditions
@@ -26,10 +27,12 @@ from pipeline.core.lyapunov import solve_continuous_energy
 from pipeline.control.designs import FeedbackLaw, design_controller
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import compute_ledger
+from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.loop import build_loop
 from pipeline.dynamics.simulate import simulate_loop
 from pipeline.systems.smd import build_smd
+from tests import thesis_data
 
 #: The thesis' SMD sample period: 4 s in 501 samples (ENERGY1A.M) [s].
 SMD_PERIOD = 4.0 / 500
@@ -48,16 +51,17 @@ def smd_loop(*, design: str, zeta: float, discrete: bool = True, force_limit: fl
     return build_loop(model=model, law=law, period=SMD_PERIOD)
 
 
-def ledger_totals(*, loop, x0: np.ndarray) -> np.ndarray:
+def ledger_totals(*, loop_energy: LoopEnergy, x0: np.ndarray) -> np.ndarray:
     """The ledger's whole-transient totals from ``x0``, shape (P,) [J]."""
-    led = compute_ledger(loop=loop, trajectory=simulate_loop(loop=loop, x0=x0, samples=2))
+    led = compute_ledger(loop_energy=loop_energy, trajectory=simulate_loop(loop=loop_energy.loop, x0=x0, samples=2))
     assert led.total_J is not None
     return led.total_J
 
 
-def simulated_energy(*, loop, x0: np.ndarray, samples: int) -> tuple[np.ndarray, float]:
+def simulated_energy(*, loop_energy: LoopEnergy, x0: np.ndarray, samples: int) -> tuple[np.ndarray, float]:
     """Exact ledger energy at the end of a long run, shape (P,) [J], and the energy left [J]."""
-    led = compute_ledger(loop=loop, trajectory=simulate_loop(loop=loop, x0=x0, samples=samples))
+    led = compute_ledger(loop_energy=loop_energy,
+                         trajectory=simulate_loop(loop=loop_energy.loop, x0=x0, samples=samples))
     return led.energy_J[-1], float(led.stored_J[-1].sum())
 
 
@@ -81,17 +85,17 @@ def unit_energy_states(*, allocation, count: int, seed: int) -> np.ndarray:
 # ---------------------------------------------------------------------------- SMD
 @pytest.fixture(scope="module")
 def thesis_allocation():
-    loop = smd_loop(design="dlqr", zeta=0.15)
-    return loop, compute_allocation(loop=loop)
+    energy = LoopEnergy(smd_loop(design="dlqr", zeta=0.15))
+    return energy, compute_allocation(loop_energy=energy)
 
 
 def test_thesis_source_share_matches_simulated_whole_transient_totals(thesis_allocation):
-    loop, alloc = thesis_allocation
+    energy, alloc = thesis_allocation
     force = alloc.index("force")
     for x0 in (FIG4_1_X0, FIG4_4_X0):
         split = alloc.split(x0[None, :])[0]
-        total = ledger_totals(loop=loop, x0=x0)
-        simulated, left = simulated_energy(loop=loop, x0=x0, samples=SMD_LONG_SAMPLES)
+        total = ledger_totals(loop_energy=energy, x0=x0)
+        simulated, left = simulated_energy(loop_energy=energy, x0=x0, samples=SMD_LONG_SAMPLES)
         assert left < 1e-30
         assert abs(split[force] - total[force]) <= 1e-9 * abs(total[force])
         assert abs(split[force] - simulated[force]) <= 1e-9 * abs(simulated[force])
@@ -131,16 +135,17 @@ DESIGNS = [("dlqr", True), ("place", True), ("lqr", False), ("energy_lqr", True)
 def test_smd_split_matches_simulation(design, discrete, zeta):
     loop = smd_loop(design=design, zeta=zeta, discrete=discrete)
     assert loop.sampled is (design != "lqr" and discrete)
-    alloc = compute_allocation(loop=loop)
+    energy = LoopEnergy(loop)
+    alloc = compute_allocation(loop_energy=energy)
     rng = np.random.default_rng(11)
     x0s = np.vstack([FIG4_1_X0, FIG4_4_X0, rng.normal(size=(2, 2))])
     split = alloc.split(x0s)
     for x0, row in zip(x0s, split):
         w0 = float(alloc.initial_energy(x0))
-        simulated, left = simulated_energy(loop=loop, x0=x0, samples=SMD_LONG_SAMPLES)
+        simulated, left = simulated_energy(loop_energy=energy, x0=x0, samples=SMD_LONG_SAMPLES)
         assert left < 1e-25 * w0
         assert_matches(row, simulated, w0=w0, rtol=1e-9, floor=1e-12)
-        assert_matches(row, ledger_totals(loop=loop, x0=x0), w0=w0, rtol=1e-9, floor=1e-12)
+        assert_matches(row, ledger_totals(loop_energy=energy, x0=x0), w0=w0, rtol=1e-9, floor=1e-12)
     # Storage ends empty: W = -E_p; the rest of the balance closes on E.
     for prim in loop.model.primitives:
         if prim.kind is Kind.STORAGE:
@@ -152,7 +157,8 @@ def test_smd_split_matches_simulation(design, discrete, zeta):
 
 def test_loop_coordinates_match_the_discrete_lyapunov_of_the_one_step_map(thesis_allocation):
     """Sampled loop: ``M^T X M - X + G = 0`` with ``M = J Phi``, as the ledger solves it."""
-    loop, alloc = thesis_allocation
+    energy, alloc = thesis_allocation
+    loop = energy.loop
     step = loop.reset_matrix @ loop.transition
     lmap = loop.signal_map
     powers = [lmap.T @ p.power @ lmap for p in loop.model.primitives]
@@ -168,7 +174,7 @@ def test_loop_coordinates_match_the_discrete_lyapunov_of_the_one_step_map(thesis
 
 def test_undamped_source_absorbs_all_initial_energy_from_every_state():
     """Fig. 4.2: without a damper the source removes exactly the initial energy."""
-    alloc = compute_allocation(loop=smd_loop(design="dlqr", zeta=0.0))
+    alloc = compute_allocation(loop_energy=LoopEnergy(smd_loop(design="dlqr", zeta=0.0)))
     ext = extreme_initial_conditions(allocation=alloc, primitive="force")
     np.testing.assert_allclose(ext.shares, -1.0, atol=1e-12)
     np.testing.assert_allclose(alloc.matrix("damper"), 0.0, atol=0.0)
@@ -177,7 +183,7 @@ def test_undamped_source_absorbs_all_initial_energy_from_every_state():
 def test_open_loop_damper_takes_everything():
     model = build_smd(mass=2.0, stiffness=3.0, zeta=0.3)
     loop = build_loop(model=model, law=design_controller(design="none", model=model, period=0.01), period=0.01)
-    alloc = compute_allocation(loop=loop)
+    alloc = compute_allocation(loop_energy=LoopEnergy(loop))
     np.testing.assert_allclose(alloc.matrix("damper"), alloc.stored_energy, atol=1e-15)
     np.testing.assert_allclose(alloc.matrix("force"), 0.0, atol=0.0)
 
@@ -186,20 +192,20 @@ def test_unstable_marginal_and_saturating_loops_are_refused():
     model = build_smd(mass=1.0, stiffness=1.0, zeta=0.15)
     pushing = FeedbackLaw(design="dlqr", gain=np.array([[-3.0, -1.0]]), sampled=True)
     with pytest.raises(AllocationError, match="not asymptotically stable"):
-        compute_allocation(loop=build_loop(model=model, law=pushing, period=SMD_PERIOD))
+        compute_allocation(loop_energy=LoopEnergy(build_loop(model=model, law=pushing, period=SMD_PERIOD)))
     undamped = build_smd(mass=1.0, stiffness=1.0, zeta=0.0)
     law = design_controller(design="none", model=undamped, period=SMD_PERIOD)
     with pytest.raises(ValueError, match="not asymptotically stable"):
-        compute_allocation(loop=build_loop(model=undamped, law=law, period=SMD_PERIOD))
+        compute_allocation(loop_energy=LoopEnergy(build_loop(model=undamped, law=law, period=SMD_PERIOD)))
     with pytest.raises(AllocationError, match="saturates"):
-        compute_allocation(loop=smd_loop(design="dlqr", zeta=0.15, force_limit=0.5))
+        compute_allocation(loop_energy=LoopEnergy(smd_loop(design="dlqr", zeta=0.15, force_limit=0.5)))
 
 
 def test_singular_stored_energy_restricts_extremes_to_its_range(caplog):
     """A spring-less SMD stores no energy in its position: extremes over velocities only."""
     model = build_smd(mass=1.0, stiffness=0.0, damping=0.3)
     loop = build_loop(model=model, law=design_controller(design="lqr", model=model, period=0.01), period=0.01)
-    alloc = compute_allocation(loop=loop)
+    alloc = compute_allocation(loop_energy=LoopEnergy(loop))
     with caplog.at_level(logging.WARNING, logger="pipeline.energy.allocation"):
         ext = extreme_initial_conditions(allocation=alloc, primitive="force")
     assert ext.restricted and ext.states.shape == (1, 2)
@@ -226,7 +232,7 @@ def test_split_shapes_frame_and_table(thesis_allocation):
     assert set(frame.kind) == {"storage", "dissipator", "source", "total"}
     energy = frame[frame.primitive == "initial_energy"].pivot(index="i", columns="j", values="value").to_numpy()
     np.testing.assert_array_equal(energy, alloc.stored_energy)
-    table = alloc.to_table(run_id="run-1")
+    table = allocation_table(alloc, run_id="run-1")
     assert table.schema.equals(ALLOCATION_SCHEMA)
     assert set(table.column("run_id").to_pylist()) == {"run-1"}
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -237,7 +243,7 @@ def test_allocation_round_trips_through_its_table(thesis_allocation):
     from pipeline.energy.allocation import allocation_from_frame
 
     _, alloc = thesis_allocation
-    back = allocation_from_frame(alloc.to_table(run_id="r").to_pandas())
+    back = allocation_from_frame(allocation_table(alloc, run_id="r").to_pandas())
     x0s = np.random.default_rng(3).normal(size=(50, 2))
     np.testing.assert_array_equal(back.split(x0s), alloc.split(x0s))
     np.testing.assert_array_equal(back.shares(x0s), alloc.shares(x0s))
@@ -247,16 +253,16 @@ def test_allocation_round_trips_through_its_table(thesis_allocation):
 # ---------------------------------------------------------------------------- BPE
 @pytest.fixture(scope="module")
 def bpe():
-    model = cc.build_bpe_loop()
+    model = thesis_data.parts().model
     law = design_controller(design="none", model=model, period=0.1)
-    loop = build_loop(model=model, law=law, period=0.1)
-    return loop, compute_allocation(loop=loop)
+    energy = LoopEnergy(build_loop(model=model, law=law, period=0.1))
+    return energy, compute_allocation(loop_energy=energy)
 
 
 def bpe_modal_states(n_states: int) -> np.ndarray:
     """Section 4.2's first-mode displacement and a few other modal states, (4, n)."""
     return np.stack([
-        cc.thesis_initial_state(n_states=n_states, n_modes=4, preset="section_4_2"),
+        thesis_data.initial_state(),
         cc.initial_state(n_states=n_states, n_modes=4, modal_displacement=[0.0, 1e-3]),
         cc.initial_state(n_states=n_states, n_modes=4, modal_velocity=[0.5]),
         cc.initial_state(n_states=n_states, n_modes=4, modal_displacement=[0.01, 0.0, 1e-4],
@@ -265,7 +271,8 @@ def bpe_modal_states(n_states: int) -> np.ndarray:
 
 
 def test_bpe_split_matches_the_ledger(bpe):
-    loop, alloc = bpe
+    energy, alloc = bpe
+    loop = energy.loop
     assert not loop.sampled and loop.generator.shape == (10, 10)
     x0s = bpe_modal_states(loop.model.n_states)
     split = alloc.split(x0s)
@@ -273,8 +280,8 @@ def test_bpe_split_matches_the_ledger(bpe):
     np.testing.assert_allclose(w0[0], 0.04942, rtol=1e-4)  # section 4.2's initial energy
     for k, x0 in enumerate(x0s):
         # The ledger's (unrefined) Lyapunov solutions err by a few 1e-9 of W0 here.
-        assert np.abs(split[k] - ledger_totals(loop=loop, x0=x0)).max() <= 2e-8 * w0[k]
-    simulated, left = simulated_energy(loop=loop, x0=x0s[0], samples=301)  # 30 s
+        assert np.abs(split[k] - ledger_totals(loop_energy=energy, x0=x0)).max() <= 2e-8 * w0[k]
+    simulated, left = simulated_energy(loop_energy=energy, x0=x0s[0], samples=301)  # 30 s
     assert left < 1e-20 * w0[0]
     assert np.abs(split[0] - simulated).max() <= 2e-8 * w0[0]
     # Per initial condition the balance closes to rounding.
@@ -286,7 +293,8 @@ def test_bpe_split_matches_the_ledger(bpe):
 
 def test_bpe_lyapunov_solutions_are_exact_to_rounding(bpe):
     """The exact (rational) residual of every equation, mapped back to an error in W."""
-    loop, alloc = bpe
+    energy, alloc = bpe
+    loop = energy.loop
     gen = loop.generator
     n = gen.shape[0]
     gen_exact = [[Fraction(v) for v in row] for row in gen.tolist()]
@@ -310,7 +318,8 @@ def test_bpe_lyapunov_solutions_are_exact_to_rounding(bpe):
 
 
 def test_bpe_balance_storage_and_extremes(bpe):
-    loop, alloc = bpe
+    energy, alloc = bpe
+    loop = energy.loop
     # Largest entries (op-amp source and R_o) reach 5e5 J per J; their rounding sets this.
     assert alloc.balance_error() < 1e-10
     for prim in loop.model.primitives:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from analysis.crossover import compute_energy, crossover_by_root, crossover_from_sweep
+from analysis.crossover import crossover_from_sweep
 from analysis.frames import sweep_frame
 from analysis.loaders import load_runs, load_totals
+from pipeline.study.crossover import Crossover, compute_energy, crossover_by_root
 from tests.conftest import smd_config
 from tests.test_analysis_support import SWEEP_ID, ZETAS, analysis_store  # noqa: F401  (fixture)
 
@@ -38,6 +39,8 @@ def test_sweep_and_root_agree_on_the_thesis_crossover(sweep, measure, column):
     by_root = crossover_by_root(config=smd_config(), parameter="system.zeta", primitive="force",
                                 measure=measure, bracket=(0.0, 1.5))
     assert by_root.method == "brentq" and by_root.measure == measure
+    # One result type for the store's reading and the pipeline's computation.
+    assert type(from_sweep) is Crossover and type(by_root) is Crossover
     assert 0.6 < by_root.estimate < 0.8
     assert abs(from_sweep.estimate - by_root.estimate) < RESOLUTION
     assert compute_energy(config=smd_config(), parameter="system.zeta", value=by_root.estimate,

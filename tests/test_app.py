@@ -19,10 +19,12 @@ def group_options(group: str) -> list[str]:
 
 
 def system_for(group: str, option: str) -> list[str]:
-    """Options that only fit one system say so by their name (smd_*, bpe_*)."""
+    """Options that only fit one system say so by their name (smd_*, bpe_*, chain_*)."""
+    from pipeline.systems import registry
+
     if group == "controller" and option not in ("auto", "none"):
         return ["system=smd"]
-    for system in ("smd", "bpe"):
+    for system in registry():
         if option == system or option.startswith(f"{system}_"):
             return [f"system={system}"] if group != "system" else []
     return []

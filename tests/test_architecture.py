@@ -55,7 +55,7 @@ def _layer(module: str) -> int:
 
 def test_every_module_lives_in_a_layer():
     stray = [m for m in _graph("pipeline") if _layer(m) == len(LAYERS)
-             and m not in ("pipeline", "pipeline.__main__", "pipeline.rerun", "pipeline.store")]
+             and m not in ("pipeline", "pipeline.__main__", "pipeline.api", "pipeline.rerun", "pipeline.store")]
     assert not stray, f"modules outside the layers: {stray}"
 
 

@@ -2,7 +2,8 @@
 
 Every figure is computed from the model and compared with the number the thesis
 prints; nothing here is a typed-in result. ``printed`` tolerances are half a unit in
-the last printed digit.
+the last printed digit. The thesis' data (beam, patches, material, circuit, initial
+conditions) come from ``conf/`` through :mod:`tests.thesis_data`, as a run takes them.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pipeline.systems.bpe import beam as bm
 from pipeline.systems.bpe import circuit as cc
 from pipeline.systems.bpe import piezo as pz
 from pipeline.core.primitives import Kind, ModelError, check_conservation
+from tests import thesis_data
 
 # ---------------------------------------------------------------------------- helpers
 
@@ -49,16 +51,52 @@ def entrywise_balance_error(model) -> float:
 TIME_S = np.linspace(0.0, 4.0, 6001)  # BEAM2.M: 0 to 4 s, 6000 steps
 
 
+def structure_kwargs(**over) -> dict:
+    """Keywords of :func:`bm.assemble_piezostructure` for the configured (thesis) beam,
+    patches, material, modes, stiffness form and damping, with ``over`` replacing some."""
+    kwargs = dict(
+        beam=thesis_data.beam(),
+        patches=thesis_data.patches(),
+        material=thesis_data.material(),
+        **thesis_data.structure_settings(),
+    )
+    kwargs.update(over)
+    return kwargs
+
+
 @pytest.fixture(scope="module")
 def structure() -> bm.Piezostructure:
-    return bm.assemble_piezostructure(
-        beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material()
-    )
+    return bm.assemble_piezostructure(**structure_kwargs())
 
 
 @pytest.fixture(scope="module")
-def loop(structure):
-    return cc.build_loop_model(structure=structure, circuit=cc.thesis_circuit())
+def circuit() -> cc.CircuitSpec:
+    return thesis_data.circuit()
+
+
+@pytest.fixture(scope="module")
+def loop(structure, circuit):
+    return cc.build_loop_model(structure=structure, circuit=circuit)
+
+
+def test_configured_specs_assemble_the_runs_structure(structure):
+    """The specs taken from conf/ build, bit for bit, the matrices a run builds."""
+    run = thesis_data.structure()
+    for name in ("mass", "stiffness", "damping", "coupling", "capacitance", "natural_frequencies"):
+        np.testing.assert_array_equal(getattr(structure, name), getattr(run, name), err_msg=name)
+
+
+def test_specs_hold_no_thesis_defaults():
+    """The thesis' numbers live in conf/ only: every physical field must be given."""
+    structural = {"faces", "open_patches"}
+    for spec in (bm.BeamSpec, pz.PatchSpec, pz.PiezoMaterial, cc.CircuitSpec):
+        defaulted = {
+            f.name for f in dataclasses.fields(spec)
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+        }
+        assert defaulted <= structural, (spec.__name__, defaulted - structural)
+        with pytest.raises(TypeError):
+            spec()
 
 
 # ------------------------------------------------------------------ wavenumbers, shapes
@@ -107,7 +145,7 @@ def test_stable_form_equals_textbook_form_for_low_modes():
 
 
 def test_effective_constants_follow_the_material_matrices():
-    material = pz.thesis_material()
+    material = thesis_data.material()
     constants = pz.compute_effective_constants(material=material)
     vp, ex, ey = material.poisson, material.modulus_x, material.modulus_y
     # by hand from BEAM1.M's matrices: the rotations pick the x and poling-axis terms
@@ -129,9 +167,7 @@ def test_effective_constants_follow_the_material_matrices():
 
 def test_matrices_are_converged_in_the_quadrature(structure):
     for n_modes in (4, 10):
-        kwargs = dict(
-            beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material(), n_modes=n_modes
-        )
+        kwargs = structure_kwargs(n_modes=n_modes)
         base = bm.assemble_piezostructure(**kwargs)
         fine = bm.assemble_piezostructure(**kwargs, quadrature_points=2 * base.quadrature_points)
         for name in ("mass", "stiffness", "coupling", "capacitance"):
@@ -157,12 +193,7 @@ def test_open_loop_poles_match_section_4_2(structure):
 
 
 def test_rayleigh_ritz_stiffness_is_stiffer_in_the_fundamental(structure):
-    rr = bm.assemble_piezostructure(
-        beam=bm.thesis_beam(),
-        patches=pz.thesis_patches(),
-        material=pz.thesis_material(),
-        stiffness_form="rayleigh_ritz",
-    )
+    rr = bm.assemble_piezostructure(**structure_kwargs(stiffness_form="rayleigh_ritz"))
     ratio = rr.natural_frequencies / structure.natural_frequencies
     # measured: 19.44 / 14.67 Hz, 121.5 / 113.9, 323.6 / 317.5, and 605.6 / 612.7
     assert ratio[0] > 1.3
@@ -171,15 +202,14 @@ def test_rayleigh_ritz_stiffness_is_stiffer_in_the_fundamental(structure):
 
 
 def test_stiffness_forms_agree_on_a_bare_beam():
-    kwargs = dict(beam=bm.thesis_beam(), patches=(), material=pz.thesis_material(), n_modes=6)
-    thesis = bm.assemble_piezostructure(**kwargs, stiffness_form="thesis")
-    rr = bm.assemble_piezostructure(**kwargs, stiffness_form="rayleigh_ritz")
+    thesis = bm.assemble_piezostructure(**structure_kwargs(patches=(), n_modes=6, stiffness_form="thesis"))
+    rr = bm.assemble_piezostructure(**structure_kwargs(patches=(), n_modes=6, stiffness_form="rayleigh_ritz"))
     np.testing.assert_allclose(rr.stiffness, thesis.stiffness, atol=1e-10 * np.abs(thesis.stiffness).max())
 
 
 def test_bare_beam_has_the_euler_bernoulli_frequencies():
-    beam = bm.thesis_beam()
-    bare = bm.assemble_piezostructure(beam=beam, patches=(), material=pz.thesis_material(), n_modes=8)
+    beam = thesis_data.beam()
+    bare = bm.assemble_piezostructure(**structure_kwargs(beam=beam, patches=(), n_modes=8))
     rigidity = beam.second_moment * bm.compute_beam_bending_modulus(beam=beam)
     expected = bare.wavenumbers**2 / beam.length**2 * np.sqrt(rigidity / (beam.density * beam.width * beam.thickness))
     np.testing.assert_allclose(bare.natural_frequencies, expected, rtol=1e-12)
@@ -190,9 +220,7 @@ def test_more_modes_build_and_move_the_fundamental_little(structure):
     f1 = structure.natural_frequencies[0]
     changes = {}
     for n_modes in (6, 10):
-        more = bm.assemble_piezostructure(
-            beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material(), n_modes=n_modes
-        )
+        more = bm.assemble_piezostructure(**structure_kwargs(n_modes=n_modes))
         assert more.mass.shape == (n_modes, n_modes) and more.coupling.shape == (n_modes, 2)
         changes[n_modes] = abs(more.natural_frequencies[0] / f1 - 1)
     # measured: 0.42 % with 6 modes, 1.83 % with 10 (the "thesis" form is no upper bound)
@@ -209,9 +237,9 @@ def test_damping_matrix_is_modal_and_only_its_symmetric_part_dissipates(structur
 # --------------------------------------------------------------------------- closed loop
 
 
-def test_descriptor_solution_matches_beam2_closed_form(structure):
+def test_descriptor_solution_matches_beam2_closed_form(structure, circuit):
     """BEAM2.M's hand-solved rows (Ar1, Av11, ...) agree with the solved descriptor."""
-    c = cc.thesis_circuit()
+    c = circuit
     a = cc.closed_loop_matrix(structure=structure, circuit=c)
     n, t1, t2 = 4, structure.coupling[:, 0], structure.coupling[:, 1]
     cp1, cp2 = structure.capacitance[0, 0], structure.capacitance[1, 1]
@@ -232,8 +260,8 @@ def test_descriptor_solution_matches_beam2_closed_form(structure):
     assert np.abs(desc.e @ a - desc.f).max() < 1e-12 * np.abs(desc.f).max()
 
 
-def test_closed_loop_poles_at_n_minus_5(structure):
-    poles = cc.closed_loop_poles(structure=structure, circuit=cc.thesis_circuit())
+def test_closed_loop_poles_at_n_minus_5(structure, circuit):
+    poles = cc.closed_loop_poles(structure=structure, circuit=circuit)
     assert poles.shape == (10,)
     assert_printed(poles[np.argmin(poles.real)].real, "-1.642e9")
     assert_printed(nearest(poles, -9.83).real, "-9.830")
@@ -247,33 +275,34 @@ def test_closed_loop_poles_at_n_minus_5(structure):
     assert first.imag == pytest.approx(93.45, rel=5e-4)
 
 
-def test_stability_limits_near_25_and_minus_249(structure):
-    limits = cc.stability_limits(structure=structure, circuit=cc.thesis_circuit())
+def test_stability_limits_near_25_and_minus_249(structure, circuit):
+    limits = cc.stability_limits(structure=structure, circuit=circuit)
     assert limits.positive == pytest.approx(25.0, rel=0.02)
     assert limits.negative == pytest.approx(-249.0, rel=0.02)
     for ratio in (limits.positive, limits.negative):
-        poles = cc.closed_loop_poles(structure=structure, circuit=cc.CircuitSpec(n_ratio=ratio))
+        poles = cc.closed_loop_poles(structure=structure, circuit=dataclasses.replace(circuit, n_ratio=ratio))
         assert abs(poles.real.max()) < 1e-6
 
 
-def test_root_locus_rows_are_closed_loop_poles(structure):
+def test_root_locus_rows_are_closed_loop_poles(structure, circuit):
     ratios = [1.0, -1.0, -5.0, -100.0]
-    locus = cc.root_locus(structure=structure, circuit=cc.thesis_circuit(), n_ratios=ratios)
+    locus = cc.root_locus(structure=structure, circuit=circuit, n_ratios=ratios)
     assert locus.shape == (4, 10)
-    np.testing.assert_allclose(locus[2], cc.closed_loop_poles(structure=structure, circuit=cc.thesis_circuit()))
+    np.testing.assert_allclose(locus[2], cc.closed_loop_poles(structure=structure, circuit=circuit))
     first = [nearest(row, complex(-1, 93)).real for row in locus[1:]]
     assert first[0] > first[1] > first[2]  # negative gain moves the first mode left
 
 
 def test_settling_times_open_and_closed_loop(structure, loop):
-    open_loop = cc.build_bpe_open_loop()
-    x0 = cc.thesis_initial_state(n_states=open_loop.n_states, n_modes=4, preset="beam2")
-    assert x0[0] == 0.025
+    open_loop = thesis_data.parts("system.loop=open").model
+    x0 = thesis_data.initial_state("system.loop=open", "ic=bpe_beam2")
+    assert open_loop.n_states == 8 and x0[0] == 0.025  # BEAM2.M's r1
     step = TIME_S[1]
     x = cc.simulate_free_response(a=open_loop.a, x0=x0, time_s=TIME_S)
     opened = cc.settling_time_5pct(time_s=TIME_S, r1=x[:, 0])
     assert opened.settled and abs(opened.time_s - 3.958) <= step
-    x0 = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="beam2")
+    x0 = thesis_data.initial_state("ic=bpe_beam2")
+    assert x0.shape == (loop.n_states,)
     x = cc.simulate_free_response(a=loop.a, x0=x0, time_s=TIME_S)
     closed = cc.settling_time_5pct(time_s=TIME_S, r1=x[:, 0])
     assert closed.settled and abs(closed.time_s - 3.363) <= step
@@ -295,13 +324,13 @@ def test_initial_energy_of_section_4_2(structure, loop):
     def stored(x0):
         return sum(0.5 * x0 @ p.storage @ x0 for p in loop.primitives if p.kind is Kind.STORAGE)
 
-    half = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="section_4_2")
-    full = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="beam2")
+    half = thesis_data.initial_state()  # ic=bpe: section 4.2's 2.5 cm tip
+    full = thesis_data.initial_state("ic=bpe_beam2")
     # the thesis' 0.04942 J belongs to r1 = 0.0125 m (tip 2.5 cm), not the 5 cm it states
     assert f"{stored(half):.4g}" == "0.04942"
     assert stored(full) == pytest.approx(4 * stored(half), rel=1e-12)
     assert cc.tip_to_modal_displacement(tip_displacement=0.05, structure=structure) == pytest.approx(0.025, rel=1e-12)
-    assert 2 * cc.SECTION_4_2_MODAL_DISPLACEMENT == cc.BEAM2_MODAL_DISPLACEMENT
+    assert 2 * half[0] == full[0] == 0.025
 
 
 # ------------------------------------------------------------------- primitives, balance
@@ -331,14 +360,14 @@ def test_loop_model_shape_and_names(loop):
     assert loop.b.shape == (10, 0) and loop.input_names == ()
     assert loop.state_names[-2:] == ("actuator_voltage_v1_V", "sensor_voltage_v2_V")
     assert all(isinstance(v, (int, float, str)) for v in loop.parameters.values())
-    full = cc.build_bpe_loop()
+    full = thesis_data.parts().model
     assert full.parameters["n_ratio"] == -5.0 and full.parameters["stiffness_form"] == "thesis"
     np.testing.assert_allclose(full.a, loop.a)
 
 
 @pytest.mark.parametrize("ratio", [-5.0, 1.0, 20.0, -100.0, -300.0])
-def test_closed_loop_conserves_energy(structure, ratio):
-    model = cc.build_loop_model(structure=structure, circuit=cc.CircuitSpec(n_ratio=ratio))
+def test_closed_loop_conserves_energy(structure, circuit, ratio):
+    model = cc.build_loop_model(structure=structure, circuit=dataclasses.replace(circuit, n_ratio=ratio))
     report = check_conservation(model)
     assert report.ok and report.balance_error < 1e-12
     assert entrywise_balance_error(model) < 1e-9
@@ -347,10 +376,10 @@ def test_closed_loop_conserves_energy(structure, ratio):
 
 
 def test_six_modes_and_open_loop_conserve_energy():
-    six = cc.build_bpe_loop(n_modes=6)
+    six = thesis_data.parts("system.n_modes=6").model
     assert six.n_states == 14 and check_conservation(six).ok
     assert entrywise_balance_error(six) < 1e-9
-    open_loop = cc.build_bpe_open_loop()
+    open_loop = thesis_data.parts("system.loop=open").model
     assert [p.name for p in open_loop.primitives] == ["beam_kinetic", "beam_potential", "beam_damping"]
     assert open_loop.b.shape == (8, 0)
     report = check_conservation(open_loop)
@@ -379,10 +408,10 @@ def test_port_signs_split_the_balance_into_its_two_domains(loop):
     )
 
 
-def test_opamp_output_rows_are_the_terminal_voltage_and_current(structure, loop):
+def test_opamp_output_rows_are_the_terminal_voltage_and_current(structure, circuit, loop):
     """v = v1/N and i (out of the op-amp) from KCL at node B, by finite differences."""
-    c = cc.thesis_circuit()
-    x0 = cc.thesis_initial_state(n_states=loop.n_states, n_modes=4, preset="section_4_2")
+    c = circuit
+    x0 = thesis_data.initial_state()
     t, h = 0.0123, 1e-6
     x_minus, x_mid, x_plus = (scipy.linalg.expm(loop.a * s) @ x0 for s in (t - h, t, t + h))
     dx = (x_plus - x_minus) / (2 * h)
@@ -401,11 +430,11 @@ def test_opamp_output_rows_are_the_terminal_voltage_and_current(structure, loop)
     np.testing.assert_allclose(source.flow, port.flow)
 
 
-def test_other_patches_open_or_shorted_conserve_energy():
+def test_other_patches_open_or_shorted_conserve_energy(circuit):
     third = pz.PatchSpec(start=10 * pz.INCH, end=11.5 * pz.INCH, thickness=0.01 * pz.INCH, width=pz.INCH)
-    patches = pz.thesis_patches() + (third,)
-    shorted = cc.build_bpe_loop(patches=patches)
-    opened = cc.build_bpe_loop(patches=patches, circuit=cc.CircuitSpec(open_patches=(2,)))
+    three = bm.assemble_piezostructure(**structure_kwargs(patches=thesis_data.patches() + (third,)))
+    shorted = cc.build_loop_model(structure=three, circuit=circuit)
+    opened = cc.build_loop_model(structure=three, circuit=dataclasses.replace(circuit, open_patches=(2,)))
     assert shorted.n_states == 10 and opened.n_states == 11
     assert opened.state_names[-1] == "piezo3_voltage_V"
     for model in (shorted, opened):
@@ -421,9 +450,9 @@ def test_other_patches_open_or_shorted_conserve_energy():
     c_f=st.floats(min_value=1e-9, max_value=1e-5),
     r_o=st.floats(min_value=1.0, max_value=1e3),
 )
-def test_conservation_holds_over_circuit_values(structure, ratio, r_f, c_f, r_o):
-    circuit = cc.CircuitSpec(n_ratio=ratio, r_f=r_f, c_f=c_f, r_o=r_o)
-    model = cc.build_loop_model(structure=structure, circuit=circuit)
+def test_conservation_holds_over_circuit_values(structure, circuit, ratio, r_f, c_f, r_o):
+    varied = dataclasses.replace(circuit, n_ratio=ratio, r_f=r_f, c_f=c_f, r_o=r_o)
+    model = cc.build_loop_model(structure=structure, circuit=varied)
     assert check_conservation(model).ok
     assert entrywise_balance_error(model) < 1e-9
 
@@ -431,15 +460,21 @@ def test_conservation_holds_over_circuit_values(structure, ratio, r_f, c_f, r_o)
 # ---------------------------------------------------------------------------- open loop
 
 
-def test_bode_magnitude_peaks_at_the_natural_frequencies(structure):
-    f, mag = cc.sensor_bode_magnitude(structure=structure)
+def test_bode_magnitude_peaks_at_the_natural_frequencies(structure, circuit):
+    stages = thesis_data.config()["system"]["stages"]
+    grid = np.linspace(*stages["bode_hz"], stages["bode_points"])
+    f, mag = cc.sensor_bode_magnitude(
+        structure=structure, sensor=circuit.sensor, actuator=circuit.actuator, frequency_hz=grid
+    )
+    # the run's grid is BEAM2O.M's
     assert f.shape == mag.shape == (700,) and f[0] == 10.0 and f[-1] == 1000.0
     peaks = f[1:-1][(mag[1:-1] > mag[:-2]) & (mag[1:-1] > mag[2:])]
     for natural in cc.natural_frequencies_hz(structure=structure)[1:]:
         assert np.min(np.abs(peaks - natural)) < 1.5  # grid spacing 1.42 Hz
     control = pytest.importorskip("control")
-    sys = cc.open_loop_state_space(structure=structure, sensor=1)
-    reference = control.ss(sys.a, sys.b[:, :1], sys.c, sys.d[:, :1])
+    sys = cc.open_loop_state_space(structure=structure, sensor=circuit.sensor)
+    drive = slice(circuit.actuator, circuit.actuator + 1)
+    reference = control.ss(sys.a, sys.b[:, drive], sys.c, sys.d[:, drive])
     np.testing.assert_allclose(mag, np.abs(reference(2j * np.pi * f)).ravel(), rtol=1e-9)
 
 
@@ -452,20 +487,20 @@ def _one_line(excinfo, word: str) -> None:
 
 
 def test_bad_geometry_is_refused():
-    beam, material = bm.thesis_beam(), pz.thesis_material()
+    beam = thesis_data.beam()
     outside = (pz.PatchSpec(start=0.2, end=0.4, thickness=1e-4, width=0.02),)
     with pytest.raises(ModelError) as err:
-        bm.assemble_piezostructure(beam=beam, patches=outside, material=material)
+        bm.assemble_piezostructure(**structure_kwargs(patches=outside))
     _one_line(err, "outside the beam")
-    overlapping = pz.thesis_patches() + (pz.PatchSpec(start=0.2, end=0.25, thickness=1e-4, width=0.02),)
+    overlapping = thesis_data.patches() + (pz.PatchSpec(start=0.2, end=0.25, thickness=1e-4, width=0.02),)
     with pytest.raises(ModelError) as err:
-        bm.assemble_piezostructure(beam=beam, patches=overlapping, material=material)
+        bm.assemble_piezostructure(**structure_kwargs(patches=overlapping))
     _one_line(err, "overlap")
     faces = (
         pz.PatchSpec(start=0.1, end=0.2, thickness=1e-4, width=0.02, faces="top"),
         pz.PatchSpec(start=0.1, end=0.2, thickness=1e-4, width=0.02, faces="bottom"),
     )
-    assert bm.assemble_piezostructure(beam=beam, patches=faces, material=material).n_patches == 2
+    assert bm.assemble_piezostructure(**structure_kwargs(patches=faces)).n_patches == 2
     with pytest.raises(ModelError) as err:
         pz.PatchSpec(start=0.1, end=0.2, thickness=0.0, width=0.02)
     _one_line(err, "thickness")
@@ -482,15 +517,14 @@ def test_bad_geometry_is_refused():
 
 
 def test_bad_modes_and_quadrature_are_refused():
-    kwargs = dict(beam=bm.thesis_beam(), patches=pz.thesis_patches(), material=pz.thesis_material())
     with pytest.raises(ModelError) as err:
-        bm.assemble_piezostructure(**kwargs, n_modes=0)
+        bm.assemble_piezostructure(**structure_kwargs(n_modes=0))
     _one_line(err, "n_modes")
     with pytest.raises(ModelError) as err:
-        bm.assemble_piezostructure(**kwargs, quadrature_points=1)
+        bm.assemble_piezostructure(**structure_kwargs(quadrature_points=1))
     _one_line(err, "quadrature_points")
     with pytest.raises(ModelError) as err:
-        bm.assemble_piezostructure(**kwargs, stiffness_form="fem")
+        bm.assemble_piezostructure(**structure_kwargs(stiffness_form="fem"))
     _one_line(err, "stiffness_form")
 
 
@@ -498,13 +532,13 @@ def test_bad_modes_and_quadrature_are_refused():
     "field, value",
     [("n_ratio", 0.0), ("r_i", 0.0), ("r_o", -75.0), ("r_f", 0.0), ("c_f", 0.0), ("c_f", -1e-6), ("k", 0.0)],
 )
-def test_bad_circuit_is_refused(field, value):
+def test_bad_circuit_is_refused(circuit, field, value):
     with pytest.raises(ModelError) as err:
-        cc.CircuitSpec(**{field: value})
+        dataclasses.replace(circuit, **{field: value})
     _one_line(err, field)
 
 
-def test_circuit_indices_are_checked(structure):
+def test_circuit_indices_are_checked(structure, circuit):
     with pytest.raises(ModelError) as err:
-        cc.build_loop_model(structure=structure, circuit=cc.CircuitSpec(sensor=5))
+        cc.build_loop_model(structure=structure, circuit=dataclasses.replace(circuit, sensor=5))
     _one_line(err, "sensor")

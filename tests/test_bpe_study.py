@@ -64,12 +64,28 @@ def test_opamp_models_ratio_and_ratings_are_reported(thesis_run):
     fields = thesis_run.run_fields
     ratio = fields["opamp_dissipation_ratio"]
     assert np.isfinite(ratio) and ratio > 0
-    assert fields["opamp_peak_power_W"] > 0.57  # the thesis: "about 0.83 W" > 0.57 W rating
+    # the 741's rating as configured (conf/system/opamp/variable_source.yaml: 0.57 W)
+    rating = thesis_run.study.config["system"]["opamp"]["power_rating"]
+    assert fields["opamp_peak_power_W"] > rating  # the thesis: "about 0.83 W" > 0.57 W rating
     assert thesis_run.status == "rating_exceeded"
-    assert "0.57 W rating" in thesis_run.status_detail
+    assert f"{rating:.4g} W rating" in thesis_run.status_detail
     assert fields["actuator_peak_voltage_V"] == pytest.approx(80, rel=0.05)  # "about 80 volts"
     assert fields["vcc_V"] == pytest.approx(np.max(np.abs(
         thesis_run.trajectory.z @ thesis_run.study.model.primitive("opamp_output").effort)))
+
+
+def test_both_opamp_models_share_one_rating():
+    """The op-amp's data are written once: the two model options differ in the name only."""
+    from omegaconf import OmegaConf
+
+    own = OmegaConf.load(CONF_DIR / "system" / "opamp" / "constant_source.yaml")
+    assert set(own) == {"defaults", "model"} and "variable_source" in own.defaults
+    variable = dict(compose_cfg().system.opamp)
+    constant = dict(compose_cfg("system/opamp=constant_source").system.opamp)
+    assert (variable.pop("model"), constant.pop("model")) == ("variable_source", "constant_source")
+    assert constant == variable
+    moved = compose_cfg("system/opamp=constant_source", "system.opamp.power_rating=1.5").system.opamp
+    assert moved.power_rating == 1.5 and moved.model == "constant_source"
 
 
 def test_abs_current_integral_is_exact_against_fine_quadrature(thesis_run):

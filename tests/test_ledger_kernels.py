@@ -3,11 +3,10 @@
 - the extended-precision transition matrix against a 40-digit one;
 - the batched small-loop Lyapunov solver against the per-primitive Schur solver;
 - quadratic forms by pair products against ``einsum``; our Simpson against scipy's;
-- the gross split by linear factors (:func:`pipeline.ledger.split_quadratic`) against
-  the general quadratic route (:func:`pipeline.ledger.gross_energies`), on the BPE and
-  SMD loops, and against dense sampling of the exact trajectory;
-- the constant-source ``|i|`` integral reusing the ledger's crossings;
-- the cuts' ordering against ``numpy.lexsort``.
+- the gross split by linear factors (:func:`pipeline.energy.gross_split.split_quadratic`)
+  against the general quadratic route (:func:`pipeline.energy.gross_split.gross_energies`),
+  on the BPE and SMD loops, and against dense sampling of the exact trajectory;
+- the constant-source ``|i|`` integral reusing the ledger's crossings.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ import scipy.linalg
 
 from pipeline.core import lyapunov
 from pipeline.energy.crossings import SubGrid
-from pipeline.energy.gross_split import _order_by_key_then_time, gross_energies, integrate_abs_linear, sign_factors, split_quadratic
+from pipeline.energy.gross_split import SignClass, gross_energies, integrate_abs_linear, sign_factors, split_quadratic
 from pipeline.energy.ledger import compute_ledger
 from pipeline.core.quadratic import quadratic_forms
 from pipeline.core.quadrature import simpson_cumulative
@@ -83,9 +82,9 @@ def test_small_loop_lyapunov_batch_matches_the_schur_solver(bpe):
     loop = study.loop
     lmap = loop.signal_map
     powers = [lmap.T @ p.power @ lmap for p in loop.model.primitives]
-    batch = lyapunov._solve_continuous_small(generator=loop.generator, powers=powers)
+    batch = lyapunov.solve_continuous_kronecker(generator=loop.generator, powers=powers)
     for q, (w, err) in zip(powers, batch):
-        w_one, _ = lyapunov._solve_continuous_one(generator=loop.generator, power=q)
+        w_one, _ = lyapunov.solve_continuous_schur(generator=loop.generator, power=q)
         # The refined residuals are both at rounding; the solutions agree to the
         # rounding of their largest entries.
         assert err < 1e-15
@@ -101,17 +100,6 @@ def test_quadratic_forms_by_pair_products():
     assert np.allclose(quadratic_forms(z, m), ref, rtol=1e-12, atol=1e-12)
 
 
-def test_cut_order_is_lexsort_by_key_then_time():
-    # Mostly distinct keys (as a run's cuts), many ties, equal times within ties, and
-    # empty and single inputs: the same permutation as np.lexsort((t, key)).
-    rng = np.random.default_rng(7)
-    for trial in range(500):
-        n = int(rng.integers(0, 80))
-        key = rng.integers(0, int(rng.integers(1, 200)), n)
-        t = rng.choice([0.0, 1e-4, 2e-4], n) if trial % 2 else rng.uniform(0.0, 1e-3, n)
-        assert np.array_equal(_order_by_key_then_time(key, t), np.lexsort((t, key)))
-
-
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 101, 1000])
 def test_simpson_is_scipys_cumulative_simpson(n):
     rng = np.random.default_rng(n)
@@ -125,19 +113,19 @@ def test_sign_factors_classify_and_factor():
     rng = np.random.default_rng(7)
     e, f = rng.normal(size=5), rng.normal(size=5)
     port = 0.5 * (np.outer(e, f) + np.outer(f, e))
-    kind, rows = sign_factors(port)
-    assert kind == 0
+    sign_class, rows = sign_factors(port)
+    assert sign_class is SignClass.PRODUCT
     z = rng.normal(size=(50, 5))
     assert np.allclose((z @ rows[0]) * (z @ rows[1]), np.einsum("ki,ij,kj->k", z, port, z))
-    assert sign_factors(np.outer(e, e))[0] == 1
-    assert sign_factors(-np.outer(e, e) - np.outer(f, f))[0] == -1
+    assert sign_factors(np.outer(e, e)) == (SignClass.NONNEGATIVE, None)
+    assert sign_factors(-np.outer(e, e) - np.outer(f, f)) == (SignClass.NONPOSITIVE, None)
     g = rng.normal(size=5)
-    assert sign_factors(np.outer(e, e) + np.outer(f, f) - np.outer(g, g))[0] == 2
+    assert sign_factors(np.outer(e, e) + np.outer(f, f) - np.outer(g, g)) == (SignClass.GENERAL, None)
 
 
 def _both_routes(study, traj):
     loop = study.loop
-    integ = loop.integrator
+    integ = study.loop_energy.integrator
     channels = _split_channels(loop)
     qs = [q for _, q, _ in channels]
     ports = [port for _, _, port in channels]
@@ -152,7 +140,7 @@ def _both_routes(study, traj):
 def test_factored_split_matches_the_quadratic_route_on_the_bpe(bpe):
     study, traj = bpe
     channels, fast, general = _both_routes(study, traj)
-    w0 = compute_ledger(loop=study.loop, trajectory=traj, totals=False).initial_energy_J
+    w0 = compute_ledger(loop_energy=study.loop_energy, trajectory=traj, totals=False).initial_energy_J
     for c, (name, _, _) in enumerate(channels):
         for k in (0, 1):
             # 1e-9 of the channel's gross energy (seen: 1e-10 and below), or 1e-13 of
@@ -185,7 +173,7 @@ def _dense_power(study, i: int, *, factor: int) -> tuple[np.ndarray, float]:
 def test_gross_split_against_dense_sampling_of_the_exact_trajectory(bpe):
     """Positive part of the op-amp source's power, against 64 times denser samples."""
     study, traj = bpe
-    led = compute_ledger(loop=study.loop, trajectory=traj)
+    led = compute_ledger(loop_energy=study.loop_energy, trajectory=traj)
     i = led.index("opamp_source")
     p, dt = _dense_power(study, i, factor=64)
     dense = scipy.integrate.trapezoid(np.maximum(p, 0.0), dx=dt)
@@ -195,14 +183,14 @@ def test_gross_split_against_dense_sampling_of_the_exact_trajectory(bpe):
 
 def test_abs_current_reuses_the_ledgers_crossings(bpe):
     study, traj = bpe
-    loop = study.loop
-    led = compute_ledger(loop=loop, trajectory=traj)
+    integ = study.loop_energy.integrator
+    led = compute_ledger(loop_energy=study.loop_energy, trajectory=traj)
     assert led.crossings is not None
     row = study.model.primitive("opamp_output").flow
     assert led.crossings.index_of(row) is not None
-    reused, n_reused = integrate_abs_linear(integrator=loop.integrator, row=row, trajectory=traj, resets=False,
+    reused, n_reused = integrate_abs_linear(integrator=integ, row=row, trajectory=traj, resets=False,
                                             crossings=led.crossings)
-    alone, n_alone = integrate_abs_linear(integrator=loop.integrator, row=row, trajectory=traj, resets=False)
+    alone, n_alone = integrate_abs_linear(integrator=integ, row=row, trajectory=traj, resets=False)
     assert n_reused == n_alone > 100
     assert np.allclose(reused, alone, rtol=1e-14, atol=0.0)
 

@@ -27,6 +27,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pipeline.io.schema import table_schema
+from pipeline.io.tables import build_table
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
 from tests.conftest import run_cli, smd_config
@@ -117,7 +119,7 @@ def assert_run_reexecutes_bitwise(root: Path, run_id: str) -> None:
     """Rebuild the study from the runs row's config_json; its ledger must equal the store's."""
     row = runs_table(root).set_index("run_id").loc[run_id]
     result = execute_study(build_study(json.loads(row["config_json"])))
-    fresh = result.ledger_table(run_id=run_id).to_pandas().drop(columns=["run_id"])
+    fresh = build_table(result.ledger_columns(run_id=run_id), table_schema("ledger")).to_pandas().drop(columns=["run_id"])
     for col in fresh.columns:
         if isinstance(fresh[col].dtype, pd.CategoricalDtype):
             fresh[col] = fresh[col].astype(str)

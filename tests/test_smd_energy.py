@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.io.tables import result_tables
 from pipeline.control.designs import design_controller
 from pipeline.energy.ledger import compute_ledger
+from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.core.primitives import Kind, check_conservation
 from pipeline.dynamics.loop import build_loop
 from pipeline.dynamics.simulate import simulate_loop
@@ -22,7 +24,7 @@ def smd_ledger(*, design="dlqr", zeta=0.15, x0=(0.1, 0.0), samples=501, horizon=
     law = design_controller(design=design, model=model, period=period, **ctl)
     loop = build_loop(model=model, law=law, period=period)
     traj = simulate_loop(loop=loop, x0=np.asarray(x0, float), samples=samples)
-    return loop, traj, compute_ledger(loop=loop, trajectory=traj)
+    return loop, traj, compute_ledger(loop_energy=LoopEnergy(loop), trajectory=traj)
 
 
 def test_conservation_identity_holds_for_the_model():
@@ -144,7 +146,7 @@ def test_force_limit_saturates_and_the_balance_still_closes():
 
 def test_study_result_frames_carry_units_and_no_nan():
     result = execute_study(build_study(smd_config()))
-    tables = result.to_tables(run_id="r1", meta={})
+    tables = result_tables(result, run_id="r1", meta={})
     ledger = tables["ledger"].to_pandas()
     assert {"time_s", "power_W", "energy_J", "primitive", "kind", "domain"} <= set(ledger.columns)
     assert set(ledger["kind"].astype(str)) == {k.value for k in (Kind.STORAGE, Kind.DISSIPATOR, Kind.SOURCE)}

@@ -11,8 +11,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.io.tables import result_tables
 from pipeline.io.recording import write_recording
-from pipeline.io.schema import SCHEMA_VERSION, SCHEMAS, StoreError
+from pipeline.io.schema import SCHEMA_VERSION, StoreError, table_schema
 from pipeline.io.store import Store, new_run_id
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
@@ -25,7 +26,7 @@ def result():
 
 
 def write(store: Store, result, run_id: str):
-    return store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta={"schema_version": SCHEMA_VERSION}))
+    return store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta={"schema_version": SCHEMA_VERSION}))
 
 
 def test_each_run_is_its_own_file_with_the_pinned_schema(tmp_path, result):
@@ -36,7 +37,7 @@ def test_each_run_is_its_own_file_with_the_pinned_schema(tmp_path, result):
         paths = write(store, result, run_id)
         for table, path in paths.items():
             assert path.name == f"{run_id}.parquet"
-            assert pq.read_schema(path).remove_metadata() == SCHEMAS[table].remove_metadata()
+            assert pq.read_schema(path).remove_metadata() == table_schema(table).remove_metadata()
     runs = pd.read_parquet(store.root / "runs")
     assert sorted(runs["run_id"]) == sorted(ids)
     ledger = pd.read_parquet(store.root / "ledger", filters=[("run_id", "==", ids[1])])
@@ -93,7 +94,7 @@ def test_ledger_stride_decimates_tables_but_not_totals(tmp_path):
     cfg = smd_config(sim__samples=1001)
     cfg["sim"]["ledger_stride"] = 10
     thin = execute_study(build_study(cfg))
-    tables = thin.to_tables(run_id="t", meta={})
+    tables = result_tables(thin, run_id="t", meta={})
     ledger = tables["ledger"].to_pandas()
     assert sorted(ledger["sample"].unique()) == list(range(0, 1001, 10))
     assert len(tables["states"].to_pandas()) == 101 * 3
@@ -104,8 +105,8 @@ def test_ledger_stride_decimates_tables_but_not_totals(tmp_path):
 
 def test_streamed_tables_equal_whole_tables(tmp_path, result):
     store = Store(tmp_path / "s")
-    store.write_run(run_id="a", tables=result.to_tables(run_id="a", meta={"schema_version": SCHEMA_VERSION}))
-    store.write_run(run_id="b", tables=result.to_tables(run_id="b", meta={"schema_version": SCHEMA_VERSION},
+    store.write_run(run_id="a", tables=result_tables(result, run_id="a", meta={"schema_version": SCHEMA_VERSION}))
+    store.write_run(run_id="b", tables=result_tables(result, run_id="b", meta={"schema_version": SCHEMA_VERSION},
                                                         streaming=True))
     for table in ("ledger", "states"):
         # Same rows; the category order of the dictionary columns may differ.

@@ -3,4 +3,6 @@ defaults:
   - controller_schema
   - _self_
 design: place
-poles: [-1.0, -2.0]
+# null: the system's default poles (-1, -2 for a two-state plant such as the SMD; for larger
+# plants each mode keeps its frequency with a damping ratio of at least 0.7).
+poles: null

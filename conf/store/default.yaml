@@ -1,4 +1,4 @@
 defaults:
   - store_schema
   - _self_
-root: outputs/store
+# root: the store folder or URI; default outputs/store (pipeline.io.schema.DEFAULT_STORE_ROOT)

@@ -107,9 +107,8 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     dict
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
-    from pipeline.io.recording import recordings_disabled_by_env, spawn_viewer, write_recording
-    from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.io.store import Store, new_run_id
+    from pipeline.io.recording import spawn_viewer
+    from pipeline.io.store import Store
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
@@ -119,10 +118,43 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     store = Store(Path(study.config["store"]["root"]))
     store.check_version()
     result = execute_study(study)
+    overrides, job_num = _hydra_runtime()
+    run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
+                                     extra_meta=extra_meta)
+    rec_cfg = study.config["recording"]
+    if job_num is None:
+        print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
+    else:
+        # One line per job: a sweep of hundreds of runs should not print hundreds of tables.
+        print(f"job {job_num}: run {run_id} status={result.status} "
+              f"W0={result.ledger.initial_energy_J:.6g} J residual={result.ledger.max_relative_residual:.2e}")
+    if recording is not None and rec_cfg.get("spawn", False):
+        spawn_viewer(recording)
+    return {"run_id": run_id, "status": result.status, "store": str(store.root),
+            "recording": str(recording) if recording else None}
+
+
+def store_result(result, *, store, overrides: list[str], job_num: int | None,
+                 extra_meta: dict | None = None) -> tuple[str, Path | None, dict]:
+    """Write a run's recording (when enabled) and its tables to ``store``.
+
+    Returns
+    -------
+    run_id : str
+    recording : Path or None
+        The recording's path, None when recordings are off or writing it failed (the
+        run's ``status_detail`` then says why).
+    meta : dict
+        The runs-table fields written beside the result's own (provenance, ids).
+    """
+    from pipeline.io.recording import recordings_disabled_by_env, write_recording
+    from pipeline.io.schema import SCHEMA_VERSION
+    from pipeline.io.store import new_run_id
+    from pipeline.io.tables import result_tables
+
+    study = result.study
     created = datetime.now(timezone.utc)
     run_id = new_run_id(now=created)
-    overrides, job_num = _hydra_runtime()
-
     rec_cfg = study.config["recording"]
     recording = None
     detail = result.status_detail
@@ -147,17 +179,8 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         "file_id": run_id,
         **(extra_meta or {}),
     }
-    store.write_run(run_id=run_id, tables=result.to_tables(run_id=run_id, meta=meta, streaming=True))
-    if job_num is None:
-        print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
-    else:
-        # One line per job: a sweep of hundreds of runs should not print hundreds of tables.
-        print(f"job {job_num}: run {run_id} status={result.status} "
-              f"W0={result.ledger.initial_energy_J:.6g} J residual={result.ledger.max_relative_residual:.2e}")
-    if recording is not None and rec_cfg.get("spawn", False):
-        spawn_viewer(recording)
-    return {"run_id": run_id, "status": result.status, "store": str(store.root),
-            "recording": str(recording) if recording else None}
+    store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
+    return run_id, recording, meta
 
 
 def _batch_parameter(cfg: Any) -> str | None:

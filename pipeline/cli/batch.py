@@ -128,7 +128,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
 
         iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
                         unit="pt", disable=None)
-    from pipeline.study.result import rows_table
+    from pipeline.io.tables import runs_table
 
     rows: list[dict] = []
     statuses: dict[str, int] = {}
@@ -141,7 +141,7 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
     gc.disable()
     try:
         _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, statuses=statuses)
-        writer.commit(runs=rows_table(rows))
+        writer.commit(runs=runs_table(rows))
     except BaseException:
         writer.abort()
         raise
@@ -163,16 +163,15 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
     chunks of :data:`CHUNK_POINTS` points, from one background thread)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipeline.io.tables import build_table
     from pipeline.core.columns import concat_columns
-    from pipeline.io.schema import RUNS_SCHEMA, SCHEMAS
+    from pipeline.io.schema import runs_schema, table_schema
+    from pipeline.io.tables import build_table
 
     def tables_of(chunk: dict[str, list]) -> dict[str, pa.Table]:
         # The points' columns are joined, then converted once per chunk (a table per
-        # point cost a fifth of the point's time); stage tables come as tables. In this
-        # thread: the many small steps would each wait for the GIL in the writer's.
-        return {name: pa.concat_tables(parts).unify_dictionaries() if isinstance(parts[0], pa.Table)
-                else build_table(concat_columns(parts), SCHEMAS[name]) for name, parts in chunk.items()}
+        # point cost a fifth of the point's time). In this thread: the many small steps
+        # would each wait for the GIL in the writer's.
+        return {name: build_table(concat_columns(parts), table_schema(name)) for name, parts in chunk.items()}
 
     def write(tables: dict[str, pa.Table]) -> None:
         for name, table in tables.items():
@@ -189,8 +188,8 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
             # Runs rows are gathered as dicts and made one table at the end: one arrow
             # conversion for the batch instead of one per point.
             row = result.runs_row(run_id=point.run_id, meta=point_meta)
-            rows.append({name: row.get(name) for name in RUNS_SCHEMA.names})
-            parts = result.to_columns(run_id=point.run_id) | result.stage_tables_of(run_id=point.run_id)
+            rows.append({name: row.get(name) for name in runs_schema().names})
+            parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
             for name, part in parts.items():
                 chunk.setdefault(name, []).append(part)
             statuses[result.status] = statuses.get(result.status, 0) + 1

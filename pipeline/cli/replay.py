@@ -15,6 +15,8 @@ import json
 import sys
 from pathlib import Path
 
+from pipeline.io.schema import DEFAULT_STORE_ROOT
+
 
 
 EXIT_DIFFERENT = 1
@@ -53,7 +55,7 @@ def compare_ledgers(*, store: Path, old: str, new: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pipeline.rerun", description=__doc__.splitlines()[0])
     parser.add_argument("run_id")
-    parser.add_argument("--store", default="outputs/store", help="store root (default outputs/store)")
+    parser.add_argument("--store", default=DEFAULT_STORE_ROOT, help=f"store root (default {DEFAULT_STORE_ROOT})")
     parser.add_argument("--check", action="store_true", help="compare the new ledger with the stored one")
     args = parser.parse_args(argv)
     store = Path(args.store)

@@ -1,9 +1,9 @@
 """Store tables as plain columns, so that many runs' rows become one table in one go.
 
-A run's tables (:meth:`pipeline.study.StudyResult.to_columns`) are first dicts of
+A run's tables (:meth:`pipeline.study.result.StudyResult.to_columns`) are first dicts of
 columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
-:class:`Nullable` (floats whose NaN is stored as null). :func:`build_table` makes a
-pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
+:class:`Nullable` (floats whose NaN is stored as null). :func:`pipeline.io.tables.build_table`
+makes a pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
 dicts of many runs first, which is what a batch does for each row group (one arrow
 conversion per column and chunk of points instead of one per point: the conversions'
 fixed cost was a fifth of a batch point's time).
@@ -65,3 +65,20 @@ def concat_columns(parts: list[dict]) -> dict:
         else:
             out[name] = np.concatenate([np.asarray(part[name]) for part in parts])
     return out
+
+
+def columns_to_frame(columns: dict):
+    """A dict of columns as a pandas DataFrame: categorical labels as ``pandas.Categorical``,
+    :class:`Nullable` values with NaN where the store holds null."""
+    import pandas as pd
+
+    data = {}
+    for name, column in columns.items():
+        if isinstance(column, Categorical):
+            data[name] = pd.Categorical.from_codes(column.codes, categories=list(column.levels))
+        elif isinstance(column, Nullable):
+            values = np.asarray(column.values, dtype=float)
+            data[name] = np.where(np.isfinite(values), values, np.nan)
+        else:
+            data[name] = np.asarray(column)
+    return pd.DataFrame(data)

@@ -1,13 +1,12 @@
-"""Exact simulation of sampled-data (zero-order hold) and continuous linear loops.
+"""Matrix exponentials of a loop's generator, accurate enough to be raised to thousands
+of powers.
 
-Between samples every loop here is linear and autonomous, ``z' = F z``:
-
-- sampled loop: ``z = [x; u]`` with the input held (``u' = 0``), ``F = [[A, B], [0, 0]]``;
-  at each sample the input is recomputed, ``u_k = sat(-K x_k)``;
-- continuous loop: ``z = x``, ``F = A - B K``.
-
-So one sample period is one matrix exponential ``Phi = exp(F T)``, computed once, and
-the trajectory at the samples is exact (no integration error) for any sample count.
+A run's states at the samples are one transition matrix ``Phi = exp(F T)`` applied
+over and over (:mod:`pipeline.dynamics.simulate`), so its rounding compounds. Two things
+keep it small: a diagonal balancing of ``F`` by powers of two (:func:`balance_generator`,
+an exact similarity that evens out a stiff loop's scales), and a Taylor series with
+squaring in extended precision (:func:`expm_extended`). See the README's "How the
+ledger is exact".
 """
 
 from __future__ import annotations
@@ -18,21 +17,22 @@ import numpy as np
 import scipy.linalg
 
 
-
 def balance_generator(generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonal similarity ``F = D B D^-1`` (powers of two) that evens out the scales of
-    a stiff loop: ``(scale, balanced)``, ``D = diag(scale)``."""
-    generator = np.asarray(generator, dtype=float)
-    if generator.ndim != 2 or generator.shape[0] != generator.shape[1] or generator.size == 0 \
-            or not np.all(np.isfinite(generator)):
-        # scipy's wrapper, for its checks and messages.
-        balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
-        return scale, balanced
-    # Otherwise LAPACK's gebal directly, scaling only (what matrix_balance(permute=False)
-    # calls, to the bit): the wrapper costs five times the balancing of a small loop.
-    balanced, _, _, scale, info = scipy.linalg.lapack.dgebal(generator, scale=1, permute=0)
-    if info < 0:
-        raise ValueError(f"illegal value in argument {-info} of LAPACK dgebal")
+    """Diagonal similarity ``F = D B D^-1`` that evens out the scales of a stiff loop.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (n, n)
+        ``F`` [1/s].
+
+    Returns
+    -------
+    scale : ndarray, shape (n,)
+        ``diag(D)``, powers of two (so the similarity is exact).
+    balanced : ndarray, shape (n, n)
+        ``B = D^-1 F D`` [1/s].
+    """
+    balanced, (scale, _) = scipy.linalg.matrix_balance(generator, permute=False, separate=True)
     return scale, balanced
 
 
@@ -43,8 +43,20 @@ def balanced_expm(generator: np.ndarray, t: float, *,
     A loop that mixes a ~-1.6e9 1/s electrical pole with ~1 1/s structural modes has
     entries spanning many decades; the exponential of the balanced matrix is more
     accurate (about 20 times for the thesis' BPE loop), and :func:`expm_extended` gains
-    two more digits. ``balancing``: :func:`balance_generator` of ``generator``, when
-    already at hand.
+    two more digits.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (n, n)
+        ``F`` [1/s].
+    t : float
+        [s].
+    balancing : tuple of ndarray, optional
+        :func:`balance_generator` of ``generator``, when already at hand.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
     """
     scale, balanced = balance_generator(generator) if balancing is None else balancing
     return expm_extended(balanced * t) * scale[:, None] / scale[None, :]
@@ -97,17 +109,14 @@ def expm_extended(matrix: np.ndarray) -> np.ndarray:
     # Degree 40 (|x| <= 4: the first term left out is below 1e-24) by Paterson and
     # Stockmeyer's scheme: powers up to x^7, then Horner in x^7 (11 products, not 40).
     degree, step = 40, 7
-    # np.dot, not @: for extended precision (no BLAS) its inner-product loop is twice as
-    # fast as matmul's, with the same sums in the same order.
-    dot = np.dot
     powers = [np.eye(n, dtype=np.longdouble), x]
     for _ in range(2, step + 1):
-        powers.append(dot(powers[-1], x))
+        powers.append(powers[-1] @ x)
     # Every block's polynomial in x (degree < 7) in one contraction.
-    parts = dot(_taylor_blocks(degree, step), np.array(powers[:step]).reshape(step, -1)).reshape(-1, n, n)
+    parts = (_taylor_blocks(degree, step) @ np.array(powers[:step]).reshape(step, -1)).reshape(-1, n, n)
     out = parts[-1]
     for block in range(degree // step - 1, -1, -1):
-        out = dot(out, powers[step]) + parts[block]
+        out = out @ powers[step] + parts[block]
     for _ in range(squarings):
-        out = dot(out, out)
+        out = out @ out
     return np.asarray(out, dtype=float)

@@ -1,40 +1,32 @@
-"""Energy allocation: where the initial energy goes, for every initial condition at once.
+"""Whole-transient energy matrices: the Lyapunov equations of a loop, solved to rounding.
 
-For a stable, unsaturated linear loop each primitive's energy over the whole
-(infinite) transient is a quadratic form of the initial plant state,
+For a stable linear loop each primitive's energy over the whole (infinite) transient is
+a quadratic form of the initial state, ``z0^T W z0`` [J], with
 
-    E_p(x0) = x0^T W_p x0   [J],
+- continuous loop (``z' = F z``): ``F^T W + W F = -Q`` (:func:`solve_continuous_energy`);
+- sampled loop (``x_{k+1} = A_d x_k``, energy ``x_k^T G x_k`` per interval):
+  ``A_d^T W A_d - W + G = 0`` (:func:`solve_discrete_energy`).
 
-and the initial stored energy is ``W0(x0) = x0^T E x0`` [J]. :func:`compute_allocation`
-finds every ``W_p`` once; afterwards the split of any number of initial conditions is
-a matrix product (:meth:`EnergyAllocation.split`), with no simulation.
-
-- Continuous loop (``z = x``, ``z' = F z``): ``F^T W + W F = -Q_z`` with
-  ``Q_z = L^T Q L`` (``L`` the loop's signal map).
-- Sampled (ZOH) loop: the energy of the interval that starts at the post-reset state
-  ``z_k`` is ``z_k^T G_p z_k`` (:meth:`pipeline.ledger.IntervalIntegrator.gramians`)
-  and ``z_{k+1} = J Phi z_k``. Every post-reset state is ``z = J0 x`` with
-  ``J0 = [I; -K]``, so the sum over intervals is the discrete Lyapunov equation of the
-  plant-state map ``A_d = [Phi J0]_x`` (the one-step map ``M = J Phi`` restricted to
-  the reset states, where ``M J0 = J0 A_d``): ``A_d^T W A_d - W + J0^T G_p J0 = 0``.
+The same continuous solution ``X`` gives the exact energy over one interval,
+``X - Phi^T X Phi`` (:mod:`pipeline.energy.integrator`).
 
 Conditioning. The BPE loop's generator has eigenvalues from about 1 to 1.6e9 [1/s].
-Both Lyapunov equations are solved in the coordinates of
-:func:`scipy.linalg.matrix_balance` (a diagonal similarity by powers of two, so the
-balanced problem is *exactly* equivalent), then refined: the residual of the computed
-solution is evaluated in extended precision (``numpy.longdouble``; 64-bit mantissa on
-x86-64 Linux) and the correction solved for, until it is below rounding. Against a
-60-digit reference solution of the same equations this takes the BPE loop's worst
-error, over all initial states of unit stored energy, from about 6e-9 J per J
-(balancing alone) to about 2e-16 J per J; the op-amp source and output resistor, whose
-matrices reach 5e5 J per J (a voltage mismatch at the op-amp input, undone within
-nanoseconds), are exact to the rounding of their entries (2e-11 J per J). Where
-``longdouble`` is plain float64 the refinement still helps (about 1e-13 J per J).
+Both equations are solved in the coordinates of :func:`scipy.linalg.matrix_balance` (a
+diagonal similarity by powers of two, so the balanced problem is *exactly* equivalent),
+then refined: the residual of the computed solution is evaluated in extended precision
+(``numpy.longdouble``; 64-bit mantissa on x86-64 Linux) and the correction solved for,
+until it is below rounding. Against a 60-digit reference solution of the same equations
+this takes the BPE loop's worst error, over all initial states of unit stored energy,
+from about 6e-9 J per J (balancing alone) to about 2e-16 J per J; the op-amp source and
+output resistor, whose matrices reach 5e5 J per J (a voltage mismatch at the op-amp
+input, undone within nanoseconds), are exact to the rounding of their entries (2e-11 J
+per J). Where ``longdouble`` is plain float64 the refinement still helps (about 1e-13 J
+per J).
 
-Sign convention and kinds: the README's "Conventions" (power positive into storage,
-dissipators and couplings, positive out of sources). For a storage primitive
-``W_p = -E_p`` (it ends empty); the balance reads
-``sum(W, dissipators) - sum(W, sources) = E``.
+Loops up to :data:`SMALL_LOOP_STATES` states solve every right-hand side at once from one
+factorisation of the equation's Kronecker form; larger ones by a Schur (Bartels-Stewart)
+solve per right-hand side. Nothing is kept between calls: the caller that asks for the
+same solutions again (:class:`pipeline.energy.integrator.IntervalIntegrator`) keeps them.
 """
 
 from __future__ import annotations
@@ -131,6 +123,11 @@ def _kronecker_sum(a: np.ndarray) -> np.ndarray:
     return out.reshape(n * n, n * n)
 
 
+#: Loops up to this many states solve their Lyapunov equations as one Kronecker system
+#: (factored once for every right-hand side) instead of a Schur decomposition per solve.
+SMALL_LOOP_STATES = 12
+
+
 def solve_continuous_energy(
     *, generator: np.ndarray, powers: list[np.ndarray],
     balancing: tuple[np.ndarray, np.ndarray] | None = None,
@@ -138,7 +135,8 @@ def solve_continuous_energy(
     """Whole-transient energy matrices of a continuous loop: ``F^T W + W F = -Q``.
 
     Solved in :func:`scipy.linalg.matrix_balance` coordinates and refined with an
-    extended-precision residual (module docstring).
+    extended-precision residual (module docstring): by :func:`solve_continuous_kronecker`
+    for loops up to :data:`SMALL_LOOP_STATES` states, else by :func:`solve_continuous_schur`.
 
     Parameters
     ----------
@@ -147,7 +145,7 @@ def solve_continuous_energy(
     powers : list of ndarray, each shape (nz, nz)
         Symmetric power matrices ``Q`` over ``z`` (``P = z^T Q z`` [W]).
     balancing : tuple of ndarray, optional
-        ``(scale, balanced)``, :func:`pipeline.simulate.balance_generator` of
+        ``(scale, balanced)``, :func:`pipeline.core.expm.balance_generator` of
         ``generator``, when already at hand (a loop keeps it).
 
     Returns
@@ -158,36 +156,14 @@ def solve_continuous_energy(
         ``max |F^T W + W F + Q| / (2 |F| |W| + |Q|)`` (max-norms, balanced
         coordinates) [-].
     """
-    n = generator.shape[0]
-    key_f = generator.tobytes()
     powers = [np.asarray(power, float) for power in powers]
-    missing = [q for q in powers if (key_f, q.tobytes()) not in _CONTINUOUS_MEMO]
-    if missing:
-        if n <= SMALL_LOOP_STATES:
-            solved = _solve_continuous_small(generator=generator, powers=missing, balancing=balancing)
-        else:
-            solved = [_solve_continuous_one(generator=generator, power=q, balancing=balancing) for q in missing]
-        for q, (w, err) in zip(missing, solved):
-            w.setflags(write=False)
-            _CONTINUOUS_MEMO[(key_f, q.tobytes())] = (w, err)
-        while len(_CONTINUOUS_MEMO) > CONTINUOUS_MEMO_SIZE:
-            _CONTINUOUS_MEMO.pop(next(iter(_CONTINUOUS_MEMO)))
-    results = [_CONTINUOUS_MEMO[(key_f, q.tobytes())] for q in powers]
-    return [w.copy() for w, _ in results], np.array([err for _, err in results])
-
-
-#: Loops up to this many states solve their Lyapunov equations as one Kronecker system
-#: (factored once for every primitive) instead of a Schur decomposition per solve.
-SMALL_LOOP_STATES = 12
-
-
-#: Solutions kept, keyed by the generator's and the power matrix's bytes: a run's ledger
-#: (interval Gramians, whole-transient totals) and its allocation need the same refined
-#: solutions.
-CONTINUOUS_MEMO_SIZE = 512
-
-
-_CONTINUOUS_MEMO: dict[tuple[bytes, bytes], tuple[np.ndarray, float]] = {}
+    if not powers:
+        return [], np.zeros(0)
+    if generator.shape[0] <= SMALL_LOOP_STATES:
+        solved = solve_continuous_kronecker(generator=generator, powers=powers, balancing=balancing)
+    else:
+        solved = [solve_continuous_schur(generator=generator, power=q, balancing=balancing) for q in powers]
+    return [w for w, _ in solved], np.array([err for _, err in solved])
 
 
 def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.ndarray] | None = None):
@@ -196,8 +172,27 @@ def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.nda
     return balanced, np.outer(scale, scale)
 
 
-def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray,
-                          balancing: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
+                           balancing: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+    """One continuous Lyapunov equation ``F^T W + W F = -Q`` by a Schur (Bartels-Stewart)
+    solve (:func:`scipy.linalg.solve_continuous_lyapunov`), balanced and refined.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+        ``F`` [1/s], stable.
+    power : ndarray, shape (nz, nz)
+        Symmetric ``Q`` [W per squared state unit].
+    balancing : tuple of ndarray, optional
+        :func:`pipeline.core.expm.balance_generator` of ``generator``, when at hand.
+
+    Returns
+    -------
+    matrix : ndarray, shape (nz, nz)
+        Symmetric ``W`` [J per squared state unit].
+    backward_error : float
+        As in :func:`solve_continuous_energy` [-].
+    """
     balanced, outer = _balanced_problem(generator, balancing)
     fb = balanced.astype(np.longdouble)
     fnorm = float(np.abs(balanced).max())
@@ -217,11 +212,33 @@ def _solve_continuous_one(*, generator: np.ndarray, power: np.ndarray,
     return symmetrize(wb / outer), error
 
 
-def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
-                            balancing: tuple[np.ndarray, np.ndarray] | None = None) -> list[tuple[np.ndarray, float]]:
-    """:func:`solve_continuous_energy` for small loops: ``I (x) Fb^T + Fb^T (x) I``
-    factored once, every primitive solved and refined together (one triangular solve
-    per step for all right-hand sides, the residual in extended precision)."""
+def solve_continuous_kronecker(*, generator: np.ndarray, powers: list[np.ndarray],
+                               balancing: tuple[np.ndarray, np.ndarray] | None = None,
+                               ) -> list[tuple[np.ndarray, float]]:
+    """Several continuous Lyapunov equations ``F^T W_p + W_p F = -Q_p`` of one small loop
+    at once: ``I (x) Fb^T + Fb^T (x) I`` factored once, every right-hand side solved and
+    refined together (one triangular solve per step for all of them, the residual in
+    extended precision).
+
+    The refinement stops when every solution's correction is below rounding, so a
+    solution can differ in its last bits with the set of right-hand sides it was solved
+    with.
+
+    Parameters
+    ----------
+    generator : ndarray, shape (nz, nz)
+        ``F`` [1/s], stable; ``nz`` small (the operator has ``nz^4`` entries).
+    powers : list of ndarray, each shape (nz, nz)
+        Symmetric ``Q_p``.
+    balancing : tuple of ndarray, optional
+        :func:`pipeline.core.expm.balance_generator` of ``generator``, when at hand.
+
+    Returns
+    -------
+    list of (ndarray, float)
+        Per power matrix, symmetric ``W_p`` (shape (nz, nz)) and its backward error, as in
+        :func:`solve_continuous_energy`.
+    """
     balanced, outer = _balanced_problem(generator, balancing)
     qb = np.array([q * outer for q in powers])  # (P, n, n)
     fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
@@ -229,9 +246,8 @@ def _solve_continuous_small(*, generator: np.ndarray, powers: list[np.ndarray],
 
     def residual_of(w: np.ndarray) -> np.ndarray:
         # W is symmetric, so W Fb = (Fb^T W)^T to the bit (the same products summed in
-        # the same order): one extended-precision product instead of two. np.dot, not @:
-        # without BLAS its inner-product loop is twice as fast, same sums, same order.
-        product = np.dot(fbt, w.astype(np.longdouble)).transpose(1, 0, 2)
+        # the same order): one extended-precision product instead of two.
+        product = fbt @ w.astype(np.longdouble)
         return -np.asarray(product + product.transpose(0, 2, 1) + qb_long, dtype=float)
 
     # Row-major vec: vec(Fb^T W + W Fb) = (Fb^T (x) I + I (x) Fb^T) vec(W) = -vec(Qb).
@@ -269,11 +285,10 @@ def solve_discrete_energy(
     """
     scale, balanced = balance_generator(step)
     outer = np.outer(scale, scale)
+    if balanced.shape[0] <= SMALL_LOOP_STATES:
+        return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
     ab = balanced.astype(np.longdouble)
     anorm = float(np.abs(balanced).max())
-    n = balanced.shape[0]
-    if n <= 12:
-        return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
 
     def solve(rhs: np.ndarray) -> np.ndarray:
         return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
@@ -305,8 +320,7 @@ def _solve_discrete_small(*, balanced, outer, gramians) -> tuple[list[np.ndarray
 
     def residual_of(w: np.ndarray) -> np.ndarray:
         wl = w.astype(np.longdouble)
-        # A^T W A for every W, by np.dot as in _solve_continuous_small.
-        return np.asarray(np.dot(np.dot(ab.T, wl).transpose(1, 0, 2), ab) - wl + gb_long, dtype=float)
+        return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
 
     w, residual = _solve_kronecker_batch(operator=np.eye(n * n) - np.kron(balanced.T, balanced.T),
                                          residual_of=residual_of, rhs=gb)

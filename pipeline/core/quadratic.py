@@ -1,24 +1,8 @@
-"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+"""Quadratic forms ``z^T M z`` of many states at once.
 
-Every port power is ``P = s^T Q s`` and the loop is linear between samples
-(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
-``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
-``z_k`` is exactly
-
-    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
-
-computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
-(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
-which includes stiff loops) or, where that is singular (held inputs, undamped modes),
-from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
-involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
-rule is evaluated beside it for comparison.
-
-Gross energies (supplied and absorbed separately) are split where the power changes
-sign: for a port, where its effort or its flow does (:func:`find_crossings`,
-:func:`split_factored`); for any other quadratic channel, on the power itself
-(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
-and where a fixed sub-step can still miss a pair of crossings.
+A port's power, an interval's energy and a stored energy are each ``z^T M z`` of the
+loop state (README "How the ledger is exact"): :func:`quadratic_forms` evaluates every
+sample of a run against every channel's matrix in one matrix product.
 """
 
 from __future__ import annotations
@@ -26,7 +10,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-
 
 
 def quadratic_form(zs: np.ndarray, matrix: np.ndarray) -> np.ndarray:

@@ -1,33 +1,13 @@
-"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+"""The thesis' quadrature: Simpson's rule on the sampled power (ENERGY1A.M's ``integral.m``).
 
-Every port power is ``P = s^T Q s`` and the loop is linear between samples
-(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
-``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
-``z_k`` is exactly
-
-    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
-
-computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
-(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
-which includes stiff loops) or, where that is singular (held inputs, undamped modes),
-from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
-involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
-rule is evaluated beside it for comparison.
-
-Gross energies (supplied and absorbed separately) are split where the power changes
-sign: for a port, where its effort or its flow does (:func:`find_crossings`,
-:func:`split_factored`); for any other quadratic channel, on the power itself
-(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
-and where a fixed sub-step can still miss a pair of crossings.
+The exact ledger needs no quadrature; this is the comparison figure stored beside it
+(``energy_simpson_J``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.integrate
-import scipy.linalg
-import scipy.optimize
-
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:

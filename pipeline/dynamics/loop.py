@@ -1,18 +1,17 @@
-"""Exact simulation of sampled-data (zero-order hold) and continuous linear loops.
+"""A plant under a feedback law as one linear loop between samples.
 
 Between samples every loop here is linear and autonomous, ``z' = F z``:
 
 - sampled loop: ``z = [x; u]`` with the input held (``u' = 0``), ``F = [[A, B], [0, 0]]``;
-  at each sample the input is recomputed, ``u_k = sat(-K x_k)``;
+  at each sample the input is recomputed, ``u_k = sat(-K x_k)`` (:meth:`Loop.reset`);
 - continuous loop: ``z = x``, ``F = A - B K``.
 
-So one sample period is one matrix exponential ``Phi = exp(F T)``, computed once, and
-the trajectory at the samples is exact (no integration error) for any sample count.
+So one sample period is one matrix exponential ``Phi = exp(F T)``, computed once by
+:func:`build_loop` (:mod:`pipeline.dynamics.simulate` applies it).
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +23,10 @@ from pipeline.core.primitives import PlantModel
 
 @dataclass(frozen=True)
 class Loop:
-    """A closed (or open) loop ready to simulate.
+    """A closed (or open) loop ready to simulate (built by :func:`build_loop`).
+
+    What the energy layer derives from a loop (its interval integrator, ledger plan,
+    stability) is kept by :class:`pipeline.energy.loop_energy.LoopEnergy`, not here.
 
     Parameters
     ----------
@@ -33,11 +35,15 @@ class Loop:
     period : float
         Sample period ``T`` [s].
     generator : ndarray, shape (nz, nz)
-        ``F`` with ``z' = F z`` between samples.
+        ``F`` with ``z' = F z`` between samples [1/s].
     signal_map : ndarray, shape (n + m, nz)
         ``L`` with ``s = [x; u] = L z``.
     transition : ndarray, shape (nz, nz)
         ``Phi = exp(F T)``.
+    balancing : tuple of ndarray
+        ``(scale, balanced)``, :func:`pipeline.core.expm.balance_generator` of
+        ``generator``: the coordinates ``Phi`` was computed in, which the interval
+        integrator and the Lyapunov solvers use too.
     """
 
     model: PlantModel
@@ -46,27 +52,11 @@ class Loop:
     generator: np.ndarray
     signal_map: np.ndarray
     transition: np.ndarray
+    balancing: tuple[np.ndarray, np.ndarray]
 
     @property
     def sampled(self) -> bool:
         return self.law.sampled
-
-    @functools.cached_property
-    def integrator(self):
-        """The loop's :class:`pipeline.ledger.IntervalIntegrator` (built once: study
-        validation, the ledger, the allocation and the op-amp models all need it)."""
-        from pipeline.energy.integrator import IntervalIntegrator
-
-        integrator = IntervalIntegrator.for_loop(generator=self.generator, period=self.period,
-                                                 balancing=self.balancing)
-        integrator.seed_transition(t=self.period, transition=self.transition)
-        return integrator
-
-    @functools.cached_property
-    def balancing(self) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`balance_generator` of the generator (the transition matrix and the
-        integrator both work in these coordinates)."""
-        return balance_generator(self.generator)
 
     @property
     def n_loop_states(self) -> int:
@@ -93,7 +83,21 @@ class Loop:
 
 
 def build_loop(*, model: PlantModel, law: FeedbackLaw, period: float) -> Loop:
-    """Assemble the between-sample generator of ``model`` under ``law``."""
+    """Assemble the between-sample generator of ``model`` under ``law``.
+
+    Parameters
+    ----------
+    model : PlantModel
+    law : FeedbackLaw
+    period : float
+        Sample period ``T`` [s].
+
+    Returns
+    -------
+    Loop
+        With its generator balanced and ``Phi = exp(F T)`` computed in extended
+        precision (:func:`pipeline.core.expm.balanced_expm`).
+    """
     n, m = model.n_states, model.n_inputs
     if law.sampled:
         generator = model.signal_generator
@@ -102,13 +106,12 @@ def build_loop(*, model: PlantModel, law: FeedbackLaw, period: float) -> Loop:
         generator = model.a - model.b @ law.gain
         signal_map = np.vstack([np.eye(n), -law.gain])
     balancing = balance_generator(generator)
-    loop = Loop(
+    return Loop(
         model=model,
         law=law,
         period=period,
         generator=generator,
         signal_map=signal_map,
         transition=balanced_expm(generator, period, balancing=balancing),
+        balancing=balancing,
     )
-    loop.__dict__["balancing"] = balancing  # the cached property, already at hand
-    return loop

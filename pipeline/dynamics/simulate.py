@@ -1,18 +1,14 @@
-"""Exact simulation of sampled-data (zero-order hold) and continuous linear loops.
+"""Exact simulation of a loop at its sample instants.
 
-Between samples every loop here is linear and autonomous, ``z' = F z``:
-
-- sampled loop: ``z = [x; u]`` with the input held (``u' = 0``), ``F = [[A, B], [0, 0]]``;
-  at each sample the input is recomputed, ``u_k = sat(-K x_k)``;
-- continuous loop: ``z = x``, ``F = A - B K``.
-
-So one sample period is one matrix exponential ``Phi = exp(F T)``, computed once, and
-the trajectory at the samples is exact (no integration error) for any sample count.
+A loop (:mod:`pipeline.dynamics.loop`) is linear between samples, so one sample period
+is one matrix exponential ``Phi = exp(F T)``, computed once, and the trajectory at the
+samples is exact (no integration error) for any sample count: ``z_{k+1} = J Phi z_k``
+with the reset ``J`` of a sampled controller (one sample at a time when the input
+saturates).
 """
 
 from __future__ import annotations
 
-import functools
 import logging
 from dataclasses import dataclass, field
 
@@ -57,20 +53,18 @@ class Trajectory:
     overflowed: bool
     saturated_samples: int
 
-    @functools.cached_property
+    @property
     def z_end(self) -> np.ndarray:
         """Loop state at the end of the interval that starts at each sample, shape
-        (N, nz) (the last row repeats the last state; it starts no interval). Computed
-        when first asked for: only loops with resets and the general sign route need it."""
+        (N, nz) (the last row repeats the last state; it starts no interval).
+
+        Computed on each access (one product; not kept): only loops with resets and the
+        general sign route ask for it, once per use.
+        """
         with np.errstate(over="ignore", invalid="ignore"):
             z_end = self.z @ self.transition.T
         z_end[-1] = self.z[-1]
         return z_end
-
-
-def sample_times(*, horizon: float, samples: int) -> np.ndarray:
-    """Sample instants ``0, T, ..., horizon`` (``samples`` of them, ends included)."""
-    return np.linspace(0.0, horizon, samples)
 
 
 def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.ndarray:
@@ -86,17 +80,14 @@ def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.nd
     block = max(1, int(np.ceil(np.sqrt(samples))))
     head = np.empty((block, z0.size))
     head[0] = z0
-    # np.dot into the preallocated row: the same BLAS product as ``@``, without a
-    # temporary per step (the loops are most of this function's time).
-    dot = np.dot
     for i in range(1, block):
-        dot(step, head[i - 1], out=head[i])
+        head[i] = step @ head[i - 1]
     n_blocks = -(-samples // block)
     jump = step @ np.linalg.matrix_power(step, block - 1) if block > 1 else step
     powers = np.empty((n_blocks, z0.size, z0.size))
     powers[0] = np.eye(z0.size)
     for j in range(1, n_blocks):
-        dot(jump, powers[j - 1], out=powers[j])
+        powers[j] = jump @ powers[j - 1]
     # z_{jB+i} = M^{jB} head_i, as head @ (M^{jB})^T for every block j: the result is
     # already in sample order (no transposed copy).
     z = np.matmul(head[None], powers.transpose(0, 2, 1)).reshape(n_blocks * block, z0.size)

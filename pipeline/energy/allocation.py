@@ -12,7 +12,7 @@ a matrix product (:meth:`EnergyAllocation.split`), with no simulation.
 - Continuous loop (``z = x``, ``z' = F z``): ``F^T W + W F = -Q_z`` with
   ``Q_z = L^T Q L`` (``L`` the loop's signal map).
 - Sampled (ZOH) loop: the energy of the interval that starts at the post-reset state
-  ``z_k`` is ``z_k^T G_p z_k`` (:meth:`pipeline.ledger.IntervalIntegrator.gramians`)
+  ``z_k`` is ``z_k^T G_p z_k`` (:meth:`pipeline.energy.integrator.IntervalIntegrator.gramians`)
   and ``z_{k+1} = J Phi z_k``. Every post-reset state is ``z = J0 x`` with
   ``J0 = [I; -K]``, so the sum over intervals is the discrete Lyapunov equation of the
   plant-state map ``A_d = [Phi J0]_x`` (the one-step map ``M = J Phi`` restricted to
@@ -39,21 +39,16 @@ dissipators and couplings, positive out of sources). For a storage primitive
 
 from __future__ import annotations
 
-import functools
 import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pyarrow as pa
 
-from pipeline.core.columns import Categorical
-from pipeline.core.lyapunov import solve_continuous_energy, solve_discrete_energy
+from pipeline.core.columns import Categorical, columns_to_frame
+from pipeline.core.lyapunov import solve_discrete_energy
 from pipeline.core.primitives import Kind, symmetrize
-from pipeline.dynamics.loop import Loop
-from pipeline.energy.ledger import loop_is_stable
-from pipeline.io.schema import ALLOCATION_SCHEMA
-from pipeline.io.tables import build_table
+from pipeline.energy.loop_energy import LoopEnergy
 
 
 if TYPE_CHECKING:
@@ -123,7 +118,7 @@ class EnergyAllocation:
         Entry units are J per product of the two states' units.
     loop_matrices : ndarray, shape (P, nz, nz)
         The same in loop coordinates: ``z0^T W_p z0`` [J] from any loop state ``z0``
-        (:class:`pipeline.simulate.Loop`; for a sampled loop ``z = [x; u]`` with any
+        (:class:`pipeline.dynamics.loop.Loop`; for a sampled loop ``z = [x; u]`` with any
         held input, and ``matrices = J0^T loop_matrices J0``, ``J0 = [I; -K]``; for a
         continuous loop the two are equal).
     stored_energy : ndarray, shape (n, n)
@@ -155,11 +150,6 @@ class EnergyAllocation:
         return self.stored_energy.shape[0]
 
     @property
-    def storage_matrix(self) -> np.ndarray:
-        """``S_x = 2 E``, shape (n, n): stored energy ``1/2 x^T S_x x`` [J]."""
-        return 2.0 * self.stored_energy
-
-    @property
     def balance_signs(self) -> np.ndarray:
         """Sign of each primitive in the balance, shape (P,) (0: coupling, aggregate)."""
         return np.array([k.balance_sign for k in self.kinds], dtype=float)
@@ -175,7 +165,6 @@ class EnergyAllocation:
         """``W_p`` of primitive ``name``, shape (n, n) [J per state unit squared]."""
         return self.matrices[self.index(name)]
 
-    @functools.cached_property
     def _pair_weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Upper-triangle indices and weights: ``x^T W x = sum w_ij x_i x_j``, i <= j."""
         iu, ju = np.triu_indices(self.n_states)
@@ -208,7 +197,7 @@ class EnergyAllocation:
             ``x0^T W_p x0`` [J] (sign convention of the README).
         """
         x0s, single = self._as_states(x0s)
-        iu, ju, weights = self._pair_weights
+        iu, ju, weights = self._pair_weights()
         # One product over the n(n+1)/2 distinct monomials: a single GEMM for all K.
         out = (x0s[:, iu] * x0s[:, ju]) @ weights
         return out[0] if single else out
@@ -261,10 +250,10 @@ class EnergyAllocation:
             indices, :attr:`state_names`), ``value`` (``W_p[i, j]``, J per product of
             the two states' units); ``P n^2`` rows, primitive-major.
         """
-        return self.to_table(run_id="").to_pandas().drop(columns="run_id")
+        return columns_to_frame(self.to_columns(run_id="")).drop(columns="run_id")
 
     def to_columns(self, *, run_id: str) -> dict:
-        """The ``allocation`` table as columns (:mod:`pipeline.columns`)."""
+        """The ``allocation`` table as columns (:mod:`pipeline.core.columns`)."""
         matrices = np.concatenate([self.matrices, self.stored_energy[None]], axis=0)
         names = [*self.names, INITIAL_ENERGY_ROW]
         kinds = [*(k.value for k in self.kinds), "total"]
@@ -285,20 +274,6 @@ class EnergyAllocation:
             "value": matrices.reshape(-1),
         }
 
-    def to_table(self, *, run_id: str) -> pa.Table:
-        """The ``allocation`` table of a run (:data:`ALLOCATION_SCHEMA`).
-
-        Parameters
-        ----------
-        run_id : str
-
-        Returns
-        -------
-        pyarrow.Table
-            :meth:`to_frame`'s columns after a ``run_id`` column.
-        """
-        return build_table(self.to_columns(run_id=run_id), ALLOCATION_SCHEMA)
-
 
 def allocation_from_frame(frame: "pd.DataFrame") -> "EnergyAllocation":
     """Rebuild an :class:`EnergyAllocation` from one run's ``allocation`` table rows.
@@ -306,7 +281,9 @@ def allocation_from_frame(frame: "pd.DataFrame") -> "EnergyAllocation":
     Parameters
     ----------
     frame : pandas.DataFrame
-        Rows of a single run (columns of :meth:`EnergyAllocation.to_table`).
+        Rows of a single run: the columns of :meth:`EnergyAllocation.to_frame` (this is
+        its inverse), with or without the store's ``run_id`` column. The store's
+        readers call it through :func:`pipeline.io.tables.allocation_from_table`.
 
     Returns
     -------
@@ -314,7 +291,7 @@ def allocation_from_frame(frame: "pd.DataFrame") -> "EnergyAllocation":
         With ``matrices``, ``stored_energy`` and labels; ``loop_matrices`` are not stored
         and come back as the plant-state matrices, ``residuals`` as zeros.
     """
-    if frame["run_id"].nunique() > 1:
+    if "run_id" in frame.columns and frame["run_id"].nunique() > 1:
         raise ValueError("allocation_from_frame takes the rows of one run")
     n = int(frame["i"].max()) + 1
     order = list(dict.fromkeys(frame["primitive"]))
@@ -361,7 +338,8 @@ def energy_norm(*, matrix: np.ndarray, energy: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvalsh(reduced)), initial=0.0))
 
 
-def _check_allocatable(loop: Loop) -> None:
+def _check_allocatable(loop_energy: LoopEnergy) -> None:
+    loop = loop_energy.loop
     if loop.sampled and loop.law.force_limit is not None:
         raise AllocationError(
             f"the loop saturates its input at {loop.law.force_limit} N: its energies are not "
@@ -369,7 +347,7 @@ def _check_allocatable(loop: Loop) -> None:
         )
     if not np.all(np.isfinite(loop.generator)) or not np.all(np.isfinite(loop.transition)):
         raise AllocationError("the loop's generator or transition matrix is not finite")
-    if not loop_is_stable(loop):
+    if not loop_energy.stable:
         if loop.sampled:
             step = loop.reset_matrix @ loop.transition
             detail = f"spectral radius of the one-step map {np.max(np.abs(np.linalg.eigvals(step))):.6g} >= 1"
@@ -381,14 +359,15 @@ def _check_allocatable(loop: Loop) -> None:
         )
 
 
-def compute_allocation(*, loop: Loop) -> EnergyAllocation:
+def compute_allocation(*, loop_energy: LoopEnergy) -> EnergyAllocation:
     """Every primitive's whole-transient energy matrix ``W_p`` of a stable linear loop.
 
     Parameters
     ----------
-    loop : Loop
-        A sampled (ZOH) or continuous loop (:func:`pipeline.simulate.build_loop`),
-        asymptotically stable and without a force limit.
+    loop_energy : LoopEnergy
+        Of a sampled (ZOH) or continuous loop (:func:`pipeline.dynamics.loop.build_loop`),
+        asymptotically stable and without a force limit. Its Lyapunov solutions and
+        interval Gramians are the ledger's too.
 
     Returns
     -------
@@ -401,14 +380,15 @@ def compute_allocation(*, loop: Loop) -> EnergyAllocation:
         (a ``ValueError``) for an unstable or marginally stable loop, or a saturating
         one (its energies are not quadratic forms of the initial state).
     """
-    _check_allocatable(loop)
+    _check_allocatable(loop_energy)
+    loop = loop_energy.loop
     model = loop.model
     n = model.n_states
     lmap = loop.signal_map
-    powers = [lmap.T @ p.power @ lmap for p in model.primitives]
+    powers = loop_energy.powers
     if loop.sampled:
         reset = np.vstack([np.eye(n), -loop.law.gain])
-        gramians = loop.integrator.gramians(powers)
+        gramians = loop_energy.integrator.gramians(powers)
         plant_step = (loop.transition @ reset)[:n]
         matrices, residuals = solve_discrete_energy(
             step=plant_step, gramians=[symmetrize(reset.T @ g @ reset) for g in gramians]
@@ -419,8 +399,7 @@ def compute_allocation(*, loop: Loop) -> EnergyAllocation:
         loop_matrices = [symmetrize(g + to_plant.T @ w @ to_plant) for g, w in zip(gramians, matrices)]
     else:
         reset = np.eye(n)
-        matrices, residuals = solve_continuous_energy(generator=loop.generator, powers=powers,
-                                                      balancing=loop.balancing)
+        matrices, residuals = loop_energy.integrator.lyapunov_solutions(powers)
         loop_matrices = matrices
     # Signals at t = 0+ from the plant state: [x; -K x] in both kinds of loop.
     signal0 = lmap @ reset

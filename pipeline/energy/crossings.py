@@ -1,66 +1,27 @@
-"""The exact energy ledger: power and energy of every primitive from quadratic forms.
+"""Where linear signals of a run change sign, exactly, and the sub-step grid that finds them.
 
-Every port power is ``P = s^T Q s`` and the loop is linear between samples
-(:mod:`pipeline.simulate`), so in loop coordinates ``P = z^T Q_z z`` with
-``Q_z = L^T Q L``. The energy through a port over one sample interval that starts at
-``z_k`` is exactly
-
-    E_k = z_k^T G z_k,   G = integral_0^T exp(F^T t) Q_z exp(F t) dt,
-
-computed once per primitive, either from the Lyapunov equation ``F^T X + X F = -Q_z``
-(``G = X - Phi^T X Phi``; used whenever the Sylvester operator is well conditioned,
-which includes stiff loops) or, where that is singular (held inputs, undamped modes),
-from Van Loan's block exponential of ``[[-F^T, Q_z], [0, F]]``. No quadrature is
-involved, so the balance closes to rounding at any sample count. The thesis' Simpson's
-rule is evaluated beside it for comparison.
-
-Gross energies (supplied and absorbed separately) are split where the power changes
-sign: for a port, where its effort or its flow does (:func:`find_crossings`,
-:func:`split_factored`); for any other quadratic channel, on the power itself
-(:func:`gross_energies`). The README's "How the ledger is exact" says why each is exact
-and where a fixed sub-step can still miss a pair of crossings.
+A port's power is effort x flow, two *linear* signals ``row @ z(t)`` of the state, so it
+changes sign exactly where one of them does. :func:`find_crossings` finds every sign
+change of a set of such signals inside a run's intervals: their values on sub-steps
+sized for the fastest surviving oscillation bracket each crossing, and Halley's
+iteration on the exact signal (eigendecomposition) locates it. What depends only on
+the loop and the signals is :class:`CrossingSetup` (:func:`crossing_setup`; a loop's
+:class:`pipeline.energy.loop_energy.LoopEnergy` keeps its ledger's). :class:`SubGrid`
+holds a run's states at those sub-steps for the general route of
+:mod:`pipeline.energy.gross_split`. README "How the ledger is exact" says where a fixed
+sub-step can still miss a pair of crossings.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
-import scipy.integrate
 import scipy.linalg
-import scipy.optimize
 
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.integrator import IntervalIntegrator
-
-
-def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
-    """Roots of ``f`` in many brackets ``[lo, hi]`` (``f(lo) f(hi) < 0``) at once.
-
-    The Illinois variant of regula falsi: superlinear for the smooth channels here
-    (about ten evaluations instead of bisection's 47), and it never leaves its bracket.
-    """
-    f_lo, f_hi = f(lo), f(hi)
-    width = hi - lo
-    side = np.zeros(lo.shape, dtype=np.int8)
-    x = 0.5 * (lo + hi)
-    for _ in range(100):
-        denom = f_hi - f_lo
-        x = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        x = np.clip(x, lo, hi)
-        f_x = f(x)
-        left = np.sign(f_x) == np.sign(f_lo)
-        # Move the bracket end on the root's side; halve the stale end's value when the
-        # same end is kept twice (Illinois), which restores superlinear convergence.
-        lo = np.where(left, x, lo)
-        f_lo = np.where(left, f_x, np.where(side == -1, 0.5 * f_lo, f_lo))
-        hi = np.where(left, hi, x)
-        f_hi = np.where(left, np.where(side == 1, 0.5 * f_hi, f_hi), f_x)
-        side = np.where(left, 1, -1).astype(np.int8)
-        if np.all((hi - lo <= rtol * width) | (f_x == 0)):
-            break
-    return x
 
 
 def _subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> int:
@@ -118,27 +79,6 @@ class SubGrid:
             yield item
 
 
-def _phi_matrix(mu: np.ndarray, small: np.ndarray, t: np.ndarray, growth: np.ndarray) -> np.ndarray:
-    """``(exp(mu_ij t) - 1) / mu_ij`` for many ``t`` (shape (R,)), shape (R, n, n).
-
-    ``growth`` is ``exp(lam t)`` (R, n), so ``exp(mu_ij t) = growth_i growth_j`` costs a
-    product instead of an exponential. That difference loses about ``eps / |mu|`` of
-    absolute accuracy, at most ``100 eps T`` outside ``small`` (``|mu| T < 1e-2``);
-    there a Taylor series in ``x = mu t`` (``|x| < 1e-2``, seven terms) is exact to
-    rounding.
-    """
-    out = growth[:, :, None] * growth[:, None, :] - 1.0
-    out /= np.where(small, 1.0, mu)[None]
-    if np.any(small):
-        ii, jj = np.nonzero(small)
-        x = mu[ii, jj][None, :] * t[:, None]
-        series = np.ones_like(x)
-        for k in range(8, 1, -1):
-            series = 1.0 + series * x / k
-        out[:, ii, jj] = t[:, None] * series
-    return out
-
-
 @dataclass(frozen=True, eq=False)
 class SignalCrossings:
     """Where linear signals ``row @ z(t)`` of one run change sign inside its intervals.
@@ -180,31 +120,72 @@ DIRECTION_RTOL = 1e-12
 
 
 #: Sub-steps per period of the fastest oscillation when bracketing crossings
-#: (:func:`find_crossings`).
+#: (:func:`crossing_setup`).
 CROSSING_POINTS_PER_PERIOD = 16
 
 
-class _CrossingSetup(NamedTuple):
-    """What :func:`find_crossings` needs of a set of signals on a loop."""
+class CrossingSetup(NamedTuple):
+    """What :func:`find_crossings` needs of a set of signals on a loop (no run in it).
 
-    rows: np.ndarray  # the distinct signal rows, shape (F, nz)
-    which: np.ndarray  # which distinct row each given row is
-    m: int  # sub-steps per interval
-    h: float  # sub-step length [s]
-    sub_rows: np.ndarray  # rows @ Phi_h^j for j = 0..m, shape (nz, (m + 1) F)
-    sub_rows_open: np.ndarray  # the same without j = m, shape (nz, m F)
-    lam: np.ndarray  # the kept modes' eigenvalues
-    amp: np.ndarray  # the signals' amplitudes on them, shape (F, kept)
-    inv_kept: np.ndarray  # their rows of V^-1
-    derivatives: np.ndarray  # powers 0..2 of lam, shape (kept, 3)
+    Attributes
+    ----------
+    rows : ndarray, shape (F, nz)
+        The distinct signal rows, each scaled to a largest entry of 1.
+    which : ndarray of int, shape (R,)
+        Which distinct row each given row is (``rows[which[i]]`` parallel to row ``i``).
+    m : int
+        Sub-steps per interval.
+    h : float
+        Sub-step length [s].
+    sub_rows : ndarray, shape (nz, (m + 1) F)
+        ``rows @ Phi_h^j`` for j = 0..m, transposed: ``z @ sub_rows`` is every sub-step
+        value of every signal over the interval that starts at ``z``.
+    sub_rows_open : ndarray, shape (nz, m F)
+        The same without j = m (a loop without resets: the next sample closes the interval).
+    lam : ndarray of complex, shape (kept,)
+        The kept modes' eigenvalues [1/s] (modes dead within a sub-step left out; each
+        complex-conjugate pair once).
+    amp : ndarray of complex, shape (F, kept)
+        The signals' amplitudes on those modes (with the pair weight).
+    inv_kept : ndarray of complex, shape (kept, nz)
+        Their rows of ``V^-1`` (balanced coordinates).
+    derivatives : ndarray of complex, shape (kept, 3)
+        Powers 0..2 of ``lam``: the signal and its first two derivatives in one product.
+    """
+
+    rows: np.ndarray
+    which: np.ndarray
+    m: int
+    h: float
+    sub_rows: np.ndarray
+    sub_rows_open: np.ndarray
+    lam: np.ndarray
+    amp: np.ndarray
+    inv_kept: np.ndarray
+    derivatives: np.ndarray
 
 
-def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_per_period: int) -> _CrossingSetup:
-    """:class:`_CrossingSetup` of a set of signals on a loop, kept on the integrator."""
-    cache = integrator.__dict__.setdefault("_crossing_setup", {})
-    key = (rows.tobytes(), rows.shape, points_per_period)
-    if key in cache:
-        return cache[key]
+def crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray,
+                   points_per_period: int = CROSSING_POINTS_PER_PERIOD) -> CrossingSetup:
+    """The :class:`CrossingSetup` of the linear signals ``rows @ z`` on a loop.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+        The loop's; needs its modal decomposition.
+    rows : ndarray, shape (R, nz)
+        Signal rows (parallel rows are merged: a signal's sign changes do not depend on
+        its scale).
+    points_per_period : int
+        Sub-steps per period of the fastest oscillation that survives an interval. 16,
+        twice what the Nyquist rate asks of a linear signal: at 8, two modes on a coarse
+        grid (5 ms samples) hid pairs of crossings a sub-step apart
+        (``tests/test_ledger_kernels.py``).
+
+    Returns
+    -------
+    CrossingSetup
+    """
     modal = integrator.modal
     rows, which = _distinct_directions(rows)
     m = _subdivisions(integrator, points_per_period=points_per_period)
@@ -230,36 +211,29 @@ def _crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray, points_
     kept, weight = modes[alive], weight[alive]
     lam = modal.lam[kept]
     amp = ((rows * integrator.scale[None, :]) @ modal.vec)[:, kept] * weight
-    # The signal and its first two derivatives in one product: sum_i e_i lam_i^d.
     derivatives = np.stack([np.ones_like(lam), lam, lam * lam], axis=1)
-    cache[key] = _CrossingSetup(rows=rows, which=which, m=m, h=h, sub_rows=sub_rows, sub_rows_open=sub_rows_open,
-                                lam=lam, amp=amp, inv_kept=np.ascontiguousarray(modal.inv[kept]),
-                                derivatives=derivatives)
-    return cache[key]
+    return CrossingSetup(rows=rows, which=which, m=m, h=h, sub_rows=sub_rows, sub_rows_open=sub_rows_open,
+                         lam=lam, amp=amp, inv_kept=np.ascontiguousarray(modal.inv[kept]), derivatives=derivatives)
 
 
 def find_crossings(
-    *, integrator: IntervalIntegrator, trajectory: Trajectory, rows: np.ndarray,
-    points_per_period: int = CROSSING_POINTS_PER_PERIOD, resets: bool = True,
+    *, integrator: IntervalIntegrator, trajectory: Trajectory, setup: CrossingSetup, resets: bool = True,
 ) -> SignalCrossings:
-    """Every sign change of the linear signals ``rows @ z(t)`` inside the run's intervals.
+    """Every sign change of the linear signals ``setup.rows @ z(t)`` inside the run's intervals.
 
     Each interval is cut into sub-steps fine enough for its fastest surviving oscillation
-    (:func:`_subdivisions`); the signals' values there (one matrix product for all:
-    ``row @ Phi_h^j`` is formed once) bracket every crossing, and each is located by
-    safeguarded Halley iteration on the exact signal ``row @ exp(F t) z_k`` (modal
-    coordinates; needs the integrator's eigendecomposition).
+    (:func:`crossing_setup`); the signals' values there (one matrix product for all)
+    bracket every crossing (:func:`_bracket_crossings`), and each is located by
+    safeguarded Halley iteration on the exact signal ``row @ exp(F t) z_k``
+    (:func:`_locate_crossings`, modal coordinates).
 
     Parameters
     ----------
     integrator : IntervalIntegrator
+        The loop's (its state scaling).
     trajectory : Trajectory
-    rows : ndarray, shape (F, nz)
-        Signal rows (parallel rows are merged).
-    points_per_period : int
-        Sub-steps per period of the fastest oscillation. 16, twice what the Nyquist
-        rate asks of a linear signal: at 8, two modes on a coarse grid (5 ms samples)
-        hid pairs of crossings a sub-step apart (``tests/test_ledger_kernels.py``).
+    setup : CrossingSetup
+        The signals on this loop.
     resets : bool
         Whether the state jumps at sample instants (a held input). Without, each
         interval's end value is taken from the next sample.
@@ -267,71 +241,87 @@ def find_crossings(
     Returns
     -------
     SignalCrossings
+        In interval order, each signal's crossings in time order.
     """
     z = trajectory.z
     n_int = z.shape[0] - 1
-    setup = _crossing_setup(integrator=integrator, rows=rows, points_per_period=points_per_period)
-    rows, m, h, lam, amp, inv_kept, derivatives = (setup.rows, setup.m, setup.h, setup.lam, setup.amp,
-                                                   setup.inv_kept, setup.derivatives)
-    n_f = rows.shape[0]
+    m, n_f = setup.m, setup.rows.shape[0]
     # Rounding level of each signal: 1e-13 of a bound on its largest value (the states'
     # 2-norms over the run bound their largest entries, and cost one pass).
-    tiny = 1e-13 * np.maximum(np.abs(rows) @ np.sqrt(np.einsum("ij,ij->j", z, z)), 1e-300)
+    tiny = 1e-13 * np.maximum(np.abs(setup.rows) @ np.sqrt(np.einsum("ij,ij->j", z, z)), 1e-300)
 
     found_k, found_t, found_f = [np.zeros(0, dtype=int)], [np.zeros(0)], [np.zeros(0, dtype=int)]
     rows_per_chunk = max(1, 2**21 // ((m + 1) * n_f))
     for lo in range(0, n_int, rows_per_chunk):
         hi = min(lo + rows_per_chunk, n_int)
-        if resets:
-            vals = (z[lo:hi] @ setup.sub_rows).reshape(hi - lo, m + 1, n_f)
-            # Sign bits first (cheap), then drop brackets with an end at rounding level.
-            negative_bit = np.signbit(vals)
-            flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
-            ks, js, fs = np.unravel_index(np.flatnonzero(flips), flips.shape)
-            v0, v1 = vals[ks, js, fs], vals[ks, js + 1, fs]
-        else:
-            # Sub-step values in time order, one row per sub-step (the next chunk's first
-            # sample closes this one's last interval).
-            vals = (z[lo:hi + 1] @ setup.sub_rows_open).reshape(-1, n_f)[: (hi - lo) * m + 1]
-            negative_bit = np.signbit(vals)
-            at, fs = np.divmod(np.flatnonzero(negative_bit[:-1] ^ negative_bit[1:]), n_f)
-            v0, v1 = vals[at, fs], vals[at + 1, fs]
-            ks, js = np.divmod(at, m)
-        keep = (np.abs(v0) > tiny[fs]) & (np.abs(v1) > tiny[fs])
-        ks, js, fs, v0, v1 = ks[keep], js[keep], fs[keep], v0[keep], v1[keep]
+        ks, js, fs, v0, v1 = _bracket_crossings(z=z, lo=lo, hi=hi, setup=setup, resets=resets, tiny=tiny)
         if not ks.size:
             continue
-        a, b = js * h, (js + 1) * h
-        coef = amp[fs] * ((z[lo + ks] / integrator.scale) @ inv_kept.T)
-        # Start from the chord between the bracket's grid values.
-        t = a + h * v0 / (v0 - v1)
-        f_a = np.sign(v0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for _ in range(60):
-                f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
-                same = np.sign(f) == f_a
-                a = np.where(same, t, a)
-                b = np.where(same, b, t)
-                # Halley's step (cubic convergence: two or three iterates from the chord);
-                # a zero denominator gives an infinite or undefined step, which is not
-                # inside the bracket, so that iterate bisects instead.
-                step_t = 2 * f * df / (2 * df * df - f * ddf)
-                t_new = t - step_t
-                inside = (t_new >= a) & (t_new <= b)
-                t = np.where(inside, t_new, 0.5 * (a + b))
-                # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
-                # sub-step is far below rounding. Halley's error after a step of size s
-                # is of order (omega s)^2 s, with omega h < 1 on this grid: a step below
-                # 1e-5 h leaves far less than 1e-9 h (on the BPE run, the next steps are
-                # all below 3e-14 h), so the iterate it produced is accepted without
-                # another evaluation.
-                if np.all((inside & (np.abs(step_t) <= 1e-5 * h)) | (b - a <= 1e-9 * h)):
-                    break
+        coef = setup.amp[fs] * ((z[lo + ks] / integrator.scale) @ setup.inv_kept.T)
         found_k.append(lo + ks)
-        found_t.append(t)
+        found_t.append(_locate_crossings(setup=setup, coef=coef, js=js, v0=v0, v1=v1))
         found_f.append(fs)
-    return SignalCrossings(rows=rows, interval=np.concatenate(found_k), offset_s=np.concatenate(found_t),
+    return SignalCrossings(rows=setup.rows, interval=np.concatenate(found_k), offset_s=np.concatenate(found_t),
                            signal=np.concatenate(found_f), tiny=tiny)
+
+
+def _bracket_crossings(*, z: np.ndarray, lo: int, hi: int, setup: CrossingSetup, resets: bool,
+                       tiny: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The sub-steps of intervals ``lo..hi-1`` whose end values differ in sign:
+    ``(ks, js, fs, v0, v1)``, interval (from ``lo``), sub-step and signal of each, and
+    the signal's values at the sub-step's ends (neither at rounding level ``tiny``)."""
+    m, n_f = setup.m, setup.rows.shape[0]
+    if resets:
+        vals = (z[lo:hi] @ setup.sub_rows).reshape(hi - lo, m + 1, n_f)
+        # Sign bits first (cheap), then drop brackets with an end at rounding level.
+        negative_bit = np.signbit(vals)
+        flips = negative_bit[:, :-1] ^ negative_bit[:, 1:]
+        ks, js, fs = np.unravel_index(np.flatnonzero(flips), flips.shape)
+        v0, v1 = vals[ks, js, fs], vals[ks, js + 1, fs]
+    else:
+        # Sub-step values in time order, one row per sub-step (the next chunk's first
+        # sample closes this one's last interval).
+        vals = (z[lo:hi + 1] @ setup.sub_rows_open).reshape(-1, n_f)[: (hi - lo) * m + 1]
+        negative_bit = np.signbit(vals)
+        at, fs = np.divmod(np.flatnonzero(negative_bit[:-1] ^ negative_bit[1:]), n_f)
+        v0, v1 = vals[at, fs], vals[at + 1, fs]
+        ks, js = np.divmod(at, m)
+    keep = (np.abs(v0) > tiny[fs]) & (np.abs(v1) > tiny[fs])
+    return ks[keep], js[keep], fs[keep], v0[keep], v1[keep]
+
+
+def _locate_crossings(*, setup: CrossingSetup, coef: np.ndarray, js: np.ndarray, v0: np.ndarray,
+                      v1: np.ndarray) -> np.ndarray:
+    """Crossing times after their intervals' starts [s], by safeguarded Halley iteration
+    on ``Re(sum_i coef_i exp(lam_i t))`` (``coef`` shape (R, kept)) inside each bracket
+    ``[js h, (js + 1) h]`` with end values ``v0``, ``v1``."""
+    h, lam, derivatives = setup.h, setup.lam, setup.derivatives
+    a, b = js * h, (js + 1) * h
+    # Start from the chord between the bracket's grid values.
+    t = a + h * v0 / (v0 - v1)
+    f_a = np.sign(v0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(60):
+            f, df, ddf = np.real((np.exp(t[:, None] * lam[None, :]) * coef) @ derivatives).T
+            same = np.sign(f) == f_a
+            a = np.where(same, t, a)
+            b = np.where(same, b, t)
+            # Halley's step (cubic convergence: two or three iterates from the chord);
+            # a zero denominator gives an infinite or undefined step, which is not
+            # inside the bracket, so that iterate bisects instead.
+            step_t = 2 * f * df / (2 * df * df - f * ddf)
+            t_new = t - step_t
+            inside = (t_new >= a) & (t_new <= b)
+            t = np.where(inside, t_new, 0.5 * (a + b))
+            # A cut misplaced by d misassigns about |p'| d^2 of energy, so 1e-9 of a
+            # sub-step is far below rounding. Halley's error after a step of size s
+            # is of order (omega s)^2 s, with omega h < 1 on this grid: a step below
+            # 1e-5 h leaves far less than 1e-9 h (on the BPE run, the next steps are
+            # all below 3e-14 h), so the iterate it produced is accepted without
+            # another evaluation.
+            if np.all((inside & (np.abs(step_t) <= 1e-5 * h)) | (b - a <= 1e-9 * h)):
+                break
+    return t
 
 
 def _unit_directions(rows: np.ndarray) -> np.ndarray:
@@ -339,12 +329,6 @@ def _unit_directions(rows: np.ndarray) -> np.ndarray:
     rows = np.atleast_2d(rows)
     big = rows[np.arange(rows.shape[0]), np.argmax(np.abs(rows), axis=1)][:, None]
     return rows / np.where(big == 0, 1.0, big)
-
-
-def _parallel(a: np.ndarray, b: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> bool:
-    """Whether two rows are equal up to a nonzero factor (as :func:`_distinct_directions`)."""
-    big_a, big_b = a[np.argmax(np.abs(a))], b[np.argmax(np.abs(b))]
-    return bool(np.abs(a / (big_a or 1.0) - b / (big_b or 1.0)).max() <= rtol)
 
 
 def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> tuple[np.ndarray, np.ndarray]:
@@ -356,13 +340,3 @@ def _distinct_directions(rows: np.ndarray, *, rtol: float = DIRECTION_RTOL) -> t
     keep = np.flatnonzero(first == np.arange(units.shape[0]))
     which = np.searchsorted(keep, first)
     return units[keep], which
-
-
-def _modal_pairs(integrator: IntervalIntegrator) -> tuple[np.ndarray, np.ndarray]:
-    """``mu_ij = lam_i + lam_j`` and the pairs with ``|mu| T < 1e-2`` (cached)."""
-    cache = integrator.__dict__
-    if "_modal_pairs" not in cache:
-        lam = integrator.modal.lam
-        mu = lam[:, None] + lam[None, :]
-        cache["_modal_pairs"] = (mu, np.abs(mu) * integrator.period < 1e-2)
-    return cache["_modal_pairs"]

@@ -83,8 +83,3 @@ def thesis_expm_trajectory(*, a: np.ndarray, x0: np.ndarray, time_s: np.ndarray)
     ndarray, shape (N, n)
     """
     return np.stack([scipy.linalg.expm(a * t) @ x0 for t in time_s])
-
-
-def quadratic_power(states: np.ndarray, power: np.ndarray) -> np.ndarray:
-    """``x_k^T Q x_k`` for every row of ``states`` (shape (N, n)) [W]."""
-    return np.einsum("ki,ij,kj->k", states, power, states)

@@ -1,4 +1,4 @@
-"""The parquet results store (schema in the README's "Conventions" section).
+"""The store's tables and their pinned schemas (see the README's "Conventions" section).
 
 Layout under ``root``::
 
@@ -21,22 +21,29 @@ parallel writers never touch the same file and a reader never sees half a file. 
 
 from __future__ import annotations
 
+import functools
+
 import pyarrow as pa
 
-
+from pipeline.systems import registry
+from pipeline.systems.base import FieldType
 
 SCHEMA_VERSION = 1
 
+#: Where runs write when ``store.root`` is not given (relative to the working directory).
+DEFAULT_STORE_ROOT = "outputs/store"
 
-TABLES = ("runs", "ledger", "totals", "states", "root_locus", "frequency_response", "allocation")
+
+#: The tables every run may write; systems add their stage tables (:func:`table_names`).
+CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation")
 
 
 class StoreError(RuntimeError):
     """The store cannot be read or written (version mismatch, bad root)."""
 
 
-RUNS_SCHEMA = pa.schema(
-    [
+#: The runs table's own columns before the systems' columns (see :func:`runs_schema`).
+RUN_HEAD_FIELDS = [
         ("run_id", pa.string()),
         ("created_utc", pa.timestamp("us", tz="UTC")),
         ("schema_version", pa.int32()),
@@ -62,33 +69,10 @@ RUNS_SCHEMA = pa.schema(
         ("dissipated_energy_J", pa.float64()),
         ("peak_input", pa.float64()),
         ("saturated_samples", pa.int64()),
-        # Physical parameters of every system, null where they do not apply, so that
-        # sweeps can be filtered on columns rather than inside a config blob.
-        ("mass_kg", pa.float64()),
-        ("stiffness_N_per_m", pa.float64()),
-        ("damping_N_s_per_m", pa.float64()),
-        ("zeta", pa.float64()),
-        # BPE (beam-piezoelectrics-electronics) parameters and figures.
-        ("n_modes", pa.int32()),
-        ("n_ratio", pa.float64()),
-        ("stiffness_form", pa.string()),
-        ("opamp_model", pa.string()),
-        ("loop", pa.string()),
-        ("settling_time_5pct_s", pa.float64()),
-        ("settling_time_5pct_open_s", pa.float64()),
-        ("stability_limit_positive", pa.float64()),
-        ("stability_limit_negative", pa.float64()),
-        ("natural_frequencies_Hz", pa.list_(pa.float64())),
-        ("vcc_V", pa.float64()),
-        ("iq_A", pa.float64()),
-        ("opamp_cs_peak_power_W", pa.float64()),
-        ("opamp_peak_power_ratio", pa.float64()),
-        ("patch_peak_voltages_V", pa.list_(pa.float64())),
-        ("patch_voltage_limits_V", pa.list_(pa.float64())),
-        ("opamp_peak_power_W", pa.float64()),
-        ("actuator_peak_voltage_V", pa.float64()),
-        ("opamp_dissipation_ratio", pa.float64()),
-        ("rating_exceeded", pa.bool_()),
+]
+
+#: The runs table's own columns after the systems' columns.
+RUN_TAIL_FIELDS = [
         ("ic", pa.string()),
         ("x0", pa.list_(pa.float64())),
         ("gain", pa.list_(pa.float64())),
@@ -102,8 +86,47 @@ RUNS_SCHEMA = pa.schema(
         # The name of the files holding this run's tables: the run id, or the batch id
         # for a point of an in-process batch (one file per table for the whole batch).
         ("file_id", pa.string()),
-    ]
-)
+]
+
+_FIELD_TYPES = {
+    FieldType.FLOAT: pa.float64(),
+    FieldType.INT: pa.int32(),
+    FieldType.TEXT: pa.string(),
+    FieldType.BOOL: pa.bool_(),
+    FieldType.FLOAT_LIST: pa.list_(pa.float64()),
+    FieldType.INT_LIST: pa.list_(pa.int32()),
+    FieldType.TEXT_LIST: pa.list_(pa.string()),
+}
+
+
+@functools.cache
+def runs_schema() -> pa.Schema:
+    """The runs table's pinned schema: its own columns, then every registered system's
+    :attr:`~pipeline.systems.base.System.run_fields` (a column two systems share, such
+    as ``zeta``, once), then the provenance columns. Null where a column does not apply.
+
+    Raises
+    ------
+    TypeError
+        When two systems declare one column with different types.
+    """
+    fields = [pa.field(name, typ) for name, typ in RUN_HEAD_FIELDS]
+    names = {f.name: f.type for f in fields}
+    for system in registry().values():
+        for run_field in system.run_fields:
+            typ = _FIELD_TYPES[run_field.type]
+            if run_field.name in names:
+                if names[run_field.name] != typ:
+                    raise TypeError(f"runs column {run_field.name!r}: system {system.name!r} declares "
+                                    f"{typ}, another declares {names[run_field.name]}")
+                continue
+            names[run_field.name] = typ
+            fields.append(pa.field(run_field.name, typ))
+    for name, typ in RUN_TAIL_FIELDS:
+        if name in names:
+            raise TypeError(f"runs column {name!r} is the store's own; a system cannot declare it")
+        fields.append(pa.field(name, typ))
+    return pa.schema(fields)
 
 
 _CATEGORY = pa.dictionary(pa.int32(), pa.string())
@@ -155,29 +178,6 @@ STATES_SCHEMA = pa.schema(
 )
 
 
-ROOT_LOCUS_SCHEMA = pa.schema(
-    [
-        ("run_id", pa.string()),
-        ("n_ratio", pa.float64()),
-        ("pole", pa.int32()),
-        ("real_per_s", pa.float64()),
-        ("imag_rad_per_s", pa.float64()),
-    ]
-)
-
-
-FREQUENCY_RESPONSE_SCHEMA = pa.schema(
-    [
-        ("run_id", pa.string()),
-        ("frequency_Hz", pa.float64()),
-        ("magnitude_V_per_V", pa.float64()),
-    ]
-)
-
-
-#: One row per primitive and entry of its whole-transient energy matrix ``W_p`` (plant
-#: state coordinates, ``E_p = x0^T W_p x0`` [J]); the ``initial_energy`` rows hold ``E``
-#: with ``W0 = x0^T E x0`` (see :mod:`pipeline.allocation`).
 ALLOCATION_SCHEMA = pa.schema(
     [
         ("run_id", pa.string()),
@@ -193,12 +193,44 @@ ALLOCATION_SCHEMA = pa.schema(
 )
 
 
+#: The pinned schemas of the tables other than ``runs`` (whose columns depend on the
+#: registered systems: :func:`runs_schema`; both through :func:`table_schema`).
 SCHEMAS = {
-    "runs": RUNS_SCHEMA,
     "ledger": LEDGER_SCHEMA,
     "totals": TOTALS_SCHEMA,
     "states": STATES_SCHEMA,
-    "root_locus": ROOT_LOCUS_SCHEMA,
-    "frequency_response": FREQUENCY_RESPONSE_SCHEMA,
     "allocation": ALLOCATION_SCHEMA,
 }
+
+
+@functools.cache
+def stage_schemas() -> dict[str, pa.Schema]:
+    """The stage tables every registered system declares (``System.stage_tables``), each
+    a ``run_id`` column then the system's columns.
+
+    Raises
+    ------
+    TypeError
+        When two systems declare one stage table with different columns.
+    """
+    out: dict[str, pa.Schema] = {}
+    for system in registry().values():
+        for name, columns in system.stage_tables.items():
+            schema = pa.schema([pa.field("run_id", pa.string()),
+                                *(pa.field(c.name, _FIELD_TYPES[c.type]) for c in columns)])
+            if name in CORE_TABLES or (name in out and out[name] != schema):
+                raise TypeError(f"stage table {name!r} of system {system.name!r} clashes with another table")
+            out[name] = schema
+    return out
+
+
+def table_names() -> tuple[str, ...]:
+    """Every table of the store: the core tables, then the systems' stage tables."""
+    return (*CORE_TABLES, *stage_schemas())
+
+
+def table_schema(table: str) -> pa.Schema:
+    """The pinned schema of a store table (KeyError for an unknown table)."""
+    if table == "runs":
+        return runs_schema()
+    return SCHEMAS[table] if table in SCHEMAS else stage_schemas()[table]

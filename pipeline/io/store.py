@@ -31,7 +31,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.io.schema import RUNS_SCHEMA, SCHEMAS, SCHEMA_VERSION, StoreError, TABLES
+from pipeline.io.schema import DEFAULT_STORE_ROOT, SCHEMA_VERSION, StoreError, runs_schema, table_names, table_schema
 
 
 def new_run_id(*, now: datetime | None = None) -> str:
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m pipeline.store")
     parser.add_argument("command", choices=["compact"])
-    parser.add_argument("root", nargs="?", default="outputs/store")
+    parser.add_argument("root", nargs="?", default=DEFAULT_STORE_ROOT)
     args = parser.parse_args(argv)
     merged = Store(Path(args.root)).compact_runs()
     print(f"merged {merged} runs files in {args.root}")
@@ -126,7 +126,7 @@ class Store:
         self.root.mkdir(parents=True, exist_ok=True)
         meta = self.root / "store.json"
         if not meta.exists():
-            text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(TABLES)}, indent=2)
+            text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(table_names())}, indent=2)
             _atomic_write(meta, lambda p: p.write_text(text + "\n"))
 
     def compact_runs(self) -> int:
@@ -149,12 +149,12 @@ class Store:
         files = sorted(p for p in folder.glob("*.parquet")) if folder.is_dir() else []
         if len(files) < 2:
             return 0
-        table = ds.dataset([str(f) for f in files], format="parquet", schema=RUNS_SCHEMA).to_table()
+        table = ds.dataset([str(f) for f in files], format="parquet", schema=runs_schema()).to_table()
         ids = table.column("run_id").to_pylist()
         first = sorted({run_id: i for i, run_id in reversed(list(enumerate(ids)))}.values())
         table = table.take(pa.array(first, pa.int64()))
         target = folder / f"compact-{new_run_id()}.parquet"
-        _atomic_write(target, lambda p: pq.write_table(table, p, **_parquet_options(RUNS_SCHEMA)))
+        _atomic_write(target, lambda p: pq.write_table(table, p, **_parquet_options(runs_schema())))
         for f in files:
             f.unlink(missing_ok=True)
         return len(files)
@@ -166,7 +166,7 @@ class Store:
         ----------
         run_id : str
         tables : dict of str to pyarrow.Table or iterable of pyarrow.Table
-            ``runs`` (required) and any other table of :data:`TABLES`; each is cast to
+            ``runs`` (required) and any other table of :func:`~pipeline.io.schema.table_names`; each is cast to
             its pinned schema. An iterable is written piece by piece (row groups).
 
         Returns
@@ -176,11 +176,11 @@ class Store:
         """
         self.ensure()
         written = {}
-        order = [t for t in TABLES if t != "runs" and t in tables] + ["runs"]
+        order = [t for t in table_names() if t != "runs" and t in tables] + ["runs"]
         for name in order:
             path = self.table_path(name, run_id)
             path.parent.mkdir(exist_ok=True)
-            _atomic_write(path, lambda p, data=tables[name], schema=SCHEMAS[name]: _write_parquet(p, data, schema))
+            _atomic_write(path, lambda p, data=tables[name], schema=table_schema(name): _write_parquet(p, data, schema))
             written[name] = path
         return written
 
@@ -211,16 +211,16 @@ class RunWriter:
 
     def append(self, name: str, table: pa.Table) -> None:
         """Write ``table`` as the next row group of table ``name`` (cast to its schema)."""
-        if name == "runs" or name not in SCHEMAS:
+        if name == "runs" or name not in table_names():
             raise ValueError(f"{name!r} is not a table a run writer appends to")
         if name not in self._writers:
             path = self.store.table_path(name, self.run_id)
             path.parent.mkdir(exist_ok=True)
             tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-            schema = SCHEMAS[name]
+            schema = table_schema(name)
             self._writers[name] = (pq.ParquetWriter(tmp, schema, **_parquet_options(schema)), tmp, path)
         writer = self._writers[name][0]
-        writer.write_table(table.cast(SCHEMAS[name]))
+        writer.write_table(table.cast(table_schema(name)))
 
     def commit(self, *, runs: pa.Table) -> dict[str, Path]:
         """Close every table, move them into place, then write ``runs``."""
@@ -236,7 +236,7 @@ class RunWriter:
             raise
         path = self.store.table_path("runs", self.run_id)
         path.parent.mkdir(exist_ok=True)
-        _atomic_write(path, lambda p: _write_parquet(p, runs, SCHEMAS["runs"]))
+        _atomic_write(path, lambda p: _write_parquet(p, runs, runs_schema()))
         written["runs"] = path
         return written
 

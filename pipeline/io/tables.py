@@ -1,4 +1,4 @@
-"""Store tables as plain columns, so that many runs' rows become one table in one go.
+"""Arrow tables of the store from a run's plain columns (:mod:`pipeline.core.columns`).
 
 A run's tables (:meth:`pipeline.study.StudyResult.to_columns`) are first dicts of
 columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
@@ -11,10 +11,16 @@ fixed cost was a fifth of a batch point's time).
 
 from __future__ import annotations
 
+from typing import Any, Iterator, Mapping
+
 import numpy as np
 import pyarrow as pa
 
 from pipeline.core.columns import Categorical, Nullable
+from pipeline.core.primitives import Kind
+from pipeline.energy.allocation import EnergyAllocation, allocation_from_frame
+from pipeline.io.schema import runs_schema, table_schema
+from pipeline.study.result import StudyResult
 
 
 def _to_arrow(column, field: pa.Field) -> pa.Array:
@@ -30,3 +36,124 @@ def _to_arrow(column, field: pa.Field) -> pa.Array:
 def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
     """The table of ``schema`` from a dict of columns (every field of the schema)."""
     return pa.Table.from_arrays([_to_arrow(columns[f.name], f) for f in schema], schema=schema)
+
+
+# --------------------------------------------------------------------- a run's tables
+def runs_table(rows: list[Mapping[str, Any]]) -> pa.Table:
+    """Runs rows (dicts) as a table of the pinned runs schema; missing fields are null.
+
+    Built column by column: ``Table.from_pylist`` imports pandas (a fifth of a second
+    of a run's start-up) to look for pandas objects among the values.
+    """
+    schema = runs_schema()
+    return pa.table([pa.array([row.get(f.name) for row in rows], type=f.type) for f in schema],
+                    schema=schema)
+
+
+def ledger_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
+    """The ledger table one primitive at a time (bounded memory for long runs)."""
+    led = result.ledger
+    idx = result.kept_samples
+    storage = {p.name: j for j, p in enumerate(p for p in led.primitives if p.kind is Kind.STORAGE)}
+    zeros = np.zeros(idx.size, np.int32)
+
+    def label(value: str) -> pa.DictionaryArray:
+        return pa.DictionaryArray.from_arrays(zeros, pa.array([value]))
+
+    for i, prim in enumerate(led.primitives):
+        stored = (led.stored_J[idx, storage[prim.name]] if prim.name in storage
+                  else pa.nulls(idx.size, pa.float64()))
+        yield pa.table({
+            "run_id": label(run_id),
+            "sample": idx.astype(np.int64),
+            "time_s": led.time_s[idx],
+            "primitive": label(prim.name),
+            "kind": label(prim.kind.value),
+            "domain": label(prim.domain),
+            "power_W": led.power_W[idx, i],
+            "energy_J": led.energy_J[idx, i],
+            "energy_simpson_J": led.energy_simpson_J[idx, i],
+            "stored_J": stored,
+        })
+
+
+def states_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
+    """The states table one channel at a time (states, inputs, derived channels)."""
+    model = result.study.model
+    idx = result.kept_samples
+    s = result.trajectory.z[idx] @ result.study.loop.signal_map.T
+    channels = {name: s[:, i] for i, name in enumerate((*model.state_names, *model.input_names))}
+    channels.update({name: values[idx] for name, values in result.extra_states.items()})
+    zeros = np.zeros(idx.size, np.int32)
+    for name, values in channels.items():
+        yield pa.table({
+            "run_id": pa.DictionaryArray.from_arrays(zeros, pa.array([run_id])),
+            "sample": idx.astype(np.int64),
+            "time_s": result.trajectory.time_s[idx],
+            "channel": pa.DictionaryArray.from_arrays(zeros, pa.array([name])),
+            "value": values,
+        })
+
+
+def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False,
+                  runs: bool = True) -> dict[str, Any]:
+    """All tables of a run, ready for :meth:`pipeline.io.store.Store.write_run`.
+
+    Parameters
+    ----------
+    result : StudyResult
+    run_id : str
+    meta : mapping
+        More runs-table fields (created_utc, overrides, ...).
+    streaming : bool
+        The ledger and states as generators of per-primitive (per-channel) tables, which
+        the store writes as row groups without holding the whole long table in memory.
+    runs : bool
+        Include the runs row.
+    """
+    tables: dict[str, Any] = {}
+    if runs:
+        tables["runs"] = runs_table([result.runs_row(run_id=run_id, meta=meta)])
+    columns = result.to_columns(run_id=run_id) | result.stage_columns(run_id=run_id)
+    if streaming:
+        tables["ledger"] = ledger_batches(result, run_id=run_id)
+        tables["states"] = states_batches(result, run_id=run_id)
+        del columns["ledger"], columns["states"]
+    tables |= {name: build_table(cols, table_schema(name)) for name, cols in columns.items()}
+    return tables
+
+
+def allocation_table(allocation: EnergyAllocation, *, run_id: str) -> pa.Table:
+    """The ``allocation`` table of a run (:meth:`EnergyAllocation.to_frame`'s columns
+    after a ``run_id`` column)."""
+    return build_table(allocation.to_columns(run_id=run_id), table_schema("allocation"))
+
+
+def allocation_from_table(table: "pa.Table | pd.DataFrame") -> EnergyAllocation:
+    """The :class:`EnergyAllocation` of one run from its stored ``allocation`` table.
+
+    The inverse of :func:`allocation_table`; the rows' meaning is
+    :func:`pipeline.energy.allocation.allocation_from_frame`'s (the inverse of
+    :meth:`EnergyAllocation.to_frame`, beside it), which this hands the rows to.
+
+    Parameters
+    ----------
+    table : pyarrow.Table or pandas.DataFrame
+        The rows of a single run: ``P n^2`` rows of the ``allocation`` schema
+        (``run_id`` optional), ``value`` [J per product of the two states' units].
+
+    Returns
+    -------
+    EnergyAllocation
+        ``loop_matrices`` come back as the plant-state matrices and ``residuals`` as
+        zeros (neither is stored).
+
+    Raises
+    ------
+    ValueError
+        If the rows belong to more than one run, or there are none.
+    """
+    frame = table.to_pandas() if isinstance(table, pa.Table) else table
+    if len(frame) == 0:
+        raise ValueError("an empty allocation table (only stable, unsaturated runs have one)")
+    return allocation_from_frame(frame)

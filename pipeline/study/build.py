@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from pipeline.core.primitives import ModelError, PlantModel, check_conservation
 from pipeline.dynamics.loop import Loop, build_loop
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.integrator import IntegratorError
+from pipeline.energy.loop_energy import LoopEnergy
+from pipeline.systems import get_system
+from pipeline.systems.base import SystemParts
 
 
 InputError = (ModelError, ControllerError, SimulationError)
@@ -32,6 +35,8 @@ class Study:
     model: PlantModel
     law: FeedbackLaw
     loop: Loop
+    #: What the energy layer derives from ``loop`` (shared by every run of it).
+    loop_energy: LoopEnergy
     x0: np.ndarray
     horizon: float
     samples: int
@@ -52,16 +57,6 @@ def _to_plain(cfg: Any) -> dict:
     return dict(cfg)
 
 
-def _float_list(values: Any, *, label: str) -> np.ndarray:
-    try:
-        arr = np.asarray(list(values), dtype=float)
-    except (TypeError, ValueError):
-        raise SimulationError(f"{label} must be a list of numbers, got {values!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise SimulationError(f"{label} must be finite, got {values!r}")
-    return arr
-
-
 def _check_sim(sim: Mapping) -> tuple[float, int]:
     horizon, samples = sim["horizon"], sim["samples"]
     if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
@@ -72,54 +67,6 @@ def _check_sim(sim: Mapping) -> tuple[float, int]:
     if not isinstance(stride, int) or stride < 1:
         raise SimulationError(f"sim.ledger_stride must be an integer >= 1, got {stride}")
     return float(horizon), int(samples)
-
-
-@dataclass(frozen=True)
-class SystemParts:
-    """A system's contribution to a study: its model, initial state and extras."""
-
-    model: PlantModel
-    x0: np.ndarray
-    ic_name: str
-    default_design: str
-    context: Any = None
-    postprocess: Callable[..., Any] | None = None
-
-
-def _smd_parts(cfg: Mapping) -> SystemParts:
-    from pipeline.systems.smd import build_smd
-
-    sys_cfg = cfg["system"]
-    model = build_smd(
-        mass=sys_cfg["mass"],
-        stiffness=sys_cfg["stiffness"],
-        zeta=sys_cfg.get("zeta"),
-        damping=sys_cfg.get("damping"),
-    )
-    ic = cfg["ic"]
-    if "x0" not in ic:
-        raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (use ic=smd_...)")
-    x0 = _float_list(ic["x0"], label="ic.x0")
-    if x0.shape != (model.n_states,):
-        raise SimulationError(
-            f"ic.x0 must hold {model.n_states} values [position_m, velocity_m_per_s], got {x0.size}"
-        )
-    return SystemParts(model=model, x0=x0, ic_name=str(ic.get("name")), default_design="dlqr")
-
-
-def _bpe_parts(cfg: Mapping) -> SystemParts:
-    from pipeline.systems.bpe.study import build_bpe_parts, postprocess_bpe
-
-    parts = build_bpe_parts(cfg)
-    return SystemParts(model=parts.model, x0=parts.x0, ic_name=parts.ic_name, default_design="none",
-                       context=parts, postprocess=postprocess_bpe)
-
-
-#: Builders of each system's part of a study, by system name.
-SYSTEM_BUILDERS: dict[str, Callable[[Mapping], SystemParts]] = {
-    "smd": _smd_parts,
-    "bpe": _bpe_parts,
-}
 
 
 def build_study(cfg: Any) -> Study:
@@ -138,9 +85,11 @@ def build_study(cfg: Any) -> Study:
     plain = _to_plain(cfg)
     horizon, samples = _check_sim(plain["sim"])
     system = plain["system"]["name"]
-    if system not in SYSTEM_BUILDERS:
-        raise ModelError(f"unknown system {system!r} (known: {', '.join(sorted(SYSTEM_BUILDERS))})")
-    parts = SYSTEM_BUILDERS[system](plain)
+    try:
+        plugin = get_system(system)
+    except KeyError as exc:
+        raise ModelError(exc.args[0]) from None
+    parts = plugin.build(plain)
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
     report = check_conservation(model)
     if not report.ok:
@@ -150,7 +99,7 @@ def build_study(cfg: Any) -> Study:
         )
     period = horizon / (samples - 1)
     ctl = plain["controller"]
-    design = parts.default_design if ctl["design"] == "auto" else ctl["design"]
+    design = plugin.default_design if ctl["design"] == "auto" else ctl["design"]
     law = design_controller(
         design=design,
         model=model,
@@ -162,10 +111,11 @@ def build_study(cfg: Any) -> Study:
         force_limit=ctl.get("force_limit"),
     )
     loop = build_loop(model=model, law=law, period=period)
+    loop_energy = LoopEnergy(loop)
     try:
         # Fails here, before any work, rather than after the simulation.
-        loop.integrator
+        loop_energy.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
-    return Study(system=system, model=model, law=law, loop=loop, x0=x0, horizon=horizon,
+    return Study(system=system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0, horizon=horizon,
                  samples=samples, ic_name=ic_name, config=plain, parts=parts)

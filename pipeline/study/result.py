@@ -2,7 +2,7 @@
 
 :func:`build_study` turns a resolved configuration into plain objects and validates
 all of it (it raises on bad input before any work); :func:`execute_study` simulates
-and computes the ledger; :class:`StudyResult` knows how to become the store's tables.
+and computes the ledger; :class:`StudyResult` knows how to become plain columns (and :mod:`pipeline.io.tables` makes the store's tables of them).
 Nothing here touches the file system.
 """
 
@@ -15,14 +15,12 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
-import pyarrow as pa
 
-from pipeline.core.columns import Categorical, Nullable
+from pipeline.core.columns import Categorical, Nullable, columns_to_frame
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import Trajectory, simulate_loop
-from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, loop_is_stable
-from pipeline.io.schema import LEDGER_SCHEMA, RUNS_SCHEMA, SCHEMAS, STATES_SCHEMA, TOTALS_SCHEMA
-from pipeline.io.tables import build_table
+from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time
+from pipeline.systems import get_system
 from pipeline.study.build import Study
 
 
@@ -33,16 +31,6 @@ log = logging.getLogger(__name__)
 RESIDUAL_TOLERANCE = 1e-9
 
 
-def rows_table(rows: list[Mapping[str, Any]]) -> pa.Table:
-    """Runs rows (dicts) as a table of the pinned runs schema; missing fields are null.
-
-    Built column by column: ``Table.from_pylist`` imports pandas (a fifth of a second
-    of a run's start-up) to look for pandas objects among the values.
-    """
-    return pa.table(
-        [pa.array([row.get(f.name) for row in rows], type=f.type) for f in RUNS_SCHEMA],
-        schema=RUNS_SCHEMA,
-    )
 
 
 @dataclass(frozen=True)
@@ -83,7 +71,7 @@ class StudyResult:
 
     def totals_frame(self):
         """Per-primitive totals as a pandas DataFrame (one row per primitive)."""
-        return self.totals_table(run_id="").to_pandas().drop(columns="run_id")
+        return columns_to_frame(self.totals_columns(run_id="")).drop(columns="run_id")
 
     # ----------------------------------------------------------------- tables
     def totals_columns(self, *, run_id: str) -> dict:
@@ -114,8 +102,6 @@ class StudyResult:
             "peak_power_W": np.max(np.abs(led.power_W), axis=0),
         }
 
-    def totals_table(self, *, run_id: str) -> pa.Table:
-        return build_table(self.totals_columns(run_id=run_id), TOTALS_SCHEMA)
 
     @property
     def kept_samples(self) -> np.ndarray:
@@ -125,50 +111,6 @@ class StudyResult:
         stride = int(self.study.config.get("sim", {}).get("ledger_stride", 1) or 1)
         idx = np.arange(0, n, stride)
         return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
-
-    def ledger_batches(self, *, run_id: str):
-        """The ledger table one primitive at a time (bounded memory for long runs)."""
-        led = self.ledger
-        idx = self.kept_samples
-        storage = {p.name: j for j, p in enumerate(p for p in led.primitives if p.kind is Kind.STORAGE)}
-        zeros = np.zeros(idx.size, np.int32)
-
-        def label(value: str) -> pa.DictionaryArray:
-            return pa.DictionaryArray.from_arrays(zeros, pa.array([value]))
-
-        for i, prim in enumerate(led.primitives):
-            stored = (led.stored_J[idx, storage[prim.name]] if prim.name in storage
-                      else pa.nulls(idx.size, pa.float64()))
-            yield pa.table({
-                "run_id": label(run_id),
-                "sample": idx.astype(np.int64),
-                "time_s": led.time_s[idx],
-                "primitive": label(prim.name),
-                "kind": label(prim.kind.value),
-                "domain": label(prim.domain),
-                "power_W": led.power_W[idx, i],
-                "energy_J": led.energy_J[idx, i],
-                "energy_simpson_J": led.energy_simpson_J[idx, i],
-                "stored_J": stored,
-            })
-
-    def states_batches(self, *, run_id: str):
-        """The states table one channel at a time (states, inputs, derived channels)."""
-        model = self.study.model
-        idx = self.kept_samples
-        z = self.trajectory.z[idx]
-        s = z @ self.study.loop.signal_map.T
-        channels = {name: s[:, i] for i, name in enumerate((*model.state_names, *model.input_names))}
-        channels.update({name: values[idx] for name, values in self.extra_states.items()})
-        zeros = np.zeros(idx.size, np.int32)
-        for name, values in channels.items():
-            yield pa.table({
-                "run_id": pa.DictionaryArray.from_arrays(zeros, pa.array([run_id])),
-                "sample": idx.astype(np.int64),
-                "time_s": self.trajectory.time_s[idx],
-                "channel": pa.DictionaryArray.from_arrays(zeros, pa.array([name])),
-                "value": values,
-            })
 
     def ledger_columns(self, *, run_id: str) -> dict:
         """The whole ledger table as columns (one row per kept sample and primitive,
@@ -194,10 +136,6 @@ class StudyResult:
             "stored_J": Nullable(stored.T.ravel()),
         }
 
-    def ledger_table(self, *, run_id: str) -> pa.Table:
-        """The whole ledger table (:meth:`ledger_columns`)."""
-        return build_table(self.ledger_columns(run_id=run_id), LEDGER_SCHEMA)
-
     def states_columns(self, *, run_id: str) -> dict:
         """The whole states table as columns (see :meth:`states_batches`)."""
         model = self.study.model
@@ -215,10 +153,6 @@ class StudyResult:
             "channel": Categorical(codes=np.repeat(np.arange(n_ch, dtype=np.int32), n_samples), levels=tuple(names)),
             "value": s.T.ravel(),
         }
-
-    def states_table(self, *, run_id: str) -> pa.Table:
-        """The whole states table (:meth:`states_columns`)."""
-        return build_table(self.states_columns(run_id=run_id), STATES_SCHEMA)
 
     def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
         """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
@@ -256,40 +190,17 @@ class StudyResult:
             "config_json": json.dumps(study.config, sort_keys=True),
             "design_json": json.dumps(study.law.info, sort_keys=True),
         }
-        for key, value in params.items():
-            if key in RUNS_SCHEMA.names:
-                row[key] = value
-        row.update({k: v for k, v in self.run_fields.items() if k in RUNS_SCHEMA.names})
-        extra = {k: v for k, v in self.run_fields.items() if k not in RUNS_SCHEMA.names}
-        if extra:
-            design = json.loads(row["design_json"])
-            design.update(extra)
-            row["design_json"] = json.dumps(design, sort_keys=True)
+        # A system's columns are the ones it declares (System.run_fields): a value it
+        # reports without declaring it is a bug in that system, not something to drop.
+        declared = {f.name for f in get_system(study.system).run_fields}
+        reported = {**params, **self.run_fields}
+        undeclared = sorted(set(reported) - declared)
+        if undeclared:
+            raise KeyError(f"system {study.system!r} reports runs columns it does not declare in "
+                           f"run_fields: {', '.join(undeclared)}")
+        row.update(reported)
         row.update(meta)
         return row
-
-    def to_tables(self, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False,
-                  runs: bool = True) -> dict[str, Any]:
-        """All tables of this run, ready for :meth:`pipeline.store.Store.write_run`.
-
-        With ``streaming=True`` the ledger and states are generators of per-primitive
-        (per-channel) tables, which the store writes as row groups without holding the
-        whole long table in memory.
-        """
-        tables = {}
-        if runs:
-            row = self.runs_row(run_id=run_id, meta=meta)
-            tables["runs"] = rows_table([row])
-        if streaming:
-            tables |= {"ledger": self.ledger_batches(run_id=run_id), "totals": self.totals_table(run_id=run_id),
-                       "states": self.states_batches(run_id=run_id)}
-            if self.allocation is not None:
-                tables["allocation"] = self.allocation.to_table(run_id=run_id)
-        else:
-            tables |= {name: build_table(columns, SCHEMAS[name])
-                       for name, columns in self.to_columns(run_id=run_id).items()}
-        tables |= self.stage_tables_of(run_id=run_id)
-        return tables
 
     def to_columns(self, *, run_id: str) -> dict[str, dict]:
         """The ledger, totals, states and allocation tables as columns
@@ -303,10 +214,15 @@ class StudyResult:
             columns["allocation"] = self.allocation.to_columns(run_id=run_id)
         return columns
 
-    def stage_tables_of(self, *, run_id: str) -> dict[str, pa.Table]:
-        """The study's stage tables (root locus, frequency response) with their run id."""
-        return {name: table.add_column(0, "run_id", pa.array([run_id] * table.num_rows, pa.string()))
-                for name, table in self.stage_tables.items()}
+    def stage_columns(self, *, run_id: str) -> dict[str, dict]:
+        """The system's stage tables (root locus, frequency response, ...) as columns,
+        with their run id."""
+        out = {}
+        for name, columns in self.stage_tables.items():
+            rows = len(next(iter(columns.values())))
+            out[name] = {"run_id": Categorical.constant(run_id, rows), **columns}
+        return out
+
 
 
 def execute_study(study: Study) -> StudyResult:
@@ -319,26 +235,25 @@ def execute_study(study: Study) -> StudyResult:
         completed but need the user's attention; ``status_detail`` says why.
     """
     trajectory = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
-    stable = loop_is_stable(study.loop)
+    stable = study.loop_energy.stable
     saturating = study.law.sampled and study.law.force_limit is not None
     allocation, allocation_note = None, None
     if stable and not saturating and not trajectory.overflowed:
         from pipeline.energy.allocation import AllocationError, compute_allocation
 
         try:
-            allocation = compute_allocation(loop=study.loop)
+            allocation = compute_allocation(loop_energy=study.loop_energy)
         except AllocationError as exc:  # marginal loops: no whole-transient matrices
             allocation_note = f"no energy allocation: {exc}"
-    ledger = compute_ledger(loop=study.loop, trajectory=trajectory, totals=allocation is None)
+    ledger = compute_ledger(loop_energy=study.loop_energy, trajectory=trajectory, totals=allocation is None)
     if allocation is not None:
         # The same whole-transient totals, from the allocation's refined solutions.
         ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
     notes = []
     status = "ok"
-    extras = None
-    if study.parts is not None and study.parts.postprocess is not None:
-        extras = study.parts.postprocess(parts=study.parts.context, loop=study.loop,
-                                         trajectory=trajectory, ledger=ledger)
+    extras = get_system(study.system).postprocess(parts=study.parts, loop=study.loop,
+                                                  trajectory=trajectory, ledger=ledger)
+    if extras is not None:
         ledger = extras.ledger
     if trajectory.overflowed:
         status = "overflow"

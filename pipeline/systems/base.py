@@ -28,6 +28,7 @@ class FieldType(str, enum.Enum):
     TEXT = "string"
     BOOL = "bool"
     FLOAT_LIST = "list<float64>"
+    INT_LIST = "list<int32>"
     TEXT_LIST = "list<string>"
 
 
@@ -114,6 +115,9 @@ class System(Protocol):
     run_fields : tuple of RunField
         The runs-table columns this system fills (from its model's ``parameters`` and
         from :meth:`postprocess`); every key the system reports must be declared here.
+    stage_tables : dict of str to tuple of RunField
+        The stage tables :meth:`postprocess` writes (name -> columns; the store adds a
+        ``run_id`` column first). Empty for a system without stage outputs.
     """
 
     name: str
@@ -121,6 +125,7 @@ class System(Protocol):
     ic_schema: type
     default_design: str
     run_fields: tuple[RunField, ...]
+    stage_tables: Mapping[str, tuple[RunField, ...]]
 
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         """Model and initial state from a plain configuration (raises ModelError or

@@ -189,6 +189,7 @@ class SMDSystem:
         RunField("damping_N_s_per_m", FieldType.FLOAT, "damping coefficient [N s/m]"),
         RunField("zeta", FieldType.FLOAT, "damping ratio [-]"),
     )
+    stage_tables: dict = {}
 
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         sys_cfg = cfg["system"]

@@ -33,7 +33,7 @@ def test_split_vs_simulation(benchmark):
     x0s = rng.normal(scale=[0.5, 0.5], size=(SPLIT_COUNT, 2))
 
     def split_all():
-        return compute_allocation(loop=study.loop).split(x0s)
+        return compute_allocation(loop_energy=study.loop_energy).split(x0s)
 
     def simulate_some():
         return [execute_study(dataclasses.replace(study, x0=x0)) for x0 in x0s[:SIMULATED_COUNT]]

@@ -25,9 +25,9 @@ from hydra import compose, initialize_config_dir
 from pipeline.cli.app import CONF_DIR
 from pipeline.systems.bpe.study import constant_source_channels
 from pipeline.cli.config import register_configs
-from pipeline.core import lyapunov
 from pipeline.cli.memory import configure_allocator
 from pipeline.energy.ledger import compute_ledger
+from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.core.quadrature import simpson_cumulative
 from pipeline.energy.thesis_method import thesis_expm_trajectory
 from pipeline.dynamics.loop import build_loop
@@ -86,16 +86,14 @@ def test_bpe_exact_ledger_vs_thesis_and_python_control(benchmark):
     time_s = np.arange(study.samples) * loop.period
 
     def exact(*, fresh: bool = True):
-        # Cold (the default): a new loop and no memoised Lyapunov solutions, so the
-        # per-system set-up (transition matrix, eigendecomposition, Lyapunov solutions,
-        # interval Gramians) is paid as a single run pays it. Warm: the same loop again
-        # (another initial condition on a known system).
-        run_loop = build_loop(model=model, law=study.law, period=loop.period) if fresh else loop
-        if fresh:
-            lyapunov._CONTINUOUS_MEMO.clear()
-        traj = simulate_loop(loop=run_loop, x0=study.x0, samples=study.samples)
-        led = compute_ledger(loop=run_loop, trajectory=traj)
-        led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=run_loop.integrator,
+        # Cold (the default): a new loop and a new LoopEnergy (nothing is kept anywhere
+        # else), so the per-system set-up (transition matrix, eigendecomposition, Lyapunov
+        # solutions, interval Gramians) is paid as a single run pays it. Warm: the same
+        # loop again (another initial condition on a known system).
+        energy = LoopEnergy(build_loop(model=model, law=study.law, period=loop.period)) if fresh else study.loop_energy
+        traj = simulate_loop(loop=energy.loop, x0=study.x0, samples=study.samples)
+        led = compute_ledger(loop_energy=energy, trajectory=traj)
+        led, _ = constant_source_channels(ledger=led, model=model, trajectory=traj, integrator=energy.integrator,
                                           vcc="auto", iq=1e-6, resets=False)
         return led
 

@@ -14,6 +14,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from analysis import load_runs
+from pipeline.io.tables import result_tables
 from pipeline.io.schema import SCHEMA_VERSION
 from pipeline.io.store import Store
 from pipeline.study.build import build_study
@@ -28,7 +29,7 @@ def _make_store(root):
     result = execute_study(build_study(smd_config(sim__samples=51)))
     store = Store(root)
     store.ensure()
-    base = result.to_tables(run_id="template", meta={"schema_version": SCHEMA_VERSION})
+    base = result_tables(result, run_id="template", meta={"schema_version": SCHEMA_VERSION})
     runs, ledger = base["runs"], base["ledger"]
     for table in ("runs", "ledger"):
         (root / table).mkdir(exist_ok=True)

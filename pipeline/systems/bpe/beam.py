@@ -45,7 +45,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from pipeline.core.primitives import ModelError
-from pipeline.systems.bpe.piezo import INCH, PatchSpec, PiezoMaterial, compute_effective_constants, compute_section_properties
+from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial, compute_effective_constants, compute_section_properties
 
 
 logger = logging.getLogger(__name__)
@@ -57,7 +57,7 @@ STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")
 
 @dataclass(frozen=True)
 class BeamSpec:
-    """The host beam (Table 3.1, BEAM1.M).
+    """The host beam (Table 3.1, BEAM1.M; the thesis' beam is ``conf/system/beam/aluminium.yaml``).
 
     Parameters
     ----------
@@ -145,22 +145,6 @@ class Piezostructure:
     @property
     def n_patches(self) -> int:
         return self.coupling.shape[1]
-
-
-def thesis_beam() -> BeamSpec:
-    """Return BEAM1.M's aluminium beam: 12 x 1 x 1/16 in.
-
-    ``Es = 1.4832e9 / 12^2 * 6895`` Pa (7.102e10), ``ws = 0.1 * 12^3 * 16.02`` kg/m^3
-    (2768), ``vs = 0.334``.
-    """
-    return BeamSpec(
-        length=12.0 * INCH,
-        width=1.0 * INCH,
-        thickness=INCH / 16.0,
-        density=0.1 * 12**3 * 16.02,
-        modulus=1.4832e9 / 12**2 * 6895.0,
-        poisson=0.334,
-    )
 
 
 def beam_elastic_matrix(*, beam: BeamSpec) -> np.ndarray:
@@ -359,9 +343,9 @@ def assemble_piezostructure(
     beam: BeamSpec,
     patches: Sequence[PatchSpec],
     material: PiezoMaterial,
-    n_modes: int = 4,
-    stiffness_form: str = "thesis",
-    zeta: float = 0.01,
+    n_modes: int,
+    stiffness_form: str,
+    zeta: float,
     quadrature_points: int | None = None,
 ) -> Piezostructure:
     """Mass, stiffness, damping, coupling and capacitance matrices (BEAM1.M).
@@ -374,7 +358,8 @@ def assemble_piezostructure(
     material : PiezoMaterial
         Shared by every patch, as in BEAM1.M.
     n_modes : int
-        Number of cantilever mode shapes retained (the thesis: 4).
+        Number of cantilever mode shapes retained (the thesis' value is in
+        ``conf/system/bpe.yaml``).
     stiffness_form : str
         ``"thesis"`` or ``"rayleigh_ritz"`` (module docstring, reading note 1).
     zeta : float

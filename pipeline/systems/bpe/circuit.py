@@ -68,25 +68,19 @@ import scipy.linalg
 from scipy.optimize import brentq
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
-from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, mode_shapes, thesis_beam
-from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial, thesis_material, thesis_patches
+from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, mode_shapes
+from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 
 
 logger = logging.getLogger(__name__)
 
 
-#: BEAM2.M's initial modal displacement of the first mode [m] (tip 5 cm).
-BEAM2_MODAL_DISPLACEMENT = 0.025
-
-
-#: Section 4.2's energy figures (0.04942 J initial energy) start from half of it [m]
-#: (reading note 4).
-SECTION_4_2_MODAL_DISPLACEMENT = 0.0125
-
-
 @dataclass(frozen=True)
 class CircuitSpec:
     """The charge-amplifier circuit (Table 4.1) and how the patches are connected.
+
+    The thesis' circuit is ``conf/system/circuit/charge_amp.yaml``; nothing here
+    defaults to it.
 
     Parameters
     ----------
@@ -101,22 +95,21 @@ class CircuitSpec:
     r_f : float
         Feedback resistance [ohm].
     n_ratio : float
-        Transformer turns ratio ``N`` (``N v = v1``) [-], non-zero; the thesis' loop
-        uses -5.
+        Transformer turns ratio ``N`` (``N v = v1``) [-], non-zero.
     sensor, actuator : int
-        0-based indices of the sensor and actuator patches (thesis: 1 and 0).
+        0-based indices of the sensor and actuator patches.
     open_patches : tuple of int
         0-based indices of other patches left open-circuit; the rest are shorted.
     """
 
-    k: float = 2.0e5
-    r_i: float = 2.0e6
-    r_o: float = 75.0
-    c_f: float = 1.0e-6
-    r_f: float = 1.0e5
-    n_ratio: float = -5.0
-    sensor: int = 1
-    actuator: int = 0
+    k: float
+    r_i: float
+    r_o: float
+    c_f: float
+    r_f: float
+    n_ratio: float
+    sensor: int
+    actuator: int
     open_patches: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -194,11 +187,6 @@ class SettlingTime:
 
     time_s: float
     settled: bool
-
-
-def thesis_circuit() -> CircuitSpec:
-    """Return Table 4.1's circuit with BEAM2.M's N = -5, sensor pair #2, actuator #1."""
-    return CircuitSpec()
 
 
 def _voltage_states(*, n_modes: int, n_patches: int, circuit: CircuitSpec) -> dict[int, int]:
@@ -430,7 +418,7 @@ def _open_loop_matrix(structure: Piezostructure) -> np.ndarray:
     )
 
 
-def open_loop_state_space(*, structure: Piezostructure, sensor: int = 1) -> StateSpace:
+def open_loop_state_space(*, structure: Piezostructure, sensor: int) -> StateSpace:
     """BEAM2O.M's open loop: electrodes driven by (shorted to) given voltages.
 
     Parameters
@@ -481,9 +469,9 @@ def natural_frequencies_hz(*, structure: Piezostructure) -> np.ndarray:
 def sensor_bode_magnitude(
     *,
     structure: Piezostructure,
-    sensor: int = 1,
-    actuator: int = 0,
-    frequency_hz: np.ndarray | None = None,
+    sensor: int,
+    actuator: int,
+    frequency_hz: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Magnitude of the open-loop sensor voltage per actuator voltage (BEAM2O.M).
 
@@ -492,8 +480,9 @@ def sensor_bode_magnitude(
     structure : Piezostructure
     sensor, actuator : int
         0-based patch indices.
-    frequency_hz : array_like, shape (k,), optional
-        Frequencies [Hz]; BEAM2O.M's 700 points from 10 to 1000 Hz by default.
+    frequency_hz : array_like, shape (k,)
+        Frequencies [Hz] (BEAM2O.M: 700 points from 10 to 1000 Hz, the run's
+        ``system.stages.bode_*``).
 
     Returns
     -------
@@ -502,8 +491,6 @@ def sensor_bode_magnitude(
     magnitude : ndarray, shape (k,)
         ``|C (j w I - A)^-1 B_a|`` [V/V].
     """
-    if frequency_hz is None:
-        frequency_hz = np.linspace(10.0, 1000.0, 700)
     frequency_hz = np.asarray(frequency_hz, dtype=float).ravel()
     if not 0 <= actuator < structure.n_patches:
         raise ModelError(f"actuator index {actuator!r} does not name one of the {structure.n_patches} patches")
@@ -531,17 +518,13 @@ def structure_parameters(
         "beam_modulus_Pa": beam.modulus,
         "beam_poisson": beam.poisson,
         "n_patches": len(patches),
+        # One entry per patch, in the model's patch order (piezo 1, 2, ...).
+        "patch_start_m": [patch.start for patch in patches],
+        "patch_end_m": [patch.end for patch in patches],
+        "patch_thickness_m": [patch.thickness for patch in patches],
+        "patch_width_m": [patch.width for patch in patches],
+        "patch_faces": [patch.faces for patch in patches],
     }
-    for p, patch in enumerate(patches, start=1):
-        params.update(
-            {
-                f"patch{p}_start_m": patch.start,
-                f"patch{p}_end_m": patch.end,
-                f"patch{p}_thickness_m": patch.thickness,
-                f"patch{p}_width_m": patch.width,
-                f"patch{p}_faces": patch.faces,
-            }
-        )
     params.update(
         {
             "piezo_density_kg_per_m3": material.density,
@@ -558,7 +541,12 @@ def structure_parameters(
             "quadrature_points": structure.quadrature_points,
         }
     )
-    return {key: (float(v) if isinstance(v, (float, np.floating)) else v) for key, v in params.items()}
+    def plain(value):
+        if isinstance(value, list):
+            return [plain(v) for v in value]
+        return float(value) if isinstance(value, (float, np.floating)) else value
+
+    return {key: plain(v) for key, v in params.items()}
 
 
 def _block_energy(size: int, block: slice, matrix: np.ndarray) -> np.ndarray:
@@ -597,53 +585,19 @@ def _mechanical_primitives(*, structure: Piezostructure, generator: np.ndarray) 
     ]
 
 
-def build_bpe_open_loop(
-    *,
-    beam: BeamSpec | None = None,
-    patches: Sequence[PatchSpec] | None = None,
-    material: PiezoMaterial | None = None,
-    n_modes: int = 4,
-    stiffness_form: str = "thesis",
-    zeta: float = 0.01,
-    quadrature_points: int | None = None,
-) -> PlantModel:
+def build_open_loop_model(*, structure: Piezostructure) -> PlantModel:
     """The piezostructure with every electrode shorted (BEAM2O.M with zero inputs).
 
     Parameters
     ----------
-    beam, patches, material
-        Defaults: :func:`thesis_beam`, :func:`thesis_patches`, :func:`thesis_material`.
-    n_modes, stiffness_form, zeta, quadrature_points
-        As :func:`pipeline.beam.assemble_piezostructure`.
+    structure : Piezostructure
 
     Returns
     -------
     PlantModel
         ``bpe_open_loop``: states ``[r; r']``, no inputs, primitives
-        ``beam_kinetic``, ``beam_potential``, ``beam_damping``.
+        ``beam_kinetic``, ``beam_potential``, ``beam_damping``; no parameters.
     """
-    structure, params = _structure_with_defaults(
-        beam=beam, patches=patches, material=material, n_modes=n_modes,
-        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
-    )
-    return dataclasses.replace(build_open_loop_model(structure=structure), parameters=params)
-
-
-def _structure_with_defaults(*, beam, patches, material, n_modes, stiffness_form, zeta, quadrature_points):
-    """Assemble the piezostructure, the thesis' beam, patches and material standing in for
-    any not given; also its parameters for :attr:`PlantModel.parameters`."""
-    beam = thesis_beam() if beam is None else beam
-    patches = thesis_patches() if patches is None else tuple(patches)
-    material = thesis_material() if material is None else material
-    structure = assemble_piezostructure(
-        beam=beam, patches=patches, material=material, n_modes=n_modes,
-        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
-    )
-    return structure, structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
-
-
-def build_open_loop_model(*, structure: Piezostructure) -> PlantModel:
-    """The shorted open loop over already assembled matrices (see :func:`build_bpe_open_loop`)."""
     n = structure.n_modes
     a = _open_loop_matrix(structure)
     return PlantModel(
@@ -663,46 +617,8 @@ def _mechanical_state_names(n: int) -> tuple[str, ...]:
     )
 
 
-def build_bpe_loop(
-    *,
-    beam: BeamSpec | None = None,
-    patches: Sequence[PatchSpec] | None = None,
-    material: PiezoMaterial | None = None,
-    circuit: CircuitSpec | None = None,
-    n_modes: int = 4,
-    stiffness_form: str = "thesis",
-    zeta: float = 0.01,
-    quadrature_points: int | None = None,
-) -> PlantModel:
-    """The closed beam-piezoelectrics-electronics loop as a :class:`PlantModel`.
-
-    Parameters
-    ----------
-    beam, patches, material
-        Defaults: :func:`thesis_beam`, :func:`thesis_patches`, :func:`thesis_material`.
-    circuit : CircuitSpec, optional
-        Default :func:`thesis_circuit` (Table 4.1, N = -5).
-    n_modes, stiffness_form, zeta, quadrature_points
-        As :func:`pipeline.beam.assemble_piezostructure`.
-
-    Returns
-    -------
-    PlantModel
-        ``bpe``: states in the module's order, no inputs, the primitives of the
-        module docstring.
-    """
-    circuit = thesis_circuit() if circuit is None else circuit
-    structure, params = _structure_with_defaults(
-        beam=beam, patches=patches, material=material, n_modes=n_modes,
-        stiffness_form=stiffness_form, zeta=zeta, quadrature_points=quadrature_points,
-    )
-    model = build_loop_model(structure=structure, circuit=circuit)
-    params.update(model.parameters)
-    return dataclasses.replace(model, parameters=params)
-
-
 def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> PlantModel:
-    """The closed loop over already assembled matrices (see :func:`build_bpe_loop`).
+    """The closed beam-piezoelectrics-electronics loop as a :class:`PlantModel`.
 
     Parameters
     ----------
@@ -712,7 +628,8 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
     Returns
     -------
     PlantModel
-        ``parameters`` holds the circuit's values only.
+        ``bpe``: states in the module's order, no inputs, the primitives of the
+        module docstring; ``parameters`` holds the circuit's values only.
     """
     n = structure.n_modes
     desc = assemble_loop_descriptor(structure=structure, circuit=circuit)
@@ -903,27 +820,6 @@ def initial_state(
     x0[: r.size] = r
     x0[n_modes : n_modes + rdot.size] = rdot
     return x0
-
-
-def thesis_initial_state(*, n_states: int, n_modes: int, preset: str = "beam2") -> np.ndarray:
-    """The thesis' initial conditions: the first mode displaced, all else at rest.
-
-    Parameters
-    ----------
-    n_states, n_modes : int
-    preset : str
-        ``"beam2"``: BEAM2.M's ``r1 = 0.025`` m (tip 5 cm, settling times);
-        ``"section_4_2"``: ``r1 = 0.0125`` m, the amplitude of section 4.2's energy
-        figures (initial energy 0.04942 J, reading note 4).
-
-    Returns
-    -------
-    x0 : ndarray, shape (n_states,)
-    """
-    presets = {"beam2": BEAM2_MODAL_DISPLACEMENT, "section_4_2": SECTION_4_2_MODAL_DISPLACEMENT}
-    if preset not in presets:
-        raise ModelError(f"initial-condition preset must be one of {sorted(presets)}, got {preset!r}")
-    return initial_state(n_states=n_states, n_modes=n_modes, modal_displacement=[presets[preset]])
 
 
 def simulate_free_response(*, a: np.ndarray, x0: np.ndarray, time_s: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ axis that a single patch would cause is ignored, as the thesis never uses one.
 
 Reading note 2: the thesis text puts pair #1 (actuator) nearest the clamp, but BEAM1.M,
 whose positions the published numbers follow, has pair #1 at 1.4-9.4 in and pair #2
-(sensor) at 0.1-1.1 in. :func:`thesis_patches` follows BEAM1.M.
+(sensor) at 0.1-1.1 in. ``conf/system/patches/thesis.yaml`` follows BEAM1.M.
 """
 
 from __future__ import annotations
@@ -47,7 +47,8 @@ FACE_COUNTS = {"pair": 2, "top": 1, "bottom": 1}
 
 @dataclass(frozen=True)
 class PiezoMaterial:
-    """Piezoceramic material constants (Table 3.1, BEAM1.M).
+    """Piezoceramic material constants (Table 3.1, BEAM1.M; the thesis' G-1195 is
+    ``conf/system/material/g1195.yaml``).
 
     Parameters
     ----------
@@ -62,7 +63,7 @@ class PiezoMaterial:
     d31, d32, d33 : float
         Strain constants [m/V].
     relative_permittivity : float
-        Relative permittivity at constant stress along the poling axis [-] (1700).
+        Relative permittivity at constant stress along the poling axis [-].
     """
 
     density: float
@@ -72,7 +73,7 @@ class PiezoMaterial:
     d31: float
     d32: float
     d33: float
-    relative_permittivity: float = 1700.0
+    relative_permittivity: float
 
     def __post_init__(self) -> None:
         for name in ("density", "modulus_x", "modulus_y", "relative_permittivity"):
@@ -150,35 +151,6 @@ class PiezoConstants:
     permittivity: float
     stress_constant: float
     bending_modulus: float
-
-
-def thesis_material() -> PiezoMaterial:
-    """Return the G-1195 piezoceramic of Table 3.1 and BEAM1.M."""
-    return PiezoMaterial(
-        density=7.6e3,
-        poisson=0.4,
-        modulus_x=5.292e10,
-        modulus_y=4.8e10,
-        d31=180e-12,
-        d32=180e-12,
-        d33=360e-12,
-        relative_permittivity=1700.0,
-    )
-
-
-def thesis_patches() -> tuple[PatchSpec, PatchSpec]:
-    """Return BEAM1.M's two pairs: #1 (actuator) then #2 (sensor).
-
-    Returns
-    -------
-    patches : tuple of PatchSpec
-        Pair #1 at 1.4-9.4 in, 0.02 in thick; pair #2 at 0.1-1.1 in, 0.01 in thick;
-        both 1 in wide (reading note 2).
-    """
-    return (
-        PatchSpec(start=1.4 * INCH, end=9.4 * INCH, thickness=0.02 * INCH, width=1.0 * INCH),
-        PatchSpec(start=0.1 * INCH, end=1.1 * INCH, thickness=0.01 * INCH, width=1.0 * INCH),
-    )
 
 
 def strain_rotation_matrix() -> np.ndarray:

@@ -12,8 +12,9 @@ charge-amplifier loop (or the shorted open loop) and its initial state.
   (section 4.2: 2 V per 0.001 in of thickness, across the pair's two patches);
 - the 5 % settling time of the first modal displacement (BEAM2.M), for this loop and
   for the open loop from the same initial state;
-- stage outputs: the root locus over N with the two stability limits, and the Bode
-  magnitude of the open-loop sensor voltage to the actuator voltage.
+- stage outputs: the root locus over N with the two stability limits (closed loop), the
+  Bode magnitude of the open-loop sensor voltage to the actuator voltage, and for the
+  figures the open-loop poles and the cantilever mode shapes (every run).
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
-import pyarrow as pa
 
 from pipeline.core.expm import balanced_expm
 from pipeline.core.primitives import Kind, ModelError, PlantModel
@@ -32,6 +32,8 @@ from pipeline.dynamics.simulate import Trajectory, propagate_linear
 from pipeline.energy.gross_split import integrate_abs_linear
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import ChannelInfo, Ledger
+from pipeline.energy.loop_energy import LoopEnergy
+from pipeline.systems.base import PostProcessed
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 from pipeline.systems.bpe import circuit as bpe_circuit
@@ -146,6 +148,7 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     else:
         raise ModelError(f"system.loop must be 'closed' or 'open', got {loop_kind!r}")
     params["loop"] = loop_kind
+    params["patch_names"] = list(names)
     model = PlantModel(name="bpe", a=model.a, b=model.b, state_names=model.state_names,
                        input_names=model.input_names, primitives=model.primitives, parameters=params)
     x0, ic_name = _initial_state(cfg["ic"], model=model, structure=structure)
@@ -178,18 +181,6 @@ def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure)
 
 
 # --------------------------------------------------------------------- post-processing
-@dataclass(frozen=True)
-class BPEExtras:
-    """What a BPE run adds to the generic study result."""
-
-    ledger: Ledger
-    run_fields: dict
-    tables: dict[str, pa.Table]
-    notes: list[str]
-    rating_exceeded: bool
-    extra_states: dict[str, np.ndarray]
-
-
 def constant_source_channels(
     *, ledger: Ledger, model: PlantModel, trajectory: Trajectory, integrator: IntervalIntegrator,
     vcc: float | str, iq: float, resets: bool = True,
@@ -253,15 +244,26 @@ def _peak_patch_voltages(model: PlantModel, z: np.ndarray, n_patches: int) -> np
     return peaks
 
 
-def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Ledger) -> BPEExtras:
-    """Everything a BPE run adds to the generic ledger (see the module docstring)."""
+#: Points of the ``mode_shapes`` stage table along the beam, clamp to tip (Fig. B.1).
+MODE_SHAPE_POINTS = 201
+
+
+def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Ledger,
+                    loop_energy: LoopEnergy | None = None) -> PostProcessed:
+    """Everything a BPE run adds to the generic ledger (see the module docstring).
+
+    ``loop_energy``: the study's :class:`~pipeline.energy.loop_energy.LoopEnergy` of
+    ``loop`` (its integrator is the ledger's); a new one when not given, until
+    :meth:`pipeline.systems.base.System.postprocess` passes it.
+    """
+    loop_energy = loop_energy if loop_energy is not None else LoopEnergy(loop)
     model, structure, circ = parts.model, parts.structure, parts.circuit
     settings = parts.settings
     z = trajectory.z
     time_s = trajectory.time_s
     fields: dict[str, Any] = {}
     notes: list[str] = []
-    tables: dict[str, pa.Table] = {}
+    tables: dict[str, dict[str, np.ndarray]] = {}
     extra_states: dict[str, np.ndarray] = {}
     exceeded = False
 
@@ -286,7 +288,7 @@ def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Le
     if circ is not None:
         fields["actuator_peak_voltage_V"] = float(peaks[actuator])
         opamp = settings["opamp"]
-        integrator = loop.integrator
+        integrator = loop_energy.integrator
         ledger, vcc_value = constant_source_channels(ledger=ledger, model=model, trajectory=trajectory,
                                                       integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"],
                                                       resets=loop.sampled)
@@ -326,12 +328,12 @@ def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Le
             grid = np.unique(np.concatenate([grid[grid != 0], [circ.n_ratio, *marks]]))
             poles = bpe_circuit.root_locus(structure=structure, circuit=circ, n_ratios=grid)
             n_pts, n_poles = poles.shape
-            tables["root_locus"] = pa.table({
+            tables["root_locus"] = {
                 "n_ratio": np.repeat(grid, n_poles),
                 "pole": np.tile(np.arange(n_poles, dtype=np.int32), n_pts),
                 "real_per_s": poles.real.ravel(),
                 "imag_rad_per_s": poles.imag.ravel(),
-            })
+            }
     else:
         # Open loop: the sensor's open-circuit voltage, v2 = -Theta_s^T r / C_p,s (BEAM2O.M).
         ss = bpe_circuit.open_loop_state_space(structure=structure, sensor=sensor)
@@ -343,11 +345,27 @@ def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Le
         freq, mag = bpe_circuit.sensor_bode_magnitude(
             structure=structure, sensor=sensor, actuator=actuator,
             frequency_hz=np.linspace(lo, hi, int(stages["bode_points"])))
-        tables["frequency_response"] = pa.table({"frequency_Hz": freq, "magnitude_V_per_V": mag})
+        tables["frequency_response"] = {"frequency_Hz": freq, "magnitude_V_per_V": mag}
+    # What the model figures (Fig. B.1, the open-loop marks of Figs. 4.7/4.8) need, so that
+    # they read the store instead of rebuilding the model: an eigenvalue problem of the
+    # 2n beam states and n x 201 shape values, on every run.
+    open_poles = bpe_circuit.open_loop_poles(structure=structure)
+    tables["open_loop_poles"] = {
+        "pole": np.arange(open_poles.size, dtype=np.int32),
+        "real_per_s": open_poles.real,
+        "imag_rad_per_s": open_poles.imag,
+    }
+    x = np.linspace(0.0, structure.length, MODE_SHAPE_POINTS)
+    psi, _ = mode_shapes(x=x, wavenumbers=structure.wavenumbers, length=structure.length)
+    tables["mode_shapes"] = {
+        "mode": np.repeat(np.arange(1, psi.shape[1] + 1, dtype=np.int32), x.size),
+        "x_m": np.tile(x, psi.shape[1]),
+        "shape": psi.T.ravel(),
+    }
     fields["natural_frequencies_Hz"] = bpe_circuit.natural_frequencies_hz(structure=structure).tolist()
     fields["rating_exceeded"] = exceeded
-    return BPEExtras(ledger=ledger, run_fields=fields, tables=tables, notes=notes,
-                     rating_exceeded=exceeded, extra_states=extra_states)
+    return PostProcessed(ledger=ledger, run_fields=fields, tables=tables, notes=notes,
+                         rating_exceeded=exceeded, extra_states=extra_states)
 
 
 def _settling(time_s: np.ndarray, r1: np.ndarray) -> float | None:
