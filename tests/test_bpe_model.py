@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -205,6 +206,128 @@ def test_stiffness_forms_agree_on_a_bare_beam():
     thesis = bm.assemble_piezostructure(**structure_kwargs(patches=(), n_modes=6, stiffness_form="thesis"))
     rr = bm.assemble_piezostructure(**structure_kwargs(patches=(), n_modes=6, stiffness_form="rayleigh_ritz"))
     np.testing.assert_allclose(rr.stiffness, thesis.stiffness, atol=1e-10 * np.abs(thesis.stiffness).max())
+
+
+#: Issue 13's narrow pairs: 0.6 in (actuator, pair1) and 0.5 in (sensor, pair2) on the 1 in beam [m].
+NARROW_WIDTHS = (0.6 * pz.INCH, 0.5 * pz.INCH)
+
+
+def narrow_patches() -> tuple[pz.PatchSpec, ...]:
+    return tuple(dataclasses.replace(p, width=w) for p, w in zip(thesis_data.patches(), NARROW_WIDTHS))
+
+
+def textbook_shape(x: float, beta: float, length: float) -> tuple[float, float, float]:
+    """``psi``, ``psi'`` [1/m] and ``psi''`` [1/m^2] of one cantilever mode, textbook form."""
+    b = beta / length
+    sigma = (np.cosh(beta) + np.cos(beta)) / (np.sinh(beta) + np.sin(beta))
+    u = b * x
+    psi = np.cosh(u) - np.cos(u) - sigma * (np.sinh(u) - np.sin(u))
+    slope = b * (np.sinh(u) + np.sin(u) - sigma * (np.cosh(u) - np.cos(u)))
+    curvature = b**2 * (np.cosh(u) + np.cos(u) - sigma * (np.sinh(u) + np.sin(u)))
+    return psi, slope, curvature
+
+
+def hand_patch_matrices(*, patches, widths, n_modes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The patches' share of ``K`` and ``M`` and their ``Theta``, derived by hand.
+
+    Per pair, with ``h`` the width the section is formed with:
+    ``Ip = (faces/3) h ((ts/2 + tp)^3 - (ts/2)^3)``, ``Sp = (faces/2) h ((ts/2 + tp)^2 -
+    (ts/2)^2)``, ``K += Ip Cphat int_p psi_i'' psi_j''`` and ``M += wp faces tp hp
+    int_p psi_i psi_j`` (adaptive quadrature, ``scipy.integrate.quad``, on the textbook
+    shapes), ``Theta[:, p] = Sp ehat (psi'(a2) - psi'(a1)) / tp`` (the curvature's
+    integral in closed form). ``Cphat = Epx / (1 - vp^2) + vp^2 Epy`` and ``ehat`` are
+    the hand forms of ``test_effective_constants_follow_the_material_matrices``.
+    """
+    beam, material = thesis_data.beam(), thesis_data.material()
+    vp, ex, ey = material.poisson, material.modulus_x, material.modulus_y
+    cphat = ex / (1 - vp**2) + vp**2 * ey
+    ehat = -(ex * material.d31 + vp * ex * material.d32) / (1 - vp**2) + vp * ey * material.d33
+    beta = bm.cantilever_wavenumbers(n_modes=n_modes)
+    length, half = beam.length, beam.thickness / 2
+    stiffness, mass = np.zeros((n_modes, n_modes)), np.zeros((n_modes, n_modes))
+    coupling = np.zeros((n_modes, len(patches)))
+    for p, (patch, h) in enumerate(zip(patches, widths)):
+        faces, tp = patch.face_count, patch.thickness
+        ip = faces / 3 * h * ((half + tp) ** 3 - half**3)
+        sp = faces / 2 * h * ((half + tp) ** 2 - half**2)
+        for i in range(n_modes):
+            for j in range(i, n_modes):
+                def curv(x):
+                    return textbook_shape(x, beta[i], length)[2] * textbook_shape(x, beta[j], length)[2]
+
+                def gram(x):
+                    return textbook_shape(x, beta[i], length)[0] * textbook_shape(x, beta[j], length)[0]
+
+                # absolute tolerances on the integrands' scale: off-diagonal entries can be near 0
+                scale = patch.length * (beta[i] * beta[j] / length**2) ** 2
+                k_ij = scipy.integrate.quad(curv, patch.start, patch.end, epsabs=1e-13 * scale, epsrel=1e-12)[0]
+                m_ij = scipy.integrate.quad(gram, patch.start, patch.end, epsabs=1e-13 * patch.length, epsrel=1e-12)[0]
+                stiffness[i, j] += ip * cphat * k_ij
+                mass[i, j] += material.density * faces * tp * patch.width * m_ij
+            ends = [textbook_shape(x, beta[i], length)[1] for x in (patch.start, patch.end)]
+            coupling[i, p] = sp * ehat * (ends[1] - ends[0]) / tp
+    upper = np.triu_indices(n_modes, 1)
+    stiffness.T[upper], mass.T[upper] = stiffness[upper], mass[upper]
+    return stiffness, mass, coupling
+
+
+def test_rayleigh_ritz_forms_each_section_with_its_own_width():
+    """Narrow pairs (0.6 in, 0.5 in on the 1 in beam) under ``rayleigh_ritz`` (reading note 10).
+
+    Check: the assembled ``K``, ``M`` and ``Theta`` equal the bare beam's matrices plus a
+    hand-derived patch share (:func:`hand_patch_matrices`, with the *patch* width in
+    ``Ip`` and ``Sp``) to 1e-9 of each matrix's largest entry, and the natural
+    frequencies are those of the hand matrices to 1e-9. The same hand model with the
+    beam width in ``Ip``, ``Sp`` (the listing's reading carried into ``rayleigh_ritz``,
+    as the code did before issue 13) is stiffer than the full-width pairs; the
+    physical one lies between the bare beam and the full-width pairs in every mode:
+    narrower pairs add less stiffness and less mass.
+    """
+    n_modes = 4
+    patches = narrow_patches()
+    narrow = bm.assemble_piezostructure(**structure_kwargs(patches=patches, n_modes=n_modes,
+                                                           stiffness_form="rayleigh_ritz"))
+    bare = bm.assemble_piezostructure(**structure_kwargs(patches=(), n_modes=n_modes, stiffness_form="rayleigh_ritz"))
+    full = bm.assemble_piezostructure(**structure_kwargs(n_modes=n_modes, stiffness_form="rayleigh_ritz"))
+    k_p, m_p, theta = hand_patch_matrices(patches=patches, widths=NARROW_WIDTHS, n_modes=n_modes)
+    for name, got, expected in (("stiffness", narrow.stiffness, bare.stiffness + k_p),
+                                ("mass", narrow.mass, bare.mass + m_p), ("coupling", narrow.coupling, theta)):
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9 * np.abs(expected).max(), err_msg=name)
+    hand_wn = np.sqrt(scipy.linalg.eigh(bare.stiffness + k_p, bare.mass + m_p, eigvals_only=True))
+    np.testing.assert_allclose(narrow.natural_frequencies, hand_wn, rtol=1e-9)
+    assert narrow.notes == ()
+    # measured: 15.11 Hz bare, 18.24 Hz narrow, 19.44 Hz full width; 21.27 Hz with the beam width
+    assert np.all(bare.natural_frequencies < narrow.natural_frequencies)
+    assert np.all(narrow.natural_frequencies < full.natural_frequencies)
+    beam_width = (thesis_data.beam().width,) * 2
+    k_listing, _, _ = hand_patch_matrices(patches=patches, widths=beam_width, n_modes=n_modes)
+    listing_wn = np.sqrt(scipy.linalg.eigh(bare.stiffness + k_listing, bare.mass + m_p, eigvals_only=True))
+    assert listing_wn[0] > full.natural_frequencies[0]
+
+
+def test_thesis_form_keeps_the_listings_width_and_says_so():
+    """``thesis`` forms Ip, Sp with the beam width (BEAM1.M): narrow pairs change only the
+    mass and capacitance, exactly in the width ratio, and each narrow pair gets a note;
+    on the thesis' data (both widths 1 in) the two forms share their section."""
+    patches = narrow_patches()
+    narrow = bm.assemble_piezostructure(**structure_kwargs(patches=patches, stiffness_form="thesis"))
+    full = bm.assemble_piezostructure(**structure_kwargs(stiffness_form="thesis"))
+    np.testing.assert_array_equal(narrow.stiffness, full.stiffness)
+    np.testing.assert_array_equal(narrow.coupling, full.coupling)
+    ratios = np.array(NARROW_WIDTHS) / thesis_data.beam().width
+    np.testing.assert_allclose(np.diag(narrow.capacitance), ratios * np.diag(full.capacitance), rtol=1e-14)
+    assert len(narrow.notes) == 2
+    for index, (note, width) in enumerate(zip(narrow.notes, NARROW_WIDTHS), start=1):
+        assert "\n" not in note and f"patch {index} is {width:g} m wide" in note and "beam width" in note
+    assert full.notes == ()
+    # through the run's own configuration path, one narrow pair: one note
+    run = thesis_data.structure(f"system.patches.pair2.width={NARROW_WIDTHS[1]}")
+    assert len(run.notes) == 1 and run.notes[0].startswith("patch 2 ")
+    for width, beam_width in ((0.01, 0.0254), (0.0254, 0.0254)):
+        patch = dataclasses.replace(thesis_data.patches()[0], width=width)
+        beam = dataclasses.replace(thesis_data.beam(), width=beam_width)
+        assert bm.section_width(beam=beam, patch=patch, stiffness_form="thesis") == beam_width
+        assert bm.section_width(beam=beam, patch=patch, stiffness_form="rayleigh_ritz") == width
 
 
 def test_bare_beam_has_the_euler_bernoulli_frequencies():
@@ -492,6 +615,14 @@ def test_bad_geometry_is_refused():
     with pytest.raises(ModelError) as err:
         bm.assemble_piezostructure(**structure_kwargs(patches=outside))
     _one_line(err, "outside the beam")
+    wide = (pz.PatchSpec(start=0.1, end=0.2, thickness=1e-4, width=1.01 * beam.width),)
+    for form in bm.STIFFNESS_FORMS:
+        with pytest.raises(ModelError) as err:
+            bm.assemble_piezostructure(**structure_kwargs(patches=wide, stiffness_form=form))
+        _one_line(err, "wider than the beam")
+    with pytest.raises(ModelError) as err:
+        thesis_data.parts("system.patches.pair1.width=0.1")
+    _one_line(err, "patch 1 is 0.1 m wide, wider than the beam (0.0254 m)")
     overlapping = thesis_data.patches() + (pz.PatchSpec(start=0.2, end=0.25, thickness=1e-4, width=0.02),)
     with pytest.raises(ModelError) as err:
         bm.assemble_piezostructure(**structure_kwargs(patches=overlapping))

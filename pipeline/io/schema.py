@@ -7,8 +7,8 @@ Layout under ``root``::
     ledger/<run_id>.parquet    one row per sample and primitive
     totals/<run_id>.parquet    one row per primitive
     states/<run_id>.parquet    one row per sample and state/input channel
-    root_locus/<run_id>.parquet          BPE stage output: closed-loop poles against N
-    frequency_response/<run_id>.parquet  BPE stage output: sensor/actuator Bode magnitude
+    <stage table>/<run_id>.parquet  a system's stage outputs (System.stage_tables; the BPE's
+                               root_locus, frequency_response, open_loop_poles, mode_shapes)
     allocation/<run_id>.parquet  whole-transient energy matrices W_p (stable runs)
     recordings/<run_id>.rrd    the rerun recording (optional)
 

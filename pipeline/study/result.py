@@ -251,7 +251,7 @@ def execute_study(study: Study) -> StudyResult:
         ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
     notes = []
     status = "ok"
-    extras = get_system(study.system).postprocess(parts=study.parts, loop=study.loop,
+    extras = get_system(study.system).postprocess(parts=study.parts, loop_energy=study.loop_energy,
                                                   trajectory=trajectory, ledger=ledger)
     if extras is not None:
         ledger = extras.ledger

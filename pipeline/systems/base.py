@@ -15,9 +15,9 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from pipeline.core.primitives import PlantModel
-from pipeline.dynamics.loop import Loop
 from pipeline.dynamics.simulate import SimulationError, Trajectory
 from pipeline.energy.ledger import Ledger
+from pipeline.energy.loop_energy import LoopEnergy
 
 
 class FieldType(str, enum.Enum):
@@ -132,9 +132,10 @@ class System(Protocol):
         SimulationError with one line naming the bad setting)."""
         ...
 
-    def postprocess(self, *, parts: SystemParts, loop: Loop, trajectory: Trajectory,
+    def postprocess(self, *, parts: SystemParts, loop_energy: LoopEnergy, trajectory: Trajectory,
                     ledger: Ledger) -> PostProcessed | None:
-        """What the system adds to a simulated run (None: nothing)."""
+        """What the system adds to a simulated run (None: nothing); ``loop_energy`` is the
+        study's (its loop, integrator and crossings, already built)."""
         ...
 
 

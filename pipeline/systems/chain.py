@@ -488,7 +488,7 @@ class ChainSystem:
         x0 = initial_state(spec=spec, ic=cfg["ic"])
         return SystemParts(model=chain_model(spec), x0=x0, ic_name=str(cfg["ic"].get("name")), context=spec)
 
-    def postprocess(self, *, parts: SystemParts, loop: Any, trajectory: Any, ledger: Any) -> None:
+    def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The chain adds nothing to the generic ledger."""
         return None
 

@@ -205,7 +205,7 @@ class SMDSystem:
             )
         return SystemParts(model=model, x0=x0, ic_name=str(ic.get("name")))
 
-    def postprocess(self, *, parts: SystemParts, loop: Any, trajectory: Any, ledger: Any) -> None:
+    def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The SMD adds nothing to the generic ledger."""
         return None
 

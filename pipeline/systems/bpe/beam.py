@@ -20,12 +20,18 @@ Rayleigh-Ritz with modal coordinates ``r`` gives ``M r'' + D r' + K r = Theta v`
   * ``"thesis"``: BEAM1.M as published, ``K_ij = mu_i^2 mu_j^2 (Is Cshat int_0^l
     psi_i psi_j + sum_p Ip Cphat int_p psi_i psi_j)`` with ``mu = beta / l``. Over
     the whole beam this equals the curvature integral; over a patch it does not.
+    Each pair's ``Ip`` and ``Sp`` are formed with the *beam* width ``hs``, as the
+    listing does (reading note 10); a patch narrower than the beam is then stiffer
+    and more strongly coupled than its section, and the structure's ``notes`` say so.
     The published frequencies and poles come from this form.
   * ``"rayleigh_ritz"``: section 3.2.1's ``K = Is Cshat int_0^l psi'' psi''^T +
-    sum_p Ip Cphat int_p psi'' psi''^T``. It raises the first three frequencies
-    (first: 19.44 Hz against 14.67 Hz) and lowers the fourth slightly.
+    sum_p Ip Cphat int_p psi'' psi''^T``, with each pair's ``Ip`` and ``Sp`` formed
+    with its own width ``hp`` (the piezo section's moments). On the thesis' data
+    (``hp = hs``) it raises the first three frequencies (first: 19.44 Hz against
+    14.67 Hz) and lowers the fourth slightly.
 
-- coupling ``Theta[:, p] = Sp ehat int_p psi'' dx / tp`` [N/V];
+- coupling ``Theta[:, p] = Sp ehat int_p psi'' dx / tp`` [N/V] (``Sp`` with the width
+  the stiffness form names);
 - capacitance ``C_p = diag(ep (2 tp hp) (a2 - a1) / tp^2)`` [F];
 - modal damping ``D = M diag(2 zeta wn)``, ``wn = sort(sqrt(eig(M^-1 K)))`` [N s/m].
 
@@ -124,6 +130,9 @@ class Piezostructure:
         Modal damping ratio [-].
     quadrature_points : int
         Gauss-Legendre points per segment.
+    notes : tuple of str
+        Readings of the model a run should report, one line each (a ``"thesis"``
+        structure whose patches are narrower than the beam); empty when there are none.
     """
 
     mass: np.ndarray
@@ -137,6 +146,7 @@ class Piezostructure:
     stiffness_form: str
     zeta: float
     quadrature_points: int
+    notes: tuple[str, ...] = ()
 
     @property
     def n_modes(self) -> int:
@@ -290,8 +300,10 @@ def resolve_quadrature_points(*, quadrature_points: int | None, n_modes: int) ->
 def validate_layout(*, beam: BeamSpec, patches: Sequence[PatchSpec]) -> None:
     """Raise :class:`ModelError` if a patch leaves the beam or two patches overlap.
 
-    Two patches overlap when they share a face and their spans share more than a
-    point; a pair occupies both faces.
+    A patch leaves the beam when its span runs past either end or it is wider than the
+    beam (a surface-mounted patch cannot overhang the face it is bonded to). Two
+    patches overlap when they share a face and their spans share more than a point; a
+    pair occupies both faces.
 
     Parameters
     ----------
@@ -303,12 +315,37 @@ def validate_layout(*, beam: BeamSpec, patches: Sequence[PatchSpec]) -> None:
             raise ModelError(
                 f"patch {index} spans [{patch.start:g}, {patch.end:g}] m, outside the beam [0, {beam.length:g}] m"
             )
+        if patch.width > beam.width:
+            raise ModelError(f"patch {index} is {patch.width:g} m wide, wider than the beam ({beam.width:g} m)")
     for i, first in enumerate(patches):
         for j in range(i + 1, len(patches)):
             second = patches[j]
             shared = first.occupied_faces & second.occupied_faces
             if shared and first.start < second.end and second.start < first.end:
                 raise ModelError(f"patches {i + 1} and {j + 1} overlap on the {'/'.join(sorted(shared))} face")
+
+
+def section_width(*, beam: BeamSpec, patch: PatchSpec, stiffness_form: str) -> float:
+    """Width a patch's ``Ip`` and ``Sp`` are formed with under ``stiffness_form`` [m].
+
+    ``"thesis"``: the beam width ``hs``, as BEAM1.M's listing has it; ``"rayleigh_ritz"``:
+    the patch width ``hp``, the piezo section's own (reading note 10).
+
+    Parameters
+    ----------
+    beam : BeamSpec
+    patch : PatchSpec
+    stiffness_form : str
+        ``"thesis"`` or ``"rayleigh_ritz"``.
+
+    Returns
+    -------
+    width : float
+        [m].
+    """
+    if stiffness_form not in STIFFNESS_FORMS:
+        raise ModelError(f"stiffness_form must be one of {STIFFNESS_FORMS}, got {stiffness_form!r}")
+    return float(beam.width) if stiffness_form == "thesis" else float(patch.width)
 
 
 def compute_modal_damping(*, mass: np.ndarray, stiffness: np.ndarray, zeta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -361,7 +398,8 @@ def assemble_piezostructure(
         Number of cantilever mode shapes retained (the thesis' value is in
         ``conf/system/bpe.yaml``).
     stiffness_form : str
-        ``"thesis"`` or ``"rayleigh_ritz"`` (module docstring, reading note 1).
+        ``"thesis"`` or ``"rayleigh_ritz"`` (module docstring, reading notes 1 and 10):
+        the stiffness integral and the width of each pair's ``Ip``, ``Sp``.
     zeta : float
         Modal damping ratio [-].
     quadrature_points : int or None
@@ -370,6 +408,13 @@ def assemble_piezostructure(
     Returns
     -------
     Piezostructure
+        Its ``notes`` name each patch narrower than the beam under ``"thesis"``.
+
+    Raises
+    ------
+    ModelError
+        One line: a patch off the beam, wider than it or overlapping another, or a bad
+        setting.
     """
     if stiffness_form not in STIFFNESS_FORMS:
         raise ModelError(f"stiffness_form must be one of {STIFFNESS_FORMS}, got {stiffness_form!r}")
@@ -394,10 +439,18 @@ def assemble_piezostructure(
     stiffness = beam.second_moment * cshat * curvature
     coupling = np.zeros((beta.size, len(patches)))
     capacitance = np.zeros((len(patches), len(patches)))
+    notes = []
     for p, patch in enumerate(patches):
         gram, curvature, curvature_sum = segment_integrals(patch.start, patch.end)
+        width = section_width(beam=beam, patch=patch, stiffness_form=stiffness_form)
+        if width != patch.width:
+            # only the listing's reading differs from the physical section; say where it applies
+            notes.append(
+                f"patch {p + 1} is {patch.width:g} m wide but its Ip, Sp use the beam width {beam.width:g} m "
+                f"(stiffness_form=thesis, BEAM1.M's listing; rayleigh_ritz uses the patch width)"
+            )
         second_moment, first_moment = compute_section_properties(
-            patch=patch, beam_width=beam.width, beam_thickness=beam.thickness
+            patch=patch, width=width, beam_thickness=beam.thickness
         )
         faces = patch.face_count
         mass = mass + material.density * faces * patch.thickness * patch.width * gram
@@ -423,4 +476,5 @@ def assemble_piezostructure(
         stiffness_form=stiffness_form,
         zeta=float(zeta),
         quadrature_points=points,
+        notes=tuple(notes),
     )

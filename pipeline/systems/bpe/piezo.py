@@ -15,7 +15,10 @@ field) and reduced to three scalars used by the Rayleigh-Ritz integrals:
 - ``cphat``: the effective bending modulus of the ceramic [Pa].
 
 The section properties of a pair (``Ip``, ``Sp``) include both faces, and so do the
-mass and capacitance factors ``2 * tp * hp``: a "pair" is two patches. A single-face
+mass and capacitance factors ``2 * tp * hp``: a "pair" is two patches. ``Ip`` and
+``Sp`` are formed with the patch width ``hp`` (section 3.2.1, the physical section) or,
+as BEAM1.M's listing does, with the beam width ``hs`` (reading note 10; the thesis'
+data cannot tell them apart, ``hs = hp = 1 in``). A single-face
 patch (``faces="top"`` or ``"bottom"``) takes half of each; the shift of the neutral
 axis that a single patch would cause is ignored, as the thesis never uses one.
 
@@ -95,8 +98,10 @@ class PatchSpec:
     thickness : float
         Thickness ``tp`` of one patch [m].
     width : float
-        Width ``hp`` of the patch [m] (enters mass and capacitance; BEAM1.M forms the
-        section properties ``Ip``, ``Sp`` with the beam width).
+        Width ``hp`` of the patch [m], at most the beam's. It enters the mass and
+        capacitance, and under ``stiffness_form="rayleigh_ritz"`` the section
+        properties ``Ip``, ``Sp``; ``"thesis"`` forms those with the beam width, as
+        BEAM1.M's listing does (reading note 10).
     faces : str
         ``"pair"`` (a patch on each face, the thesis' arrangement), ``"top"`` or
         ``"bottom"``.
@@ -255,27 +260,36 @@ def compute_effective_constants(*, material: PiezoMaterial) -> PiezoConstants:
     )
 
 
-def compute_section_properties(*, patch: PatchSpec, beam_width: float, beam_thickness: float) -> tuple[float, float]:
+def compute_section_properties(*, patch: PatchSpec, width: float, beam_thickness: float) -> tuple[float, float]:
     """Second and first area moments of a patch (pair) about the beam mid-plane.
+
+    Reading note 10: section 3.2.1's ``Ip`` and ``Sp`` are the piezo section's own
+    moments, formed with the patch width ``hp``; BEAM1.M's listing forms them with the
+    beam width ``hs``. The caller chooses (:func:`pipeline.systems.bpe.beam.section_width`):
+    ``hs`` under ``stiffness_form="thesis"``, ``hp`` under ``"rayleigh_ritz"``. The two
+    agree on the thesis' data (``hs = hp = 1 in``).
 
     Parameters
     ----------
     patch : PatchSpec
-    beam_width : float
-        Beam width ``hs`` [m] (BEAM1.M uses it, not the patch width).
+    width : float
+        Width ``h`` the moments are formed with [m]: ``hp`` (the physical section) or
+        ``hs`` (BEAM1.M's listing).
     beam_thickness : float
         Beam thickness ``ts`` [m].
 
     Returns
     -------
     second_moment : float
-        ``Ip = (2/3) hs ((ts/2 + tp)^3 - (ts/2)^3)`` for a pair [m^4].
+        ``Ip = (2/3) h ((ts/2 + tp)^3 - (ts/2)^3)`` for a pair [m^4].
     first_moment : float
-        ``Sp = hs ((ts/2 + tp)^2 - (ts/2)^2)`` for a pair [m^3].
+        ``Sp = h ((ts/2 + tp)^2 - (ts/2)^2)`` for a pair [m^3].
     """
+    if not width > 0:
+        raise ModelError(f"section width must be positive, got {width!r}")
     half = beam_thickness / 2.0
     outer = half + patch.thickness
     faces = patch.face_count
-    second_moment = faces / 3.0 * beam_width * (outer**3 - half**3)
-    first_moment = faces / 2.0 * beam_width * (outer**2 - half**2)
+    second_moment = faces / 3.0 * width * (outer**3 - half**3)
+    first_moment = faces / 2.0 * width * (outer**2 - half**2)
     return second_moment, first_moment

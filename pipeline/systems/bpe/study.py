@@ -248,21 +248,21 @@ def _peak_patch_voltages(model: PlantModel, z: np.ndarray, n_patches: int) -> np
 MODE_SHAPE_POINTS = 201
 
 
-def postprocess_bpe(*, parts: BPEParts, loop, trajectory: Trajectory, ledger: Ledger,
-                    loop_energy: LoopEnergy | None = None) -> PostProcessed:
+def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Trajectory,
+                    ledger: Ledger) -> PostProcessed:
     """Everything a BPE run adds to the generic ledger (see the module docstring).
 
-    ``loop_energy``: the study's :class:`~pipeline.energy.loop_energy.LoopEnergy` of
-    ``loop`` (its integrator is the ledger's); a new one when not given, until
-    :meth:`pipeline.systems.base.System.postprocess` passes it.
+    ``loop_energy``: the study's :class:`~pipeline.energy.loop_energy.LoopEnergy` (its
+    integrator and crossings are the ledger's).
     """
-    loop_energy = loop_energy if loop_energy is not None else LoopEnergy(loop)
+    loop = loop_energy.loop
     model, structure, circ = parts.model, parts.structure, parts.circuit
     settings = parts.settings
     z = trajectory.z
     time_s = trajectory.time_s
     fields: dict[str, Any] = {}
     notes: list[str] = []
+    notes.extend(structure.notes)  # readings of the model a run should report (reading note 10)
     tables: dict[str, dict[str, np.ndarray]] = {}
     extra_states: dict[str, np.ndarray] = {}
     exceeded = False

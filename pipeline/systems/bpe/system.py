@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from pipeline.dynamics.loop import Loop
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.ledger import Ledger
+from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts
 from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
 from pipeline.systems.bpe.study import build_bpe_parts, postprocess_bpe
@@ -104,9 +104,9 @@ class BPESystem:
         parts = build_bpe_parts(cfg)
         return SystemParts(model=parts.model, x0=parts.x0, ic_name=parts.ic_name, context=parts)
 
-    def postprocess(self, *, parts: SystemParts, loop: Loop, trajectory: Trajectory,
+    def postprocess(self, *, parts: SystemParts, loop_energy: LoopEnergy, trajectory: Trajectory,
                     ledger: Ledger) -> PostProcessed:
-        return postprocess_bpe(parts=parts.context, loop=loop, trajectory=trajectory, ledger=ledger)
+        return postprocess_bpe(parts=parts.context, loop_energy=loop_energy, trajectory=trajectory, ledger=ledger)
 
 
 SYSTEM = BPESystem()
