@@ -59,8 +59,6 @@ DEFAULT_STORE = Path(DEFAULT_STORE_ROOT)
 DEFAULT_OUT = Path("outputs/figures")
 
 #: Rating of the thesis' 741 op-amp [W] (section 4.2, Franco 1988), used when a run's
-#: configuration does not carry ``system.opamp.power_rating``.
-OPAMP_RATING_W = 0.57
 
 #: Experiments whose runs the BPE figures can be drawn from, in order of preference.
 BPE_OPEN_LOOP_EXPERIMENTS = ("fig4_5", "fig4_6", "fig4_9")
@@ -359,8 +357,9 @@ def _draw_bpe_primitive(*, root: Path, name: str, primitive: str, title: str,
         raise MissingRunError(f"run {run['run_id']} has no primitive {primitive!r}")
     limit = None
     if rating:
-        value = read_config_value(run, "system.opamp.power_rating", OPAMP_RATING_W)
-        limit = (float(value), f"op-amp rating {value:g} W")
+        # The rating the run was checked against, from its own configuration.
+        value = read_config_value(run, "system.opamp.power_rating")
+        limit = None if value is None else (float(value), f"op-amp rating {value:g} W")
     # W(t) would dwarf a single primitive's energy; the beam's figures show it.
     return plots.plot_power_energy(ledger=ledger, primitives=[primitive], title=title, caption=describe_run(run),
                                    show_stored=False, time_limit=time_limit, power_limit=limit)

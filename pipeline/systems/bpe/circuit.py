@@ -631,7 +631,6 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
         ``bpe``: states in the module's order, no inputs, the primitives of the
         module docstring; ``parameters`` holds the circuit's values only.
     """
-    n = structure.n_modes
     desc = assemble_loop_descriptor(structure=structure, circuit=circuit)
     a = np.linalg.solve(desc.e, desc.f)
     size = a.shape[0]
@@ -642,31 +641,45 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
         rate, value = currents[name]
         return rate @ a + value
 
-    def unit(index: int) -> np.ndarray:
-        row = np.zeros(size)
-        row[index] = 1.0
-        return row
-
-    v1 = unit(states[circuit.actuator])
-    v2 = unit(states[circuit.sensor])
-    v_out = v1 / circuit.n_ratio
-    source_effort = -circuit.k * v2
-    i_out = flow("output")
-
     prims = _mechanical_primitives(structure=structure, generator=a)
+    prims += _patch_primitives(structure=structure, states=states, generator=a)
+    prims += _circuit_primitives(circuit=circuit, states=states, generator=a, flow=flow)
+    state_names = _mechanical_state_names(structure.n_modes) + ("actuator_voltage_v1_V", "sensor_voltage_v2_V")
+    state_names += tuple(f"piezo{p + 1}_voltage_V" for p in sorted(circuit.open_patches))
+    return PlantModel(
+        name="bpe",
+        a=a,
+        b=np.zeros((size, 0)),
+        state_names=state_names,
+        input_names=(),
+        primitives=tuple(prims),
+        parameters=_circuit_parameters(circuit),
+    )
+
+
+def _unit_row(size: int, index: int) -> np.ndarray:
+    row = np.zeros(size)
+    row[index] = 1.0
+    return row
+
+
+def _patch_primitives(*, structure: Piezostructure, states: dict[int, int], generator: np.ndarray) -> list[Primitive]:
+    """Each patch's capacitance (storage) and its electromechanical port (coupling)."""
+    n, size = structure.n_modes, generator.shape[0]
+    prims = []
     for p in range(structure.n_patches):
-        voltage = unit(states[p]) if p in states else np.zeros(size)
+        voltage = _unit_row(size, states[p]) if p in states else np.zeros(size)
         prims.append(
             Primitive.storage_element(
                 name=f"piezo{p + 1}_capacitance",
                 domain="electrical",
                 energy=structure.capacitance[p, p] * np.outer(voltage, voltage),
-                generator=a,
+                generator=generator,
                 description=f"electrical energy 1/2 C_p v^2 of patch {p + 1}" + ("" if p in states else " (shorted)"),
             )
         )
     for p in range(structure.n_patches):
-        voltage = unit(states[p]) if p in states else np.zeros(size)
+        voltage = _unit_row(size, states[p]) if p in states else np.zeros(size)
         motional = np.zeros(size)
         motional[n : 2 * n] = -structure.coupling[:, p]
         prims.append(
@@ -679,13 +692,27 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
                 description=f"power from the beam into patch {p + 1}'s electrical side, v_p (-Theta_p^T r')",
             )
         )
+    return prims
+
+
+def _circuit_primitives(*, circuit: CircuitSpec, states: dict[int, int], generator: np.ndarray,
+                        flow) -> list[Primitive]:
+    """The charge amplifier's primitives: C_f, R_f, R_i, R_o, the op-amp's internal source,
+    the transformer, and the op-amp seen as a whole (aggregate) and at its output (coupling).
+    ``flow(name)`` is a branch current's row over the state."""
+    size = generator.shape[0]
+    v1 = _unit_row(size, states[circuit.actuator])
+    v2 = _unit_row(size, states[circuit.sensor])
+    v_out = v1 / circuit.n_ratio
+    source_effort = -circuit.k * v2
+    i_out = flow("output")
     cf_voltage = v2 - v_out
-    prims += [
+    prims = [
         Primitive.storage_element(
             name="feedback_capacitor",
             domain="electrical",
             energy=circuit.c_f * np.outer(cf_voltage, cf_voltage),
-            generator=a,
+            generator=generator,
             description="feedback capacitor C_f, voltage v2 - v1/N",
         ),
         Primitive.from_port(
@@ -749,9 +776,12 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
             description="op-amp output terminal: voltage v to ground, current i out of the op-amp (Fig. 3.5)",
         ),
     ]
-    state_names = _mechanical_state_names(n) + ("actuator_voltage_v1_V", "sensor_voltage_v2_V")
-    state_names += tuple(f"piezo{p + 1}_voltage_V" for p in sorted(circuit.open_patches))
-    parameters = {
+    return prims
+
+
+def _circuit_parameters(circuit: CircuitSpec) -> dict:
+    """The circuit's values for the runs table (:attr:`PlantModel.parameters`)."""
+    return {
         "opamp_gain_k": float(circuit.k),
         "r_i_ohm": float(circuit.r_i),
         "r_o_ohm": float(circuit.r_o),
@@ -762,15 +792,6 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
         "actuator_patch": int(circuit.actuator) + 1,
         "open_patches": ",".join(str(p + 1) for p in sorted(circuit.open_patches)),
     }
-    return PlantModel(
-        name="bpe",
-        a=a,
-        b=np.zeros((size, 0)),
-        state_names=state_names,
-        input_names=(),
-        primitives=tuple(prims),
-        parameters=parameters,
-    )
 
 
 def tip_to_modal_displacement(*, tip_displacement: float, structure: Piezostructure) -> float:
