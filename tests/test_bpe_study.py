@@ -70,8 +70,10 @@ def test_opamp_models_ratio_and_ratings_are_reported(thesis_run):
     assert thesis_run.status == "rating_exceeded"
     assert f"{rating:.4g} W rating" in thesis_run.status_detail
     assert fields["actuator_peak_voltage_V"] == pytest.approx(80, rel=0.05)  # "about 80 volts"
-    assert fields["vcc_V"] == pytest.approx(np.max(np.abs(
-        thesis_run.trajectory.z @ thesis_run.study.model.primitive("opamp_output").effort)))
+    # vcc=auto is BEAM4.M's peak output voltage, taken between samples too: at least the
+    # sampled peak, and within the grid's reach of it.
+    sampled = np.max(np.abs(thesis_run.trajectory.z @ thesis_run.study.model.primitive("opamp_output").effort))
+    assert sampled <= fields["vcc_V"] <= sampled * (1 + 1e-4)
 
 
 def test_both_opamp_models_share_one_rating():
@@ -112,8 +114,9 @@ def test_abs_current_integral_is_exact_against_fine_quadrature(thesis_run):
 def test_settling_times_open_and_closed_from_beam2_amplitude():
     result = execute_study(build_study(compose_cfg("ic=bpe_beam2", "recording=off")))
     step = 4.0 / 6000
-    assert abs(result.run_fields["settling_time_5pct_s"] - 3.363) <= step
-    assert abs(result.run_fields["settling_time_5pct_open_s"] - 3.958) <= step
+    # The thesis' figures are BEAM2.M's sampled definition; the exact times lie after them.
+    assert abs(result.run_fields["settling_time_5pct_sampled_s"] - 3.363) <= step
+    assert abs(result.run_fields["settling_time_5pct_open_sampled_s"] - 3.958) <= step
 
 
 def test_unstable_loop_completes_and_says_so(tmp_path):

@@ -2,11 +2,12 @@
 
 A run's tables (:meth:`pipeline.study.result.StudyResult.to_columns`) are first dicts of
 columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
-:class:`Nullable` (floats whose NaN is stored as null). :func:`pipeline.io.tables.build_table`
+:class:`Nullable` (floats where NaN means "no value"). :func:`pipeline.io.tables.build_table`
 makes a pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
 dicts of many runs first, which is what a batch does for each row group (one arrow
 conversion per column and chunk of points instead of one per point: the conversions'
-fixed cost was a fifth of a batch point's time).
+fixed cost was a fifth of a batch point's time). Every non-finite float of any column is
+stored as null (:func:`pipeline.io.tables.finite_or_null`, one rule at the table boundary).
 """
 
 from __future__ import annotations
@@ -38,7 +39,12 @@ class Categorical:
 
 @dataclass(frozen=True)
 class Nullable:
-    """Float values, shape (K,), with NaN (and infinities) stored as null."""
+    """Float values, shape (K,), where NaN means "no value" (a storage-only column's
+    other rows, a whole-transient total with no closed form).
+
+    The store holds null for them, as for every non-finite float of any column
+    (:func:`pipeline.io.tables.finite_or_null`); the wrapper says the NaN is expected.
+    """
 
     values: np.ndarray
 
@@ -69,16 +75,17 @@ def concat_columns(parts: list[dict]) -> dict:
 
 def columns_to_frame(columns: dict):
     """A dict of columns as a pandas DataFrame: categorical labels as ``pandas.Categorical``,
-    :class:`Nullable` values with NaN where the store holds null."""
+    floats with NaN (pandas' missing value) wherever the store holds null: every
+    non-finite value, as :func:`pipeline.io.tables.finite_or_null` stores it."""
     import pandas as pd
 
     data = {}
     for name, column in columns.items():
         if isinstance(column, Categorical):
             data[name] = pd.Categorical.from_codes(column.codes, categories=list(column.levels))
-        elif isinstance(column, Nullable):
-            values = np.asarray(column.values, dtype=float)
-            data[name] = np.where(np.isfinite(values), values, np.nan)
         else:
-            data[name] = np.asarray(column)
+            values = np.asarray(column.values if isinstance(column, Nullable) else column)
+            if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+                values = np.where(np.isfinite(values), values, np.nan)
+            data[name] = values
     return pd.DataFrame(data)

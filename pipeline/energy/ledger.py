@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -27,6 +28,7 @@ from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.crossings import SignalCrossings
 from pipeline.energy.gross_split import split_quadratic
 from pipeline.energy.loop_energy import LoopEnergy
+from pipeline.energy.peaks import QuadraticSignal, last_time_at_or_above
 
 
 # --------------------------------------------------------------------------- results
@@ -43,6 +45,10 @@ class ChannelInfo:
     kind: Kind
     domain: str
     description: str = ""
+    #: The channel's power as a function of the loop state
+    #: (:mod:`pipeline.energy.peaks`), for its exact peak between samples; None: the
+    #: peak is the largest sample value.
+    peak_signal: Any = dataclasses.field(default=None, repr=False, compare=False)
 
 
 @dataclass(eq=False)
@@ -158,12 +164,49 @@ class Ledger:
         )
 
 
-def energy_settling_time(*, stored_J: np.ndarray, period: float, fraction: float = 0.01) -> float | None:
-    """Energy settling time as ENERGY1A.M defines it.
+def energy_settling_time(*, loop_energy: LoopEnergy, trajectory: Trajectory, fraction: float = 0.01) -> float | None:
+    """The exact energy settling time: the last instant at which the stored energy is
+    at least ``fraction`` of the initial energy.
+
+    The stored energy is a quadratic form of the loop state, known in closed form
+    between samples (:func:`pipeline.energy.peaks.last_time_at_or_above`), so the time
+    does not depend on the sample grid. ENERGY1A.M's sampled figure is
+    :func:`energy_settling_time_sampled`.
+
+    Parameters
+    ----------
+    loop_energy : LoopEnergy
+        Of the simulated loop (its integrator and storage matrices).
+    trajectory : Trajectory
+    fraction : float
+        Threshold as a fraction of the initial energy (0.01: the 1 % settling time).
+
+    Returns
+    -------
+    float or None
+        Settling time [s]; 0 when the energy starts below the threshold; None when it
+        is still at or above it at the end of the horizon.
+    """
+    loop = loop_energy.loop
+    lmap = loop.signal_map
+    nz = lmap.shape[1]
+    stored = sum((0.5 * (lmap.T @ p.storage @ lmap) for p in loop.model.primitives if p.kind is Kind.STORAGE),
+                 np.zeros((nz, nz)))
+    signal = QuadraticSignal(stored)
+    w0 = float(signal.values(trajectory.z[:1])[0])
+    if not w0 > 0:
+        return 0.0
+    return last_time_at_or_above(integrator=loop_energy.integrator, trajectory=trajectory, signal=signal,
+                                 threshold=fraction * w0, resets=loop.sampled).time_s
+
+
+def energy_settling_time_sampled(*, stored_J: np.ndarray, period: float, fraction: float = 0.01) -> float | None:
+    """Energy settling time as ENERGY1A.M defines it, on the samples.
 
     ENERGY1A.M keeps ``h``, the (1-based) index of the last sample whose stored energy
     is still at least ``fraction`` of the initial energy, and reports ``T * h``: the
-    time of the first sample after it.
+    time of the first sample after it. It depends on the sample grid (the thesis'
+    comparison figure); :func:`energy_settling_time` is the exact one.
 
     Parameters
     ----------

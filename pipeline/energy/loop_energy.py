@@ -16,12 +16,13 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from pipeline.core.primitives import Kind
 from pipeline.core.quadratic import pair_coefficients
 from pipeline.dynamics.loop import Loop
 from pipeline.energy.gross_split import SplitPlan
-from pipeline.energy.integrator import IntegratorError, IntervalIntegrator
+from pipeline.energy.integrator import IntervalIntegrator
 
 
 #: A storage channel whose power matrix is its stored energy's rate to this (relative)
@@ -32,6 +33,104 @@ STORAGE_RATE_RTOL = 1e-12
 #: A Gramian balance error below this many ulps of its terms is rounding: the second
 #: route to the interval Gramians is then not tried.
 GRAMIAN_ROUNDING_ULPS = 64
+
+
+#: A mode counts as decaying only with a damping ratio above this [-]: one that needs
+#: more than about 1e10 of its own periods to decay is marginal for every purpose here.
+DAMPING_FLOOR = 1e-10
+
+
+@dataclass(frozen=True)
+class Stability:
+    """A loop's stability, decided eigenvalue by eigenvalue (:func:`loop_stability`).
+
+    Every rate is the continuous equivalent: ``Re lambda`` of the generator, or
+    ``ln|mu| / T`` of the one-period map of a sampled loop.
+
+    Parameters
+    ----------
+    rate : ndarray, shape (n,)
+        Each mode's decay rate as computed [1/s] (``-inf`` for a deadbeat mode).
+    frequency : ndarray, shape (n,)
+        Its angular frequency ``|Im lambda|`` (``|arg mu| / T``) [rad/s].
+    lower, upper : ndarray, shape (n,)
+        The range its rate can lie in given the eigenvalue's rounding error (first-order
+        bound from its condition number) [1/s].
+    sampled : bool
+        Whether the rates come from a sampled loop's one-period map.
+    """
+
+    rate: np.ndarray
+    frequency: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    sampled: bool
+
+    @property
+    def decaying(self) -> np.ndarray:
+        """Per mode: its rate is below zero beyond its rounding, with a damping ratio
+        above :data:`DAMPING_FLOOR` (bool, shape (n,))."""
+        # -rate > floor * frequency is damping ratio > floor (to 1e-20), with no
+        # infinity to compare for a deadbeat mode (rate -inf).
+        return (self.upper < 0.0) & (-self.rate > DAMPING_FLOOR * self.frequency)
+
+    @property
+    def stable(self) -> bool:
+        """Asymptotically stable: every mode decays."""
+        return bool(np.all(self.decaying))
+
+    @property
+    def growing(self) -> bool:
+        """Some mode grows beyond its rounding (unstable, not merely marginal)."""
+        return bool(np.any(self.lower > 0.0))
+
+    def describe(self) -> str:
+        """The least decaying mode in words: its rate and rounding bound [1/s]."""
+        worst = int(np.argmax(self.upper))
+        what = "ln|mu|/T of the one-period map" if self.sampled else "largest real part of a pole"
+        return (f"{what} {self.rate[worst]:+.6g} 1/s, rounding bound "
+                f"{self.upper[worst] - self.rate[worst]:.2g} 1/s")
+
+
+def loop_stability(*, matrix: np.ndarray, period: float | None = None) -> Stability:
+    """The stability of ``z' = F z`` (``period`` None) or of ``z_{k+1} = M z_k``.
+
+    A single margin for the whole spectrum is set by its largest eigenvalue (a -1e10 1/s
+    electrical pole beside structural poles near -1 1/s); here each eigenvalue has its
+    own: LAPACK's first-order error bound ``eps ||A||_1 kappa_i`` (``kappa_i`` its
+    condition number, ``1 / |y_i^H x_i|`` with unit left and right eigenvectors), times
+    the dimension for the backward error's growth, and a damping ratio above
+    :data:`DAMPING_FLOOR`.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (n, n)
+        ``F`` [1/s] (balanced, as the ledger uses it) or the one-period map ``M`` [-].
+    period : float, optional
+        ``T`` [s] of a sampled loop: ``matrix`` is then ``M``.
+
+    Returns
+    -------
+    Stability
+    """
+    n = matrix.shape[0]
+    lam, left, right = scipy.linalg.eig(matrix, left=True, right=True)
+    overlap = np.abs(np.sum(left.conj() * right, axis=0))
+    eps = np.finfo(float).eps
+    # A (nearly) defective eigenvalue has kappa ~ 1/sqrt(eps) or more, and an error of
+    # about sqrt(eps) ||A|| rather than the first-order bound: cap kappa there.
+    with np.errstate(divide="ignore"):
+        kappa = np.minimum(1.0 / overlap, 1.0 / np.sqrt(eps))
+    error = n * eps * float(np.linalg.norm(matrix, 1)) * kappa
+    if period is None:
+        rate, frequency = lam.real, np.abs(lam.imag)
+        return Stability(rate=rate, frequency=frequency, lower=rate - error, upper=rate + error, sampled=False)
+    radius = np.abs(lam)
+    with np.errstate(divide="ignore"):
+        rate = np.log(radius) / period
+        lower = np.log(np.maximum(radius - error, 0.0)) / period
+    upper = np.log(radius + error) / period
+    return Stability(rate=rate, frequency=np.abs(np.angle(lam)) / period, lower=lower, upper=upper, sampled=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,20 +213,19 @@ class LoopEnergy:
                                            transition=loop.transition)
 
     @functools.cached_property
-    def stable(self) -> bool:
-        """Whether the (unsaturated) loop's state decays from every initial condition."""
+    def stability(self) -> Stability:
+        """The (unsaturated) loop's :class:`Stability`, eigenvalue by eigenvalue: of the
+        balanced generator, or of a sampled loop's one-period map (reset, then hold)."""
         loop = self.loop
         if loop.sampled:
-            step = loop.reset_matrix @ loop.transition
-            return bool(np.max(np.abs(np.linalg.eigvals(step))) < 1.0 - 1e-12)
-        try:
-            modal = self.integrator.modal  # its eigenvalues are F's (balanced)
-        except IntegratorError:
-            modal = None
-        eig = modal.lam if modal is not None else np.linalg.eigvals(loop.generator)
-        # A margin relative to the spectrum: a mode decaying over 1e10 of its own periods is
-        # marginal for every purpose here (its Lyapunov equation is numerically singular).
-        return bool(np.max(eig.real) < -1e-10 * max(1.0, float(np.max(np.abs(eig)))))
+            return loop_stability(matrix=loop.reset_matrix @ loop.transition, period=loop.period)
+        return loop_stability(matrix=loop.balancing[1])
+
+    @functools.cached_property
+    def stable(self) -> bool:
+        """Whether the (unsaturated) loop's state decays from every initial condition
+        (:attr:`stability`)."""
+        return self.stability.stable
 
     @functools.cached_property
     def powers(self) -> list[np.ndarray]:

@@ -64,6 +64,7 @@ RUN_HEAD_FIELDS = [
         ("residual_max_J", pa.float64()),
         ("residual_max_rel", pa.float64()),
         ("settling_time_1pct_s", pa.float64()),
+        ("settling_time_1pct_sampled_s", pa.float64()),
         ("source_energy_J", pa.float64()),
         ("source_energy_total_J", pa.float64()),
         ("dissipated_energy_J", pa.float64()),

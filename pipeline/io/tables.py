@@ -7,6 +7,12 @@ pyarrow table of a pinned schema from one such dict; :func:`concat_columns` join
 dicts of many runs first, which is what a batch does for each row group (one arrow
 conversion per column and chunk of points instead of one per point: the conversions'
 fixed cost was a fifth of a batch point's time).
+
+No NaN or infinity reaches a table: every table made here goes through one rule,
+:func:`finite_or_null`, which stores every non-finite float (lists' items included) as
+null and leaves every finite value as it was, bit for bit. A value with no meaning (the
+whole-transient total of an unstable run, what an overflowed response gave) is null; the
+run's ``status`` and ``status_detail`` say why.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from pipeline.core.columns import Categorical, Nullable
 from pipeline.core.primitives import Kind
@@ -23,18 +30,60 @@ from pipeline.io.schema import runs_schema, table_schema
 from pipeline.study.result import StudyResult
 
 
+def _is_list(kind: pa.DataType) -> bool:
+    return pa.types.is_list(kind) or pa.types.is_large_list(kind) or pa.types.is_fixed_size_list(kind)
+
+
+def finite_or_null(array: pa.Array | pa.ChunkedArray) -> pa.Array | pa.ChunkedArray:
+    """``array`` with every NaN and infinity of a float column, or of a list of floats,
+    as null; anything else (finite values, other types) as it was.
+
+    Parameters
+    ----------
+    array : pyarrow.Array or pyarrow.ChunkedArray
+
+    Returns
+    -------
+    pyarrow.Array or pyarrow.ChunkedArray
+        ``array`` itself when it holds no non-finite float.
+    """
+    kind = array.type
+    if pa.types.is_floating(kind):
+        finite = pc.is_finite(array)  # null where the value is null already
+        if pc.all(finite).as_py() is not False:
+            return array
+        return pc.if_else(finite, array, pa.scalar(None, kind))
+    if _is_list(kind) and pa.types.is_floating(kind.value_type):
+        if pc.all(pc.is_finite(pc.list_flatten(array))).as_py() is not False:
+            return array
+        # Lists are the runs table's few short columns: rebuild them from Python values.
+        rows = array.to_pylist()
+        clean = [None if row is None else [v if v is None or np.isfinite(v) else None for v in row] for row in rows]
+        return pa.array(clean, type=kind)
+    return array
+
+
+def _finite_table(table: pa.Table) -> pa.Table:
+    """``table`` with :func:`finite_or_null` applied to every column."""
+    given = table.columns
+    columns = [finite_or_null(column) for column in given]
+    if all(new is old for new, old in zip(columns, given)):
+        return table
+    return pa.Table.from_arrays(columns, schema=table.schema)
+
+
 def _to_arrow(column, field: pa.Field) -> pa.Array:
     if isinstance(column, Categorical):
         array = pa.DictionaryArray.from_arrays(column.codes.astype(np.int32, copy=False),
                                                pa.array(list(column.levels), pa.string()))
         return array if pa.types.is_dictionary(field.type) else array.dictionary_decode().cast(field.type)
-    if isinstance(column, Nullable):
-        return pa.array(column.values, type=field.type, mask=~np.isfinite(column.values))
-    return pa.array(np.asarray(column), type=field.type)
+    values = column.values if isinstance(column, Nullable) else np.asarray(column)
+    return finite_or_null(pa.array(values, type=field.type))
 
 
 def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
-    """The table of ``schema`` from a dict of columns (every field of the schema)."""
+    """The table of ``schema`` from a dict of columns (every field of the schema); every
+    non-finite float as null (:func:`finite_or_null`)."""
     return pa.Table.from_arrays([_to_arrow(columns[f.name], f) for f in schema], schema=schema)
 
 
@@ -46,7 +95,7 @@ def runs_table(rows: list[Mapping[str, Any]]) -> pa.Table:
     of a run's start-up) to look for pandas objects among the values.
     """
     schema = runs_schema()
-    return pa.table([pa.array([row.get(f.name) for row in rows], type=f.type) for f in schema],
+    return pa.table([finite_or_null(pa.array([row.get(f.name) for row in rows], type=f.type)) for f in schema],
                     schema=schema)
 
 
@@ -63,7 +112,7 @@ def ledger_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
     for i, prim in enumerate(led.primitives):
         stored = (led.stored_J[idx, storage[prim.name]] if prim.name in storage
                   else pa.nulls(idx.size, pa.float64()))
-        yield pa.table({
+        yield _finite_table(pa.table({
             "run_id": label(run_id),
             "sample": idx.astype(np.int64),
             "time_s": led.time_s[idx],
@@ -74,7 +123,7 @@ def ledger_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
             "energy_J": led.energy_J[idx, i],
             "energy_simpson_J": led.energy_simpson_J[idx, i],
             "stored_J": stored,
-        })
+        }))
 
 
 def states_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
@@ -86,13 +135,13 @@ def states_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
     channels.update({name: values[idx] for name, values in result.extra_states.items()})
     zeros = np.zeros(idx.size, np.int32)
     for name, values in channels.items():
-        yield pa.table({
+        yield _finite_table(pa.table({
             "run_id": pa.DictionaryArray.from_arrays(zeros, pa.array([run_id])),
             "sample": idx.astype(np.int64),
             "time_s": result.trajectory.time_s[idx],
             "channel": pa.DictionaryArray.from_arrays(zeros, pa.array([name])),
             "value": values,
-        })
+        }))
 
 
 def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], streaming: bool = False,

@@ -19,7 +19,8 @@ import numpy as np
 from pipeline.core.columns import Categorical, Nullable, columns_to_frame
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import Trajectory, simulate_loop
-from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time
+from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, energy_settling_time_sampled
+from pipeline.energy.peaks import LinearSignal, channel_peaks, signal_peak
 from pipeline.systems import get_system
 from pipeline.study.build import Study
 
@@ -48,6 +49,12 @@ class StudyResult:
     stage_tables: dict = field(default_factory=dict)
     extra_states: dict = field(default_factory=dict)
     allocation: Any = None
+    #: ENERGY1A.M's sampled 1 % settling time [s] (the thesis' comparison figure).
+    settling_time_sampled_s: float | None = None
+    #: Every channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,).
+    peak_power_W: np.ndarray | None = None
+    #: The exact peak ``max |u(t)|`` of the plant inputs [input units], or None.
+    peak_input: float | None = None
 
     # ----------------------------------------------------------------- summaries
     def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
@@ -99,7 +106,9 @@ class StudyResult:
             "gross_supplied_J": led.gross_supplied_J,
             "gross_absorbed_J": led.gross_absorbed_J,
             "sign_changes": led.sign_changes,
-            "peak_power_W": np.max(np.abs(led.power_W), axis=0),
+            # Exact between samples (pipeline.energy.peaks); the samples' maximum otherwise.
+            "peak_power_W": (self.peak_power_W if self.peak_power_W is not None
+                             else np.max(np.abs(led.power_W), axis=0)),
         }
 
 
@@ -177,12 +186,18 @@ class StudyResult:
             "integrator": led.integrator,
             "initial_energy_J": led.initial_energy_J,
             "residual_max_J": float(np.max(np.abs(led.residual_J))),
-            "residual_max_rel": led.max_relative_residual,
+            # An overflowed run's residual has no meaning (and 0 of a NaN initial energy
+            # would read as exact): null, as the status says.
+            "residual_max_rel": (led.max_relative_residual
+                                 if np.all(np.isfinite(led.residual_J)) and np.isfinite(led.initial_energy_J)
+                                 else None),
             "settling_time_1pct_s": self.settling_time_s,
+            "settling_time_1pct_sampled_s": self.settling_time_sampled_s,
             "source_energy_J": self.source_energy_J,
             "source_energy_total_J": total_src,
             "dissipated_energy_J": self.dissipated_energy_J,
-            "peak_input": float(np.max(np.abs(inputs))) if inputs.size else None,
+            "peak_input": (self.peak_input if self.peak_input is not None
+                           else float(np.max(np.abs(inputs))) if inputs.size else None),
             "saturated_samples": self.trajectory.saturated_samples,
             "ic": study.ic_name,
             "x0": study.x0.tolist(),
@@ -258,11 +273,18 @@ def execute_study(study: Study) -> StudyResult:
     if trajectory.overflowed:
         status = "overflow"
         notes.append(
-            f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s; the run is cut short there"
+            f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s; the run is cut short there "
+            "(values that left float64's range are null in the tables)"
         )
     elif not stable:
         status = "unstable"
-        notes.append("the loop is unstable: energy grows without bound")
+        stability = study.loop_energy.stability
+        if stability.growing:
+            notes.append(f"the loop is unstable: energy grows without bound ({stability.describe()})")
+        else:
+            # An undamped mode: bounded, but no finite whole-transient energies either.
+            notes.append(f"the loop is marginal, not asymptotically stable: its energy does not decay "
+                         f"({stability.describe()})")
     # One word for the worst trouble (an inexact ledger before an exceeded rating: the
     # rating check itself rests on the ledger); status_detail lists every note.
     if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
@@ -277,14 +299,42 @@ def execute_study(study: Study) -> StudyResult:
         notes.append(f"force limit active at {trajectory.saturated_samples} samples")
     if allocation_note:
         notes.append(allocation_note)
-    settling = energy_settling_time(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
+    settling_sampled = energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
+    peaks, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory, ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")
     return StudyResult(
         study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=status,
-        status_detail="; ".join(notes), settling_time_s=settling,
+        status_detail="; ".join(notes), settling_time_s=settling, settling_time_sampled_s=settling_sampled,
+        peak_power_W=peaks, peak_input=peak_input,
         run_fields=extras.run_fields if extras else {},
         stage_tables=extras.tables if extras else {},
         extra_states=extras.extra_states if extras else {},
         allocation=allocation,
     )
+
+
+def _exact_peaks_and_settling(*, study: Study, trajectory: Trajectory,
+                              ledger: Ledger) -> tuple[np.ndarray | None, float | None, float | None]:
+    """Every channel's exact peak power [W], the inputs' exact peak [input units] and the
+    exact 1 % energy settling time [s] (None) of a run, between samples
+    (:mod:`pipeline.energy.peaks`); the sampled figures stand where no exact route exists
+    (an overflowed run, a loop without an exact integrator)."""
+    loop_energy = study.loop_energy
+    if trajectory.overflowed or trajectory.z.shape[0] < 2:
+        return None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
+                                                        period=study.loop.period)
+    try:
+        integrator = loop_energy.integrator
+    except ValueError:
+        return None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
+                                                        period=study.loop.period)
+    peaks = channel_peaks(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger)
+    n_states = study.model.n_states
+    rows = study.loop.signal_map[n_states:]
+    peak_input = None
+    if rows.shape[0]:
+        peak_input = max(signal_peak(integrator=integrator, trajectory=trajectory, signal=LinearSignal(row),
+                                     resets=study.loop.sampled).value for row in rows)
+    settling = energy_settling_time(loop_energy=loop_energy, trajectory=trajectory)
+    return peaks, peak_input, settling

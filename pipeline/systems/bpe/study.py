@@ -33,6 +33,8 @@ from pipeline.energy.gross_split import integrate_abs_linear
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import ChannelInfo, Ledger
 from pipeline.energy.loop_energy import LoopEnergy
+from pipeline.energy.peaks import (ConstantSourcePower, LinearSignal, QuadraticSignal, last_time_at_or_above,
+                                   signal_peak)
 from pipeline.systems.base import PostProcessed
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
@@ -204,7 +206,10 @@ def constant_source_channels(
     v_row, i_row = out.effort, out.flow
     z = trajectory.z
     v, i = z @ v_row, z @ i_row
-    vcc_value = float(np.max(np.abs(v))) if vcc == "auto" else float(vcc)
+    # BEAM4.M's Vcc is the peak output voltage: the exact one, so the model does not
+    # depend on the sample grid.
+    vcc_value = (signal_peak(integrator=integrator, trajectory=trajectory, signal=LinearSignal(v_row),
+                             resets=resets).value if vcc == "auto" else float(vcc))
     abs_i, changes = integrate_abs_linear(integrator=integrator, row=i_row, trajectory=trajectory, resets=resets,
                                           crossings=ledger.crossings)
     t = ledger.time_s
@@ -216,9 +221,12 @@ def constant_source_channels(
     total_energy = rails_energy - e_out
     infos = [
         ChannelInfo(name="opamp_rails", kind=Kind.AGGREGATE, domain="electrical",
-                    description="constant-source model: power drawn from the rails, 2 Vcc Iq + Vcc |i|"),
+                    description="constant-source model: power drawn from the rails, 2 Vcc Iq + Vcc |i|",
+                    peak_signal=ConstantSourcePower(v_row=np.zeros_like(v_row), i_row=i_row, vcc=vcc_value,
+                                                    bias=bias)),
         ChannelInfo(name="opamp_constant_source", kind=Kind.AGGREGATE, domain="electrical",
-                    description="constant-source model: op-amp dissipation 2 Vcc Iq + Vcc |i| - v i"),
+                    description="constant-source model: op-amp dissipation 2 Vcc Iq + Vcc |i| - v i",
+                    peak_signal=ConstantSourcePower(v_row=v_row, i_row=i_row, vcc=vcc_value, bias=bias)),
     ]
     gross_pos = np.array([rails_energy[-1], max(total_energy[-1], 0.0)])
     gross_neg = np.array([0.0, max(-total_energy[-1], 0.0)])
@@ -233,14 +241,19 @@ def constant_source_channels(
     return led, vcc_value
 
 
-def _peak_patch_voltages(model: PlantModel, z: np.ndarray, n_patches: int) -> np.ndarray:
+def _peak_patch_voltages(*, model: PlantModel, loop_energy: LoopEnergy, trajectory: Trajectory,
+                         n_patches: int) -> np.ndarray:
+    """Each pair's exact peak ``max |v(t)|`` over the horizon [V], shape (n_patches,)
+    (0 for a pair without a port)."""
     peaks = np.zeros(n_patches)
+    lmap = loop_energy.loop.signal_map
     for p in range(n_patches):
         try:
             port = model.primitive(f"piezo{p + 1}_port")
         except KeyError:
             continue
-        peaks[p] = float(np.max(np.abs(z @ port.effort)))
+        peaks[p] = signal_peak(integrator=loop_energy.integrator, trajectory=trajectory,
+                               signal=LinearSignal(port.effort @ lmap), resets=loop_energy.loop.sampled).value
     return peaks
 
 
@@ -267,16 +280,29 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     extra_states: dict[str, np.ndarray] = {}
     exceeded = False
 
-    # 5 % settling of the first modal displacement, this loop and the open loop.
+    # 5 % settling of the first modal displacement, this loop and the open loop: exact
+    # between samples, and BEAM2.M's sampled figure beside it (the thesis' comparison).
     if time_s.size >= 3:
-        fields["settling_time_5pct_s"] = _settling(time_s, z[:, 0])
+        fields["settling_time_5pct_sampled_s"] = _settling(time_s, z[:, 0])
+        fields["settling_time_5pct_s"] = _settling_exact(integrator=loop_energy.integrator, trajectory=trajectory,
+                                                         row=np.eye(z.shape[1])[0], resets=loop.sampled, notes=notes,
+                                                         which="closed loop" if circ is not None else "open loop")
         open_a = bpe_circuit.build_open_loop_model(structure=structure).a
-        x_open = _propagate(open_a, parts.x0[: 2 * structure.n_modes], time_s)
-        fields["settling_time_5pct_open_s"] = _settling(time_s, x_open[:, 0])
+        period = float(time_s[1] - time_s[0])
+        open_step = balanced_expm(open_a, period)
+        x_open = propagate_linear(step=open_step, z0=parts.x0[: 2 * structure.n_modes], samples=time_s.size)
+        fields["settling_time_5pct_open_sampled_s"] = _settling(time_s, x_open[:, 0])
+        open_integrator = IntervalIntegrator.for_loop(generator=open_a, period=period, transition=open_step)
+        open_traj = Trajectory(time_s=time_s, z=x_open, transition=open_step, overflowed=False, saturated_samples=0)
+        row = np.zeros(open_a.shape[0])
+        row[0] = 1.0
+        fields["settling_time_5pct_open_s"] = _settling_exact(integrator=open_integrator, trajectory=open_traj,
+                                                              row=row, resets=False, notes=notes, which="open loop")
 
     # Ratings: piezo voltage limits on every run.
     limits = np.array([settings["voltage_limit_per_thickness"] * p.thickness * p.face_count for p in parts.patches])
-    peaks = _peak_patch_voltages(model, z, len(parts.patches))
+    peaks = _peak_patch_voltages(model=model, loop_energy=loop_energy, trajectory=trajectory,
+                                 n_patches=len(parts.patches))
     for name, peak, limit in zip(parts.patch_names, peaks, limits):
         if peak > limit:
             exceeded = True
@@ -294,8 +320,11 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
                                                       resets=loop.sampled)
         vs = ledger.index("opamp")
         cs = ledger.index("opamp_constant_source")
-        peak_vs = float(np.max(ledger.power_W[:, vs]))
-        peak_cs = float(np.max(ledger.power_W[:, cs]))
+        # Exact between samples (signed: the largest dissipation).
+        peak_vs = signal_peak(integrator=integrator, trajectory=trajectory, signal=QuadraticSignal(loop_energy.powers[vs]),
+                              resets=loop.sampled, absolute=False).value
+        peak_cs = signal_peak(integrator=integrator, trajectory=trajectory, signal=ledger.primitives[cs].peak_signal,
+                              resets=loop.sampled, absolute=False).value
         e_vs, e_cs = float(ledger.energy_J[-1, vs]), float(ledger.energy_J[-1, cs])
         fields.update(
             opamp_model=opamp["model"],
@@ -371,6 +400,21 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
 def _settling(time_s: np.ndarray, r1: np.ndarray) -> float | None:
     result = bpe_circuit.settling_time_5pct(time_s=time_s, r1=r1)
     return result.time_s if result.settled else None
+
+
+def _settling_exact(*, integrator: IntervalIntegrator, trajectory: Trajectory, row: np.ndarray, resets: bool,
+                    notes: list[str], which: str) -> float | None:
+    """The exact 5 % settling time of the modal displacement ``row @ z`` [s]: the last
+    instant at which it is at least 5 % of its initial value, on the side of that value
+    (BEAM2.M's signed comparison, in continuous time); None, with a note, when it has not
+    settled within the horizon."""
+    r0 = float(trajectory.z[0] @ row)
+    side = -1.0 if r0 < 0 else 1.0
+    found = last_time_at_or_above(integrator=integrator, trajectory=trajectory, signal=LinearSignal(side * row),
+                                  threshold=0.05 * abs(r0), resets=resets)
+    if found.time_s is None:
+        notes.append(f"first modal displacement ({which}) has not settled to 5 % within the horizon")
+    return found.time_s
 
 
 def _propagate(a: np.ndarray, x0: np.ndarray, time_s: np.ndarray) -> np.ndarray:

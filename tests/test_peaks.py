@@ -1,0 +1,96 @@
+"""Exact peaks and settling times between samples (pipeline.energy.peaks): grid-independent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.api import run_study
+from pipeline.dynamics.simulate import simulate_loop
+from pipeline.energy.peaks import _ModalPath
+
+
+BPE_PEAK_COLUMNS = ("opamp_peak_power_W", "opamp_cs_peak_power_W", "actuator_peak_voltage_V")
+SETTLING_COLUMNS = ("settling_time_1pct_s", "settling_time_5pct_s", "settling_time_5pct_open_s")
+
+
+@pytest.fixture(scope="module")
+def bpe_runs():
+    """The default BPE study at 61, 601, 6001 and 60001 samples."""
+    return {n: run_study([f"sim.samples={n}", "recording=off"]) for n in (61, 601, 6001, 60001)}
+
+
+def test_bpe_peaks_do_not_depend_on_the_grid(bpe_runs):
+    coarse, fine = bpe_runs[601], bpe_runs[60001]
+    for column in BPE_PEAK_COLUMNS:
+        assert coarse.runs.loc[0, column] == pytest.approx(fine.runs.loc[0, column], rel=1e-4), column
+    np.testing.assert_allclose(coarse.runs.loc[0, "patch_peak_voltages_V"], fine.runs.loc[0, "patch_peak_voltages_V"],
+                               rtol=1e-4)
+    np.testing.assert_allclose(coarse.totals["peak_power_W"], fine.totals["peak_power_W"], rtol=1e-4)
+    # The continuous-time peaks the sampled grid missed (issue 13): 0.8775 W and 81.6 V.
+    assert coarse.runs.loc[0, "opamp_peak_power_W"] == pytest.approx(0.8775, abs=5e-5)
+    assert coarse.runs.loc[0, "actuator_peak_voltage_V"] > 81.6
+
+
+def test_bpe_status_and_ratings_agree_across_grids(bpe_runs):
+    statuses = {n: (out.status, bool(out.runs.loc[0, "rating_exceeded"])) for n, out in bpe_runs.items()}
+    assert statuses[61] == statuses[601] == statuses[6001] == ("rating_exceeded", True)
+
+
+def test_bpe_exact_settling_times_do_not_depend_on_the_grid(bpe_runs):
+    for column in SETTLING_COLUMNS:
+        a, b = bpe_runs[601].runs.loc[0, column], bpe_runs[6001].runs.loc[0, column]
+        assert a == pytest.approx(b, abs=1e-6), column
+    # The sampled (thesis) figures move with the grid; the exact ones lie after them.
+    run = bpe_runs[6001].runs.loc[0]
+    assert run["settling_time_1pct_s"] <= run["settling_time_1pct_sampled_s"]
+    assert 0 < run["settling_time_5pct_s"] - run["settling_time_5pct_sampled_s"] < 4.0 / 6000
+
+
+@pytest.mark.parametrize("loop, sampled, exact", [("open", 3.958, 3.958072), ("closed", 3.363, 3.363260)])
+def test_thesis_sampled_settling_times_stay(loop, sampled, exact):
+    out = run_study(["ic=bpe_beam2", f"system.loop={loop}", "recording=off"])
+    run = out.runs.loc[0]
+    column = "settling_time_5pct_s" if loop == "closed" else "settling_time_5pct_open_s"
+    assert abs(run[column[:-2] + "_sampled_s"] - sampled) <= 4.0 / 6000
+    assert run[column] == pytest.approx(exact, abs=2e-6)
+
+
+def test_smd_peaks_against_a_dense_grid():
+    out = run_study(["system=smd", "recording=off"])
+    study = out.result.study
+    # A grid 100 times denser inside every interval of the held input, up to the value
+    # just before each reset (the interval's end).
+    run = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
+    k = np.repeat(np.arange(study.samples - 1)[:, None], 101, axis=1).ravel()
+    offsets = np.tile(np.linspace(0.0, study.loop.period, 101), study.samples - 1)
+    path = _ModalPath(integrator=study.loop_energy.integrator, trajectory=run)
+    z = path.states(k, offsets)[0]
+    for c, power in enumerate(study.loop_energy.powers):
+        dense_peak = float(np.max(np.abs(np.einsum("ij,jk,ik->i", z, power, z))))
+        exact = float(out.totals.loc[c, "peak_power_W"])
+        assert dense_peak <= exact * (1 + 1e-12)
+        assert dense_peak == pytest.approx(exact, rel=1e-6)
+    u = z @ study.loop.signal_map[study.model.n_states:].T
+    assert float(np.max(np.abs(u))) == pytest.approx(float(out.runs.loc[0, "peak_input"]), rel=1e-12)
+
+
+def test_three_sampled_smd_does_not_claim_to_settle_at_the_horizon():
+    # Three samples of a sampled loop is its own loop (a 2 s hold): its energy is still
+    # above 1 % at 4 s, so no settling time, and a note says so (it reported "4 s").
+    run = run_study(["system=smd", "sim.samples=3", "recording=off"]).runs.loc[0]
+    assert np.isnan(run["settling_time_1pct_s"])
+    assert "not settled to 1 %" in run["status_detail"]
+
+
+def test_three_samples_report_no_settling_a_finer_grid_contradicts():
+    # The BPE loop is continuous: three samples and 2001 are the same loop.
+    coarse = run_study(["system=bpe", "sim.samples=3", "recording=off"]).runs.loc[0]
+    fine = run_study(["system=bpe", "sim.samples=2001", "recording=off"]).runs.loc[0]
+    for column in ("settling_time_1pct_s", "settling_time_5pct_s", "settling_time_5pct_open_s"):
+        if column not in fine:
+            continue
+        if fine[column] is None or (isinstance(fine[column], float) and np.isnan(fine[column])):
+            assert coarse[column] is None or np.isnan(coarse[column]), column
+        else:
+            assert coarse[column] == pytest.approx(fine[column], abs=1e-6), column
