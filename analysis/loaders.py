@@ -74,9 +74,14 @@ def read_schema_version(root: str | Path) -> int:
             f"make a run first, e.g. `python -m pipeline store.root={Path(root)}`"
         )
     try:
-        return int(json.loads(meta.read_text())["schema_version"])
+        version = json.loads(meta.read_text())["schema_version"]
     except (ValueError, KeyError, TypeError) as exc:
         raise StoreError(f"{meta} is not a valid store description ({exc})") from None
+    # 1.9 is not version 1, nor is "1" or true.
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise StoreError(f"{meta} is not a valid store description (schema_version must be an integer, "
+                         f"got {version!r})")
+    return version
 
 
 def check_schema_version(root: str | Path) -> None:

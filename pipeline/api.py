@@ -145,17 +145,20 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     if store is not None:
         overrides.append(f"store.root={store}")
     overrides.append(f"recording.enabled={'true' if recording and store is not None else 'false'}")
+    from pipeline.cli.config import unknown_keys
+    from pipeline.io.schema import StoreError
+
     cfg = compose_config(overrides)
     if cfg.batch.parameter:
         raise ValueError("run_study runs one study; run a batch with python -m pipeline batch.parameter=...")
+    unknown = unknown_keys(cfg)
+    if unknown:
+        raise ValueError(unknown[0])
     try:
         study = build_study(cfg)
-    except InputError as exc:
+        target = Store.for_writing(study.config["store"]["root"]) if store is not None else None
+    except (*InputError, StoreError) as exc:
         raise ValueError(str(exc)) from None
-    target = None
-    if store is not None:
-        target = Store(Path(study.config["store"]["root"]))
-        target.check_version()
     result = execute_study(study)
     if target is not None:
         from pipeline.cli.app import store_result

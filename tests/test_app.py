@@ -96,12 +96,40 @@ BAD_INPUTS = [
     (["ic=smd_fig4_1"], "is not a BPE initial condition"),
     (["system=smd", "ic=bpe_beam2"], "is not an SMD initial condition"),
     (["controller=dlqr"], "needs an input"),
+    # Too large for the machine (the test's machine has 16 GiB available): refused by the
+    # size guard, in one line instead of a traceback.
+    (["system=smd", "sim.samples=10000000000"], "of memory (10000000000 samples x 4 ledger channels"),
+    (["system=smd", "sim.samples=50000000"], "more than the 16 GiB available"),
+    # The BPE system sizes its model from the configuration, before assembling it.
+    (["system.n_modes=100000"], "bpe model of 200002 states"),
+    # '+' adds no keys to a typed schema.
+    (["system=smd", "+system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa): '+' adds no keys"),
+    (["+system.patches.pair1.colour=red"], "Key 'colour' not in 'PatchConfig'"),
+    (["system=smd", "+seed=3"], "Key 'seed' not in 'Config'"),
+    # Extreme values (their numpy warnings are dropped: tests/test_bad_input.py).
+    (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
+    (["system=smd", "controller.q=[inf,1]"], "controller.q must hold finite numbers, got [inf, 1.0]"),
+    (["system=smd", "sim.horizon=1e-300"], "no stabilising solution"),
+    # Every batch point, with the swept key's own type.
+    (["system=smd", "batch.parameter=system.zeta", "batch.values=[0.1,-1,0.2]"],
+     "batch point 2 of 3 (system.zeta=-1.0): system.zeta must be a non-negative damping ratio"),
+    (["system=smd", "batch.parameter=system.zeta", "batch.values=[0.1,nan,0.2]"],
+     "batch point 2 of 3 (system.zeta=nan): batch points must be finite numbers"),
+    (["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1,nan]"],
+     "batch.linspace count must be a whole number >= 1, got nan"),
+    (["batch.parameter=system.circuit.n_ratio", "batch.linspace=[-5,5,3]"],
+     "batch point 2 of 3 (system.circuit.n_ratio=0.0): system.circuit: transformer turns ratio n_ratio must be non-zero"),
+    (["system=smd", "batch.parameter=sim.samples", "batch.values=[101,201.5]"], "sim.samples takes whole numbers"),
+    (["system=smd", "batch.parameter=system.zeta", "batch.values=[0.1,abc]"], "batch.values point 2 of 2 is 'abc', not a number"),
 ]
 
 
 @pytest.mark.parametrize(("args", "message"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
 def test_bad_input_one_line_nonzero_exit_nothing_written(args, message, tmp_path, monkeypatch, capsys):
+    from pipeline.study import build
+
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(build, "available_memory_bytes", lambda: 16 * 2**30)
     store = tmp_path / "store"
     # A store that already holds a run must stay byte-for-byte as it was.
     (store / "runs").mkdir(parents=True)

@@ -80,6 +80,7 @@ def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
 
     from pipeline.cli import batch
 
+    monkeypatch.chdir(tmp_path)  # Hydra's run folder, outputs/hydra, lands here
     monkeypatch.setattr(batch, "CHUNK_POINTS", 8)
     store = tmp_path / "store"
     main(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,30]", "batch.progress=false",

@@ -36,6 +36,10 @@ CONFIG_NAME = "config"
 EXIT_BAD_INPUT = 2
 
 
+#: A run that could not be written (disk full, file-size limit): the store is as it was.
+EXIT_WRITE_FAILED = 1
+
+
 #: Packages whose versions every run records.
 RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
                      "hydra-core", "omegaconf")
@@ -115,12 +119,15 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     if _batch_parameter(cfg):
         return _run_batch(cfg)
     study = build_study(cfg)
-    store = Store(Path(study.config["store"]["root"]))
-    store.check_version()
+    store = Store.for_writing(study.config["store"]["root"])
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
-    run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
-                                     extra_meta=extra_meta)
+    try:
+        run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
+                                         extra_meta=extra_meta)
+    except OSError as exc:
+        raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
+                          f"(nothing of it was kept)") from exc
     rec_cfg = study.config["recording"]
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
@@ -158,12 +165,13 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     rec_cfg = study.config["recording"]
     recording = None
     detail = result.status_detail
+    recording_error = None
     if rec_cfg.get("enabled", True) and not recordings_disabled_by_env():
         try:
             recording = write_recording(result=result, path=store.recording_path(run_id),
                                         run_id=run_id, application_id=rec_cfg.get("application_id", "energyflow"))
         except Exception as exc:  # the run's tables matter more than its recording
-            log.error("recording failed, the run's tables are still written: %s", exc)
+            recording_error = exc
             detail = "; ".join(filter(None, [detail, f"recording failed: {exc}"]))
     meta = {
         "created_utc": created,
@@ -179,7 +187,16 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
         "file_id": run_id,
         **(extra_meta or {}),
     }
-    store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
+    try:
+        store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
+    except BaseException:
+        # The store as it was: no recording of a run that has no tables.
+        if recording is not None:
+            recording.unlink(missing_ok=True)
+        raise
+    if recording_error is not None:
+        # Said once the tables are in: a run whose tables fail too has one message.
+        log.error("recording failed, the run's tables are written: %s", recording_error)
     return run_id, recording, meta
 
 
@@ -190,6 +207,7 @@ def _batch_parameter(cfg: Any) -> str | None:
 
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
+    from pipeline.cli.config import declared_type
     from pipeline.io.schema import SCHEMA_VERSION
     from pipeline.study.build import _to_plain
 
@@ -203,7 +221,13 @@ def _run_batch(cfg: Any) -> dict[str, Any]:
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
         "recording_path": None,
     }
-    out = run_batch(plain, meta=meta)
+    key = plain["batch"]["parameter"]
+    try:
+        out = run_batch(plain, meta=meta, kind=declared_type(cfg, key))
+    except OSError as exc:
+        root = plain["store"]["root"]
+        raise WriteFailed(f"the batch could not be written to {root}: {_one_line(exc)} "
+                          f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
           f"in {out['store']}/{{runs,ledger,totals,states,...}}/{out['batch_id']}.parquet\n"
@@ -252,6 +276,11 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
 # --------------------------------------------------------------------- validation
 class BadInput(Exception):
     """Bad input found before any work; its message is one line."""
+
+
+class WriteFailed(OSError):
+    """A run or batch that could not be written (disk full, file-size limit); the store
+    is as it was. Its message is one line."""
 
 
 def _one_line(exc: BaseException) -> str:
@@ -373,7 +402,9 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from pipeline.cli.config import register_configs
+    from pipeline.cli.config import declared_type, register_configs, unknown_keys
+    from pipeline.io.schema import StoreError
+    from pipeline.io.store import Store
     from pipeline.study.build import InputError, build_study
 
     register_configs()
@@ -386,20 +417,27 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
         except (HydraException, OmegaConfBaseException) as exc:
             raise BadInput(_describe_hydra_error(exc)) from None
         for combo in combos:
+            where = f" (with {' '.join(combo)})" if multirun and combo else ""
             try:
                 cfg = compose(config_name=config_name, overrides=combo)
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc)) from None
+            unknown = unknown_keys(cfg)
+            if unknown:
+                raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
+            try:
+                Store.for_writing(cfg.store.root)
+            except StoreError as exc:
+                raise BadInput(f"{exc}{where}") from None
             try:
                 if cfg.batch.parameter:
                     from pipeline.cli.batch import validate_batch
                     from pipeline.study.build import _to_plain
 
-                    validate_batch(_to_plain(cfg))
+                    validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
                 else:
                     build_study(cfg)
             except InputError as exc:
-                where = f" (with {' '.join(combo)})" if multirun and combo else ""
                 raise BadInput(f"{exc}{where}") from None
             except (KeyError, TypeError) as exc:
                 raise BadInput(f"incomplete configuration: {exc}") from None
@@ -415,7 +453,13 @@ def _hydra_entry() -> Any:
         from pipeline.cli.memory import configure_allocator
 
         configure_allocator()
-        return run(cfg)
+        try:
+            return run(cfg)
+        except WriteFailed as exc:
+            if _hydra_runtime()[1] is not None:
+                raise  # a multirun job: its launcher reports it
+            print(f"error: {exc}", file=sys.stderr)
+            raise SystemExit(EXIT_WRITE_FAILED) from None
 
     return hydra_main
 
@@ -480,4 +524,4 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
             f"  load them: analysis.load_runs('{root}', sweep_id='{sweep_id}')")
 
 
-__all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput"]
+__all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput", "WriteFailed"]

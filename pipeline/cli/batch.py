@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Any, Iterator
@@ -33,30 +34,87 @@ class BatchPoint:
     """One evaluated point: its parameter value and result."""
 
     index: int
-    value: float
+    value: float | int
     run_id: str
     result: Any
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
 def batch_values(batch: dict) -> np.ndarray:
-    """The points of a batch from ``batch.values`` or ``batch.linspace``.
+    """The points of a batch from ``batch.values`` or ``batch.linspace``, as floats.
 
     Raises
     ------
     SimulationError
-        When neither or both are given, or linspace is malformed.
+        When neither or both are given, linspace is malformed, or a value is not a number.
     """
     values, spaced = batch.get("values"), batch.get("linspace")
     if (values is None) == (spaced is None):
         raise SimulationError("batch: give exactly one of batch.values and batch.linspace")
     if spaced is not None:
-        if len(spaced) != 3 or int(spaced[2]) != spaced[2] or spaced[2] < 1:
-            raise SimulationError(f"batch.linspace must be [start, stop, count], got {spaced}")
-        return np.linspace(float(spaced[0]), float(spaced[1]), int(spaced[2]))
-    arr = np.asarray(values, dtype=float)
-    if arr.ndim != 1 or arr.size == 0:
+        if len(spaced) != 3 or not all(_is_number(v) for v in spaced):
+            raise SimulationError(f"batch.linspace must be [start, stop, count], got {list(spaced)}")
+        count = spaced[2]
+        if not (math.isfinite(count) and count == int(count) and count >= 1):
+            raise SimulationError(f"batch.linspace count must be a whole number >= 1, got {count}")
+        if not (math.isfinite(spaced[0]) and math.isfinite(spaced[1])):
+            raise SimulationError(f"batch.linspace start and stop must be finite numbers, got {list(spaced)}")
+        return np.linspace(float(spaced[0]), float(spaced[1]), int(count))
+    values = list(values)
+    if not values:
         raise SimulationError("batch.values must be a non-empty list of numbers")
-    return arr
+    for i, value in enumerate(values, start=1):
+        if not _is_number(value):
+            raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number")
+    return np.asarray(values, dtype=float)
+
+
+def batch_points(plain: dict, *, kind: type | None = None) -> list[float | int]:
+    """The points of a batch, each of the swept key's own type.
+
+    Parameters
+    ----------
+    plain : dict
+        The resolved configuration with ``batch.parameter`` set.
+    kind : type, optional
+        ``int`` or ``float``, as the key's schema declares it
+        (:func:`pipeline.cli.config.declared_type`); by default the type of the key's
+        value in ``plain`` (a float unless it is an integer).
+
+    Raises
+    ------
+    SimulationError
+        Naming the first point that is not a finite number of that type.
+    """
+    key = plain["batch"]["parameter"]
+    if kind is None:
+        current = _get_dotted(plain, key)
+        kind = int if isinstance(current, int) and not isinstance(current, bool) else float
+    values = batch_values(plain["batch"])
+    points: list[float | int] = []
+    for i, value in enumerate(values, start=1):
+        where = f"batch point {i} of {values.size} ({key}={value:g})"
+        if not math.isfinite(value):
+            raise SimulationError(f"{where}: batch points must be finite numbers")
+        if kind is int:
+            if value != int(value):
+                raise SimulationError(f"{where}: {key} takes whole numbers")
+            points.append(int(value))
+        else:
+            points.append(float(value))
+    return points
+
+
+def _get_dotted(cfg: dict, key: str) -> Any:
+    node: Any = cfg
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise SimulationError(f"batch.parameter {key!r} is not a key of the configuration")
+        node = node[part]
+    return node
 
 
 def set_dotted(cfg: dict, key: str, value: Any) -> dict:
@@ -76,30 +134,48 @@ def set_dotted(cfg: dict, key: str, value: Any) -> dict:
     return out
 
 
-def validate_batch(plain: dict) -> None:
-    """Build the first and last point's studies (bad input fails before any work)."""
-    from pipeline.study.build import build_study
+def validate_batch(plain: dict, *, kind: type | None = None) -> None:
+    """Check every point before any work: its type, the time grid, the size guard (with a
+    batch's chunks of tables in memory), and the model's own checks; the first and last
+    point's studies are built whole (controller, loop, integrator).
 
-    values = batch_values(plain["batch"])
-    for value in {float(values[0]), float(values[-1])}:
-        build_study(set_dotted(plain, plain["batch"]["parameter"], value))
+    Raises
+    ------
+    ModelError, ControllerError, SimulationError
+        One line naming the first bad point.
+    """
+    from pipeline.study.build import InputError, build_study, check_study
+
+    points = batch_points(plain, kind=kind)
+    key = plain["batch"]["parameter"]
+    held = min(len(points), 2 * CHUNK_POINTS)
+    # Each check builds the point's model from the plain configuration, as the batch
+    # itself does: no compose per point.
+    for index, value in enumerate(points):
+        cfg = set_dotted(plain, key, value)
+        try:
+            check_study(cfg, tables_held=held, recorded=False)
+            if index in (0, len(points) - 1):
+                build_study(cfg)
+        except InputError as exc:
+            raise SimulationError(f"batch point {index + 1} of {len(points)} ({key}={value}): {exc}") from None
 
 
-def iterate_batch(plain: dict, *, batch_id: str) -> Iterator[BatchPoint]:
+def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> Iterator[BatchPoint]:
     """Evaluate every point of the batch (a generator, so progress can be shown)."""
     from pipeline.io.store import new_run_id
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
     key = plain["batch"]["parameter"]
-    for index, value in enumerate(batch_values(plain["batch"])):
-        cfg = set_dotted(plain, key, float(value))
+    for index, value in enumerate(batch_points(plain, kind=kind)):
+        cfg = set_dotted(plain, key, value)
         cfg["sweep_id"] = batch_id
         result = execute_study(build_study(cfg))
-        yield BatchPoint(index=index, value=float(value), run_id=new_run_id(), result=result)
+        yield BatchPoint(index=index, value=value, run_id=new_run_id(), result=result)
 
 
-def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
+def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str, Any]:
     """Run a batch and write it to the store: one file per table for the whole batch.
 
     Parameters
@@ -108,25 +184,24 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
         The resolved configuration with ``batch.parameter`` set.
     meta : dict
         Run metadata shared by every point (code version, overrides, ...).
+    kind : type, optional
+        The swept key's type (:func:`batch_points`).
 
     Returns
     -------
     dict
         ``batch_id``, ``points``, ``statuses`` (count per status), ``store``.
     """
-    from pathlib import Path
-
     from pipeline.io.store import Store, new_run_id
 
-    store = Store(Path(plain["store"]["root"]))
-    store.check_version()
+    store = Store.for_writing(plain["store"]["root"])
     batch_id = "batch-" + new_run_id()
-    points = batch_values(plain["batch"])
-    iterator = iterate_batch(plain, batch_id=batch_id)
+    points = batch_points(plain, kind=kind)
+    iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
     if plain["batch"].get("progress", True):
         from tqdm import tqdm
 
-        iterator = tqdm(iterator, total=points.size, desc=f"batch {plain['batch']['parameter']}",
+        iterator = tqdm(iterator, total=len(points), desc=f"batch {plain['batch']['parameter']}",
                         unit="pt", disable=None)
     from pipeline.io.tables import runs_table
 
@@ -148,8 +223,8 @@ def run_batch(plain: dict, *, meta: dict) -> dict[str, Any]:
     finally:
         if gc_was_enabled:
             gc.enable()
-    log.info("batch %s: %d points written to %s", batch_id, points.size, store.root)
-    return {"batch_id": batch_id, "points": int(points.size), "statuses": statuses, "store": str(store.root)}
+    log.info("batch %s: %d points written to %s", batch_id, len(points), store.root)
+    return {"batch_id": batch_id, "points": len(points), "statuses": statuses, "store": str(store.root)}
 
 
 #: Points per row group of a batch's files: each chunk is written by a background thread

@@ -8,6 +8,8 @@ per field.
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -56,7 +58,8 @@ class BatchConfig:
     table for the whole batch (Hydra multirun stays the way to fan out across machines)."""
 
     parameter: Optional[str] = None  # dotted config key, e.g. system.zeta
-    values: Optional[list[float]] = None  # explicit points
+    # Explicit points, each converted to the swept key's own type (integers stay integers).
+    values: Optional[list[Any]] = None
     linspace: Optional[list[float]] = None  # [start, stop, count], ends included
     progress: bool = True  # progress bar on stderr (off when not a terminal)
 
@@ -90,3 +93,58 @@ def register_configs() -> None:
     cs.store(group="sim", name="sim_schema", node=SimConfig)
     cs.store(group="store", name="store_schema", node=StoreConfig)
     cs.store(group="recording", name="recording_schema", node=RecordingConfig)
+
+
+def unknown_keys(cfg: Any) -> list[str]:
+    """Keys of a composed configuration that its typed schemas do not declare, each as
+    OmegaConf words it (``Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa)``).
+
+    Hydra's ``+key=value`` adds a key even to a typed node (the misspelt
+    ``+system.zetaa=1`` would be silently ignored); every node typed by a dataclass may
+    hold only that dataclass' fields. Nodes typed as dicts (``system.patches``) take any
+    name, and their entries are checked against their own schema.
+    """
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    found: list[str] = []
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, ListConfig):
+            for i, item in enumerate(node):
+                if isinstance(item, (DictConfig, ListConfig)):
+                    walk(item, f"{prefix.rstrip('.')}[{i}].")
+            return
+        kind = OmegaConf.get_type(node)
+        declared = {f.name for f in dataclasses.fields(kind)} if dataclasses.is_dataclass(kind) else None
+        for key in node.keys():
+            if declared is not None and key not in declared:
+                found.append(f"Key {key!r} not in {kind.__name__!r} (key {prefix}{key})")
+            if OmegaConf.is_missing(node, key) or OmegaConf.is_interpolation(node, key):
+                continue
+            child = node[key]
+            if isinstance(child, (DictConfig, ListConfig)):
+                walk(child, f"{prefix}{key}.")
+
+    walk(cfg, "")
+    return found
+
+
+def declared_type(cfg: Any, key: str) -> type | None:
+    """``int`` or ``float``: what the typed schema declares for the dotted ``key`` of a
+    composed configuration; None when it declares neither (Any, a text, no schema)."""
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    parent_key, _, leaf = key.rpartition(".")
+    try:
+        parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
+    except OmegaConfBaseException:  # an unresolvable path: the batch's own check names the key
+        return None
+    if not isinstance(parent, DictConfig):
+        return None
+    kind = OmegaConf.get_type(parent)
+    if not dataclasses.is_dataclass(kind):
+        return None
+    hint = typing.get_type_hints(kind).get(leaf)
+    options = [a for a in typing.get_args(hint) if a is not type(None)] if typing.get_origin(hint) is typing.Union else [hint]
+    return options[0] if len(options) == 1 and options[0] in (int, float) else None

@@ -348,13 +348,8 @@ def _check_allocatable(loop_energy: LoopEnergy) -> None:
     if not np.all(np.isfinite(loop.generator)) or not np.all(np.isfinite(loop.transition)):
         raise AllocationError("the loop's generator or transition matrix is not finite")
     if not loop_energy.stable:
-        if loop.sampled:
-            step = loop.reset_matrix @ loop.transition
-            detail = f"spectral radius of the one-step map {np.max(np.abs(np.linalg.eigvals(step))):.6g} >= 1"
-        else:
-            detail = f"largest real part of a pole {np.max(np.linalg.eigvals(loop.generator).real):.6g} 1/s >= 0"
         raise AllocationError(
-            f"the loop is not asymptotically stable ({detail}): the whole-transient energies "
+            f"the loop is not asymptotically stable ({loop_energy.stability.describe()}): the whole-transient energies "
             "are unbounded, so there is no allocation"
         )
 

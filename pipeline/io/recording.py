@@ -4,8 +4,10 @@ Each channel is sent column-wise (``send_columns``, one call per channel, not on
 sample) on the ``time`` timeline (a duration in seconds). The default layout shows
 power and energy side by side above the states and stored energies. One
 ``RecordingStream`` per run, file sink only, written to a hidden temporary name and
-renamed into place; nothing opens or waits for a viewer unless ``spawn`` is asked for.
-``RERUN=off`` in the environment disables recordings.
+renamed into place (a write that fails leaves no temporary file); nothing opens or
+waits for a viewer unless ``spawn`` is asked for. ``RERUN=off`` in the environment
+disables recordings. A failed write raises: rerun's native logger stays quiet unless
+``RUST_LOG`` asks for it, so the run reports the failure in one line of its own.
 """
 
 from __future__ import annotations
@@ -27,6 +29,22 @@ log = logging.getLogger(__name__)
 def recordings_disabled_by_env() -> bool:
     """True when ``RERUN`` is set to ``off``/``0``/``false`` (rerun's own convention)."""
     return os.environ.get("RERUN", "").strip().lower() in {"off", "0", "false", "no"}
+
+
+def _import_rerun():
+    # rerun's native logger reads RUST_LOG once, at import, and would print its own
+    # lines for a write that fails (disk full); the exception says it already.
+    if "RUST_LOG" in os.environ:
+        import rerun
+    else:
+        os.environ["RUST_LOG"] = "off"
+        try:
+            import rerun
+        finally:
+            del os.environ["RUST_LOG"]
+    import rerun.blueprint
+
+    return rerun
 
 
 def write_recording(
@@ -51,14 +69,24 @@ def write_recording(
     -------
     Path
     """
-    import rerun as rr
-    import rerun.blueprint as rrb
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        _record(result=result, tmp=tmp, application_id=application_id, run_id=run_id)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _record(*, result, tmp: Path, application_id: str, run_id: str) -> None:
+    """Send the run to a rerun file sink at ``tmp``; raises if the file cannot be written."""
+    rr = _import_rerun()
+    rrb = rr.blueprint
 
     led = result.ledger
     model = result.study.model
     time_s = led.time_s
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     stream = rr.RecordingStream(application_id, recording_id=run_id)
     try:
         stream.save(tmp)
@@ -96,8 +124,6 @@ def write_recording(
         stream.flush()
     finally:
         stream.disconnect()
-    os.replace(tmp, path)
-    return path
 
 
 def spawn_viewer(path: Path) -> bool:

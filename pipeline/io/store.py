@@ -40,6 +40,34 @@ def new_run_id(*, now: datetime | None = None) -> str:
     return f"{now:%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:12]}"
 
 
+def check_root(root: str | os.PathLike) -> Path:
+    """Where a store can be written, or StoreError naming why not (before any work).
+
+    The root must be a non-empty path; it, or else its nearest existing ancestor (the
+    store's folders are created below that), must be a writable directory, and any of
+    the store's own folders already there must be directories too.
+    """
+    text = os.fspath(root)
+    if not text.strip():
+        raise StoreError(f"store.root is empty; give the store's folder (the default is {DEFAULT_STORE_ROOT})")
+    path = Path(text)
+    existing = path
+    while not os.path.lexists(existing) and existing.parent != existing:
+        existing = existing.parent
+    if not existing.is_dir():
+        if existing == path:
+            raise StoreError(f"store.root {path} is a file, not a directory")
+        raise StoreError(f"store.root {path} is below {existing}, which is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise StoreError(f"store.root {path} cannot be written: {existing} is read-only")
+    if existing == path:
+        for name in (*table_names(), "recordings"):
+            sub = path / name
+            if os.path.lexists(sub) and not (sub.is_dir() and os.access(sub, os.W_OK | os.X_OK)):
+                raise StoreError(f"store.root {path} cannot be written: {sub} is not a writable directory")
+    return path
+
+
 def _atomic_write(path: Path, write) -> None:
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
@@ -105,15 +133,34 @@ class Store:
     def recording_path(self, run_id: str) -> Path:
         return self.root / "recordings" / f"{run_id}.rrd"
 
+    @classmethod
+    def for_writing(cls, root: str | os.PathLike) -> "Store":
+        """The store at ``root`` as a writer checks it before any work: the root can be
+        written (:func:`check_root`; an empty ``root`` is refused, not taken for the
+        working directory) and the store is of this code's schema version.
+
+        Raises
+        ------
+        StoreError
+            One line naming what is wrong.
+        """
+        store = cls(check_root(root))
+        store.check_version()
+        return store
+
     def check_version(self) -> None:
         """Raise :class:`StoreError` if the store was written at another schema version."""
         meta = self.root / "store.json"
         if not meta.exists():
             return
         try:
-            found = int(json.loads(meta.read_text())["schema_version"])
-        except (ValueError, KeyError, TypeError) as exc:
+            found = json.loads(meta.read_text())["schema_version"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
             raise StoreError(f"{meta} is not a valid store description ({exc})") from None
+        # 1.9, "1" and true are not version 1 (int() and == would take them for it).
+        if isinstance(found, bool) or not isinstance(found, int):
+            raise StoreError(f"{meta} is not a valid store description "
+                             f"(schema_version must be an integer, got {found!r})")
         if found != SCHEMA_VERSION:
             raise StoreError(
                 f"store {self.root} has schema version {found}; this code reads and writes "
@@ -177,11 +224,17 @@ class Store:
         self.ensure()
         written = {}
         order = [t for t in table_names() if t != "runs" and t in tables] + ["runs"]
-        for name in order:
-            path = self.table_path(name, run_id)
-            path.parent.mkdir(exist_ok=True)
-            _atomic_write(path, lambda p, data=tables[name], schema=table_schema(name): _write_parquet(p, data, schema))
-            written[name] = path
+        try:
+            for name in order:
+                path = self.table_path(name, run_id)
+                path.parent.mkdir(exist_ok=True)
+                _atomic_write(path, lambda p, data=tables[name], schema=table_schema(name): _write_parquet(p, data, schema))
+                written[name] = path
+        except BaseException:
+            # A failed write (disk full, file-size limit) leaves the store as it was: the
+            # run's tables already in place go too, not only the temporary file.
+            _remove(written.values())
+            raise
         return written
 
     def open_run(self, *, run_id: str) -> "RunWriter":
@@ -231,12 +284,13 @@ class RunWriter:
                 os.replace(tmp, path)
                 written[name] = path
                 del self._writers[name]
+            path = self.store.table_path("runs", self.run_id)
+            path.parent.mkdir(exist_ok=True)
+            _atomic_write(path, lambda p: _write_parquet(p, runs, runs_schema()))
         except BaseException:
             self.abort()
+            _remove(written.values())
             raise
-        path = self.store.table_path("runs", self.run_id)
-        path.parent.mkdir(exist_ok=True)
-        _atomic_write(path, lambda p: _write_parquet(p, runs, runs_schema()))
         written["runs"] = path
         return written
 
@@ -245,9 +299,16 @@ class RunWriter:
         for writer, tmp, _ in self._writers.values():
             try:
                 writer.close()
+            except OSError:  # the write that failed fails again on close; the file goes anyway
+                pass
             finally:
                 tmp.unlink(missing_ok=True)
         self._writers.clear()
+
+
+def _remove(paths) -> None:
+    for path in paths:
+        path.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

@@ -163,11 +163,17 @@ def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], 
     tables: dict[str, Any] = {}
     if runs:
         tables["runs"] = runs_table([result.runs_row(run_id=run_id, meta=meta)])
-    columns = result.to_columns(run_id=run_id) | result.stage_columns(run_id=run_id)
     if streaming:
+        # The long tables one primitive (channel) at a time: their whole columns are never
+        # built (a 10^6-sample BPE run's would double its peak memory).
         tables["ledger"] = ledger_batches(result, run_id=run_id)
         tables["states"] = states_batches(result, run_id=run_id)
-        del columns["ledger"], columns["states"]
+        columns = {"totals": result.totals_columns(run_id=run_id)}
+        if result.allocation is not None:
+            columns["allocation"] = result.allocation.to_columns(run_id=run_id)
+    else:
+        columns = result.to_columns(run_id=run_id)
+    columns |= result.stage_columns(run_id=run_id)
     tables |= {name: build_table(cols, table_schema(name)) for name, cols in columns.items()}
     return tables
 

@@ -3,14 +3,17 @@
 :func:`build_study` turns a resolved configuration into plain objects and validates
 all of it (it raises on bad input before any work); :func:`execute_study` simulates
 and computes the ledger; :class:`StudyResult` knows how to become the store's tables.
-Nothing here touches the file system.
+Nothing here writes to the file system (the size guard reads the available memory).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import warnings
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -69,6 +72,227 @@ def _check_sim(sim: Mapping) -> tuple[float, int]:
     return float(horizon), int(samples)
 
 
+# --------------------------------------------------------------------- size guard
+#: Bytes of one stored value (float64).
+VALUE_BYTES = 8
+
+#: float64 values a run holds per sample for each ledger channel and each state/input
+#: signal over the whole run (trajectory, power, energy, stored energy) ...
+VALUES_PER_SAMPLE = 4
+
+#: ... per sample kept in the tables (``sim.ledger_stride``): the table columns and
+#: their arrow and parquet copies ...
+VALUES_PER_KEPT_SAMPLE = 6
+
+#: ... and per sample when a recording is written (the recording's own columns).
+VALUES_PER_RECORDED_SAMPLE = 4
+
+#: Square matrices of the loop's size a run holds besides one per ledger channel and
+#: Gramian: generator, transition, balanced copy, signal map, exponential workspace.
+LOOP_MATRICES = 16
+
+#: Runs estimated below this need no look at the machine's memory: a default run holds a
+#: few MB, and reading /proc/meminfo (60 us) for every point would slow a batch by 1-2 %.
+SIZE_CHECK_FLOOR_BYTES = 256 * 2**20
+
+
+def available_memory_bytes() -> int | None:
+    """Memory the machine can give a new allocation without swapping [bytes].
+
+    ``MemAvailable`` of ``/proc/meminfo`` (free memory plus the caches the kernel can
+    drop), else the free physical pages ``os.sysconf`` reports; None when neither is
+    known (the size guard then accepts every run).
+    """
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def estimate_run_bytes(*, samples: int, stride: int, channels: int, signals: int, loop_states: int,
+                       recording: bool = False, tables_held: int = 1, model_bytes: int = 0) -> int:
+    """A run's peak memory, estimated from its sizes before anything is built [bytes].
+
+    The rule (README "Bad input and troubled runs"): 8 bytes for each of
+    ``channels + signals`` values per sample, :data:`VALUES_PER_SAMPLE` of them at every
+    sample, :data:`VALUES_PER_KEPT_SAMPLE` at every kept sample (``tables_held`` times
+    for a batch, which holds several points' tables) and :data:`VALUES_PER_RECORDED_SAMPLE`
+    more with a recording; plus ``2 channels + LOOP_MATRICES`` square matrices of the
+    loop's size; plus what the system assembles (``model_bytes``). The peak resident
+    memory of 10^6- and 2 10^6-sample SMD and BPE runs, less the interpreter's own
+    0.2 GB, lies within 5 % of it (with and without a recording and a ledger stride).
+
+    Parameters
+    ----------
+    samples, stride : int
+        ``sim.samples`` and ``sim.ledger_stride``.
+    channels : int
+        Ledger channels (the model's primitives).
+    signals : int
+        States and inputs (the states table's channels).
+    loop_states : int
+        Size of the loop's state (states, plus held inputs for a sampled loop).
+    recording : bool
+    tables_held : int
+        Points whose tables are in memory at once (1 for a single run).
+    model_bytes : int
+        What building the model itself takes (a system's own estimate) [bytes].
+    """
+    kept = -(-samples // stride)
+    per_sample = VALUES_PER_SAMPLE + (VALUES_PER_RECORDED_SAMPLE if recording else 0)
+    values = (channels + signals) * (per_sample * samples + VALUES_PER_KEPT_SAMPLE * kept * tables_held)
+    matrices = (2 * channels + LOOP_MATRICES) * loop_states ** 2
+    return VALUE_BYTES * (values + matrices) + int(model_bytes)
+
+
+def _size_text(n_bytes: float) -> str:
+    for unit, scale in (("PiB", 2**50), ("TiB", 2**40)):
+        if n_bytes >= scale:
+            return f"{n_bytes / scale:.3g} {unit}"
+    return f"{n_bytes / 2**30:.3g} GiB"
+
+
+def _check_size(*, plain: Mapping, samples: int, channels: int, signals: int, loop_states: int,
+                model_bytes: int = 0, tables_held: int = 1, recorded: bool | None = None, what: str) -> None:
+    """Refuse, before it is built, a run that would not fit in the available memory."""
+    stride = plain["sim"].get("ledger_stride", 1)
+    recording = bool((plain.get("recording") or {}).get("enabled", False)) if recorded is None else recorded
+    need = estimate_run_bytes(samples=samples, stride=stride, channels=channels, signals=signals,
+                              loop_states=loop_states, recording=recording, tables_held=tables_held,
+                              model_bytes=model_bytes)
+    if need < SIZE_CHECK_FLOOR_BYTES:
+        return
+    available = available_memory_bytes()
+    if available is not None and need > available:
+        raise SimulationError(
+            f"the run would need about {_size_text(need)} of memory ({what}), more than the "
+            f"{_size_text(available)} available; use fewer sim.samples or a smaller model"
+        )
+
+
+def _check_size_hint(*, plugin, plain: Mapping, samples: int, tables_held: int, recorded: bool | None) -> None:
+    """The size guard on what the system says it will build, before it builds it.
+
+    A system may offer ``size_hint(cfg)``: a mapping with ``states``, ``inputs``,
+    ``channels`` and ``model_bytes`` (what assembling its model takes), from the
+    configuration alone; None when the configuration is not one it can size (its own
+    checks then name what is wrong).
+    """
+    hint_of = getattr(plugin, "size_hint", None)
+    hint = hint_of(plain) if hint_of is not None else None
+    if not hint:
+        return
+    states, inputs = int(hint.get("states", 0)), int(hint.get("inputs", 0))
+    _check_size(plain=plain, samples=samples, channels=int(hint.get("channels", 0)), signals=states + inputs,
+                loop_states=states + inputs, model_bytes=int(hint.get("model_bytes", 0)),
+                tables_held=tables_held, recorded=recorded,
+                what=f"{samples} samples, {plugin.name} model of {states} states, "
+                     f"{_size_text(hint.get('model_bytes', 0))} to assemble it")
+
+
+# --------------------------------------------------------------------- other checks
+@contextlib.contextmanager
+def _warnings_held() -> Iterator[None]:
+    """Hold the warnings raised while a study is built: a refused study's (numpy's
+    overflow and invalid-value warnings on extreme values) are dropped, so bad input
+    stays one line; an accepted study's are shown once it is built."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for item in caught:
+        warnings.warn_explicit(item.message, item.category, item.filename, item.lineno,
+                               registry=_SHOWN_WARNINGS, source=item.source)
+
+
+# Once per place, as Python shows a warning by default (a batch builds one study a point).
+_SHOWN_WARNINGS: dict = {}
+
+
+def _check_controller(ctl: Mapping) -> None:
+    for key in ("q", "poles"):
+        values = ctl.get(key)
+        if values is None:
+            continue
+        try:
+            finite = bool(np.all(np.isfinite(np.asarray(values, dtype=float))))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            raise ControllerError(f"controller.{key} must hold finite numbers, got {values}")
+
+
+def _check_model_finite(model: PlantModel) -> None:
+    for prim in model.primitives:
+        matrices = [prim.power] + ([prim.storage] if prim.storage is not None else [])
+        if not all(np.all(np.isfinite(m)) for m in matrices):
+            raise ModelError(f"system: the energy terms of {prim.name!r} overflow float64 "
+                             f"(a parameter too large or too small for the model's arithmetic)")
+
+
+def _checked_parts(plain: Mapping, *, tables_held: int = 1,
+                   recorded: bool | None = None) -> tuple[Any, SystemParts, float, int]:
+    """The checks that need no controller design, loop or integrator: the time grid, the
+    size guard, the system's model and initial state, and its conservation identity."""
+    horizon, samples = _check_sim(plain["sim"])
+    system = plain["system"]["name"]
+    try:
+        plugin = get_system(system)
+    except KeyError as exc:
+        raise ModelError(exc.args[0]) from None
+    _check_size_hint(plugin=plugin, plain=plain, samples=samples, tables_held=tables_held, recorded=recorded)
+    try:
+        parts = plugin.build(plain)
+    except MemoryError as exc:
+        available = available_memory_bytes()
+        raise ModelError(f"building the {system} model needs more memory than is available "
+                         f"({exc}; {_size_text(available) if available else 'unknown'} available)") from None
+    model = parts.model
+    loop_states = model.n_states + model.n_inputs
+    held = f", the tables of {tables_held} points at once" if tables_held > 1 else ""
+    _check_size(plain=plain, samples=samples, channels=len(model.primitives), signals=loop_states,
+                loop_states=loop_states, tables_held=tables_held, recorded=recorded,
+                what=f"{samples} samples x {len(model.primitives)} ledger channels and {loop_states} "
+                     f"states and inputs{held}")
+    report = check_conservation(model)
+    if not report.ok:
+        # A term that overflowed makes the errors NaN; name it rather than the identity.
+        _check_model_finite(model)
+        raise ModelError(
+            f"model {model.name!r} violates its conservation identity "
+            f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
+        )
+    _check_controller(plain["controller"])
+    return plugin, parts, horizon, samples
+
+
+def check_study(cfg: Any, *, tables_held: int = 1, recorded: bool | None = None) -> None:
+    """Validate what can be validated without designing the controller or building the
+    loop (a batch checks every point this way, at a few percent of the point's cost).
+
+    Parameters
+    ----------
+    cfg : DictConfig or mapping
+    tables_held : int
+        Points whose tables are in memory at once (a batch's chunks), for the size guard.
+    recorded : bool, optional
+        Whether a recording is written (default: ``recording.enabled``; a batch writes none).
+
+    Raises
+    ------
+    ModelError, ControllerError, SimulationError
+        With one line that names what is wrong.
+    """
+    with _warnings_held():
+        _checked_parts(_to_plain(cfg), tables_held=tables_held, recorded=recorded)
+
+
 def build_study(cfg: Any) -> Study:
     """Validate a configuration and build its model, controller and loop.
 
@@ -82,21 +306,14 @@ def build_study(cfg: Any) -> Study:
     ModelError, ControllerError, SimulationError
         With one line that names what is wrong.
     """
-    plain = _to_plain(cfg)
-    horizon, samples = _check_sim(plain["sim"])
+    with _warnings_held():
+        return _build_study(_to_plain(cfg))
+
+
+def _build_study(plain: dict) -> Study:
+    plugin, parts, horizon, samples = _checked_parts(plain)
     system = plain["system"]["name"]
-    try:
-        plugin = get_system(system)
-    except KeyError as exc:
-        raise ModelError(exc.args[0]) from None
-    parts = plugin.build(plain)
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
-    report = check_conservation(model)
-    if not report.ok:
-        raise ModelError(
-            f"model {model.name!r} violates its conservation identity "
-            f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
-        )
     period = horizon / (samples - 1)
     ctl = plain["controller"]
     design = plugin.default_design if ctl["design"] == "auto" else ctl["design"]

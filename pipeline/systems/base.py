@@ -127,6 +127,10 @@ class System(Protocol):
     run_fields: tuple[RunField, ...]
     stage_tables: Mapping[str, tuple[RunField, ...]]
 
+    # Optional: ``size_hint(cfg) -> dict | None`` (``states``, ``inputs``, ``channels``,
+    # ``model_bytes``) lets the study refuse, before the build, a model that would not fit in
+    # memory (pipeline.study.build).
+
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         """Model and initial state from a plain configuration (raises ModelError or
         SimulationError with one line naming the bad setting)."""

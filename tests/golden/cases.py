@@ -50,7 +50,8 @@ SAMPLES_PER_COLUMN = 64
 def run_case(name: str, store_root: Path) -> None:
     """Run one case into ``store_root`` (a subprocess, as a user would)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "RERUN": "off"}
-    args = [sys.executable, "-m", "pipeline", *CASES[name], f"store.root={store_root}", "recording=off"]
+    args = [sys.executable, "-m", "pipeline", *CASES[name], f"store.root={store_root}", "recording=off",
+            f"hydra.run.dir={store_root.parent / 'hydra'}"]
     proc = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0:
         raise RuntimeError(f"case {name} failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")

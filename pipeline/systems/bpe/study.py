@@ -160,6 +160,21 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
                               "stages": dict(sys_cfg["stages"])})
 
 
+def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:
+    """What a BPE run will hold, from the configuration alone, for the study's size guard
+    (before the model's n_modes-sized matrices are assembled); None when ``n_modes`` is not
+    a count (the build then names what is wrong)."""
+    sys_cfg = cfg["system"]
+    n = sys_cfg.get("n_modes")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        return None
+    patches = len(sys_cfg.get("patches") or {})
+    points = sys_cfg.get("quadrature_points") or max(64, 4 * n)
+    # Mode shapes at the quadrature points of every segment, and the n x n model matrices.
+    return {"states": 2 * n + patches, "inputs": 0, "channels": 0,
+            "model_bytes": 8 * (8 * points * n + 12 * n * n)}
+
+
 def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
     if "modal_displacement" not in ic:
         raise ModelError(f"ic {ic.get('name')!r} is not a BPE initial condition (use ic=bpe_...)")

@@ -9,7 +9,7 @@ from pipeline.energy.ledger import Ledger
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts
 from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
-from pipeline.systems.bpe.study import build_bpe_parts, postprocess_bpe
+from pipeline.systems.bpe.study import bpe_size_hint, build_bpe_parts, postprocess_bpe
 
 F, I, T, B, FL, TL = (FieldType.FLOAT, FieldType.INT, FieldType.TEXT, FieldType.BOOL,
                       FieldType.FLOAT_LIST, FieldType.TEXT_LIST)
@@ -101,6 +101,10 @@ class BPESystem:
             RunField("shape", F, "cantilever mode shape psi_n(x), psi_n(l) = 2 (-1)^(n+1) [-]"),
         ),
     }
+
+    def size_hint(self, cfg: Mapping[str, Any]) -> dict | None:
+        """Sizes for the study's memory guard (:func:`~pipeline.systems.bpe.study.bpe_size_hint`)."""
+        return bpe_size_hint(cfg)
 
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         parts = build_bpe_parts(cfg)
