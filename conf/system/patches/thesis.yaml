@@ -1,7 +1,8 @@
 # BEAM1.M's layout (reading note 2: the text says the actuator is nearest the clamp,
 # the script puts the sensor there; the published numbers follow the script).
-# Patch order is the model's: pair1 is piezo 1, pair2 piezo 2. Add more with
-# +system.patches.pair3={start:...,end:...,thickness:...}.
+# Patch order is the model's: pair1 is piezo 1, pair2 piezo 2. Add more in a file of
+# your own beside this one (system/patches=NAME); OmegaConf 2.3 refuses a new entry from
+# the command line (+system.patches.pair3={...}: "dict is not a subclass of PatchConfig").
 pair1:                 # actuator
   start: 0.03556       # [m] (1.4 in)
   end: 0.23876         # [m] (9.4 in)
