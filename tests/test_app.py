@@ -221,3 +221,29 @@ def test_a_run_imports_only_what_it_uses(tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert "LOADED []" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_help_lists_the_projects_groups_and_experiments_not_internal_schemas(capsys):
+    main(["--help"])
+    text = capsys.readouterr().out
+    assert "system: bpe, chain, smd" in text and "controller: auto, dlqr, energy_lqr, lqr, none, place" in text
+    assert "_schema" not in text
+    for path in (CONF_DIR / "experiment").glob("*.yaml"):
+        assert f"  {path.stem} " in text
+    assert all(len(line) <= 120 for line in text.splitlines())
+
+
+@pytest.mark.parametrize("args, group", [
+    (["system=smd_schema"], "system"),
+    (["system=smd", "controller=controller_schema"], "controller"),
+    (["-m", "system=smd", "controller=dlqr,controller_schema"], "controller"),
+])
+def test_an_internal_schema_given_as_an_option_is_refused(args, group, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as info:
+        main([*args, f"store.root={tmp_path / 'store'}"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: unknown option '") and f"for config group '{group}' (available: " in err
+    assert "_schema" not in err.split("(available:")[1]
+    assert not (tmp_path / "store").exists()

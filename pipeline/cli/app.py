@@ -308,6 +308,59 @@ def _available_options(group: str) -> list[str]:
     return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
 
 
+def _refuse_internal_options(overrides: Iterable[str]) -> None:
+    """An option that is one of the typed schemas Hydra's ConfigStore holds (``smd_schema``,
+    ``controller_schema``) is internal, not a choice for users: refuse it, naming the real
+    options (Hydra would take it, or fail later with a message about another group)."""
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        group = key.lstrip("+~")
+        if not sep or "." in group or not (CONF_DIR / group).is_dir():
+            continue
+        for option in (v.strip() for v in value.split(",")):
+            if option.endswith("_schema") and option not in _available_options(group):
+                raise BadInput(f"unknown option '{option}' for config group '{group}' "
+                               f"(available: {', '.join(_available_options(group))})")
+
+
+def _first_comment(path: Path, *, width: int = 96) -> str:
+    """The opening comment of a YAML file as one line of at most ``width`` characters."""
+    words: list[str] = []
+    for line in path.read_text().splitlines():
+        text = line.strip()
+        if text.startswith("# @package"):
+            continue
+        if not text.startswith("#") or text == "#":
+            if words:
+                break
+            continue
+        words += text.lstrip("#").split()
+    line = " ".join(words)
+    return line if len(line) <= width else line[: width - 3].rsplit(" ", 1)[0] + "..."
+
+
+def format_help() -> str:
+    """``python -m pipeline --help``: the project's groups, their options and the named
+    experiments, a line each, from ``conf/`` (Hydra's own help: ``--hydra-help``)."""
+    lines = [
+        "python -m pipeline [overrides]      one study (default: the thesis' BPE closed loop)",
+        "python -m pipeline -m [overrides]   a sweep: one run per combination of comma-separated values",
+        "",
+        "Config groups (group=option), typed by pipeline/cli/config.py and each system's schema:",
+    ]
+    groups = sorted(str(p.relative_to(CONF_DIR)) for p in CONF_DIR.rglob("*")
+                    if p.is_dir() and p.name not in ("experiment", "hydra") and any(p.glob("*.yaml")))
+    for group in groups:
+        lines.append(f"  {group}: {', '.join(_available_options(group))}")
+    lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
+    for path in sorted((CONF_DIR / "experiment").glob("*.yaml")):
+        lines.append(f"  {path.stem:<18} {_first_comment(path)}")
+    lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
+              "Other commands: python -m pipeline.rerun RUN_ID, python -m pipeline.store, "
+              "python -m analysis.figures."]
+    return "\n".join(lines)
+
+
 def _describe_hydra_error(exc: BaseException) -> str:
     from hydra.errors import MissingConfigException, OverrideParseException
 
@@ -472,9 +525,13 @@ def main(argv: list[str] | None = None) -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
+    if any(arg in ("--help", "-h") for arg in args):
+        print(format_help())
+        return
     overrides, multirun, info, config_name = _split_args(args)
     if not info:
         try:
+            _refuse_internal_options(overrides)
             validate(overrides, multirun=multirun, config_name=config_name)
         except BadInput as exc:
             print(f"error: {exc}", file=sys.stderr)
