@@ -1,16 +1,7 @@
-"""The parquet results store (schema in the README's "Conventions" section).
+"""The parquet results store: writing runs, reading them back, maintenance.
 
-Layout under ``root``::
-
-    store.json                 schema version of the store
-    runs/<run_id>.parquet      one row per run (written last: a run exists once it is here)
-    ledger/<run_id>.parquet    one row per sample and primitive
-    totals/<run_id>.parquet    one row per primitive
-    states/<run_id>.parquet    one row per sample and state/input channel
-    root_locus/<run_id>.parquet          BPE stage output: closed-loop poles against N
-    frequency_response/<run_id>.parquet  BPE stage output: sensor/actuator Bode magnitude
-    allocation/<run_id>.parquet  whole-transient energy matrices W_p (stable runs)
-    recordings/<run_id>.rrd    the rerun recording (optional)
+The layout and the tables' pinned schemas are :mod:`pipeline.io.schema`'s (and the
+README's "Conventions" section).
 
 Every file belongs to exactly one run and is written to a hidden temporary name
 (``.<name>.tmp``, which pyarrow's dataset discovery skips) and renamed into place, so
