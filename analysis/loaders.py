@@ -1,28 +1,29 @@
-"""Read the parquet results store into pandas frames, filtering inside pyarrow.
+"""Read the results store into pandas frames, filtering inside pyarrow.
 
-The store (``pipeline/store.py``, the README's "What a run writes") holds one parquet
-file per run and table: ``<root>/<table>/<run_id>.parquet``. A run exists once its
-``runs`` file does (that file is written last), so every loader here starts from the
-``runs`` table:
+The store (:mod:`pipeline.io.store`, the README's "What a run writes") is a set of Delta
+Lake tables under one root (a folder or an ``s3://`` URI). Every loader reads a table
+through its transaction log, so what a loader sees is one committed version: never a
+file of a run still being written, of a killed run, or one that compaction replaced,
+and never a stray file. A run exists once its ``runs`` row does (that row is committed
+last), so every loader here starts from the ``runs`` table:
 
-- :func:`load_runs` reads only ``<root>/runs``; filters are pyarrow expressions
-  evaluated while scanning, and hidden temporary files (``.<name>.tmp``) are skipped
-  by pyarrow's dataset discovery.
-- :func:`load_ledger`, :func:`load_totals` and :func:`load_states` resolve the
-  selected run ids against the runs table first, then open exactly those runs'
-  files. A ledger (totals, states) file without a runs row belongs to an incomplete
-  run and is never read; no other run's file is opened.
+- :func:`load_runs` reads only ``runs``; filters are pyarrow expressions (or DNF
+  tuples) evaluated while scanning, on any column, the config columns (``controller.r``)
+  included.
+- :func:`load_ledger`, :func:`load_totals`, :func:`load_states` and the other table
+  loaders resolve the selected run ids against the runs table first and read only
+  those runs' rows (files whose ``run_id`` statistics cannot hold them are not opened).
 
-Every loader checks ``store.json`` against :data:`pipeline.store.SCHEMA_VERSION`
-first and raises :class:`StoreVersionError` naming both versions.
+Every loader checks the store's schema version first and raises
+:class:`StoreVersionError` naming both versions (and, for a version-1 store, the
+command that migrates it).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import pandas as pd
 import pyarrow as pa
@@ -31,6 +32,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from pipeline.io.schema import SCHEMA_VERSION, StoreError, table_schema
+from pipeline.io.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -38,64 +40,53 @@ log = logging.getLogger(__name__)
 #: (``[("zeta", ">=", 0.5)]`` or ``[[...], [...]]`` for OR of ANDs).
 Filters = ds.Expression | Sequence[tuple] | Sequence[Sequence[tuple]]
 
+#: A store root: a folder or a URI (``s3://bucket/prefix``).
+Root = str | Path
+
 
 class StoreVersionError(StoreError):
     """The store was written with another schema version than this code reads."""
 
 
 class StoreMissingError(StoreError):
-    """``root`` is not a results store (no ``store.json``)."""
+    """``root`` is not a results store (no runs table)."""
+
+
+def _store(root: Root, storage_options: Mapping[str, str] | None) -> Store:
+    return Store(root, storage_options=storage_options)
 
 
 # --------------------------------------------------------------------- checks
-def read_schema_version(root: str | Path) -> int:
-    """Schema version recorded in ``<root>/store.json``.
-
-    Parameters
-    ----------
-    root : str or Path
-        Store root.
-
-    Returns
-    -------
-    int
+def read_schema_version(root: Root, *, storage_options: Mapping[str, str] | None = None) -> int:
+    """Schema version of the store at ``root`` (1 for a folder-of-parquet store).
 
     Raises
     ------
     StoreMissingError
-        If there is no ``store.json`` under ``root``.
+        If there is no store (no runs table) under ``root``.
     StoreError
-        If ``store.json`` cannot be parsed.
+        If ``root`` holds a Delta table that is not a results store's.
     """
-    meta = Path(root) / "store.json"
-    if not meta.is_file():
+    store = _store(root, storage_options)
+    version = store.schema_version()
+    if version is None:
         raise StoreMissingError(
-            f"{Path(root)} is not a results store (no store.json); "
-            f"make a run first, e.g. `python -m pipeline store.root={Path(root)}`"
+            f"{store.root} is not a results store (no runs table); "
+            f"make a run first, e.g. `python -m pipeline store.root={store.root}`"
         )
-    try:
-        version = json.loads(meta.read_text())["schema_version"]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise StoreError(f"{meta} is not a valid store description ({exc})") from None
-    # 1.9 is not version 1, nor is "1" or true.
-    if not isinstance(version, int) or isinstance(version, bool):
-        raise StoreError(f"{meta} is not a valid store description (schema_version must be an integer, "
-                         f"got {version!r})")
     return version
 
 
-def check_schema_version(root: str | Path) -> None:
-    """Raise :class:`StoreVersionError` unless the store is at :data:`SCHEMA_VERSION`.
-
-    Parameters
-    ----------
-    root : str or Path
-        Store root.
-    """
-    found = read_schema_version(root)
+def check_schema_version(root: Root, *, storage_options: Mapping[str, str] | None = None) -> None:
+    """Raise :class:`StoreVersionError` unless the store is at :data:`SCHEMA_VERSION`."""
+    found = read_schema_version(root, storage_options=storage_options)
+    if found == 1 and SCHEMA_VERSION != 1:
+        raise StoreVersionError(
+            f"store {root} has schema version 1 (a folder of parquet files), but this code reads "
+            f"schema version {SCHEMA_VERSION}; migrate it with: python -m pipeline.store migrate {root}")
     if found != SCHEMA_VERSION:
         raise StoreVersionError(
-            f"store {Path(root)} has schema version {found}, but this code reads schema "
+            f"store {root} has schema version {found}, but this code reads schema "
             f"version {SCHEMA_VERSION}; regenerate the store or use a matching checkout"
         )
 
@@ -127,42 +118,15 @@ def _equals_or_isin(column: str, value: str | Iterable[str] | None) -> ds.Expres
     return pc.field(column).isin(list(value))
 
 
-def _empty_frame(table: str, columns: Sequence[str] | None) -> pd.DataFrame:
-    schema = table_schema(table)
-    names = list(columns) if columns is not None else schema.names
-    return schema.empty_table().select(names).to_pandas()
-
-
-def _scan(dataset: ds.Dataset, *, table: str, columns: Sequence[str] | None,
-          expression: ds.Expression | None) -> pd.DataFrame:
-    if columns is not None:
-        unknown = sorted(set(columns) - set(table_schema(table).names))
-        if unknown:
-            raise KeyError(f"table {table!r} has no column(s) {unknown}; "
-                           f"known: {', '.join(table_schema(table).names)}")
-    arrow = dataset.to_table(columns=list(columns) if columns is not None else None,
-                             filter=expression)
-    # Each run's file carries its own dictionary for the categorical columns; unify
-    # them so that pandas gets one set of categories per column.
-    arrow = arrow.unify_dictionaries()
-    return arrow.to_pandas()
-
-
-def _run_files(root: Path, table: str, run_ids: Sequence[str]) -> list[str]:
-    folder = root / table
-    files = []
-    for run_id in run_ids:
-        path = folder / f"{run_id}.parquet"
-        if path.is_file():
-            files.append(str(path))
-        else:
-            log.warning("run %s has a runs row but no %s file; skipped", run_id, table)
-    return files
+def _to_pandas(arrow: pa.Table) -> pd.DataFrame:
+    # Each file carries its own dictionary for the categorical columns; unify them so
+    # that pandas gets one set of categories per column.
+    return arrow.unify_dictionaries().to_pandas()
 
 
 # --------------------------------------------------------------------- loaders
 def load_runs(
-    root: str | Path,
+    root: Root,
     *,
     sweep_id: str | Iterable[str] | None = None,
     system: str | Iterable[str] | None = None,
@@ -171,27 +135,32 @@ def load_runs(
     run_ids: Iterable[str] | None = None,
     filters: Filters | None = None,
     columns: Sequence[str] | None = None,
+    storage_options: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
     """The runs table: one row per completed run, oldest first.
 
     Parameters
     ----------
     root : str or Path
-        Store root (the folder holding ``store.json``).
+        Store root: a folder or a URI (``s3://bucket/prefix``).
     sweep_id, system, controller, experiment : str or iterable of str, optional
         Keep runs whose column equals the value (or is one of the values).
     run_ids : iterable of str, optional
         Keep only these runs; only their files are opened.
     filters : pyarrow Expression or list of tuples, optional
         Further conditions on any runs column, e.g. ``[("zeta", ">=", 0.5)]``
-        (pandas/pyarrow DNF form) or ``pyarrow.compute.field("stable")``.
+        (pandas/pyarrow DNF form), ``[("controller.r", "==", 0.1)]`` or
+        ``pyarrow.compute.field("stable")``.
     columns : sequence of str, optional
         Columns to read (all by default). Filters may use columns not read.
+    storage_options : mapping, optional
+        delta-rs storage options for an object-storage root (else the environment's).
 
     Returns
     -------
     pandas.DataFrame
-        Columns of :func:`pipeline.io.schema.runs_schema` (or ``columns``), sorted by
+        Columns of :func:`pipeline.io.schema.runs_schema`, then one per config key
+        (``controller.r``, ``system.circuit.r_f``; or ``columns``), sorted by
         ``created_utc`` then ``run_id`` when those are read; empty (with the columns)
         when nothing matches.
 
@@ -199,38 +168,19 @@ def load_runs(
     ------
     StoreMissingError, StoreVersionError
     """
-    root = Path(root)
-    check_schema_version(root)
-    folder = root / "runs"
-    id_filter = None
-    if run_ids is not None:
-        ids = list(dict.fromkeys(str(r) for r in run_ids))
-        files = [str(folder / f"{r}.parquet") for r in ids if (folder / f"{r}.parquet").is_file()]
-        if len(files) == len(ids):
-            source: Any = files  # every id has its own runs file: open only those
-        else:
-            # Points of a batch share the batch's runs file: scan, filtered by id.
-            if not folder.is_dir():
-                return _empty_frame("runs", columns)
-            source = str(folder)
-            id_filter = _equals_or_isin("run_id", ids)
-    else:
-        if not folder.is_dir():
-            return _empty_frame("runs", columns)
-        source = str(folder)
-    dataset = ds.dataset(source, format="parquet", schema=table_schema("runs"))
+    check_schema_version(root, storage_options=storage_options)
+    ids = None if run_ids is None else list(dict.fromkeys(str(r) for r in run_ids))
     expression = _and(
-        id_filter,
+        _equals_or_isin("run_id", ids),
         _equals_or_isin("sweep_id", sweep_id),
         _equals_or_isin("system", system),
         _equals_or_isin("controller", controller),
         _equals_or_isin("experiment", experiment),
         _as_expression(filters),
     )
-    frame = _scan(dataset, table="runs", columns=columns, expression=expression)
-    if "run_id" in frame.columns:
-        # A compaction in progress can show a run in two files for a moment.
-        frame = frame.drop_duplicates("run_id", keep="first")
+    arrow = _store(root, storage_options).scan("runs", columns=list(columns) if columns is not None else None,
+                                               filter=expression, run_ids=ids)
+    frame = _to_pandas(arrow)
     order = [c for c in ("created_utc", "run_id") if c in frame.columns]
     if order:
         frame = frame.sort_values(order, kind="stable").reset_index(drop=True)
@@ -238,45 +188,48 @@ def load_runs(
 
 
 def _load_run_table(
-    root: str | Path,
+    root: Root,
     *,
     table: str,
     run_ids: Iterable[str] | None,
     selector: tuple[str, str | Iterable[str] | None] | None,
     filters: Filters | None,
     columns: Sequence[str] | None,
+    storage_options: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
-    root = Path(root)
     run_ids = None if run_ids is None else [str(r) for r in run_ids]
-    # Resolving against the runs table drops files of incomplete runs (no runs row).
-    runs = load_runs(root, run_ids=run_ids, columns=["run_id", "file_id"])
+    # Resolving against the runs table drops the rows of incomplete runs (no runs row).
+    runs = load_runs(root, run_ids=run_ids, columns=["run_id"], storage_options=storage_options)
     ids = runs["run_id"].tolist()
     if run_ids is not None:
         missing = sorted(set(run_ids) - set(ids))
         if missing:
             log.warning("no completed run with id(s) %s in %s", missing, root)
-    # A point of a batch lives in the batch's file (file_id); a single run in its own.
-    file_ids = runs["file_id"].where(runs["file_id"].notna(), runs["run_id"]).astype(str)
-    shared = bool((file_ids != runs["run_id"].astype(str)).any())
-    files = _run_files(root, table, list(dict.fromkeys(file_ids)))
-    if not files:
-        return _empty_frame(table, columns)
-    dataset = ds.dataset(files, format="parquet", schema=table_schema(table))
+    names = table_schema(table).names
+    if columns is not None:
+        unknown = sorted(set(columns) - set(names))
+        if unknown:
+            raise KeyError(f"table {table!r} has no column(s) {unknown}; known: {', '.join(names)}")
+    if not ids:
+        schema = table_schema(table)
+        return schema.empty_table().select(list(columns) if columns is not None else schema.names).to_pandas()
     column_filter = _equals_or_isin(*selector) if selector is not None else None
     # run_id is dictionary-encoded in the long tables: compare it as a string.
-    id_filter = pc.field("run_id").cast(pa.string()).isin(ids) if shared else None
-    frame = _scan(dataset, table=table, columns=columns,
-                  expression=_and(_and(id_filter, column_filter), _as_expression(filters)))
-    return frame.reset_index(drop=True)
+    id_filter = pc.field("run_id").cast(pa.string()).isin(ids)
+    arrow = _store(root, storage_options).scan(
+        table, columns=list(columns) if columns is not None else None, run_ids=ids,
+        filter=_and(id_filter, column_filter, _as_expression(filters)))
+    return _to_pandas(arrow).reset_index(drop=True)
 
 
 def load_ledger(
-    root: str | Path,
+    root: Root,
     *,
     run_ids: Iterable[str] | None = None,
     primitives: str | Iterable[str] | None = None,
     filters: Filters | None = None,
     columns: Sequence[str] | None = None,
+    storage_options: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
     """Per-sample power and energy of each primitive (the ``ledger`` table).
 
@@ -304,16 +257,18 @@ def load_ledger(
         README's "Conventions".
     """
     return _load_run_table(root, table="ledger", run_ids=run_ids,
-                           selector=("primitive", primitives), filters=filters, columns=columns)
+                           selector=("primitive", primitives), filters=filters, columns=columns,
+                           storage_options=storage_options)
 
 
 def load_totals(
-    root: str | Path,
+    root: Root,
     *,
     run_ids: Iterable[str] | None = None,
     primitives: str | Iterable[str] | None = None,
     filters: Filters | None = None,
     columns: Sequence[str] | None = None,
+    storage_options: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
     """Per-primitive totals of each run (the ``totals`` table).
 
@@ -340,16 +295,18 @@ def load_totals(
         ``sign_changes``, ``peak_power_W`` [W].
     """
     return _load_run_table(root, table="totals", run_ids=run_ids,
-                           selector=("primitive", primitives), filters=filters, columns=columns)
+                           selector=("primitive", primitives), filters=filters, columns=columns,
+                           storage_options=storage_options)
 
 
 def load_states(
-    root: str | Path,
+    root: Root,
     *,
     run_ids: Iterable[str] | None = None,
     channels: str | Iterable[str] | None = None,
     filters: Filters | None = None,
     columns: Sequence[str] | None = None,
+    storage_options: Mapping[str, str] | None = None,
 ) -> pd.DataFrame:
     """States and inputs at the samples (the ``states`` table).
 
@@ -373,13 +330,15 @@ def load_states(
         ``channel``, ``value`` [unit in the channel name].
     """
     return _load_run_table(root, table="states", run_ids=run_ids,
-                           selector=("channel", channels), filters=filters, columns=columns)
+                           selector=("channel", channels), filters=filters, columns=columns,
+                           storage_options=storage_options)
 
 
 
 
-def load_allocation(root: str | Path, *, run_ids: Iterable[str] | None = None,
-                    primitives: str | Iterable[str] | None = None) -> pd.DataFrame:
+def load_allocation(root: Root, *, run_ids: Iterable[str] | None = None,
+                    primitives: str | Iterable[str] | None = None,
+        storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """Whole-transient energy matrices of stable runs (the ``allocation`` table).
 
     Returns
@@ -390,10 +349,12 @@ def load_allocation(root: str | Path, *, run_ids: Iterable[str] | None = None,
         ``state_i``, ``state_j``, ``value`` [J per product of the states' units].
     """
     return _load_run_table(root, table="allocation", run_ids=run_ids,
-                           selector=("primitive", primitives), filters=None, columns=None)
+                           selector=("primitive", primitives), filters=None, columns=None,
+                           storage_options=storage_options)
 
 
-def load_energy_allocation(root: str | Path, *, run_id: str):
+def load_energy_allocation(root: Root, *, run_id: str,
+                           storage_options: Mapping[str, str] | None = None):
     """The :class:`pipeline.energy.allocation.EnergyAllocation` of one stored run.
 
     Its ``split(x0s)`` evaluates where the energy of any initial conditions goes, without
@@ -410,39 +371,47 @@ def load_energy_allocation(root: str | Path, *, run_id: str):
     # other loaders needs.
     from pipeline.io.tables import allocation_from_table
 
-    frame = load_allocation(root, run_ids=[run_id])
+    frame = load_allocation(root, run_ids=[run_id], storage_options=storage_options)
     if frame.empty:
         raise LookupError(f"run {run_id!r} has no allocation in {root} (only stable runs do)")
     return allocation_from_table(frame)
 
 
-def load_root_locus(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+def load_root_locus(root: Root, *, run_ids: Iterable[str] | None = None,
+        storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """Closed-loop poles against the turns ratio N of BPE runs (``root_locus`` table):
     ``n_ratio``, ``pole``, ``real_per_s`` [1/s], ``imag_rad_per_s`` [rad/s]."""
-    return _load_run_table(root, table="root_locus", run_ids=run_ids, selector=None, filters=None, columns=None)
+    return _load_run_table(root, table="root_locus", run_ids=run_ids, selector=None, filters=None, columns=None,
+                           storage_options=storage_options)
 
 
-def load_frequency_response(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+def load_frequency_response(root: Root, *, run_ids: Iterable[str] | None = None,
+        storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """Open-loop sensor/actuator Bode magnitude of BPE runs (``frequency_response``):
     ``frequency_Hz`` [Hz], ``magnitude_V_per_V`` [V/V]."""
     return _load_run_table(root, table="frequency_response", run_ids=run_ids, selector=None,
-                           filters=None, columns=None)
+                           filters=None, columns=None,
+                           storage_options=storage_options)
 
 
-def load_open_loop_poles(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+def load_open_loop_poles(root: Root, *, run_ids: Iterable[str] | None = None,
+        storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """Open-loop poles of BPE runs (``open_loop_poles`` table; BEAM2O.M's ``A_o``, the
     beam with its electrodes shorted): ``pole`` (index, sorted by magnitude then angle),
     ``real_per_s`` [1/s], ``imag_rad_per_s`` [rad/s]; 2 n_modes rows per run."""
     return _load_run_table(root, table="open_loop_poles", run_ids=run_ids, selector=None,
-                           filters=None, columns=None)
+                           filters=None, columns=None,
+                           storage_options=storage_options)
 
 
-def load_mode_shapes(root: str | Path, *, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+def load_mode_shapes(root: Root, *, run_ids: Iterable[str] | None = None,
+        storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """Cantilever mode shapes of BPE runs' models (``mode_shapes`` table): ``mode``
     (1 = fundamental), ``x_m`` [m] from the clamp to the tip, ``shape`` [-] with
     ``psi_n(l) = 2 (-1)^(n+1)``; n_modes x 201 rows per run, mode by mode."""
     return _load_run_table(root, table="mode_shapes", run_ids=run_ids, selector=None,
-                           filters=None, columns=None)
+                           filters=None, columns=None,
+                           storage_options=storage_options)
 
 
 __all__ = [

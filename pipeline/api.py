@@ -54,7 +54,8 @@ class StudyOutput:
         """The run's row of the runs table, shape (1, columns)."""
         from pipeline.io.tables import runs_table
 
-        return runs_table([self.result.runs_row(run_id=self.run_id, meta=self._meta)]).to_pandas()
+        return runs_table([self.result.runs_row(run_id=self.run_id, meta=self._meta)],
+                          configs=[self.result.study.config]).to_pandas()
 
     @functools.cached_property
     def ledger(self):
@@ -137,7 +138,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
         Bad input, with one line naming what is wrong; nothing is written.
     """
     from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.io.store import Store, new_run_id
+    from pipeline.io.store import new_run_id, store_for_writing
     from pipeline.study.build import InputError, build_study
     from pipeline.study.result import execute_study
 
@@ -156,7 +157,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
         raise ValueError(unknown[0])
     try:
         study = build_study(cfg)
-        target = Store.for_writing(study.config["store"]["root"]) if store is not None else None
+        target = store_for_writing(study.config["store"]) if store is not None else None
     except (*InputError, StoreError) as exc:
         raise ValueError(str(exc)) from None
     result = execute_study(study)
@@ -170,5 +171,5 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
         run_id, rec, root = new_run_id(now=created), None, None
         meta = {"created_utc": created, "schema_version": SCHEMA_VERSION,
                 "experiment": study.config.get("experiment"), "overrides": list(overrides),
-                "code_version": code_version(), "status_detail": result.status_detail, "file_id": run_id}
+                "code_version": code_version(), "status_detail": result.status_detail}
     return StudyOutput(result=result, run_id=run_id, store_root=root, recording=rec, meta=meta)

@@ -1,6 +1,7 @@
-"""``python -m pipeline.store``: store maintenance (:mod:`pipeline.io.store`)."""
+"""``python -m pipeline.store COMMAND``: the run catalog and store maintenance
+(:mod:`pipeline.cli.catalog`; the store itself is :mod:`pipeline.io.store`)."""
 
-from pipeline.io.store import main
+from pipeline.cli.catalog import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

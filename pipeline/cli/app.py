@@ -112,14 +112,14 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
     from pipeline.io.recording import spawn_viewer
-    from pipeline.io.store import Store
+    from pipeline.io.store import store_for_writing
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
     if _batch_parameter(cfg):
         return _run_batch(cfg)
     study = build_study(cfg)
-    store = Store.for_writing(study.config["store"]["root"])
+    store = store_for_writing(study.config["store"])
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
     try:
@@ -148,9 +148,10 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     Returns
     -------
     run_id : str
-    recording : Path or None
-        The recording's path, None when recordings are off or writing it failed (the
-        run's ``status_detail`` then says why).
+    recording : str or None
+        Where the recording is (a path, or a URI for object storage), None when
+        recordings are off or writing it failed (the run's ``status_detail`` then says
+        why).
     meta : dict
         The runs-table fields written beside the result's own (provenance, ids).
     """
@@ -168,8 +169,9 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     recording_error = None
     if rec_cfg.get("enabled", True) and not recordings_disabled_by_env():
         try:
-            recording = write_recording(result=result, path=store.recording_path(run_id),
-                                        run_id=run_id, application_id=rec_cfg.get("application_id", "energyflow"))
+            local = write_recording(result=result, path=store.recording_path(run_id),
+                                    run_id=run_id, application_id=rec_cfg.get("application_id", "energyflow"))
+            recording = store.publish_recording(local)
         except Exception as exc:  # the run's tables matter more than its recording
             recording_error = exc
             detail = "; ".join(filter(None, [detail, f"recording failed: {exc}"]))
@@ -184,7 +186,6 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
         "recording_path": str(recording) if recording else None,
         "status_detail": detail,
-        "file_id": run_id,
         **(extra_meta or {}),
     }
     try:
@@ -192,7 +193,7 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     except BaseException:
         # The store as it was: no recording of a run that has no tables.
         if recording is not None:
-            recording.unlink(missing_ok=True)
+            store.remove_file(f"recordings/{run_id}.rrd")
         raise
     if recording_error is not None:
         # Said once the tables are in: a run whose tables fail too has one message.
@@ -230,8 +231,8 @@ def _run_batch(cfg: Any) -> dict[str, Any]:
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
-          f"in {out['store']}/{{runs,ledger,totals,states,...}}/{out['batch_id']}.parquet\n"
-          f"  load them: analysis.load_runs('{out['store']}', sweep_id='{out['batch_id']}')")
+          f"in {out['store']}\n"
+          f"  load them: analysis.load_runs('{out['store']}', filters=[('batch_id', '==', '{out['batch_id']}')])")
     return out
 
 
@@ -265,7 +266,8 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
                          f"{led.gross_absorbed_J[i]:.6g} J gross ({led.sign_changes[i]} sign changes)")
     lines.append(f"balance residual max {abs(led.residual_J).max():.3g} J "
                  f"({led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
-    lines.append(f"store: {store_root}/{{runs,ledger,totals,states}}/{run_id}.parquet")
+    lines.append(f"store: {store_root} (Delta tables runs, ledger, totals, states, ...); "
+                 f"load it: analysis.load_runs('{store_root}', run_ids=['{run_id}'])")
     if recording is not None:
         lines.append(f"recording: {recording}   open it with: rerun {recording}")
     else:
@@ -356,8 +358,8 @@ def format_help() -> str:
     for path in sorted((CONF_DIR / "experiment").glob("*.yaml")):
         lines.append(f"  {path.stem:<18} {_first_comment(path)}")
     lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
-              "Other commands: python -m pipeline.rerun RUN_ID, python -m pipeline.store, "
-              "python -m analysis.figures."]
+              "Other commands: python -m pipeline.rerun RUN_ID, python -m pipeline.store "
+              "{list,show,diff,delete,compact,vacuum,migrate}, python -m analysis.figures."]
     return "\n".join(lines)
 
 
@@ -457,7 +459,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
 
     from pipeline.cli.config import declared_type, register_configs, unknown_keys
     from pipeline.io.schema import StoreError
-    from pipeline.io.store import Store
+    from pipeline.io.store import store_for_writing
     from pipeline.study.build import InputError, build_study
 
     register_configs()
@@ -479,7 +481,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             if unknown:
                 raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
             try:
-                Store.for_writing(cfg.store.root)
+                store_for_writing(cfg.store)
             except StoreError as exc:
                 raise BadInput(f"{exc}{where}") from None
             try:
@@ -556,29 +558,28 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME) -> str:
-    """Where a finished multirun's runs are, read back from the store (not from the jobs)."""
-    import pyarrow.dataset as ds
+    """Where a finished multirun's runs are, read back from the store (not from the jobs):
+    the runs of its own sweep id. Then, when ``store.compact_after_multirun``, the
+    store's tables are compacted; a compaction that fails is a warning, not the sweep's
+    failure."""
     from hydra import compose, initialize_config_dir
+
+    from pipeline.io.store import Store
 
     base = expand_sweep(overrides)[0]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="summary"):
-        root = Path(compose(config_name=config_name, overrides=base).store.root)
-    runs_dir = root / "runs"
-    count, statuses = 0, {}
-    if runs_dir.is_dir():
-        table = ds.dataset(runs_dir, format="parquet").to_table(
-            columns=["status"], filter=ds.field("sweep_id") == sweep_id)
-        count = table.num_rows
-        for status in table.column("status").to_pylist():
-            statuses[status] = statuses.get(status, 0) + 1
+        store_cfg = compose(config_name=config_name, overrides=base).store
+    store = Store(store_cfg.root, storage_options=dict(store_cfg.storage_options or {}))
+    statuses = store.count_runs(sweep_id=sweep_id)
+    count = sum(statuses.values())
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
-    # One runs file per job would make every later read of a large store open them all.
-    from pipeline.io.store import Store
-
-    Store(root).compact_runs()
-    return (f"sweep {sweep_id}: {count} runs in {root} ({tally or 'none'}); "
-            f"recordings in {root / 'recordings'}\n"
-            f"  load them: analysis.load_runs('{root}', sweep_id='{sweep_id}')")
+    if store_cfg.compact_after_multirun:
+        try:
+            store.compact()
+        except Exception as exc:  # maintenance may fail; the sweep's runs are written
+            log.warning("compaction after the sweep failed (the runs are all written): %s", _one_line(exc))
+    return (f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'})\n"
+            f"  load them: analysis.load_runs('{store.root}', sweep_id='{sweep_id}')")
 
 
 __all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput", "WriteFailed"]

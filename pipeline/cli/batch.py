@@ -1,13 +1,15 @@
-"""Batch sweeps: many points of one parameter in one process, written as one file per table.
+"""Batch sweeps: many points of one parameter in one process, one commit per table.
 
 ``python -m pipeline system=smd batch.parameter=system.zeta batch.linspace=[0,1.5,1000]``
 evaluates every point with the same exact ledger as a single run, in a tight loop with a
 progress bar, and writes the same rows as single runs would (one runs row, ledger,
-totals, ... per point, each with its own run id), but into one file per table for the
-whole batch. The files are written in row groups of :data:`CHUNK_POINTS` points by a
-background thread while the next points are computed, so memory stays bounded however
-long the batch; the run appears in the store only when the batch completes (``runs``
-last). The batch id is every point's ``sweep_id``; ``job_num`` is the point's index. No
+totals, ... per point, each with its own run id), but into one data file and one
+commit per table for the whole batch. The files are written in row groups of
+:data:`CHUNK_POINTS` points by a background thread while the next points are computed,
+so memory stays bounded however long the batch; the points appear in the store only
+when the batch completes (``runs`` last). Every point's ``batch_id`` is the batch's id;
+its ``sweep_id`` is the batch's id too, or the multirun's when the batch is one job of a
+multirun (whose summary then counts every point); ``job_num`` is the point's index. No
 recordings are written for a batch.
 """
 
@@ -162,7 +164,9 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
 
 
 def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> Iterator[BatchPoint]:
-    """Evaluate every point of the batch (a generator, so progress can be shown)."""
+    """Evaluate every point of the batch (a generator, so progress can be shown). Each
+    point's ``sweep_id`` is the multirun's when the batch is a job of one, else the
+    batch's own id."""
     from pipeline.io.store import new_run_id
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
@@ -170,13 +174,13 @@ def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> It
     key = plain["batch"]["parameter"]
     for index, value in enumerate(batch_points(plain, kind=kind)):
         cfg = set_dotted(plain, key, value)
-        cfg["sweep_id"] = batch_id
+        cfg["sweep_id"] = plain.get("sweep_id") or batch_id
         result = execute_study(build_study(cfg))
         yield BatchPoint(index=index, value=value, run_id=new_run_id(), result=result)
 
 
 def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str, Any]:
-    """Run a batch and write it to the store: one file per table for the whole batch.
+    """Run a batch and write it to the store: one data file and commit per table.
 
     Parameters
     ----------
@@ -192,9 +196,9 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     dict
         ``batch_id``, ``points``, ``statuses`` (count per status), ``store``.
     """
-    from pipeline.io.store import Store, new_run_id
+    from pipeline.io.store import new_run_id, store_for_writing
 
-    store = Store.for_writing(plain["store"]["root"])
+    store = store_for_writing(plain["store"])
     batch_id = "batch-" + new_run_id()
     points = batch_points(plain, kind=kind)
     iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
@@ -206,6 +210,7 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     from pipeline.io.tables import runs_table
 
     rows: list[dict] = []
+    configs: list[dict] = []
     statuses: dict[str, int] = {}
     writer = store.open_run(run_id=batch_id)
     # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
@@ -215,8 +220,9 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, statuses=statuses)
-        writer.commit(runs=runs_table(rows))
+        _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, configs=configs,
+                 statuses=statuses)
+        writer.commit(runs=runs_table(rows, configs=configs))
     except BaseException:
         writer.abort()
         raise
@@ -224,7 +230,8 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
         if gc_was_enabled:
             gc.enable()
     log.info("batch %s: %d points written to %s", batch_id, len(points), store.root)
-    return {"batch_id": batch_id, "points": len(points), "statuses": statuses, "store": str(store.root)}
+    return {"batch_id": batch_id, "points": len(points), "statuses": statuses, "store": str(store.root),
+            "sweep_id": plain.get("sweep_id") or batch_id}
 
 
 #: Points per row group of a batch's files: each chunk is written by a background thread
@@ -233,9 +240,10 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
 CHUNK_POINTS = 50
 
 
-def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
-    """Each point's runs row (appended to ``rows``) and tables (written by ``writer`` in
-    chunks of :data:`CHUNK_POINTS` points, from one background thread)."""
+def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses) -> None:
+    """Each point's runs row and configuration (appended to ``rows`` and ``configs``) and
+    tables (written by ``writer`` in chunks of :data:`CHUNK_POINTS` points, from one
+    background thread)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from pipeline.core.columns import concat_columns
@@ -257,13 +265,15 @@ def _collect(iterator, *, meta, batch_id, writer, rows, statuses) -> None:
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
         for n, point in enumerate(iterator, start=1):
             result = point.result
-            point_meta = {**meta, "job_num": point.index, "sweep_id": batch_id, "file_id": batch_id,
+            point_meta = {**meta, "job_num": point.index, "sweep_id": result.study.config["sweep_id"],
+                          "batch_id": batch_id,
                           "created_utc": datetime.now(timezone.utc),
                           "status_detail": result.status_detail}
             # Runs rows are gathered as dicts and made one table at the end: one arrow
             # conversion for the batch instead of one per point.
             row = result.runs_row(run_id=point.run_id, meta=point_meta)
             rows.append({name: row.get(name) for name in runs_schema().names})
+            configs.append(result.study.config)
             parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
             for name, part in parts.items():
                 chunk.setdefault(name, []).append(part)

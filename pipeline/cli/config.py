@@ -42,7 +42,14 @@ class SimConfig:
 
 @dataclass
 class StoreConfig:
+    """Where runs are written: a folder or an object-storage URI (``s3://bucket/prefix``)."""
+
     root: str = DEFAULT_STORE_ROOT  # relative paths are taken from the working directory
+    # delta-rs storage options (AWS_ENDPOINT_URL, AWS_ACCESS_KEY_ID, ...); the environment
+    # gives what is not here. Never recorded in a run's config (they can be credentials).
+    storage_options: dict[str, str] = field(default_factory=dict)
+    # Compact every table when a multirun ends (a failure is a warning, never the sweep's).
+    compact_after_multirun: bool = True
 
 
 @dataclass

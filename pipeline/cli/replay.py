@@ -2,10 +2,12 @@
 
 A run's row in the ``runs`` table holds its resolved configuration (``config_json``), its
 overrides, code version and package versions. This command rebuilds the study from
-that configuration, runs it again into the same store (a new run id; the new row's
-``rerun_of`` names the old one), and with ``--check`` compares the new
-ledger with the stored one value for value, exiting 1 if they differ. It says when the
-code or package versions differ from the recorded ones.
+that configuration and runs exactly that study again into the same store: a new run
+whose ``rerun_of`` names the old one, of no sweep (a rerun of a multirun job or of a
+batch point does not join the original sweep; a batch point's configuration is the
+point's own). With ``--check`` it compares the new ledger with the stored one value for
+value, exiting 1 if they differ. It says when the code or package versions differ from
+the recorded ones.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from pipeline.io.schema import DEFAULT_STORE_ROOT
 
@@ -25,25 +26,42 @@ EXIT_DIFFERENT = 1
 EXIT_BAD_INPUT = 2
 
 
-def load_record(*, store: Path, run_id: str) -> dict:
-    """The runs row of ``run_id`` as a dict; raises KeyError if there is none."""
+def load_record(*, store, run_id: str) -> dict:
+    """The runs row of ``run_id`` as a dict; raises KeyError if there is none.
+
+    Parameters
+    ----------
+    store : pipeline.io.store.Store
+    run_id : str
+    """
     import pyarrow.dataset as ds
 
-    runs = store / "runs"
-    if not runs.is_dir():
-        raise KeyError(f"no runs table in {store}")
-    table = ds.dataset(runs, format="parquet").to_table(filter=ds.field("run_id") == run_id)
+    table = store.scan("runs", filter=ds.field("run_id") == run_id)
     if table.num_rows == 0:
-        raise KeyError(f"no run {run_id!r} in {store}")
+        raise KeyError(f"no run {run_id!r} in {store.root}")
     return table.slice(0, 1).to_pylist()[0]
 
 
-def compare_ledgers(*, store: Path, old: str, new: str) -> list[str]:
-    """Columns whose values differ between two runs' ledgers (empty: identical)."""
-    import pandas as pd
+def replay_config(record: dict, *, store_root: str) -> dict:
+    """The configuration that runs the recorded study again: the recorded one, into
+    ``store_root``, outside any sweep or batch (a batch point's configuration already
+    holds the point's value)."""
+    config = json.loads(record["config_json"])
+    config["store"] = {**config.get("store", {}), "root": store_root}
+    config["sweep_id"] = None
+    if config.get("batch"):
+        config["batch"] = {**config["batch"], "parameter": None, "values": None, "linspace": None}
+    return config
 
-    def read(run_id: str) -> pd.DataFrame:
-        frame = pd.read_parquet(store / "ledger" / f"{run_id}.parquet").drop(columns="run_id")
+
+def compare_ledgers(*, store, old: str, new: str) -> list[str]:
+    """Columns whose values differ between two runs' ledgers (empty: identical)."""
+    import pyarrow.dataset as ds
+
+    def read(run_id: str):
+        table = store.scan("ledger", run_ids=[run_id],
+                           filter=ds.field("run_id").cast("string") == run_id).drop_columns(["run_id"])
+        frame = table.to_pandas()
         return frame.sort_values(["primitive", "sample"], kind="stable").reset_index(drop=True)
 
     a, b = read(old), read(new)
@@ -58,17 +76,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--store", default=DEFAULT_STORE_ROOT, help=f"store root (default {DEFAULT_STORE_ROOT})")
     parser.add_argument("--check", action="store_true", help="compare the new ledger with the stored one")
     args = parser.parse_args(argv)
-    store = Path(args.store)
+    from pipeline.io.schema import StoreError
+    from pipeline.io.store import Store
+
+    store = Store(args.store)
     try:
+        store.check_version()
         record = load_record(store=store, run_id=args.run_id)
     except KeyError as exc:
         print(f"error: {exc.args[0]}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except StoreError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
     from pipeline.cli.app import code_version, package_versions, run
 
-    config = json.loads(record["config_json"])
-    config["store"]["root"] = str(store)
+    config = replay_config(record, store_root=store.root)
     recorded = json.loads(record.get("package_versions_json") or "{}")
     now = package_versions()
     changed = sorted(k for k in recorded if recorded.get(k) != now.get(k))

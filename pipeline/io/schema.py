@@ -1,22 +1,23 @@
 """The store's tables and their pinned schemas (see the README's "Conventions" section).
 
-Layout under ``root``::
+Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table each::
 
-    store.json                 schema version of the store
-    runs/<run_id>.parquet      one row per run (written last: a run exists once it is here)
-    ledger/<run_id>.parquet    one row per sample and primitive
-    totals/<run_id>.parquet    one row per primitive
-    states/<run_id>.parquet    one row per sample and state/input channel
-    <stage table>/<run_id>.parquet  a system's stage outputs (System.stage_tables; the BPE's
-                               root_locus, frequency_response, open_loop_poles, mode_shapes)
-    allocation/<run_id>.parquet  whole-transient energy matrices W_p (stable runs)
-    recordings/<run_id>.rrd    the rerun recording (optional)
+    runs/                  one row per run (committed last: a run exists once it is here);
+                           the pinned columns below, then one column per key of the
+                           resolved configuration, named by its dotted path
+    ledger/                one row per sample and primitive
+    totals/                one row per primitive
+    states/                one row per sample and state/input channel
+    allocation/            whole-transient energy matrices W_p (stable runs)
+    <stage table>/         a system's stage outputs (System.stage_tables; the BPE's
+                           root_locus, frequency_response, open_loop_poles, mode_shapes)
+    recordings/<run_id>.rrd  the rerun recording (optional)
 
-Every file belongs to exactly one run and is written to a hidden temporary name
-(``.<name>.tmp``, which pyarrow's dataset discovery skips) and renamed into place, so
-parallel writers never touch the same file and a reader never sees half a file. The
-``runs`` file is written after the run's other tables: a reader that starts from
-``runs`` never sees a partial run.
+Each table folder holds parquet data files and the transaction log ``_delta_log/``, which
+alone says which files the table holds (:mod:`pipeline.io.store`). Every table's Delta
+description names the schema version. Categorical columns are dictionaries in the
+pinned schemas and plain strings in Delta's (:func:`delta_schema`), which has no
+dictionary type.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ import pyarrow as pa
 from pipeline.systems import registry
 from pipeline.systems.base import FieldType
 
-SCHEMA_VERSION = 1
+#: 2: Delta Lake tables and config columns (1: a folder of parquet files per table).
+SCHEMA_VERSION = 2
 
 #: Where runs write when ``store.root`` is not given (relative to the working directory).
 DEFAULT_STORE_ROOT = "outputs/store"
@@ -84,9 +86,9 @@ RUN_TAIL_FIELDS = [
         ("package_versions_json", pa.string()),
         ("recording_path", pa.string()),
         ("rerun_of", pa.string()),
-        # The name of the files holding this run's tables: the run id, or the batch id
-        # for a point of an in-process batch (one file per table for the whole batch).
-        ("file_id", pa.string()),
+        # The in-process batch a point belongs to (null for other runs); its sweep_id is
+        # the batch's id too, or the multirun's when the batch is one job of a multirun.
+        ("batch_id", pa.string()),
 ]
 
 _FIELD_TYPES = {
@@ -235,3 +237,18 @@ def table_schema(table: str) -> pa.Schema:
     if table == "runs":
         return runs_schema()
     return SCHEMAS[table] if table in SCHEMAS else stage_schemas()[table]
+
+
+def _without_dictionaries(typ: pa.DataType) -> pa.DataType:
+    if pa.types.is_dictionary(typ):
+        return typ.value_type
+    if pa.types.is_list(typ):
+        return pa.list_(_without_dictionaries(typ.value_type))
+    return typ
+
+
+def delta_schema(table: str) -> pa.Schema:
+    """A table's pinned schema as its Delta table declares it: categorical (dictionary)
+    columns as their values' type (Delta has no dictionary type; the parquet files keep
+    their dictionary encoding)."""
+    return pa.schema([pa.field(f.name, _without_dictionaries(f.type)) for f in table_schema(table)])

@@ -1,28 +1,75 @@
-"""The parquet results store: writing runs, reading them back, maintenance.
+"""The results store: one Delta Lake table per store table under one root.
 
-The layout and the tables' pinned schemas are :mod:`pipeline.io.schema`'s (and the
-README's "Conventions" section).
+The tables and their pinned schemas are :mod:`pipeline.io.schema`'s (and the README's
+"Conventions" section). A table's transaction log (``<table>/_delta_log``) defines what
+the table holds: a file the log does not reference (a killed writer's, a stray or broken
+file) is never read, and :meth:`Store.vacuum` removes it.
 
-Every file belongs to exactly one run and is written to a hidden temporary name
-(``.<name>.tmp``, which pyarrow's dataset discovery skips) and renamed into place, so
-parallel writers never touch the same file and a reader never sees half a file. The
-``runs`` file is written after the run's other tables: a reader that starts from
-``runs`` never sees a partial run.
+Writing. A run's rows of each table are written as parquet files by pyarrow, piece by
+piece (the store's own encodings, bounded memory for long runs), to new names in the
+table's folder; each table's files are then committed to its log in one Delta
+transaction, the ``runs`` table last. A run therefore exists once its runs row does, and
+a reader that starts from ``runs`` never sees part of a run. Appends from any number of
+processes (or machines, on shared or object storage) commit beside each other; a writer
+that loses a commit race retries. The runs table gets a column for every key of the
+resolved configuration (:func:`pipeline.io.tables.config_columns`); a key seen for the
+first time is added to the table's schema, the only schema change the store makes.
+
+Reading goes through the log too (:meth:`Store.scan`): the files of the table's current
+version, opened with pyarrow. A file that maintenance removes between listing and
+reading makes the scan start again from the newer version.
+
+``root`` is a local folder or a URI delta-rs takes (``s3://bucket/prefix``); credentials
+and endpoints come from the environment or from ``storage_options`` (the names delta-rs
+documents, e.g. ``AWS_ENDPOINT_URL``).
 """
 
 from __future__ import annotations
 
+import functools
 import json
+import logging
 import os
+import random
+import re
+import time
 import uuid
-from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
+from typing import Iterable, Mapping
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.io.schema import DEFAULT_STORE_ROOT, SCHEMA_VERSION, StoreError, runs_schema, table_names, table_schema
+from pipeline.io.schema import (
+    DEFAULT_STORE_ROOT,
+    SCHEMA_VERSION,
+    StoreError,
+    delta_schema,
+    table_names,
+    table_schema,
+)
+
+log = logging.getLogger(__name__)
+
+#: The description every table of a store carries; its schema version is read from it.
+DESCRIPTION = "energyflow results store: table {table}, schema version {version}"
+
+_VERSION = re.compile(r"schema version (\d+)")
+
+#: How often a commit that lost a race is tried again (each after a short random pause).
+COMMIT_ATTEMPTS = 30
+
+#: How often a scan starts again when maintenance removed a file it was about to read.
+SCAN_ATTEMPTS = 8
+
+#: Files and orphaned rows younger than this are left alone by :meth:`Store.vacuum`: a
+#: writer still running owns them (its data files are not committed yet, its runs row is
+#: still to come).
+DEFAULT_RETENTION_HOURS = 1
+
+_RUN_ID_TIME = re.compile(r"^(?:batch-)?(\d{8}T\d{6})-")
 
 
 def new_run_id(*, now: datetime | None = None) -> str:
@@ -31,17 +78,39 @@ def new_run_id(*, now: datetime | None = None) -> str:
     return f"{now:%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:12]}"
 
 
-def check_root(root: str | os.PathLike) -> Path:
+def run_id_time(run_id: str) -> datetime | None:
+    """When a run id was made (its UTC time prefix), None for an id of another form."""
+    match = _RUN_ID_TIME.match(run_id)
+    if match is None:
+        return None
+    return datetime.strptime(match.group(1), "%Y%m%dT%H%M%S").replace(tzinfo=timezone.utc)
+
+
+def is_uri(root: str) -> bool:
+    """Whether a store root names object storage (``s3://...``) rather than a folder."""
+    scheme, sep, _ = root.partition("://")
+    return bool(sep) and scheme != "file" and len(scheme) > 1
+
+
+def check_root(root: str | os.PathLike) -> str:
     """Where a store can be written, or StoreError naming why not (before any work).
 
-    The root must be a non-empty path; it, or else its nearest existing ancestor (the
-    store's folders are created below that), must be a writable directory, and any of
-    the store's own folders already there must be directories too.
+    A local root must be a non-empty path; it, or else its nearest existing ancestor
+    (the store's folders are created below that), must be a writable directory, and any
+    of the store's own folders already there must be directories too. A URI is taken as
+    it is (the first commit says whether it can be written).
+
+    Returns
+    -------
+    str
+        The root as the store uses it.
     """
     text = os.fspath(root)
     if not text.strip():
         raise StoreError(f"store.root is empty; give the store's folder (the default is {DEFAULT_STORE_ROOT})")
-    path = Path(text)
+    if is_uri(text):
+        return text.rstrip("/")
+    path = Path(text.removeprefix("file://"))
     existing = path
     while not os.path.lexists(existing) and existing.parent != existing:
         existing = existing.parent
@@ -56,34 +125,28 @@ def check_root(root: str | os.PathLike) -> Path:
             sub = path / name
             if os.path.lexists(sub) and not (sub.is_dir() and os.access(sub, os.W_OK | os.X_OK)):
                 raise StoreError(f"store.root {path} cannot be written: {sub} is not a writable directory")
-    return path
+    return str(path)
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+def store_for_writing(config: Mapping) -> "Store":
+    """The store a study's ``store`` config names (``root``, ``storage_options``),
+    checked as :meth:`Store.for_writing` does."""
+    options = config.get("storage_options") or {}
+    return Store.for_writing(config["root"], storage_options={str(k): str(v) for k, v in options.items()})
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m pipeline.store compact ROOT``: merge a store's runs files into one."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m pipeline.store")
-    parser.add_argument("command", choices=["compact"])
-    parser.add_argument("root", nargs="?", default=DEFAULT_STORE_ROOT)
-    args = parser.parse_args(argv)
-    merged = Store(Path(args.root)).compact_runs()
-    print(f"merged {merged} runs files in {args.root}")
-    return 0
+def _commit_options() -> dict:
+    """Commit settings of every transaction the store makes: delta-rs retries a commit
+    that lost a race (rechecking it against the commits that won), and writes a
+    checkpoint every 100 versions (without it, opening a table replays its whole log;
+    ``create_write_transaction`` makes none unless asked)."""
+    deltalake = _delta()
+    return {"commit_properties": deltalake.CommitProperties(max_commit_retries=100),
+            "post_commithook_properties": deltalake.PostCommitHookProperties(create_checkpoint=True)}
 
 
-def _parquet_options(schema: pa.Schema) -> dict:
-    """Writer settings for a table of ``schema``.
+def _writer_options(schema: pa.Schema) -> dict:
+    """pyarrow's parquet settings for a table of ``schema``.
 
     Dictionary encoding only where the schema has dictionary (categorical) columns:
     pyarrow's default tries it on every column, and on float columns, whose values are
@@ -98,34 +161,188 @@ def _parquet_options(schema: pa.Schema) -> dict:
     }
 
 
-def _write_parquet(path: Path, data, schema: pa.Schema) -> None:
-    """One table, or an iterable of tables written as consecutive row groups."""
-    options = _parquet_options(schema)
-    if isinstance(data, pa.Table):
-        pq.write_table(data.cast(schema), path, **options)
-        return
-    with pq.ParquetWriter(path, schema, **options) as writer:
-        for piece in data:
-            writer.write_table(piece.cast(schema))
+def _delta():
+    """The deltalake package, imported on first use (it is not needed to build a study)."""
+    import deltalake
+
+    return deltalake
 
 
-@dataclass(frozen=True)
+class _Stats:
+    """A data file's Delta statistics, gathered from its pieces as they are written:
+    row count, null counts, and min/max of its text columns (a reader skips files by
+    them, for example by ``run_id``)."""
+
+    def __init__(self, schema: pa.Schema):
+        self.rows = 0
+        self._fields = [f for f in schema if not (pa.types.is_nested(f.type))]
+        self.nulls = {f.name: 0 for f in self._fields}
+        self.low: dict[str, object] = {}
+        self.high: dict[str, object] = {}
+
+    @staticmethod
+    def _bounded(field: pa.Field) -> bool:
+        # Text only: the columns readers select runs by (run_id, system, primitive).
+        # Bounds of every float column of a long table cost a tenth of a run's write.
+        typ = field.type.value_type if pa.types.is_dictionary(field.type) else field.type
+        return pa.types.is_string(typ)
+
+    def add(self, table: pa.Table) -> None:
+        self.rows += table.num_rows
+        for field in self._fields:
+            column = table.column(field.name)
+            self.nulls[field.name] += column.null_count
+            if not self._bounded(field) or column.null_count == len(column):
+                continue
+            if pa.types.is_dictionary(field.type):
+                # The dictionaries' values bound the column's (a level no row uses only
+                # widens the bounds, which stay true).
+                values = pa.chunked_array([chunk.dictionary for chunk in column.chunks], field.type.value_type)
+            else:
+                values = column
+            bounds = pc.min_max(values).as_py()
+            if bounds["min"] is None:
+                continue
+            name = field.name
+            self.low[name] = bounds["min"] if name not in self.low else min(self.low[name], bounds["min"])
+            self.high[name] = bounds["max"] if name not in self.high else max(self.high[name], bounds["max"])
+
+    def to_json(self) -> str:
+        return json.dumps({"numRecords": self.rows, "minValues": self.low, "maxValues": self.high,
+                           "nullCount": self.nulls})
+
+
+class _DataFile:
+    """One parquet data file of a table, written piece by piece, not yet committed."""
+
+    def __init__(self, *, store: "Store", table: str, schema: pa.Schema):
+        self.table = table
+        self.schema = schema
+        self.name = f"part-{uuid.uuid4().hex}.zstd.parquet"
+        self.path = f"{table}/{self.name}"
+        self.stats = _Stats(schema)
+        self._store = store
+        self._stream = store.filesystem.open_output_stream(self.path)
+        self._writer = pq.ParquetWriter(self._stream, schema, **_writer_options(schema))
+
+    def write(self, table: pa.Table) -> None:
+        table = table.cast(self.schema)
+        self._writer.write_table(table)
+        self.stats.add(table)
+
+    def close(self, *, data_change: bool = True):
+        """Finish the file; its Delta add action (``data_change=False`` for a file that
+        only rearranges rows already in the table)."""
+        self._writer.close()
+        self._stream.close()
+        size = self._store.filesystem.get_file_info(self.path).size
+        now_ms = int(time.time() * 1000)
+        return _delta().transaction.AddAction(self.name, size, {}, now_ms, data_change, self.stats.to_json())
+
+    def discard(self) -> None:
+        try:
+            self._writer.close()
+        except (OSError, pa.ArrowException):  # the write that failed fails again on close
+            pass
+        try:
+            self._stream.close()
+        except (OSError, pa.ArrowException):
+            pass
+        self._store.remove_file(self.path)
+
+
 class Store:
-    """A results store rooted at ``root`` (created on first write)."""
+    """The results store at ``root`` (tables created on first write).
 
-    root: Path
+    Parameters
+    ----------
+    root : str or path-like
+        A folder, or a URI delta-rs takes (``s3://bucket/prefix``).
+    storage_options : mapping of str to str, optional
+        delta-rs's storage options (``AWS_ENDPOINT_URL``, ``AWS_ACCESS_KEY_ID``, ...);
+        what is not given here is read from the environment.
+    """
 
-    def table_dir(self, table: str) -> Path:
-        return self.root / table
+    def __init__(self, root: str | os.PathLike, *, storage_options: Mapping[str, str] | None = None):
+        text = os.fspath(root)
+        self.remote = is_uri(text)
+        self.root = text.rstrip("/") if self.remote else str(Path(text.removeprefix("file://")))
+        self.storage_options = {str(k): str(v) for k, v in (storage_options or {}).items()}
+        self._version_checked = False
 
-    def table_path(self, table: str, run_id: str) -> Path:
-        return self.root / table / f"{run_id}.parquet"
+    def __repr__(self) -> str:
+        return f"Store({self.root!r})"
+
+    # ----------------------------------------------------------------- places
+    @property
+    def path(self) -> Path:
+        """The local folder of the store (StoreError for an object-storage root)."""
+        if self.remote:
+            raise StoreError(f"store {self.root} is not a local folder")
+        return Path(self.root)
+
+    def table_uri(self, table: str) -> str:
+        if self.remote:
+            return f"{self.root}/{table}"
+        return str(Path(self.root).resolve() / table)
+
+    @functools.cached_property
+    def filesystem(self):
+        """A pyarrow filesystem whose paths are relative to the root (``ledger/part-...``):
+        the local one, or delta-rs's object store for a URI (the same credentials)."""
+        import pyarrow.fs as pafs
+
+        if not self.remote:
+            Path(self.root).mkdir(parents=True, exist_ok=True)
+            return pafs.SubTreeFileSystem(str(Path(self.root).resolve()), pafs.LocalFileSystem())
+        from deltalake.fs import DeltaStorageHandler
+
+        return pafs.PyFileSystem(DeltaStorageHandler(self.root, self.storage_options or None))
+
+    def remove_file(self, path: str) -> None:
+        """Delete ``path`` (relative to the root) if it is there."""
+        try:
+            self.filesystem.delete_file(path)
+        except (FileNotFoundError, OSError):
+            pass
 
     def recording_path(self, run_id: str) -> Path:
-        return self.root / "recordings" / f"{run_id}.rrd"
+        """Where a run's recording is written: below the root for a local store, below a
+        local staging folder for object storage (:meth:`publish_recording` uploads it)."""
+        if self.remote:
+            import tempfile
+
+            return Path(tempfile.gettempdir()) / "energyflow-recordings" / f"{run_id}.rrd"
+        return Path(self.root) / "recordings" / f"{run_id}.rrd"
+
+    def publish_recording(self, local: Path) -> str:
+        """The recording's place in the store (uploaded first for object storage)."""
+        if not self.remote:
+            return str(local)
+        target = f"recordings/{local.name}"
+        with open(local, "rb") as src, self.filesystem.open_output_stream(target) as dst:
+            while chunk := src.read(1 << 22):
+                dst.write(chunk)
+        local.unlink(missing_ok=True)
+        return f"{self.root}/{target}"
+
+    # ----------------------------------------------------------------- tables
+    def delta_table(self, table: str):
+        """The table's current version (a ``deltalake.DeltaTable``), None before its first write."""
+        deltalake = _delta()
+        try:
+            return deltalake.DeltaTable(self.table_uri(table), storage_options=self.storage_options or None)
+        except deltalake.exceptions.TableNotFoundError:
+            return None
+
+    def _exists(self, table: str) -> bool:
+        """Whether ``table`` has been created (its first commit is there)."""
+        if self.remote:
+            return _delta().DeltaTable.is_deltatable(self.table_uri(table), self.storage_options or None)
+        return (Path(self.root) / table / "_delta_log" / f"{0:020d}.json").is_file()
 
     @classmethod
-    def for_writing(cls, root: str | os.PathLike) -> "Store":
+    def for_writing(cls, root: str | os.PathLike, *, storage_options: Mapping[str, str] | None = None) -> "Store":
         """The store at ``root`` as a writer checks it before any work: the root can be
         written (:func:`check_root`; an empty ``root`` is refused, not taken for the
         working directory) and the store is of this code's schema version.
@@ -135,172 +352,573 @@ class Store:
         StoreError
             One line naming what is wrong.
         """
-        store = cls(check_root(root))
+        store = cls(check_root(root), storage_options=storage_options)
         store.check_version()
         return store
 
+    def _version_one_layout(self) -> bool:
+        if self.remote:
+            return False
+        root = Path(self.root)
+        meta = root / "store.json"
+        if meta.is_file():
+            return True
+        runs = root / "runs"
+        return runs.is_dir() and not (runs / "_delta_log").is_dir() and any(runs.glob("*.parquet"))
+
+    def schema_version(self) -> int | None:
+        """The schema version the store was written at; None for a store not written yet.
+
+        Raises
+        ------
+        StoreError
+            For a version-1 store (a folder of parquet files), naming the command that
+            migrates it, or a runs table that is not this project's.
+        """
+        if self._version_one_layout():
+            return 1
+        runs = self.delta_table("runs")
+        if runs is None:
+            return None
+        match = _VERSION.search(runs.metadata().description or "")
+        if match is None:
+            raise StoreError(f"{self.table_uri('runs')} is a Delta table, but not a results store's runs table")
+        return int(match.group(1))
+
     def check_version(self) -> None:
-        """Raise :class:`StoreError` if the store was written at another schema version."""
-        meta = self.root / "store.json"
-        if not meta.exists():
+        """Raise :class:`StoreError` unless the store is new or at this code's schema version
+        (once this object has seen it at this version, it does not look again)."""
+        if self._version_checked:
             return
-        try:
-            found = json.loads(meta.read_text())["schema_version"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise StoreError(f"{meta} is not a valid store description ({exc})") from None
-        # 1.9, "1" and true are not version 1 (int() and == would take them for it).
-        if isinstance(found, bool) or not isinstance(found, int):
-            raise StoreError(f"{meta} is not a valid store description "
-                             f"(schema_version must be an integer, got {found!r})")
-        if found != SCHEMA_VERSION:
-            raise StoreError(
-                f"store {self.root} has schema version {found}; this code reads and writes "
-                f"version {SCHEMA_VERSION}"
-            )
+        found = self.schema_version()
+        if found == 1 and SCHEMA_VERSION != 1:
+            raise StoreError(f"store {self.root} is a version-1 store (a folder of parquet files); "
+                             f"migrate it with: python -m pipeline.store migrate {self.root}")
+        if found is not None and found != SCHEMA_VERSION:
+            raise StoreError(f"store {self.root} has schema version {found}; this code reads and writes "
+                             f"version {SCHEMA_VERSION}")
+        self._version_checked = found == SCHEMA_VERSION
 
     def ensure(self) -> None:
-        """Create the store's directories and version file if missing."""
+        """Create every table that is not there yet (each with its pinned schema)."""
+        deltalake = _delta()
         self.check_version()
-        self.root.mkdir(parents=True, exist_ok=True)
-        meta = self.root / "store.json"
-        if not meta.exists():
-            text = json.dumps({"schema_version": SCHEMA_VERSION, "tables": list(table_names())}, indent=2)
-            _atomic_write(meta, lambda p: p.write_text(text + "\n"))
+        for name in table_names():
+            if self._exists(name):
+                continue
+            description = DESCRIPTION.format(table=name, version=SCHEMA_VERSION)
+            try:
+                deltalake.DeltaTable.create(self.table_uri(name), schema=delta_schema(name), mode="ignore",
+                                            description=description,
+                                            storage_options=self.storage_options or None)
+            except deltalake.exceptions.DeltaError:
+                # Another process created it at the same moment: take theirs.
+                if self.delta_table(name) is None:
+                    raise
 
-    def compact_runs(self) -> int:
-        """Merge the runs table's files into one (reads of a large store then open one file).
+    def commit(self, table: str, actions: list, *, add_columns: Iterable[pa.Field] = (), loaded=None) -> None:
+        """Commit data files already written to ``table`` (Delta add actions) in one
+        transaction, after adding ``add_columns`` to its schema; a commit that loses a
+        race with another writer or with maintenance is tried again. ``loaded``: the
+        table as the caller has just loaded it (saves loading it again)."""
+        deltalake = _delta()
+        add_columns = list(add_columns)
+        for attempt in range(COMMIT_ATTEMPTS):
+            try:
+                dt = loaded if attempt == 0 and loaded is not None else self.delta_table(table)
+                if dt is None:  # another process is creating it this moment
+                    time.sleep(0.05)
+                    self.ensure()
+                    continue
+                known = set(dt.schema().to_arrow().names) if add_columns else set()
+                missing = [f for f in add_columns if f.name not in known]
+                if missing:
+                    dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing])
+                    dt = self.delta_table(table)
+                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
+                return
+            except deltalake.exceptions.CommitFailedError:
+                if attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+            except deltalake.exceptions.DeltaError as exc:
+                # Two writers adding the same new column: the loser finds it there next time.
+                if "already exists" not in str(exc).lower() or attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+            time.sleep(random.uniform(0.005, 0.05) * min(attempt + 1, 8))
 
-        Safe beside writers and readers: the merged file is written atomically before any
-        original is removed, so a reader sees every run at least once (readers drop
-        duplicate run ids), and a run written meanwhile keeps its own file until the next
-        compaction.
-
-        Returns
-        -------
-        int
-            Number of files merged (0 when there was nothing to merge).
-        """
-        import pyarrow.dataset as ds
-
-        self.check_version()
-        folder = self.table_dir("runs")
-        files = sorted(p for p in folder.glob("*.parquet")) if folder.is_dir() else []
-        if len(files) < 2:
-            return 0
-        table = ds.dataset([str(f) for f in files], format="parquet", schema=runs_schema()).to_table()
-        ids = table.column("run_id").to_pylist()
-        first = sorted({run_id: i for i, run_id in reversed(list(enumerate(ids)))}.values())
-        table = table.take(pa.array(first, pa.int64()))
-        target = folder / f"compact-{new_run_id()}.parquet"
-        _atomic_write(target, lambda p: pq.write_table(table, p, **_parquet_options(runs_schema())))
-        for f in files:
-            f.unlink(missing_ok=True)
-        return len(files)
-
-    def write_run(self, *, run_id: str, tables: dict[str, pa.Table]) -> dict[str, Path]:
-        """Write one run's tables, ``runs`` last, each atomically.
+    def write_run(self, *, run_id: str, tables: Mapping[str, object]) -> None:
+        """Write one run's tables, ``runs`` last (see :class:`RunWriter`).
 
         Parameters
         ----------
         run_id : str
         tables : dict of str to pyarrow.Table or iterable of pyarrow.Table
-            ``runs`` (required) and any other table of :func:`~pipeline.io.schema.table_names`; each is cast to
-            its pinned schema. An iterable is written piece by piece (row groups).
-
-        Returns
-        -------
-        dict of str to Path
-            Where each table was written.
+            ``runs`` (required) and any other table of
+            :func:`~pipeline.io.schema.table_names`; each is cast to its pinned schema.
+            An iterable is written piece by piece.
         """
-        self.ensure()
-        written = {}
-        order = [t for t in table_names() if t != "runs" and t in tables] + ["runs"]
+        writer = self.open_run(run_id=run_id)
         try:
-            for name in order:
-                path = self.table_path(name, run_id)
-                path.parent.mkdir(exist_ok=True)
-                _atomic_write(path, lambda p, data=tables[name], schema=table_schema(name): _write_parquet(p, data, schema))
-                written[name] = path
+            for name in table_names():
+                if name == "runs" or name not in tables:
+                    continue
+                data = tables[name]
+                for piece in ([data] if isinstance(data, pa.Table) else data):
+                    writer.append(name, piece)
+            writer.commit(runs=tables["runs"])
         except BaseException:
-            # A failed write (disk full, file-size limit) leaves the store as it was: the
-            # run's tables already in place go too, not only the temporary file.
-            _remove(written.values())
+            writer.abort()
             raise
-        return written
 
     def open_run(self, *, run_id: str) -> "RunWriter":
-        """A writer for one run whose tables arrive piece by piece (see :class:`RunWriter`)."""
+        """A writer for one run (or batch) whose tables arrive piece by piece."""
         self.ensure()
         return RunWriter(store=self, run_id=run_id)
 
+    # ----------------------------------------------------------------- reading
+    def read_schema(self, table: str, dt=None) -> pa.Schema:
+        """The schema a scan of ``table`` returns: the pinned schema (categorical columns
+        as dictionaries), then the columns the table gained (the runs table's config
+        columns), typed as the table stores them."""
+        pinned = table_schema(table)
+        dt = dt if dt is not None else self.delta_table(table)
+        if dt is None:
+            return pinned
+        stored = pa.schema(dt.schema().to_arrow())
+        extra = [f for f in stored if f.name not in pinned.names]
+        return pa.schema([*pinned, *extra])
+
+    def scan(self, table: str, *, columns: list[str] | None = None, filter=None,
+             run_ids: Iterable[str] | None = None) -> pa.Table:
+        """The rows of ``table`` at its current version.
+
+        Parameters
+        ----------
+        table : str
+        columns : list of str, optional
+            Columns to read (all by default); KeyError names unknown ones.
+        filter : pyarrow.dataset.Expression, optional
+            Evaluated while scanning.
+        run_ids : iterable of str, optional
+            Only files whose ``run_id`` statistics can hold one of these are opened
+            (the filter must still select the rows).
+
+        Returns
+        -------
+        pyarrow.Table
+            Of :meth:`read_schema` (or ``columns``); empty for a table not written yet.
+        """
+        import pyarrow.dataset as ds
+
+        wanted = sorted(set(run_ids)) if run_ids is not None else None
+        for attempt in range(SCAN_ATTEMPTS):
+            dt = self.delta_table(table)
+            schema = self.read_schema(table, dt)
+            if columns is not None:
+                unknown = [c for c in columns if c not in schema.names]
+                if unknown:
+                    raise KeyError(f"table {table!r} has no column(s) {unknown}; known: {', '.join(schema.names)}")
+            if dt is None:
+                empty = schema.empty_table()
+                return empty.select(columns) if columns is not None else empty
+            files = [f"{table}/{name}" for name in _file_paths(dt, wanted)]
+            try:
+                return _read_files(self.filesystem, files, schema=schema, columns=columns, filter=filter)
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                # Compaction and vacuum replaced a file after it was listed: the newer
+                # version lists the files that hold those rows now.
+                if attempt == SCAN_ATTEMPTS - 1:
+                    raise
+                time.sleep(0.01 * (attempt + 1))
+        raise AssertionError("unreachable")
+
+    def count_runs(self, *, sweep_id: str | None = None) -> dict[str, int]:
+        """Runs per status, of one sweep or of the whole store."""
+        import pyarrow.dataset as ds
+
+        filter = ds.field("sweep_id") == sweep_id if sweep_id is not None else None
+        statuses = self.scan("runs", columns=["status"], filter=filter).column("status").to_pylist()
+        out: dict[str, int] = {}
+        for status in statuses:
+            out[status] = out.get(status, 0) + 1
+        return out
+
+    # ----------------------------------------------------------------- maintenance
+    def existing_tables(self) -> list[str]:
+        """The store's tables that have been written (known tables first, then others)."""
+        names = [t for t in table_names() if self.delta_table(t) is not None]
+        if not self.remote and Path(self.root).is_dir():
+            names += sorted(p.name for p in Path(self.root).iterdir()
+                            if p.name not in names and (p / "_delta_log").is_dir())
+        return names
+
+    def compact(self, *, target_bytes: int = 64 << 20) -> dict[str, int]:
+        """Merge every table's small files into files of up to ``target_bytes``, beside
+        writers and readers: the merged files replace the small ones in one commit per
+        table, which readers see whole, and a compaction that conflicts with a delete
+        (both replacing one file) is done again from the newer version.
+
+        The merged files are written as every other file of the store (pyarrow, the
+        store's encodings), not by delta-rs's optimize, whose files hold text as string
+        views, which pyarrow's scans cannot filter against.
+
+        Returns
+        -------
+        dict of str to int
+            Files merged per table (they stay on disk until :meth:`vacuum`).
+        """
+        self.check_version()
+        out = {}
+        for name in self.existing_tables():
+            out[name] = self._rewrite(name, plan=lambda dt: _compaction_plan(dt, target_bytes), data_change=False)
+        return out
+
+    def _rewrite(self, table: str, *, plan, data_change: bool, keep=None) -> int:
+        """Replace groups of a table's files in one transaction.
+
+        ``plan(dt)`` gives the groups of file paths to replace (each group becomes one
+        new file); ``keep(table) -> mask``, if given, selects the rows that stay. Tried
+        again from the newer version when the commit conflicts.
+
+        Returns
+        -------
+        int
+            Files replaced (or, with ``keep``, rows removed).
+        """
+        deltalake = _delta()
+        for attempt in range(COMMIT_ATTEMPTS):
+            dt = self.delta_table(table)
+            groups = plan(dt) if dt is not None else []
+            if not groups:
+                return 0
+            schema = self.read_schema(table, dt)
+            written: list[_DataFile] = []
+            actions, replaced, removed_rows = [], 0, 0
+            now_ms = int(time.time() * 1000)
+            try:
+                for group in groups:
+                    target = None
+                    for path in group:
+                        piece = _read_files(self.filesystem, [f"{table}/{path}"], schema=schema)
+                        if keep is not None:
+                            mask = keep(piece)
+                            removed_rows += piece.num_rows - pc.sum(mask.cast(pa.int64())).as_py()
+                            piece = piece.filter(mask)
+                        if piece.num_rows:
+                            if target is None:
+                                target = _DataFile(store=self, table=table, schema=schema)
+                                written.append(target)
+                            target.write(piece)
+                        actions.append(deltalake.transaction.RemoveAction(path, data_change, now_ms))
+                        replaced += 1
+                    if target is not None:
+                        actions.append(target.close(data_change=data_change))
+                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
+                return removed_rows if keep is not None else replaced
+            except deltalake.exceptions.CommitFailedError:
+                for data in written:
+                    data.discard()
+                if attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                # A file of the plan was replaced and vacuumed meanwhile: plan again.
+                for data in written:
+                    data.discard()
+                if attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+            except BaseException:
+                for data in written:
+                    data.discard()
+                raise
+            time.sleep(random.uniform(0.01, 0.1) * min(attempt + 1, 8))
+        return 0
+
+    def orphan_run_ids(self, table: str, *, older_than: datetime | None = None) -> list[str]:
+        """Run ids with rows in ``table`` but no runs row (a killed or deleted run's),
+        made before ``older_than`` when given (a run still being written is not one)."""
+        known = set(self.scan("runs", columns=["run_id"]).column("run_id").to_pylist())
+        present = pc.unique(self.scan(table, columns=["run_id"]).column("run_id").cast(pa.string())).to_pylist()
+        out = []
+        for run_id in present:
+            if run_id is None or run_id in known:
+                continue
+            made = run_id_time(run_id)
+            if older_than is None or made is None or made < older_than:
+                out.append(run_id)
+        return sorted(out)
+
+    def delete_rows(self, table: str, run_ids: Iterable[str]) -> int:
+        """Delete the rows of ``run_ids`` from ``table`` in one transaction (the files
+        that hold them are rewritten without them); rows deleted."""
+        ids = sorted(set(run_ids))
+        if not ids:
+            return 0
+        id_set = pa.array(ids, pa.string())
+
+        def plan(dt) -> list[list[str]]:
+            groups = []
+            for path in _file_paths(dt, ids):
+                column = _read_files(self.filesystem, [f"{table}/{path}"], schema=self.read_schema(table, dt),
+                                     columns=["run_id"]).column("run_id")
+                if pc.any(pc.is_in(column.cast(pa.string()), value_set=id_set)).as_py():
+                    groups.append([path])
+            return groups
+
+        def keep(piece: pa.Table) -> pa.ChunkedArray:
+            return pc.invert(pc.is_in(piece.column("run_id").cast(pa.string()), value_set=id_set))
+
+        return self._rewrite(table, plan=plan, data_change=True, keep=keep)
+
+    def delete_runs(self, run_ids: Iterable[str]) -> int:
+        """Delete runs: their runs rows first, in one transaction (the runs are gone for
+        every reader from then on), then their rows in the other tables and their
+        recordings. Their files leave the disk at the next :meth:`vacuum`.
+
+        Returns
+        -------
+        int
+            Runs deleted.
+        """
+        self.check_version()
+        ids = sorted(set(run_ids))
+        gone = self.delete_rows("runs", ids)
+        for name in self.existing_tables():
+            if name != "runs":
+                self.delete_rows(name, ids)
+        for run_id in ids:
+            self.remove_file(f"recordings/{run_id}.rrd")
+        return gone
+
+    def vacuum(self, *, retention_hours: int = DEFAULT_RETENTION_HOURS, dry_run: bool = False) -> dict[str, list[str]]:
+        """Remove what no transaction needs: rows of runs that have no runs row (killed
+        or deleted runs), then every file no version of a table within the retention
+        window references (files replaced by compaction or deletes, a killed writer's
+        uncommitted files, stray and broken files), and recordings of runs that do not
+        exist. Only what is older than ``retention_hours`` goes: a running writer's
+        files and rows are younger. ``retention_hours=0`` is for a store no one is
+        writing to.
+
+        Returns
+        -------
+        dict of str to list of str
+            Per table the files removed (or, with ``dry_run``, that would be), and under
+            ``"orphan runs"`` the run ids whose rows were deleted.
+        """
+        self.check_version()
+        if retention_hours < 0:
+            raise ValueError(f"retention_hours must be >= 0, got {retention_hours}")
+        cutoff = datetime.now(timezone.utc) - timedelta(hours=retention_hours)
+        out: dict[str, list[str]] = {"orphan runs": []}
+        tables = self.existing_tables()
+        if "runs" in tables:
+            orphans: set[str] = set()
+            for name in tables:
+                if name == "runs":
+                    continue
+                ids = self.orphan_run_ids(name, older_than=cutoff)
+                orphans.update(ids)
+                if ids and not dry_run:
+                    self.delete_rows(name, ids)
+            out["orphan runs"] = sorted(orphans)
+        for name in tables:
+            dt = self.delta_table(name)
+            out[name] = dt.vacuum(retention_hours=retention_hours, dry_run=dry_run,
+                                  enforce_retention_duration=False, full=True)
+        out["recordings"] = self._vacuum_recordings(cutoff=cutoff, dry_run=dry_run)
+        return out
+
+    def _vacuum_recordings(self, *, cutoff: datetime, dry_run: bool) -> list[str]:
+        import pyarrow.fs as pafs
+
+        infos = self.filesystem.get_file_info(pafs.FileSelector("recordings", allow_not_found=True))
+        if not infos:
+            return []
+        known = set(self.scan("runs", columns=["run_id"]).column("run_id").to_pylist())
+        removed = []
+        for info in infos:
+            if info.type != pafs.FileType.File:
+                continue
+            run_id = info.base_name.removesuffix(".rrd")
+            mtime = info.mtime
+            old = mtime is None or mtime.replace(tzinfo=mtime.tzinfo or timezone.utc) < cutoff
+            if run_id not in known and old:
+                removed.append(info.path)
+                if not dry_run:
+                    self.remove_file(info.path)
+        return removed
+
+
+def _read_files(filesystem, paths: list[str], *, schema: pa.Schema, columns: list[str] | None = None,
+                filter=None) -> pa.Table:
+    """Rows of data files (paths relative to the store's root) in ``schema``."""
+    import pyarrow.dataset as ds
+
+    try:
+        dataset = ds.dataset(paths, schema=schema, format="parquet", filesystem=filesystem)
+        return dataset.to_table(columns=columns, filter=filter)
+    except pa.ArrowNotImplementedError:
+        # A file another tool wrote, with text as string views (which cannot be cast to
+        # dictionaries while scanning): scan the categorical columns as text, encode after.
+        plain = pa.schema([pa.field(f.name, f.type.value_type) if pa.types.is_dictionary(f.type) else f
+                           for f in schema])
+        dataset = ds.dataset(paths, schema=plain, format="parquet", filesystem=filesystem)
+        return _encode_categories(dataset.to_table(columns=columns, filter=filter), schema)
+
+
+def _compaction_plan(dt, target_bytes: int) -> list[list[str]]:
+    """Groups of a table's files smaller than ``target_bytes``, in log order, each group
+    at most ``target_bytes`` in all; only groups of two files or more."""
+    actions = pa.table(dt.get_add_actions(flatten=True))
+    groups: list[list[str]] = [[]]
+    size = 0
+    for path, nbytes in zip(actions.column("path").to_pylist(), actions.column("size_bytes").to_pylist()):
+        if nbytes >= target_bytes:
+            continue
+        if size + nbytes > target_bytes and groups[-1]:
+            groups.append([])
+            size = 0
+        groups[-1].append(path)
+        size += nbytes
+    return [g for g in groups if len(g) >= 2]
+
+
+def _encode_categories(table: pa.Table, schema: pa.Schema) -> pa.Table:
+    """``table`` with the columns that ``schema`` makes dictionaries dictionary-encoded."""
+    for i, name in enumerate(table.column_names):
+        typ = schema.field(name).type
+        if pa.types.is_dictionary(typ):
+            table = table.set_column(i, name, pc.dictionary_encode(table.column(i)).cast(typ))
+    return table
+
+
+def _file_paths(dt, run_ids: list[str] | None) -> list[str]:
+    """The data files of a table version, only those whose ``run_id`` bounds can hold
+    one of ``run_ids`` when given."""
+    actions = pa.table(dt.get_add_actions(flatten=True))
+    paths = actions.column("path").to_pylist()
+    if run_ids is None or "min.run_id" not in actions.column_names:
+        return paths
+    low = actions.column("min.run_id").to_pylist()
+    high = actions.column("max.run_id").to_pylist()
+    import bisect
+
+    keep = []
+    for path, lo, hi in zip(paths, low, high):
+        if lo is None or hi is None:
+            keep.append(path)
+            continue
+        i = bisect.bisect_left(run_ids, lo)
+        if i < len(run_ids) and run_ids[i] <= hi:
+            keep.append(path)
+    return keep
+
 
 class RunWriter:
-    """One run's tables written as row groups while they are produced, committed together.
+    """One run's (or batch's) tables written as they are produced, committed together.
 
-    Each table goes to a hidden temporary file; :meth:`commit` renames them into place and
-    writes ``runs`` last, so a reader sees the run whole or not at all (as
-    :meth:`Store.write_run`). :meth:`abort` removes the temporary files. Not thread-safe:
-    one thread appends.
+    :meth:`append` writes each piece to the table's data file at once (bounded memory);
+    :meth:`commit` commits every table's file, then the runs rows, so a reader sees the
+    run whole or not at all; :meth:`abort` deletes the files. Not thread-safe: one
+    thread appends.
 
     Parameters
     ----------
     store : Store
     run_id : str
+        The run's (or batch's) id; only used in messages.
     """
 
-    def __init__(self, *, store: "Store", run_id: str):
+    def __init__(self, *, store: Store, run_id: str):
         self.store = store
         self.run_id = run_id
-        self._writers: dict[str, tuple[pq.ParquetWriter, Path, Path]] = {}
+        self._files: dict[str, _DataFile] = {}
 
     def append(self, name: str, table: pa.Table) -> None:
-        """Write ``table`` as the next row group of table ``name`` (cast to its schema)."""
+        """Write ``table`` as the next piece of table ``name`` (cast to its schema)."""
         if name == "runs" or name not in table_names():
             raise ValueError(f"{name!r} is not a table a run writer appends to")
-        if name not in self._writers:
-            path = self.store.table_path(name, self.run_id)
-            path.parent.mkdir(exist_ok=True)
-            tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-            schema = table_schema(name)
-            self._writers[name] = (pq.ParquetWriter(tmp, schema, **_parquet_options(schema)), tmp, path)
-        writer = self._writers[name][0]
-        writer.write_table(table.cast(table_schema(name)))
+        if name not in self._files:
+            self._files[name] = _DataFile(store=self.store, table=name, schema=table_schema(name))
+        self._files[name].write(table)
 
-    def commit(self, *, runs: pa.Table) -> dict[str, Path]:
-        """Close every table, move them into place, then write ``runs``."""
-        written = {}
+    def commit(self, *, runs: pa.Table) -> None:
+        """Commit every table's file, then write and commit the runs rows.
+
+        ``runs`` has the pinned runs columns and may have more (the config columns):
+        those are cast to the type the table already gives them, or added to its schema.
+        A column whose values cannot take the table's type is left out, with a warning
+        (its values stay in ``config_json``).
+        """
+        runs_file = None
         try:
-            for name, (writer, tmp, path) in list(self._writers.items()):
-                writer.close()
-                os.replace(tmp, path)
-                written[name] = path
-                del self._writers[name]
-            path = self.store.table_path("runs", self.run_id)
-            path.parent.mkdir(exist_ok=True)
-            _atomic_write(path, lambda p: _write_parquet(p, runs, runs_schema()))
+            for name, data in list(self._files.items()):
+                action = data.close()
+                self.store.commit(name, [action])
+                del self._files[name]
+            loaded = self.store.delta_table("runs")
+            runs, added = _reconcile_runs(loaded, runs)
+            runs_file = _DataFile(store=self.store, table="runs", schema=runs.schema)
+            runs_file.write(runs)
+            action = runs_file.close()
+            self.store.commit("runs", [action], add_columns=added, loaded=loaded)
         except BaseException:
+            if runs_file is not None:
+                runs_file.discard()
             self.abort()
-            _remove(written.values())
             raise
-        written["runs"] = path
-        return written
 
     def abort(self) -> None:
-        """Close and delete every temporary file (nothing of the run stays)."""
-        for writer, tmp, _ in self._writers.values():
+        """Delete every file not committed yet (nothing of the run stays but rows that
+        :meth:`Store.vacuum` removes)."""
+        for data in self._files.values():
+            data.discard()
+        self._files.clear()
+
+
+def _reconcile_runs(dt, runs: pa.Table) -> tuple[pa.Table, list[pa.Field]]:
+    """``runs`` with its columns in the types the runs table (``dt``, loaded) gives
+    them, and the fields the table does not have yet."""
+    stored = {f.name: f.type for f in pa.schema(dt.schema().to_arrow())}
+    pinned = table_schema("runs")
+    columns, fields, added = [], [], []
+    for field, column in zip(runs.schema, runs.columns):
+        if field.name in pinned.names:
+            columns.append(column)
+            fields.append(pinned.field(field.name))
+            if field.name not in stored:
+                added.append(pinned.field(field.name))
+            continue
+        if field.name in stored:
+            target = stored[field.name]
+            if _same_type(target, field.type):
+                columns.append(column)
+                fields.append(field)
+                continue
             try:
-                writer.close()
-            except OSError:  # the write that failed fails again on close; the file goes anyway
-                pass
-            finally:
-                tmp.unlink(missing_ok=True)
-        self._writers.clear()
+                column = column.cast(target, safe=True)
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+                log.warning("runs column %r is %s in the store; this run's %s values are left out "
+                            "(they are in config_json)", field.name, target, field.type)
+                continue
+            columns.append(column)
+            fields.append(pa.field(field.name, column.type))
+            continue
+        columns.append(column)
+        fields.append(field)
+        added.append(field)
+    return pa.Table.from_arrays(columns, schema=pa.schema(fields)), added
 
 
-def _remove(paths) -> None:
-    for path in paths:
-        path.unlink(missing_ok=True)
+def _same_type(stored: pa.DataType, given: pa.DataType) -> bool:
+    """Types equal up to list item names and string views (Delta's and pyarrow's)."""
+    def plain(t: pa.DataType) -> pa.DataType:
+        if pa.types.is_list(t) or pa.types.is_large_list(t):
+            return pa.list_(plain(t.value_type))
+        if pa.types.is_string_view(t) or pa.types.is_large_string(t):
+            return pa.string()
+        return t
+    return plain(stored) == plain(given)
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+__all__ = ["Store", "RunWriter", "new_run_id", "run_id_time", "check_root", "is_uri", "StoreError",
+           "DESCRIPTION", "DEFAULT_RETENTION_HOURS", "store_for_writing"]

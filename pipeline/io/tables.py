@@ -17,7 +17,8 @@ run's ``status`` and ``status_detail`` say why.
 
 from __future__ import annotations
 
-from typing import Any, Iterator, Mapping
+import json
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -27,7 +28,7 @@ from pipeline.core.columns import Categorical, Nullable
 from pipeline.core.primitives import Kind
 from pipeline.energy.allocation import EnergyAllocation, allocation_from_frame
 from pipeline.io.schema import runs_schema, table_schema
-from pipeline.study.result import StudyResult
+from pipeline.study.result import StudyResult, recorded_config
 
 
 def _is_list(kind: pa.DataType) -> bool:
@@ -88,15 +89,82 @@ def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
 
 
 # --------------------------------------------------------------------- a run's tables
-def runs_table(rows: list[Mapping[str, Any]]) -> pa.Table:
-    """Runs rows (dicts) as a table of the pinned runs schema; missing fields are null.
+def config_columns(config: Mapping[str, Any]) -> dict[str, Any]:
+    """Every scalar and list leaf of a resolved configuration, by its dotted key
+    (``controller.r``, ``system.circuit.r_f``, ``ic.x0``): the runs table's config
+    columns. A top-level key that is a pinned runs column (``experiment``,
+    ``sweep_id``) is that column already; ``store.storage_options`` is left out
+    (:func:`pipeline.study.result.recorded_config`).
+    """
+    out: dict[str, Any] = {}
+
+    def walk(node: Mapping[str, Any], prefix: str) -> None:
+        for key, value in node.items():
+            name = f"{prefix}{key}"
+            if isinstance(value, Mapping):
+                walk(value, name + ".")
+            else:
+                out[name] = value
+
+    walk(recorded_config(config), "")
+    pinned = set(runs_schema().names)
+    return {name: value for name, value in out.items() if "." in name or name not in pinned}
+
+
+def _scalar_type(values: list) -> pa.DataType | None:
+    """The arrow type of one config key's values (None: not one scalar type)."""
+    if all(isinstance(v, bool) for v in values):
+        return pa.bool_()
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return pa.int64()
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return pa.float64()
+    if all(isinstance(v, str) for v in values):
+        return pa.string()
+    return None
+
+
+def config_array(values: Sequence[Any]) -> pa.Array | None:
+    """One config key's values over runs (None where a run lacks the key) as a column.
+
+    Booleans, integers, numbers (integers among floats become floats), text, and lists
+    of one of these; anything else (mixed or nested lists) as JSON text. None when every
+    value is missing (the column gets no type from this write).
+    """
+    present = [v for v in values if v is not None]
+    if not present:
+        return None
+    if all(isinstance(v, (list, tuple)) for v in present):
+        items = [item for v in present for item in v]
+        typ = _scalar_type(items) if items else pa.float64()
+        if typ is not None and all(item is not None for item in items):
+            return finite_or_null(pa.array([None if v is None else list(v) for v in values], pa.list_(typ)))
+    else:
+        typ = _scalar_type(present)
+        if typ is not None:
+            return finite_or_null(pa.array(list(values), typ))
+    return pa.array([None if v is None else json.dumps(v, sort_keys=True) for v in values], pa.string())
+
+
+def runs_table(rows: list[Mapping[str, Any]], *, configs: Sequence[Mapping[str, Any]] | None = None) -> pa.Table:
+    """Runs rows (dicts) as a table: the pinned runs schema (missing fields are null),
+    then, with ``configs`` (one resolved configuration per row), a column per config key
+    (:func:`config_columns`, sorted by name).
 
     Built column by column: ``Table.from_pylist`` imports pandas (a fifth of a second
     of a run's start-up) to look for pandas objects among the values.
     """
     schema = runs_schema()
-    return pa.table([finite_or_null(pa.array([row.get(f.name) for row in rows], type=f.type)) for f in schema],
-                    schema=schema)
+    arrays = [finite_or_null(pa.array([row.get(f.name) for row in rows], type=f.type)) for f in schema]
+    fields = list(schema)
+    if configs is not None:
+        flat = [config_columns(config) for config in configs]
+        for name in sorted({key for row in flat for key in row}):
+            array = config_array([row.get(name) for row in flat])
+            if array is not None:
+                arrays.append(array)
+                fields.append(pa.field(name, array.type))
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields))
 
 
 def ledger_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
@@ -162,7 +230,7 @@ def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], 
     """
     tables: dict[str, Any] = {}
     if runs:
-        tables["runs"] = runs_table([result.runs_row(run_id=run_id, meta=meta)])
+        tables["runs"] = runs_table([result.runs_row(run_id=run_id, meta=meta)], configs=[result.study.config])
     if streaming:
         # The long tables one primitive (channel) at a time: their whole columns are never
         # built (a 10^6-sample BPE run's would double its peak memory).

@@ -34,6 +34,16 @@ RESIDUAL_TOLERANCE = 1e-9
 
 
 
+def recorded_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The resolved configuration as a run records it: without ``store.storage_options``,
+    which can hold credentials (a rerun takes the store's from its own command line)."""
+    out = dict(config)
+    store = out.get("store")
+    if isinstance(store, Mapping) and "storage_options" in store:
+        out["store"] = {k: v for k, v in store.items() if k != "storage_options"}
+    return out
+
+
 @dataclass(frozen=True)
 class StudyResult:
     """A simulated study and its ledger; converts itself to the store's tables."""
@@ -202,7 +212,7 @@ class StudyResult:
             "ic": study.ic_name,
             "x0": study.x0.tolist(),
             "gain": study.law.gain.ravel().tolist(),
-            "config_json": json.dumps(study.config, sort_keys=True),
+            "config_json": json.dumps(recorded_config(study.config), sort_keys=True),
             "design_json": json.dumps(study.law.info, sort_keys=True),
         }
         # A system's columns are the ones it declares (System.run_fields): a value it

@@ -1,0 +1,333 @@
+"""The run catalog and store maintenance: ``python -m pipeline.store COMMAND``.
+
+Commands (each takes ``--store ROOT``, default ``outputs/store``, a folder or a URI, and
+``--storage-option KEY=VALUE`` for object storage)::
+
+    list      runs, newest first; filters --system, --controller, --status, --sweep,
+              --experiment, --where KEY=VALUE (any runs column, config keys included)
+    show      one run: status, headline figures, config, where its rows and recording are
+    diff      two runs: the config keys and headline figures that differ, side by side
+    delete    runs (by id, or --sweep): one transaction on the runs table, then their
+              rows in the other tables, then a vacuum
+    compact   merge every table's small files (Delta optimize)
+    vacuum    remove files no table version needs and rows of runs that do not exist,
+              older than --retention-hours (default 1)
+    migrate   turn a version-1 store (a folder of parquet files) into Delta tables
+
+A terminal gets tables; ``--json`` gives JSON for scripts. Bad input (no such store,
+run or column) is one line on stderr and exit status 2; nothing is changed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from datetime import datetime
+from typing import Any, Sequence
+
+from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
+
+EXIT_BAD_INPUT = 2
+
+#: The columns ``list`` shows (``--json`` gives every pinned column).
+LIST_COLUMNS = ("run_id", "created_utc", "system", "controller", "experiment", "status", "sweep_id",
+                "initial_energy_J", "source_energy_J", "settling_time_1pct_s")
+
+#: A run's headline figures (``show``, ``diff``).
+HEADLINE = ("status", "status_detail", "stable", "initial_energy_J", "dissipated_energy_J", "source_energy_J",
+            "source_energy_total_J", "residual_max_rel", "settling_time_1pct_s", "peak_input",
+            "saturated_samples", "horizon_s", "samples", "period_s", "integrator")
+
+
+class CatalogError(Exception):
+    """Bad input to a catalog command; its message is one line."""
+
+
+def _parse_value(text: str) -> Any:
+    """A ``--where`` value: JSON (numbers, true/false, null) if it parses, else text."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def _store(args):
+    from pipeline.io.store import Store
+
+    options = {}
+    for item in args.storage_option or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise CatalogError(f"--storage-option {item!r}: expected KEY=VALUE")
+        options[key] = value
+    store = Store(args.store, storage_options=options)
+    try:
+        version = store.schema_version()
+    except StoreError as exc:
+        raise CatalogError(str(exc)) from None
+    if args.command != "migrate":
+        if version is None:
+            raise CatalogError(f"{store.root} is not a results store (no runs table)")
+        try:
+            store.check_version()
+        except StoreError as exc:
+            raise CatalogError(str(exc)) from None
+    return store
+
+
+def _runs(store, *, filter=None) -> list[dict]:
+    table = store.scan("runs", filter=filter)
+    rows = table.to_pylist()
+    rows.sort(key=lambda r: (r.get("created_utc") or datetime.min, r.get("run_id") or ""), reverse=True)
+    return rows
+
+
+def _one_run(store, run_id: str) -> dict:
+    import pyarrow.dataset as ds
+
+    rows = store.scan("runs", filter=ds.field("run_id") == run_id, run_ids=[run_id]).to_pylist()
+    if not rows:
+        raise CatalogError(f"no run {run_id!r} in {store.root}")
+    return rows[0]
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, datetime):
+        return value.isoformat()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _text(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, datetime):
+        return f"{value:%Y-%m-%d %H:%M:%S}"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def format_table(rows: Sequence[dict], columns: Sequence[str]) -> str:
+    """Rows as a fixed-width text table (one header line, one line per row)."""
+    cells = [[_text(row.get(c)) for c in columns] for row in rows]
+    widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths)).rstrip()]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in cells]
+    return "\n".join(lines)
+
+
+def _config_items(row: dict) -> dict[str, Any]:
+    return {k: v for k, v in row.items() if "." in k and v is not None}
+
+
+# --------------------------------------------------------------------- commands
+def cmd_list(args, store) -> str:
+    import pyarrow.compute as pc
+
+    parts = []
+    for column, value in (("system", args.system), ("controller", args.controller), ("status", args.status),
+                          ("sweep_id", args.sweep), ("experiment", args.experiment)):
+        if value is not None:
+            parts.append(pc.field(column) == value)
+    known = store.read_schema("runs").names
+    for item in args.where or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise CatalogError(f"--where {item!r}: expected KEY=VALUE")
+        if key not in known:
+            raise CatalogError(f"--where {item!r}: the runs table has no column {key!r}")
+        parsed = _parse_value(value)
+        parts.append(pc.field(key).is_null() if parsed is None else pc.field(key) == parsed)
+    expression = None
+    for part in parts:
+        expression = part if expression is None else expression & part
+    rows = _runs(store, filter=expression)
+    if args.limit is not None:
+        rows = rows[: args.limit]
+    if args.json:
+        return json.dumps([{c: _plain(r.get(c)) for c in LIST_COLUMNS} | _config_items(r) for r in rows], indent=1)
+    if not rows:
+        return "no runs match"
+    return format_table(rows, LIST_COLUMNS) + f"\n{len(rows)} run(s)"
+
+
+def _files(store, row: dict) -> dict[str, int]:
+    """Rows per table of one run."""
+    import pyarrow.compute as pc
+
+    out = {}
+    for name in store.existing_tables():
+        if name == "runs":
+            continue
+        table = store.scan(name, columns=["run_id"], run_ids=[row["run_id"]],
+                           filter=pc.field("run_id").cast("string") == row["run_id"])
+        if table.num_rows:
+            out[name] = table.num_rows
+    return out
+
+
+def cmd_show(args, store) -> str:
+    row = _one_run(store, args.run_id)
+    headline = {k: _plain(row.get(k)) for k in HEADLINE}
+    ids = {k: _plain(row.get(k)) for k in ("run_id", "created_utc", "system", "controller", "experiment", "ic",
+                                           "sweep_id", "batch_id", "job_num", "rerun_of", "code_version")}
+    rows = _files(store, row)
+    where = {"store": store.root, "tables": rows, "recording": row.get("recording_path")}
+    config = {k: _plain(v) for k, v in _config_items(row).items()}
+    if args.json:
+        return json.dumps({"run": ids, "headline": headline, "where": where, "config": config,
+                           "overrides": row.get("overrides")}, indent=1)
+    lines = [f"run {row['run_id']}"]
+    lines += [f"  {k:<22}{_text(v)}" for k, v in ids.items() if k != "run_id"]
+    lines.append(f"  {'overrides':<22}{' '.join(row.get('overrides') or []) or '-'}")
+    lines.append("headline")
+    lines += [f"  {k:<22}{_text(row.get(k))}" for k in HEADLINE]
+    lines.append("where")
+    lines.append(f"  {'store':<22}{store.root}")
+    lines += [f"  {name:<22}{n} rows" for name, n in rows.items()]
+    lines.append(f"  {'recording':<22}{row.get('recording_path') or '-'}")
+    lines.append("config")
+    lines += [f"  {k:<40}{_text(v)}" for k, v in config.items()]
+    return "\n".join(lines)
+
+
+def cmd_diff(args, store) -> str:
+    a, b = _one_run(store, args.run_a), _one_run(store, args.run_b)
+    keys = sorted(set(_config_items(a)) | set(_config_items(b)))
+    config = {k: (_plain(a.get(k)), _plain(b.get(k))) for k in keys if a.get(k) != b.get(k)}
+    headline = {k: (_plain(a.get(k)), _plain(b.get(k))) for k in ("system", "controller", "ic", *HEADLINE)}
+    if args.json:
+        return json.dumps({"runs": [a["run_id"], b["run_id"]],
+                           "config": {k: {"a": va, "b": vb} for k, (va, vb) in config.items()},
+                           "headline": {k: {"a": va, "b": vb} for k, (va, vb) in headline.items()}}, indent=1)
+    rows = [{"key": k, "a": va, "b": vb, "same": "" if va != vb else "="} for k, (va, vb) in headline.items()]
+    out = [f"a = {a['run_id']}", f"b = {b['run_id']}", "", "headline figures",
+           format_table(rows, ("key", "a", "b", "same")), ""]
+    if config:
+        out += ["config keys that differ",
+                format_table([{"key": k, "a": va, "b": vb} for k, (va, vb) in config.items()], ("key", "a", "b"))]
+    else:
+        out.append("config: identical")
+    return "\n".join(out)
+
+
+def cmd_delete(args, store) -> str:
+    import pyarrow.dataset as ds
+
+    ids = list(args.run_ids or [])
+    if args.sweep:
+        ids += [r["run_id"] for r in store.scan("runs", columns=["run_id"],
+                                                 filter=ds.field("sweep_id") == args.sweep).to_pylist()]
+    if not ids:
+        raise CatalogError("delete: give run ids or --sweep ID")
+    known = set(store.scan("runs", columns=["run_id"], filter=ds.field("run_id").isin(ids)).column("run_id")
+                .to_pylist())
+    unknown = sorted(set(ids) - known)
+    if unknown:
+        raise CatalogError(f"no run {unknown[0]!r} in {store.root} (nothing deleted)")
+    gone = store.delete_runs(sorted(known))
+    removed = store.vacuum(retention_hours=args.retention_hours)
+    files = sum(len(v) for k, v in removed.items() if k != "orphan runs")
+    if args.json:
+        return json.dumps({"deleted": sorted(known), "runs_rows_deleted": gone, "files_removed": files})
+    later = (f" (files younger than {args.retention_hours} h stay until a later vacuum)"
+             if args.retention_hours else "")
+    return f"deleted {len(known)} run(s) from {store.root}; vacuum removed {files} file(s){later}"
+
+
+def cmd_compact(args, store) -> str:
+    merged = store.compact()
+    if args.json:
+        return json.dumps({"files_merged": merged})
+    return f"compacted {store.root}: " + ", ".join(f"{k} {v} files merged" for k, v in merged.items())
+
+
+def cmd_vacuum(args, store) -> str:
+    removed = store.vacuum(retention_hours=args.retention_hours, dry_run=args.dry_run)
+    if args.json:
+        return json.dumps(removed, indent=1)
+    verb = "would remove" if args.dry_run else "removed"
+    files = {k: len(v) for k, v in removed.items() if k != "orphan runs" and v}
+    return (f"vacuum of {store.root} {verb} {sum(files.values())} file(s)"
+            + (f" ({', '.join(f'{k} {n}' for k, n in files.items())})" if files else "")
+            + f" and the rows of {len(removed['orphan runs'])} run(s) that have no runs row")
+
+
+def cmd_migrate(args, store) -> str:
+    from pipeline.io.migrate import BACKUP, migrate_store
+
+    try:
+        count = migrate_store(store.root)
+    except StoreError as exc:
+        raise CatalogError(str(exc)) from None
+    if args.json:
+        return json.dumps({"runs": count, "backup": f"{store.root}/{BACKUP}"})
+    return (f"migrated {count} run(s) of {store.root} to schema version 2 (Delta tables); the version-1 "
+            f"files are in {store.root}/{BACKUP} (delete it once you have checked the store)")
+
+
+COMMANDS = {"list": cmd_list, "show": cmd_show, "diff": cmd_diff, "delete": cmd_delete,
+            "compact": cmd_compact, "vacuum": cmd_vacuum, "migrate": cmd_migrate}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.store", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def command(name: str, help: str, *, positional_root: bool = False) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help)
+        p.add_argument("--store", default=None, help=f"store root (default {DEFAULT_STORE_ROOT})")
+        if positional_root:
+            p.add_argument("root", nargs="?", default=None, help="store root (as --store)")
+        p.add_argument("--storage-option", action="append", metavar="KEY=VALUE",
+                       help="delta-rs storage option for object storage (repeatable)")
+        p.add_argument("--json", action="store_true", help="JSON instead of a table")
+        return p
+
+    p = command("list", "runs, newest first")
+    for flag in ("system", "controller", "status", "sweep", "experiment"):
+        p.add_argument(f"--{flag}")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="any runs column (repeatable)")
+    p.add_argument("--limit", type=int)
+    p = command("show", "one run")
+    p.add_argument("run_id")
+    p = command("diff", "two runs side by side")
+    p.add_argument("run_a")
+    p.add_argument("run_b")
+    p = command("delete", "delete runs, then vacuum")
+    p.add_argument("run_ids", nargs="*")
+    p.add_argument("--sweep")
+    p.add_argument("--retention-hours", type=int, default=1)
+    command("compact", "merge small files of every table", positional_root=True)
+    p = command("vacuum", "remove unreferenced files and orphaned rows", positional_root=True)
+    p.add_argument("--retention-hours", type=int, default=1,
+                   help="leave what is younger (default 1; 0 only when nothing writes to the store)")
+    p.add_argument("--dry-run", action="store_true")
+    command("migrate", "version-1 store to Delta tables", positional_root=True)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "root", None) and args.store and args.root != args.store:
+        print("error: give the store once (ROOT or --store)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    args.store = getattr(args, "root", None) or args.store or DEFAULT_STORE_ROOT
+    if getattr(args, "retention_hours", 0) < 0:
+        print(f"error: --retention-hours must be >= 0, got {args.retention_hours}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        store = _store(args)
+        print(COMMANDS[args.command](args, store))
+    except CatalogError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+__all__ = ["main", "build_parser", "format_table", "CatalogError"]
