@@ -140,7 +140,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     from pipeline.io.schema import SCHEMA_VERSION
     from pipeline.io.store import new_run_id, store_for_writing
     from pipeline.study.build import InputError, build_study
-    from pipeline.study.result import execute_study
+    from pipeline.study.result import execute_study, recorded_overrides
 
     overrides = list(overrides)
     if store is not None:
@@ -164,12 +164,12 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     if target is not None:
         from pipeline.cli.app import store_result
 
-        run_id, rec, meta = store_result(result, store=target, overrides=list(overrides), job_num=None)
+        run_id, rec, meta = store_result(result, store=target, overrides=recorded_overrides(overrides), job_num=None)
         root = target.root
     else:
         created = datetime.now(timezone.utc)
         run_id, rec, root = new_run_id(now=created), None, None
         meta = {"created_utc": created, "schema_version": SCHEMA_VERSION,
-                "experiment": study.config.get("experiment"), "overrides": list(overrides),
+                "experiment": study.config.get("experiment"), "overrides": recorded_overrides(overrides),
                 "code_version": code_version(), "status_detail": result.status_detail}
     return StudyOutput(result=result, run_id=run_id, store_root=root, recording=rec, meta=meta)

@@ -92,7 +92,9 @@ def _hydra_runtime() -> tuple[list[str], int | None]:
     except (ImportError, ValueError):
         return [], None
     num = hc.job.get("num") if hc.mode is not None and str(hc.mode).endswith("MULTIRUN") else None
-    return list(hc.overrides.task), (int(num) if num is not None else None)
+    from pipeline.study.result import recorded_overrides
+
+    return recorded_overrides(hc.overrides.task), (int(num) if num is not None else None)
 
 
 # --------------------------------------------------------------------- the job
@@ -268,7 +270,9 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
                  f"({led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
     lines.append(f"store: {store_root} (Delta tables runs, ledger, totals, states, ...); "
                  f"load it: analysis.load_runs('{store_root}', run_ids=['{run_id}'])")
-    if recording is not None:
+    if recording is not None and "://" in str(recording):
+        lines.append(f"recording: {recording}   (copy it to a local file to open it with rerun)")
+    elif recording is not None:
         lines.append(f"recording: {recording}   open it with: rerun {recording}")
     else:
         lines.append("recording: off")

@@ -9,7 +9,7 @@ Commands (each takes ``--store ROOT``, default ``outputs/store``, a folder or a 
     diff      two runs: the config keys and headline figures that differ, side by side
     delete    runs (by id, or --sweep): one transaction on the runs table, then their
               rows in the other tables, then a vacuum
-    compact   merge every table's small files (Delta optimize)
+    compact   merge every table's small files (one rewrite commit per table)
     vacuum    remove files no table version needs and rows of runs that do not exist,
               older than --retention-hours (default 1)
     migrate   turn a version-1 store (a folder of parquet files) into Delta tables
@@ -223,6 +223,8 @@ def cmd_delete(args, store) -> str:
         ids += [r["run_id"] for r in store.scan("runs", columns=["run_id"],
                                                  filter=ds.field("sweep_id") == args.sweep).to_pylist()]
     if not ids:
+        if args.sweep:
+            raise CatalogError(f"no runs of sweep {args.sweep!r} in {store.root} (nothing deleted)")
         raise CatalogError("delete: give run ids or --sweep ID")
     known = set(store.scan("runs", columns=["run_id"], filter=ds.field("run_id").isin(ids)).column("run_id")
                 .to_pylist())

@@ -75,11 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_id")
     parser.add_argument("--store", default=DEFAULT_STORE_ROOT, help=f"store root (default {DEFAULT_STORE_ROOT})")
     parser.add_argument("--check", action="store_true", help="compare the new ledger with the stored one")
+    parser.add_argument("--storage-option", action="append", metavar="KEY=VALUE",
+                        help="delta-rs storage option for object storage (repeatable)")
     args = parser.parse_args(argv)
     from pipeline.io.schema import StoreError
     from pipeline.io.store import Store
 
-    store = Store(args.store)
+    options = dict(item.partition("=")[::2] for item in args.storage_option or [])
+    store = Store(args.store, storage_options=options)
     try:
         store.check_version()
         record = load_record(store=store, run_id=args.run_id)
@@ -93,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     from pipeline.cli.app import code_version, package_versions, run
 
     config = replay_config(record, store_root=store.root)
+    config["store"]["storage_options"] = store.storage_options
     recorded = json.loads(record.get("package_versions_json") or "{}")
     now = package_versions()
     changed = sorted(k for k in recorded if recorded.get(k) != now.get(k))

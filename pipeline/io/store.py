@@ -319,10 +319,13 @@ class Store:
         """The recording's place in the store (uploaded first for object storage)."""
         if not self.remote:
             return str(local)
+        import pyarrow.fs as pafs
+
         target = f"recordings/{local.name}"
-        with open(local, "rb") as src, self.filesystem.open_output_stream(target) as dst:
-            while chunk := src.read(1 << 22):
-                dst.write(chunk)
+        # copy_files, not a Python write loop: delta-rs's output stream takes bytes, and
+        # pyarrow's NativeFile.write hands it a Buffer.
+        pafs.copy_files(str(local), target, source_filesystem=pafs.LocalFileSystem(),
+                        destination_filesystem=self.filesystem)
         local.unlink(missing_ok=True)
         return f"{self.root}/{target}"
 
@@ -377,7 +380,12 @@ class Store:
         """
         if self._version_one_layout():
             return 1
-        runs = self.delta_table("runs")
+        try:
+            runs = self.delta_table("runs")
+        except OSError as exc:
+            # An object store that cannot be reached or refuses the credentials.
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise StoreError(f"store {self.root} cannot be read: {first}") from None
         if runs is None:
             return None
         match = _VERSION.search(runs.metadata().description or "")
@@ -850,10 +858,12 @@ class RunWriter:
         (its values stay in ``config_json``).
         """
         runs_file = None
+        committed: list[str] = []
         try:
             for name, data in list(self._files.items()):
                 action = data.close()
                 self.store.commit(name, [action])
+                committed.append(name)
                 del self._files[name]
             loaded = self.store.delta_table("runs")
             runs, added = _reconcile_runs(loaded, runs)
@@ -865,7 +875,17 @@ class RunWriter:
             if runs_file is not None:
                 runs_file.discard()
             self.abort()
+            self._withdraw(committed, run_ids=runs.column("run_id").to_pylist())
             raise
+
+    def _withdraw(self, tables: list[str], *, run_ids: list[str]) -> None:
+        """Delete the rows already committed to ``tables`` of a run whose runs row never
+        came; what cannot be deleted now (the disk is full) :meth:`Store.vacuum` removes."""
+        for name in tables:
+            try:
+                self.store.delete_rows(name, run_ids)
+            except Exception as exc:  # the original error is the one to report
+                log.warning("rows of %s in %s stay until the next vacuum: %s", self.run_id, name, exc)
 
     def abort(self) -> None:
         """Delete every file not committed yet (nothing of the run stays but rows that

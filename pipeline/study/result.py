@@ -12,7 +12,7 @@ import dataclasses
 import json
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -41,6 +41,19 @@ def recorded_config(config: Mapping[str, Any]) -> dict[str, Any]:
     store = out.get("store")
     if isinstance(store, Mapping) and "storage_options" in store:
         out["store"] = {k: v for k, v in store.items() if k != "storage_options"}
+    return out
+
+
+def recorded_overrides(overrides: Sequence[str]) -> list[str]:
+    """Command-line overrides as a run records them: the value of any override of
+    ``store.storage_options`` replaced by ``<redacted>`` (it can be a credential)."""
+    out = []
+    for override in overrides:
+        key, sep, _ = override.partition("=")
+        if sep and key.lstrip("+~").startswith("store.storage_options"):
+            out.append(f"{key}=<redacted>")
+        else:
+            out.append(override)
     return out
 
 
