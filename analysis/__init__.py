@@ -4,10 +4,12 @@ Modules, one concept each (importing this package loads none of them; the names
 below are also reachable as ``analysis.<name>``, imported on first use):
 
 - :mod:`analysis.loaders`: ``load_runs``, ``load_ledger``, ``load_totals``,
-  ``load_states`` read ``<store>/<table>/<run_id>.parquet`` into pandas frames, with
-  filters evaluated inside pyarrow; only runs with a ``runs`` row count, and the
-  store's schema version is checked first; the stage tables of BPE runs too
-  (``load_root_locus``, ``load_open_loop_poles``, ``load_mode_shapes``, ...).
+  ``load_states`` read the store's Delta Lake tables (``<store>/<table>/``, a folder or
+  an ``s3://`` URI) through their transaction logs into pandas frames, with filters
+  evaluated inside pyarrow (the runs table's config columns, ``controller.r``,
+  included); only runs with a ``runs`` row count, and the store's schema version is
+  checked first; ``load_allocation``, ``load_energy_allocation`` and the stage tables of
+  BPE runs too (``load_root_locus``, ``load_open_loop_poles``, ``load_mode_shapes``, ...).
 - :mod:`analysis.frames`: ``pivot_ledger`` (wide, one column per primitive),
   ``stored_energy``, ``energy_shares``, ``energy_budget``, ``sweep_frame``.
 - :mod:`analysis.selection`: the latest run of an experiment, the latest sweep over a

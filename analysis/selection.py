@@ -37,6 +37,10 @@ def read_config(run: pd.Series) -> dict:
 def read_config_value(run: pd.Series, key: str, default: Any = None) -> Any:
     """A dotted key (``system.opamp.power_rating``) of a run's configuration.
 
+    Read from the row's ``config_json``, as recorded. The runs table also holds every
+    scalar and list key as a column of that dotted name (``run["system.opamp.power_rating"]``),
+    typed as the store first typed it; this reads the value the run itself recorded.
+
     Parameters
     ----------
     run : pandas.Series
