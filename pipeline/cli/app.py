@@ -295,6 +295,10 @@ def _one_line(exc: BaseException) -> str:
     while exc is not None and id(exc) not in seen:
         seen.add(id(exc))
         text = str(exc).strip().splitlines()
+        if not text and parts:
+            # A cause without a message (OmegaConf chains a bare ValueError) adds nothing.
+            exc = exc.__cause__ or exc.__context__
+            continue
         first = text[0].strip() if text else type(exc).__name__
         if "full_key:" in str(exc):
             key = [ln.split(":", 1)[1].strip() for ln in text if ln.strip().startswith("full_key:")]
