@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import uuid
+from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 import pytest
 
 from analysis.frames import energy_budget, energy_shares, pivot_ledger, stored_energy, sweep_frame
@@ -21,6 +24,7 @@ from analysis.loaders import (
 )
 from analysis.selection import select_latest_run, select_latest_sweep
 from pipeline.io.schema import SCHEMA_VERSION
+from pipeline.io.store import DESCRIPTION, Store
 from tests.test_analysis_support import smd_run
 
 
@@ -89,10 +93,17 @@ def test_run_tables_filter_by_run_and_primitive(small_store):
     assert set(states["run_id"].cat.categories) == {ids["low"], ids["high"]}
 
 
+def _file_of(root, table: str, run_id: str) -> Path:
+    """The data file the table's log holds a run's rows in (each run commits its own)."""
+    actions = pa.table(Store(root).delta_table(table).get_add_actions(flatten=True)).to_pylist()
+    (path,) = [a["path"] for a in actions if a["min.run_id"] == a["max.run_id"] == run_id]
+    return root / table / path
+
+
 def test_reading_runs_or_one_ledger_opens_no_other_ledger_file(store_copy):
     root, ids = store_copy
-    # A corrupt ledger file: any loader that opened it would fail.
-    (root / "ledger" / f"{ids['place']}.parquet").write_bytes(b"not parquet at all")
+    # A corrupt ledger file in the log: any loader that opened it would fail.
+    _file_of(root, "ledger", ids["place"]).write_bytes(b"not parquet at all")
     assert len(load_runs(root)) == 4
     assert len(load_totals(root)) == 16
     assert not load_ledger(root, run_ids=[ids["low"]]).empty
@@ -100,34 +111,90 @@ def test_reading_runs_or_one_ledger_opens_no_other_ledger_file(store_copy):
         load_ledger(root, run_ids=[ids["place"]])
 
 
-def test_incomplete_runs_and_hidden_files_are_ignored(store_copy, caplog):
-    root, ids = store_copy
-    # A run that wrote its ledger and totals but not (yet) its runs row.
-    orphan = "20990101T000000-0123456789ab"
-    for table in ("ledger", "totals"):
-        data = pq.read_table(root / table / f"{ids['low']}.parquet").to_pandas()
-        data["run_id"] = orphan
-        data.to_parquet(root / table / f"{orphan}.parquet")
-    # Temporary files as Store.write_run leaves them while writing.
-    (root / "runs" / f".{orphan}.parquet.1a2b3c4d.tmp").write_bytes(b"half written")
-    shutil.copy(root / "runs" / f"{ids['low']}.parquet", root / "runs" / f".{orphan}.parquet.5e6f7a8b.tmp")
-    (root / "ledger" / f".{orphan}.parquet.9c0d1e2f.tmp").write_bytes(b"half written")
+def _commit_without_runs_row(root, run_id: str, rows: dict[str, pa.Table], monkeypatch) -> None:
+    """Commit a run's tables as a writer killed just before its runs row would (nothing
+    of it runs after: it withdraws nothing)."""
+    from pipeline.io.store import RunWriter
 
-    assert set(load_runs(root)["run_id"]) == set(ids.values())
-    assert orphan not in set(load_ledger(root, primitives="force")["run_id"].astype(str))
-    assert orphan not in set(load_totals(root)["run_id"])
-    with caplog.at_level("WARNING", logger="analysis.loaders"):
-        assert load_ledger(root, run_ids=[orphan]).empty
-    assert orphan in caplog.text
+    store = Store(root)
+    real = Store.commit
+
+    def killed(self, table, actions, **kw):
+        if table == "runs":
+            raise KeyboardInterrupt
+        return real(self, table, actions, **kw)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(Store, "commit", killed)
+        patch.setattr(RunWriter, "_withdraw", lambda self, tables, run_ids: None)
+        writer = store.open_run(run_id=run_id)
+        for table, data in rows.items():
+            writer.append(table, data)
+        row = store.scan("runs").slice(0, 1)
+        row = row.set_column(row.schema.get_field_index("run_id"), "run_id", pa.array([run_id]))
+        with pytest.raises(KeyboardInterrupt):
+            writer.commit(runs=row)
+
+
+def test_incomplete_runs_and_stray_files_are_ignored(store_copy, caplog, monkeypatch):
+    root, ids = store_copy
+    store = Store(root)
+    # A run that committed its ledger and totals but not its runs row (killed), made
+    # long ago (a vacuum's retention is long past).
+    orphan = "20200101T000000-0123456789ab"
+    rows = {}
+    for table in ("ledger", "totals"):
+        data = store.scan(table, filter=pc.field("run_id").cast(pa.string()) == ids["low"])
+        rows[table] = data.set_column(0, "run_id", pa.array([orphan] * data.num_rows, pa.string()))
+    _commit_without_runs_row(root, orphan, rows, monkeypatch)
+    assert len(store.scan("ledger", filter=pc.field("run_id").cast(pa.string()) == orphan)) == 501 * 4
+    # Files in the table folders that no log references: a killed writer's whole runs
+    # file, a half-written one, a truncated copy of a ledger file, a text file.
+    runs_row = store.scan("runs", filter=pc.field("run_id") == ids["low"]).to_pandas().assign(run_id=orphan)
+    runs_row.to_parquet(root / "runs" / f"part-{uuid.uuid4().hex}.zstd.parquet")
+    (root / "runs" / f"part-{uuid.uuid4().hex}.zstd.parquet").write_bytes(b"half written")
+    whole = _file_of(root, "ledger", ids["high"]).read_bytes()
+    (root / "ledger" / f"part-{uuid.uuid4().hex}.zstd.parquet").write_bytes(whole[: len(whole) // 3])
+    (root / "totals" / "README.txt").write_text("not a table file")
+
+    def check() -> None:
+        assert set(load_runs(root)["run_id"]) == set(ids.values()) and len(load_runs(root)) == 4
+        assert orphan not in set(load_ledger(root, primitives="force")["run_id"].astype(str))
+        assert len(load_ledger(root, primitives="force")) == 4 * 501
+        assert orphan not in set(load_totals(root)["run_id"]) and len(load_totals(root)) == 16
+        assert store.scan("runs").num_rows == 4
+        with caplog.at_level("WARNING", logger="analysis.loaders"):
+            assert load_ledger(root, run_ids=[orphan]).empty
+        assert orphan in caplog.text
+
+    check()
+    # A vacuum removes the orphan's rows and every file the log does not reference.
+    removed = store.vacuum(retention_hours=0)
+    assert removed["orphan runs"] == [orphan]
+    assert len(removed["runs"]) == 2 and "README.txt" in removed["totals"]
+    check()
+    assert store.scan("ledger", filter=pc.field("run_id").cast(pa.string()) == orphan).num_rows == 0
+    for table in ("runs", "ledger", "totals"):
+        referenced = {a["path"] for a in pa.table(store.delta_table(table).get_add_actions(flatten=True)).to_pylist()}
+        assert {p.name for p in (root / table).iterdir() if p.is_file()} == referenced, table
 
 
 def test_schema_version_mismatch_names_both_versions(store_copy):
     root, _ = store_copy
-    (root / "store.json").write_text(json.dumps({"schema_version": SCHEMA_VERSION + 98}))
+    Store(root).delta_table("runs").alter.set_table_description(
+        DESCRIPTION.format(table="runs", version=SCHEMA_VERSION + 98))
     with pytest.raises(StoreVersionError, match=rf"version {SCHEMA_VERSION + 98}.*version {SCHEMA_VERSION}"):
         load_runs(root)
     with pytest.raises(StoreVersionError):
         load_ledger(root, run_ids=["x"])
+
+
+def test_a_version_1_store_is_refused_naming_the_migration(store_copy):
+    root, _ = store_copy
+    (root / "store.json").write_text(json.dumps({"schema_version": 1}))
+    for load in (load_runs, load_ledger, load_totals):
+        with pytest.raises(StoreVersionError, match=re.escape(f"python -m pipeline.store migrate {root}")):
+            load(root)
 
 
 def test_missing_store_says_so(tmp_path):

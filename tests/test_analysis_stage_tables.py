@@ -3,7 +3,6 @@ root locus), the run they pick, and the allocation of a stored run as an object.
 
 from __future__ import annotations
 
-import json
 import re
 
 import numpy as np
@@ -15,6 +14,7 @@ from analysis.figures import (FIGURES, MissingRunError, _keeps_thesis_model, dra
 from analysis.loaders import (load_energy_allocation, load_mode_shapes, load_open_loop_poles, load_root_locus,
                               load_runs, load_totals)
 from pipeline.io.schema import SCHEMA_VERSION
+from pipeline.io.store import Store
 from tests.conftest import ROOT
 from tests.test_analysis_support import analysis_store, smd_run  # noqa: F401  (fixture)
 
@@ -112,8 +112,10 @@ def test_which_runs_keep_the_thesis_model(over, keeps):
 
 
 def test_every_experiment_a_figure_names_has_its_config(tmp_path):
-    # An empty store: every figure misses its run and says which command makes it.
-    (tmp_path / "store.json").write_text(json.dumps({"schema_version": SCHEMA_VERSION}))
+    # An empty store (its tables made, no run): every figure misses its run and says
+    # which command makes it.
+    Store(tmp_path).ensure()
+    assert Store(tmp_path).schema_version() == SCHEMA_VERSION and load_runs(tmp_path).empty
     named = set()
     for spec in FIGURES.values():
         with pytest.raises(MissingRunError) as info:

@@ -3,15 +3,27 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from analysis.loaders import load_ledger, load_runs, load_states, load_totals
 from pipeline.cli.app import CONF_DIR, BadInput, main, validate
+from pipeline.io.schema import SCHEMA_VERSION
+from pipeline.io.store import Store
 from tests.conftest import ROOT, run_cli, snapshot
 
 GROUPS = ("system", "controller", "ic", "sim", "store", "recording")
+
+
+def referenced_files(root: Path, table: str) -> set[str]:
+    """The data files a table's transaction log holds now."""
+    import pyarrow as pa
+
+    return {a["path"] for a in pa.table(Store(root).delta_table(table).get_add_actions(flatten=True)).to_pylist()}
 
 
 def group_options(group: str) -> list[str]:
@@ -124,16 +136,27 @@ BAD_INPUTS = [
 ]
 
 
+@pytest.fixture(scope="module")
+def store_with_a_run(tmp_path_factory) -> Path:
+    """A store holding one SMD run, written once for the module."""
+    from pipeline.cli.app import run
+    from tests.conftest import smd_config
+
+    store = tmp_path_factory.mktemp("existing") / "store"
+    run(smd_config(store__root=str(store)))
+    return store
+
+
 @pytest.mark.parametrize(("args", "message"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
-def test_bad_input_one_line_nonzero_exit_nothing_written(args, message, tmp_path, monkeypatch, capsys):
+def test_bad_input_one_line_nonzero_exit_nothing_written(args, message, store_with_a_run, tmp_path, monkeypatch,
+                                                          capsys):
     from pipeline.study import build
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(build, "available_memory_bytes", lambda: 16 * 2**30)
     store = tmp_path / "store"
     # A store that already holds a run must stay byte-for-byte as it was.
-    (store / "runs").mkdir(parents=True)
-    (store / "runs" / "existing.parquet").write_bytes(b"not touched")
+    shutil.copytree(store_with_a_run, store)
     before = snapshot(tmp_path)
     with pytest.raises(SystemExit) as exit_info:
         main([*args, f"store.root={store}"])
@@ -165,23 +188,33 @@ def test_a_run_writes_every_table_and_a_recording(tmp_path):
     out = proc.stdout
     assert "status=ok" in out and "damper" in out and "force" in out
     assert "open it with: rerun " in out
-    runs = pd.read_parquet(store / "runs")
+    runs = load_runs(store)
     assert len(runs) == 1
     row = runs.iloc[0]
     run_id = row["run_id"]
-    for table in ("ledger", "totals", "states"):
-        assert (store / table / f"{run_id}.parquet").is_file()
-        frame = pd.read_parquet(store / table)
-        assert len(frame) > 0
+    for table, load in (("ledger", load_ledger), ("totals", load_totals), ("states", load_states)):
+        frame = load(store, run_ids=[run_id])
+        assert len(frame) > 0 and set(frame["run_id"].astype(str)) == {run_id}
+        # The run committed one data file per table, named by no run id.
+        (name,) = referenced_files(store, table)
+        assert re.fullmatch(r"part-[0-9a-f]{32}\.zstd\.parquet", name) and run_id not in name
     assert row["experiment"] == "fig4_1"
     assert "+experiment=fig4_1" in list(row["overrides"])
     config = json.loads(row["config_json"])
     assert config["system"]["zeta"] == 0.15 and config["controller"]["design"] == "dlqr"
+    # The resolved configuration is a column per key, too.
+    assert row["system.zeta"] == 0.15 and row["controller.design"] == "dlqr"
+    assert row["sim.samples"] == config["sim"]["samples"] and row["store.root"] == str(store)
+    assert pd.isna(row["batch_id"]) and pd.isna(row["sweep_id"])
     assert row["code_version"] and json.loads(row["package_versions_json"])["rerun-sdk"]
     rrd = Path(row["recording_path"])
     assert rrd.is_file() and rrd.stat().st_size > 1000
-    assert json.loads((store / "store.json").read_text())["schema_version"] == row["schema_version"]
-    assert not list(store.rglob(".*.tmp"))
+    assert Store(store).schema_version() == row["schema_version"] == SCHEMA_VERSION
+    assert not (store / "store.json").exists()
+    # Nothing was left beside the committed files (no temporary or uncommitted file).
+    for table in Store(store).existing_tables():
+        assert {p.name for p in (store / table).iterdir() if p.is_file()} == referenced_files(store, table)
+    assert not [p for p in store.rglob("*") if p.name.startswith(".") or p.name.endswith(".tmp")]
 
 
 def test_recording_off_and_rerun_env_off(tmp_path):
@@ -191,18 +224,24 @@ def test_recording_off_and_rerun_env_off(tmp_path):
     proc = run_cli([f"store.root={store}", "system=smd"], cwd=tmp_path, env={"RERUN": "off"})
     assert proc.returncode == 0, proc.stderr
     assert not list((store / "recordings").glob("*.rrd"))
-    assert len(pd.read_parquet(store / "runs")) == 2
+    runs = load_runs(store)
+    assert len(runs) == 2 and runs["recording_path"].isna().all()
 
 
 def test_multirun_jobs_share_one_sweep_id_and_swept_values_are_columns(tmp_path):
     store = tmp_path / "store"
     proc = run_cli(["-m", "system=smd", "system.zeta=0.0,0.5", f"store.root={store}", "recording=off"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    runs = pd.read_parquet(store / "runs")
+    runs = load_runs(store)
     assert len(runs) == 2
     assert runs["sweep_id"].nunique() == 1 and runs["sweep_id"].notna().all()
-    assert sorted(runs["zeta"]) == [0.0, 0.5]
+    assert runs["batch_id"].isna().all()
+    assert sorted(runs["zeta"]) == [0.0, 0.5] and sorted(runs["system.zeta"]) == [0.0, 0.5]
     assert sorted(runs["job_num"]) == [0, 1]
+    assert f"2 runs in {store}" in proc.stdout
+    # The multirun compacted the store when it ended: one data file per table.
+    for table in ("runs", "ledger", "totals", "states"):
+        assert len(referenced_files(store, table)) == 1, table
 
 
 def test_a_run_imports_only_what_it_uses(tmp_path):

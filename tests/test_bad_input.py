@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -14,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from analysis.loaders import load_ledger, load_runs
 from pipeline.cli.app import BadInput, main, run, validate
 from pipeline.io.schema import SCHEMA_VERSION, StoreError
 from pipeline.io.store import Store, check_root
@@ -158,11 +160,15 @@ def test_integer_batches_are_accepted_and_run(tmp_path, monkeypatch, capsys):
     main(["batch.parameter=system.n_modes", "batch.values=[2,3]", "batch.progress=false", f"store.root={store}"])
     out = capsys.readouterr().out
     assert "2 points of sim.samples" in out and "2 points of system.n_modes" in out
-    runs = pd.read_parquet(store / "runs")
+    runs = load_runs(store)
     configs = [json.loads(c) for c in runs["config_json"]]
     assert sorted(c["sim"]["samples"] for c in configs if c["system"]["name"] == "smd") == [101, 201]
+    smd = runs.loc[runs["system"] == "smd"]
+    # The swept key's column keeps its integer type.
+    assert sorted(smd["sim.samples"]) == [101, 201] and pd.api.types.is_integer_dtype(runs["sim.samples"])
     assert sorted(runs.loc[runs["system"] == "bpe", "n_modes"]) == [2, 3]
-    ledger = pd.read_parquet(store / "ledger", filters=[("run_id", "in", list(runs.loc[runs["system"] == "smd", "run_id"]))])
+    assert sorted(runs.loc[runs["system"] == "bpe", "system.n_modes"]) == [2, 3]
+    ledger = load_ledger(store, run_ids=list(smd["run_id"]))
     assert len(ledger) == (101 + 201) * 4
 
 
@@ -208,25 +214,56 @@ def test_a_store_root_nobody_may_write_is_refused(tmp_path, monkeypatch, capsys)
 
 
 def test_check_root_accepts_a_new_folder_below_a_writable_one(tmp_path):
-    assert check_root(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert check_root(tmp_path / "a" / "b") == str(tmp_path / "a" / "b")
     (tmp_path / "store").mkdir()
     (tmp_path / "store" / "runs").write_text("")
     with pytest.raises(StoreError, match="runs is not a writable directory"):
         check_root(tmp_path / "store")
 
 
-@pytest.mark.parametrize("version", [1.9, "1", True, None])
-def test_a_schema_version_that_is_not_an_integer_is_refused(version, tmp_path, monkeypatch, capsys):
-    assert SCHEMA_VERSION == 1  # 1.9, "1" and True would each pass for version 1 by int() or ==
+@pytest.mark.parametrize("version", [1.9, "1", True, None, 2])
+def test_a_version_1_store_is_refused_whatever_its_store_json_says(version, tmp_path, monkeypatch, capsys):
+    """A store.json marks a version-1 store (a folder of parquet files), whatever version
+    it names: refused before any work, naming the command that migrates it."""
     monkeypatch.chdir(tmp_path)
     store = tmp_path / "store"
     store.mkdir()
     (store / "store.json").write_text(json.dumps({"schema_version": version}))
-    with pytest.raises(StoreError, match=rf"schema_version must be an integer, got {version!r}"):
+    with pytest.raises(StoreError, match=f"migrate it with: python -m pipeline.store migrate {store}"):
         Store(store).check_version()
     before = snapshot(tmp_path)
     err = _refused(["system=smd", f"store.root={store}"], capsys=capsys)
-    assert f"schema_version must be an integer, got {version!r}" in err
+    assert f"python -m pipeline.store migrate {store}" in err
+    assert snapshot(tmp_path) == before
+
+
+@pytest.fixture(scope="module")
+def a_v2_store(tmp_path_factory) -> Path:
+    """A store holding one SMD run (copied by the tests that alter it)."""
+    store = tmp_path_factory.mktemp("v2") / "store"
+    run(smd_config(store__root=str(store)))
+    return store
+
+
+@pytest.mark.parametrize("description", [
+    f"energyflow results store: table runs, schema version {SCHEMA_VERSION + 1}",
+    "energyflow results store: table runs, schema version two",
+    "energyflow results store: table runs",
+    "",
+])
+def test_a_runs_table_of_no_readable_integer_version_is_refused(description, a_v2_store, tmp_path, monkeypatch,
+                                                                 capsys):
+    monkeypatch.chdir(tmp_path)
+    store = tmp_path / "store"
+    shutil.copytree(a_v2_store, store)
+    Store(store).delta_table("runs").alter.set_table_description(description)
+    expected = (f"has schema version {SCHEMA_VERSION + 1}" if str(SCHEMA_VERSION + 1) in description
+                else "is a Delta table, but not a results store's runs table")
+    with pytest.raises(StoreError, match=expected):
+        Store(store).check_version()
+    before = snapshot(tmp_path)
+    err = _refused(["system=smd", f"store.root={store}"], capsys=capsys)
+    assert expected in err
     assert snapshot(tmp_path) == before
 
 
@@ -301,6 +338,32 @@ def _run_limited(*, limit: int, args: list[str], cwd: Path) -> subprocess.Comple
                           cwd=cwd, env=env, capture_output=True, text=True, timeout=240)
 
 
+def reader_view(root: Path) -> dict[str, str]:
+    """What the analysis loaders read from the store, as text."""
+    from analysis import loaders
+
+    return {name: getattr(loaders, name)(root).to_csv() for name in (
+        "load_runs", "load_ledger", "load_totals", "load_states", "load_allocation")}
+
+
+def log_view(root: Path) -> dict[str, str]:
+    """Every table's rows through its log (rows of no run included), as text."""
+    store = Store(root)
+    return {table: store.scan(table).to_pandas().to_csv() for table in store.existing_tables()}
+
+
+def referenced_files(store: Store, table: str) -> set[str]:
+    """The data files a table's log holds now."""
+    import pyarrow as pa
+
+    return {a["path"] for a in pa.table(store.delta_table(table).get_add_actions(flatten=True)).to_pylist()}
+
+
+def data_files_on_disk(root: Path) -> dict[str, bytes]:
+    """Every file under the store but the tables' transaction logs, with its bytes."""
+    return {name: data for name, data in snapshot(root).items() if "_delta_log" not in Path(name).parts}
+
+
 @pytest.fixture
 def store_with_a_run(tmp_path) -> Path:
     store = tmp_path / "store"
@@ -318,7 +381,9 @@ def store_with_a_run(tmp_path) -> Path:
      "sim.ledger_stride=500"],
 ], ids=["run", "run_tables_then_runs", "batch", "batch_tables_then_runs"])
 def test_a_write_that_fails_is_one_line_exit_1_and_the_store_as_it_was(args, store_with_a_run, tmp_path):
-    before = snapshot(store_with_a_run)
+    before_view = reader_view(store_with_a_run)
+    before_log_view = log_view(store_with_a_run)
+    before_files = data_files_on_disk(store_with_a_run)
     proc = _run_limited(limit=20_000, args=[*args, f"store.root={store_with_a_run}"], cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -326,8 +391,21 @@ def test_a_write_that_fails_is_one_line_exit_1_and_the_store_as_it_was(args, sto
     what = "batch" if any(a.startswith("batch.parameter=") for a in args) else "run"
     assert lines[0].startswith(f"error: the {what} could not be written to "
                                f"{store_with_a_run}: ") and "File too large" in lines[0], lines[0]
-    assert snapshot(store_with_a_run) == before
-    assert not [p for p in store_with_a_run.rglob(".*")]
+    # Every reader sees the store as it was: the failed run's runs row was never
+    # committed, and the rows it had committed to other tables were withdrawn.
+    assert reader_view(store_with_a_run) == before_view
+    assert log_view(store_with_a_run) == before_log_view
+    # No partial file is left: what the log does not hold on disk is only whole files
+    # the withdrawal removed from the log (a vacuum deletes them).
+    store = Store(store_with_a_run)
+    assert not [p for p in store_with_a_run.rglob("*") if p.name.startswith(".") or p.name.endswith(".tmp")]
+    stray = {f"{table}/{p.name}" for table in store.existing_tables() for p in (store_with_a_run / table).iterdir()
+             if p.is_file() and p.name not in referenced_files(store, table)}
+    listed = store.vacuum(retention_hours=0, dry_run=True)
+    assert stray <= {f"{table}/{name}" for table in store.existing_tables() for name in listed[table]}
+    store.vacuum(retention_hours=0)
+    assert data_files_on_disk(store_with_a_run) == before_files
+    assert reader_view(store_with_a_run) == before_view
 
 
 def test_a_recording_that_fails_leaves_no_temporary_file_and_the_run_is_kept(store_with_a_run, tmp_path):
@@ -338,7 +416,9 @@ def test_a_recording_that_fails_leaves_no_temporary_file_and_the_run_is_kept(sto
     assert proc.stderr == ""
     assert [ln for ln in proc.stdout.splitlines() if "ERROR" in ln or "WARN" in ln] == [
         next(ln for ln in proc.stdout.splitlines() if "recording failed, the run's tables are written" in ln)]
-    runs = pd.read_parquet(store_with_a_run / "runs")
+    runs = load_runs(store_with_a_run)
     assert len(runs) == 2 and runs["status_detail"].str.contains("recording failed").sum() == 1
+    failed = runs.loc[runs["status_detail"].str.contains("recording failed"), "run_id"].iloc[0]
+    assert len(load_ledger(store_with_a_run, run_ids=[failed])) == 501 * 4
     assert not list(store_with_a_run.glob("recordings/*"))
-    assert not [p for p in store_with_a_run.rglob(".*")]
+    assert not [p for p in store_with_a_run.rglob("*") if p.name.startswith(".") or p.name.endswith(".tmp")]

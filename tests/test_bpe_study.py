@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
+from analysis.loaders import load_frequency_response, load_root_locus, load_runs
 from pipeline.cli.app import CONF_DIR, run
 from pipeline.cli.config import register_configs
 from pipeline.study.build import build_study
@@ -123,7 +123,7 @@ def test_unstable_loop_completes_and_says_so(tmp_path):
     cfg = compose_cfg("system.circuit.n_ratio=-300", f"store.root={tmp_path}", "recording=off")
     out = run(cfg)
     assert out["status"] in ("unstable", "overflow")
-    runs = pd.read_parquet(tmp_path / "runs")
+    runs = load_runs(tmp_path)
     assert runs.loc[0, "status"] == out["status"] and not runs.loc[0, "stable"]
     assert_no_nan_or_inf(tmp_path)
 
@@ -131,29 +131,34 @@ def test_unstable_loop_completes_and_says_so(tmp_path):
 def assert_no_nan_or_inf(root):
     """Every float in every table is finite; "unknown" is stored as null, never NaN."""
     import pyarrow.compute as pc
-    import pyarrow.dataset as ds
     import pyarrow.types as pt
 
-    for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "recordings"):
-        table = ds.dataset(folder, format="parquet").to_table()
-        for name in table.column_names:
-            col = table[name]
+    from pipeline.io.store import Store
+
+    store = Store(root)
+    tables = store.existing_tables()
+    assert {"runs", "ledger", "totals", "states"} <= set(tables)
+    for name in tables:
+        table = store.scan(name)
+        assert table.num_rows > 0 or name not in ("runs", "ledger", "totals", "states"), name
+        for column in table.column_names:
+            col = table[column]
             if pt.is_floating(col.type):
                 valid = pc.drop_null(col)
-                assert pc.all(pc.is_finite(valid)).as_py() in (True, None), (folder.name, name)
+                assert pc.all(pc.is_finite(valid)).as_py() in (True, None), (name, column)
 
 
 def test_stage_tables_and_stability_limits(tmp_path):
     out = run(compose_cfg(f"store.root={tmp_path}", "recording=off", "sim.samples=601"))
     assert_no_nan_or_inf(tmp_path)
-    runs = pd.read_parquet(tmp_path / "runs")
+    runs = load_runs(tmp_path)
     row = runs.iloc[0]
     assert row["stability_limit_positive"] == pytest.approx(25, rel=0.02)
     assert row["stability_limit_negative"] == pytest.approx(-249, rel=0.02)
-    locus = pd.read_parquet(tmp_path / "root_locus")
+    locus = load_root_locus(tmp_path)
     assert set(locus["run_id"]) == {out["run_id"]}
     assert locus["pole"].nunique() == 10 and (locus["n_ratio"] == -5.0).any()
-    bode = pd.read_parquet(tmp_path / "frequency_response")
+    bode = load_frequency_response(tmp_path)
     assert len(bode) == 700 and bode["frequency_Hz"].between(10, 1000).all()
     # Resonance peak of the open-loop sensor response near the first natural frequency.
     peak = bode.loc[bode["magnitude_V_per_V"].idxmax(), "frequency_Hz"]
@@ -185,7 +190,7 @@ def test_response_that_overflows_completes_cut_short(tmp_path):
     out = run(compose_cfg("system.circuit.n_ratio=-300", "sim.horizon=60", "sim.samples=3001",
                           f"store.root={tmp_path}", "recording=off"))
     assert out["status"] == "overflow"
-    runs = pd.read_parquet(tmp_path / "runs")
+    runs = load_runs(tmp_path)
     assert "overflowed at t = " in runs.loc[0, "status_detail"]
     assert 1 < runs.loc[0, "samples"] < 3001
     assert_no_nan_or_inf(tmp_path)

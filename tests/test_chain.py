@@ -12,10 +12,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 import scipy.linalg
 
+from analysis.loaders import load_runs, load_states, load_totals
 from pipeline.cli.app import main
 from pipeline.control.designs import DESIGNS, ControllerError, design_controller, discretize_zoh, energy_weight
 from pipeline.core.primitives import Kind, ModelError, check_conservation
@@ -342,7 +342,7 @@ def test_chain_modes_experiment_writes_its_runs_row_and_a_recording(tmp_path):
     proc = run_cli(["+experiment=chain_modes", f"store.root={store}", "recording.enabled=true"], cwd=tmp_path,
                    env={"RERUN": "on"})
     assert proc.returncode == 0, proc.stderr
-    runs = pd.read_parquet(store / "runs")
+    runs = load_runs(store)
     assert len(runs) == 1
     row = runs.iloc[0]
     assert row["system"] == "chain" and row["experiment"] == "chain_modes" and row["controller"] == "dlqr"
@@ -353,6 +353,7 @@ def test_chain_modes_experiment_writes_its_runs_row_and_a_recording(tmp_path):
     assert list(row["stiffnesses_N_per_m"]) == [1.0, 1.0, 1.0]
     assert list(row["dampings_N_s_per_m"]) == [0.1, 0.1, 0.1]
     assert list(row["actuators"]) == [1.0, 3.0]
+    assert row["system.name"] == "chain" and row["experiment"] == "chain_modes"
     assert row["zeta"] == 0.05 and row["end_stiffness_N_per_m"] == 0.0
     assert len(row["natural_frequencies_Hz"]) == 3 and np.all(np.diff(row["natural_frequencies_Hz"]) > 0)
     assert row["residual_max_rel"] < BALANCE_TOLERANCE
@@ -360,8 +361,8 @@ def test_chain_modes_experiment_writes_its_runs_row_and_a_recording(tmp_path):
     assert list(row["x0"])[2] == pytest.approx(0.1) and list(row["x0"])[3:] == [0.0, 0.0, 0.0]
     rrd = Path(row["recording_path"])
     assert rrd.suffix == ".rrd" and rrd.is_file() and rrd.stat().st_size > 1000
-    states = pd.read_parquet(store / "states" / f"{row['run_id']}.parquet")
+    states = load_states(store, run_ids=[row["run_id"]])
     assert {"position_3_m", "velocity_1_m_per_s", "force_1_N", "force_3_N"} <= set(states["channel"].astype(str))
-    totals = pd.read_parquet(store / "totals" / f"{row['run_id']}.parquet")
+    totals = load_totals(store, run_ids=[row["run_id"]])
     sources = totals[totals["kind"] == "source"]
     assert sorted(sources["primitive"]) == ["force_1", "force_3"]

@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.dataset as ds
 import pytest
 from hydra import compose, initialize_config_dir
 
+from analysis.loaders import load_runs
 from pipeline.cli.app import CONF_DIR, run, store_result
 from pipeline.cli.config import register_configs
 from pipeline.control.designs import FeedbackLaw
@@ -37,14 +37,16 @@ def compose_cfg(*overrides: str):
 
 
 def non_finite_columns(root) -> list[str]:
-    """``table.column`` of every float (or list-of-float) column under ``root`` holding
-    a NaN or an infinity; also fails when no table was written at all."""
-    folders = sorted(p for p in root.iterdir() if p.is_dir() and p.name != "recordings")
-    assert folders, f"no tables under {root}"
+    """``table.column`` of every float (or list-of-float) column of every table of the
+    store at ``root`` (read through its log) holding a NaN or an infinity; also fails
+    when a run's core table is empty."""
+    store = Store(root)
+    tables = store.existing_tables()
+    assert {"runs", "ledger", "totals", "states"} <= set(tables), f"no tables under {root}"
     bad = []
-    for folder in folders:
-        table = ds.dataset(folder, format="parquet").to_table()
-        assert table.num_rows > 0, folder.name
+    for folder in tables:
+        table = store.scan(folder)
+        assert table.num_rows > 0 or folder not in ("runs", "ledger", "totals", "states"), folder
         for name in table.column_names:
             column = table[name]
             kind = column.type
@@ -53,12 +55,15 @@ def non_finite_columns(root) -> list[str]:
             if pa.types.is_floating(kind):
                 values = column.to_numpy(zero_copy_only=False)  # nulls become NaN here
                 if not np.all(np.isfinite(values[np.asarray(column.is_valid())])):
-                    bad.append(f"{folder.name}.{name}")
+                    bad.append(f"{folder}.{name}")
     return bad
 
 
 def runs_row(root) -> dict:
-    return ds.dataset(root / "runs", format="parquet").to_table().to_pylist()[0]
+    """The store's only runs row, read through the log with pyarrow (null stays None)."""
+    (row,) = Store(root).scan("runs").to_pylist()
+    assert list(load_runs(root)["run_id"]) == [row["run_id"]]
+    return row
 
 
 def _cli_run(root, *overrides: str) -> dict:
@@ -101,8 +106,8 @@ def test_unstable_bpe_writes_null_totals(tmp_path):
     assert row["status"] == "unstable" and not row["stable"]
     assert "energy grows without bound" in row["status_detail"]
     assert non_finite_columns(root) == []
-    totals = ds.dataset(root / "totals", format="parquet").to_table()
-    assert totals["energy_total_J"].null_count == totals.num_rows
+    totals = Store(root).scan("totals")
+    assert totals.num_rows > 0 and totals["energy_total_J"].null_count == totals.num_rows
     assert row["source_energy_total_J"] is None
 
 
@@ -139,8 +144,8 @@ def test_saturating_force_limit_is_finite(tmp_path):
     row = _cli_run(root, "system=smd", "controller.force_limit=0.01")
     assert row["saturated_samples"] > 0 and "force limit active" in row["status_detail"]
     assert non_finite_columns(root) == []
-    totals = ds.dataset(root / "totals", format="parquet").to_table()
-    assert totals["energy_total_J"].null_count == totals.num_rows  # not quadratic: no closed form
+    totals = Store(root).scan("totals")
+    assert totals.num_rows == 4 and totals["energy_total_J"].null_count == totals.num_rows  # not quadratic
 
 
 def test_inexact_run_is_finite(tmp_path, monkeypatch):

@@ -30,7 +30,7 @@ import pytest
 from pipeline.io.schema import table_schema
 from pipeline.io.tables import build_table
 from pipeline.study.build import build_study
-from pipeline.study.result import execute_study
+from pipeline.study.result import execute_study, recorded_config
 from tests.conftest import run_cli, smd_config
 
 #: Ledger table columns that must agree bit for bit between two runs of one config.
@@ -87,7 +87,11 @@ def assert_identical_results(a, b) -> None:
 
 
 def read_run_table(root: Path, table: str, run_id: str) -> pd.DataFrame:
-    frame = pd.read_parquet(root / table / f"{run_id}.parquet")
+    """One run's rows of ``table`` through the loaders, in the order they were written."""
+    from analysis import loaders
+
+    frame = getattr(loaders, f"load_{table}")(root, run_ids=[run_id])
+    assert set(frame["run_id"].astype(str)) <= {run_id}
     frame = frame.drop(columns=["run_id"])
     for col in frame.columns:
         if isinstance(frame[col].dtype, pd.CategoricalDtype):
@@ -112,7 +116,9 @@ def assert_frames_bitwise_equal(a: pd.DataFrame, b: pd.DataFrame, columns: list[
 
 
 def runs_table(root: Path) -> pd.DataFrame:
-    return pd.read_parquet(root / "runs").sort_values("created_utc").reset_index(drop=True)
+    from analysis import load_runs
+
+    return load_runs(root).sort_values("created_utc").reset_index(drop=True)
 
 
 def assert_run_reexecutes_bitwise(root: Path, run_id: str) -> None:
@@ -215,7 +221,9 @@ def test_cli_run_record_holds_what_is_needed_to_rerun_it(cli_store):
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         recomposed = OmegaConf.to_container(compose(config_name="config", overrides=overrides), resolve=True)
-    assert json.dumps(recomposed, sort_keys=True) == row["config_json"]
+    # As recorded: all of it but the store's storage options (they can be credentials).
+    assert json.dumps(recorded_config(recomposed), sort_keys=True) == row["config_json"]
+    assert "storage_options" in recomposed["store"] and "storage_options" not in json.loads(row["config_json"])["store"]
 
     assert isinstance(row["code_version"], str) and row["code_version"] not in ("", "unknown")
     versions = json.loads(row["package_versions_json"])
@@ -278,16 +286,20 @@ def test_rerun_command_reproduces_a_stored_run(one_run_store, tmp_path):
 def test_rerun_check_notices_a_ledger_that_differs(one_run_store, tmp_path):
     """If the stored ledger is not what the code computes (one value changed by one ulp),
     ``--check`` exits 1 and names the differing column."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    from pipeline.io.store import Store
 
     root, original = one_run_store
-    path = root / "ledger" / f"{original}.parquet"
-    table = pq.read_table(path)
-    energy = table.column("energy_J").to_numpy().copy()
-    energy[-1] = np.nextafter(energy[-1], np.inf)
-    table = table.set_column(table.schema.get_field_index("energy_J"), "energy_J", pa.array(energy))
-    pq.write_table(table, path)
+    stored = read_run_table(root, "ledger", original)
+    last = stored.iloc[-1]
+    changed = float(np.nextafter(last["energy_J"], np.inf))
+    # An update through the table's log (a new version whose file holds the changed row).
+    Store(root).delta_table("ledger").update(
+        updates={"energy_J": repr(changed)},
+        predicate=f"run_id = '{original}' AND primitive = '{last['primitive']}' AND sample = {int(last['sample'])}")
+    now = read_run_table(root, "ledger", original)
+    assert len(now) == len(stored)
+    assert (now["energy_J"].to_numpy() != stored["energy_J"].to_numpy()).sum() == 1
+    assert changed in set(now["energy_J"])
     proc = run_rerun([original, "--store", str(root), "--check"], cwd=tmp_path)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "energy_J" in proc.stdout

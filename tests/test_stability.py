@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
+from analysis.loaders import load_allocation, load_root_locus, load_runs, load_totals
 from pipeline.cli.app import CONF_DIR, run
 from pipeline.cli.config import register_configs
 from pipeline.energy.loop_energy import DAMPING_FLOOR, loop_stability
@@ -34,11 +35,13 @@ NOT_QUADRATIC = ["opamp_rails", "opamp_constant_source"]
 
 
 def _bpe_run(root, n_ratio: float) -> dict:
-    """One short BPE run at ``n_ratio`` into its own store; its tables as frames."""
+    """One short BPE run at ``n_ratio`` into its own store; its tables as frames (the
+    allocation None when the run wrote none)."""
     run(compose_cfg(f"system.circuit.n_ratio={n_ratio}", f"store.root={root}", "recording=off",
                     "sim.samples=401", "sim.horizon=1.0"))
-    return {name: pd.read_parquet(root / name) for name in ("runs", "totals", "root_locus")
-            } | {"allocation": pd.read_parquet(root / "allocation") if (root / "allocation").exists() else None}
+    allocation = load_allocation(root)
+    return {"runs": load_runs(root), "totals": load_totals(root), "root_locus": load_root_locus(root),
+            "allocation": None if allocation.empty else allocation}
 
 
 @pytest.mark.parametrize("n_ratio", SWEEP_N)
@@ -106,12 +109,13 @@ def test_n_sweep_experiment_flags_no_stable_point():
 def test_undamped_smd_is_marginal_not_stable(tmp_path):
     root = tmp_path / "store"
     run(compose_cfg("system=smd", "system.zeta=0", "controller=none", f"store.root={root}", "recording=off"))
-    row = pd.read_parquet(root / "runs").iloc[0]
+    (row,) = (r for _, r in load_runs(root).iterrows())
     assert row["status"] == "unstable" and not row["stable"]
     assert "marginal, not asymptotically stable" in row["status_detail"]
     assert "grows without bound" not in row["status_detail"]
-    assert pd.read_parquet(root / "totals")["energy_total_J"].isna().all()
-    assert not (root / "allocation").exists()
+    totals = load_totals(root)
+    assert len(totals) == 4 and totals["energy_total_J"].isna().all()
+    assert load_allocation(root).empty
 
 
 @pytest.mark.parametrize("overrides", [

@@ -11,25 +11,40 @@ import time
 from pathlib import Path
 
 import pandas as pd
-import pyarrow.dataset as ds
+import pyarrow as pa
 
+from analysis.loaders import load_ledger, load_runs, load_states, load_totals
+from pipeline.io.store import Store
 from tests.conftest import ROOT, run_cli
 
 
 def check_store_whole(root: Path) -> pd.DataFrame:
-    """Every run in the runs table has all of its tables, whole, exactly once."""
-    runs = ds.dataset(root / "runs", format="parquet").to_table().to_pandas()
+    """Every run in the runs table has all of its tables, whole, exactly once (read
+    through the loaders, which start from the runs table)."""
+    runs = load_runs(root)
     assert runs["run_id"].is_unique
-    for table in ("ledger", "totals", "states"):
-        frame = ds.dataset(root / table, format="parquet").to_table(columns=["run_id"]).to_pandas()
+    for table, load in (("ledger", load_ledger), ("totals", load_totals), ("states", load_states)):
+        frame = load(root, columns=["run_id"])
         counts = frame["run_id"].astype(str).value_counts()
+        assert set(counts.index) == set(runs["run_id"]), table
         for _, run in runs.iterrows():
-            assert (root / table / f"{run.run_id}.parquet").is_file()
             if table == "ledger":
                 assert counts[run.run_id] == run.samples * 4  # SMD: four primitives
             if table == "totals":
                 assert counts[run.run_id] == 4
+            if table == "states":
+                assert counts[run.run_id] == run.samples * 3  # position, velocity, force
     return runs
+
+
+def unreferenced_files(root: Path) -> list[str]:
+    """Files in the table folders that no table's log references."""
+    store = Store(root)
+    extra = []
+    for table in store.existing_tables():
+        held = {a["path"] for a in pa.table(store.delta_table(table).get_add_actions(flatten=True)).to_pylist()}
+        extra += [f"{table}/{p.name}" for p in (root / table).iterdir() if p.is_file() and p.name not in held]
+    return extra
 
 
 def test_sixteen_job_joblib_multirun_into_one_store(tmp_path):
@@ -42,7 +57,11 @@ def test_sixteen_job_joblib_multirun_into_one_store(tmp_path):
     assert len(runs) == 16 and runs["sweep_id"].nunique() == 1
     assert sorted(runs["zeta"].round(6)) == [round(0.1 * i, 6) for i in range(16)]
     assert sorted(runs["job_num"]) == list(range(16))
+    assert sorted(runs["system.zeta"].round(6)) == [round(0.1 * i, 6) for i in range(16)]
     assert f"16 runs in {store}" in proc.stdout
+    # The sixteen jobs' commits were compacted when the multirun ended.
+    for table in ("runs", "ledger", "totals", "states"):
+        assert pa.table(Store(store).delta_table(table).get_add_actions()).num_rows == 1, table
 
 
 def test_experiment_sweep_params_are_validated_before_any_job(tmp_path):
@@ -85,12 +104,18 @@ def test_runs_killed_at_random_points_leave_no_partial_run(tmp_path):
             proc.send_signal(signal.SIGKILL)
             killed += 1
         proc.wait(timeout=60)
-        check_store_whole(store)
-        visible = [p for p in store.rglob("*.parquet") if not p.name.startswith(".")]
-        run_ids = set(pd.read_parquet(store / "runs")["run_id"])
-        # Orphan table files (a run killed before its runs row) are invisible to loaders
-        # that start from the runs table; no visible file is half-written.
-        for path in visible:
-            ds.dataset(path, format="parquet").count_rows()
+        whole = check_store_whole(store)
+        run_ids = set(whole["run_id"])
+        # Every table reads through its log (no file a log holds is half-written); a run
+        # killed before its runs row leaves rows no loader reads, and files no log holds.
+        for table in ("runs", "ledger", "totals", "states", "allocation"):
+            Store(store).scan(table, columns=["run_id"])
         assert run_ids
+    # A vacuum removes what the killed runs left: their committed rows and their files.
+    Store(store).vacuum(retention_hours=0)
+    assert unreferenced_files(store) == []
+    for table in ("ledger", "totals", "states", "allocation"):
+        ids = set(Store(store).scan(table, columns=["run_id"]).column("run_id").cast(pa.string()).to_pylist())
+        assert ids == run_ids, table
+    assert set(check_store_whole(store)["run_id"]) == run_ids
     assert killed >= 1

@@ -366,8 +366,8 @@ def format_help() -> str:
     for path in sorted((CONF_DIR / "experiment").glob("*.yaml")):
         lines.append(f"  {path.stem:<18} {_first_comment(path)}")
     lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
-              "Other commands: python -m pipeline.rerun RUN_ID, python -m pipeline.store "
-              "{list,show,diff,delete,compact,vacuum,migrate}, python -m analysis.figures."]
+              "Other commands: python -m pipeline.rerun RUN_ID, python -m analysis.figures, and",
+              "python -m pipeline.store {list,show,diff,delete,compact,vacuum,migrate} (the run catalog)."]
     return "\n".join(lines)
 
 

@@ -56,10 +56,13 @@ log = logging.getLogger(__name__)
 #: The description every table of a store carries; its schema version is read from it.
 DESCRIPTION = "energyflow results store: table {table}, schema version {version}"
 
-_VERSION = re.compile(r"schema version (\d+)")
+_VERSION = re.compile(r"schema version (\S+)$")
 
 #: How often a commit that lost a race is tried again (each after a short random pause).
 COMMIT_ATTEMPTS = 30
+
+#: Rows a rewritten file (compaction, deletes) gathers into one row group.
+ROW_GROUP_ROWS = 1 << 17
 
 #: How often a scan starts again when maintenance removed a file it was about to read.
 SCAN_ATTEMPTS = 8
@@ -299,6 +302,17 @@ class Store:
 
         return pafs.PyFileSystem(DeltaStorageHandler(self.root, self.storage_options or None))
 
+    def _is_file(self, table: str, listed: str) -> bool:
+        """Whether a file delta-rs lists for ``table`` (a path relative to the table, or
+        an absolute one) is on disk."""
+        import pyarrow.fs as pafs
+
+        relative = listed.split(f"/{table}/", 1)[-1] if "/" in listed and not listed.startswith(table) else listed
+        try:
+            return self.filesystem.get_file_info(f"{table}/{relative}").type == pafs.FileType.File
+        except OSError:
+            return False
+
     def remove_file(self, path: str) -> None:
         """Delete ``path`` (relative to the root) if it is there."""
         try:
@@ -391,6 +405,10 @@ class Store:
         match = _VERSION.search(runs.metadata().description or "")
         if match is None:
             raise StoreError(f"{self.table_uri('runs')} is a Delta table, but not a results store's runs table")
+        # "2.5", "2x" and "-2" are not version 2 (int() of a prefix would take them for it).
+        if not match.group(1).isdigit():
+            raise StoreError(f"{self.table_uri('runs')} names schema version {match.group(1)!r}, which is not "
+                             f"a version number")
         return int(match.group(1))
 
     def check_version(self) -> None:
@@ -399,7 +417,7 @@ class Store:
         if self._version_checked:
             return
         found = self.schema_version()
-        if found == 1 and SCHEMA_VERSION != 1:
+        if found == 1 and self._version_one_layout():
             raise StoreError(f"store {self.root} is a version-1 store (a folder of parquet files); "
                              f"migrate it with: python -m pipeline.store migrate {self.root}")
         if found is not None and found != SCHEMA_VERSION:
@@ -606,6 +624,18 @@ class Store:
             try:
                 for group in groups:
                     target = None
+                    pending: list[pa.Table] = []
+
+                    def flush() -> None:
+                        # Small files become one row group together, not one each (a
+                        # reader pays per row group: 300 one-row groups read 70 x slower).
+                        nonlocal target
+                        if target is None:
+                            target = _DataFile(store=self, table=table, schema=schema)
+                            written.append(target)
+                        target.write(pa.concat_tables(pending))
+                        pending.clear()
+
                     for path in group:
                         piece = _read_files(self.filesystem, [f"{table}/{path}"], schema=schema)
                         if keep is not None:
@@ -613,12 +643,13 @@ class Store:
                             removed_rows += piece.num_rows - pc.sum(mask.cast(pa.int64())).as_py()
                             piece = piece.filter(mask)
                         if piece.num_rows:
-                            if target is None:
-                                target = _DataFile(store=self, table=table, schema=schema)
-                                written.append(target)
-                            target.write(piece)
+                            pending.append(piece)
+                            if sum(t.num_rows for t in pending) >= ROW_GROUP_ROWS:
+                                flush()
                         actions.append(deltalake.transaction.RemoveAction(path, data_change, now_ms))
                         replaced += 1
+                    if pending:
+                        flush()
                     if target is not None:
                         actions.append(target.close(data_change=data_change))
                 dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
@@ -642,18 +673,28 @@ class Store:
         return 0
 
     def orphan_run_ids(self, table: str, *, older_than: datetime | None = None) -> list[str]:
-        """Run ids with rows in ``table`` but no runs row (a killed or deleted run's),
-        made before ``older_than`` when given (a run still being written is not one)."""
+        """Run ids with rows in ``table`` but no runs row (a killed or deleted run's).
+
+        With ``older_than``, only ids whose rows were all committed before it: a file's
+        Delta modification time is when it was finished, just before its commit, so the
+        rows of a run (or a long batch) that is committing its tables now are younger
+        however long ago its points were computed.
+        """
         known = set(self.scan("runs", columns=["run_id"]).column("run_id").to_pylist())
-        present = pc.unique(self.scan(table, columns=["run_id"]).column("run_id").cast(pa.string())).to_pylist()
-        out = []
-        for run_id in present:
-            if run_id is None or run_id in known:
-                continue
-            made = run_id_time(run_id)
-            if older_than is None or made is None or made < older_than:
-                out.append(run_id)
-        return sorted(out)
+        dt = self.delta_table(table)
+        if dt is None:
+            return []
+        schema = self.read_schema(table, dt)
+        actions = pa.table(dt.get_add_actions(flatten=True))
+        cutoff_ms = None if older_than is None else older_than.timestamp() * 1000.0
+        times = [None if t is None else _epoch_ms(t) for t in actions.column("modification_time").to_pylist()]
+        old, young = set(), set()
+        for path, modified in zip(actions.column("path").to_pylist(), times):
+            ids = pc.unique(_read_files(self.filesystem, [f"{table}/{path}"], schema=schema,
+                                        columns=["run_id"]).column("run_id").cast(pa.string())).to_pylist()
+            is_old = cutoff_ms is None or (modified is not None and modified < cutoff_ms)
+            (old if is_old else young).update(i for i in ids if i is not None)
+        return sorted(old - young - known)
 
     def delete_rows(self, table: str, run_ids: Iterable[str]) -> int:
         """Delete the rows of ``run_ids`` from ``table`` in one transaction (the files
@@ -730,8 +771,14 @@ class Store:
             out["orphan runs"] = sorted(orphans)
         for name in tables:
             dt = self.delta_table(name)
-            out[name] = dt.vacuum(retention_hours=retention_hours, dry_run=dry_run,
-                                  enforce_retention_duration=False, full=True)
+            # delta-rs lists files it removed before among the candidates again: report
+            # only those that are there.
+            candidates = dt.vacuum(retention_hours=retention_hours, dry_run=True, enforce_retention_duration=False,
+                                   full=True)
+            present = [c for c in candidates if self._is_file(name, c)]
+            if not dry_run and candidates:
+                dt.vacuum(retention_hours=retention_hours, dry_run=False, enforce_retention_duration=False, full=True)
+            out[name] = present
         out["recordings"] = self._vacuum_recordings(cutoff=cutoff, dry_run=dry_run)
         return out
 
@@ -754,6 +801,13 @@ class Store:
                 if not dry_run:
                     self.remove_file(info.path)
         return removed
+
+
+def _epoch_ms(value) -> float:
+    """Milliseconds since the epoch of a Delta add action's modification time."""
+    if isinstance(value, datetime):
+        return (value if value.tzinfo else value.replace(tzinfo=timezone.utc)).timestamp() * 1000.0
+    return float(value)
 
 
 def _read_files(filesystem, paths: list[str], *, schema: pa.Schema, columns: list[str] | None = None,

@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 
-import pandas as pd
+from analysis import load_runs
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -38,8 +38,9 @@ def test_batch_sweep_against_multirun(tmp_path):
                         f"store.root={tmp_path / f'warm{i}'}", "batch.progress=false"], tmp_path) for i in range(2))
     t_batch = min(_cli(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,1000]",
                         f"store.root={store}{i}", "batch.progress=false"], tmp_path) for i in range(2))
-    runs = pd.read_parquet(f"{store}0/runs")
+    runs = load_runs(f"{store}0")
     assert len(runs) == 1000 and runs["source_energy_total_J"].notna().all()
+    assert runs["batch_id"].nunique() == 1 and runs["batch_id"].notna().all()
     per_batch = (t_batch - startup) / 1000
     t_multi = min(_cli(["-m", "+experiment=zeta_sweep", f"store.root={tmp_path / f'multi{i}'}"], tmp_path)
                   for i in range(2))

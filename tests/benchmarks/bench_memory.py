@@ -12,6 +12,9 @@ import time
 
 import pyarrow.parquet as pq
 
+from analysis import load_totals
+from pipeline.io.store import Store
+
 GOAL_BYTES = 1.5e9
 
 
@@ -27,12 +30,13 @@ def test_bpe_million_samples_peak_memory(tmp_path):
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-2000:]
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
-    ledger = next((store / "ledger").glob("*.parquet"))
+    # The run's ledger: the one data file the ledger table's log holds.
+    (ledger,) = Store(store).delta_table("ledger").file_uris()
     meta = pq.ParquetFile(ledger).metadata
     print(f"\n[BPE, 10^6 samples, {os.cpu_count()} cores] peak resident memory {peak / 1e9:.2f} GB "
           f"(goal < {GOAL_BYTES / 1e9:.1f} GB); ledger {meta.num_rows} rows in {meta.num_row_groups} row groups, "
-          f"{ledger.stat().st_size / 1e6:.0f} MB; wall time {wall:.1f} s (absolute)")
+          f"{os.path.getsize(ledger) / 1e6:.0f} MB; wall time {wall:.1f} s (absolute)")
     assert before <= peak  # the measurement is this child's (RUSAGE_CHILDREN keeps the max)
-    n_channels = len(pq.read_table(next((store / "totals").glob("*.parquet"))))
-    assert meta.num_rows == 1000001 * n_channels
+    n_channels = len(load_totals(store))
+    assert meta.num_rows == 1000001 * n_channels == len(Store(store).scan("ledger", columns=["sample"]))
     assert peak < GOAL_BYTES

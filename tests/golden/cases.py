@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -41,7 +40,7 @@ CASES: dict[str, list[str]] = {
 
 #: Runs-table columns that differ between two runs of the same study by design.
 VOLATILE = {"run_id", "created_utc", "code_version", "package_versions_json", "recording_path",
-            "file_id", "sweep_id", "config_json", "overrides"}
+            "file_id", "batch_id", "sweep_id", "config_json", "overrides"}
 
 #: Values kept per column for a readable comparison (the digest covers the rest).
 SAMPLES_PER_COLUMN = 64
@@ -58,12 +57,12 @@ def run_case(name: str, store_root: Path) -> None:
 
 
 def _read_table(root: Path, table: str) -> pa.Table | None:
-    folder = root / table
-    files = sorted(p for p in folder.glob("*.parquet") if not p.name.startswith((".", "_"))) \
-        if folder.is_dir() else []
-    if not files:
-        return None
-    return pa.concat_tables([pq.read_table(p) for p in files], promote_options="default")
+    """A table's rows through its Delta log (each run's rows in the order they were
+    written); None for a table with no rows."""
+    from pipeline.io.store import Store
+
+    data = Store(root).scan(table)
+    return data if data.num_rows else None
 
 
 def _numeric_columns(table: pa.Table) -> dict[str, np.ndarray]:
