@@ -19,8 +19,6 @@ system:
   actuators: [1, 3]
 controller:
   poles: null
-recording:
-  enabled: false
 hydra:
   launcher:
     n_jobs: -1

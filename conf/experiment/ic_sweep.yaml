@@ -13,8 +13,6 @@ defaults:
   - override /sim: smd
   - override /hydra/launcher: joblib
 experiment: ic_sweep
-recording:
-  enabled: false
 hydra:
   launcher:
     n_jobs: -1

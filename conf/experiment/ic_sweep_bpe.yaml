@@ -10,8 +10,6 @@ defaults:
   - override /sim: bpe
   - override /hydra/launcher: joblib
 experiment: ic_sweep_bpe
-recording:
-  enabled: false
 ic:
   tip_displacement: null
 hydra:

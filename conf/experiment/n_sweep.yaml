@@ -11,8 +11,6 @@ defaults:
   - override /sim: bpe
   - override /hydra/launcher: joblib
 experiment: n_sweep
-recording:
-  enabled: false
 hydra:
   launcher:
     n_jobs: -1

@@ -10,8 +10,6 @@ defaults:
   - override /sim: smd
   - override /hydra/launcher: joblib
 experiment: place_vs_lqr
-recording:
-  enabled: false
 hydra:
   launcher:
     n_jobs: -1

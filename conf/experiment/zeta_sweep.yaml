@@ -12,8 +12,6 @@ defaults:
   - override /sim: smd
   - override /hydra/launcher: joblib
 experiment: zeta_sweep
-recording:
-  enabled: false
 hydra:
   launcher:
     n_jobs: -1

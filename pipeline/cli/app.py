@@ -111,7 +111,6 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     dict
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
-    from pipeline.io.recording import spawn_viewer
     from pipeline.io.store import store_for_writing
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
@@ -124,21 +123,20 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     overrides, job_num = _hydra_runtime()
     try:
         run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
-                                         extra_meta=extra_meta)
+                                            extra_meta=extra_meta)
     except OSError as exc:
         raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
                           f"(nothing of it was kept)") from exc
-    rec_cfg = study.config["recording"]
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:
-        # One line per job: a sweep of hundreds of runs should not print hundreds of tables.
-        print(f"job {job_num}: run {run_id} status={result.status} "
-              f"W0={result.ledger.initial_energy_J:.6g} J residual={result.ledger.max_relative_residual:.2e}")
-    if recording is not None and rec_cfg.get("spawn", False):
-        spawn_viewer(recording)
-    return {"run_id": run_id, "status": result.status, "store": str(store.root),
-            "recording": str(recording) if recording else None}
+        # One line per job, in one write: jobs of a joblib sweep share the terminal, and a
+        # line written in pieces interleaves with another job's.
+        sys.stdout.write(f"job {job_num}: run {run_id} status={result.status} "
+                         f"W0={result.ledger.initial_energy_J:.6g} J "
+                         f"residual={result.ledger.max_relative_residual:.2e}\n")
+        sys.stdout.flush()
+    return {"run_id": run_id, "status": result.status, "store": str(store.root), "recording": recording}
 
 
 def store_result(result, *, store, overrides: list[str], job_num: int | None,
@@ -155,7 +153,7 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     meta : dict
         The runs-table fields written beside the result's own (provenance, ids).
     """
-    from pipeline.io.recording import recordings_disabled_by_env, write_recording
+    from pipeline.io.recording import live_url, write_recording
     from pipeline.io.schema import SCHEMA_VERSION
     from pipeline.io.store import new_run_id
     from pipeline.io.tables import result_tables
@@ -167,10 +165,18 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     recording = None
     detail = result.status_detail
     recording_error = None
-    if rec_cfg.get("enabled", True) and not recordings_disabled_by_env():
+    sweep_id = study.config.get("sweep_id")
+    if not recordings_enabled(rec_cfg):
+        pass
+    elif job_num is not None and sweep_id:
+        # A multirun job: the sweep's one recording holds this point (written from the
+        # store when the sweep ends; pipeline.io.recording, "a sweep").
+        recording = store.recording_location(sweep_id)
+    else:
         try:
-            local = write_recording(result=result, path=store.recording_path(run_id),
-                                    run_id=run_id, application_id=rec_cfg.get("application_id", "energyflow"))
+            live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
+            local = write_recording(result=result, path=store.recording_path(run_id), run_id=run_id,
+                                    application_id=rec_cfg.get("application_id", "energyflow"), live=live)
             recording = store.publish_recording(local)
         except Exception as exc:  # the run's tables matter more than its recording
             recording_error = exc
@@ -184,7 +190,7 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
         "overrides": overrides,
         "code_version": code_version(),
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-        "recording_path": str(recording) if recording else None,
+        "recording_path": recording,
         "status_detail": detail,
         **(extra_meta or {}),
     }
@@ -199,6 +205,13 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
         # Said once the tables are in: a run whose tables fail too has one message.
         log.error("recording failed, the run's tables are written: %s", recording_error)
     return run_id, recording, meta
+
+
+def recordings_enabled(rec_cfg: Any) -> bool:
+    """Whether a run writes recordings: ``recording.enabled`` and not ``RERUN=off``."""
+    from pipeline.io.recording import recordings_disabled_by_env
+
+    return bool(rec_cfg.get("enabled", True)) and not recordings_disabled_by_env()
 
 
 def _batch_parameter(cfg: Any) -> str | None:
@@ -568,18 +581,42 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
 
     base = expand_sweep(overrides)[0]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="summary"):
-        store_cfg = compose(config_name=config_name, overrides=base).store
+        composed = compose(config_name=config_name, overrides=base)
+    store_cfg, rec_cfg = composed.store, composed.recording
     store = Store(store_cfg.root, storage_options=dict(store_cfg.storage_options or {}))
     statuses = store.count_runs(sweep_id=sweep_id)
     count = sum(statuses.values())
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+    recording = _sweep_recording(store=store, sweep_id=sweep_id, rec_cfg=rec_cfg) if count else None
     if store_cfg.compact_after_multirun:
         try:
             store.compact()
         except Exception as exc:  # maintenance may fail; the sweep's runs are written
             log.warning("compaction after the sweep failed (the runs are all written): %s", _one_line(exc))
-    return (f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'})\n"
-            f"  load them: analysis.load_runs('{store.root}', sweep_id='{sweep_id}')")
+    lines = [f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'})",
+             f"  load them: analysis.load_runs('{store.root}', sweep_id='{sweep_id}')"]
+    lines.append(f"  recording: {recording}   open it with: rerun {recording}" if recording
+                 else "  recording: off")
+    return "\n".join(lines)
+
+
+def _sweep_recording(*, store, sweep_id: str, rec_cfg: Any) -> str | None:
+    """Write the sweep's recording from the store; where it is, None when recordings are
+    off or it failed (a warning: the runs are written)."""
+    from pipeline.io.recording import live_url, write_sweep_recording_from_store
+
+    if not recordings_enabled(rec_cfg):
+        return None
+    try:
+        live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
+        local = store.recording_path(sweep_id)
+        write_sweep_recording_from_store(store=store, sweep_id=sweep_id, path=local,
+                                         max_samples=int(rec_cfg.get("sweep_samples", 128)),
+                                         application_id=rec_cfg.get("application_id", "energyflow"), live=live)
+        return store.publish_recording(local)
+    except Exception as exc:  # the runs are written; their recording is a convenience
+        log.warning("the sweep's recording could not be written (the runs are all written): %s", _one_line(exc))
+        return None
 
 
 __all__ = ["main", "run", "validate", "format_summary", "expand_sweep", "BadInput", "WriteFailed"]

@@ -212,6 +212,8 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     rows: list[dict] = []
     configs: list[dict] = []
     statuses: dict[str, int] = {}
+    recording = _open_recording(plain, store=store, batch_id=batch_id)
+    meta = {**meta, "recording_path": store.recording_location(batch_id) if recording is not None else None}
     writer = store.open_run(run_id=batch_id)
     # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
     # tables over and over (0.5 ms a point at 1,000 points); nothing here makes reference
@@ -221,10 +223,15 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     gc.disable()
     try:
         _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, configs=configs,
-                 statuses=statuses)
+                 statuses=statuses, recording=recording, parameter=plain["batch"]["parameter"])
+        if recording is not None:
+            _finish_recording(recording, store=store, rows=rows)
         writer.commit(runs=runs_table(rows, configs=configs))
     except BaseException:
         writer.abort()
+        if recording is not None:
+            recording.abandon()
+            store.remove_file(f"recordings/{batch_id}.rrd")
         raise
     finally:
         if gc_was_enabled:
@@ -234,13 +241,40 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
             "sweep_id": plain.get("sweep_id") or batch_id}
 
 
+def _open_recording(plain: dict, *, store, batch_id: str):
+    """The batch's recording (one subtree per point), None when recordings are off."""
+    from pipeline.cli.app import recordings_enabled
+    from pipeline.io.recording import SweepRecording, live_url
+
+    rec_cfg = plain.get("recording", {})
+    if not recordings_enabled(rec_cfg):
+        return None
+    live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
+    return SweepRecording(path=store.recording_path(batch_id), sweep_id=batch_id,
+                          parameters=[plain["batch"]["parameter"]], max_samples=int(rec_cfg.get("sweep_samples", 128)),
+                          application_id=rec_cfg.get("application_id", "energyflow"), live=live)
+
+
+def _finish_recording(recording, *, store, rows: list[dict]) -> None:
+    """Close the batch's recording; if that fails, the points are kept without one (their
+    ``recording_path`` null, ``status_detail`` saying why)."""
+    try:
+        store.publish_recording(recording.finish())
+    except Exception as exc:  # the points matter more than their recording
+        log.error("the batch's recording failed, its points are written: %s", exc)
+        recording.abandon()
+        for row in rows:
+            row["recording_path"] = None
+            row["status_detail"] = "; ".join(filter(None, [row.get("status_detail"), f"recording failed: {exc}"]))
+
+
 #: Points per row group of a batch's files: each chunk is written by a background thread
 #: while the next is computed (pyarrow encodes and compresses without the GIL), and a
 #: batch of any length holds at most two chunks of tables in memory.
 CHUNK_POINTS = 50
 
 
-def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses) -> None:
+def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses, recording=None, parameter=None) -> None:
     """Each point's runs row and configuration (appended to ``rows`` and ``configs``) and
     tables (written by ``writer`` in chunks of :data:`CHUNK_POINTS` points, from one
     background thread)."""
@@ -248,6 +282,7 @@ def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses) -> No
 
     from pipeline.core.columns import concat_columns
     from pipeline.io.schema import runs_schema, table_schema
+    from pipeline.io.recording import point_from_result, point_label
     from pipeline.io.tables import build_table
 
     def tables_of(chunk: dict[str, list]) -> dict[str, pa.Table]:
@@ -278,6 +313,10 @@ def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses) -> No
             for name, part in parts.items():
                 chunk.setdefault(name, []).append(part)
             statuses[result.status] = statuses.get(result.status, 0) + 1
+            if recording is not None:
+                values = {parameter: point.value}
+                recording.add(point_from_result(result, run_id=point.run_id, values=values,
+                                                label=point_label(values, index=point.index)))
             if n % CHUNK_POINTS == 0:
                 if pending is not None:
                     pending.result()  # at most one chunk in flight; re-raises its error

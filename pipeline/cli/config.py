@@ -54,8 +54,14 @@ class StoreConfig:
 
 @dataclass
 class RecordingConfig:
+    """Rerun recordings: one per single run, one per sweep (multirun or batch) with a
+    subtree per point (pipeline/io/recording.py)."""
+
     enabled: bool = True
-    spawn: bool = False  # open a rerun viewer (never unless asked)
+    spawn: bool = False  # start a rerun viewer and stream to it live (never unless asked)
+    # A rerun gRPC URL to stream to live as well, e.g. rerun+http://127.0.0.1:9876/proxy
+    connect: Optional[str] = None
+    sweep_samples: int = 128  # instants per series and point in a sweep's recording (size: README)
     application_id: str = "energyflow"
 
 

@@ -1,29 +1,62 @@
-"""Rerun recording of a run: states, power, energy and stored energy on a ``time`` timeline.
+"""Rerun recordings: one per single run, one per sweep (batch or multirun) with a subtree
+per point.
 
-Each channel is sent column-wise (``send_columns``, one call per channel, not one per
-sample) on the ``time`` timeline (a duration in seconds). The default layout shows
-power and energy side by side above the states and stored energies. One
-``RecordingStream`` per run, file sink only, written to a hidden temporary name and
-renamed into place (a write that fails leaves no temporary file); nothing opens or
-waits for a viewer unless ``spawn`` is asked for. ``RERUN=off`` in the environment
-disables recordings. A failed write raises: rerun's native logger stays quiet unless
+A run's recording holds its states, every power and energy channel, the stored
+energies and the balance residual on a ``time`` timeline (a duration in seconds), each
+channel sent column-wise (``send_columns``). It explains itself: the run's status,
+headline figures, gross split per source and configuration are a text panel at ``/run``
+and recording properties; powers and energies are grouped into views by magnitude (at
+most three decades a view), so that a 1 W op-amp and a 1 uW resistor are not drawn on
+one scale; values at rounding level (below 1e-12 of the run's largest power, or of its
+initial energy) are recorded as zero.
+
+A sweep's recording (:class:`SweepRecording`) has one subtree ``/points/<label>`` per
+point (its series decimated to at most ``max_samples`` instants, its swept values,
+status and headline figures as the subtree's properties) and overlay views under
+``/sweep/<quantity>/<label>`` (the sources' energy, the dissipated energy and the stored
+energy of every point in one view, the legend naming each point's swept values). The
+store keeps the exact ledger; the recording is for looking.
+
+Sinks: the ``.rrd`` file always (written to a hidden temporary name and renamed into
+place); with ``connect`` also a viewer or server that is running (rerun's gRPC URL), and
+with ``spawn`` a viewer started for the run. Nothing listening or no display: one
+warning line, and the file is still written. ``RERUN=off`` in the environment disables
+recordings. A failed write raises: rerun's native logger stays quiet unless
 ``RUST_LOG`` asks for it, so the run reports the failure in one line of its own.
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import os
+import re
 import shutil
+import socket
 import subprocess
+import sys
+import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Mapping, Sequence
+from urllib.parse import urlparse
 
 import numpy as np
 
-
+from pipeline.study.result import recorded_config
 
 log = logging.getLogger(__name__)
+
+#: A value whose size is below this fraction of its quantity's scale is rounding noise.
+ROUNDING = 1e-12
+
+#: Decades of magnitude one view spans at most.
+DECADES_PER_VIEW = 3
+
+#: The port a spawned viewer listens on (rerun's default).
+VIEWER_PORT = 9876
 
 
 def recordings_disabled_by_env() -> bool:
@@ -47,12 +80,202 @@ def _import_rerun():
     return rerun
 
 
+# --------------------------------------------------------------------- sinks
+def _listening(url: str, *, timeout_s: float = 1.0) -> bool:
+    """Whether something accepts connections at the host and port of a rerun URL."""
+    parsed = urlparse(url.replace("rerun+", "", 1))
+    if not parsed.hostname:
+        return False
+    port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    try:
+        with socket.create_connection((parsed.hostname, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def _viewer_executable() -> str | None:
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.is_file() else shutil.which("rerun")
+
+
+def _has_display() -> bool:
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def spawn_viewer_for_streaming(*, port: int = VIEWER_PORT) -> str | None:
+    """Start a rerun viewer (or find one at ``port``) and return its gRPC URL; None, with
+    a warning, when there is no display or no viewer executable."""
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    if _listening(url, timeout_s=0.2):
+        return url
+    if not _has_display():
+        log.warning("recording.spawn: no display (DISPLAY is not set), so no viewer; the recording is written "
+                    "to its file")
+        return None
+    exe = _viewer_executable()
+    if exe is None:
+        log.warning("recording.spawn: no 'rerun' executable found; the recording is written to its file")
+        return None
+    subprocess.Popen([exe, "--port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                     start_new_session=True)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        if _listening(url, timeout_s=0.2):
+            return url
+        time.sleep(0.1)
+    log.warning("recording.spawn: the viewer did not start listening on port %d within 10 s; the recording "
+                "is written to its file", port)
+    return None
+
+
+def live_url(*, connect: str | None, spawn: bool) -> str | None:
+    """Where to stream a recording live, or None (with one warning line) when nothing
+    is there to receive it."""
+    if connect:
+        if _listening(connect):
+            return connect
+        log.warning("recording.connect: nothing is listening at %s; the recording is written to its file only",
+                    connect)
+        return None
+    if spawn:
+        return spawn_viewer_for_streaming()
+    return None
+
+
+class _Stream:
+    """A recording stream to a file (hidden name until complete) and optionally live."""
+
+    def __init__(self, *, path: Path, application_id: str, recording_id: str, live: str | None):
+        rr = _import_rerun()
+        self.rr = rr
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
+        sinks = [rr.FileSink(str(self.tmp))]
+        if live is not None:
+            sinks.append(rr.GrpcSink(live))
+        self.stream.set_sinks(*sinks)
+
+    def finish(self) -> Path:
+        # A live sink that went away must not hold the run: bounded flush.
+        self.stream.flush(timeout_sec=10.0)
+        self.stream.disconnect()
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abandon(self) -> None:
+        try:
+            self.stream.disconnect()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------- shaping
+def quiet(values: np.ndarray, *, scale: float) -> np.ndarray:
+    """``values`` with every entry of size below ``ROUNDING * scale`` set to zero (the
+    rounding noise of an exactly zero quantity, e.g. an ideal transformer's energy)."""
+    values = np.asarray(values, dtype=float)
+    if not math.isfinite(scale) or scale <= 0:
+        return values
+    return np.where(np.abs(values) < ROUNDING * scale, 0.0, values)
+
+
+def magnitude_groups(peaks: Mapping[str, float], *, decades: int = DECADES_PER_VIEW) -> list[list[str]]:
+    """Names grouped by the size of their peaks, largest first, each group spanning at
+    most ``decades`` decades; names whose peak is zero form a last group."""
+    nonzero = sorted((p, n) for n, p in peaks.items() if p > 0)[::-1]
+    groups: list[list[str]] = []
+    top = None
+    for peak, name in nonzero:
+        if top is None or peak < top * 10.0 ** (-decades):
+            groups.append([])
+            top = peak
+        groups[-1].append(name)
+    zeros = [n for n, p in peaks.items() if not p > 0]
+    if zeros:
+        groups.append(zeros)
+    return groups
+
+
+def _span(values: Sequence[float]) -> str:
+    return f"{max(values):.2g}"
+
+
+def decimate(n: int, *, max_samples: int) -> np.ndarray:
+    """At most ``max_samples`` indices of ``n`` samples, evenly spread, both ends kept."""
+    if n <= max_samples:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, max_samples).round().astype(int))
+
+
+def run_summary(result) -> dict[str, Any]:
+    """A run's headline figures as plain values (the recording's properties)."""
+    led = result.ledger
+    out = {
+        "system": result.study.system,
+        "controller": result.study.law.design,
+        "ic": result.study.ic_name,
+        "x0": [float(v) for v in result.study.x0],
+        "status": result.status,
+        "initial_energy_J": float(led.initial_energy_J),
+        "source_energy_J": float(result.source_energy_J),
+        "dissipated_energy_J": float(result.dissipated_energy_J),
+        "residual_max_rel": float(led.max_relative_residual),
+    }
+    if result.status_detail:
+        out["status_detail"] = result.status_detail
+    if result.settling_time_s is not None:
+        out["settling_time_1pct_s"] = float(result.settling_time_s)
+    return out
+
+
+def run_text(result, *, run_id: str) -> str:
+    """The markdown panel of a run: status, headline figures, gross split, totals, config."""
+    led = result.ledger
+    w0 = led.initial_energy_J
+    lines = [f"# Run {run_id}", "",
+             f"**{result.study.system}**, controller **{result.study.law.design}**, ic **{result.study.ic_name}** "
+             f"(x0 = {np.array2string(result.study.x0, precision=4)}); status **{result.status}**"]
+    if result.status_detail:
+        lines.append(f"> {result.status_detail}")
+    lines += ["", f"Initial stored energy {w0:.6g} J; balance residual {led.max_relative_residual:.2e} of it.", "",
+              "| primitive | kind | energy [J] | share | supplied [J] | absorbed [J] |",
+              "|---|---|---:|---:|---:|---:|"]
+    for i, prim in enumerate(led.primitives):
+        end = float(quiet(led.energy_J[-1:, i], scale=w0)[0])
+        share = f"{100 * end / w0:.2f} %" if w0 > 0 else "-"
+        gross = (f"{led.gross_supplied_J[i]:.6g} | {led.gross_absorbed_J[i]:.6g}" if prim.kind.value == "source"
+                 else "- | -")
+        lines.append(f"| {prim.name} | {prim.kind.value} | {end:.6g} | {share} | {gross} |")
+    lines += ["", "Signs: power is positive into resistors, capacitors and inertias, positive out of sources "
+              "(README, Conventions).", "", "## Configuration", "", "```json",
+              json.dumps(recorded_config(result.study.config), indent=1, sort_keys=True, default=str), "```"]
+    return "\n".join(lines)
+
+
+def _properties(rr, values: Mapping[str, Any]):
+    """``rr.AnyValues`` of the scalar and text entries of ``values`` (lists as text)."""
+    clean = {}
+    for key, value in values.items():
+        if isinstance(value, (bool, int, float, str)) and not (isinstance(value, float) and not math.isfinite(value)):
+            clean[key] = value
+        elif value is not None:
+            clean[key] = json.dumps(value, default=str)
+    return rr.AnyValues(**clean)
+
+
+# --------------------------------------------------------------------- one run
 def write_recording(
     *,
     result,
     path: Path,
     run_id: str,
     application_id: str = "energyflow",
+    live: str | None = None,
 ) -> Path:
     """Write the recording of a :class:`pipeline.study.StudyResult` to ``path``.
 
@@ -64,73 +287,291 @@ def write_recording(
     run_id : str
         Used as the rerun recording id, so the viewer names it like the store does.
     application_id : str
+    live : str, optional
+        A rerun gRPC URL to stream to as well (:func:`live_url`).
 
     Returns
     -------
     Path
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    out = _Stream(path=path, application_id=application_id, recording_id=run_id, live=live)
     try:
-        _record(result=result, tmp=tmp, application_id=application_id, run_id=run_id)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+        _record_run(out.stream, out.rr, result=result, run_id=run_id)
+        return out.finish()
+    except BaseException:
+        out.abandon()
+        raise
 
 
-def _record(*, result, tmp: Path, application_id: str, run_id: str) -> None:
-    """Send the run to a rerun file sink at ``tmp``; raises if the file cannot be written."""
-    rr = _import_rerun()
+def _record_run(stream, rr, *, result, run_id: str) -> None:
     rrb = rr.blueprint
-
     led = result.ledger
     model = result.study.model
-    time_s = led.time_s
-    stream = rr.RecordingStream(application_id, recording_id=run_id)
+    w0 = float(led.initial_energy_J)
+    power_scale = float(np.max(np.abs(led.power_W))) if led.power_W.size else 0.0
+    powers = {p.name: quiet(led.power_W[:, i], scale=power_scale) for i, p in enumerate(led.primitives)}
+    energies = {p.name: quiet(led.energy_J[:, i], scale=w0) for i, p in enumerate(led.primitives)}
+    kinds = {p.name: p.kind.value for p in led.primitives}
+    power_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in powers.items()})
+    energy_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in energies.items()})
+
+    def views(prefix: str, unit: str, groups: list[list[str]], values: Mapping[str, np.ndarray]):
+        out = []
+        for group in groups:
+            peak = max(float(np.max(np.abs(values[n]))) for n in group)
+            title = f"{prefix} [{unit}], peaks to {peak:.2g}" if peak > 0 else f"{prefix} [{unit}], zero"
+            out.append(rrb.TimeSeriesView(origin=f"/{prefix.lower()}", name=title,
+                                          contents=[f"+ /{prefix.lower()}/{kinds[n]}/{n}" for n in group]))
+        return out
+
+    stream.send_blueprint(rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Horizontal(rrb.Vertical(*views("Power", "W", power_groups, powers)),
+                               rrb.Vertical(*views("Energy", "J", energy_groups, energies))),
+                rrb.Horizontal(rrb.TimeSeriesView(origin="/states", name="States (SI)"),
+                               rrb.TimeSeriesView(origin="/stored", name="Stored energy [J]")),
+                row_shares=[2, 1],
+            ),
+            rrb.TextDocumentView(origin="/run", name="Run"),
+            column_shares=[3, 1],
+        ),
+        collapse_panels=True,
+    ))
+    stream.send_property("run", _properties(rr, {"run_id": run_id, **run_summary(result)}))
+    stream.log("/run", rr.TextDocument(run_text(result, run_id=run_id), media_type=rr.MediaType.MARKDOWN),
+               static=True)
+    index = [rr.TimeColumn("time", duration=led.time_s)]
+
+    def send(entity: str, label: str, values: np.ndarray) -> None:
+        stream.log(entity, rr.SeriesLines(names=label), static=True)
+        stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+
+    signals = result.trajectory.z @ result.study.loop.signal_map.T
+    for i, name in enumerate((*model.state_names, *model.input_names)):
+        send(f"/states/{name}", name, signals[:, i])
+    for prim in led.primitives:
+        send(f"/power/{prim.kind.value}/{prim.name}", f"{prim.name} [W]", powers[prim.name])
+        send(f"/energy/{prim.kind.value}/{prim.name}", f"{prim.name} [J]", energies[prim.name])
+    for j, name in enumerate(led.storage_names):
+        send(f"/stored/{name}", f"{name} [J]", quiet(led.stored_J[:, j], scale=w0))
+    send("/stored/total", "total stored [J]", quiet(led.stored_J.sum(axis=1), scale=w0))
+    send("/energy/residual", "balance residual [J]", led.residual_J)
+
+
+# --------------------------------------------------------------------- a sweep
+#: The overlay quantities of a sweep recording: (entity, title), summed over primitives
+#: of a kind (sources, dissipators) or the total stored energy.
+OVERLAYS = (("source_energy_J", "Sources' energy [J]"), ("dissipated_energy_J", "Dissipated energy [J]"),
+            ("stored_energy_J", "Stored energy [J]"), ("source_power_W", "Sources' power [W]"))
+
+
+@dataclass
+class SweepPoint:
+    """One point of a sweep as its recording shows it.
+
+    Parameters
+    ----------
+    label : str
+        The point's swept values, e.g. ``"system.zeta=0.25"`` (its subtree and legend).
+    values : dict
+        The swept keys and their values.
+    summary : dict
+        Status and headline figures (:func:`run_summary`, plus ``run_id``).
+    time_s : ndarray, shape (N,)
+        Sample times [s].
+    power_W, energy_J : dict of str to ndarray, shape (N,)
+        Per primitive [W], [J]; ``kinds`` names each primitive's kind.
+    stored_J : ndarray, shape (N,)
+        Total stored energy [J].
+    """
+
+    label: str
+    values: dict[str, Any]
+    summary: dict[str, Any]
+    time_s: np.ndarray
+    power_W: dict[str, np.ndarray]
+    energy_J: dict[str, np.ndarray]
+    kinds: dict[str, str]
+    stored_J: np.ndarray
+    initial_energy_J: float = field(default=float("nan"))
+
+
+def point_from_result(result, *, run_id: str, label: str, values: Mapping[str, Any]) -> SweepPoint:
+    """A :class:`SweepPoint` from a run's result in memory (a batch's point)."""
+    led = result.ledger
+    return SweepPoint(label=label, values=dict(values), summary={"run_id": run_id, **run_summary(result)},
+                      time_s=led.time_s, power_W={p.name: led.power_W[:, i] for i, p in enumerate(led.primitives)},
+                      energy_J={p.name: led.energy_J[:, i] for i, p in enumerate(led.primitives)},
+                      kinds={p.name: p.kind.value for p in led.primitives}, stored_J=led.stored_J.sum(axis=1),
+                      initial_energy_J=float(led.initial_energy_J))
+
+
+class SweepRecording:
+    """A sweep's recording, written point by point (bounded memory: each point's series
+    are decimated and sent as it arrives).
+
+    Parameters
+    ----------
+    path : Path
+        Final ``.rrd`` path.
+    sweep_id : str
+    parameters : sequence of str
+        The swept keys (the overlay views' legend names each point by them).
+    max_samples : int
+        Instants kept per series and point.
+    live : str, optional
+        A rerun gRPC URL to stream to as well.
+    """
+
+    def __init__(self, *, path: Path, sweep_id: str, parameters: Sequence[str], max_samples: int = 128,
+                 application_id: str = "energyflow", live: str | None = None):
+        self._out = _Stream(path=path, application_id=application_id, recording_id=sweep_id, live=live)
+        self.path = path
+        self.max_samples = max_samples
+        self.points = 0
+        rr, rrb = self._out.rr, self._out.rr.blueprint
+        stream = self._out.stream
+        stream.send_blueprint(rrb.Blueprint(
+            rrb.Vertical(
+                rrb.Grid(*(rrb.TimeSeriesView(origin=f"/sweep/{entity}", name=f"{title}, every point")
+                           for entity, title in OVERLAYS)),
+                rrb.Horizontal(rrb.TimeSeriesView(origin="/points", name="One point (pick it in the tree)",
+                                                  contents=[]),
+                               rrb.TextDocumentView(origin="/sweep/about", name="Sweep")),
+                row_shares=[3, 1],
+            ),
+            collapse_panels=True,
+        ))
+        stream.send_property("sweep", _properties(rr, {"sweep_id": sweep_id, "parameters": list(parameters)}))
+        stream.log("/sweep/about", rr.TextDocument(
+            f"# Sweep {sweep_id}\n\nSwept: {', '.join(parameters) or '-'}.\n\nThe overlay views hold every "
+            f"point, named by its swept values; each point's own powers and energies are under "
+            f"`/points/<label>`, with its status and headline figures as the subtree's properties. Series are "
+            f"decimated to at most {max_samples} instants per point; the store keeps the exact ledger.",
+            media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def add(self, point: SweepPoint) -> None:
+        """Send one point (decimated)."""
+        rr, stream = self._out.rr, self._out.stream
+        keep = decimate(point.time_s.size, max_samples=self.max_samples)
+        index = [rr.TimeColumn("time", duration=point.time_s[keep])]
+        w0 = point.initial_energy_J if math.isfinite(point.initial_energy_J) else 0.0
+        scale_p = max((float(np.max(np.abs(v))) for v in point.power_W.values()), default=0.0)
+
+        def send(entity: str, label: str | None, values: np.ndarray, scale: float) -> None:
+            # A series name costs a chunk of its own: only the overlays, whose legend
+            # must name the point, get one (a point's own series are named by their entity).
+            if label is not None:
+                stream.log(entity, rr.SeriesLines(names=label), static=True)
+            stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=quiet(values[keep],
+                                                                                               scale=scale)))
+
+        base = f"/points/{entity_name(point.label)}"
+        stream.log(base, _properties(rr, {"label": point.label, **point.values, **point.summary}), static=True)
+        sources = [n for n, k in point.kinds.items() if k == "source"]
+        dissipators = [n for n, k in point.kinds.items() if k == "dissipator"]
+        zeros = np.zeros(point.time_s.size)
+        overlay = {
+            "source_energy_J": sum((point.energy_J[n] for n in sources), zeros),
+            "dissipated_energy_J": sum((point.energy_J[n] for n in dissipators), zeros),
+            "stored_energy_J": point.stored_J,
+            "source_power_W": sum((point.power_W[n] for n in sources), zeros),
+        }
+        for entity, _ in OVERLAYS:
+            scale = scale_p if entity.endswith("_W") else w0
+            send(f"/sweep/{entity}/{entity_name(point.label)}", point.label, overlay[entity], scale)
+        for name, values in point.power_W.items():
+            send(f"{base}/power/{point.kinds[name]}/{name}", None, values, scale_p)
+        for name, values in point.energy_J.items():
+            send(f"{base}/energy/{point.kinds[name]}/{name}", None, values, w0)
+        self.points += 1
+
+    def finish(self) -> Path:
+        return self._out.finish()
+
+    def abandon(self) -> None:
+        self._out.abandon()
+
+
+def entity_name(label: str) -> str:
+    """A point's label as one entity path part: letters, digits, ``.``, ``-`` and ``_``
+    (``system.zeta=0.25`` -> ``system.zeta_0.25``; rerun would escape the others)."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", label) or "point"
+
+
+def point_label(values: Mapping[str, Any], *, index: int) -> str:
+    """The label of a sweep point: its swept values (``system.zeta=0.25``), or its index."""
+    if not values:
+        return f"point{index}"
+
+    def text(value: Any) -> str:
+        return f"{value:.6g}" if isinstance(value, float) else json.dumps(value) if isinstance(value, list) else str(value)
+
+    return ",".join(f"{key}={text(value)}" for key, value in values.items())
+
+
+def sweep_parameters(runs: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The config keys (dotted runs columns) whose values differ between a sweep's runs."""
+    keys = sorted({k for row in runs for k in row if "." in k})
+    skip = {"store.root"}
+    out = []
+    for key in keys:
+        if key in skip:
+            continue
+        seen = {json.dumps(row.get(key), sort_keys=True, default=str) for row in runs}
+        if len(seen) > 1:
+            out.append(key)
+    return out
+
+
+def write_sweep_recording_from_store(*, store, sweep_id: str, path: Path, max_samples: int = 128,
+                                     application_id: str = "energyflow", live: str | None = None) -> int:
+    """The recording of a finished sweep, read back from the store (the runs of
+    ``sweep_id``, their exact ledgers, decimated); the number of points it holds.
+
+    One point at a time is read, so memory stays bounded for sweeps of any size.
+    """
+    import pyarrow.compute as pc
+
+    runs = store.scan("runs", filter=pc.field("sweep_id") == sweep_id).to_pylist()
+    runs.sort(key=lambda r: (r.get("job_num") if r.get("job_num") is not None else -1, r["run_id"]))
+    parameters = sweep_parameters(runs)
+    recording = SweepRecording(path=path, sweep_id=sweep_id, parameters=parameters, max_samples=max_samples,
+                               application_id=application_id, live=live)
     try:
-        stream.save(tmp)
-        stream.send_blueprint(
-            rrb.Blueprint(
-                rrb.Vertical(
-                    rrb.Horizontal(
-                        rrb.TimeSeriesView(origin="/power", name="Power [W]"),
-                        rrb.TimeSeriesView(origin="/energy", name="Energy [J]"),
-                    ),
-                    rrb.Horizontal(
-                        rrb.TimeSeriesView(origin="/states", name="States (SI)"),
-                        rrb.TimeSeriesView(origin="/stored", name="Stored energy [J]"),
-                    ),
-                ),
-                collapse_panels=True,
-            )
-        )
-        index = [rr.TimeColumn("time", duration=time_s)]
-
-        def send(entity: str, label: str, values: np.ndarray) -> None:
-            stream.log(entity, rr.SeriesLines(names=label), static=True)
-            stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
-
-        signals = result.trajectory.z @ result.study.loop.signal_map.T
-        for i, name in enumerate((*model.state_names, *model.input_names)):
-            send(f"/states/{name}", name, signals[:, i])
-        for i, prim in enumerate(led.primitives):
-            send(f"/power/{prim.kind.value}/{prim.name}", f"{prim.name} [W]", led.power_W[:, i])
-            send(f"/energy/{prim.kind.value}/{prim.name}", f"{prim.name} [J]", led.energy_J[:, i])
-        for j, name in enumerate(led.storage_names):
-            send(f"/stored/{name}", f"{name} [J]", led.stored_J[:, j])
-        send("/stored/total", "total stored [J]", led.stored_J.sum(axis=1))
-        send("/energy/residual", "balance residual [J]", led.residual_J)
-        stream.flush()
-    finally:
-        stream.disconnect()
+        for index, row in enumerate(runs):
+            ledger = store.scan("ledger", run_ids=[row["run_id"]],
+                                filter=pc.field("run_id").cast("string") == row["run_id"]).to_pandas()
+            values = {key: row.get(key) for key in parameters}
+            summary = {k: row.get(k) for k in ("run_id", "system", "controller", "ic", "status", "status_detail",
+                                              "initial_energy_J", "source_energy_J", "dissipated_energy_J",
+                                              "residual_max_rel", "settling_time_1pct_s")}
+            recording.add(_point_from_ledger(ledger, label=point_label(values, index=index), values=values,
+                                             summary=summary, initial_energy_J=row.get("initial_energy_J")))
+        recording.finish()
+        return recording.points
+    except BaseException:
+        recording.abandon()
+        raise
 
 
-def spawn_viewer(path: Path) -> bool:
-    """Open ``path`` in a rerun viewer without waiting for it. False if none is found."""
-    exe = shutil.which("rerun")
-    if exe is None:
-        log.warning("no 'rerun' executable on PATH; open %s with `rerun %s`", path, path)
-        return False
-    subprocess.Popen([exe, str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return True
+def _point_from_ledger(ledger, *, label: str, values: Mapping[str, Any], summary: Mapping[str, Any],
+                       initial_energy_J) -> SweepPoint:
+    """A :class:`SweepPoint` from one run's stored ledger rows (long format)."""
+    ledger = ledger.astype({"primitive": str, "kind": str})
+    power, energy, kinds = {}, {}, {}
+    time_s = np.zeros(0)
+    stored = None
+    for name, rows in ledger.groupby("primitive", sort=False):
+        rows = rows.sort_values("sample", kind="stable")
+        time_s = rows["time_s"].to_numpy()
+        power[name] = rows["power_W"].to_numpy(dtype=float, na_value=np.nan)
+        energy[name] = rows["energy_J"].to_numpy(dtype=float, na_value=np.nan)
+        kinds[name] = rows["kind"].iloc[0]
+        if kinds[name] == "storage":
+            values_j = rows["stored_J"].to_numpy(dtype=float, na_value=0.0)
+            stored = values_j if stored is None else stored + values_j
+    return SweepPoint(label=label, values=dict(values), summary=dict(summary), time_s=time_s, power_W=power,
+                      energy_J=energy, kinds=kinds, stored_J=stored if stored is not None else np.zeros(time_s.size),
+                      initial_energy_J=float(initial_energy_J) if initial_energy_J is not None else float("nan"))

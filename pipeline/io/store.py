@@ -315,6 +315,13 @@ class Store:
             return Path(tempfile.gettempdir()) / "energyflow-recordings" / f"{run_id}.rrd"
         return Path(self.root) / "recordings" / f"{run_id}.rrd"
 
+    def recording_location(self, name: str) -> str:
+        """Where the recording ``<name>.rrd`` is once published: a path, or a URI for
+        object storage."""
+        if self.remote:
+            return f"{self.root}/recordings/{name}.rrd"
+        return str(Path(self.root) / "recordings" / f"{name}.rrd")
+
     def publish_recording(self, local: Path) -> str:
         """The recording's place in the store (uploaded first for object storage)."""
         if not self.remote:
