@@ -458,6 +458,53 @@ def _config_sweeps(base: list[str], *, config_name: str) -> list[str]:
     return [f"{key}={value}" for key, value in params.items() if key not in given]
 
 
+def _derive(first: Any, *, base: list[str], combo: list[str]) -> Any | None:
+    """The configuration of ``combo`` from ``first``, composed from ``base``, when
+    ``combo`` differs from ``base`` only in one plain ``key=value`` of a key that is not a
+    config group (one compose is a tenth of a second, and a sweep over one value has as
+    many combinations as values); None when it must be composed.
+
+    The value is parsed as Hydra parses it and set under the typed schema (struct mode),
+    so a bad value fails as it would in a compose.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import OverrideType, ValueType
+    from omegaconf import OmegaConf
+
+    changed = [ov for ov, b in zip(combo, base) if ov != b]
+    if len(combo) != len(base) or len(changed) != 1:
+        return None
+    (override,) = OverridesParser.create().parse_overrides(changed)
+    key = override.key_or_group
+    if (override.type is not OverrideType.CHANGE or override.package is not None
+            or override.value_type is not ValueType.ELEMENT or key.startswith("hydra.")
+            or (CONF_DIR / key.replace(".", "/")).is_dir() or OmegaConf.select(first, key) is None
+            and key not in _leaf_keys(first)):
+        return None
+    cfg = first.copy()
+    OmegaConf.update(cfg, key, override.value(), merge=False)
+    return cfg
+
+
+def _leaf_keys(cfg: Any) -> set[str]:
+    """Every dotted key of ``cfg`` (leaves whose value is null included)."""
+    from omegaconf import DictConfig
+
+    out: set[str] = set()
+
+    def walk(node: Any, prefix: str) -> None:
+        for key in node.keys():
+            child = node._get_node(key)
+            name = f"{prefix}{key}"
+            if isinstance(child, DictConfig):
+                walk(child, name + ".")
+            else:
+                out.add(name)
+
+    walk(cfg, "")
+    return out
+
+
 def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME) -> None:
     """Compose and build every study the arguments describe, without running any.
 
@@ -484,12 +531,17 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                 combos = expand_sweep(overrides + _config_sweeps(combos[0], config_name=config_name))
         except (HydraException, OmegaConfBaseException) as exc:
             raise BadInput(_describe_hydra_error(exc)) from None
+        first = None
         for combo in combos:
             where = f" (with {' '.join(combo)})" if multirun and combo else ""
             try:
-                cfg = compose(config_name=config_name, overrides=combo)
+                cfg = _derive(first, base=combos[0], combo=combo) if first is not None else None
+                if cfg is None:
+                    cfg = compose(config_name=config_name, overrides=combo)
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc)) from None
+            if first is None:
+                first = cfg
             unknown = unknown_keys(cfg)
             if unknown:
                 raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
