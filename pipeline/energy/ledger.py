@@ -164,7 +164,8 @@ class Ledger:
         )
 
 
-def energy_settling_time(*, loop_energy: LoopEnergy, trajectory: Trajectory, fraction: float = 0.01) -> float | None:
+def energy_settling_time(*, loop_energy: LoopEnergy, trajectory: Trajectory, fraction: float = 0.01,
+                         path=None) -> float | None:
     """The exact energy settling time: the last instant at which the stored energy is
     at least ``fraction`` of the initial energy.
 
@@ -180,6 +181,8 @@ def energy_settling_time(*, loop_energy: LoopEnergy, trajectory: Trajectory, fra
     trajectory : Trajectory
     fraction : float
         Threshold as a fraction of the initial energy (0.01: the 1 % settling time).
+    path : pipeline.energy.peaks.ModalPath, optional
+        The run's exact path, when the caller has one.
 
     Returns
     -------
@@ -197,7 +200,7 @@ def energy_settling_time(*, loop_energy: LoopEnergy, trajectory: Trajectory, fra
     if not w0 > 0:
         return 0.0
     return last_time_at_or_above(integrator=loop_energy.integrator, trajectory=trajectory, signal=signal,
-                                 threshold=fraction * w0, resets=loop.sampled).time_s
+                                 threshold=fraction * w0, resets=loop.sampled, path=path).time_s
 
 
 def energy_settling_time_sampled(*, stored_J: np.ndarray, period: float, fraction: float = 0.01) -> float | None:

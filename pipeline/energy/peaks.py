@@ -166,9 +166,12 @@ class ConstantSourcePower(_Signal):
 
 
 # ------------------------------------------------------------------------ the exact path
-class _ModalPath:
+class ModalPath:
     """``z(t) = exp(F t) z_k`` and its first two time derivatives at any offsets inside
-    the intervals of a run, from the integrator's eigendecomposition (vectorised)."""
+    the intervals of a run, from the integrator's eigendecomposition (vectorised).
+
+    Building it takes the run's modal coordinates (a solve over every sample); the peak
+    and band searches of one run share one (their ``path`` argument)."""
 
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory):
         modal = integrator.modal
@@ -194,7 +197,7 @@ class _ModalPath:
         return z, z1, z2
 
 
-def _stationary_points(*, signal: _Signal, path: _ModalPath, k: np.ndarray, a: np.ndarray,
+def _stationary_points(*, signal: _Signal, path: ModalPath, k: np.ndarray, a: np.ndarray,
                        b: np.ndarray, d_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Zeros of ``g'`` in the brackets ``[a, b]`` of intervals ``k`` (``d_a``: ``g'(a)``),
     by Newton's iteration safeguarded by bisection; returns ``(t, g(t))``."""
@@ -236,7 +239,7 @@ def _sample_candidates(*, signal: _Signal, trajectory: Trajectory, resets: bool)
 
 
 def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: _Signal,
-                resets: bool, absolute: bool = True) -> Peak:
+                resets: bool, absolute: bool = True, path: ModalPath | None = None) -> Peak:
     """The continuous-time peak of a signal over the run's horizon.
 
     Parameters
@@ -250,6 +253,8 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
         just before the reset, whose left limit is a candidate.
     absolute : bool
         The peak of ``|g|`` (True) or of ``g`` (False) [signal units].
+    path : ModalPath, optional
+        The run's exact path, when the caller has one (built here otherwise).
 
     Returns
     -------
@@ -267,7 +272,7 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
         return _grid_only_peak(integrator=integrator, trajectory=trajectory, signal=signal, fold=fold,
                                best=best, best_t=best_t)
     period = integrator.period
-    path = _ModalPath(integrator=integrator, trajectory=trajectory)
+    path = path if path is not None else ModalPath(integrator=integrator, trajectory=trajectory)
     bound = signal.bound(amplitude=path.amplitude(period=period), basis=path.basis)
     # Only an interval whose bound beats the largest sample value can hold the peak.
     survivors = np.flatnonzero(bound > best)
@@ -332,7 +337,7 @@ class BandExit:
 
 
 def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: _Signal,
-                          threshold: float, resets: bool) -> BandExit:
+                          threshold: float, resets: bool, path: ModalPath | None = None) -> BandExit:
     """The exact last time ``g(t) >= threshold`` within the horizon (a settling time).
 
     Every local maximum that can reach the threshold is refined, so the last interval
@@ -349,6 +354,8 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
         [signal units].
     resets : bool
         The state jumps at the sample instants (a held input).
+    path : ModalPath, optional
+        The run's exact path, when the caller has one (built here otherwise).
 
     Returns
     -------
@@ -363,7 +370,7 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
     if integrator.modal is None:
         return _grid_only_exit(integrator=integrator, trajectory=trajectory, signal=signal, threshold=threshold)
     period = integrator.period
-    path = _ModalPath(integrator=integrator, trajectory=trajectory)
+    path = path if path is not None else ModalPath(integrator=integrator, trajectory=trajectory)
     bound = signal.bound(amplitude=path.amplitude(period=period), basis=path.basis)
     reach = np.flatnonzero(bound >= threshold)
     if not reach.size:
@@ -405,7 +412,7 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
     return BandExit(time_s=0.0)
 
 
-def _crossing(*, signal: _Signal, path: _ModalPath, k: int, a: float, b: float, threshold: float) -> float:
+def _crossing(*, signal: _Signal, path: ModalPath, k: int, a: float, b: float, threshold: float) -> float:
     """The single crossing of ``g = threshold`` in ``[a, b]`` of interval ``k``
     (``g(a) >= threshold > g(b)``), by Newton's iteration safeguarded by bisection."""
     kk = np.array([k])
@@ -447,7 +454,12 @@ def _grid_only_exit(*, integrator, trajectory, signal, threshold) -> BandExit:
     return BandExit(time_s=0.0 if found is None else found, exact=False)
 
 
-def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger) -> np.ndarray:
+def modal_path(*, integrator: IntervalIntegrator, trajectory: Trajectory) -> ModalPath | None:
+    """The run's exact path for the searches here, None without an eigendecomposition."""
+    return ModalPath(integrator=integrator, trajectory=trajectory) if integrator.modal is not None else None
+
+
+def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPath | None = None) -> np.ndarray:
     """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,).
 
     The model's primitives are quadratic forms of the loop state (``loop_energy.powers``);
@@ -460,6 +472,8 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger) -> np.ndarray:
         Of the simulated loop.
     trajectory : Trajectory
     ledger : Ledger
+    path : ModalPath, optional
+        The run's exact path (:func:`modal_path`), shared by every channel's search.
     """
     powers = loop_energy.powers
     sampled = np.max(np.abs(ledger.power_W), axis=0) if ledger.power_W.size else np.zeros(len(ledger.primitives))
@@ -468,10 +482,12 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger) -> np.ndarray:
         integrator = loop_energy.integrator
     except ValueError:  # no exact integrator: the samples are all there is
         return peaks
+    if path is None and len(trajectory.time_s) > 1:
+        path = modal_path(integrator=integrator, trajectory=trajectory)
     for c, channel in enumerate(ledger.primitives):
         signal = QuadraticSignal(powers[c]) if c < len(powers) else getattr(channel, "peak_signal", None)
         if signal is None or not np.isfinite(peaks[c]) or (c < len(powers) and not np.any(powers[c])):
             continue
         peaks[c] = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal,
-                               resets=loop_energy.loop.sampled).value
+                               resets=loop_energy.loop.sampled, path=path).value
     return peaks

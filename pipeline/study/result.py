@@ -20,7 +20,7 @@ from pipeline.core.columns import Categorical, Nullable, columns_to_frame
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import Trajectory, simulate_loop
 from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, energy_settling_time_sampled
-from pipeline.energy.peaks import LinearSignal, channel_peaks, signal_peak
+from pipeline.energy.peaks import LinearSignal, channel_peaks, modal_path, signal_peak
 from pipeline.systems import get_system
 from pipeline.study.build import Study
 
@@ -339,12 +339,14 @@ def _exact_peaks_and_settling(*, study: Study, trajectory: Trajectory,
     except ValueError:
         return None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
                                                         period=study.loop.period)
-    peaks = channel_peaks(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger)
+    # One exact path for every search of the run (building it is a solve over every sample).
+    path = modal_path(integrator=integrator, trajectory=trajectory)
+    peaks = channel_peaks(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger, path=path)
     n_states = study.model.n_states
     rows = study.loop.signal_map[n_states:]
     peak_input = None
     if rows.shape[0]:
         peak_input = max(signal_peak(integrator=integrator, trajectory=trajectory, signal=LinearSignal(row),
-                                     resets=study.loop.sampled).value for row in rows)
-    settling = energy_settling_time(loop_energy=loop_energy, trajectory=trajectory)
+                                     resets=study.loop.sampled, path=path).value for row in rows)
+    settling = energy_settling_time(loop_energy=loop_energy, trajectory=trajectory, path=path)
     return peaks, peak_input, settling

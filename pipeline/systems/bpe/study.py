@@ -33,8 +33,8 @@ from pipeline.energy.gross_split import integrate_abs_linear
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import ChannelInfo, Ledger
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.peaks import (ConstantSourcePower, LinearSignal, QuadraticSignal, last_time_at_or_above,
-                                   signal_peak)
+from pipeline.energy.peaks import (ConstantSourcePower, last_time_at_or_above, LinearSignal, modal_path,
+                                   ModalPath, QuadraticSignal, signal_peak)
 from pipeline.systems.base import PostProcessed
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
@@ -257,7 +257,7 @@ def constant_source_channels(
 
 
 def _peak_patch_voltages(*, model: PlantModel, loop_energy: LoopEnergy, trajectory: Trajectory,
-                         n_patches: int) -> np.ndarray:
+                         n_patches: int, path: ModalPath | None = None) -> np.ndarray:
     """Each pair's exact peak ``max |v(t)|`` over the horizon [V], shape (n_patches,)
     (0 for a pair without a port)."""
     peaks = np.zeros(n_patches)
@@ -268,7 +268,8 @@ def _peak_patch_voltages(*, model: PlantModel, loop_energy: LoopEnergy, trajecto
         except KeyError:
             continue
         peaks[p] = signal_peak(integrator=loop_energy.integrator, trajectory=trajectory,
-                               signal=LinearSignal(port.effort @ lmap), resets=loop_energy.loop.sampled).value
+                               signal=LinearSignal(port.effort @ lmap), resets=loop_energy.loop.sampled,
+                               path=path).value
     return peaks
 
 
@@ -294,6 +295,9 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     tables: dict[str, dict[str, np.ndarray]] = {}
     extra_states: dict[str, np.ndarray] = {}
     exceeded = False
+    # One exact path of the loop for every search below (building it is a solve over
+    # every sample).
+    path = modal_path(integrator=loop_energy.integrator, trajectory=trajectory) if time_s.size >= 2 else None
 
     # 5 % settling of the first modal displacement, this loop and the open loop: exact
     # between samples, and BEAM2.M's sampled figure beside it (the thesis' comparison).
@@ -301,7 +305,8 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
         fields["settling_time_5pct_sampled_s"] = _settling(time_s, z[:, 0])
         fields["settling_time_5pct_s"] = _settling_exact(integrator=loop_energy.integrator, trajectory=trajectory,
                                                          row=np.eye(z.shape[1])[0], resets=loop.sampled, notes=notes,
-                                                         which="closed loop" if circ is not None else "open loop")
+                                                         which="closed loop" if circ is not None else "open loop",
+                                                         path=path)
         open_a = bpe_circuit.build_open_loop_model(structure=structure).a
         period = float(time_s[1] - time_s[0])
         open_step = balanced_expm(open_a, period)
@@ -317,7 +322,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     # Ratings: piezo voltage limits on every run.
     limits = np.array([settings["voltage_limit_per_thickness"] * p.thickness * p.face_count for p in parts.patches])
     peaks = _peak_patch_voltages(model=model, loop_energy=loop_energy, trajectory=trajectory,
-                                 n_patches=len(parts.patches))
+                                 n_patches=len(parts.patches), path=path)
     for name, peak, limit in zip(parts.patch_names, peaks, limits):
         if peak > limit:
             exceeded = True
@@ -337,9 +342,9 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
         cs = ledger.index("opamp_constant_source")
         # Exact between samples (signed: the largest dissipation).
         peak_vs = signal_peak(integrator=integrator, trajectory=trajectory, signal=QuadraticSignal(loop_energy.powers[vs]),
-                              resets=loop.sampled, absolute=False).value
+                              resets=loop.sampled, absolute=False, path=path).value
         peak_cs = signal_peak(integrator=integrator, trajectory=trajectory, signal=ledger.primitives[cs].peak_signal,
-                              resets=loop.sampled, absolute=False).value
+                              resets=loop.sampled, absolute=False, path=path).value
         e_vs, e_cs = float(ledger.energy_J[-1, vs]), float(ledger.energy_J[-1, cs])
         fields.update(
             opamp_model=opamp["model"],
@@ -418,7 +423,7 @@ def _settling(time_s: np.ndarray, r1: np.ndarray) -> float | None:
 
 
 def _settling_exact(*, integrator: IntervalIntegrator, trajectory: Trajectory, row: np.ndarray, resets: bool,
-                    notes: list[str], which: str) -> float | None:
+                    notes: list[str], which: str, path: ModalPath | None = None) -> float | None:
     """The exact 5 % settling time of the modal displacement ``row @ z`` [s]: the last
     instant at which it is at least 5 % of its initial value, on the side of that value
     (BEAM2.M's signed comparison, in continuous time); None, with a note, when it has not
@@ -426,7 +431,7 @@ def _settling_exact(*, integrator: IntervalIntegrator, trajectory: Trajectory, r
     r0 = float(trajectory.z[0] @ row)
     side = -1.0 if r0 < 0 else 1.0
     found = last_time_at_or_above(integrator=integrator, trajectory=trajectory, signal=LinearSignal(side * row),
-                                  threshold=0.05 * abs(r0), resets=resets)
+                                  threshold=0.05 * abs(r0), resets=resets, path=path)
     if found.time_s is None:
         notes.append(f"first modal displacement ({which}) has not settled to 5 % within the horizon")
     return found.time_s
