@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.api import run_study
 from pipeline.dynamics.simulate import simulate_loop
-from pipeline.energy.peaks import _ModalPath
+from pipeline.energy.peaks import ModalPath
 
 
 BPE_PEAK_COLUMNS = ("opamp_peak_power_W", "opamp_cs_peak_power_W", "actuator_peak_voltage_V")
@@ -64,7 +64,7 @@ def test_smd_peaks_against_a_dense_grid():
     run = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
     k = np.repeat(np.arange(study.samples - 1)[:, None], 101, axis=1).ravel()
     offsets = np.tile(np.linspace(0.0, study.loop.period, 101), study.samples - 1)
-    path = _ModalPath(integrator=study.loop_energy.integrator, trajectory=run)
+    path = ModalPath(integrator=study.loop_energy.integrator, trajectory=run)
     z = path.states(k, offsets)[0]
     for c, power in enumerate(study.loop_energy.powers):
         dense_peak = float(np.max(np.abs(np.einsum("ij,jk,ik->i", z, power, z))))
