@@ -155,7 +155,7 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
     meta : dict
         The runs-table fields written beside the result's own (provenance, ids).
     """
-    from pipeline.io.recording import live_url, write_recording
+    from pipeline.io.recording import live_url, recordings_enabled, write_recording
     from pipeline.io.schema import SCHEMA_VERSION
     from pipeline.io.store import new_run_id
     from pipeline.io.tables import result_tables
@@ -207,13 +207,6 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
         # Said once the tables are in: a run whose tables fail too has one message.
         log.error("recording failed, the run's tables are written: %s", recording_error)
     return run_id, recording, meta
-
-
-def recordings_enabled(rec_cfg: Any) -> bool:
-    """Whether a run writes recordings: ``recording.enabled`` and not ``RERUN=off``."""
-    from pipeline.io.recording import recordings_disabled_by_env
-
-    return bool(rec_cfg.get("enabled", True)) and not recordings_disabled_by_env()
 
 
 def _batch_parameter(cfg: Any) -> str | None:
@@ -663,7 +656,7 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
 def _sweep_recording(*, store, sweep_id: str, rec_cfg: Any) -> str | None:
     """Write the sweep's recording from the store; where it is, None when recordings are
     off or it failed (a warning: the runs are written)."""
-    from pipeline.io.recording import live_url, write_sweep_recording_from_store
+    from pipeline.io.recording import live_url, recordings_enabled, write_sweep_recording_from_store
 
     if not recordings_enabled(rec_cfg):
         return None

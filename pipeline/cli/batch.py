@@ -243,8 +243,7 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
 
 def _open_recording(plain: dict, *, store, batch_id: str):
     """The batch's recording (one subtree per point), None when recordings are off."""
-    from pipeline.cli.app import recordings_enabled
-    from pipeline.io.recording import SweepRecording, live_url
+    from pipeline.io.recording import SweepRecording, live_url, recordings_enabled
 
     rec_cfg = plain.get("recording", {})
     if not recordings_enabled(rec_cfg):

@@ -53,6 +53,31 @@ def _parse_value(text: str) -> Any:
         return text
 
 
+def _condition(key: str, text: str, typ, *, item: str):
+    """``column == value`` with the value in the column's type (text columns take the
+    text as it is; ``null`` matches missing values)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if text == "null":
+        return pc.field(key).is_null()
+    if pa.types.is_dictionary(typ):
+        typ = typ.value_type
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        return pc.field(key) == text
+    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
+        raise CatalogError(f"--where {item!r}: {key} holds lists, which --where does not compare; "
+                           f"filter the frame of analysis.load_runs instead")
+    value = _parse_value(text)
+    try:
+        if isinstance(value, (dict, list)) or (pa.types.is_boolean(typ) != isinstance(value, bool)):
+            raise ValueError
+        scalar = pa.scalar(value).cast(typ)
+    except (ValueError, TypeError, pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        raise CatalogError(f"--where {item!r}: {key} holds {typ} values, and {text!r} is not one") from None
+    return pc.field(key) == scalar
+
+
 def _store(args):
     from pipeline.io.store import Store
 
@@ -133,15 +158,14 @@ def cmd_list(args, store) -> str:
                           ("sweep_id", args.sweep), ("experiment", args.experiment)):
         if value is not None:
             parts.append(pc.field(column) == value)
-    known = store.read_schema("runs").names
+    schema = store.read_schema("runs")
     for item in args.where or []:
         key, sep, value = item.partition("=")
         if not sep:
             raise CatalogError(f"--where {item!r}: expected KEY=VALUE")
-        if key not in known:
+        if key not in schema.names:
             raise CatalogError(f"--where {item!r}: the runs table has no column {key!r}")
-        parsed = _parse_value(value)
-        parts.append(pc.field(key).is_null() if parsed is None else pc.field(key) == parsed)
+        parts.append(_condition(key, value, schema.field(key).type, item=item))
     expression = None
     for part in parts:
         expression = part if expression is None else expression & part

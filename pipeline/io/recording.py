@@ -64,6 +64,11 @@ def recordings_disabled_by_env() -> bool:
     return os.environ.get("RERUN", "").strip().lower() in {"off", "0", "false", "no"}
 
 
+def recordings_enabled(rec_cfg: Mapping[str, Any]) -> bool:
+    """Whether a run writes recordings: ``recording.enabled`` and not ``RERUN=off``."""
+    return bool(rec_cfg.get("enabled", True)) and not recordings_disabled_by_env()
+
+
 def _import_rerun():
     # rerun's native logger reads RUST_LOG once, at import, and would print its own
     # lines for a write that fails (disk full); the exception says it already.

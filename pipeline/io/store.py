@@ -233,14 +233,15 @@ class _DataFile:
         self._writer.write_table(table)
         self.stats.add(table)
 
-    def close(self, *, data_change: bool = True):
+    def close(self, *, data_change: bool = True, modified_ms: int | None = None):
         """Finish the file; its Delta add action (``data_change=False`` for a file that
-        only rearranges rows already in the table)."""
+        only rearranges rows already in the table; ``modified_ms``: the time it stands
+        for, now by default)."""
         self._writer.close()
         self._stream.close()
         size = self._store.filesystem.get_file_info(self.path).size
-        now_ms = int(time.time() * 1000)
-        return _delta().transaction.AddAction(self.name, size, {}, now_ms, data_change, self.stats.to_json())
+        when = int(time.time() * 1000) if modified_ms is None else modified_ms
+        return _delta().transaction.AddAction(self.name, size, {}, when, data_change, self.stats.to_json())
 
     def discard(self) -> None:
         try:
@@ -298,6 +299,12 @@ class Store:
         if not self.remote:
             Path(self.root).mkdir(parents=True, exist_ok=True)
             return pafs.SubTreeFileSystem(str(Path(self.root).resolve()), pafs.LocalFileSystem())
+        if self.root.startswith(("s3://", "s3a://")):
+            # pyarrow's own S3 client, not delta-rs's object store through PyFileSystem:
+            # reading through the latter aborted a process at exit now and then
+            # (PITFALLS.md), and it holds the GIL while it waits for the network.
+            bucket_and_prefix = self.root.split("://", 1)[1]
+            return pafs.SubTreeFileSystem(bucket_and_prefix, _s3_filesystem(self.storage_options))
         from deltalake.fs import DeltaStorageHandler
 
         return pafs.PyFileSystem(DeltaStorageHandler(self.root, self.storage_options or None))
@@ -579,10 +586,12 @@ class Store:
     # ----------------------------------------------------------------- maintenance
     def existing_tables(self) -> list[str]:
         """The store's tables that have been written (known tables first, then others)."""
-        names = [t for t in table_names() if self.delta_table(t) is not None]
+        names = [t for t in table_names() if self._exists(t)]
         if not self.remote and Path(self.root).is_dir():
+            # A folder whose log has no first commit is a table whose creation was killed:
+            # not a table (yet).
             names += sorted(p.name for p in Path(self.root).iterdir()
-                            if p.name not in names and (p / "_delta_log").is_dir())
+                            if p.name not in names and (p / "_delta_log" / f"{0:020d}.json").is_file())
         return names
 
     def compact(self, *, target_bytes: int = 64 << 20) -> dict[str, int]:
@@ -625,6 +634,8 @@ class Store:
             if not groups:
                 return 0
             schema = self.read_schema(table, dt)
+            listed = pa.table(dt.get_add_actions(flatten=True))
+            made = dict(zip(listed.column("path").to_pylist(), listed.column("modification_time").to_pylist()))
             written: list[_DataFile] = []
             actions, replaced, removed_rows = [], 0, 0
             now_ms = int(time.time() * 1000)
@@ -658,7 +669,11 @@ class Store:
                     if pending:
                         flush()
                     if target is not None:
-                        actions.append(target.close(data_change=data_change))
+                        # A merged file is as old as its youngest source: how old rows
+                        # are is how vacuum tells a killed run's from a committing one's.
+                        youngest = max((_epoch_ms(made[p]) for p in group if made.get(p) is not None), default=None)
+                        actions.append(target.close(data_change=data_change,
+                                                    modified_ms=None if youngest is None else int(youngest)))
                 dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
                 return removed_rows if keep is not None else replaced
             except deltalake.exceptions.CommitFailedError:
@@ -778,6 +793,8 @@ class Store:
             out["orphan runs"] = sorted(orphans)
         for name in tables:
             dt = self.delta_table(name)
+            if dt is None:
+                continue
             # delta-rs lists files it removed before among the candidates again: report
             # only those that are there.
             candidates = dt.vacuum(retention_hours=retention_hours, dry_run=True, enforce_retention_duration=False,
@@ -810,6 +827,34 @@ class Store:
         return removed
 
 
+def _s3_filesystem(options: Mapping[str, str]):
+    """pyarrow's S3 filesystem from delta-rs's storage options (the same names; what is
+    not given is taken from the environment, as delta-rs does)."""
+    import pyarrow.fs as pafs
+
+    def option(*names: str) -> str | None:
+        for name in names:
+            for source in (options, os.environ):
+                for key in (name, name.lower()):
+                    if source.get(key):
+                        return source[key]
+        return None
+
+    endpoint = option("AWS_ENDPOINT_URL", "AWS_ENDPOINT_URL_S3", "AWS_ENDPOINT")
+    kwargs: dict[str, object] = {}
+    if endpoint:
+        scheme, _, rest = endpoint.partition("://")
+        kwargs["endpoint_override"] = rest if rest else endpoint
+        kwargs["scheme"] = scheme if rest else "https"
+    region = option("AWS_REGION", "AWS_DEFAULT_REGION")
+    if region:
+        kwargs["region"] = region
+    key, secret = option("AWS_ACCESS_KEY_ID"), option("AWS_SECRET_ACCESS_KEY")
+    if key and secret:
+        kwargs.update(access_key=key, secret_key=secret, session_token=option("AWS_SESSION_TOKEN"))
+    return pafs.S3FileSystem(**kwargs)
+
+
 def _epoch_ms(value) -> float:
     """Milliseconds since the epoch of a Delta add action's modification time."""
     if isinstance(value, datetime):
@@ -835,13 +880,14 @@ def _read_files(filesystem, paths: list[str], *, schema: pa.Schema, columns: lis
 
 
 def _compaction_plan(dt, target_bytes: int) -> list[list[str]]:
-    """Groups of a table's files smaller than ``target_bytes``, in log order, each group
-    at most ``target_bytes`` in all; only groups of two files or more."""
+    """Groups of a table's small files (under a quarter of ``target_bytes``: a file
+    compacted before is not rewritten at every compaction), in log order, each group at
+    most ``target_bytes`` in all; only groups of two files or more."""
     actions = pa.table(dt.get_add_actions(flatten=True))
     groups: list[list[str]] = [[]]
     size = 0
     for path, nbytes in zip(actions.column("path").to_pylist(), actions.column("size_bytes").to_pylist()):
-        if nbytes >= target_bytes:
+        if nbytes >= target_bytes // 4:
             continue
         if size + nbytes > target_bytes and groups[-1]:
             groups.append([])
