@@ -245,20 +245,24 @@ def a_v2_store(tmp_path_factory) -> Path:
     return store
 
 
-@pytest.mark.parametrize("description", [
-    f"energyflow results store: table runs, schema version {SCHEMA_VERSION + 1}",
-    "energyflow results store: table runs, schema version two",
-    "energyflow results store: table runs",
-    "",
+@pytest.mark.parametrize(("description", "expected"), [
+    (f"energyflow results store: table runs, schema version {SCHEMA_VERSION + 1}",
+     f"has schema version {SCHEMA_VERSION + 1}"),
+    # 2.5, 2x and "two" are not version 2 (a prefix read as an integer would take them for it).
+    ("energyflow results store: table runs, schema version two", "names schema version 'two', which is not a version"),
+    (f"energyflow results store: table runs, schema version {SCHEMA_VERSION}.5",
+     f"names schema version '{SCHEMA_VERSION}.5', which is not a version"),
+    (f"energyflow results store: table runs, schema version {SCHEMA_VERSION}x",
+     f"names schema version '{SCHEMA_VERSION}x', which is not a version"),
+    ("energyflow results store: table runs", "is a Delta table, but not a results store's runs table"),
+    ("", "is a Delta table, but not a results store's runs table"),
 ])
-def test_a_runs_table_of_no_readable_integer_version_is_refused(description, a_v2_store, tmp_path, monkeypatch,
-                                                                 capsys):
+def test_a_runs_table_of_no_readable_integer_version_is_refused(description, expected, a_v2_store, tmp_path,
+                                                                 monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     store = tmp_path / "store"
     shutil.copytree(a_v2_store, store)
     Store(store).delta_table("runs").alter.set_table_description(description)
-    expected = (f"has schema version {SCHEMA_VERSION + 1}" if str(SCHEMA_VERSION + 1) in description
-                else "is a Delta table, but not a results store's runs table")
     with pytest.raises(StoreError, match=expected):
         Store(store).check_version()
     before = snapshot(tmp_path)

@@ -282,7 +282,9 @@ def test_catalog_list_show_diff_delete_and_bad_input(base, tmp_path, capsys):
     assert [row["run_id"] for row in where] == [base.batch_runs[0.3]]
     limited = json.loads(_catalog_in_process(capsys, "list", "--store", s, "--system", "smd", "--status", "ok",
                                              "--sweep", base.sweep_id, "--limit", "2", "--json"))
-    newest_two = sorted(base.sweep_runs.values(), reverse=True)[:2]
+    # Newest by creation time (run ids made in the same second do not sort by it).
+    sweep = _runs(root, sweep_id=base.sweep_id).sort_values(["created_utc", "run_id"], ascending=False)
+    newest_two = list(sweep["run_id"][:2])
     assert len(limited) == 2 and {row["sweep_id"] for row in limited} == {base.sweep_id}
     assert sorted(row["run_id"] for row in limited) == sorted(newest_two)
     assert json.loads(_catalog_in_process(capsys, "list", "--store", s, "--system", "chain", "--json")) == []
