@@ -11,16 +11,29 @@ builds a model: every figure reads the store, the model figures too (root loci
 
 Which run a figure shows: the latest run (``created_utc``) whose ``experiment``
 column names the figure (preferring runs outside a sweep), else the latest run that
-fits the figure's description (e.g. an open-loop BPE run). ``fig4_3`` shows the latest
-sweep whose runs vary ``zeta``; the model figures the latest BPE run (closed loop for
-the root loci) with the thesis' model (:data:`THESIS_MODEL`), such as the default study. Every figure names its run id(s) in its caption.
+fits the figure's description (e.g. an open-loop BPE run). Figs. 4.10, 4.12, 4.13 and
+4.14 are one study under four names (:data:`SECTION_4_2_EXPERIMENTS`): the four read
+one run, the latest of that study. ``fig4_3`` shows the latest sweep whose runs vary
+``zeta``; the model figures the latest BPE run (closed loop for the root loci) with the
+thesis' model (:data:`THESIS_MODEL`), such as the default study. Every figure names
+its run id(s) in its caption, and each run's actual initial state (``x0``).
 
-Besides the thesis' figures, two per-run figures are drawn for the latest run of each
-experiment in the store and for the newest run (``<kind>_latest``, when no experiment
-names it), or for the runs named with ``--run`` (``<kind>_<run_id>``):
+The sweep studies each have a figure of the whole sweep (:data:`SWEEP_STUDY_FIGURES`):
+``n_sweep`` (the BPE loop across the turns ratio N, with its stability limits),
+``place_vs_lqr`` (designs x damping ratio x initial condition), ``ic_sweep`` and
+``ic_sweep_bpe`` (a source's share over the initial conditions, with its bounds over
+every initial state from the allocation table). They read the newest sweep of their
+experiment, else the newest sweep over their parameter.
+
+Besides, two figures are drawn for each experiment in the store: for the latest run
+of an experiment with single runs (and for the newest run, ``<kind>_latest``, when no
+experiment names it, or for the runs named with ``--run``, ``<kind>_<run_id>``)
 ``shares_<name>``, each primitive's share of the initial energy and the balance, and
 ``panels_<name>``, power and energy of every primitive in small multiples
-(:data:`RUN_FIGURES`).
+(:data:`RUN_FIGURES`); for an experiment that is a sweep the same two over all of its
+points (:data:`SWEEP_FIGURES`): a heat map of every primitive's share at every point,
+and panels with one line per point. Energies below ``ROUNDING_RTOL`` (1e-12) of a
+run's initial energy are rounding and drawn as 0.
 
 To add a figure, decorate a function ``draw(*, root) -> Figure`` with
 :func:`register_figure`; raise :class:`MissingRunError` with a hint when its run is
@@ -30,6 +43,7 @@ not in the store.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import os
@@ -44,10 +58,12 @@ import pandas as pd
 
 from analysis import plots
 from analysis.crossover import crossover_from_sweep
-from analysis.frames import energy_budget, energy_shares, order_primitives, primitive_kinds, sweep_frame
-from analysis.loaders import (load_ledger, load_mode_shapes, load_open_loop_poles, load_root_locus, load_runs,
-                              load_states, load_totals)
-from analysis.selection import read_config_value, select_latest_run, select_latest_sweep
+from analysis.frames import (ROUNDING_RTOL, energy_budget, energy_shares, order_primitives, pivot_ledger,
+                             primitive_kinds, resample_quadratic, share_bounds, sweep_frame)
+from analysis.loaders import (load_energy_allocation, load_ledger, load_mode_shapes, load_open_loop_poles,
+                              load_root_locus, load_runs, load_states, load_totals)
+from analysis.selection import (latest_experiment_sweep, read_config, read_config_value, read_poles,
+                                select_latest_run, select_latest_sweep, sweep_members, swept_parameters, x0_key)
 from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
 
 if TYPE_CHECKING:
@@ -140,13 +156,15 @@ def pick_run(
 
 
 def describe_run(run: pd.Series) -> str:
-    """One line naming a run and its settings, for captions."""
+    """One line naming a run and its settings, for captions (the actual x0, not the
+    name of the ``ic`` option it started from: a sweep over ``ic.x0`` keeps the name)."""
     parts = [f"run {run['run_id']}"]
     if isinstance(run.get("experiment"), str):
         parts.append(f"experiment {run['experiment']}")
     parts.append(f"{run['system']}, controller {run['controller']}")
-    if isinstance(run.get("ic"), str):
-        parts.append(f"ic {run['ic']}")
+    x0 = format_x0(run)
+    if x0:
+        parts.append(x0)
     zeta = run.get("zeta")
     if zeta is not None and not (isinstance(zeta, float) and math.isnan(zeta)):
         parts.append(f"\u03b6 = {zeta:g}")
@@ -161,11 +179,76 @@ def describe_run(run: pd.Series) -> str:
     return " \u00b7 ".join(parts)
 
 
-def _x0_text(run: pd.Series) -> str:
+def _state_symbols(run: pd.Series, size: int) -> list[tuple[str, str]] | None:
+    """(symbol, SI unit) of each entry of a run's plant state, when its system is known."""
+    system = run.get("system")
+    if system == "smd" and size == 2:
+        return [("x", "m"), ("v", "m/s")]
+    if system == "chain" and size % 2 == 0:
+        half = size // 2
+        return [(f"x{i + 1}", "m") for i in range(half)] + [(f"v{i + 1}", "m/s") for i in range(half)]
+    modes = run.get("n_modes")
+    if system == "bpe" and modes is not None and np.isfinite(modes) and 2 * int(modes) <= size:
+        m = int(modes)
+        return ([(f"q{i + 1}", "m") for i in range(m)] + [(f"q\u0307{i + 1}", "m/s") for i in range(m)]
+                + [(f"v{i + 1}", "V") for i in range(size - 2 * m)])
+    return None
+
+
+def format_x0(run: pd.Series, *, prefix: bool = True, rest: bool = True) -> str:
+    """The initial state a run started from, from its ``x0`` column.
+
+    Parameters
+    ----------
+    run : pandas.Series
+        One row of the runs table.
+    prefix : bool
+        Start with ``x0 = `` / ``x0: ``.
+    rest : bool
+        Say ``(other states 0)`` when entries were left out.
+
+    Returns
+    -------
+    str
+        ``x0 = (0.1 m, 0 m/s)`` for the SMD; for a larger state its non-zero entries,
+        ``x0: q1 = 12.5 mm (other states 0)`` (BPE: modal displacements q, velocities
+        q\u0307, voltages v; chain: positions x, velocities v); ``""`` without an x0.
+    """
     x0 = run.get("x0")
-    if x0 is None or len(x0) != 2 or run.get("system") != "smd":
+    if x0 is None or (isinstance(x0, float) and math.isnan(x0)):
         return ""
-    return f" from x0 = ({x0[0]:g} m, {x0[1]:g} m/s)"
+    values = np.ravel(np.asarray(x0, dtype=float))
+    if values.size == 0:
+        return ""
+    symbols = _state_symbols(run, values.size)
+    if symbols is None:
+        return ("x0 = " if prefix else "") + f"({x0_key(values)})"
+    if values.size == 2:
+        text = ", ".join(f"{v:g} {unit}" for v, (_, unit) in zip(values, symbols))
+        return ("x0 = " if prefix else "") + f"({text})"
+    shown = [f"{sym} = {plots.format_quantity(float(v), unit=unit)}" for v, (sym, unit) in zip(values, symbols) if v]
+    if not shown:
+        return ("x0 = " if prefix else "") + "0"
+    note = " (other states 0)" if rest and len(shown) < values.size else ""
+    return ("x0: " if prefix else "") + ", ".join(shown) + note
+
+
+#: Suffix of a state name -> its unit, for axis labels (``position_m`` -> ``position [m]``).
+_STATE_UNITS = (("_m_per_s", "m/s"), ("_V", "V"), ("_m", "m"))
+
+
+def state_label(name: str) -> str:
+    """An axis label for a state name of the store (``modal_velocity_1_m_per_s`` ->
+    ``modal velocity 1 [m/s]``)."""
+    for suffix, unit in _STATE_UNITS:
+        if name.endswith(suffix):
+            return f"{name[:-len(suffix)].replace('_', ' ')} [{unit}]"
+    return name.replace("_", " ")
+
+
+def _x0_text(run: pd.Series) -> str:
+    text = format_x0(run)
+    return f" from {text}" if run.get("system") == "smd" and text else ""
 
 
 def _is_bpe(run: pd.Series, *, loop: str) -> bool:
@@ -237,7 +320,7 @@ def draw_fig4_3(*, root: Path) -> "Figure":
     first = members.iloc[0]
     caption = (f"sweep {sweep}: {len(horizon)} runs ({members['run_id'].iloc[0]} .. {members['run_id'].iloc[-1]}), "
                f"\u03b6 = {horizon['zeta'].min():g} .. {horizon['zeta'].max():g} \u00b7 {first['system']}, "
-               f"controller {first['controller']}, ic {first['ic']} \u00b7 {int(first['samples'])} samples over "
+               f"controller {first['controller']}, {format_x0(first)} \u00b7 {int(first['samples'])} samples over "
                f"{first['horizon_s']:g} s")
     if cross is not None:
         caption += (f" \u00b7 crossover between sweep points \u03b6 = {cross.lower:g} and {cross.upper:g} "
@@ -289,14 +372,75 @@ def draw_fig4_5(*, root: Path) -> "Figure":
                                      caption=describe_run(run))
 
 
-@register_figure("fig4_6", title="Open-loop BPE: power into beam damping (with a zoom)")
+#: Largest misfit at the samples (relative to the peak) with which a resampled power
+#: counts as exact (:func:`analysis.frames.resample_quadratic`).
+DENSE_FIT_RTOL = 1e-9
+
+#: Points per period of the fastest component in a densely resampled zoom.
+DENSE_POINTS_PER_PERIOD = 24
+
+
+def dense_zoom(run: pd.Series, power: pd.Series, *, zoom_s: float) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+    """A run's power between its samples over ``[0, zoom_s]``, and a sentence saying how.
+
+    The loop's closed-loop poles (the runs row's ``design_json``) give the exponents of
+    every power (:func:`analysis.frames.resample_quadratic`): the stored samples fix
+    the coefficients, so the zoom is the exact response, not a new simulation.
+
+    Parameters
+    ----------
+    run : pandas.Series
+        The runs row.
+    power : pandas.Series
+        Its power at the samples [W], indexed by ``time_s`` [s].
+    zoom_s : float
+        Window from ``t = 0`` [s].
+
+    Returns
+    -------
+    dense : (ndarray, ndarray) or None
+        ``(times [s], power [W])``, or None when the samples are all there is.
+    note : str
+        For the caption: how the zoom was drawn, or why only from the samples.
+    """
+    t = power.index.to_numpy()
+    step = float(t[1] - t[0])
+    nyquist = 0.5 / step
+    poles = read_poles(run)
+    if poles.size == 0 or bool(run.get("sampled_loop")):
+        why = "the run names no closed-loop poles" if poles.size == 0 else "the loop is sampled (a held input)"
+        return None, (f"the zoom shows the {t.size} samples only ({why}, so its power between samples is not a "
+                      f"known sum of exponentials); components above {nyquist:.4g} Hz are aliased")
+    slow = poles[poles.real * step > -30.0]
+    fastest = float(2 * np.abs(slow.imag).max() / (2 * np.pi)) if slow.size else 0.0
+    count = max(2001, int(zoom_s * fastest * DENSE_POINTS_PER_PERIOD) + 1)
+    times = np.linspace(t[0], t[0] + zoom_s, count)
+    values, residual = resample_quadratic(time_s=t, values=power.to_numpy(), poles=poles, times=times)
+    if not residual <= DENSE_FIT_RTOL:
+        return None, (f"the zoom shows the {t.size} samples only: the power is not a sum of exponentials of the "
+                      f"run's poles to {DENSE_FIT_RTOL:g} (misfit {residual:.2g} of its peak), so it cannot be "
+                      f"resampled exactly; components above {nyquist:.4g} Hz are aliased")
+    return (times, values), (
+        f"the zoom is the exact power at {count} points, from the stored run alone (no new simulation): the power "
+        f"of a linear loop is a sum of exponentials at the pairwise sums of its {poles.size} closed-loop poles "
+        f"(design_json), fitted to the {t.size} stored samples (misfit {residual:.1g} of its peak); its fastest "
+        f"component, {fastest:.4g} Hz (twice the highest mode), lies above the samples' Nyquist rate of "
+        f"{nyquist:.4g} Hz, where the samples alone alias it (dots)")
+
+
+@register_figure("fig4_6", title="Open-loop BPE: power into beam damping (with an exact, dense zoom)")
 def draw_fig4_6(*, root: Path) -> "Figure":
-    """Thesis Fig. 4.6: power flow in the open-loop BPE system."""
+    """Thesis Fig. 4.6: power flow in the open-loop BPE system; the zoom resampled
+    between the samples (:func:`dense_zoom`)."""
     run = _open_loop_run(root, "fig4_6")
     ledger = load_ledger(root, run_ids=[run["run_id"]])
-    return plots.plot_power_zoom(ledger=ledger, primitive="beam_damping",
+    power = pivot_ledger(ledger, value="power_W", primitives=["beam_damping"])["beam_damping"]
+    zoom_s = min(0.25, float(power.index[-1]))
+    dense, note = dense_zoom(run, power, zoom_s=zoom_s)
+    return plots.plot_power_zoom(ledger=ledger, primitive="beam_damping", zoom_s=zoom_s, dense=dense,
+                                 detail_s=min(0.03, zoom_s),
                                  title="Thesis Fig. 4.6: power flow into beam damping, open-loop BPE system",
-                                 caption=describe_run(run))
+                                 caption=f"{describe_run(run)} \u00b7 {note}")
 
 
 def _settling(run: pd.Series, states: pd.DataFrame, channel: str) -> tuple[float, float, bool] | None:
@@ -331,14 +475,56 @@ def draw_fig4_9(*, root: Path) -> "Figure":
     return _draw_modal(root=root, run=run, title="Thesis Fig. 4.9: open-loop modal displacements of the piezostructure")
 
 
+#: Figs. 4.10, 4.12, 4.13 and 4.14 plot one study: their experiments compose the same
+#: configuration (the closed loop at N = -5 from section 4.2's initial condition), each
+#: figure a different primitive of it.
+SECTION_4_2_EXPERIMENTS = ("fig4_10", "fig4_12", "fig4_13", "fig4_14")
+
+#: Configuration keys that do not change what a run computes.
+_NOT_STUDY_KEYS = ("experiment", "store", "recording", "sweep_id")
+
+
+def study_key(run: pd.Series) -> str:
+    """A run's configuration without where it was written and under which name (two
+    runs with equal keys are the same study)."""
+    config = {k: v for k, v in read_config(run).items() if k not in _NOT_STUDY_KEYS}
+    return json.dumps(config, sort_keys=True, default=str)
+
+
+def _section_4_2_run(root: Path, name: str) -> tuple[pd.Series, str]:
+    """The run Fig. ``name`` reads, and a caption note when the four figures share it.
+
+    The figure's own run (:func:`_closed_loop_run`) is replaced by the latest single
+    run of any of :data:`SECTION_4_2_EXPERIMENTS` that is the same study, so that the
+    four figures show one run; a run made with other settings keeps its own figure.
+    """
+    own = _closed_loop_run(root, name)
+    runs = load_runs(root, experiment=list(SECTION_4_2_EXPERIMENTS))
+    runs = runs[runs["sweep_id"].isna()]
+    key = study_key(own)
+    same = runs[[study_key(row) == key for _, row in runs.iterrows()]]
+    if same.empty or set(same["experiment"]) == {name}:
+        # Only this figure's own runs are this study: nothing is shared.
+        return own, ""
+    chosen = same.iloc[-1]
+    names = ", ".join(dict.fromkeys(same["experiment"]))
+    return chosen, (f"Figs. 4.10, 4.12, 4.13 and 4.14 show one study (conf/experiment/fig4_10, fig4_12, fig4_13 "
+                    f"and fig4_14.yaml compose the same configuration): all four read this run, the latest of "
+                    f"that study in the store (runs under {names})")
+
+
+def _with_note(caption: str, note: str) -> str:
+    return f"{caption} \u00b7 {note}" if note else caption
+
+
 @register_figure("fig4_10", title="Closed-loop BPE: stored energy and energy that left storage")
 def draw_fig4_10(*, root: Path) -> "Figure":
     """Thesis Fig. 4.10: total energy transfer in the closed-loop BPE system."""
-    run = _closed_loop_run(root, "fig4_10")
+    run, note = _section_4_2_run(root, "fig4_10")
     ledger = load_ledger(root, run_ids=[run["run_id"]])
     return plots.plot_energy_balance(ledger=ledger,
                                      title="Thesis Fig. 4.10: total energy transfer in the closed-loop BPE system",
-                                     caption=describe_run(run))
+                                     caption=_with_note(describe_run(run), note))
 
 
 @register_figure("fig4_11", title="Closed-loop BPE: modal displacements")
@@ -351,7 +537,9 @@ def draw_fig4_11(*, root: Path) -> "Figure":
 
 def _draw_bpe_primitive(*, root: Path, name: str, primitive: str, title: str,
                         time_limit: float | None = None, rating: bool = False, run: pd.Series | None = None) -> "Figure":
-    run = _closed_loop_run(root, name) if run is None else run
+    note = ""
+    if run is None:
+        run, note = _section_4_2_run(root, name)
     ledger = load_ledger(root, run_ids=[run["run_id"]])
     if primitive not in set(ledger["primitive"].astype(str)):
         raise MissingRunError(f"run {run['run_id']} has no primitive {primitive!r}")
@@ -361,7 +549,8 @@ def _draw_bpe_primitive(*, root: Path, name: str, primitive: str, title: str,
         value = read_config_value(run, "system.opamp.power_rating")
         limit = None if value is None else (float(value), f"op-amp rating {value:g} W")
     # W(t) would dwarf a single primitive's energy; the beam's figures show it.
-    return plots.plot_power_energy(ledger=ledger, primitives=[primitive], title=title, caption=describe_run(run),
+    return plots.plot_power_energy(ledger=ledger, primitives=[primitive], title=title,
+                                   caption=_with_note(describe_run(run), note),
                                    show_stored=False, time_limit=time_limit, power_limit=limit)
 
 
@@ -557,6 +746,291 @@ def draw_figB_1(*, root: Path) -> "Figure":
     )
 
 
+# --------------------------------------------------------------------- sweep studies
+#: Short names of swept keys in point labels (others: their last dotted part).
+PARAMETER_SYMBOLS = {"system.circuit.n_ratio": "N", "system.zeta": "\u03b6", "controller.design": "",
+                     "ic.mode": "mode"}
+
+
+def _multirun_hint(experiment: str) -> str:
+    return f"run `python -m pipeline -m +experiment={experiment}` first"
+
+
+def point_label(run: pd.Series, parameters: Sequence[str]) -> str:
+    """A sweep point named by its swept values (``N = -5``, ``dlqr · \u03b6 = 0.5 · x0 = (0.1 m, 0 m/s)``)."""
+    parts = []
+    for key in parameters:
+        if key == "x0":
+            parts.append(format_x0(run, rest=False))
+            continue
+        value = run.get(key)
+        symbol = PARAMETER_SYMBOLS.get(key, key.rsplit(".", 1)[-1])
+        text = f"{value:g}" if isinstance(value, (float, np.floating)) else str(value)
+        parts.append(f"{symbol} = {text}" if symbol else text)
+    return " \u00b7 ".join(parts) if parts else str(run["run_id"])
+
+
+def _sweep_caption(sweep: str, members: pd.DataFrame, parameters: Sequence[str]) -> str:
+    first = members.iloc[0]
+    varies = ", ".join(parameters) if parameters else "nothing (repeated runs)"
+    statuses = ", ".join(f"{count} {status}" for status, count in members["status"].value_counts().items())
+    return (f"sweep {sweep}: {len(members)} runs ({members['run_id'].iloc[0]} .. {members['run_id'].iloc[-1]}), "
+            f"varying {varies} \u00b7 {first['system']}, {int(first['samples'])} samples over "
+            f"{first['horizon_s']:g} s \u00b7 status: {statuses}")
+
+
+def _find_sweep(root: Path, *, experiment: str, system: str, parameter: str, min_points: int = 3
+                ) -> tuple[pd.DataFrame, str]:
+    """The runs of the newest sweep of ``experiment``, else the newest sweep of ``system``
+    over ``parameter`` (a runs column); raises :class:`MissingRunError`."""
+    runs = load_runs(root, system=system)
+    if runs.empty:
+        raise MissingRunError(_multirun_hint(experiment))
+    runs = runs.assign(x0_text=runs["x0"].map(x0_key))
+    sweep = latest_experiment_sweep(runs, experiment) or select_latest_sweep(
+        runs, parameter=parameter, system=system, min_points=min_points)
+    if sweep is None:
+        raise MissingRunError(_multirun_hint(experiment) + f" (a {system} sweep over {parameter})")
+    return sweep_members(runs, sweep), sweep
+
+
+def _slowest_pole(run: pd.Series) -> complex:
+    poles = read_poles(run)
+    return complex(poles[np.argmax(poles.real)]) if poles.size else complex(np.nan, np.nan)
+
+
+def n_sweep_frame(members: pd.DataFrame, totals: pd.DataFrame) -> pd.DataFrame:
+    """One row per turns ratio of a BPE sweep: the columns of :func:`analysis.plots.plot_turns_ratio_sweep`."""
+    energy = totals.assign(primitive=totals["primitive"].astype(str), run_id=totals["run_id"].astype(str)).pivot(
+        index="run_id", columns="primitive", values="energy_end_J")
+    rows = []
+    for _, run in members.iterrows():
+        pole = _slowest_pole(run)
+        row = energy.loc[str(run["run_id"])] if str(run["run_id"]) in energy.index else pd.Series(dtype=float)
+        rows.append({
+            "run_id": run["run_id"], "n_ratio": float(run["n_ratio"]), "stable": bool(run["stable"]),
+            "status": run["status"],
+            "settling_5pct_s": run.get("settling_time_5pct_s"), "settling_1pct_s": run.get("settling_time_1pct_s"),
+            "slowest_damping": -pole.real / abs(pole), "slowest_decay_per_s": -pole.real,
+            "opamp_source_J": row.get("opamp_source", np.nan), "opamp_J": row.get("opamp", np.nan),
+            "opamp_constant_source_J": row.get("opamp_constant_source", np.nan),
+            "opamp_peak_power_W": run.get("opamp_peak_power_W"),
+            "opamp_cs_peak_power_W": run.get("opamp_cs_peak_power_W"),
+            "actuator_peak_voltage_V": run.get("actuator_peak_voltage_V"),
+        })
+    frame = pd.DataFrame(rows).sort_values("n_ratio", kind="stable").reset_index(drop=True)
+    return frame.astype({c: float for c in frame.columns if c not in ("run_id", "stable", "status")})
+
+
+def stability_limits(members: pd.DataFrame) -> tuple[float | None, float | None]:
+    """The negative and positive turns ratios beyond which a sweep's loop is unstable.
+
+    From the runs' ``stability_limit_negative`` / ``_positive`` columns (each BPE run
+    finds them by root-finding on its loop's poles); the sweep's runs share one model,
+    so they agree, and the first run's are taken (a warning when they do not agree).
+    """
+    limits = []
+    for column in ("stability_limit_negative", "stability_limit_positive"):
+        values = members[column].to_numpy(dtype=float) if column in members.columns else np.array([np.nan])
+        finite = values[np.isfinite(values)]
+        if finite.size and not np.allclose(finite, finite[0], rtol=1e-9):
+            log.warning("the sweep's runs disagree on %s (%s); the first is drawn", column, finite)
+        limits.append(float(finite[0]) if finite.size else None)
+    return limits[0], limits[1]
+
+
+@register_figure("n_sweep", title="BPE across the turns ratio N: settling, damping, op-amp energy and peaks, limits")
+def draw_n_sweep(*, root: Path) -> "Figure":
+    """The ``n_sweep`` study: every turns ratio of the newest BPE sweep over N."""
+    members, sweep = _find_sweep(root, experiment="n_sweep", system="bpe", parameter="n_ratio")
+    totals = load_totals(root, run_ids=members["run_id"], primitives=["opamp_source", "opamp", "opamp_constant_source"])
+    frame = n_sweep_frame(members, totals)
+    first = members.iloc[0]
+    limits = stability_limits(members)
+    rating = read_config_value(first, "system.opamp.power_rating")
+    voltage_limits, actuator = first.get("patch_voltage_limits_V"), first.get("actuator_patch")
+    voltage = None
+    if voltage_limits is not None and actuator is not None and np.isfinite(actuator):
+        voltage = float(np.asarray(voltage_limits, dtype=float)[int(actuator) - 1])
+    limit_text = ", ".join(f"N = {v:.5g}" for v in limits if v is not None) or "none stored"
+    caption = (f"{_sweep_caption(sweep, members, ['system.circuit.n_ratio'])} \u00b7 {format_x0(first)} \u00b7 "
+               f"stability limits {limit_text} (the runs' stability_limit_* columns, by root-finding on the loop's "
+               f"poles) \u00b7 settling: 5 % of the first modal displacement and 1 % of the stored energy, exact "
+               f"between samples \u00b7 the slowest pole: the closed-loop pole nearest the imaginary axis "
+               f"(design_json) "
+               f"\u00b7 op-amp energies over the horizon (totals)")
+    return plots.plot_turns_ratio_sweep(
+        frame=frame, stability_limits=limits, horizon_s=float(first["horizon_s"]),
+        power_rating=None if rating is None else float(rating), voltage_limit=voltage,
+        title=f"The BPE loop across the turns ratio N ({len(frame)} runs, N = {frame['n_ratio'].min():g} .. "
+              f"{frame['n_ratio'].max():g})",
+        caption=caption,
+    )
+
+
+def place_vs_lqr_frame(members: pd.DataFrame, totals: pd.DataFrame) -> pd.DataFrame:
+    """One row per run of an SMD design sweep: the columns of :func:`analysis.plots.plot_design_sweep`.
+
+    Shares are whole-transient (``share_total_of_initial``: the complete split of
+    W(0)), falling back to the horizon's share where a run has no whole-transient total.
+    """
+    kinds = primitive_kinds(totals)
+    damper = next((p for p in order_primitives(totals) if kinds[p] == "dissipator"), None)
+    source = next((p for p in order_primitives(totals) if kinds[p] == "source"), None)
+    if damper is None or source is None:
+        raise MissingRunError("the sweep has no dissipator or no source primitive")
+    t = totals.assign(primitive=totals["primitive"].astype(str), run_id=totals["run_id"].astype(str))
+    share = t.pivot(index="run_id", columns="primitive", values="share_total_of_initial")
+    share = share.fillna(t.pivot(index="run_id", columns="primitive", values="share_of_initial"))
+    peak = t.pivot(index="run_id", columns="primitive", values="peak_power_W")
+    rows = []
+    for _, run in members.iterrows():
+        rid = str(run["run_id"])
+        w0 = plots.format_quantity(float(run["initial_energy_J"]), unit="J")
+        rows.append({"run_id": rid, "design": run["controller"], "zeta": float(run["zeta"]),
+                     "ic_label": f"{format_x0(run)}, W(0) = {w0}",
+                     "damper_share": share.loc[rid, damper], "source_share": share.loc[rid, source],
+                     "peak_force_N": float(run["peak_input"]), "peak_source_power_W": peak.loc[rid, source]})
+    return pd.DataFrame(rows)
+
+
+@register_figure("place_vs_lqr", title="SMD designs x damping ratio: damper/source split, peak force and source power")
+def draw_place_vs_lqr(*, root: Path) -> "Figure":
+    """The ``place_vs_lqr`` study: designs x zeta x both thesis initial conditions."""
+    members, sweep = _find_sweep(root, experiment="place_vs_lqr", system="smd", parameter="controller", min_points=2)
+    totals = load_totals(root, run_ids=members["run_id"])
+    frame = place_vs_lqr_frame(members, totals)
+    caption = (f"{_sweep_caption(sweep, members, swept_parameters(members))} \u00b7 shares over the whole transient "
+               f"(t \u2192 \u221e: damper share = 1 + source share) \u00b7 peak |force|: the runs' peak_input; peak "
+               f"source power: the force's totals peak_power_W, exact between samples")
+    pairs = frame.pivot_table(index=["zeta", "ic_label"], columns="design", values="source_share")
+    if {"dlqr", "lqr"} <= set(pairs.columns):
+        gap = float(np.nanmax(np.abs(pairs["dlqr"] - pairs["lqr"])))
+        if gap < 0.02:
+            caption += (f" \u00b7 dlqr (wide, hollow) lies under lqr: the sampled and the continuous LQR differ by at "
+                        f"most {100 * gap:.2g} % of W(0) at this sample period")
+    return plots.plot_design_sweep(
+        frame=frame, caption=caption,
+        title=f"SMD feedback designs against the damping ratio ({len(frame)} runs, "
+              f"{frame['design'].nunique()} designs, {frame['ic_label'].nunique()} initial conditions)",
+    )
+
+
+def _ic_sweep_figure(*, root: Path, experiment: str, system: str) -> "Figure":
+    members, sweep = _find_sweep(root, experiment=experiment, system=system, parameter="x0_text", min_points=2)
+    totals = load_totals(root, run_ids=members["run_id"])
+    kinds = primitive_kinds(totals)
+    source = next((p for p in order_primitives(totals) if kinds[p] == "source"), None)
+    if source is None:
+        raise MissingRunError(f"sweep {sweep} has no source primitive")
+    with_allocation = None
+    for _, run in members.iloc[::-1].iterrows():
+        try:
+            allocation = load_energy_allocation(root, run_id=str(run["run_id"]))
+        except LookupError:
+            continue
+        with_allocation = run
+        break
+    if with_allocation is None:
+        raise MissingRunError(f"no run of sweep {sweep} has an allocation table (only stable runs have one)")
+    bounds = share_bounds(allocation, primitive=source)
+    t = totals[totals["primitive"].astype(str) == source]
+    t = t.set_index(t["run_id"].astype(str))
+    points = pd.DataFrame({
+        "label": [format_x0(r, prefix=False, rest=False) for _, r in members.iterrows()],
+        "share": [float(t.loc[str(r), "share_total_of_initial"]) for r in members["run_id"]],
+        "x0": list(members["x0"]),
+    })
+    plane = None
+    names = list(bounds.state_names)
+    if allocation.n_states == 2:
+        xy = np.stack(points["x0"].to_numpy())
+        reach = 1.25 * max(float(np.abs(xy).max()), 1e-12)
+        grid = np.linspace(-reach, reach, 161)
+        gx, gy = np.meshgrid(grid, grid)
+        states = np.column_stack([gx.ravel(), gy.ravel()])
+        share = allocation.shares(states)[:, allocation.index(source)].reshape(gx.shape)
+        plane = (grid, grid, share)
+    names = [state_label(n) for n in names]
+    meanings = {"max": "most supplied by the source" if bounds.max_share > 0 else "least absorbed by the source",
+                "min": "most absorbed by the source" if bounds.min_share < 0 else "least supplied by the source"}
+    caption = (f"{_sweep_caption(sweep, members, ['x0'])} \u00b7 shares over the whole transient (totals "
+               f"share_total_of_initial) \u00b7 bounds over every initial state from run {with_allocation['run_id']}'s "
+               f"allocation table: the eigenproblem W v = \u03bb E v of the {source}'s energy matrix W and the "
+               f"stored-energy matrix E ({100 * bounds.max_share:.4g} %: {meanings['max']}; "
+               f"{100 * bounds.min_share:.4g} %: {meanings['min']})")
+    label = "SMD" if system == "smd" else "BPE"
+    return plots.plot_initial_condition_shares(
+        points=points, bounds=bounds, plane=plane, state_labels=names, caption=caption,
+        title=f"{label}: the {source}'s share of the initial energy over {len(points)} initial conditions, "
+              f"and its bounds over all",
+    )
+
+
+@register_figure("ic_sweep", title="SMD initial conditions: the source's share, its bounds and extreme x0s")
+def draw_ic_sweep(*, root: Path) -> "Figure":
+    """The ``ic_sweep`` study: the force's share from each x0, and over every x0."""
+    return _ic_sweep_figure(root=root, experiment="ic_sweep", system="smd")
+
+
+@register_figure("ic_sweep_bpe", title="BPE modal initial conditions: the op-amp source's share and its bounds")
+def draw_ic_sweep_bpe(*, root: Path) -> "Figure":
+    """The ``ic_sweep_bpe`` study: the op-amp source's share from each modal x0, and over every x0."""
+    return _ic_sweep_figure(root=root, experiment="ic_sweep_bpe", system="bpe")
+
+
+#: The registered figures that each show one sweep study (drawn from its multirun).
+SWEEP_STUDY_FIGURES = ("n_sweep", "place_vs_lqr", "ic_sweep", "ic_sweep_bpe")
+
+
+def draw_sweep_shares(*, root: Path, sweep_id: str) -> "Figure":
+    """Every primitive's share of W(0) at every point of a sweep (:func:`analysis.plots.plot_sweep_shares`)."""
+    members = sweep_members(load_runs(root, sweep_id=sweep_id), sweep_id)
+    if members.empty:
+        raise MissingRunError(f"no completed run of sweep {sweep_id} in {root}")
+    parameters = swept_parameters(members)
+    totals = load_totals(root, run_ids=members["run_id"])
+    totals = totals.assign(primitive=totals["primitive"].astype(str), run_id=totals["run_id"].astype(str))
+    w0 = members.set_index(members["run_id"].astype(str))["initial_energy_J"].astype(float)
+    rounding = totals["energy_end_J"].abs().to_numpy() < ROUNDING_RTOL * w0.reindex(totals["run_id"]).to_numpy()
+    totals["share"] = np.where(rounding, 0.0, totals["share_of_initial"].to_numpy(dtype=float))
+    wide = totals.pivot(index="primitive", columns="run_id", values="share")
+    ids = [str(r) for r in members["run_id"]]
+    wide = wide.reindex(index=order_primitives(totals), columns=ids)
+    wide.columns = [point_label(r, parameters) for _, r in members.iterrows()]
+    name = members["experiment"].dropna().iloc[0] if members["experiment"].notna().any() else members["system"].iloc[0]
+    return plots.plot_sweep_shares(
+        shares=wide, kinds=primitive_kinds(totals), parameter_label=", ".join(parameters) or "run",
+        title=f"Where the initial energy went, across the sweep: {name} ({len(members)} runs, over "
+              f"{members['horizon_s'].iloc[0]:g} s)",
+        caption=(f"{_sweep_caption(sweep_id, members, parameters)} \u00b7 each cell: a primitive's energy over the "
+                 f"horizon as a share of its run's W(0) (totals share_of_initial; "
+                 f"|energy| < {ROUNDING_RTOL:g} W(0) is rounding, written 0)"),
+    )
+
+
+def draw_sweep_panels(*, root: Path, sweep_id: str) -> "Figure":
+    """Power and energy of every primitive at every point of a sweep (:func:`analysis.plots.plot_sweep_panels`)."""
+    members = sweep_members(load_runs(root, sweep_id=sweep_id), sweep_id)
+    if members.empty:
+        raise MissingRunError(f"no completed run of sweep {sweep_id} in {root}")
+    parameters = swept_parameters(members)
+    ledger = load_ledger(root, run_ids=members["run_id"])
+    labels = {str(r["run_id"]): point_label(r, parameters) for _, r in members.iterrows()}
+    w0 = {str(r): float(e) for r, e in zip(members["run_id"], members["initial_energy_J"])}
+    name = members["experiment"].dropna().iloc[0] if members["experiment"].notna().any() else members["system"].iloc[0]
+    first = parameters[0] if parameters else None
+    key = None
+    if first is not None:
+        key = {str(r["run_id"]): (format_x0(r, rest=False) if first == "x0" else
+                                  float(r[first]) if isinstance(r[first], (float, np.floating)) else str(r[first]))
+               for _, r in members.iterrows()}
+    return plots.plot_sweep_panels(ledger=ledger, labels=labels, initial_energy=w0, colour_key=key,
+                                   colour_title=PARAMETER_SYMBOLS.get(first, first) or first or "",
+                                   title=f"Power and energy of every primitive across the sweep: {name}",
+                                   caption=_sweep_caption(sweep_id, members, parameters))
+
+
 # --------------------------------------------------------------------- per-run figures
 def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
     """Energy shares and balance of one run (:func:`analysis.plots.plot_energy_shares`)."""
@@ -572,8 +1046,9 @@ def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
     name = run["experiment"] if isinstance(run.get("experiment"), str) else run["system"]
     return plots.plot_energy_shares(
         shares=shares, budget=energy_budget(shares), transient=transient if has_transient else None,
+        initial_energy=float(run["initial_energy_J"]),
         title=f"Where the initial energy went: {name}, {format_w0(run)} over {run['horizon_s']:g} s",
-        caption=describe_run(run),
+        caption=describe_run(run) + f" \u00b7 |energy| < {ROUNDING_RTOL:g} W(0) is rounding, drawn as 0",
     )
 
 
@@ -596,6 +1071,10 @@ def format_w0(run: pd.Series) -> str:
 
 #: kind -> ``draw(*, root, run_id) -> Figure``, drawn as ``<kind>_<experiment or run id>.png``.
 RUN_FIGURES: dict[str, Callable[..., "Figure"]] = {"shares": draw_run_shares, "panels": draw_run_panels}
+
+#: kind -> ``draw(*, root, sweep_id) -> Figure``: the same kinds for an experiment that
+#: is a sweep, over all of its points (``<kind>_<experiment>.png``).
+SWEEP_FIGURES: dict[str, Callable[..., "Figure"]] = {"shares": draw_sweep_shares, "panels": draw_sweep_panels}
 
 
 # --------------------------------------------------------------------- writing
@@ -634,19 +1113,41 @@ def save_figure(figure: "Figure", path: Path) -> Path:
     return path
 
 
-def _run_figure_targets(root: Path, run_ids: Sequence[str] | None) -> dict[str, str]:
-    """Stem -> run id of the per-run figures to draw."""
+@dataclass(frozen=True)
+class Target:
+    """What a per-run figure shows: one run (``kind = "run"``) or a whole sweep (``"sweep"``)."""
+
+    kind: str
+    id: str
+
+
+def _run_figure_targets(root: Path, run_ids: Sequence[str] | None) -> dict[str, Target]:
+    """Stem -> the run or sweep of the per-run figures to draw.
+
+    An experiment with single runs gets its latest single run; one that only has sweep
+    runs (a multirun such as ``n_sweep``) gets its latest sweep, all of its points.
+    """
     if run_ids:
-        return {run_id: run_id for run_id in run_ids}
+        return {run_id: Target("run", run_id) for run_id in run_ids}
     runs = load_runs(root, columns=["run_id", "created_utc", "experiment", "sweep_id"])
-    targets = {}
+    targets: dict[str, Target] = {}
     for name in dict.fromkeys(runs["experiment"].dropna()):
         row = select_latest_run(runs, experiments=(name,))
-        if row is not None:
-            targets[str(name)] = str(row["run_id"])
-    if not runs.empty and str(runs["run_id"].iloc[-1]) not in targets.values():
-        # The newest run, when no experiment names it (e.g. a plain `python -m pipeline`).
-        targets["latest"] = str(runs["run_id"].iloc[-1])
+        if row is None:
+            continue
+        if isinstance(row["sweep_id"], str):
+            targets[str(name)] = Target("sweep", str(latest_experiment_sweep(runs, str(name))))
+        else:
+            targets[str(name)] = Target("run", str(row["run_id"]))
+    if not runs.empty:
+        newest = runs.iloc[-1]
+        shown = {t.id for t in targets.values()}
+        if isinstance(newest["sweep_id"], str) and newest["sweep_id"] not in shown and pd.isna(newest["experiment"]):
+            # The newest sweep, when no experiment names it (e.g. `python -m pipeline -m system.zeta=...`).
+            targets["latest"] = Target("sweep", str(newest["sweep_id"]))
+        elif not isinstance(newest["sweep_id"], str) and str(newest["run_id"]) not in shown:
+            # The newest run, when no experiment names it (e.g. a plain `python -m pipeline`).
+            targets["latest"] = Target("run", str(newest["run_id"]))
     return targets
 
 
@@ -690,10 +1191,16 @@ def write_figures(
         except StoreError as exc:
             targets = {}
             report.skipped["per-run figures"] = str(exc)
-        for stem, run_id in targets.items():
+        for stem, target in targets.items():
+            if target.kind == "sweep":
+                for kind, draw in SWEEP_FIGURES.items():
+                    key = f"{kind}_{stem}"
+                    report._draw(key, lambda draw=draw, sweep_id=target.id: draw(root=root, sweep_id=sweep_id),
+                                 out / f"{key}.png")
+                continue
             for kind, draw in RUN_FIGURES.items():
                 key = f"{kind}_{stem}"
-                report._draw(key, lambda draw=draw, run_id=run_id: draw(root=root, run_id=run_id),
+                report._draw(key, lambda draw=draw, run_id=target.id: draw(root=root, run_id=run_id),
                              out / f"{key}.png")
     return report
 
@@ -711,7 +1218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.list:
         for spec in FIGURES.values():
-            print(f"{spec.name:<8} {spec.title}")
+            print(f"{spec.name:<13} {spec.title}")
         print("per run: " + ", ".join(f"{k}_<experiment>" for k in RUN_FIGURES))
         return 0
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

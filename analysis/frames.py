@@ -9,6 +9,7 @@ source's negative energy is energy it absorbed.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -18,6 +19,10 @@ log = logging.getLogger(__name__)
 
 #: Kinds that enter the balance (W(t) - W(0)) + E_dissipated - E_supplied = 0.
 BALANCE_KINDS = ("storage", "dissipator", "source")
+
+#: Energies below this fraction of a run's initial energy are rounding, drawn and
+#: written as 0 (e.g. the ideal transformer's -6e-19 J in a loop of 0.05 J).
+ROUNDING_RTOL = 1e-12
 
 #: ``measure`` -> (energy column, share column) of the totals table.
 MEASURES = {
@@ -38,7 +43,7 @@ def order_primitives(frame: pd.DataFrame) -> list[str]:
     -------
     list of str
     """
-    return list(dict.fromkeys(frame["primitive"].astype(str)))
+    return [str(p) for p in pd.unique(frame["primitive"])]
 
 
 def primitive_kinds(frame: pd.DataFrame) -> dict[str, str]:
@@ -53,7 +58,7 @@ def primitive_kinds(frame: pd.DataFrame) -> dict[str, str]:
     -------
     dict of str to str
     """
-    first = frame.drop_duplicates("primitive")
+    first = frame[["primitive", "kind"]].drop_duplicates("primitive")
     return dict(zip(first["primitive"].astype(str), first["kind"].astype(str)))
 
 
@@ -245,9 +250,151 @@ def sweep_frame(
     return frame
 
 
+def zero_rounding(values: np.ndarray | float, *, scale: float) -> np.ndarray:
+    """Values with rounding-level entries set to 0.
+
+    Parameters
+    ----------
+    values : array_like
+        Energies [J], or powers [W].
+    scale : float
+        The run's initial energy ``W(0)`` [J] for energies; ``W(0) / horizon`` [W] for
+        powers (a power below the threshold moves less than ``ROUNDING_RTOL * W(0)``
+        over the whole horizon).
+
+    Returns
+    -------
+    ndarray
+        A copy, ``0.0`` where ``|value| < ROUNDING_RTOL * scale``; NaN stays NaN.
+    """
+    arr = np.array(values, dtype=float)
+    arr[np.abs(arr) < ROUNDING_RTOL * abs(float(scale))] = 0.0
+    return arr
+
+
+@dataclass(frozen=True)
+class ShareBounds:
+    """The extreme whole-transient shares of one primitive over every initial state.
+
+    Parameters
+    ----------
+    primitive : str
+    min_share, max_share : float
+        Smallest and largest ``x0^T W_p x0 / x0^T E x0`` over all initial states [-].
+    min_state, max_state : ndarray, shape (n,)
+        Initial states of unit stored energy (1 J) that reach them (units:
+        ``state_names``), signed so that the largest energy-scaled entry is positive.
+    state_names : tuple of str
+    energy_diagonal : ndarray, shape (n,)
+        ``diag(E)``: the energy each state stores alone, per unit squared [J / unit^2].
+    """
+
+    primitive: str
+    min_share: float
+    max_share: float
+    min_state: np.ndarray
+    max_state: np.ndarray
+    state_names: tuple[str, ...]
+    energy_diagonal: np.ndarray
+
+
+def share_bounds(allocation, *, primitive: str) -> ShareBounds:
+    """Bounds of a primitive's share of the initial energy over every initial state.
+
+    The eigenproblem ``W_p v = lambda E v`` on the range of ``E`` (the states that
+    store energy), as :func:`pipeline.energy.allocation.extreme_initial_conditions`
+    solves it (``analysis`` reads the store and imports no pipeline layer but
+    ``pipeline.io``; ``tests/test_sweep_figures.py`` checks the two agree).
+
+    Parameters
+    ----------
+    allocation : pipeline.energy.allocation.EnergyAllocation
+        From :func:`analysis.loaders.load_energy_allocation`.
+    primitive : str
+        One of ``allocation.names``.
+
+    Returns
+    -------
+    ShareBounds
+    """
+    energy = np.asarray(allocation.stored_energy, dtype=float)
+    matrix = np.asarray(allocation.matrix(primitive), dtype=float)
+    diag = np.sqrt(np.clip(np.diag(energy), 0.0, None))
+    diag = np.where(diag > 0, diag, 1.0)
+    scaled = energy / np.outer(diag, diag)
+    mu, vecs = np.linalg.eigh(0.5 * (scaled + scaled.T))
+    keep = mu > 1e-12 * mu[-1]
+    basis = (vecs[:, keep] / np.sqrt(mu[keep])) / diag[:, None]
+    reduced = basis.T @ matrix @ basis
+    shares, coords = np.linalg.eigh(0.5 * (reduced + reduced.T))
+    states = (basis @ coords).T
+    weight = np.sqrt(np.clip(np.diag(energy), 0.0, None))
+    lead = np.argmax(np.abs(states * weight), axis=1)
+    states = states * np.sign(states[np.arange(states.shape[0]), lead])[:, None]
+    return ShareBounds(primitive=primitive, min_share=float(shares[0]), max_share=float(shares[-1]),
+                       min_state=states[0], max_state=states[-1], state_names=tuple(allocation.state_names),
+                       energy_diagonal=np.diag(energy).copy())
+
+
+def resample_quadratic(
+    *,
+    time_s: np.ndarray,
+    values: np.ndarray,
+    poles: np.ndarray,
+    times: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """A quadratic form of a linear loop's state, between its samples.
+
+    The state of a continuous linear loop with distinct poles ``lambda_k`` is
+    ``sum_k c_k v_k exp(lambda_k t)``, so every power of the ledger (a quadratic form
+    of the state) is a sum of ``exp((lambda_j + lambda_k) t)`` over the pairs
+    ``j <= k``. Fitting those coefficients to the samples (linear least squares; the
+    exponents are known) gives the exact signal at any time, also where its
+    frequencies are above the samples' Nyquist rate, as long as no two exponents
+    alias to one (``residual`` says when the fit is not exact).
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (N,)
+        Sample times of the run [s].
+    values : ndarray, shape (N,)
+        The quadratic form at those samples (e.g. a ledger's ``power_W``) [any unit].
+    poles : ndarray of complex, shape (n,)
+        The loop's closed-loop poles [1/s] (:func:`analysis.selection.read_poles`).
+    times : ndarray, shape (M,)
+        Where to evaluate [s].
+
+    Returns
+    -------
+    dense : ndarray, shape (M,)
+        The signal at ``times`` [unit of ``values``].
+    residual : float
+        Largest misfit at the samples relative to the largest ``|value|`` [-].
+    """
+    time_s = np.asarray(time_s, dtype=float)
+    values = np.asarray(values, dtype=float)
+    j, k = np.triu_indices(len(poles))
+    exponents = np.asarray(poles)[j] + np.asarray(poles)[k]
+    # Poles far beyond the horizon's resolution decay within one sample: their
+    # columns vanish after t = 0 and only make the fit ill-posed.
+    step = float(np.median(np.diff(time_s))) if time_s.size > 1 else 1.0
+    exponents = exponents[exponents.real * step > -30.0]
+    basis = np.exp(np.outer(time_s - time_s[0], exponents))
+    coefficients, *_ = np.linalg.lstsq(basis, values.astype(complex), rcond=None)
+    peak = float(np.max(np.abs(values), initial=0.0)) or 1.0
+    residual = float(np.max(np.abs((basis @ coefficients).real - values), initial=0.0)) / peak
+    dense = (np.exp(np.outer(np.asarray(times, dtype=float) - time_s[0], exponents)) @ coefficients).real
+    return dense, residual
+
+
 __all__ = [
     "BALANCE_KINDS",
     "MEASURES",
+    "ROUNDING_RTOL",
+    "zero_rounding",
+    "ShareBounds",
+    "share_bounds",
+    "resample_quadratic",
     "order_primitives",
     "primitive_kinds",
     "pivot_ledger",

@@ -7,12 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.figures import FIGURES, RUN_FIGURES, main, write_figures
-from tests.test_analysis_support import analysis_store, smd_run  # noqa: F401  (fixture)
+from analysis.figures import (FIGURES, RUN_FIGURES, SWEEP_STUDY_FIGURES, draw_fig4_6, draw_fig4_10, draw_fig4_12,
+                              draw_fig4_13, draw_fig4_14, main, write_figures)
+from tests.test_analysis_support import analysis_store, bpe_run, smd_run  # noqa: F401  (fixture)
 
 #: All drawable from the test store: SMD runs, a zeta sweep, the three BPE runs, and
-#: the model figures.
-EXPECTED = set(FIGURES)
+#: the model figures. The sweep studies' figures need their multiruns
+#: (tests/test_sweep_figures.py makes them).
+EXPECTED = set(FIGURES) - set(SWEEP_STUDY_FIGURES)
 
 
 def assert_real_png(path: Path) -> None:
@@ -41,6 +43,52 @@ def test_every_drawable_figure_is_written(drawn):
     for name in EXPECTED:
         assert report.written[name] == out / f"{name}.png"
         assert_real_png(report.written[name])
+
+
+def test_sweep_study_figures_name_their_multirun(drawn):
+    report, _, _ = drawn
+    for name in SWEEP_STUDY_FIGURES:
+        assert f"python -m pipeline -m +experiment={name}" in report.skipped[name]
+
+
+def _caption(fig) -> str:
+    return " ".join(" ".join(t.get_text() for t in fig.texts).split())
+
+
+def test_fig4_6_zoom_is_the_exact_power_between_samples(analysis_store):
+    """The store's open-loop run has 2001 samples (Nyquist 250 Hz, below modes 2 to 4):
+    the zoom's dense line must be the power a simulation on that dense grid gives."""
+    from pipeline.api import run_study
+
+    root, ids = analysis_store
+    fig = draw_fig4_6(root=root)
+    ax_zoom = fig.axes[1]
+    dense, samples = ax_zoom.get_lines()[:2]
+    times, drawn = np.asarray(dense.get_xdata()), np.asarray(dense.get_ydata())
+    assert "[mW]" in ax_zoom.get_ylabel()
+    assert times.size > 5 * len(samples.get_xdata())
+    out = run_study(["+experiment=fig4_5", f"sim.horizon={times[-1]:.17g}", f"sim.samples={times.size}"])
+    ledger = out.ledger[out.ledger["primitive"].astype(str) == "beam_damping"].sort_values("time_s")
+    assert np.allclose(ledger["time_s"].to_numpy(), times, rtol=0, atol=1e-12)
+    exact = 1e3 * ledger["power_W"].to_numpy()
+    assert np.max(np.abs(drawn - exact)) < 1e-8 * np.max(np.abs(exact))
+    # The samples alone miss the peaks between them.
+    assert np.max(samples.get_ydata()) < 0.95 * np.max(exact)
+    assert "exact power at" in _caption(fig) and "Nyquist" in _caption(fig)
+
+
+def test_figs_4_10_to_4_14_read_one_run_of_their_one_study(tmp_path):
+    root = tmp_path / "store"
+    fig4_10 = bpe_run(root, experiment="fig4_10", samples=401)
+    fig4_14 = bpe_run(root, experiment="fig4_14", samples=401)
+    # The same experiment at another sample count is another study: it keeps its own run.
+    fig4_13 = bpe_run(root, experiment="fig4_13", samples=301)
+    for draw in (draw_fig4_10, draw_fig4_12, draw_fig4_14):
+        text = _caption(draw(root=root))
+        assert f"run {fig4_14}" in text and fig4_10 not in text
+        assert "all four read this run" in text
+    text = _caption(draw_fig4_13(root=root))
+    assert f"run {fig4_13}" in text and "all four read this run" not in text
 
 
 def test_per_run_figures_for_named_runs(drawn):

@@ -4,7 +4,10 @@ Every notebook reads its store from ``$ENERGYFLOW_STORE`` (first code cell). The
 execution tests build a small store in-process with :func:`pipeline.app.run` (the
 helpers of ``tests/test_analysis_support.py``): two ``fig4_1`` runs (the notebook must
 pick the later), one ``fig4_4`` run, a seven-point zeta sweep tagged ``zeta_sweep``,
-and one closed-loop BPE run (``fig4_10``) at 801 samples. Each notebook is then
+the small sweeps of the other studies (``tests/test_sweep_figures.py``'s store: four
+turns ratios, eight design runs, three SMD and two BPE initial conditions; and four
+chain runs, two designs by two modes) for the sections of ``sweeps``, and one
+closed-loop BPE run (``fig4_10``) at 801 samples. Each notebook is then
 executed by nbclient in a ``python3`` kernel of this interpreter, with the store in
 the kernel's environment; a failing cell fails the test with its traceback.
 """
@@ -19,11 +22,15 @@ import pytest
 
 import tests.test_analysis_support as support
 from tests.conftest import ROOT
+from tests.test_sweep_figures import SWEEP_IDS, build_sweep_store, composed_run
 
 NOTEBOOKS = ROOT / "analysis" / "notebooks"
 
 #: Notebook -> fewest images its run must produce (one per figure it draws).
-EXPECTED = {"smd_study": 5, "bpe_study": 6, "sweeps": 2}
+EXPECTED = {"smd_study": 5, "bpe_study": 6, "sweeps": 7}
+
+#: The small chain_mode_sweep of the sweeps notebook's last section.
+CHAIN_SWEEP_ID = "test-notebook-chain-mode-sweep"
 
 #: Damping ratios of the small sweep (0 .. 1.5; the crossover lies between 0.5 and 0.75).
 SWEEP_ZETAS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
@@ -71,6 +78,10 @@ def notebook_store(tmp_path_factory) -> tuple[Path, dict]:
                                   sim__samples=SMD_SAMPLES),
         "sweep": [support.smd_run(root, experiment="zeta_sweep", sweep_id=SWEEP_ID, system__zeta=z,
                                   sim__samples=SMD_SAMPLES) for z in SWEEP_ZETAS],
+        **build_sweep_store(root),
+        "chain_mode_sweep": [composed_run(root, ["+experiment=chain_mode_sweep", f"controller={design}",
+                                                 f"ic.mode={mode}", "sim.samples=601", f"sweep_id={CHAIN_SWEEP_ID}"])
+                             for design in ("dlqr", "lqr") for mode in (1, 2)],
         "fig4_10": support.bpe_run(root, experiment="fig4_10", samples=801),
     }
     return root, ids
@@ -126,3 +137,9 @@ def test_notebook_runs_end_to_end(name, notebook_store):
     else:
         assert SWEEP_ID in text
         assert "largest share crosses zero" in text
+        # A section per study, each on its own sweep.
+        for sweep_id in (*SWEEP_IDS.values(), CHAIN_SWEEP_ID):
+            assert f"sweep {sweep_id}," in text, sweep_id
+        assert "stable for -248" in text and "within its 0.57 W rating" in text
+        assert "the force absorbs net energy from every initial condition" in text
+        assert "do NOT all lie" not in text and text.count("all lie inside") == 2
