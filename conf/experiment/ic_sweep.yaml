@@ -1,6 +1,6 @@
 # @package _global_
 # Initial conditions of the SMD (dlqr, zeta = 0.15): both thesis cases and a grid of
-# positions and velocities (5 x 5 = 25 runs). Answers: when power first flows into or out
+# positions and velocities (8 runs). Answers: when power first flows into or out
 # of the source (totals: sign_changes, gross_supplied_J, gross_absorbed_J; ledger: the
 # sign of the source power over time). For every initial condition at once, see
 # pipeline.allocation.extreme_initial_conditions. The BPE counterpart is
