@@ -299,12 +299,9 @@ class ShareBounds:
 
 
 def share_bounds(allocation, *, primitive: str) -> ShareBounds:
-    """Bounds of a primitive's share of the initial energy over every initial state.
-
-    The eigenproblem ``W_p v = lambda E v`` on the range of ``E`` (the states that
-    store energy), as :func:`pipeline.energy.allocation.extreme_initial_conditions`
-    solves it (``analysis`` reads the store and imports no pipeline layer but
-    ``pipeline.io``; ``tests/test_sweep_figures.py`` checks the two agree).
+    """Bounds of a primitive's share of the initial energy over every initial state
+    (:func:`pipeline.energy.allocation.extreme_initial_conditions`, through
+    :mod:`pipeline.io.results`), with what a figure needs beside them.
 
     Parameters
     ----------
@@ -317,23 +314,13 @@ def share_bounds(allocation, *, primitive: str) -> ShareBounds:
     -------
     ShareBounds
     """
-    energy = np.asarray(allocation.stored_energy, dtype=float)
-    matrix = np.asarray(allocation.matrix(primitive), dtype=float)
-    diag = np.sqrt(np.clip(np.diag(energy), 0.0, None))
-    diag = np.where(diag > 0, diag, 1.0)
-    scaled = energy / np.outer(diag, diag)
-    mu, vecs = np.linalg.eigh(0.5 * (scaled + scaled.T))
-    keep = mu > 1e-12 * mu[-1]
-    basis = (vecs[:, keep] / np.sqrt(mu[keep])) / diag[:, None]
-    reduced = basis.T @ matrix @ basis
-    shares, coords = np.linalg.eigh(0.5 * (reduced + reduced.T))
-    states = (basis @ coords).T
-    weight = np.sqrt(np.clip(np.diag(energy), 0.0, None))
-    lead = np.argmax(np.abs(states * weight), axis=1)
-    states = states * np.sign(states[np.arange(states.shape[0]), lead])[:, None]
-    return ShareBounds(primitive=primitive, min_share=float(shares[0]), max_share=float(shares[-1]),
-                       min_state=states[0], max_state=states[-1], state_names=tuple(allocation.state_names),
-                       energy_diagonal=np.diag(energy).copy())
+    from pipeline.io.results import extreme_initial_conditions
+
+    extremes = extreme_initial_conditions(allocation=allocation, primitive=primitive)
+    return ShareBounds(primitive=primitive, min_share=float(extremes.shares[0]),
+                       max_share=float(extremes.shares[-1]), min_state=extremes.states[0],
+                       max_state=extremes.states[-1], state_names=tuple(extremes.state_names),
+                       energy_diagonal=np.diag(np.asarray(allocation.stored_energy, dtype=float)).copy())
 
 
 def resample_quadratic(
