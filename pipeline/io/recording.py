@@ -206,10 +206,6 @@ def magnitude_groups(peaks: Mapping[str, float], *, decades: int = DECADES_PER_V
     return groups
 
 
-def _span(values: Sequence[float]) -> str:
-    return f"{max(values):.2g}"
-
-
 def decimate(n: int, *, max_samples: int) -> np.ndarray:
     """At most ``max_samples`` indices of ``n`` samples, evenly spread, both ends kept."""
     if n <= max_samples:

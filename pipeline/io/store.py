@@ -548,8 +548,6 @@ class Store:
         pyarrow.Table
             Of :meth:`read_schema` (or ``columns``); empty for a table not written yet.
         """
-        import pyarrow.dataset as ds
-
         wanted = sorted(set(run_ids)) if run_ids is not None else None
         for attempt in range(SCAN_ATTEMPTS):
             dt = self.delta_table(table)
