@@ -202,8 +202,13 @@ def _voltage_states(*, n_modes: int, n_patches: int, circuit: CircuitSpec) -> di
     return states
 
 
-def _branch_currents(*, structure: Piezostructure, circuit: CircuitSpec, states: dict[int, int]) -> dict:
-    """Currents as (rate, value) row pairs: ``i = rate @ x' + value @ x`` [A]."""
+def _branch_currents(*, structure: Piezostructure, circuit: CircuitSpec, states: dict[int, int],
+                     n_ratio: float | np.ndarray) -> dict:
+    """Currents as (rate, value) row pairs: ``i = rate @ x' + value @ x`` [A].
+
+    ``n_ratio`` is the circuit's ``N`` or a column of them, shape (k, 1): rows that
+    depend on ``N`` then have shape (k, size), each the float operations of one ``N``.
+    """
     n = structure.n_modes
     size = 2 * n + 2 + len(circuit.open_patches)
     rdot = slice(n, 2 * n)
@@ -216,7 +221,7 @@ def _branch_currents(*, structure: Piezostructure, circuit: CircuitSpec, states:
     zero = np.zeros(size)
     v1 = unit(states[circuit.actuator])
     v2 = unit(states[circuit.sensor])
-    v_out = v1 / circuit.n_ratio
+    v_out = v1 / n_ratio
     currents = {}
     for patch, index in states.items():
         # q_p = Theta_p^T r + C_p v_p: current into the patch's terminal
@@ -242,30 +247,40 @@ def assemble_loop_descriptor(*, structure: Piezostructure, circuit: CircuitSpec)
     -------
     LoopDescriptor
     """
+    e, f, states = _assemble(structure=structure, circuit=circuit, n_ratio=circuit.n_ratio)
+    return LoopDescriptor(e=e, f=f, voltage_states=states)
+
+
+def _assemble(*, structure: Piezostructure, circuit: CircuitSpec,
+              n_ratio: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[int, int]]:
+    # E and F for one N (shape (size, size)) or for a column of them (n_ratio shape (k, 1),
+    # E and F shape (k, size, size)): the same float operations either way, so a root locus
+    # assembled at once equals one assembled N by N bit for bit.
     n = structure.n_modes
     states = _voltage_states(n_modes=n, n_patches=structure.n_patches, circuit=circuit)
     size = 2 * n + 2 + len(circuit.open_patches)
-    e = np.zeros((size, size))
-    f = np.zeros((size, size))
-    e[:n, :n] = np.eye(n)
-    f[:n, n : 2 * n] = np.eye(n)
-    e[n : 2 * n, n : 2 * n] = structure.mass
-    f[n : 2 * n, :n] = -structure.stiffness
-    f[n : 2 * n, n : 2 * n] = -structure.damping
+    stack = np.shape(n_ratio)[:1]  # () for one N, (k,) for a column of them
+    e = np.zeros(stack + (size, size))
+    f = np.zeros(stack + (size, size))
+    e[..., :n, :n] = np.eye(n)
+    f[..., :n, n : 2 * n] = np.eye(n)
+    e[..., n : 2 * n, n : 2 * n] = structure.mass
+    f[..., n : 2 * n, :n] = -structure.stiffness
+    f[..., n : 2 * n, n : 2 * n] = -structure.damping
     for patch, index in states.items():
-        f[n : 2 * n, index] = structure.coupling[:, patch]
-    i = _branch_currents(structure=structure, circuit=circuit, states=states)
+        f[..., n : 2 * n, index] = structure.coupling[:, patch]
+    i = _branch_currents(structure=structure, circuit=circuit, states=states, n_ratio=n_ratio)
 
     def put(row: int, terms: Sequence[tuple[float, str]]) -> None:
         # sum of signed currents = 0  ->  (rates) x' = -(values) x
-        e[row] = sum(sign * i[name][0] for sign, name in terms)
-        f[row] = -sum(sign * i[name][1] for sign, name in terms)
+        e[..., row, :] = sum(sign * i[name][0] for sign, name in terms)
+        f[..., row, :] = -sum(sign * i[name][1] for sign, name in terms)
 
     # node B: what the op-amp side delivers equals N times the actuator current
     put(
         2 * n,
         [
-            (circuit.n_ratio, f"patch{circuit.actuator}"),
+            (n_ratio, f"patch{circuit.actuator}"),
             (-1.0, "output"),
             (-1.0, "feedback_resistor"),
             (-1.0, "feedback_capacitor"),
@@ -283,7 +298,7 @@ def assemble_loop_descriptor(*, structure: Piezostructure, circuit: CircuitSpec)
     )
     for patch in sorted(circuit.open_patches):
         put(states[patch], [(1.0, f"patch{patch}")])
-    return LoopDescriptor(e=e, f=f, voltage_states=states)
+    return e, f, states
 
 
 def closed_loop_matrix(*, structure: Piezostructure, circuit: CircuitSpec) -> np.ndarray:
@@ -304,9 +319,10 @@ def closed_loop_matrix(*, structure: Piezostructure, circuit: CircuitSpec) -> np
 
 
 def _sort_poles(poles: np.ndarray) -> np.ndarray:
-    # MATLAB's sort of complex numbers (magnitude, then angle), as BEAM2.M's root locus
-    order = np.lexsort((np.angle(poles), np.abs(poles)))
-    return poles[order]
+    # MATLAB's sort of complex numbers (magnitude, then angle), as BEAM2.M's root locus;
+    # along the last axis, so a stack of pole sets is sorted set by set.
+    order = np.lexsort((np.angle(poles), np.abs(poles)), axis=-1)
+    return np.take_along_axis(poles, order, axis=-1)
 
 
 def closed_loop_poles(*, structure: Piezostructure, circuit: CircuitSpec) -> np.ndarray:
@@ -341,11 +357,13 @@ def root_locus(*, structure: Piezostructure, circuit: CircuitSpec, n_ratios: Seq
     poles : ndarray of complex, shape (len(n_ratios), n_states)
         Each row sorted by magnitude then angle [1/s].
     """
-    rows = [
-        closed_loop_poles(structure=structure, circuit=dataclasses.replace(circuit, n_ratio=float(ratio)))
-        for ratio in np.asarray(n_ratios, dtype=float).ravel()
-    ]
-    return np.array(rows)
+    ratios = np.asarray(n_ratios, dtype=float).ravel()
+    if not np.all(np.isfinite(ratios)) or np.any(ratios == 0):
+        raise ModelError("root locus turns ratios must be non-zero and finite")
+    # One assembly and one batched solve and eigenvalue call for the whole grid, instead
+    # of one of each per N (the same LAPACK calls, so the same poles).
+    e, f, _ = _assemble(structure=structure, circuit=circuit, n_ratio=ratios[:, None])
+    return _sort_poles(np.linalg.eigvals(np.linalg.solve(e, f)))
 
 
 def _max_real_part(structure: Piezostructure, circuit: CircuitSpec, ratio: float) -> float:
@@ -496,10 +514,12 @@ def sensor_bode_magnitude(
         raise ModelError(f"actuator index {actuator!r} does not name one of the {structure.n_patches} patches")
     sys = open_loop_state_space(structure=structure, sensor=sensor)
     eye = np.eye(sys.a.shape[0])
-    b = sys.b[:, actuator]
-    magnitude = np.array(
-        [abs((sys.c @ np.linalg.solve(2j * np.pi * f * eye - sys.a, b))[0]) for f in frequency_hz]
-    )
+    # Every frequency's (j w I - A) x = B_a in one batched solve: the same LAPACK call per
+    # frequency as a loop over them, without the loop. The output row stays one product per
+    # frequency, because a stacked product sums in another order (the last bit moves).
+    pencils = 2j * np.pi * frequency_hz[:, None, None] * eye - sys.a
+    response = np.linalg.solve(pencils, sys.b[:, actuator, None])[..., 0]
+    magnitude = np.array([abs((sys.c @ x)[0]) for x in response])
     return frequency_hz, magnitude
 
 
@@ -635,7 +655,7 @@ def build_loop_model(*, structure: Piezostructure, circuit: CircuitSpec) -> Plan
     a = np.linalg.solve(desc.e, desc.f)
     size = a.shape[0]
     states = desc.voltage_states
-    currents = _branch_currents(structure=structure, circuit=circuit, states=states)
+    currents = _branch_currents(structure=structure, circuit=circuit, states=states, n_ratio=circuit.n_ratio)
 
     def flow(name: str) -> np.ndarray:
         rate, value = currents[name]
