@@ -52,3 +52,16 @@ def run_cli(args: list[str], *, cwd: Path, env: dict | None = None, timeout: flo
     full_env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "0", **(env or {})}
     return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=cwd, env=full_env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Modules with the most ``slow`` tests first, each module's order kept.
+
+    ``make test`` spreads whole modules over the cores (pytest-xdist, ``--dist
+    loadfile``, so a module's fixtures are built once); starting the longest first keeps
+    one long module from running alone at the end.
+    """
+    slow: dict[str, int] = {}
+    for item in items:
+        slow[item.module.__name__] = slow.get(item.module.__name__, 0) + (item.get_closest_marker("slow") is not None)
+    items.sort(key=lambda item: -slow[item.module.__name__])

@@ -36,6 +36,7 @@ def drawn(analysis_store, tmp_path_factory):  # noqa: F811
     return report, out, ids
 
 
+@pytest.mark.slow
 def test_every_drawable_figure_is_written(drawn):
     report, out, _ = drawn
     assert not report.failed, report.failed

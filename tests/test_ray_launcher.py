@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from tests.conftest import run_cli
 from tests.test_sweeps import check_store_whole
 
 
+@pytest.mark.slow
 def test_small_sweep_through_the_ray_launcher_into_one_store(tmp_path):
     store = tmp_path / "store"
     proc = run_cli(

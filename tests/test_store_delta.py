@@ -428,6 +428,7 @@ def test_version_one_store_is_refused_until_migrated(base, tmp_path, capsys):
 
 
 # --------------------------------------------------------------------- 6. many processes
+@pytest.mark.slow
 def test_fifty_cli_processes_in_a_row_all_exit_zero(base, tmp_path):
     """25 SMD runs and 25 catalog calls (list, show, compact, vacuum), in two lanes of 25
     consecutive processes each: every one exits 0 (the delta-rs exit-time abort would be
@@ -546,6 +547,7 @@ MAINTAINER = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow
 def test_concurrent_writers_multiruns_maintenance_and_readers(tmp_path):
     from analysis.loaders import load_runs
 
@@ -670,6 +672,7 @@ def _kill_lane(kind: str, args: list[str], root: Path, *, tmp: Path, rng: random
     return notes
 
 
+@pytest.mark.slow
 def test_killed_runs_leave_no_partial_run_and_vacuum_leaves_no_orphan(tmp_path):
     from analysis.loaders import load_ledger, load_runs
 

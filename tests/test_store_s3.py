@@ -78,6 +78,7 @@ def s3(tmp_path_factory):
             server.wait()
 
 
+@pytest.mark.slow
 def test_multirun_on_two_workers_and_a_batch_into_s3(s3, tmp_path):
     from analysis.loaders import load_ledger, load_runs, load_totals
     from pipeline.io.store import Store

@@ -240,6 +240,7 @@ def test_sweep_panels_draw_one_line_per_point(sweep_store):
                                                                   "x0 = (-1 m, 1 m/s)"]
 
 
+@pytest.mark.slow
 def test_every_experiment_that_is_a_sweep_gets_its_sweep_figures(sweep_store, tmp_path):
     root, _ = sweep_store
     targets = _run_figure_targets(root, None)

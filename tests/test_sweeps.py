@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
+import pytest
 
 from analysis.loaders import load_ledger, load_runs, load_states, load_totals
 from pipeline.io.store import Store
@@ -47,6 +48,7 @@ def unreferenced_files(root: Path) -> list[str]:
     return extra
 
 
+@pytest.mark.slow
 def test_sixteen_job_joblib_multirun_into_one_store(tmp_path):
     store = tmp_path / "store"
     zetas = ",".join(f"{0.1 * i:.1f}" for i in range(16))
@@ -81,6 +83,7 @@ def test_two_identical_runs_at_once_are_both_kept(tmp_path):
     assert len(runs) == 3 and runs["config_json"].nunique() == 1
 
 
+@pytest.mark.slow
 def test_runs_killed_at_random_points_leave_no_partial_run(tmp_path):
     """SIGKILL runs at random moments (start-up, simulation, each table's write): the
     store always reads, and every run in it is whole."""
