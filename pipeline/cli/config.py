@@ -78,6 +78,30 @@ class BatchConfig:
 
 
 @dataclass
+class BufferConfig:
+    """The storage element beside each source (pipeline/energy/supply.py)."""
+
+    kind: str = "energy"  # capacitor | energy (pipeline.energy.supply.BufferKind)
+    capacitance_F: Optional[float] = None  # capacitor: capacitance [F]
+    voltage_V: Optional[float] = None  # capacitor: nominal voltage [V]; usable 1/2 C V^2
+    capacity_J: Optional[float] = None  # energy buffer: usable capacity [J]; null: unbounded
+
+
+@dataclass
+class SupplyConfig:
+    """Supply analysis of a run's sources: external energy with and without a buffer,
+    the smallest buffer, the peak external power (README "Supply analysis"). Off by
+    default: a run without it writes exactly what it wrote before."""
+
+    enabled: bool = False
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    efficiency: float = 1.0  # round trip, in (0, 1]; sqrt(efficiency) each way
+    # Ledger channels to analyse; null: every source primitive and the system's supply
+    # channels (the BPE's opamp_rails).
+    channels: Optional[list[str]] = None
+
+
+@dataclass
 class Config:
     system: Any = MISSING
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -88,6 +112,7 @@ class Config:
     experiment: Optional[str] = None  # set by conf/experiment/*.yaml
     sweep_id: Optional[str] = None  # set by the app for every job of one multirun
     batch: BatchConfig = field(default_factory=BatchConfig)
+    supply: SupplyConfig = field(default_factory=SupplyConfig)
 
 
 def register_configs() -> None:

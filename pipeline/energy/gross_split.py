@@ -743,3 +743,35 @@ def split_quadratic(
                                       trajectory=trajectory, grid=fine)
         positive[general], negative[general], changes[general] = pos, neg, ch
     return positive, negative, changes, crossings
+
+
+def cut_integrals(*, integrator: IntervalIntegrator, power: np.ndarray, starts: np.ndarray,
+                  offsets_s: np.ndarray) -> np.ndarray:
+    """Exact integrals of one quadratic channel from interval starts to offsets inside.
+
+    The route :func:`split_quadratic` cuts a crossed interval with (Lyapunov solution or
+    modal Gramian at each offset), for callers that need the energy at other instants
+    (:mod:`pipeline.energy.supply`: a buffer's emptying instant).
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+        The loop's; needs its modal decomposition.
+    power : ndarray, shape (nz, nz)
+        Symmetric power matrix over the loop state [W per squared state unit].
+    starts : ndarray, shape (U, nz)
+        Loop states at the starts of the intervals.
+    offsets_s : ndarray, shape (U,)
+        Offsets into each interval [s], in ``[0, period]``.
+
+    Returns
+    -------
+    ndarray, shape (U,)
+        ``int_0^t z^T Q z dt`` from each start [J].
+    """
+    starts = np.atleast_2d(np.asarray(starts, dtype=float))
+    offsets_s = np.asarray(offsets_s, dtype=float).reshape(-1)
+    if not offsets_s.size:
+        return np.zeros(0)
+    integral_at = _cut_integral(integrator=integrator, powers=[power])
+    return integral_at(np.zeros(offsets_s.size, dtype=int), np.arange(offsets_s.size), starts, offsets_s)

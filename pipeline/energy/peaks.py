@@ -491,3 +491,48 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
         peaks[c] = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal,
                                resets=loop_energy.loop.sampled, path=path).value
     return peaks
+
+
+def interior_stationary_points(*, integrator: IntervalIntegrator, signal: _Signal, path: ModalPath,
+                               intervals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every interior stationary point of a signal inside the given intervals, exactly.
+
+    The zeros of ``g'`` bracketed on the sub-steps :func:`signal_peak` uses and located
+    the same way (Newton's iteration safeguarded by bisection on the exact derivative),
+    without screening: a caller that needs the largest value over *part* of the horizon
+    (:mod:`pipeline.energy.supply`) takes the candidates inside that part.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+        The loop's (needs its eigendecomposition: ``path``).
+    signal : LinearSignal, QuadraticSignal or ConstantSourcePower
+    path : ModalPath
+    intervals : ndarray of int, shape (K,)
+        Intervals to search.
+
+    Returns
+    -------
+    interval : ndarray of int, shape (R,)
+    offset_s : ndarray, shape (R,)
+        Offset of each stationary point into its interval [s].
+    value : ndarray, shape (R,)
+        ``g`` there [signal units].
+    """
+    m, h = _grid(integrator=integrator)
+    offsets = h * np.arange(m + 1)
+    found = [(np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))]
+    intervals = np.asarray(intervals, dtype=int)
+    for lo in range(0, intervals.size, CHUNK_INTERVALS):
+        k = intervals[lo:lo + CHUNK_INTERVALS]
+        kk = np.repeat(k[:, None], m + 1, axis=1)
+        tt = np.broadcast_to(offsets, kk.shape)
+        _, g1, _ = signal.derivatives(*(s.reshape(-1, s.shape[-1]) for s in path.states(kk, tt)))
+        g1 = g1.reshape(kk.shape)
+        rows, cols = np.nonzero((np.sign(g1[:, :-1]) * np.sign(g1[:, 1:])) < 0)
+        if rows.size:
+            t, g = _stationary_points(signal=signal, path=path, k=k[rows], a=cols * h, b=(cols + 1) * h,
+                                      d_a=g1[rows, cols])
+            found.append((k[rows], t, g))
+    ks, ts, gs = (np.concatenate(parts) for parts in zip(*found))
+    return ks, ts, gs

@@ -9,6 +9,15 @@ Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table 
     totals/                one row per primitive
     states/                one row per sample and state/input channel
     allocation/            whole-transient energy matrices W_p (stable runs)
+    supply/                one row per analysed source: external energy with and
+                           without a buffer, smallest buffer, peak external power
+                           (runs with supply.enabled; README "Supply analysis")
+    supply_trace/          one row per analysed source and sample: the buffer's state
+                           of charge and the external supply's power
+    design/                one row per candidate of a design search (its run, the
+                           objective, feasibility, the optimum marked)
+    front/                 one row per candidate of a trade-off front (two objectives,
+                           Pareto-optimal and reference designs marked)
     <stage table>/         a system's stage outputs (System.stage_tables; the BPE's
                            root_locus, frequency_response, open_loop_poles, mode_shapes)
     recordings/<run_id>.rrd  the rerun recording (optional)
@@ -37,7 +46,7 @@ DEFAULT_STORE_ROOT = "outputs/store"
 
 
 #: The tables every run may write; systems add their stage tables (:func:`table_names`).
-CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation")
+CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation", "supply", "supply_trace", "design", "front")
 
 
 class StoreError(RuntimeError):
@@ -196,6 +205,84 @@ ALLOCATION_SCHEMA = pa.schema(
 )
 
 
+SUPPLY_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("primitive", pa.string()),
+        ("buffer_kind", pa.string()),
+        ("capacity_J", pa.float64()),  # null: unbounded
+        ("capacitance_F", pa.float64()),
+        ("voltage_V", pa.float64()),
+        ("efficiency", pa.float64()),
+        ("supplied_J", pa.float64()),
+        ("absorbed_J", pa.float64()),
+        ("external_energy_no_buffer_J", pa.float64()),
+        ("external_energy_J", pa.float64()),
+        ("saved_energy_J", pa.float64()),
+        ("saved_fraction", pa.float64()),
+        ("reusable_energy_J", pa.float64()),
+        ("min_buffer_J", pa.float64()),
+        ("min_capacitance_F", pa.float64()),
+        ("final_buffer_J", pa.float64()),
+        ("spilled_J", pa.float64()),
+        ("peak_power_no_buffer_W", pa.float64()),
+        ("peak_external_power_W", pa.float64()),
+        ("peak_external_time_s", pa.float64()),
+        ("breakpoints", pa.int64()),
+        ("exact", pa.bool_()),
+    ]
+)
+
+
+SUPPLY_TRACE_SCHEMA = pa.schema(
+    [
+        ("run_id", _CATEGORY),
+        ("primitive", _CATEGORY),
+        ("sample", pa.int64()),
+        ("time_s", pa.float64()),
+        ("source_power_W", pa.float64()),
+        ("buffer_energy_J", pa.float64()),
+        ("external_power_W", pa.float64()),
+        ("external_energy_J", pa.float64()),
+    ]
+)
+
+
+DESIGN_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("design_id", pa.string()),
+        ("candidate", pa.int64()),
+        ("parameters", pa.list_(pa.string())),
+        ("values", pa.list_(pa.float64())),
+        ("objective", pa.string()),
+        ("objective_value", pa.float64()),
+        ("violation", pa.float64()),
+        ("feasible", pa.bool_()),
+        ("optimum", pa.bool_()),
+        ("reference", pa.bool_()),
+    ]
+)
+
+
+FRONT_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("front_id", pa.string()),
+        ("candidate", pa.int64()),
+        ("parameters", pa.list_(pa.string())),
+        ("values", pa.list_(pa.float64())),
+        ("objective_x", pa.string()),
+        ("x_value", pa.float64()),
+        ("objective_y", pa.string()),
+        ("y_value", pa.float64()),
+        ("feasible", pa.bool_()),
+        ("pareto", pa.bool_()),
+        ("reference", pa.bool_()),
+    ]
+)
+
+
 #: The pinned schemas of the tables other than ``runs`` (whose columns depend on the
 #: registered systems: :func:`runs_schema`; both through :func:`table_schema`).
 SCHEMAS = {
@@ -203,6 +290,10 @@ SCHEMAS = {
     "totals": TOTALS_SCHEMA,
     "states": STATES_SCHEMA,
     "allocation": ALLOCATION_SCHEMA,
+    "supply": SUPPLY_SCHEMA,
+    "supply_trace": SUPPLY_TRACE_SCHEMA,
+    "design": DESIGN_SCHEMA,
+    "front": FRONT_SCHEMA,
 }
 
 

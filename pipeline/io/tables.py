@@ -239,6 +239,7 @@ def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], 
         columns = {"totals": result.totals_columns(run_id=run_id)}
         if result.allocation is not None:
             columns["allocation"] = result.allocation.to_columns(run_id=run_id)
+        columns |= result.supply_tables(run_id=run_id)
     else:
         columns = result.to_columns(run_id=run_id)
     columns |= result.stage_columns(run_id=run_id)

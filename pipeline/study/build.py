@@ -23,11 +23,12 @@ from pipeline.dynamics.loop import Loop, build_loop
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.integrator import IntegratorError
 from pipeline.energy.loop_energy import LoopEnergy
+from pipeline.energy.supply import SupplyError, buffer_from_config
 from pipeline.systems import get_system
 from pipeline.systems.base import SystemParts
 
 
-InputError = (ModelError, ControllerError, SimulationError)
+InputError = (ModelError, ControllerError, SimulationError, SupplyError)
 
 
 @dataclass(frozen=True)
@@ -228,6 +229,23 @@ def _check_controller(ctl: Mapping) -> None:
             raise ControllerError(f"controller.{key} must hold finite numbers, got {values}")
 
 
+def _check_supply(plain: Mapping, *, plugin, model: PlantModel) -> None:
+    """The ``supply`` block (when enabled): its buffer, efficiency and channel names
+    (primitives of the model or supply channels the system appends)."""
+    supply = plain.get("supply") or {}
+    if not supply.get("enabled", False):
+        return
+    buffer_from_config(supply)
+    names = supply.get("channels")
+    if names is None:
+        return
+    known = [p.name for p in model.primitives] + list(getattr(plugin, "supply_channels", ()))
+    for name in names:
+        if name not in known:
+            raise SupplyError(f"supply.channels: no channel {name!r} in the {plugin.name} model "
+                              f"(channels: {', '.join(known)})")
+
+
 def _check_model_finite(model: PlantModel) -> None:
     for prim in model.primitives:
         matrices = [prim.power] + ([prim.storage] if prim.storage is not None else [])
@@ -269,6 +287,7 @@ def _checked_parts(plain: Mapping, *, tables_held: int = 1,
             f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
         )
     _check_controller(plain["controller"])
+    _check_supply(plain, plugin=plugin, model=model)
     return plugin, parts, horizon, samples
 
 

@@ -72,6 +72,9 @@ class StudyResult:
     stage_tables: dict = field(default_factory=dict)
     extra_states: dict = field(default_factory=dict)
     allocation: Any = None
+    #: The supply analysis of the run's sources (:mod:`pipeline.energy.supply`), when
+    #: ``supply.enabled``; None otherwise.
+    supply: Any = None
     #: ENERGY1A.M's sampled 1 % settling time [s] (the thesis' comparison figure).
     settling_time_sampled_s: float | None = None
     #: Every channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,).
@@ -250,7 +253,18 @@ class StudyResult:
         }
         if self.allocation is not None:
             columns["allocation"] = self.allocation.to_columns(run_id=run_id)
+        columns |= self.supply_tables(run_id=run_id)
         return columns
+
+    def supply_tables(self, *, run_id: str) -> dict[str, dict]:
+        """The ``supply`` and ``supply_trace`` tables as columns (none when the run has
+        no supply analysis)."""
+        if self.supply is None:
+            return {}
+        from pipeline.energy.supply import supply_columns, supply_trace_columns
+
+        return {"supply": supply_columns(self.supply, run_id=run_id),
+                "supply_trace": supply_trace_columns(self.supply, run_id=run_id)}
 
     def stage_columns(self, *, run_id: str) -> dict[str, dict]:
         """The system's stage tables (root locus, frequency response, ...) as columns,
@@ -326,6 +340,7 @@ def execute_study(study: Study) -> StudyResult:
     peaks, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory, ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")
+    supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks)
     return StudyResult(
         study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=status,
         status_detail="; ".join(notes), settling_time_s=settling, settling_time_sampled_s=settling_sampled,
@@ -334,7 +349,23 @@ def execute_study(study: Study) -> StudyResult:
         stage_tables=extras.tables if extras else {},
         extra_states=extras.extra_states if extras else {},
         allocation=allocation,
+        supply=supply,
     )
+
+
+def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, peaks: np.ndarray | None):
+    """The run's supply analysis (:mod:`pipeline.energy.supply`) when ``supply.enabled``
+    (its configuration was validated with the study), else None. An overflowed run has
+    none: its energies have no meaning."""
+    supply_cfg = study.config.get("supply") or {}
+    if not supply_cfg.get("enabled", False) or trajectory.overflowed:
+        return None
+    from pipeline.energy.supply import analyse_supply, buffer_from_config, supply_channels
+
+    channels = supply_channels(ledger=ledger, names=supply_cfg.get("channels"),
+                               extra=getattr(get_system(study.system), "supply_channels", ()))
+    return analyse_supply(loop_energy=study.loop_energy, trajectory=trajectory, ledger=ledger,
+                          buffer=buffer_from_config(supply_cfg), channels=channels, peaks_W=peaks)
 
 
 def _exact_peaks_and_settling(*, study: Study, trajectory: Trajectory,

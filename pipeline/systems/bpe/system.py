@@ -79,6 +79,9 @@ class BPESystem:
         RunField("actuator_patch", I, "actuator patch (1-based)"),
         RunField("open_patches", T, "open-circuit patches (1-based, comma-separated)"),
     )
+    #: Appended ledger channels that are an external supply (the supply analysis covers
+    #: them beside the source primitives): the constant-source op-amp model's rails.
+    supply_channels = ("opamp_rails",)
     stage_tables = {
         "root_locus": (
             RunField("n_ratio", F, "turns ratio N [-]"),
