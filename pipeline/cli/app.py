@@ -117,6 +117,8 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
+    if _design_objective(cfg):
+        return _run_design(cfg)
     if _batch_parameter(cfg):
         return _run_batch(cfg)
     study = build_study(cfg)
@@ -212,6 +214,51 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
 def _batch_parameter(cfg: Any) -> str | None:
     batch = cfg.get("batch") if hasattr(cfg, "get") else None
     return batch.get("parameter") if batch else None
+
+
+def _design_objective(cfg: Any) -> str | None:
+    design = cfg.get("design") if hasattr(cfg, "get") else None
+    return design.get("objective") if design else None
+
+
+def _run_design(cfg: Any) -> dict[str, Any]:
+    from pipeline.cli.design import run_design
+    from pipeline.io.schema import SCHEMA_VERSION
+    from pipeline.study.build import _to_plain
+
+    plain = _to_plain(cfg)
+    overrides, _ = _hydra_runtime()
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "experiment": plain.get("experiment"),
+        "overrides": overrides,
+        "code_version": code_version(),
+        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
+    }
+    try:
+        out = run_design(plain, meta=meta)
+    except OSError as exc:
+        raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {_one_line(exc)} "
+                          f"(nothing of it was kept)") from exc
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
+    lines = [f"design {out['design_id']}: {out['candidates']} candidates of {', '.join(out['parameters'])} "
+             f"({tally}) in {out['store']}"]
+    if out["front"]:
+        lines.append(f"  front: {out['pareto']} Pareto-optimal candidates (table front)")
+    elif out["optimum"] is not None:
+        values = ", ".join(f"{v:.6g}" for v in out["optimum"]["values"])
+        lines.append(f"  optimum: {values} -> {out['objective']} = {out['optimum']['objective']:.6g} "
+                     f"(run {out['optimum']['run_id']}; table design)")
+    else:
+        lines.append("  optimum: none of the candidates is feasible")
+    if out["reference"] is not None:
+        ref = out["reference"]
+        on_front = "" if ref["pareto"] is None else (" on the front" if ref["pareto"] else " off the front")
+        lines.append(f"  reference design: {out['objective']} = {ref['objective']:.6g}{on_front} "
+                     f"(run {ref['run_id']})")
+    lines.append(f"  load them: analysis.load_runs('{out['store']}', sweep_id='{out['design_id']}')")
+    print("\n".join(lines))
+    return out
 
 
 def _run_batch(cfg: Any) -> dict[str, Any]:
@@ -551,7 +598,12 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             except StoreError as exc:
                 raise BadInput(f"{exc}{where}") from None
             try:
-                if cfg.batch.parameter:
+                if cfg.design.objective:
+                    from pipeline.cli.design import validate_design
+                    from pipeline.study.build import _to_plain
+
+                    validate_design(_to_plain(cfg))
+                elif cfg.batch.parameter:
                     from pipeline.cli.batch import validate_batch
                     from pipeline.study.build import _to_plain
 

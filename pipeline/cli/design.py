@@ -1,0 +1,121 @@
+"""Design studies and trade-off fronts from the command line (README "Energy-aware design").
+
+``python -m pipeline +experiment=design_smd_lqr`` searches the parameters the
+``design`` block names (:mod:`pipeline.study.design`) and writes every evaluated
+candidate as a run of one sweep (``sweep_id`` and ``batch_id``: the design's id,
+``job_num``: the candidate's index), in one commit per table as a batch does
+(:mod:`pipeline.cli.batch`), then the ``design`` table (a search: one row per candidate,
+the optimum marked ``optimum``) or the ``front`` table (a front: both objectives, the
+Pareto-optimal candidates marked ``pareto``, the reference design ``reference``). No
+recordings are written for a design study.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import pyarrow as pa
+
+from pipeline.study.design import DesignError, design_spec
+
+
+log = logging.getLogger(__name__)
+
+
+def validate_design(plain: dict) -> None:
+    """Check a design study before any work: its ``design`` block, its constraint
+    columns, and the studies at both ends of every parameter's bounds.
+
+    Raises
+    ------
+    DesignError, ModelError, ControllerError, SimulationError
+        One line naming what is wrong.
+    """
+    from pipeline.io.schema import runs_schema
+    from pipeline.study.build import InputError, build_study
+    from pipeline.study.design import Evaluator
+
+    spec = design_spec(plain)
+    known = set(runs_schema().names)
+    for name in spec.constraints:
+        if name not in known:
+            raise DesignError(f"design.constraints.{name}: not a runs-table column (e.g. settling_time_1pct_s, "
+                              f"peak_input, actuator_peak_voltage_V, opamp_peak_power_W)")
+    evaluator = Evaluator(plain=plain, spec=spec, sweep_id="validate", execute=lambda cfg: None)
+    corners = [tuple(p.lower for p in spec.parameters), tuple(p.upper for p in spec.parameters)]
+    if spec.reference is not None:
+        corners.append(spec.reference)
+    for values in corners:
+        try:
+            build_study(evaluator.config_of(values))
+        except InputError as exc:
+            where = ", ".join(f"{p.key}={v:g}" for p, v in zip(spec.parameters, values))
+            raise DesignError(f"design candidate ({where}): {exc}") from None
+
+
+def _table(columns: dict, name: str) -> pa.Table:
+    from pipeline.io.schema import table_schema
+    from pipeline.io.tables import finite_or_null
+
+    schema = table_schema(name)
+    arrays = [finite_or_null(pa.array(list(columns[f.name]), type=f.type)) for f in schema]
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
+    """Run a design study and write it to the store.
+
+    Parameters
+    ----------
+    plain : dict
+        The resolved configuration with ``design.objective`` set.
+    meta : dict
+        Run metadata shared by every candidate (code version, overrides, ...).
+
+    Returns
+    -------
+    dict
+        ``design_id``, ``candidates``, ``statuses``, ``store``, ``optimum`` (the
+        optimum's run id and values, None for a front or when none is feasible),
+        ``pareto`` (how many candidates are Pareto-optimal).
+    """
+    from pipeline.cli.batch import BatchPoint, _collect
+    from pipeline.io.store import new_run_id, store_for_writing
+    from pipeline.io.tables import runs_table
+    from pipeline.study.build import build_study
+    from pipeline.study.design import design_columns, front_columns, run_design_study
+    from pipeline.study.result import execute_study
+
+    store = store_for_writing(plain["store"])
+    design_id = plain.get("sweep_id") or "design-" + new_run_id()
+    outcome = run_design_study(plain=plain, sweep_id=design_id, execute=lambda cfg: execute_study(build_study(cfg)))
+    run_ids = [new_run_id() for _ in outcome.candidates]
+    points = [BatchPoint(index=c.index, value=c.values[0], run_id=run_id, result=c.result)
+              for c, run_id in zip(outcome.candidates, run_ids)]
+    rows: list[dict] = []
+    configs: list[dict] = []
+    statuses: dict[str, int] = {}
+    writer = store.open_run(run_id=design_id)
+    try:
+        _collect(iter(points), meta={**meta, "recording_path": None}, batch_id=design_id, writer=writer, rows=rows,
+                 configs=configs, statuses=statuses)
+        if outcome.spec.front:
+            writer.append("front", _table(front_columns(outcome, run_ids=run_ids, front_id=design_id), "front"))
+        else:
+            writer.append("design", _table(design_columns(outcome, run_ids=run_ids, design_id=design_id), "design"))
+        writer.commit(runs=runs_table(rows, configs=configs))
+    except BaseException:
+        writer.abort()
+        raise
+    optimum = None
+    if outcome.optimum is not None:
+        optimum = {"run_id": run_ids[outcome.optimum.index], "values": list(outcome.optimum.values),
+                   "objective": outcome.optimum.objective}
+    log.info("design %s: %d candidates written to %s", design_id, len(points), store.root)
+    return {"design_id": design_id, "candidates": len(points), "statuses": statuses, "store": str(store.root),
+            "optimum": optimum, "pareto": int(outcome.pareto.sum()), "front": outcome.spec.front,
+            "parameters": [p.key for p in outcome.spec.parameters], "objective": outcome.spec.objective.value,
+            "reference": next(({"run_id": run_ids[c.index], "objective": c.objective, "second": c.second,
+                                "pareto": bool(outcome.pareto[c.index]) if outcome.spec.front else None}
+                               for c in outcome.candidates if c.reference), None)}
