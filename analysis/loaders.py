@@ -430,3 +430,57 @@ __all__ = [
     "load_open_loop_poles",
     "load_mode_shapes",
 ]
+
+
+def load_supply(root: Root, *, run_ids: Iterable[str] | None = None, primitives: str | Iterable[str] | None = None,
+                storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """The supply analysis of runs made with ``supply.enabled`` (the ``supply`` table;
+    README "Supply analysis"): one row per run and analysed source.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``primitive``, ``buffer_kind``, ``capacity_J`` [J] (NaN: unbounded),
+        ``capacitance_F`` [F], ``voltage_V`` [V], ``efficiency`` [-] (round trip),
+        ``supplied_J`` / ``absorbed_J`` (gross) [J], ``external_energy_no_buffer_J`` and
+        ``external_energy_J`` (with the buffer) [J], ``saved_energy_J`` [J],
+        ``saved_fraction`` [-], ``reusable_energy_J`` (what an unbounded buffer saves) [J],
+        ``min_buffer_J`` (the smallest buffer that saves that) [J], ``min_capacitance_F``
+        [F], ``final_buffer_J``, ``spilled_J`` [J], ``peak_power_no_buffer_W`` and
+        ``peak_external_power_W`` [W], ``peak_external_time_s`` [s], ``breakpoints``,
+        ``exact``.
+    """
+    return _load_run_table(root, table="supply", run_ids=run_ids, selector=("primitive", primitives),
+                           filters=None, columns=None, storage_options=storage_options)
+
+
+def load_supply_trace(root: Root, *, run_ids: Iterable[str] | None = None,
+                      primitives: str | Iterable[str] | None = None,
+                      storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """The buffer's course at the samples (the ``supply_trace`` table): ``time_s`` [s],
+    ``source_power_W`` (positive out of the source) [W], ``buffer_energy_J`` (state of
+    charge) [J], ``external_power_W`` [W], ``external_energy_J`` (cumulative) [J]."""
+    frame = _load_run_table(root, table="supply_trace", run_ids=run_ids, selector=("primitive", primitives),
+                            filters=None, columns=None, storage_options=storage_options)
+    return frame.sort_values(["run_id", "primitive", "sample"], kind="stable").reset_index(drop=True)
+
+
+def load_design(root: Root, *, design_id: str | None = None,
+                storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """Candidates of design studies (the ``design`` table; README "Energy-aware design"):
+    ``design_id``, ``candidate``, ``parameters`` / ``values`` (the searched keys and
+    their values), ``objective``, ``objective_value`` [its unit], ``violation`` [-],
+    ``feasible``, ``optimum`` (the study's answer), ``reference``."""
+    frame = _load_run_table(root, table="design", run_ids=None, selector=("design_id", design_id),
+                            filters=None, columns=None, storage_options=storage_options)
+    return frame.sort_values(["design_id", "candidate"], kind="stable").reset_index(drop=True)
+
+
+def load_front(root: Root, *, front_id: str | None = None,
+               storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """Candidates of trade-off fronts (the ``front`` table): ``objective_x`` / ``x_value``,
+    ``objective_y`` / ``y_value``, ``feasible``, ``pareto`` (non-dominated, both
+    minimised), ``reference`` (the thesis' design), ``parameters`` / ``values``."""
+    frame = _load_run_table(root, table="front", run_ids=None, selector=("front_id", front_id),
+                            filters=None, columns=None, storage_options=storage_options)
+    return frame.sort_values(["front_id", "candidate"], kind="stable").reset_index(drop=True)

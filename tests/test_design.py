@@ -1,0 +1,104 @@
+"""Energy-aware design and trade-off fronts (issue 17, items 2-4): the optimiser against
+a brute-force grid on the SMD with one free weight, the closed-form worst case, the
+Pareto mask, the store's rows, and refused bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis.loaders import load_design, load_runs
+from pipeline.cli.app import main
+from pipeline.study.build import build_study
+from pipeline.study.design import DesignObjective, objective_value, pareto_mask, run_design_study
+from pipeline.study.result import execute_study
+from tests.conftest import smd_config, snapshot
+
+
+def _execute(cfg):
+    return execute_study(build_study(cfg))
+
+
+def _design_config(**design):
+    cfg = smd_config(ic__x0=[-1.0, -0.5])
+    cfg["design"] = {"objective": "external_energy", "parameters": [{"key": "controller.r", "lower": 0.1,
+                                                                     "upper": 10.0, "log": True}],
+                     "method": "bounded", "constraints": {"settling_time_1pct_s": 3.0}, **design}
+    return cfg
+
+
+def test_the_bounded_search_finds_the_grid_minimum_of_one_free_weight():
+    # External energy falls with R, the settling time rises: the optimum is the largest R
+    # that settles within 3 s. A 61-point log grid brackets it to 10^(2/60) = 8 %.
+    grid = run_design_study(plain=_design_config(method="grid", grid_points=61), sweep_id="g", execute=_execute)
+    found = run_design_study(plain=_design_config(xatol=1e-5), sweep_id="s", execute=_execute)
+    best_grid, best = grid.optimum, found.optimum
+    assert best is not None and best_grid is not None and best.feasible
+    r_grid, r_opt = best_grid.values[0], best.values[0]
+    step = 2.0 / 60  # grid spacing in log10(R)
+    # The optimiser's point lies between the grid's best and the next (infeasible) point,
+    # and it is at least as good as the grid's best.
+    assert 0.0 <= math.log10(r_opt) - math.log10(r_grid) <= step
+    assert best.objective <= best_grid.objective * (1 + 1e-12)
+    # Tolerance: the boundary located to xatol = 1e-5 in log10(R): the point just past it
+    # (the smallest infeasible R evaluated) is within 3e-5 of the optimum.
+    infeasible = [c.values[0] for c in found.candidates if not c.feasible and c.values[0] > r_opt]
+    assert math.log10(min(infeasible)) - math.log10(r_opt) < 3e-5
+    assert best.result.settling_time_s <= 3.0
+
+
+def test_the_worst_absorbed_share_is_the_closed_form_extreme_over_every_unit_energy_state():
+    result = _execute(smd_config())
+    worst = objective_value(result, DesignObjective.WORST_ABSORBED_SHARE)
+    alloc = result.allocation
+    # Brute force over the unit-energy ellipse of the 2-state SMD (1 deg steps).
+    theta = np.radians(np.arange(0.0, 180.0, 0.25))
+    states = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    states /= np.sqrt(alloc.initial_energy(states))[:, None]
+    absorbed = -alloc.split(states)[:, alloc.index("force")]
+    assert absorbed.max() <= worst * (1 + 1e-12)
+    assert absorbed.max() == pytest.approx(worst, rel=1e-5)
+    assert 0.78 < worst < 0.79  # 0.7834 for dlqr Q = I, R = 1, zeta = 0.15 (a run's own figure)
+
+
+def test_pareto_mask_keeps_the_non_dominated_points_and_ties():
+    x = np.array([1.0, 2.0, 3.0, 2.0, 1.0, np.nan, 0.5])
+    y = np.array([5.0, 3.0, 1.0, 4.0, 5.0, 0.0, 9.0])
+    feasible = np.array([True, True, True, True, True, True, False])
+    np.testing.assert_array_equal(pareto_mask(x, y, feasible), [True, True, True, False, True, False, False])
+
+
+def test_a_design_study_writes_every_candidate_as_a_run_of_one_sweep(tmp_path, capsys):
+    root = tmp_path / "store"
+    main(["+experiment=design_smd_lqr", "design.xatol=0.01", f"store.root={root}",
+          f"hydra.run.dir={tmp_path / 'hydra'}"])
+    out = capsys.readouterr().out
+    assert "optimum:" in out and "reference design:" in out
+    design = load_design(root)
+    runs = load_runs(root)
+    assert len(design) == len(runs) and set(design["run_id"]) == set(runs["run_id"])
+    assert runs["sweep_id"].nunique() == 1 and design["design_id"].iloc[0] == runs["sweep_id"].iloc[0]
+    assert design["optimum"].sum() == 1 and design["reference"].sum() == 1
+    best = design[design["optimum"]].iloc[0]
+    feasible = design[design["feasible"]]
+    assert best["objective_value"] == feasible["objective_value"].min()
+    optimum_run = runs.set_index("run_id").loc[best["run_id"]]
+    assert optimum_run["settling_time_1pct_s"] <= 3.0
+    assert optimum_run["controller.r"] == pytest.approx(best["values"][0])
+
+
+@pytest.mark.parametrize("override, says", [
+    ("design.objective=cheapest", "design.objective must be one of external_energy"),
+    ("design.method=annealing", "design.method must be one of bounded"),
+    ("+design.constraints.nosuch_s=1.0", "design.constraints.nosuch_s: not a runs-table column"),
+])
+def test_bad_design_input_is_one_line_and_writes_nothing(override, says, tmp_path, capsys):
+    root = tmp_path / "store"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["+experiment=design_smd_lqr", override, f"store.root={root}", f"hydra.run.dir={tmp_path / 'h'}"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and says in err, err
+    assert snapshot(root) == {}
