@@ -60,8 +60,9 @@ from analysis import plots
 from analysis.crossover import crossover_from_sweep
 from analysis.frames import (ROUNDING_RTOL, energy_budget, energy_shares, order_primitives, pivot_ledger,
                              primitive_kinds, resample_quadratic, share_bounds, sweep_frame)
-from analysis.loaders import (load_energy_allocation, load_ledger, load_mode_shapes, load_open_loop_poles,
-                              load_root_locus, load_runs, load_states, load_totals)
+from analysis.loaders import (load_energy_allocation, load_front, load_ledger, load_mode_shapes,
+                              load_open_loop_poles, load_root_locus, load_runs, load_states, load_supply,
+                              load_supply_trace, load_totals)
 from analysis.selection import (latest_experiment_sweep, read_config, read_config_value, read_poles,
                                 select_latest_run, select_latest_sweep, sweep_members, swept_parameters, x0_key)
 from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
@@ -285,6 +286,112 @@ def draw_fig4_1(*, root: Path) -> "Figure":
     """Thesis Fig. 4.1 from the latest ``fig4_1`` run."""
     return _draw_smd_power_energy(root=root, experiment="fig4_1", figure="4.1",
                                   what="SMD power and energy under dlqr")
+
+
+# --------------------------------------------------------------------- supply (issue 17)
+def _has_supply(run: pd.Series) -> bool:
+    return bool(run.get("supply.enabled")) is True
+
+
+def _draw_supply(*, root: Path, experiments: Sequence[str], primitive: str | None, what: str,
+                 predicate: Callable[[pd.Series], bool] | None = None, hint: str) -> "Figure":
+    """A run's source with its buffer (README "Supply analysis"): the latest run of
+    ``experiments`` made with ``supply.enabled``."""
+    run = pick_run(root, experiments=experiments,
+                   predicate=lambda r: _has_supply(r) and (predicate is None or predicate(r)), hint=hint)
+    summary = load_supply(root, run_ids=[run["run_id"]])
+    if summary.empty:
+        raise MissingRunError(hint)
+    row = summary[summary["primitive"] == primitive].iloc[0] if primitive else summary.iloc[0]
+    trace = load_supply_trace(root, run_ids=[run["run_id"]], primitives=[row["primitive"]])
+    capacity = row["capacity_J"]
+    buffer = "an unbounded buffer" if not np.isfinite(capacity) else f"a buffer of {plots.format_quantity(capacity, unit='J')}"
+    caption = (f"{describe_run(run)}. {row['primitive']}: external energy "
+               f"{plots.format_quantity(row['external_energy_no_buffer_J'], unit='J')} without a buffer, "
+               f"{plots.format_quantity(row['external_energy_J'], unit='J')} with {buffer} "
+               f"(round trip {100 * row['efficiency']:.0f} %): saves "
+               f"{plots.format_quantity(row['saved_energy_J'], unit='J')}; the smallest buffer that saves all it can "
+               f"holds {plots.format_quantity(row['min_buffer_J'], unit='J')}. Peak external power "
+               f"{plots.format_quantity(row['peak_power_no_buffer_W'], unit='W')} without, "
+               f"{plots.format_quantity(row['peak_external_power_W'], unit='W')} with the buffer (exact between samples).")
+    return plots.plot_supply(trace=trace, summary=row.to_dict(), title=f"Supply with a buffer: {what}",
+                             caption=caption)
+
+
+def _supply_hint(args: str) -> str:
+    return f"run `python -m pipeline {args}` first"
+
+
+@register_figure("supply_fig4_1", title="SMD Fig. 4.1 case: the force source with a buffer beside it")
+def draw_supply_fig4_1(*, root: Path) -> "Figure":
+    """Fig. 4.1's run with ``supply.enabled``: how much a buffer saves."""
+    return _draw_supply(root=root, experiments=("fig4_1",), primitive="force", what="SMD, Fig. 4.1 case",
+                        hint=_supply_hint("+experiment=fig4_1 supply.enabled=true supply.efficiency=0.81"))
+
+
+@register_figure("supply_fig4_4", title="SMD Fig. 4.4 case: the force source with a buffer beside it")
+def draw_supply_fig4_4(*, root: Path) -> "Figure":
+    """Fig. 4.4's run with ``supply.enabled``."""
+    return _draw_supply(root=root, experiments=("fig4_4",), primitive="force", what="SMD, Fig. 4.4 case",
+                        hint=_supply_hint("+experiment=fig4_4 supply.enabled=true supply.efficiency=0.81"))
+
+
+@register_figure("supply_bpe_variable_source",
+                 title="BPE closed loop, variable-source op-amp: its internal source with a buffer")
+def draw_supply_bpe_variable_source(*, root: Path) -> "Figure":
+    """The ``supply_bpe`` run with the variable-source op-amp model."""
+    return _draw_supply(root=root, experiments=("supply_bpe",), primitive="opamp_source",
+                        what="BPE, variable-source op-amp (N = -5)",
+                        predicate=lambda r: _opamp_model(r) in (None, "variable_source"),
+                        hint=_supply_hint("+experiment=supply_bpe system/opamp=variable_source"))
+
+
+@register_figure("supply_bpe_constant_source",
+                 title="BPE closed loop, constant-source op-amp: its rails with a buffer")
+def draw_supply_bpe_constant_source(*, root: Path) -> "Figure":
+    """The ``supply_bpe`` run with the constant-source op-amp model (its rails)."""
+    return _draw_supply(root=root, experiments=("supply_bpe",), primitive="opamp_rails",
+                        what="BPE, constant-source op-amp rails (N = -5)",
+                        predicate=lambda r: _opamp_model(r) == "constant_source",
+                        hint=_supply_hint("+experiment=supply_bpe system/opamp=constant_source"))
+
+
+def _draw_front(*, root: Path, experiment: str, what: str, parameter_label: str) -> "Figure":
+    """The newest front of ``experiment`` (its runs' sweep)."""
+    runs = load_runs(root, columns=["run_id", "experiment", "sweep_id", "created_utc"])
+    runs = runs[runs["experiment"] == experiment]
+    if runs.empty:
+        raise MissingRunError(experiment_hint((experiment,)))
+    front_id = runs.sort_values("created_utc").iloc[-1]["sweep_id"]
+    front = load_front(root, front_id=front_id)
+    if front.empty:
+        raise MissingRunError(experiment_hint((experiment,)))
+    ref = front[front["reference"]]
+    placed = ""
+    if not ref.empty:
+        r = ref.iloc[0]
+        placed = (f" The thesis' design: {r['objective_x']} {r['x_value']:.4g}, {r['objective_y']} "
+                  f"{plots.format_quantity(r['y_value'], unit='J')}, "
+                  f"{'on' if r['pareto'] else 'off'} the front.")
+    caption = (f"Front {front_id}: {len(front)} candidates of {', '.join(front['parameters'].iloc[0])}, "
+               f"{int(front['pareto'].sum())} Pareto-optimal (both minimised).{placed}")
+    return plots.plot_front(front=front, title=f"Trade-off front: {what}", x_label="1 % energy settling time",
+                            y_label="external supply energy (gross supplied)", parameter_label=parameter_label,
+                            caption=caption)
+
+
+@register_figure("front_smd_lqr", title="SMD dlqr family: settling time against external supply energy")
+def draw_front_smd_lqr(*, root: Path) -> "Figure":
+    """The newest ``front_smd_lqr`` front."""
+    return _draw_front(root=root, experiment="front_smd_lqr", what="SMD dlqr (Q = I), R from 0.01 to 100",
+                       parameter_label="R [1/N^2]")
+
+
+@register_figure("front_bpe", title="BPE turns ratio N: settling time against the op-amp's external energy")
+def draw_front_bpe(*, root: Path) -> "Figure":
+    """The newest ``front_bpe`` front."""
+    return _draw_front(root=root, experiment="front_bpe", what="BPE turns ratio N from -40 to -1",
+                       parameter_label="turns ratio N [-]")
 
 
 @register_figure("fig4_2", title="SMD power and energy without damping (zeta = 0)")
