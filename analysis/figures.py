@@ -289,6 +289,13 @@ def draw_fig4_1(*, root: Path) -> "Figure":
 
 
 # --------------------------------------------------------------------- supply (issue 17)
+#: Figures of runs made with ``supply.enabled`` and of design fronts: a default store
+#: has none, so they are skipped with the command that makes their runs
+#: (tests/test_supply.py and tests/test_design.py draw them).
+SUPPLY_AND_DESIGN_FIGURES = ("supply_fig4_1", "supply_fig4_4", "supply_bpe_variable_source",
+                             "supply_bpe_constant_source", "front_smd_lqr", "front_bpe")
+
+
 def _has_supply(run: pd.Series) -> bool:
     return bool(run.get("supply.enabled")) is True
 

@@ -102,3 +102,24 @@ def test_bad_design_input_is_one_line_and_writes_nothing(override, says, tmp_pat
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and says in err, err
     assert snapshot(root) == {}
+
+
+def test_a_front_marks_the_pareto_set_and_places_the_reference(tmp_path, capsys):
+    from analysis.figures import draw_front_smd_lqr
+    from analysis.loaders import load_front
+
+    root = tmp_path / "store"
+    main(["+experiment=front_smd_lqr", "design.grid_points=3", f"store.root={root}",
+          f"hydra.run.dir={tmp_path / 'hydra'}"])
+    assert "Pareto-optimal" in capsys.readouterr().out
+    front = load_front(root)
+    assert len(front) == 4 and front["reference"].sum() == 1
+    ref = front[front["reference"]].iloc[0]
+    assert ref["values"][0] == 1.0 and ref["objective_x"] == "settling_time"
+    # R = 1 is a grid point too: the reference and it are the same design, both on the front.
+    twin = front[(~front["reference"]) & front["values"].map(lambda v: v[0] == 1.0)].iloc[0]
+    assert ref["pareto"] and twin["pareto"] and ref["y_value"] == twin["y_value"]
+    expected = pareto_mask(front["x_value"].to_numpy(float), front["y_value"].to_numpy(float),
+                           front["feasible"].to_numpy(bool))
+    np.testing.assert_array_equal(front["pareto"].to_numpy(bool), expected)
+    assert "on the front" in " ".join(t.get_text() for t in draw_front_smd_lqr(root=root).texts)

@@ -175,3 +175,15 @@ def test_buffer_rejects_bad_values_directly():
         Buffer(kind=BufferKind.ENERGY, capacity_J=-1.0, efficiency=1.0)
     with pytest.raises(SupplyError):
         buffer_from_config({"buffer": {"kind": "energy", "capacity_J": float("nan")}, "efficiency": 1.0})
+
+
+def test_the_supply_figure_is_drawn_from_the_store(tmp_path):
+    from analysis.figures import draw_supply_fig4_4
+
+    root = tmp_path / "store"
+    main(["+experiment=fig4_4", "supply.enabled=true", "supply.efficiency=0.81", f"store.root={root}",
+          "recording=off", f"hydra.run.dir={tmp_path / 'hydra'}"])
+    fig = draw_supply_fig4_4(root=root)
+    caption = " ".join(" ".join(t.get_text() for t in fig.texts).split())
+    assert "smallest buffer" in caption and "9.37 mJ without a buffer" in caption
+    assert len(fig.axes) >= 3
