@@ -78,6 +78,61 @@ class BatchConfig:
 
 
 @dataclass
+class BufferConfig:
+    """The storage element beside each source (pipeline/energy/supply.py)."""
+
+    kind: str = "energy"  # capacitor | energy (pipeline.energy.supply.BufferKind)
+    capacitance_F: Optional[float] = None  # capacitor: capacitance [F]
+    voltage_V: Optional[float] = None  # capacitor: nominal voltage [V]; usable 1/2 C V^2
+    capacity_J: Optional[float] = None  # energy buffer: usable capacity [J]; null: unbounded
+
+
+@dataclass
+class SupplyConfig:
+    """Supply analysis of a run's sources: external energy with and without a buffer,
+    the smallest buffer, the peak external power (README "Supply analysis"). Off by
+    default: a run without it writes exactly what it wrote before."""
+
+    enabled: bool = False
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    efficiency: float = 1.0  # round trip, in (0, 1]; sqrt(efficiency) each way
+    # Ledger channels to analyse; null: every source primitive and the system's supply
+    # channels (the BPE's opamp_rails).
+    channels: Optional[list[str]] = None
+
+
+@dataclass
+class DesignParameter:
+    """One config key a design study searches (pipeline/study/design.py)."""
+
+    key: str = MISSING  # dotted config key, a list item as key[i]: controller.r, controller.q[1]
+    lower: float = MISSING  # [the key's unit]
+    upper: float = MISSING
+    log: bool = False  # search log10 of the value (weights, resistances)
+
+
+@dataclass
+class DesignConfig:
+    """An energy-aware design study or trade-off front (README "Energy-aware design");
+    off while ``objective`` is null."""
+
+    # external_energy | buffered_external_energy | peak_source_power |
+    # worst_absorbed_share | settling_time (pipeline.study.design.DesignObjective)
+    objective: Optional[str] = None
+    second_objective: Optional[str] = None  # set: a Pareto front of objective against it
+    parameters: list[DesignParameter] = field(default_factory=list)
+    method: str = "bounded"  # bounded | differential_evolution | minimize | grid
+    grid_points: int = 41  # per parameter: the grid method and fronts
+    max_evaluations: int = 200  # the optimisers' budget of candidate runs
+    xatol: float = 1e-4  # bounded / minimize: tolerance in the search coordinate
+    seed: int = 0  # differential_evolution
+    # Upper bounds on runs-table columns, e.g. {settling_time_1pct_s: 2.0, peak_input: 0.5}
+    constraints: dict[str, float] = field(default_factory=dict)
+    rating: bool = False  # a candidate whose op-amp exceeds its rating is infeasible
+    reference: Optional[list[float]] = None  # a reference design's values (the thesis'), evaluated and marked
+
+
+@dataclass
 class Config:
     system: Any = MISSING
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -88,6 +143,8 @@ class Config:
     experiment: Optional[str] = None  # set by conf/experiment/*.yaml
     sweep_id: Optional[str] = None  # set by the app for every job of one multirun
     batch: BatchConfig = field(default_factory=BatchConfig)
+    supply: SupplyConfig = field(default_factory=SupplyConfig)
+    design: DesignConfig = field(default_factory=DesignConfig)
 
 
 def register_configs() -> None:
