@@ -11,6 +11,7 @@ defaults:
   - sim: ${system}
   - store: default
   - recording: default
+  - disturbance: none
   - _self_
 
 hydra:

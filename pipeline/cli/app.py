@@ -274,6 +274,7 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
                          f"{led.gross_absorbed_J[i]:.6g} J gross ({led.sign_changes[i]} sign changes)")
     lines.append(f"balance residual max {abs(led.residual_J).max():.3g} J "
                  f"({led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
+    lines += _mean_power_lines(result)
     lines.append(f"store: {store_root} (Delta tables runs, ledger, totals, states, ...); "
                  f"load it: analysis.load_runs('{store_root}', run_ids=['{run_id}'])")
     if recording is not None and "://" in str(recording):
@@ -283,6 +284,26 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
     else:
         lines.append("recording: off")
     return "\n".join(lines)
+
+
+def _mean_power_lines(result) -> list[str]:
+    """The summary's mean-power part of a disturbed run (empty for ``disturbance=none``)."""
+    found = result.disturbance
+    if found is None:
+        return []
+    spec = found.spec
+    lines = [f"mean power under {spec.kind.value} on {', '.join(spec.inputs.names)} (stationary; "
+             f"table mean_power, {len(found.rows)} frequency row(s)):"]
+    shown = found.rows if len(found.rows) <= 3 else [found.rows[0], found.rows[-1]]
+    for row in shown:
+        where = "white noise" if math.isnan(row.frequency_Hz) else f"{row.frequency_Hz:.6g} Hz"
+        parts = ", ".join(f"{name} {power:.4g} W" for name, power, kind in zip(row.names, row.power_W, row.kinds)
+                          if kind.value in ("dissipator", "source"))
+        lines.append(f"  {where}: injected {row.injected_W:.6g} W; {parts}; "
+                     f"residual {row.relative_residual:.2e} of injected")
+    if len(found.rows) > 3:
+        lines.append(f"  ... {len(found.rows) - 2} more frequencies in the mean_power table")
+    return lines
 
 
 # --------------------------------------------------------------------- validation

@@ -78,6 +78,41 @@ class BatchConfig:
 
 
 @dataclass
+class FrequencyGridConfig:
+    """A harmonic disturbance's frequency grid: ``count`` frequencies from ``start_Hz`` to
+    ``stop_Hz``, both included."""
+
+    start_Hz: Optional[float] = None  # [Hz], > 0
+    stop_Hz: Optional[float] = None  # [Hz], >= start_Hz
+    count: Optional[int] = None  # [-], >= 2 for a range
+    spacing: str = "log"  # log | linear (pipeline.energy.disturbance.FrequencySpacing)
+
+
+@dataclass
+class DisturbanceConfig:
+    """What drives the structure besides its initial condition
+    (:mod:`pipeline.energy.disturbance`; README "Disturbances: mean power").
+
+    ``kind``: ``none`` (the initial-condition study alone), ``white_noise`` or
+    ``harmonic`` (:class:`pipeline.energy.disturbance.DisturbanceKind`). ``inputs`` names
+    the forces, as the system offers them: ``mass`` (SMD), ``mass_<i>`` (chain, 1-based),
+    ``tip`` and ``point`` (BPE; ``point`` at ``position_m`` from the clamp).
+    """
+
+    kind: str = "none"  # none | white_noise | harmonic
+    inputs: list[str] = field(default_factory=list)
+    position_m: Optional[float] = None  # BPE ``point`` force: distance from the clamp [m]
+    # white_noise: two-sided spectral density over angular frequency [N^2 s/rad] of each
+    # input (independent inputs), autocorrelation 2 pi S0 delta(tau) ...
+    s0_N2_s_per_rad: Optional[float] = None
+    # ... or the whole density matrix, one row and column per input [N^2 s/rad]
+    density_N2_s_per_rad: Optional[list[list[float]]] = None
+    amplitude_N: Optional[float] = None  # harmonic: every input's amplitude, in phase [N]
+    frequency_Hz: Optional[float] = None  # harmonic: one frequency [Hz] ...
+    grid: FrequencyGridConfig = field(default_factory=FrequencyGridConfig)  # ... or a grid
+
+
+@dataclass
 class Config:
     system: Any = MISSING
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -88,6 +123,7 @@ class Config:
     experiment: Optional[str] = None  # set by conf/experiment/*.yaml
     sweep_id: Optional[str] = None  # set by the app for every job of one multirun
     batch: BatchConfig = field(default_factory=BatchConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
 
 
 def register_configs() -> None:
@@ -106,6 +142,7 @@ def register_configs() -> None:
     cs.store(group="sim", name="sim_schema", node=SimConfig)
     cs.store(group="store", name="store_schema", node=StoreConfig)
     cs.store(group="recording", name="recording_schema", node=RecordingConfig)
+    cs.store(group="disturbance", name="disturbance_schema", node=DisturbanceConfig)
 
 
 def unknown_keys(cfg: Any) -> list[str]:

@@ -70,7 +70,7 @@ import scipy.linalg
 
 from pipeline.core.expm import expm_extended
 from pipeline.core.lyapunov import solve_continuous_energy, solve_discrete_energy
-from pipeline.core.primitives import Kind, symmetrize
+from pipeline.core.primitives import Kind, ModelError, symmetrize
 from pipeline.dynamics.loop import Loop
 
 
@@ -89,7 +89,7 @@ class FrequencySpacing(str, enum.Enum):
     LINEAR = "linear"
 
 
-class DisturbanceError(ValueError):
+class DisturbanceError(ModelError):
     """A disturbance that cannot be applied to this loop (one line, names the setting)."""
 
 
@@ -509,7 +509,8 @@ class ExtremeDirections:
     injected_matrix: np.ndarray
 
 
-def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs, primitive: str) -> ExtremeDirections:
+def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs,
+                                   primitive: str | Kind) -> ExtremeDirections:
     """Which direction of white noise over several inputs sends the largest (and the
     smallest) share of its injected mean power into ``primitive``.
 
@@ -526,7 +527,9 @@ def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs, pri
     inputs : DisturbanceInputs
         ``d`` forces whose injected-power matrix is positive definite (independent
         forces at distinct points).
-    primitive : str
+    primitive : str or Kind
+        A primitive's name, or a kind: the sum of that kind's primitives (``Kind.SOURCE``:
+        every source's mean supply, the README's sign).
 
     Returns
     -------
@@ -534,10 +537,17 @@ def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs, pri
         Directions of unit length, sign fixed so that the largest component is positive.
     """
     d = len(inputs.names)
-    names = [p.name for p in loop.model.primitives]
-    if primitive not in names:
-        raise KeyError(primitive)
-    index = names.index(primitive)
+    prims = loop.model.primitives
+    if isinstance(primitive, Kind):
+        mask = np.array([p.kind is primitive for p in prims], dtype=float)
+        label = primitive.value
+    else:
+        names = [p.name for p in prims]
+        if primitive not in names:
+            raise KeyError(primitive)
+        mask = np.zeros(len(prims))
+        mask[names.index(primitive)] = 1.0
+        label = primitive
     h = np.zeros((d, d))
     n_mat = np.zeros((d, d))
     for i in range(d):
@@ -546,7 +556,7 @@ def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs, pri
             basis[i, j] = basis[j, i] = 1.0 if i == j else 0.5
             # Polarisation: trace(H B) of the symmetric basis element gives H_ij.
             mean = _white_noise(loop=loop, inputs=inputs, density=basis)
-            h[i, j] = h[j, i] = mean.power_W[index]
+            h[i, j] = h[j, i] = float(mask @ mean.power_W)
             n_mat[i, j] = n_mat[j, i] = mean.injected_W
     values, vectors = scipy.linalg.eigh(h, n_mat)
 
@@ -554,7 +564,7 @@ def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs, pri
         vec = vec / np.linalg.norm(vec)
         return vec if vec[np.argmax(np.abs(vec))] > 0 else -vec
 
-    return ExtremeDirections(primitive=primitive, names=inputs.names, largest=unit(vectors[:, -1]),
+    return ExtremeDirections(primitive=label, names=inputs.names, largest=unit(vectors[:, -1]),
                              smallest=unit(vectors[:, 0]), largest_share=float(values[-1]),
                              smallest_share=float(values[0]), power_matrix=h, injected_matrix=n_mat)
 

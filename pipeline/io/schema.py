@@ -9,6 +9,8 @@ Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table 
     totals/                one row per primitive
     states/                one row per sample and state/input channel
     allocation/            whole-transient energy matrices W_p (stable runs)
+    mean_power/            one row per primitive (and frequency) of a disturbed run:
+                           its stationary mean power (pipeline.energy.disturbance)
     <stage table>/         a system's stage outputs (System.stage_tables; the BPE's
                            root_locus, frequency_response, open_loop_poles, mode_shapes)
     recordings/<run_id>.rrd  the rerun recording (optional)
@@ -37,7 +39,7 @@ DEFAULT_STORE_ROOT = "outputs/store"
 
 
 #: The tables every run may write; systems add their stage tables (:func:`table_names`).
-CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation")
+CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation", "mean_power")
 
 
 class StoreError(RuntimeError):
@@ -72,6 +74,20 @@ RUN_HEAD_FIELDS = [
         ("dissipated_energy_J", pa.float64()),
         ("peak_input", pa.float64()),
         ("saturated_samples", pa.int64()),
+        # A disturbed run's headline mean powers (white noise, or one harmonic frequency;
+        # null for a frequency grid, whose rows are in mean_power) [W] ...
+        ("injected_power_W", pa.float64()),
+        ("dissipated_mean_power_W", pa.float64()),
+        ("source_mean_power_W", pa.float64()),
+        # ... its worst balance residual over the frequencies, of the injected power [-] ...
+        ("mean_power_residual_rel", pa.float64()),
+        # ... and, for white noise over several inputs, the unit directions of the density
+        # (S0 = w w^T) that make the sources absorb the largest and smallest share of the
+        # injected power, and those shares [-].
+        ("noise_absorbed_share_max", pa.float64()),
+        ("noise_direction_absorbed_max", pa.list_(pa.float64())),
+        ("noise_absorbed_share_min", pa.float64()),
+        ("noise_direction_absorbed_min", pa.list_(pa.float64())),
 ]
 
 #: The runs table's own columns after the systems' columns.
@@ -196,6 +212,22 @@ ALLOCATION_SCHEMA = pa.schema(
 )
 
 
+MEAN_POWER_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        # The forcing frequency; null for white noise.
+        ("frequency_Hz", pa.float64()),
+        ("primitive", pa.string()),
+        ("kind", pa.string()),
+        ("domain", pa.string()),
+        ("mean_power_W", pa.float64()),
+        ("share_of_injected", pa.float64()),
+        # The disturbance's own mean input power at this frequency (repeated per row).
+        ("injected_power_W", pa.float64()),
+    ]
+)
+
+
 #: The pinned schemas of the tables other than ``runs`` (whose columns depend on the
 #: registered systems: :func:`runs_schema`; both through :func:`table_schema`).
 SCHEMAS = {
@@ -203,6 +235,7 @@ SCHEMAS = {
     "totals": TOTALS_SCHEMA,
     "states": STATES_SCHEMA,
     "allocation": ALLOCATION_SCHEMA,
+    "mean_power": MEAN_POWER_SCHEMA,
 }
 
 

@@ -239,6 +239,8 @@ def result_tables(result: StudyResult, *, run_id: str, meta: Mapping[str, Any], 
         columns = {"totals": result.totals_columns(run_id=run_id)}
         if result.allocation is not None:
             columns["allocation"] = result.allocation.to_columns(run_id=run_id)
+        if result.disturbance is not None:
+            columns["mean_power"] = result.mean_power_columns(run_id=run_id)
     else:
         columns = result.to_columns(run_id=run_id)
     columns |= result.stage_columns(run_id=run_id)

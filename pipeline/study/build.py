@@ -25,6 +25,7 @@ from pipeline.energy.integrator import IntegratorError
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.systems import get_system
 from pipeline.systems.base import SystemParts
+from pipeline.study.disturbance import DisturbanceSpec, disturbance_spec
 
 
 InputError = (ModelError, ControllerError, SimulationError)
@@ -46,6 +47,8 @@ class Study:
     ic_name: str
     config: dict = field(default_factory=dict)
     parts: SystemParts | None = None
+    #: The stationary disturbance whose mean powers the run adds (None: ``disturbance=none``).
+    disturbance: DisturbanceSpec | None = None
 
 
 def _to_plain(cfg: Any) -> dict:
@@ -334,5 +337,6 @@ def _build_study(plain: dict) -> Study:
         loop_energy.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
+    disturbance = disturbance_spec(plain=plain, plugin=plugin, parts=parts, loop=loop)
     return Study(system=system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0, horizon=horizon,
-                 samples=samples, ic_name=ic_name, config=plain, parts=parts)
+                 samples=samples, ic_name=ic_name, config=plain, parts=parts, disturbance=disturbance)

@@ -23,6 +23,7 @@ from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time,
 from pipeline.energy.peaks import LinearSignal, channel_peaks, modal_path, signal_peak
 from pipeline.systems import get_system
 from pipeline.study.build import Study
+from pipeline.study.disturbance import DisturbanceResult, mean_powers
 
 
 log = logging.getLogger(__name__)
@@ -78,6 +79,9 @@ class StudyResult:
     peak_power_W: np.ndarray | None = None
     #: The exact peak ``max |u(t)|`` of the plant inputs [input units], or None.
     peak_input: float | None = None
+    #: The stationary mean powers under the study's disturbance (None: none, or no
+    #: stationary state because the loop is not asymptotically stable).
+    disturbance: DisturbanceResult | None = None
 
     # ----------------------------------------------------------------- summaries
     def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
@@ -134,6 +138,45 @@ class StudyResult:
                              else np.max(np.abs(led.power_W), axis=0)),
         }
 
+
+    def mean_power_columns(self, *, run_id: str) -> dict:
+        """The ``mean_power`` table as columns: one row per frequency (one for white
+        noise) and primitive."""
+        rows = self.disturbance.rows
+        prims = self.study.model.primitives
+        n, k = len(prims), len(rows)
+        codes = np.tile(np.arange(n, dtype=np.int32), k)
+        return {
+            "run_id": Categorical.constant(run_id, n * k),
+            # NaN (white noise) is stored as null.
+            "frequency_Hz": Nullable(np.repeat([r.frequency_Hz for r in rows], n).astype(float)),
+            "primitive": Categorical(codes=codes, levels=tuple(p.name for p in prims)),
+            "kind": Categorical.of([p.kind.value for p in prims], codes),
+            "domain": Categorical.of([p.domain for p in prims], codes),
+            "mean_power_W": np.concatenate([r.power_W for r in rows]),
+            "share_of_injected": Nullable(np.concatenate([r.share_of_injected for r in rows])),
+            "injected_power_W": np.repeat([r.injected_W for r in rows], n).astype(float),
+        }
+
+    def disturbance_fields(self) -> dict[str, Any]:
+        """The runs row's mean-power headline columns (empty without a disturbance)."""
+        result = self.disturbance
+        if result is None:
+            return {}
+        fields: dict[str, Any] = {"mean_power_residual_rel": result.max_relative_residual}
+        if len(result.rows) == 1:
+            row = result.rows[0]
+            fields |= {"injected_power_W": row.injected_W, "dissipated_mean_power_W": row.dissipated_W,
+                       "source_mean_power_W": row.supplied_W}
+        directions = result.source_directions
+        if directions is not None:
+            # The directions are extreme shares of the sources' *supply*; absorbing is its
+            # negative, so the largest absorbed share lies along the smallest supply share.
+            fields |= {"noise_absorbed_share_max": -directions.smallest_share,
+                       "noise_direction_absorbed_max": directions.smallest.tolist(),
+                       "noise_absorbed_share_min": -directions.largest_share,
+                       "noise_direction_absorbed_min": directions.largest.tolist()}
+        return fields
 
     @property
     def kept_samples(self) -> np.ndarray:
@@ -227,6 +270,7 @@ class StudyResult:
             "gain": study.law.gain.ravel().tolist(),
             "config_json": json.dumps(recorded_config(study.config), sort_keys=True),
             "design_json": json.dumps(study.law.info, sort_keys=True),
+            **self.disturbance_fields(),
         }
         # A system's columns are the ones it declares (System.run_fields): a value it
         # reports without declaring it is a bug in that system, not something to drop.
@@ -250,6 +294,8 @@ class StudyResult:
         }
         if self.allocation is not None:
             columns["allocation"] = self.allocation.to_columns(run_id=run_id)
+        if self.disturbance is not None:
+            columns["mean_power"] = self.mean_power_columns(run_id=run_id)
         return columns
 
     def stage_columns(self, *, run_id: str) -> dict[str, dict]:
@@ -322,6 +368,18 @@ def execute_study(study: Study) -> StudyResult:
         notes.append(f"force limit active at {trajectory.saturated_samples} samples")
     if allocation_note:
         notes.append(allocation_note)
+    disturbance = None
+    if study.disturbance is not None:
+        if stable:
+            disturbance = mean_powers(spec=study.disturbance, loop=study.loop)
+            worst = disturbance.max_relative_residual
+            if not worst <= RESIDUAL_TOLERANCE:
+                if status == "ok":
+                    status = "inexact"
+                notes.append(f"mean-power balance residual {worst:.2e} of the injected power")
+        else:
+            notes.append("no mean power under the disturbance: the loop has no stationary state "
+                         "(not asymptotically stable)")
     settling_sampled = energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     peaks, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory, ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
@@ -334,6 +392,7 @@ def execute_study(study: Study) -> StudyResult:
         stage_tables=extras.tables if extras else {},
         extra_states=extras.extra_states if extras else {},
         allocation=allocation,
+        disturbance=disturbance,
     )
 
 

@@ -130,6 +130,11 @@ class System(Protocol):
     # Optional: ``size_hint(cfg) -> dict | None`` (``states``, ``inputs``, ``channels``,
     # ``model_bytes``) lets the study refuse, before the build, a model that would not fit in
     # memory (pipeline.study.build).
+    #
+    # Optional: ``disturbance_inputs(*, cfg, parts) -> DisturbanceInputs``
+    # (pipeline.energy.disturbance): every external force the system can be driven by,
+    # with its plant input matrix E (n, d) and its point's velocity rows (d, n). A system
+    # without it refuses a ``disturbance`` other than ``none`` with one line.
 
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         """Model and initial state from a plain configuration (raises ModelError or

@@ -54,6 +54,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.systems.base import FieldType, RunField, SystemParts, float_list
 from pipeline.systems.smd import damping_coefficient
 
@@ -491,6 +492,18 @@ class ChainSystem:
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The chain adds nothing to the generic ledger."""
         return None
+
+    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+        """An external force on each mass, ``mass_<i>`` [N] (1-based): column ``i`` of
+        ``E`` is ``1/m_i`` in mass ``i``'s velocity row, at that mass' velocity."""
+        spec: ChainSpec = parts.context
+        n = spec.n_masses
+        matrix = np.zeros((2 * n, n))
+        velocity = np.zeros((n, 2 * n))
+        for i in range(n):
+            matrix[n + i, i] = 1.0 / spec.masses[i]
+            velocity[i, n + i] = 1.0
+        return DisturbanceInputs(names=tuple(f"mass_{i + 1}" for i in range(n)), matrix=matrix, velocity=velocity)
 
 
 SYSTEM = ChainSystem()

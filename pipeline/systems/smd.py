@@ -16,6 +16,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.systems.base import FieldType, RunField, SystemParts, float_list
 
 STATE_NAMES = ("position_m", "velocity_m_per_s")
@@ -208,6 +209,13 @@ class SMDSystem:
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The SMD adds nothing to the generic ledger."""
         return None
+
+    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+        """One external force on the mass, ``mass`` [N]: ``E = [0; 1/m]``, at the
+        mass' velocity."""
+        mass = parts.model.parameters["mass_kg"]
+        return DisturbanceInputs(names=("mass",), matrix=np.array([[0.0], [1.0 / mass]]),
+                                 velocity=np.array([[0.0, 1.0]]))
 
 
 SYSTEM = SMDSystem()

@@ -29,6 +29,7 @@ import numpy as np
 from pipeline.core.expm import balanced_expm
 from pipeline.core.primitives import Kind, ModelError, PlantModel
 from pipeline.dynamics.simulate import Trajectory, propagate_linear
+from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.energy.gross_split import integrate_abs_linear
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import ChannelInfo, Ledger
@@ -158,6 +159,49 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
                     patch_names=tuple(names), patches=patches, sensor=sensor, actuator=actuator,
                     settings={"voltage_limit_per_thickness": float(voltage_limit), "opamp": dict(opamp),
                               "stages": dict(sys_cfg["stages"])})
+
+
+def bpe_disturbance_inputs(*, parts: BPEParts, position_m: float | None) -> DisturbanceInputs:
+    """Transverse point forces on the beam, projected on the modes.
+
+    ``tip`` acts at the free end, ``point`` at ``position_m`` from the clamp (offered only
+    when it is given). A force ``f`` at ``x_p`` does the virtual work ``f w(x_p) =
+    f psi(x_p)^T r``, so it enters the modal equations as the generalized force
+    ``psi(x_p) f``: ``E = [0; M^-1 psi(x_p); 0]`` (the loop's descriptor has the mass
+    matrix alone in the modal-velocity rows, :func:`~pipeline.systems.bpe.circuit.assemble_loop_descriptor`),
+    and it works at the beam's velocity there, ``psi(x_p)^T r'``.
+
+    Parameters
+    ----------
+    parts : BPEParts
+    position_m : float or None
+        Position of ``point`` from the clamp [m], in (0, l].
+
+    Returns
+    -------
+    DisturbanceInputs
+
+    Raises
+    ------
+    ModelError
+        For a position off the beam.
+    """
+    structure = parts.structure
+    length = structure.length
+    names, positions = ["tip"], [length]
+    if position_m is not None:
+        if not (math.isfinite(position_m) and 0.0 < position_m <= length):
+            raise ModelError(f"disturbance.position_m must lie on the beam, in (0, {length:g}] m from the clamp, "
+                             f"got {position_m}")
+        names.append("point")
+        positions.append(float(position_m))
+    psi, _ = mode_shapes(x=np.array(positions), wavenumbers=structure.wavenumbers, length=length)  # (d, n)
+    n, size = structure.n_modes, parts.model.n_states
+    matrix = np.zeros((size, len(names)))
+    matrix[n:2 * n, :] = np.linalg.solve(structure.mass, psi.T)
+    velocity = np.zeros((len(names), size))
+    velocity[:, n:2 * n] = psi
+    return DisturbanceInputs(names=tuple(names), matrix=matrix, velocity=velocity)
 
 
 def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:

@@ -9,7 +9,8 @@ from pipeline.energy.ledger import Ledger
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts
 from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
-from pipeline.systems.bpe.study import bpe_size_hint, build_bpe_parts, postprocess_bpe
+from pipeline.energy.disturbance import DisturbanceInputs
+from pipeline.systems.bpe.study import bpe_disturbance_inputs, bpe_size_hint, build_bpe_parts, postprocess_bpe
 
 F, I, T, B, FL, TL = (FieldType.FLOAT, FieldType.INT, FieldType.TEXT, FieldType.BOOL,
                       FieldType.FLOAT_LIST, FieldType.TEXT_LIST)
@@ -109,6 +110,12 @@ class BPESystem:
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         parts = build_bpe_parts(cfg)
         return SystemParts(model=parts.model, x0=parts.x0, ic_name=parts.ic_name, context=parts)
+
+    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+        """Point forces on the beam: ``tip``, and ``point`` at ``disturbance.position_m``
+        (:func:`~pipeline.systems.bpe.study.bpe_disturbance_inputs`)."""
+        position = (cfg.get("disturbance") or {}).get("position_m")
+        return bpe_disturbance_inputs(parts=parts.context, position_m=position)
 
     def postprocess(self, *, parts: SystemParts, loop_energy: LoopEnergy, trajectory: Trajectory,
                     ledger: Ledger) -> PostProcessed:
