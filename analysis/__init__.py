@@ -33,6 +33,7 @@ _EXPORTS = {
     "load_ledger": "analysis.loaders",
     "load_totals": "analysis.loaders",
     "load_states": "analysis.loaders",
+    "load_mean_power": "analysis.loaders",
     "load_allocation": "analysis.loaders",
     "load_energy_allocation": "analysis.loaders",
     "load_root_locus": "analysis.loaders",

@@ -299,6 +299,43 @@ def load_totals(
                            storage_options=storage_options)
 
 
+def load_mean_power(
+    root: Root,
+    *,
+    run_ids: Iterable[str] | None = None,
+    primitives: str | Iterable[str] | None = None,
+    filters: Filters | None = None,
+    columns: Sequence[str] | None = None,
+    storage_options: Mapping[str, str] | None = None,
+) -> pd.DataFrame:
+    """Stationary mean power of each primitive of disturbed runs (the ``mean_power`` table).
+
+    Parameters
+    ----------
+    root : str or Path
+        Store root.
+    run_ids : iterable of str, optional
+        Runs to read (default: every completed run; runs without a disturbance have no rows).
+    primitives : str or iterable of str, optional
+        Keep these primitives.
+    filters : pyarrow Expression or list of tuples, optional
+        Further conditions, e.g. ``[("frequency_Hz", "<=", 100.0)]``.
+    columns : sequence of str, optional
+        Columns to read (all by default).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run, frequency and primitive: ``frequency_Hz`` [Hz] (NaN for white
+        noise), ``primitive``, ``kind``, ``domain``, ``mean_power_W`` [W] (README
+        "Conventions": positive into storage, dissipators and couplings, out of sources),
+        ``share_of_injected`` [-] and the disturbance's ``injected_power_W`` [W].
+    """
+    return _load_run_table(root, table="mean_power", run_ids=run_ids,
+                           selector=("primitive", primitives), filters=filters, columns=columns,
+                           storage_options=storage_options)
+
+
 def load_states(
     root: Root,
     *,
@@ -423,6 +460,7 @@ __all__ = [
     "load_ledger",
     "load_totals",
     "load_states",
+    "load_mean_power",
     "load_allocation",
     "load_energy_allocation",
     "load_root_locus",

@@ -106,7 +106,7 @@ class DisturbanceConfig:
     # input (independent inputs), autocorrelation 2 pi S0 delta(tau) ...
     s0_N2_s_per_rad: Optional[float] = None
     # ... or the whole density matrix, one row and column per input [N^2 s/rad]
-    density_N2_s_per_rad: Optional[list[list[float]]] = None
+    density_N2_s_per_rad: Optional[list[Any]] = None  # rows of numbers (checked by the study)
     amplitude_N: Optional[float] = None  # harmonic: every input's amplitude, in phase [N]
     frequency_Hz: Optional[float] = None  # harmonic: one frequency [Hz] ...
     grid: FrequencyGridConfig = field(default_factory=FrequencyGridConfig)  # ... or a grid

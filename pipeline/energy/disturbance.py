@@ -271,17 +271,16 @@ def van_loan_integrals(*, a: np.ndarray, q: np.ndarray, t: float) -> tuple[np.nd
     return symmetrize(gram), symmetrize(weighted)
 
 
-def _complex_gram(*, a: np.ndarray, h: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """``int_0^t e^{a^H s} h e^{a s} ds`` (``h`` Hermitian) and ``e^{a t}``, complex."""
+def _complex_gram(*, a: np.ndarray, q: np.ndarray, t: float) -> np.ndarray:
+    """``int_0^t e^{a s} q e^{a^H s} ds`` (``q`` Hermitian), complex (Van Loan)."""
     k = a.shape[0]
     block = np.zeros((2 * k, 2 * k), dtype=complex)
-    block[:k, :k] = -a.conj().T
-    block[:k, k:] = h
-    block[k:, k:] = a
+    block[:k, :k] = -a
+    block[:k, k:] = q
+    block[k:, k:] = a.conj().T
     big = scipy.linalg.expm(block * t)
-    f22 = big[k:, k:]
-    gram = f22.conj().T @ big[:k, k:]
-    return 0.5 * (gram + gram.conj().T), f22
+    gram = big[k:, k:].conj().T @ big[:k, k:]
+    return 0.5 * (gram + gram.conj().T)
 
 
 # --------------------------------------------------------------------- white noise
@@ -342,17 +341,21 @@ def _white_noise(*, loop: Loop, inputs: DisturbanceInputs, density: np.ndarray) 
 
 
 def _sampled_noise_powers(*, loop: Loop, terms: _LoopTerms, v: np.ndarray) -> np.ndarray:
-    """The period-averaged ``trace(Q_i P(t))`` of a sampled loop under white noise."""
+    """The period-averaged ``trace(Q_i P(t))`` of a sampled loop under white noise.
+
+    Every primitive's average is ``trace(Q_i Y) / T`` with ``Y = int_0^T P(t) dt =
+    int_0^T e^{Ft} P0 e^{F^T t} dt + int_0^T (T - s) e^{Fs} V e^{F^T s} ds`` (the same
+    as ``trace(Gram_i P0) + trace(Z_i V)``, with two block exponentials for every
+    primitive at once instead of one per primitive).
+    """
     f, period = terms.generator, loop.period
     jmat, phi = loop.reset_matrix, loop.transition
-    noise_cov, _ = van_loan_integrals(a=f, q=v, t=period)
+    noise_cov, noise_weighted = van_loan_integrals(a=f, q=v, t=period)
     step = jmat @ phi
     (start,), _ = solve_discrete_energy(step=step.T, gramians=[symmetrize(jmat @ noise_cov @ jmat.T)])
-    out = []
-    for q in terms.powers:
-        gram, weighted = van_loan_integrals(a=f.T, q=q, t=period)
-        out.append((float(np.sum(gram * start)) + float(np.sum(weighted * v))) / period)
-    return np.array(out)
+    from_start, _ = van_loan_integrals(a=f, q=start, t=period)
+    integral = from_start + noise_weighted
+    return np.array([float(np.sum(q * integral)) for q in terms.powers]) / period
 
 
 # --------------------------------------------------------------------- harmonic
@@ -428,22 +431,19 @@ def _sampled_harmonic(*, loop: Loop, terms: _LoopTerms, f: np.ndarray, force: np
     aug[nz, nz] = 1j * omega
     rot = np.exp(-1j * omega * period)
     jmat = loop.reset_matrix
-
-    def gram_of(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _complex_gram(a=aug, h=h, t=period)
-
-    zero = np.zeros((nz + 1, nz + 1), dtype=complex)
-    _, big = gram_of(zero)
+    big = scipy.linalg.expm(aug * period)
     phi, drive = big[:nz, :nz], big[:nz, nz]
     # y(0) = e^{-j omega T} J (Phi y(0) + h): the reset at the end of the interval, in
     # the next interval's phase.
     y0 = np.linalg.solve(np.eye(nz) - rot * (jmat @ phi), rot * (jmat @ drive))
     w0 = np.concatenate([y0, [1.0]])
+    # X = int_0^T w w^H dtau once; every mean power is Re trace(H X) / (2T).
+    second = _complex_gram(a=aug, q=np.outer(w0, w0.conj()), t=period)
 
     def mean_of(h: np.ndarray) -> float:
-        gram, _ = gram_of(h)
-        return float(np.real(w0.conj() @ gram @ w0)) / (2.0 * period)
+        return float(np.real(np.sum(h * second.T))) / (2.0 * period)
 
+    zero = np.zeros((nz + 1, nz + 1), dtype=complex)
     power = []
     for q, cross in zip(terms.powers, terms.cross):
         h = zero.copy()
