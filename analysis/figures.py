@@ -60,8 +60,8 @@ from analysis import plots
 from analysis.crossover import crossover_from_sweep
 from analysis.frames import (ROUNDING_RTOL, energy_budget, energy_shares, order_primitives, pivot_ledger,
                              primitive_kinds, resample_quadratic, share_bounds, sweep_frame)
-from analysis.loaders import (load_energy_allocation, load_ledger, load_mode_shapes, load_open_loop_poles,
-                              load_root_locus, load_runs, load_states, load_totals)
+from analysis.loaders import (load_energy_allocation, load_ledger, load_mean_power, load_mode_shapes,
+                              load_open_loop_poles, load_root_locus, load_runs, load_states, load_totals)
 from analysis.selection import (latest_experiment_sweep, read_config, read_config_value, read_poles,
                                 select_latest_run, select_latest_sweep, sweep_members, swept_parameters, x0_key)
 from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
@@ -868,6 +868,51 @@ def draw_n_sweep(*, root: Path) -> "Figure":
     )
 
 
+@register_figure("zeta_sweep_noise", title="SMD under white noise: mean power of damper and source against zeta")
+def draw_zeta_sweep_noise(*, root: Path) -> "Figure":
+    """The ``zeta_sweep_noise`` study: the stationary mean powers of every point of its
+    newest sweep (the runs' ``injected_power_W``, ``dissipated_mean_power_W`` and
+    ``source_mean_power_W``), the source's sign change marked (linear between points)."""
+    runs = load_runs(root, system="smd")
+    sweep = latest_experiment_sweep(runs, "zeta_sweep_noise") if not runs.empty else None
+    if sweep is None:
+        raise MissingRunError(_multirun_hint("zeta_sweep_noise"))
+    members = sweep_members(runs, sweep).sort_values("zeta")
+    first = members.iloc[0]
+    s0 = read_config_value(first, "disturbance.s0_N2_s_per_rad")
+    worst = float(members["mean_power_residual_rel"].max())
+    caption = (f"{_sweep_caption(sweep, members, ['system.zeta'])} \u00b7 white-noise force on the mass, two-sided "
+               f"S0 = {s0} N^2 s/rad over angular frequency (autocorrelation 2 pi S0 delta(tau)) \u00b7 "
+               f"{first['controller']} between samples of {first['period_s']:g} s, the noise acting throughout \u00b7 "
+               f"exact stationary means (Lyapunov / Van Loan), worst balance residual {worst:.1e} of the injected "
+               f"power \u00b7 sign of the source: positive out of it (README)")
+    return plots.plot_mean_power_sweep(frame=members, parameter="zeta",
+                                       title=f"SMD under white noise: where the mean power goes "
+                                             f"({len(members)} damping ratios)", caption=caption)
+
+
+@register_figure("bpe_tip_harmonic", title="BPE under a harmonic tip force: mean power spectrum of R_f, R_o, source")
+def draw_bpe_tip_harmonic(*, root: Path) -> "Figure":
+    """The ``bpe_tip_harmonic`` study: its run's ``mean_power`` rows over frequency, the
+    open-loop natural frequencies (``natural_frequencies_Hz``) marked."""
+    run = pick_run(root, experiments=["bpe_tip_harmonic"])
+    frame = load_mean_power(root, run_ids=[run["run_id"]])
+    if frame.empty:
+        raise MissingRunError("the run has no mean_power rows; " + experiment_hint(["bpe_tip_harmonic"]))
+    modes = run.get("natural_frequencies_Hz")
+    modes = [] if modes is None else [float(m) for m in modes]
+    amplitude = read_config_value(run, "disturbance.amplitude_N")
+    worst = float(run["mean_power_residual_rel"])
+    caption = (f"{describe_run(run)} \u00b7 {amplitude} N cos(2 pi f t) at the tip, "
+               f"{frame['frequency_Hz'].nunique()} frequencies \u00b7 exact steady-state means, worst balance "
+               f"residual {worst:.1e} of the injected power \u00b7 dashed: the source absorbs (drawn at -P) \u00b7 "
+               f"dotted: open-loop natural frequencies")
+    return plots.plot_mean_power_spectrum(
+        frame=frame, primitives=["feedback_resistor", "output_resistor", "opamp_source", "beam_damping"],
+        modes_Hz=modes, title="BPE loop (N = {:g}) under a tip force: mean power against frequency".format(
+            float(run.get("n_ratio", float("nan")))), caption=caption)
+
+
 def place_vs_lqr_frame(members: pd.DataFrame, totals: pd.DataFrame) -> pd.DataFrame:
     """One row per run of an SMD design sweep: the columns of :func:`analysis.plots.plot_design_sweep`.
 
@@ -981,6 +1026,10 @@ def draw_ic_sweep_bpe(*, root: Path) -> "Figure":
 
 #: The registered figures that each show one sweep study (drawn from its multirun).
 SWEEP_STUDY_FIGURES = ("n_sweep", "place_vs_lqr", "ic_sweep", "ic_sweep_bpe")
+
+#: The disturbance studies' figures (issue 16): mean powers, read from the runs table
+#: and the mean_power table of their experiments' runs.
+DISTURBANCE_FIGURES = ("zeta_sweep_noise", "bpe_tip_harmonic")
 
 
 def draw_sweep_shares(*, root: Path, sweep_id: str) -> "Figure":

@@ -1628,3 +1628,113 @@ __all__ = [
     "plot_root_locus",
     "plot_mode_shapes",
 ]
+
+
+def sign_crossings(x: np.ndarray, y: np.ndarray) -> list[float]:
+    """Where ``y(x)`` changes sign between neighbouring points, by linear interpolation
+    (exact zeros included once) [units of x]."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    out: list[float] = []
+    for i in range(len(x) - 1):
+        if y[i] == 0.0:
+            out.append(float(x[i]))
+        elif y[i] * y[i + 1] < 0.0:
+            out.append(float(x[i] - y[i] * (x[i + 1] - x[i]) / (y[i + 1] - y[i])))
+    if len(y) and y[-1] == 0.0:
+        out.append(float(x[-1]))
+    return out
+
+
+def plot_mean_power_sweep(*, frame: pd.DataFrame, parameter: str, title: str, caption: str | None = None) -> Figure:
+    """Mean powers against a swept parameter, and the sources' share of the injected power.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One row per sweep point, sorted by ``parameter``: ``injected_power_W``,
+        ``dissipated_mean_power_W``, ``source_mean_power_W`` [W] (README sign: positive
+        out of a source).
+    parameter : str
+        The x column (``zeta``).
+    """
+    with _rc():
+        fig = Figure(figsize=(10, 7.5), layout="constrained")
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        x = frame[parameter].to_numpy(float)
+        scale, unit = choose_scale(frame["injected_power_W"].to_numpy(float), unit="W")
+        for column, label, color in (("injected_power_W", "injected by the disturbance", "#555555"),
+                                     ("dissipated_mean_power_W", "into the damper", color_for("damper")),
+                                     ("source_mean_power_W", "out of the force source", color_for("force", 1))):
+            top.plot(x, frame[column].to_numpy(float) * scale, marker="o", ms=3, label=label, color=color)
+        top.axhline(0.0, color="#999999", lw=0.8)
+        top.set_ylabel(f"mean power [{unit}]")
+        top.legend(loc="best", fontsize=9)
+        share = frame["source_mean_power_W"].to_numpy(float) / frame["injected_power_W"].to_numpy(float)
+        bottom.plot(x, 100 * share, marker="o", ms=3, color=color_for("force", 1))
+        bottom.axhline(0.0, color="#999999", lw=0.8)
+        bottom.set_ylabel("source supply / injected [%]")
+        bottom.set_xlabel(parameter)
+        crossings = sign_crossings(x, share)
+        if not crossings:
+            side = "absorbs" if np.all(share <= 0) else "supplies" if np.all(share >= 0) else "changes"
+            bottom.text(0.99, 0.03, f"no sign change over the sweep: the source {side} on average at every point",
+                        transform=bottom.transAxes, ha="right", fontsize=9, color="#aa3333")
+        for where in crossings:
+            for ax in (top, bottom):
+                ax.axvline(where, color="#aa3333", ls=":", lw=1.2)
+            bottom.annotate(f"sign change near {parameter} = {where:.3g}", (where, 0.0), xytext=(6, 10),
+                            textcoords="offset points", fontsize=9, color="#aa3333")
+        bottom.text(0.01, 0.03, "below 0: the source absorbs on average", transform=bottom.transAxes, fontsize=8,
+                    color="#444444")
+        _finish(fig, title=title, caption=caption)
+    return fig
+
+
+def plot_mean_power_spectrum(*, frame: pd.DataFrame, primitives: Sequence[str], modes_Hz: Sequence[float],
+                             title: str, caption: str | None = None) -> Figure:
+    """Mean power of chosen primitives against forcing frequency (log-log), with the
+    disturbance's injected power and the structure's modes marked.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        ``mean_power`` rows of one run: ``frequency_Hz``, ``primitive``,
+        ``mean_power_W``, ``injected_power_W``.
+    primitives : sequence of str
+        Primitives to draw; a negative mean power (a source absorbing) is drawn dashed,
+        at its magnitude.
+    modes_Hz : sequence of float
+        Natural frequencies to mark [Hz].
+    """
+    with _rc():
+        fig = Figure(figsize=(11, 7.5), layout="constrained")
+        top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+        injected = frame.drop_duplicates("frequency_Hz").sort_values("frequency_Hz")
+        nu = injected["frequency_Hz"].to_numpy(float)
+        top.loglog(nu, injected["injected_power_W"].to_numpy(float), color="#555555", lw=2.0, label="injected")
+        for i, name in enumerate(primitives):
+            rows = frame[frame["primitive"] == name].sort_values("frequency_Hz")
+            if rows.empty:
+                continue
+            f = rows["frequency_Hz"].to_numpy(float)
+            p = rows["mean_power_W"].to_numpy(float)
+            color = color_for(name, i)
+            positive = np.where(p > 0, p, np.nan)
+            negative = np.where(p < 0, -p, np.nan)
+            top.loglog(f, positive, color=color, label=name)
+            top.loglog(f, negative, color=color, ls="--", label=f"{name} (absorbing: -P)" if np.isfinite(negative).any()
+                       else None)
+            bottom.semilogx(f, 100 * p / rows["injected_power_W"].to_numpy(float), color=color, label=name)
+        for mode, where in enumerate(modes_Hz, start=1):
+            if nu.size and nu.min() <= where <= nu.max():
+                for ax in (top, bottom):
+                    ax.axvline(where, color="#bbbbbb", lw=0.9, ls=":")
+                top.annotate(f"mode {mode}\n{where:.4g} Hz", (where, 1.0), xycoords=("data", "axes fraction"),
+                             xytext=(3, -24), textcoords="offset points", fontsize=8, color="#666666")
+        top.set_ylabel("mean power [W]")
+        top.legend(loc="lower left", fontsize=8, ncol=2)
+        bottom.axhline(0.0, color="#999999", lw=0.8)
+        bottom.set_ylabel("share of injected [%]")
+        bottom.set_xlabel("forcing frequency [Hz]")
+        _finish(fig, title=title, caption=caption)
+    return fig

@@ -7,14 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.figures import (FIGURES, RUN_FIGURES, SWEEP_STUDY_FIGURES, draw_fig4_6, draw_fig4_10, draw_fig4_12,
+from analysis.figures import (DISTURBANCE_FIGURES, FIGURES, RUN_FIGURES, SWEEP_STUDY_FIGURES, draw_fig4_6, draw_fig4_10, draw_fig4_12,
                               draw_fig4_13, draw_fig4_14, main, write_figures)
 from tests.test_analysis_support import analysis_store, bpe_run, smd_run  # noqa: F401  (fixture)
 
 #: All drawable from the test store: SMD runs, a zeta sweep, the three BPE runs, and
 #: the model figures. The sweep studies' figures need their multiruns
-#: (tests/test_sweep_figures.py makes them).
-EXPECTED = set(FIGURES) - set(SWEEP_STUDY_FIGURES)
+#: (tests/test_sweep_figures.py makes them), the disturbance studies' their runs
+#: (tests/test_disturbance.py).
+EXPECTED = set(FIGURES) - set(SWEEP_STUDY_FIGURES) - set(DISTURBANCE_FIGURES)
 
 
 def assert_real_png(path: Path) -> None:
@@ -49,6 +50,8 @@ def test_sweep_study_figures_name_their_multirun(drawn):
     report, _, _ = drawn
     for name in SWEEP_STUDY_FIGURES:
         assert f"python -m pipeline -m +experiment={name}" in report.skipped[name]
+    assert "python -m pipeline -m +experiment=zeta_sweep_noise" in report.skipped["zeta_sweep_noise"]
+    assert "python -m pipeline +experiment=bpe_tip_harmonic" in report.skipped["bpe_tip_harmonic"]
 
 
 def _caption(fig) -> str:

@@ -222,44 +222,68 @@ def test_closed_loop_smd_mean_power_balance(design):
     assert max(m.relative_residual for m in spectrum) < BALANCE_RTOL
 
 
-def test_bpe_tip_harmonic_run_balances_and_is_stored(tmp_path):
-    from analysis import load_mean_power, load_runs
+@pytest.fixture(scope="module")
+def disturbed_store(tmp_path_factory):
+    """Both disturbance studies, small: the BPE tip harmonic over 25 frequencies (101
+    samples, no stage tables) and three points of the SMD white-noise zeta sweep (one
+    sweep id), written in-process as the command line writes them."""
     from pipeline.api import run_study
 
-    out = run_study(["disturbance=harmonic", "disturbance.inputs=[tip]", "disturbance.frequency_Hz=null",
-                     "disturbance.grid.start_Hz=5", "disturbance.grid.stop_Hz=1500", "disturbance.grid.count=25",
-                     "sim.samples=101", "system.stages.root_locus=false", "system.stages.bode=false"],
-                    store=str(tmp_path / "store"))
+    root = tmp_path_factory.mktemp("disturbed") / "store"
+    bpe = run_study(["+experiment=bpe_tip_harmonic", "disturbance.grid.start_Hz=5", "disturbance.grid.stop_Hz=1500",
+                     "disturbance.grid.count=25", "sim.samples=101", "system.stages.root_locus=false",
+                     "system.stages.bode=false"], store=str(root))
+    smd = [run_study(["+experiment=zeta_sweep_noise", f"system.zeta={zeta}", "sim.samples=51",
+                      "sweep_id=noise-sweep"], store=str(root)) for zeta in (0.0, 0.5, 1.0)]
+    return root, bpe, smd
+
+
+def test_bpe_tip_harmonic_run_balances_and_is_stored(disturbed_store):
+    from analysis import load_mean_power, load_runs
+
+    root, out, _ = disturbed_store
     rows = out.result.disturbance.rows
     assert len(rows) == 25
     assert max(r.relative_residual for r in rows) < BALANCE_RTOL
     assert all(abs(r.stored_W) < BALANCE_RTOL * r.injected_W for r in rows)
-    table = load_mean_power(tmp_path / "store", run_ids=[out.run_id])
+    table = load_mean_power(root, run_ids=[out.run_id])
     assert len(table) == 25 * len(out.result.study.model.primitives)
     assert set(table.frequency_Hz.round(9)) == {round(r.frequency_Hz, 9) for r in rows}
     src = table[table.primitive == "opamp_source"].sort_values("frequency_Hz")
-    assert np.allclose(src.mean_power_W, [r.power_W[r.names.index("opamp_source")] for r in rows], rtol=0, atol=0)
+    assert np.array_equal(src.mean_power_W.to_numpy(), [r.power_W[r.names.index("opamp_source")] for r in rows])
     assert np.allclose(src.share_of_injected, src.mean_power_W / src.injected_power_W)
-    runs = load_runs(tmp_path / "store", run_ids=[out.run_id])
+    runs = load_runs(root, run_ids=[out.run_id])
     assert runs["mean_power_residual_rel"].iloc[0] < BALANCE_RTOL
     assert runs["disturbance.kind"].iloc[0] == "harmonic"
     assert math.isnan(runs["injected_power_W"].iloc[0])  # a grid: the rows have it
 
 
-def test_smd_white_noise_run_writes_one_row_per_primitive_and_its_headline(tmp_path):
+def test_smd_white_noise_runs_write_one_row_per_primitive_and_their_headline(disturbed_store):
     from analysis import load_mean_power, load_runs
-    from pipeline.api import run_study
 
-    out = run_study(["system=smd", "controller=none", "disturbance=white_noise",
-                     "disturbance.s0_N2_s_per_rad=0.25", "sim.samples=51"], store=str(tmp_path / "store"))
-    table = load_mean_power(tmp_path / "store", run_ids=[out.run_id])
-    assert table.frequency_Hz.isna().all() and len(table) == 4
-    damper = table[table.primitive == "damper"].iloc[0]
-    assert damper.mean_power_W == pytest.approx(math.pi * 0.25, rel=1e-12)
-    assert damper.share_of_injected == pytest.approx(1.0, rel=1e-12)
-    runs = load_runs(tmp_path / "store", run_ids=[out.run_id])
-    assert runs["injected_power_W"].iloc[0] == pytest.approx(math.pi * 0.25, rel=1e-14)
-    assert out.status == "ok"
+    root, _, smd = disturbed_store
+    s0 = 1.0e-3  # conf/experiment/zeta_sweep_noise.yaml
+    for out in smd:
+        table = load_mean_power(root, run_ids=[out.run_id])
+        assert table.frequency_Hz.isna().all() and len(table) == 4
+        assert table.injected_power_W.iloc[0] == pytest.approx(math.pi * s0, rel=1e-14)  # m = 1 kg
+        runs = load_runs(root, run_ids=[out.run_id])
+        assert runs["mean_power_residual_rel"].iloc[0] < BALANCE_RTOL
+        assert out.status == "ok"
+    zero = load_mean_power(root, run_ids=[smd[0].run_id]).set_index("primitive")
+    # No damping: the source absorbs everything the noise injects.
+    assert zero.loc["force", "share_of_injected"] == pytest.approx(-1.0, rel=1e-9)
+
+
+def test_the_disturbance_figures_are_drawn_from_the_store(disturbed_store, tmp_path):
+    from analysis.figures import DISTURBANCE_FIGURES, write_figures
+    from tests.test_analysis_figures import assert_real_png
+
+    root, _, _ = disturbed_store
+    report = write_figures(root=root, out=tmp_path, names=DISTURBANCE_FIGURES, per_run=False)
+    assert not report.failed, report.failed
+    for name in DISTURBANCE_FIGURES:
+        assert_real_png(report.written[name])
 
 
 # --------------------------------------------------------------------- directions
