@@ -18,6 +18,8 @@ Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table 
                            objective, feasibility, the optimum marked)
     front/                 one row per candidate of a trade-off front (two objectives,
                            Pareto-optimal and reference designs marked)
+    mean_power/            one row per primitive (and frequency) of a disturbed run:
+                           its stationary mean power (pipeline.energy.disturbance)
     <stage table>/         a system's stage outputs (System.stage_tables; the BPE's
                            root_locus, frequency_response, open_loop_poles, mode_shapes)
     recordings/<run_id>.rrd  the rerun recording (optional)
@@ -46,7 +48,8 @@ DEFAULT_STORE_ROOT = "outputs/store"
 
 
 #: The tables every run may write; systems add their stage tables (:func:`table_names`).
-CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation", "supply", "supply_trace", "design", "front")
+CORE_TABLES = ("runs", "ledger", "totals", "states", "allocation", "mean_power", "supply", "supply_trace", "design",
+               "front")
 
 
 class StoreError(RuntimeError):
@@ -81,6 +84,20 @@ RUN_HEAD_FIELDS = [
         ("dissipated_energy_J", pa.float64()),
         ("peak_input", pa.float64()),
         ("saturated_samples", pa.int64()),
+        # A disturbed run's headline mean powers (white noise, or one harmonic frequency;
+        # null for a frequency grid, whose rows are in mean_power) [W] ...
+        ("injected_power_W", pa.float64()),
+        ("dissipated_mean_power_W", pa.float64()),
+        ("source_mean_power_W", pa.float64()),
+        # ... its worst balance residual over the frequencies, of the injected power [-] ...
+        ("mean_power_residual_rel", pa.float64()),
+        # ... and, for white noise over several inputs, the unit directions of the density
+        # (S0 = w w^T) that make the sources absorb the largest and smallest share of the
+        # injected power, and those shares [-].
+        ("noise_absorbed_share_max", pa.float64()),
+        ("noise_direction_absorbed_max", pa.list_(pa.float64())),
+        ("noise_absorbed_share_min", pa.float64()),
+        ("noise_direction_absorbed_min", pa.list_(pa.float64())),
 ]
 
 #: The runs table's own columns after the systems' columns.
@@ -283,6 +300,22 @@ FRONT_SCHEMA = pa.schema(
 )
 
 
+MEAN_POWER_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        # The forcing frequency; null for white noise.
+        ("frequency_Hz", pa.float64()),
+        ("primitive", pa.string()),
+        ("kind", pa.string()),
+        ("domain", pa.string()),
+        ("mean_power_W", pa.float64()),
+        ("share_of_injected", pa.float64()),
+        # The disturbance's own mean input power at this frequency (repeated per row).
+        ("injected_power_W", pa.float64()),
+    ]
+)
+
+
 #: The pinned schemas of the tables other than ``runs`` (whose columns depend on the
 #: registered systems: :func:`runs_schema`; both through :func:`table_schema`).
 SCHEMAS = {
@@ -294,6 +327,7 @@ SCHEMAS = {
     "supply_trace": SUPPLY_TRACE_SCHEMA,
     "design": DESIGN_SCHEMA,
     "front": FRONT_SCHEMA,
+    "mean_power": MEAN_POWER_SCHEMA,
 }
 
 

@@ -26,6 +26,7 @@ from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.energy.supply import SupplyError, buffer_from_config
 from pipeline.systems import get_system
 from pipeline.systems.base import SystemParts
+from pipeline.study.disturbance import DisturbanceSpec, disturbance_spec
 
 
 InputError = (ModelError, ControllerError, SimulationError, SupplyError)
@@ -47,6 +48,8 @@ class Study:
     ic_name: str
     config: dict = field(default_factory=dict)
     parts: SystemParts | None = None
+    #: The stationary disturbance whose mean powers the run adds (None: ``disturbance=none``).
+    disturbance: DisturbanceSpec | None = None
 
 
 def _to_plain(cfg: Any) -> dict:
@@ -353,5 +356,6 @@ def _build_study(plain: dict) -> Study:
         loop_energy.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
+    disturbance = disturbance_spec(plain=plain, plugin=plugin, parts=parts, loop=loop)
     return Study(system=system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0, horizon=horizon,
-                 samples=samples, ic_name=ic_name, config=plain, parts=parts)
+                 samples=samples, ic_name=ic_name, config=plain, parts=parts, disturbance=disturbance)
