@@ -304,12 +304,20 @@ def _draw_supply(*, root: Path, experiments: Sequence[str], primitive: str | Non
                  predicate: Callable[[pd.Series], bool] | None = None, hint: str) -> "Figure":
     """A run's source with its buffer (README "Supply analysis"): the latest run of
     ``experiments`` made with ``supply.enabled``."""
-    run = pick_run(root, experiments=experiments,
-                   predicate=lambda r: _has_supply(r) and (predicate is None or predicate(r)), hint=hint)
+    # Only a run of these experiments made with the analysis (pick_run's predicate is a
+    # fallback to any run, which would draw another experiment's run).
+    runs = load_runs(root)
+    runs = runs[runs["experiment"].isin(list(experiments))]
+    runs = runs[[_has_supply(r) and (predicate is None or predicate(r)) for _, r in runs.iterrows()]]
+    if runs.empty:
+        raise MissingRunError(hint)
+    run = runs.sort_values("created_utc").iloc[-1]
     summary = load_supply(root, run_ids=[run["run_id"]])
+    if primitive:
+        summary = summary[summary["primitive"] == primitive]
     if summary.empty:
         raise MissingRunError(hint)
-    row = summary[summary["primitive"] == primitive].iloc[0] if primitive else summary.iloc[0]
+    row = summary.iloc[0]
     trace = load_supply_trace(root, run_ids=[run["run_id"]], primitives=[row["primitive"]])
     capacity = row["capacity_J"]
     buffer = "an unbounded buffer" if not np.isfinite(capacity) else f"a buffer of {plots.format_quantity(capacity, unit='J')}"

@@ -187,3 +187,9 @@ def test_the_supply_figure_is_drawn_from_the_store(tmp_path):
     caption = " ".join(" ".join(t.get_text() for t in fig.texts).split())
     assert "smallest buffer" in caption and "9.37 mJ without a buffer" in caption
     assert len(fig.axes) >= 3
+    # The other supply figures need their own runs: never drawn from this one.
+    from analysis.figures import MissingRunError, draw_supply_bpe_variable_source, draw_supply_fig4_1
+
+    for draw in (draw_supply_fig4_1, draw_supply_bpe_variable_source):
+        with pytest.raises(MissingRunError, match="supply"):
+            draw(root=root)
