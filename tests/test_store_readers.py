@@ -99,3 +99,18 @@ def test_config_array_types(values, expected):
 
 def test_config_array_of_missing_values_has_no_type():
     assert config_array([None, None]) is None
+    assert config_array([[], None, []]) is None  # an empty list says nothing of its items
+
+
+def test_a_list_of_texts_after_empty_lists_is_kept(tmp_path):
+    """The default ``disturbance.inputs: []`` first, then ``[mass]``: the second run's
+    value reaches its runs column (an empty list once typed the column as numbers)."""
+    from analysis.loaders import load_runs
+    from tests.test_sweep_figures import composed_run
+
+    root = tmp_path / "store"
+    composed_run(root, ["system=smd", "sim.samples=51"])
+    noisy = composed_run(root, ["system=smd", "sim.samples=51", "disturbance=white_noise", "disturbance.inputs=[mass]",
+                                "disturbance.s0_N2_s_per_rad=1e-3"])
+    runs = load_runs(root).set_index("run_id")
+    assert list(runs.loc[noisy, "disturbance.inputs"]) == ["mass"]

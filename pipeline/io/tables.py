@@ -129,14 +129,18 @@ def config_array(values: Sequence[Any]) -> pa.Array | None:
 
     Booleans, integers, numbers (integers among floats become floats), text, and lists
     of one of these; anything else (mixed or nested lists) as JSON text. None when every
-    value is missing (the column gets no type from this write).
+    value is missing or an empty list (the column gets no type from this write: an empty
+    list says nothing of its items, and typing it as numbers would refuse the texts of a
+    later run, ``disturbance.inputs: [mass]`` after the default ``[]``).
     """
     present = [v for v in values if v is not None]
     if not present:
         return None
     if all(isinstance(v, (list, tuple)) for v in present):
         items = [item for v in present for item in v]
-        typ = _scalar_type(items) if items else pa.float64()
+        if not items:
+            return None
+        typ = _scalar_type(items)
         if typ is not None and all(item is not None for item in items):
             return finite_or_null(pa.array([None if v is None else list(v) for v in values], pa.list_(typ)))
     else:
