@@ -27,7 +27,7 @@ from tests.test_sweep_figures import SWEEP_IDS, build_sweep_store, composed_run
 NOTEBOOKS = ROOT / "analysis" / "notebooks"
 
 #: Notebook -> fewest images its run must produce (one per figure it draws).
-EXPECTED = {"smd_study": 5, "bpe_study": 6, "sweeps": 7}
+EXPECTED = {"smd_study": 5, "bpe_study": 6, "sweeps": 9}
 
 #: The small chain_mode_sweep of the sweeps notebook's last section.
 CHAIN_SWEEP_ID = "test-notebook-chain-mode-sweep"
@@ -35,6 +35,7 @@ CHAIN_SWEEP_ID = "test-notebook-chain-mode-sweep"
 #: Damping ratios of the small sweep (0 .. 1.5; the crossover lies between 0.5 and 0.75).
 SWEEP_ZETAS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 SWEEP_ID = "test-notebook-zeta-sweep"
+NOISE_SWEEP_ID = "test-notebook-zeta-sweep-noise"
 SMD_SAMPLES = 201
 CELL_TIMEOUT_S = 120
 
@@ -83,6 +84,11 @@ def notebook_store(tmp_path_factory) -> tuple[Path, dict]:
                                                  f"ic.mode={mode}", "sim.samples=601", f"sweep_id={CHAIN_SWEEP_ID}"])
                              for design in ("dlqr", "lqr") for mode in (1, 2)],
         "fig4_10": support.bpe_run(root, experiment="fig4_10", samples=801),
+        # Sections 7 and 8 of sweeps: a small sweep under white noise, a run with a buffer.
+        "zeta_sweep_noise": [composed_run(root, ["+experiment=zeta_sweep_noise", f"system.zeta={z}", "sim.samples=201",
+                                                 f"sweep_id={NOISE_SWEEP_ID}"]) for z in (0.0, 0.7, 1.5)],
+        "supply": composed_run(root, ["system=smd", "ic=smd_fig4_4", "sim.samples=201", "supply.enabled=true",
+                                      "supply.efficiency=0.81"]),
     }
     return root, ids
 
@@ -143,3 +149,5 @@ def test_notebook_runs_end_to_end(name, notebook_store):
         assert "stable for -248" in text and "within its 0.57 W rating" in text
         assert "the force absorbs net energy from every initial condition" in text
         assert "do NOT all lie" not in text and text.count("all lie inside") == 2
+        assert f"sweep {NOISE_SWEEP_ID}," in text and "the force source absorbs on average" in text
+        assert f"run {ids['supply']}: a buffer beside force saves" in text
