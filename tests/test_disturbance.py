@@ -258,6 +258,26 @@ def test_bpe_tip_harmonic_run_balances_and_is_stored(disturbed_store):
     assert math.isnan(runs["injected_power_W"].iloc[0])  # a grid: the rows have it
 
 
+
+def test_a_harmonic_grid_is_a_series_over_frequency_in_the_run_recording(disturbed_store, tmp_path):
+    """The run's recording holds every primitive's mean power and the injected power on a
+    ``frequency_Hz`` timeline (``rerun rrd print -vv`` lists the entities and their index)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pipeline.io.recording import write_recording
+
+    _, out, _ = disturbed_store
+    path = write_recording(result=out.result, path=tmp_path / "run.rrd", run_id=out.run_id)
+    rerun = Path(sys.executable).parent / "rerun"
+    printed = subprocess.run([str(rerun), "rrd", "print", "-vv", str(path)], capture_output=True, text=True,
+                             timeout=120)
+    assert printed.returncode == 0, printed.stderr
+    text = printed.stdout + printed.stderr
+    assert "/mean_power/source/opamp_source" in text and "/mean_power/injected" in text
+    assert "/mean_power/dissipator/output_resistor" in text and "index_name: frequency_Hz" in text
+
 def test_smd_white_noise_runs_write_one_row_per_primitive_and_their_headline(disturbed_store):
     from analysis import load_mean_power, load_runs
 

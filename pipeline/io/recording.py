@@ -8,7 +8,9 @@ headline figures, gross split per source and configuration are a text panel at `
 and recording properties; powers and energies are grouped into views by magnitude (at
 most three decades a view), so that a 1 W op-amp and a 1 uW resistor are not drawn on
 one scale; values at rounding level (below 1e-12 of the run's largest power, or of its
-initial energy) are recorded as zero.
+initial energy) are recorded as zero. A run under a harmonic disturbance over a
+frequency grid adds its mean-power spectrum under ``/mean_power`` on a ``frequency_Hz``
+timeline.
 
 A sweep's recording (:class:`SweepRecording`) has one subtree ``/points/<label>`` per
 point (its series decimated to at most ``max_samples`` instants, its swept values,
@@ -358,6 +360,28 @@ def _record_run(stream, rr, *, result, run_id: str) -> None:
         send(f"/stored/{name}", f"{name} [J]", quiet(led.stored_J[:, j], scale=w0))
     send("/stored/total", "total stored [J]", quiet(led.stored_J.sum(axis=1), scale=w0))
     send("/energy/residual", "balance residual [J]", led.residual_J)
+    _record_spectrum(stream, rr, result=result)
+
+
+def _record_spectrum(stream, rr, *, result) -> None:
+    """A harmonic grid's mean powers as series over frequency: every primitive's under
+    ``/mean_power/<kind>/<name>`` and the disturbance's under ``/mean_power/injected``,
+    on the ``frequency_Hz`` timeline (rerun's timelines are times or integer sequences:
+    this one is a duration whose seconds are hertz)."""
+    disturbance = getattr(result, "disturbance", None)
+    if disturbance is None or len(disturbance.rows) < 2:
+        return
+    rows = disturbance.rows
+    index = [rr.TimeColumn("frequency_Hz", duration=np.array([r.frequency_Hz for r in rows]))]
+
+    def send(entity: str, label: str, values: np.ndarray) -> None:
+        stream.log(entity, rr.SeriesLines(names=label), static=True)
+        stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+
+    power = np.array([r.power_W for r in rows])  # (frequencies, primitives)
+    for i, prim in enumerate(result.study.model.primitives):
+        send(f"/mean_power/{prim.kind.value}/{prim.name}", f"{prim.name} mean power [W]", power[:, i])
+    send("/mean_power/injected", "injected mean power [W]", np.array([r.injected_W for r in rows]))
 
 
 # --------------------------------------------------------------------- a sweep
