@@ -149,6 +149,7 @@ def _scans(root) -> dict[str, tuple[int, frozenset]]:
 
 def test_broken_and_stray_files_are_never_read_and_vacuum_removes_them(base, tmp_path):
     from analysis.loaders import load_energy_allocation
+    from pipeline.io.schema import table_names
     from pipeline.io.store import Store
 
     root = base.copy(tmp_path / "store")
@@ -156,7 +157,7 @@ def test_broken_and_stray_files_are_never_read_and_vacuum_removes_them(base, tmp
     scans_before = _scans(root)
     assert all(n > 0 for n in loaders_before.values()), loaders_before
     tables = table_folders(root)
-    assert len(tables) == 9, tables
+    assert tables == sorted(table_names()), tables  # every table, created on the first write
     placed: dict[str, list[str]] = {}
     rng = random.Random(7)
     for table in tables:
