@@ -20,7 +20,7 @@ import sys
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
 
 
 
@@ -221,20 +221,27 @@ def _design_objective(cfg: Any) -> str | None:
     return design.get("objective") if design else None
 
 
-def _run_design(cfg: Any) -> dict[str, Any]:
-    from pipeline.cli.design import run_design
+def _shared_meta(plain: Mapping[str, Any]) -> dict[str, Any]:
+    """Runs-table fields every run of one process shares (a batch's points, a design's
+    candidates): schema version, experiment, overrides, code and package versions."""
     from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.study.build import _to_plain
 
-    plain = _to_plain(cfg)
     overrides, _ = _hydra_runtime()
-    meta = {
+    return {
         "schema_version": SCHEMA_VERSION,
         "experiment": plain.get("experiment"),
         "overrides": overrides,
         "code_version": code_version(),
         "package_versions_json": json.dumps(package_versions(), sort_keys=True),
     }
+
+
+def _run_design(cfg: Any) -> dict[str, Any]:
+    from pipeline.cli.design import run_design
+    from pipeline.study.build import _to_plain
+
+    plain = _to_plain(cfg)
+    meta = _shared_meta(plain)
     try:
         out = run_design(plain, meta=meta)
     except OSError as exc:
@@ -264,19 +271,10 @@ def _run_design(cfg: Any) -> dict[str, Any]:
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
     from pipeline.cli.config import declared_type
-    from pipeline.io.schema import SCHEMA_VERSION
     from pipeline.study.build import _to_plain
 
     plain = _to_plain(cfg)
-    overrides, _ = _hydra_runtime()
-    meta = {
-        "schema_version": SCHEMA_VERSION,
-        "experiment": plain.get("experiment"),
-        "overrides": overrides,
-        "code_version": code_version(),
-        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-        "recording_path": None,
-    }
+    meta = {**_shared_meta(plain), "recording_path": None}
     key = plain["batch"]["parameter"]
     try:
         out = run_batch(plain, meta=meta, kind=declared_type(cfg, key))
