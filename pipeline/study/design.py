@@ -511,16 +511,24 @@ def run_design_study(*, plain: Mapping, sweep_id: str, execute: Callable[[dict],
 
 
 # --------------------------------------------------------------------- tables
-def design_columns(outcome: DesignOutcome, *, run_ids: Sequence[str], design_id: str) -> dict:
-    """The ``design`` table (one row per candidate) as plain columns."""
+def _candidate_columns(outcome: DesignOutcome, *, run_ids: Sequence[str], id_column: str, study_id: str) -> dict:
+    """The columns the ``design`` and ``front`` tables share, one row per candidate."""
     cands = outcome.candidates
     names = [p.key for p in outcome.spec.parameters]
     return {
         "run_id": list(run_ids),
-        "design_id": [design_id] * len(cands),
+        id_column: [study_id] * len(cands),
         "candidate": np.array([c.index for c in cands], dtype=np.int64),
         "parameters": [names] * len(cands),
         "values": [list(c.values) for c in cands],
+    }
+
+
+def design_columns(outcome: DesignOutcome, *, run_ids: Sequence[str], design_id: str) -> dict:
+    """The ``design`` table (one row per candidate) as plain columns."""
+    cands = outcome.candidates
+    return {
+        **_candidate_columns(outcome, run_ids=run_ids, id_column="design_id", study_id=design_id),
         "objective": [outcome.spec.objective.value] * len(cands),
         "objective_value": np.array([c.objective for c in cands], dtype=float),
         "violation": np.array([c.violation for c in cands], dtype=float),
@@ -533,13 +541,8 @@ def design_columns(outcome: DesignOutcome, *, run_ids: Sequence[str], design_id:
 def front_columns(outcome: DesignOutcome, *, run_ids: Sequence[str], front_id: str) -> dict:
     """The ``front`` table (one row per candidate) as plain columns."""
     cands = outcome.candidates
-    names = [p.key for p in outcome.spec.parameters]
     return {
-        "run_id": list(run_ids),
-        "front_id": [front_id] * len(cands),
-        "candidate": np.array([c.index for c in cands], dtype=np.int64),
-        "parameters": [names] * len(cands),
-        "values": [list(c.values) for c in cands],
+        **_candidate_columns(outcome, run_ids=run_ids, id_column="front_id", study_id=front_id),
         "objective_x": [outcome.spec.objective.value] * len(cands),
         "x_value": np.array([c.objective for c in cands], dtype=float),
         "objective_y": [outcome.spec.second_objective.value] * len(cands),
