@@ -41,6 +41,9 @@ REFINE_FRACTION = 0.5
 #: Intervals evaluated together on the sub-steps (bounds the work arrays to a few MB).
 CHUNK_INTERVALS = 2048
 
+#: The settling search's first chunk from the end (then doubled up to CHUNK_INTERVALS).
+FIRST_CHUNK_INTERVALS = 16
+
 
 @dataclass(frozen=True)
 class Peak:
@@ -378,9 +381,12 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
     m, h = _grid(integrator=integrator)
     offsets = h * np.arange(m + 1)
     # From the end backwards: the first chunk holding a point at or above the threshold
-    # holds the last one.
-    for hi in range(reach.size, 0, -CHUNK_INTERVALS):
-        k = reach[max(0, hi - CHUNK_INTERVALS):hi]
+    # holds the last one. The loose bound passes few intervals after the settling time,
+    # so the chunks start small and double (the work follows the answer, not the run).
+    hi, size = reach.size, FIRST_CHUNK_INTERVALS
+    while hi > 0:
+        k = reach[max(0, hi - size):hi]
+        hi, size = hi - k.size, min(2 * size, CHUNK_INTERVALS)
         kk = np.repeat(k[:, None], m + 1, axis=1)
         tt = np.broadcast_to(offsets, kk.shape).copy()
         g, g1, _ = signal.derivatives(*(s.reshape(-1, s.shape[-1]) for s in path.states(kk, tt)))
