@@ -8,6 +8,7 @@ import pytest
 from pipeline.api import run_study
 from pipeline.dynamics.simulate import simulate_loop
 from pipeline.energy.peaks import ModalPath
+from pipeline.energy.signals import LinearSignal
 
 
 BPE_PEAK_COLUMNS = ("opamp_peak_power_W", "opamp_cs_peak_power_W", "actuator_peak_voltage_V")
@@ -94,3 +95,81 @@ def test_three_samples_report_no_settling_a_finer_grid_contradicts():
             assert coarse[column] is None or np.isnan(coarse[column]), column
         else:
             assert coarse[column] == pytest.approx(fine[column], abs=1e-6), column
+
+
+def _dense_states(*, generator: np.ndarray, z: np.ndarray, period: float, points: int) -> np.ndarray:
+    """The continuous loop's state at ``points`` + 1 equal steps inside every interval,
+    propagated from each sample with scipy's ``expm`` (independent of ModalPath);
+    shape (K, points + 1, nz)."""
+    import scipy.linalg
+
+    step = scipy.linalg.expm(generator * (period / points))
+    out = np.empty((z.shape[0] - 1, points + 1, z.shape[1]))
+    out[:, 0] = z[:-1]
+    for j in range(points):
+        out[:, j + 1] = out[:, j] @ step.T
+    return out
+
+
+@pytest.mark.parametrize("overrides", [[], ["system.circuit.n_ratio=-20", "sim.samples=1201"]])
+def test_bpe_peaks_against_a_dense_expm_grid(overrides):
+    """Every ledger channel's exact peak and the pairs' peak voltages, from expm alone:
+    the value at the reported instant is the peak, and no point of a grid 8 times finer
+    than the sub-steps in every interval lies above it.
+
+    1e-8 is the forms' own conditioning: the beam's kinetic power peaks at 12.564 W as
+    a sum of terms up to 2.7e8 W in size; a 40-digit evaluation at the reported instant
+    gives 12.5640124478, expm in floats ...474 and the modal path ...502."""
+    import scipy.linalg
+
+    from pipeline.energy.peaks import _grid, signal_peak
+    from pipeline.energy.signals import power_signal
+
+    out = run_study([*overrides, "recording=off"])
+    study, trajectory = out.result.study, out.result.trajectory
+    loop_energy, lmap = study.loop_energy, study.loop.signal_map
+    integrator = loop_energy.integrator
+    m, _ = _grid(integrator=integrator)
+    dense = _dense_states(generator=study.loop.generator, z=trajectory.z, period=study.loop.period,
+                          points=8 * m).reshape(-1, trajectory.z.shape[1])
+
+    def state_at(time_s):
+        k = min(int(np.searchsorted(trajectory.time_s, time_s, side="right")) - 1, trajectory.time_s.size - 2)
+        return scipy.linalg.expm(study.loop.generator * (time_s - trajectory.time_s[k])) @ trajectory.z[k]
+
+    signals = [(power_signal(primitive=p, power=q, signal_map=lmap, generator=study.model.signal_generator),
+                out.totals.loc[c, "peak_power_W"]) for c, (p, q) in enumerate(zip(study.model.primitives,
+                                                                                   loop_energy.powers)) if np.any(q)]
+    signals += [(LinearSignal(study.model.primitive(name).effort @ lmap), out.runs.loc[0, "patch_peak_voltages_V"][p])
+                for p, name in enumerate(("piezo1_port", "piezo2_port"))]
+    for signal, stored in signals:
+        peak = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal, resets=False)
+        assert peak.value == stored
+        assert abs(float(signal.values(state_at(peak.time_s)[None, :])[0])) == pytest.approx(peak.value, rel=1e-8)
+        assert float(np.max(np.abs(signal.values(dense)))) <= peak.value * (1 + 1e-12)
+
+
+def test_bpe_16_modes_settling_against_a_dense_expm_grid():
+    """At 16 modes (fast modes, a stiff electrical pole): the exact 1 % energy settling
+    time lies within one dense step after the last dense point at or above 1 % of the
+    initial energy, over the two intervals around it."""
+    from pipeline.energy.ledger import energy_settling_time
+
+    out = run_study(["system.n_modes=16", "recording=off"])
+    study, trajectory = out.result.study, out.result.trajectory
+    loop_energy = study.loop_energy
+    settled = energy_settling_time(loop_energy=loop_energy, trajectory=trajectory)
+    assert settled is not None and settled == out.runs.loc[0, "settling_time_1pct_s"]
+    lmap = study.loop.signal_map
+    stored = sum(0.5 * (lmap.T @ p.storage @ lmap) for p in study.model.primitives if p.storage is not None)
+    w0 = float(trajectory.z[0] @ stored @ trajectory.z[0])
+    k = int(np.searchsorted(trajectory.time_s, settled)) - 1
+    points = 20000
+    window = _dense_states(generator=study.loop.generator, z=trajectory.z[k - 1:k + 2], period=study.loop.period,
+                           points=points)
+    w = np.einsum("kij,jl,kil->ki", window, stored, window).ravel()
+    t = (trajectory.time_s[k - 1] + np.concatenate([j * study.loop.period + np.linspace(0, study.loop.period, points + 1)
+                                                    for j in range(2)]))
+    above = np.flatnonzero(w >= 0.01 * w0)
+    assert above.size and above[-1] + 1 < w.size
+    assert t[above[-1]] <= settled <= t[above[-1] + 1]

@@ -28,7 +28,8 @@ from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.crossings import SignalCrossings
 from pipeline.energy.gross_split import split_quadratic
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.peaks import QuadraticSignal, last_time_at_or_above
+from pipeline.energy.peaks import last_time_at_or_above
+from pipeline.energy.signals import QuadraticSignal
 
 
 # --------------------------------------------------------------------------- results

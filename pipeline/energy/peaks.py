@@ -9,19 +9,28 @@ value (and, for a loop with resets, each interval's value just before the reset)
 every interior stationary point, a zero of the signal's time derivative (``c^T F z``;
 ``z^T (F^T Q + Q F) z``). Those zeros are bracketed on the sub-steps the crossing search
 uses (:mod:`pipeline.energy.crossings`: 16 per period of the fastest surviving
-oscillation) and located by Newton's iteration safeguarded by bisection on the exact
-derivative.
+oscillation) and located by Newton's iteration on the exact derivative, safeguarded by
+false position and bisection.
 
 Cost: every candidate interval is first screened by a bound of the signal over the
-whole interval from its modal amplitudes (:meth:`_Signal.bound`; exact for a single
+whole interval from its modal amplitudes (:meth:`Signal.size_bound`; exact for a single
 oscillating mode), so only the intervals that could beat the largest sample value (or,
-for a band, reach the threshold) are evaluated on the sub-steps.
+for a band, reach the threshold) are searched. Inside them the sub-steps are not all
+evaluated: an interval is halved at sub-step boundaries and a half dropped as soon as
+``max(g(a), g(b)) + max|g''| (b - a)^2 / 8`` (a bound of any smooth function on a
+bracket, with ``|g''|`` bounded from the modal amplitudes the same way) cannot beat the
+value to beat (:class:`_Brackets`). The sub-steps that remain, and their stationary
+points, are the uniform grid's near the candidates; the cost follows the few places
+where the signal comes close to its peak or threshold, not the fastest mode's sub-step
+count over the whole run. A signal is evaluated through its own linear read-outs of the
+modes (a port's power as effort times flow, :func:`pipeline.energy.signals.power_signal`), not the whole state.
 
 README "How the ledger is exact" (peaks and settling times).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,17 +38,14 @@ import numpy as np
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.crossings import CROSSING_POINTS_PER_PERIOD, SubGrid, _subdivisions
 from pipeline.energy.integrator import IntervalIntegrator
-
-
-#: A bracketed stationary point is refined only when the signal at one of its sub-step
-#: ends reaches this fraction of the value to beat. Between sub-steps 1/8 of the fastest
-#: period of a quadratic form apart, a form rises at most 1/cos(pi/8) - 1 (8 %) above
-#: its larger end value; 0.5 leaves a wide margin and still skips most brackets.
-REFINE_FRACTION = 0.5
+from pipeline.energy.signals import Signal, power_signal
 
 
 #: Intervals evaluated together on the sub-steps (bounds the work arrays to a few MB).
 CHUNK_INTERVALS = 2048
+
+#: Sub-steps searched together by :class:`_Brackets` (bounds its brackets' arrays).
+CHUNK_SUBSTEPS = 2**20
 
 #: The settling search's first chunk from the end (then doubled up to CHUNK_INTERVALS).
 FIRST_CHUNK_INTERVALS = 16
@@ -66,112 +72,11 @@ class Peak:
     exact: bool = True
 
 
-# ------------------------------------------------------------------------ signals
-class _Signal:
-    """A scalar function of the loop state ``g(z)`` with its time derivatives along
-    ``z' = F z`` and a bound over an interval from modal amplitudes."""
-
-    def values(self, z: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def derivatives(self, z: np.ndarray, z1: np.ndarray, z2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        raise NotImplementedError
-
-    def bound(self, *, amplitude: np.ndarray, basis: np.ndarray) -> np.ndarray:
-        """An upper bound of ``|g|`` over each interval, shape (K,).
-
-        ``amplitude`` (K, n): ``|w_i| max(1, exp(Re(lam_i) T))``, the largest size of
-        each mode's coordinate over the interval; ``basis`` (nz, n): the modes'
-        eigenvectors in loop coordinates (``z = basis w``)."""
-        raise NotImplementedError
-
-
-@dataclass(frozen=True, eq=False)
-class LinearSignal(_Signal):
-    """``g = row @ z`` [signal units]; ``row`` shape (nz,)."""
-
-    row: np.ndarray
-
-    def values(self, z):
-        return z @ self.row
-
-    def derivatives(self, z, z1, z2):
-        return z @ self.row, z1 @ self.row, z2 @ self.row
-
-    def bound(self, *, amplitude, basis):
-        return amplitude @ np.abs(self.row @ basis)
-
-
-@dataclass(frozen=True, eq=False)
-class QuadraticSignal(_Signal):
-    """``g = z^T Q z`` [signal units]; ``matrix`` shape (nz, nz), made symmetric."""
-
-    matrix: np.ndarray
-
-    def __post_init__(self):
-        object.__setattr__(self, "matrix", 0.5 * (self.matrix + self.matrix.T))
-
-    def values(self, z):
-        return np.einsum("ij,ij->i", z @ self.matrix, z)
-
-    def derivatives(self, z, z1, z2):
-        qz, qz1 = z @ self.matrix, z1 @ self.matrix
-        g = np.einsum("ij,ij->i", qz, z)
-        g1 = 2.0 * np.einsum("ij,ij->i", qz, z1)
-        g2 = 2.0 * (np.einsum("ij,ij->i", qz1, z1) + np.einsum("ij,ij->i", qz, z2))
-        return g, g1, g2
-
-    def bound(self, *, amplitude, basis):
-        # |sum_ij w_i w_j v_i^T Q v_j| <= a^T |V^T Q V| a: tight for one oscillating mode.
-        pair = np.abs(basis.T @ self.matrix @ basis)
-        return np.einsum("ij,ij->i", amplitude @ pair, amplitude)
-
-
-@dataclass(frozen=True, eq=False)
-class ConstantSourcePower(_Signal):
-    """The constant-source op-amp's dissipation ``2 Vcc Iq + Vcc |i| - v i`` [W]:
-    piecewise quadratic between the sign changes of ``i`` (each piece smooth, so its
-    stationary points are found as for a quadratic form; at a sign change of ``i`` the
-    kink is a candidate through the bracket that holds it, evaluated exactly).
-
-    Parameters
-    ----------
-    v_row, i_row : ndarray, shape (nz,)
-        Output voltage [V] and current [A] (positive out of the op-amp) rows.
-    vcc : float
-        Rail voltage [V].
-    bias : float
-        ``2 Vcc Iq`` [W].
-    """
-
-    v_row: np.ndarray
-    i_row: np.ndarray
-    vcc: float
-    bias: float
-
-    def values(self, z):
-        v, i = z @ self.v_row, z @ self.i_row
-        return self.bias + self.vcc * np.abs(i) - v * i
-
-    def derivatives(self, z, z1, z2):
-        v, v1, v2 = z @ self.v_row, z1 @ self.v_row, z2 @ self.v_row
-        i, i1, i2 = z @ self.i_row, z1 @ self.i_row, z2 @ self.i_row
-        s = np.sign(i)
-        g = self.bias + self.vcc * np.abs(i) - v * i
-        g1 = self.vcc * s * i1 - (v1 * i + v * i1)
-        g2 = self.vcc * s * i2 - (v2 * i + 2.0 * v1 * i1 + v * i2)
-        return g, g1, g2
-
-    def bound(self, *, amplitude, basis):
-        vi = 0.5 * (np.outer(self.v_row, self.i_row) + np.outer(self.i_row, self.v_row))
-        return (abs(self.bias) + self.vcc * LinearSignal(self.i_row).bound(amplitude=amplitude, basis=basis)
-                + QuadraticSignal(vi).bound(amplitude=amplitude, basis=basis))
-
-
 # ------------------------------------------------------------------------ the exact path
 class ModalPath:
     """``z(t) = exp(F t) z_k`` and its first two time derivatives at any offsets inside
-    the intervals of a run, from the integrator's eigendecomposition (vectorised).
+    the intervals of a run, from the integrator's eigendecomposition (vectorised), or
+    any linear read-outs ``R z`` of them.
 
     Building it takes the run's modal coordinates (a solve over every sample); the peak
     and band searches of one run share one (their ``path`` argument)."""
@@ -179,49 +84,141 @@ class ModalPath:
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory):
         modal = integrator.modal
         self.lam = modal.lam
+        self.period = integrator.period
         # Loop coordinates of the eigenvectors: z = basis w.
         self.basis = modal.vec * integrator.scale[:, None]
         self.w = modal.coordinates(trajectory.z[:-1] / integrator.scale)  # (K, n)
 
-    def amplitude(self, *, period: float) -> np.ndarray:
-        """``|w_i| max(1, exp(Re(lam_i) T))`` of every interval, shape (K, n)."""
-        return np.abs(self.w) * np.maximum(1.0, np.exp(np.minimum(self.lam.real * period, 700.0)))
+    @functools.cached_property
+    def amplitude(self) -> np.ndarray:
+        """``|w_i| max(1, exp(Re(lam_i) T))`` of every interval, shape (K, n): the
+        largest size of each modal coordinate over the interval (shared by every
+        search on this path)."""
+        return np.abs(self.w) * np.maximum(1.0, np.exp(np.minimum(self.lam.real * self.period, 700.0)))
+
+    def modal_rows(self, rows: np.ndarray | None) -> np.ndarray:
+        """The read-outs ``rows`` (shape (r, nz); None: the state) of the eigenvectors,
+        shape (r, n)."""
+        return self.basis if rows is None else rows @ self.basis
+
+    def readouts(self, k: np.ndarray, t: np.ndarray, *, modal: np.ndarray, order: int = 2) -> list[np.ndarray]:
+        """``y, y', ...`` up to ``order`` of the read-outs ``y = modal w(t)`` at offset
+        ``t`` [s] into interval ``k`` (arrays of the same shape S); each (S..., r)."""
+        out = []
+        with np.errstate(under="ignore", over="ignore", invalid="ignore"):
+            e = np.exp(t[..., None] * self.lam) * self.w[k]
+            out.append(np.real(e @ modal.T))
+            for _ in range(order):
+                e = e * self.lam
+                out.append(np.real(e @ modal.T))
+        return out
 
     def states(self, k: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``z, z', z''`` at offset ``t`` [s] into interval ``k`` (arrays of the same
         shape S); each result shape (S..., nz)."""
-        with np.errstate(under="ignore", over="ignore", invalid="ignore"):
-            e = np.exp(t[..., None] * self.lam) * self.w[k]
-            z = np.real(e @ self.basis.T)
-            e = e * self.lam
-            z1 = np.real(e @ self.basis.T)
-            e = e * self.lam
-            z2 = np.real(e @ self.basis.T)
+        z, z1, z2 = self.readouts(k, t, modal=self.basis)
         return z, z1, z2
 
 
-def _stationary_points(*, signal: _Signal, path: ModalPath, k: np.ndarray, a: np.ndarray,
-                       b: np.ndarray, d_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Zeros of ``g'`` in the brackets ``[a, b]`` of intervals ``k`` (``d_a``: ``g'(a)``),
-    by Newton's iteration safeguarded by bisection; returns ``(t, g(t))``."""
+class _OnPath:
+    """A signal evaluated on a run's exact path (its read-outs of the modes, once)."""
+
+    def __init__(self, *, signal: Signal, path: ModalPath):
+        self.signal, self.path = signal, path
+        self.modal = path.modal_rows(signal.rows)
+
+    def values(self, k, t):
+        """``(g, y)`` at offset ``t`` into interval ``k`` (1-D arrays)."""
+        y = self.path.readouts(k, t, modal=self.modal, order=0)[0]
+        return self.signal.combine(y), y
+
+    def slopes(self, k, t):
+        """``(g, g')``."""
+        g, g1, _ = self.signal.combine_derivatives(*self.path.readouts(k, t, modal=self.modal, order=1))
+        return g, g1
+
+    def derivatives(self, k, t):
+        """``(g, g', g'')``."""
+        return self.signal.combine_derivatives(*self.path.readouts(k, t, modal=self.modal, order=2))
+
+    def size_bound(self, amplitude):
+        return self.signal.size_bound(amplitude=amplitude, lam=self.path.lam, modal=self.modal)
+
+    def curvature_bound(self, amplitude) -> "_Curvature":
+        """The bound of ``|g''|`` over the intervals of ``amplitude`` (rows), with the part
+        of the modes that die within a sample interval kept apart (see :class:`_Curvature`)."""
+        lam = self.path.lam
+        stiff = lam.real * self.path.period < -STIFF_DECAY
+        whole = self.signal.curvature_bound(amplitude=amplitude, lam=lam, modal=self.modal)
+        if not stiff.any():
+            return _Curvature(steady=whole, stiff=np.zeros_like(whole), rate=0.0)
+        steady = self.signal.curvature_bound(amplitude=np.where(stiff, 0.0, amplitude), lam=lam, modal=self.modal)
+        return _Curvature(steady=steady, stiff=np.maximum(whole - steady, 0.0), rate=float(-lam.real[stiff].max()))
+
+
+#: A mode decaying by more than exp(-STIFF_DECAY) over one sample interval (the op-amp
+#: loop's electrical pole) is "stiff": its share of a curvature bound is scaled by its
+#: decay from the interval's start to each bracket's (the same cut as the sub-step count's).
+STIFF_DECAY = 50.0
+
+
+@dataclass(frozen=True)
+class _Curvature:
+    """``|g''| <= steady + stiff exp(-rate t)`` at offsets ``t >= t0`` of each interval.
+
+    The bound over a whole interval takes every mode at its largest, but a stiff mode
+    (an electrical pole at -1e9 1/s) is at its largest only at the interval's start and
+    gone one sub-step later; its rounding-level coordinate times ``|lam|^2`` would
+    otherwise keep every bracket of every interval. The bound is a quadratic form in the
+    modal amplitudes, so the stiff modes' own and cross terms (``stiff``) scale by at
+    most their decay ``exp(-rate t0) <= 1`` over ``[t0, t1]``."""
+
+    steady: np.ndarray
+    stiff: np.ndarray
+    rate: float
+
+    def at(self, idx: np.ndarray, t0: np.ndarray) -> np.ndarray:
+        """The bound over brackets starting at offset ``t0`` [s] of intervals ``idx``."""
+        if not self.rate:
+            return self.steady[idx]
+        with np.errstate(under="ignore"):
+            return self.steady[idx] + self.stiff[idx] * np.exp(-self.rate * t0)
+
+
+def _stationary_points(*, on: _OnPath, k: np.ndarray, a: np.ndarray, b: np.ndarray, d_a: np.ndarray,
+                       d_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Zeros of ``g'`` in the brackets ``[a, b]`` of intervals ``k`` (``d_a``, ``d_b``:
+    ``g'`` at the ends, of opposite signs); returns ``(t, g(t))``.
+
+    Newton's iteration, safeguarded by false position on the bracket (by bisection when
+    the bracket did not halve in the last step); a bracket stops once converged. A zero
+    next to a bracket's end (a signal that starts at rest) is found in a few steps,
+    where bisection takes forty."""
+    a, b, d_a, d_b = (np.array(x, dtype=float) for x in (a, b, d_a, d_b))
     t = 0.5 * (a + b)
     side = np.sign(d_a)
     width = b - a
+    live = np.arange(k.size)
     for _ in range(80):
-        _, g1, g2 = signal.derivatives(*path.states(k, t))
-        same = np.sign(g1) == side
-        a = np.where(same, t, a)
-        b = np.where(same, b, t)
+        if not live.size:
+            break
+        _, g1, g2 = on.derivatives(k[live], t[live])
+        lt, previous = t[live], b[live] - a[live]
+        same = np.sign(g1) == side[live]
+        la, lb = np.where(same, lt, a[live]), np.where(same, b[live], lt)
+        fa, fb = np.where(same, g1, d_a[live]), np.where(same, d_b[live], g1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_new = t - g1 / g2
-        inside = (t_new > a) & (t_new < b)
-        step = np.abs(t_new - t)
-        t = np.where(inside, t_new, 0.5 * (a + b))
+            t_new = lt - g1 / g2
+            secant = la - fa * (lb - la) / (fb - fa)
+        inside = (t_new > la) & (t_new < lb)
+        fallback = np.where((lb - la <= 0.5 * previous) & (secant > la) & (secant < lb), secant, 0.5 * (la + lb))
+        a[live], b[live], d_a[live], d_b[live] = la, lb, fa, fb
+        t[live] = np.where(inside, t_new, fallback)
         # The peak's value is stationary in t: an offset error d changes it by
         # |g''| d^2 / 2, far below rounding at 1e-10 of a bracket.
-        if np.all((inside & (step <= 1e-10 * width)) | (b - a <= 1e-10 * width)):
-            break
-    g, _, _ = signal.derivatives(*path.states(k, t))
+        done = (inside & (np.abs(t_new - lt) <= 1e-10 * width[live])) | (lb - la <= 1e-10 * width[live])
+        live = live[~done]
+    g, _ = on.values(k, t)
     return t, g
 
 
@@ -230,7 +227,7 @@ def _grid(*, integrator: IntervalIntegrator) -> tuple[int, float]:
     return m, integrator.period / m
 
 
-def _sample_candidates(*, signal: _Signal, trajectory: Trajectory, resets: bool) -> tuple[np.ndarray, np.ndarray]:
+def _sample_candidates(*, signal: Signal, trajectory: Trajectory, resets: bool) -> tuple[np.ndarray, np.ndarray]:
     """Signal values at the samples and, with resets, just before each reset, with
     their times: ``(values, times)``."""
     t = trajectory.time_s
@@ -241,7 +238,127 @@ def _sample_candidates(*, signal: _Signal, trajectory: Trajectory, resets: bool)
     return np.concatenate(values), np.concatenate(times)
 
 
-def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: _Signal,
+def _upper(*, pieces_a: np.ndarray, pieces_b: np.ndarray, slack: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Upper bounds of ``g`` and of ``-g`` over brackets, from the smooth pieces at their
+    ends and ``slack = max|g''| (b - a)^2 / 8``.
+
+    A smooth ``f`` with ``|f''| <= M`` on ``[a, b]`` has ``f <= max(f(a), f(b)) + M (b -
+    a)^2 / 8`` there (at an interior maximum ``f' = 0``; Taylor from the nearer end). ``g``
+    is the largest of its pieces, ``-g`` at most any one piece's negative."""
+    top = np.maximum(pieces_a.max(axis=1), pieces_b.max(axis=1)) + slack
+    bottom = np.min(np.maximum(-pieces_a, -pieces_b), axis=1) + slack
+    return top, bottom
+
+
+def _chunk_intervals(m: int) -> int:
+    """Intervals searched together, at ``m`` sub-steps each."""
+    return max(1, min(CHUNK_INTERVALS, CHUNK_SUBSTEPS // (m + 1)))
+
+
+def _point_batch(path: ModalPath) -> int:
+    """Points evaluated together (bounds the work arrays to about 64 MB)."""
+    return max(1024, 2**22 // path.lam.size)
+
+
+class _Brackets:
+    """The sub-steps of some intervals, searched by bisection on a bound.
+
+    Every interval ``[0, m h]`` is split in halves at sub-step boundaries down to single
+    sub-steps, and a bracket is dropped as soon as the bound of :func:`_upper` (the
+    interval's curvature bound) cannot beat ``level``: only the sub-steps near a value
+    that can matter are ever evaluated, however fast the loop's fastest mode (whose
+    sub-step count sets ``m``). What survives to single sub-steps is what the uniform
+    grid would have searched there: the same points, the same brackets.
+
+    ``raise_level``: a peak search (``level`` is the best value so far and rises with
+    every point evaluated); otherwise a band search for the *last* point at or above a
+    fixed threshold, where everything before the latest such point found so far
+    (:attr:`last_above`) is dropped too.
+    """
+
+    def __init__(self, *, on: _OnPath, intervals: np.ndarray, curvature: "_Curvature", m: int, h: float,
+                 absolute: bool, level: float, raise_level: bool, time_s: np.ndarray):
+        self.on, self.m, self.h, self.absolute = on, m, h, absolute
+        self.level, self.level_t, self.raise_level = level, None, raise_level
+        self.intervals, self.curvature, self.time_s = intervals, curvature, time_s
+        self.batch = _point_batch(on.path)
+        #: Band search: the latest point found at or above the threshold, as a position
+        #: ``idx (m + 1) + j`` (-1: none yet), and its value.
+        self.last_above, self.last_above_g = -1, None
+
+    def _position(self, idx: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return idx * (self.m + 1) + j
+
+    def _evaluate(self, idx: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(g, pieces)`` at sub-step ``j`` of interval ``intervals[idx]``."""
+        empty = np.zeros((0, self.on.modal.shape[0]))
+        gs, ps = [np.zeros(0)], [self.on.signal.pieces(empty, np.zeros(0))]
+        for lo in range(0, idx.size, self.batch):
+            k = self.intervals[idx[lo:lo + self.batch]]
+            t = self.h * j[lo:lo + self.batch]
+            g, y = self.on.values(k, t)
+            gs.append(g)
+            ps.append(self.on.signal.pieces(y, g))
+        g, pieces = np.concatenate(gs), np.concatenate(ps)
+        if self.raise_level and g.size:
+            folded = np.abs(g) if self.absolute else g
+            at = int(np.argmax(folded))
+            if folded[at] > self.level:
+                self.level = float(folded[at])
+                self.level_t = float(self.time_s[self.intervals[idx[at]]] + self.h * j[at])
+        elif not self.raise_level:
+            above = np.flatnonzero(g >= self.level)
+            if above.size:
+                pos = self._position(idx[above], j[above])
+                at = int(np.argmax(pos))
+                if pos[at] > self.last_above:
+                    self.last_above, self.last_above_g = int(pos[at]), float(g[above[at]])
+        return g, pieces
+
+    def _keep(self, top: np.ndarray, bottom: np.ndarray, idx: np.ndarray, j1: np.ndarray) -> np.ndarray:
+        upper = np.maximum(top, bottom) if self.absolute else top
+        if self.raise_level:
+            return upper > self.level
+        return (upper >= self.level) & (self._position(idx, j1) > self.last_above)
+
+    def leaves(self):
+        """The single sub-steps that may still matter: ``(idx, j, g_a, g_b, top,
+        bottom)``, ``idx`` into ``intervals``, the step ``[j h, (j + 1) h]``, with the
+        upper bounds of ``g`` and ``-g`` on it."""
+        n = self.intervals.size
+        idx = np.arange(n)
+        j0, j1 = np.zeros(n, dtype=int), np.full(n, self.m)
+        ga, pa = self._evaluate(idx, j0)
+        gb, pb = self._evaluate(idx, j1)
+        found = []
+        while idx.size:
+            slack = self.curvature.at(idx, j0 * self.h) * ((j1 - j0) * self.h) ** 2 / 8.0
+            top, bottom = _upper(pieces_a=pa, pieces_b=pb, slack=slack)
+            alive = self._keep(top, bottom, idx, j1)
+            idx, j0, j1, ga, gb, pa, pb, top, bottom = (x[alive] for x in (idx, j0, j1, ga, gb, pa, pb, top, bottom))
+            leaf = (j1 - j0) == 1
+            found.append((idx[leaf], j0[leaf], ga[leaf], gb[leaf], top[leaf], bottom[leaf]))
+            split = ~leaf
+            idx, j0, j1, ga, gb, pa, pb = (x[split] for x in (idx, j0, j1, ga, gb, pa, pb))
+            jm = (j0 + j1) // 2
+            gm, pm = self._evaluate(idx, jm)
+            idx = np.concatenate([idx, idx])
+            j0, j1 = np.concatenate([j0, jm]), np.concatenate([jm, j1])
+            ga, gb = np.concatenate([ga, gm]), np.concatenate([gm, gb])
+            pa, pb = np.concatenate([pa, pm]), np.concatenate([pm, pb])
+        idx, j, ga, gb, top, bottom = (np.concatenate(parts) for parts in zip(*found))
+        keep = self._keep(top, bottom, idx, j + 1)  # against the final level
+        return idx[keep], j[keep], ga[keep], gb[keep], top[keep], bottom[keep]
+
+    def slopes(self, idx: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """``g'`` at sub-step ``j`` of interval ``intervals[idx]``."""
+        out = [np.zeros(0)]
+        for lo in range(0, idx.size, self.batch):
+            out.append(self.on.slopes(self.intervals[idx[lo:lo + self.batch]], self.h * j[lo:lo + self.batch])[1])
+        return np.concatenate(out)
+
+
+def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: Signal,
                 resets: bool, absolute: bool = True, path: ModalPath | None = None) -> Peak:
     """The continuous-time peak of a signal over the run's horizon.
 
@@ -274,38 +391,40 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
     if integrator.modal is None:
         return _grid_only_peak(integrator=integrator, trajectory=trajectory, signal=signal, fold=fold,
                                best=best, best_t=best_t)
-    period = integrator.period
     path = path if path is not None else ModalPath(integrator=integrator, trajectory=trajectory)
-    bound = signal.bound(amplitude=path.amplitude(period=period), basis=path.basis)
+    on = _OnPath(signal=signal, path=path)
+    amplitude = path.amplitude
     # Only an interval whose bound beats the largest sample value can hold the peak.
-    survivors = np.flatnonzero(bound > best)
+    survivors = np.flatnonzero(on.size_bound(amplitude) > best)
     if not survivors.size:
         return Peak(value=best, time_s=best_t)
     m, h = _grid(integrator=integrator)
-    offsets = h * np.arange(m + 1)
-    brackets = []
-    for lo in range(0, survivors.size, CHUNK_INTERVALS):
-        k = survivors[lo:lo + CHUNK_INTERVALS]
-        kk = np.repeat(k[:, None], m + 1, axis=1)
-        tt = np.broadcast_to(offsets, kk.shape)
-        g, g1, _ = signal.derivatives(*(s.reshape(-1, s.shape[-1]) for s in path.states(kk, tt)))
-        g, g1 = g.reshape(kk.shape), g1.reshape(kk.shape)
-        vals = fold(g)
-        j = np.unravel_index(int(np.argmax(vals)), vals.shape)
-        if vals[j] > best:
-            best, best_t = float(vals[j]), float(trajectory.time_s[kk[j]] + tt[j])
-        flips = (np.sign(g1[:, :-1]) * np.sign(g1[:, 1:])) < 0
-        rows, cols = np.nonzero(flips)
-        brackets.append((k[rows], cols, g1[rows, cols], np.maximum(vals[rows, cols], vals[rows, cols + 1])))
-    ks, js, d_a, ends = (np.concatenate(parts) for parts in zip(*brackets))
-    keep = ends >= REFINE_FRACTION * best
-    if keep.any():
-        ks, js, d_a = ks[keep], js[keep], d_a[keep]
-        t, g = _stationary_points(signal=signal, path=path, k=ks, a=js * h, b=(js + 1) * h, d_a=d_a)
-        vals = fold(g)
-        i = int(np.argmax(vals))
-        if vals[i] > best:
-            best, best_t = float(vals[i]), float(trajectory.time_s[ks[i]] + t[i])
+    # The most promising intervals first: the level rises early and prunes the rest.
+    survivors = survivors[np.argsort(-on.size_bound(amplitude[survivors]), kind="stable")]
+    chunk = _chunk_intervals(m)
+    for lo in range(0, survivors.size, chunk):
+        k = survivors[lo:lo + chunk]
+        search = _Brackets(on=on, intervals=k, curvature=on.curvature_bound(amplitude[k]), m=m, h=h,
+                           absolute=absolute, level=best, raise_level=True, time_s=trajectory.time_s)
+        idx, j, _, _, top, bottom = search.leaves()
+        if search.level_t is not None:
+            best, best_t = search.level, search.level_t
+        if not idx.size:
+            continue
+        d_a, d_b = search.slopes(idx, j), search.slopes(idx, j + 1)
+        # A maximum of g can matter where g may beat the level; a minimum only for |g|,
+        # where -g may.
+        flips = (d_a > 0) & (d_b < 0) & (top > best)
+        if absolute:
+            flips |= (d_a < 0) & (d_b > 0) & (bottom > best)
+        if flips.any():
+            ks = k[idx[flips]]
+            t, g = _stationary_points(on=on, k=ks, a=j[flips] * h, b=(j[flips] + 1) * h, d_a=d_a[flips],
+                                      d_b=d_b[flips])
+            vals = fold(g)
+            i = int(np.argmax(vals))
+            if vals[i] > best:
+                best, best_t = float(vals[i]), float(trajectory.time_s[ks[i]] + t[i])
     return Peak(value=best, time_s=best_t)
 
 
@@ -339,7 +458,7 @@ class BandExit:
     exact: bool = True
 
 
-def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: _Signal,
+def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Trajectory, signal: Signal,
                           threshold: float, resets: bool, path: ModalPath | None = None) -> BandExit:
     """The exact last time ``g(t) >= threshold`` within the horizon (a settling time).
 
@@ -372,35 +491,42 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
         return BandExit(time_s=0.0)
     if integrator.modal is None:
         return _grid_only_exit(integrator=integrator, trajectory=trajectory, signal=signal, threshold=threshold)
-    period = integrator.period
     path = path if path is not None else ModalPath(integrator=integrator, trajectory=trajectory)
-    bound = signal.bound(amplitude=path.amplitude(period=period), basis=path.basis)
-    reach = np.flatnonzero(bound >= threshold)
+    on = _OnPath(signal=signal, path=path)
+    amplitude = path.amplitude
+    reach = np.flatnonzero(on.size_bound(amplitude) >= threshold)
     if not reach.size:
         return BandExit(time_s=0.0)
     m, h = _grid(integrator=integrator)
-    offsets = h * np.arange(m + 1)
     # From the end backwards: the first chunk holding a point at or above the threshold
     # holds the last one. The loose bound passes few intervals after the settling time,
     # so the chunks start small and double (the work follows the answer, not the run).
     hi, size = reach.size, FIRST_CHUNK_INTERVALS
     while hi > 0:
         k = reach[max(0, hi - size):hi]
-        hi, size = hi - k.size, min(2 * size, CHUNK_INTERVALS)
-        kk = np.repeat(k[:, None], m + 1, axis=1)
-        tt = np.broadcast_to(offsets, kk.shape).copy()
-        g, g1, _ = signal.derivatives(*(s.reshape(-1, s.shape[-1]) for s in path.states(kk, tt)))
-        g, g1 = g.reshape(kk.shape), g1.reshape(kk.shape)
-        # Local maxima between sub-steps that may reach the threshold.
-        flips = (g1[:, :-1] > 0) & (g1[:, 1:] < 0)
-        flips &= np.maximum(g[:, :-1], g[:, 1:]) >= threshold - (1 - REFINE_FRACTION) * abs(threshold)
-        rows, cols = np.nonzero(flips)
-        t_max, g_max = _stationary_points(signal=signal, path=path, k=k[rows], a=cols * h, b=(cols + 1) * h,
-                                          d_a=g1[rows, cols]) if rows.size else (np.zeros(0), np.zeros(0))
-        # Every point of the chunk in time order: interval, offset, value.
-        pk = np.concatenate([np.repeat(np.arange(k.size), m + 1), rows])
-        pt = np.concatenate([tt.ravel(), t_max])
-        pg = np.concatenate([g.ravel(), g_max])
+        hi, size = hi - k.size, min(2 * size, _chunk_intervals(m))
+        search = _Brackets(on=on, intervals=k, curvature=on.curvature_bound(amplitude[k]), m=m, h=h,
+                           absolute=False, level=threshold, raise_level=False, time_s=t_s)
+        idx, j, ga, gb, _, _ = search.leaves()
+        if search.last_above < 0 and not idx.size:
+            continue
+        # Local maxima inside the sub-steps that may reach the threshold.
+        d_a, d_b = search.slopes(idx, j), search.slopes(idx, j + 1)
+        flips = (d_a > 0) & (d_b < 0)
+        t_max, g_max = (_stationary_points(on=on, k=k[idx[flips]], a=j[flips] * h, b=(j[flips] + 1) * h,
+                                           d_a=d_a[flips], d_b=d_b[flips]) if flips.any()
+                        else (np.zeros(0), np.zeros(0)))
+        # Every point that can matter, in time order: interval, offset, value (the
+        # sub-steps not kept are all below the threshold).
+        # (The latest point found at or above the threshold is one of them, or the end
+        # of its interval.)
+        latest = [search.last_above] if search.last_above >= 0 else []
+        key, first = np.unique(np.concatenate([idx * (m + 1) + j, idx * (m + 1) + j + 1, latest]).astype(int),
+                               return_index=True)
+        grid_g = np.concatenate([ga, gb, [search.last_above_g] if latest else []])[first]
+        pk = np.concatenate([key // (m + 1), idx[flips]])
+        pt = np.concatenate([h * (key % (m + 1)), t_max])
+        pg = np.concatenate([grid_g, g_max])
         order = np.lexsort((pt, pk))
         pk, pt, pg = pk[order], pt[order], pg[order]
         above = np.flatnonzero(pg >= threshold)
@@ -413,19 +539,18 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
             # next interval, which does not reach the threshold: at its start).
             return BandExit(time_s=float(t_s[interval + 1]))
         a, b = pt[last], pt[last + 1]
-        return BandExit(time_s=float(t_s[interval] + _crossing(signal=signal, path=path, k=interval, a=a, b=b,
-                                                                threshold=threshold)))
+        return BandExit(time_s=float(t_s[interval] + _crossing(on=on, k=interval, a=a, b=b, threshold=threshold)))
     return BandExit(time_s=0.0)
 
 
-def _crossing(*, signal: _Signal, path: ModalPath, k: int, a: float, b: float, threshold: float) -> float:
+def _crossing(*, on: _OnPath, k: int, a: float, b: float, threshold: float) -> float:
     """The single crossing of ``g = threshold`` in ``[a, b]`` of interval ``k``
     (``g(a) >= threshold > g(b)``), by Newton's iteration safeguarded by bisection."""
     kk = np.array([k])
     t = 0.5 * (a + b)
     width = b - a
     for _ in range(100):
-        g, g1, _ = signal.derivatives(*path.states(kk, np.array([t])))
+        g, g1 = on.slopes(kk, np.array([t]))
         f, df = float(g[0]) - threshold, float(g1[0])
         if f == 0.0:
             return t
@@ -490,8 +615,11 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
         return peaks
     if path is None and len(trajectory.time_s) > 1:
         path = modal_path(integrator=integrator, trajectory=trajectory)
+    loop = loop_energy.loop
+    generator = loop.model.signal_generator
     for c, channel in enumerate(ledger.primitives):
-        signal = QuadraticSignal(powers[c]) if c < len(powers) else getattr(channel, "peak_signal", None)
+        signal = (power_signal(primitive=channel, power=powers[c], signal_map=loop.signal_map, generator=generator)
+                  if c < len(powers) else getattr(channel, "peak_signal", None))
         if signal is None or not np.isfinite(peaks[c]) or (c < len(powers) and not np.any(powers[c])):
             continue
         peaks[c] = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal,
@@ -499,7 +627,7 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
     return peaks
 
 
-def interior_stationary_points(*, integrator: IntervalIntegrator, signal: _Signal, path: ModalPath,
+def interior_stationary_points(*, integrator: IntervalIntegrator, signal: Signal, path: ModalPath,
                                intervals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every interior stationary point of a signal inside the given intervals, exactly.
 
@@ -526,6 +654,7 @@ def interior_stationary_points(*, integrator: IntervalIntegrator, signal: _Signa
         ``g`` there [signal units].
     """
     m, h = _grid(integrator=integrator)
+    on = _OnPath(signal=signal, path=path)
     offsets = h * np.arange(m + 1)
     found = [(np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))]
     intervals = np.asarray(intervals, dtype=int)
@@ -533,12 +662,12 @@ def interior_stationary_points(*, integrator: IntervalIntegrator, signal: _Signa
         k = intervals[lo:lo + CHUNK_INTERVALS]
         kk = np.repeat(k[:, None], m + 1, axis=1)
         tt = np.broadcast_to(offsets, kk.shape)
-        _, g1, _ = signal.derivatives(*(s.reshape(-1, s.shape[-1]) for s in path.states(kk, tt)))
+        _, g1 = on.slopes(kk.ravel(), tt.ravel())
         g1 = g1.reshape(kk.shape)
         rows, cols = np.nonzero((np.sign(g1[:, :-1]) * np.sign(g1[:, 1:])) < 0)
         if rows.size:
-            t, g = _stationary_points(signal=signal, path=path, k=k[rows], a=cols * h, b=(cols + 1) * h,
-                                      d_a=g1[rows, cols])
+            t, g = _stationary_points(on=on, k=k[rows], a=cols * h, b=(cols + 1) * h, d_a=g1[rows, cols],
+                                      d_b=g1[rows, cols + 1])
             found.append((k[rows], t, g))
     ks, ts, gs = (np.concatenate(parts) for parts in zip(*found))
     return ks, ts, gs

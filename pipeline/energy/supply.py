@@ -62,7 +62,8 @@ from pipeline.energy.crossings import crossing_setup, find_crossings
 from pipeline.energy.gross_split import SignClass, cut_integrals
 from pipeline.energy.ledger import Ledger
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.peaks import ModalPath, QuadraticSignal, interior_stationary_points
+from pipeline.energy.peaks import ModalPath, interior_stationary_points
+from pipeline.energy.signals import QuadraticSignal
 
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,8 @@ from pipeline.core.columns import Categorical, Nullable, columns_to_frame
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import Trajectory, simulate_loop
 from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, energy_settling_time_sampled
-from pipeline.energy.peaks import LinearSignal, channel_peaks, modal_path, signal_peak
+from pipeline.energy.peaks import channel_peaks, modal_path, signal_peak
+from pipeline.energy.signals import LinearSignal
 from pipeline.systems import get_system
 from pipeline.study.build import Study
 from pipeline.study.disturbance import DisturbanceResult, mean_powers

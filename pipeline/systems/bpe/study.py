@@ -34,8 +34,8 @@ from pipeline.energy.gross_split import integrate_abs_linear
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import ChannelInfo, Ledger
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.peaks import (ConstantSourcePower, last_time_at_or_above, LinearSignal, modal_path,
-                                   ModalPath, QuadraticSignal, signal_peak)
+from pipeline.energy.peaks import last_time_at_or_above, modal_path, ModalPath, signal_peak
+from pipeline.energy.signals import ConstantSourcePower, LinearSignal, QuadraticSignal
 from pipeline.systems.base import PostProcessed
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
