@@ -186,14 +186,15 @@ class _Curvature:
 
 
 def _stationary_points(*, on: _OnPath, k: np.ndarray, a: np.ndarray, b: np.ndarray, d_a: np.ndarray,
-                       d_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                       d_b: np.ndarray, scale: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Zeros of ``g'`` in the brackets ``[a, b]`` of intervals ``k`` (``d_a``, ``d_b``:
     ``g'`` at the ends, of opposite signs); returns ``(t, g(t))``.
 
     Newton's iteration, safeguarded by false position on the bracket (by bisection when
-    the bracket did not halve in the last step); a bracket stops once converged. A zero
-    next to a bracket's end (a signal that starts at rest) is found in a few steps,
-    where bisection takes forty."""
+    the bracket did not halve in the last step); a bracket stops once converged, or
+    once ``g`` cannot differ across it by a rounding unit of ``scale`` (the value the
+    caller compares with): a multiple zero (a power from rest, ``g' ~ t^3`` at a sample)
+    converges only linearly, but its value is settled long before its instant."""
     a, b, d_a, d_b = (np.array(x, dtype=float) for x in (a, b, d_a, d_b))
     t = 0.5 * (a + b)
     side = np.sign(d_a)
@@ -211,12 +212,15 @@ def _stationary_points(*, on: _OnPath, k: np.ndarray, a: np.ndarray, b: np.ndarr
             t_new = lt - g1 / g2
             secant = la - fa * (lb - la) / (fb - fa)
         inside = (t_new > la) & (t_new < lb)
+        # The peak's value is stationary in t: an offset error d changes it by
+        # |g''| d^2 / 2, far below rounding at 1e-10 of a bracket. (A converged step can
+        # round onto the bracket's end, which it then is: not a reason to leave it.)
+        converged = np.abs(t_new - lt) <= 1e-10 * width[live]
         fallback = np.where((lb - la <= 0.5 * previous) & (secant > la) & (secant < lb), secant, 0.5 * (la + lb))
         a[live], b[live], d_a[live], d_b[live] = la, lb, fa, fb
-        t[live] = np.where(inside, t_new, fallback)
-        # The peak's value is stationary in t: an offset error d changes it by
-        # |g''| d^2 / 2, far below rounding at 1e-10 of a bracket.
-        done = (inside & (np.abs(t_new - lt) <= 1e-10 * width[live])) | (lb - la <= 1e-10 * width[live])
+        t[live] = np.where(inside, t_new, np.where(converged, lt, fallback))
+        done = converged | (lb - la <= 1e-10 * width[live])
+        done |= np.maximum(np.abs(fa), np.abs(fb)) * (lb - la) <= np.finfo(float).eps * scale
         live = live[~done]
     g, _ = on.values(k, t)
     return t, g
@@ -420,7 +424,7 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
         if flips.any():
             ks = k[idx[flips]]
             t, g = _stationary_points(on=on, k=ks, a=j[flips] * h, b=(j[flips] + 1) * h, d_a=d_a[flips],
-                                      d_b=d_b[flips])
+                                      d_b=d_b[flips], scale=best)
             vals = fold(g)
             i = int(np.argmax(vals))
             if vals[i] > best:
@@ -514,7 +518,7 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
         d_a, d_b = search.slopes(idx, j), search.slopes(idx, j + 1)
         flips = (d_a > 0) & (d_b < 0)
         t_max, g_max = (_stationary_points(on=on, k=k[idx[flips]], a=j[flips] * h, b=(j[flips] + 1) * h,
-                                           d_a=d_a[flips], d_b=d_b[flips]) if flips.any()
+                                           d_a=d_a[flips], d_b=d_b[flips], scale=abs(threshold)) if flips.any()
                         else (np.zeros(0), np.zeros(0)))
         # Every point that can matter, in time order: interval, offset, value (the
         # sub-steps not kept are all below the threshold).

@@ -8,11 +8,11 @@ labelled as this machine's. Nothing here asserts a wall time.
    Bode, both op-amp models, tables written), as one CLI process: time per point from a
    40-point and a 1-point batch, against python-control's ``initial_response`` for the
    states alone on the same loop and time grid (goal <= 3 per point).
-3. One BPE run of 4 to ``BENCH_MAX_MODES`` modes (default 32; the goal's 128 takes far
-   too long today: 32 modes take 45 s) with every channel and stage table, 6001 samples,
-   through the Python entry point (``build_study`` + ``execute_study`` + the tables),
-   against ``initial_response`` on the same number of states (goal <= 10 at 128 modes),
-   and the exponent of the run's cost in the state count (goal <= 3).
+3. One BPE run of 4 to ``BENCH_MAX_MODES`` modes (default 128, the goal's size) with
+   every channel and stage table, 6001 samples, through the Python entry point
+   (``build_study`` + ``execute_study`` + the tables), against ``initial_response`` on
+   the same number of states (goal <= 10 at 128 modes), and the exponent of the run's
+   cost in the state count, fitted over 8 to 128 modes (goal <= 3).
 4. A default ``python -m pipeline`` run against a process that only imports what the run
    needs and exits (goal <= 1.5).
 """
@@ -121,7 +121,7 @@ def test_large_models():
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
-    largest = int(os.environ.get("BENCH_MAX_MODES", "32"))
+    largest = int(os.environ.get("BENCH_MAX_MODES", "128"))
     modes = [m for m in (4, 8, 16, 32, 64, 128) if m <= largest]
     run_s, ct_s, states = [], [], []
     for n_modes in modes:
@@ -134,16 +134,17 @@ def test_large_models():
             result = execute_study(build_study(cfg))
             return result_tables(result, run_id="bench", meta={})
 
-        seconds, _ = best_of(user_path, repeat=3 if n_modes <= 16 else 1)
+        seconds, _ = best_of(user_path, repeat=3 if n_modes <= 32 else 1)
         t_ct, n = _initial_response_time(overrides=overrides)
         run_s.append(seconds)
         ct_s.append(t_ct)
         states.append(n)
         print(f"\n[goal 3, {CORES} cores] {n_modes} modes ({n} states): build + execute + tables {seconds:.3f} s, "
               f"initial_response {t_ct:.3f} s (this machine's): ratio {seconds / t_ct:.1f}")
-    exponent = np.polyfit(np.log(states), np.log(run_s), 1)[0]
+    fit = [i for i, n_modes in enumerate(modes) if n_modes >= 8] if len(modes) > 2 else list(range(len(modes)))
+    exponent = np.polyfit(np.log(np.take(states, fit)), np.log(np.take(run_s, fit)), 1)[0]
     print(f"[goal 3, {CORES} cores] {modes[-1]} modes: ratio {run_s[-1] / ct_s[-1]:.1f} (goal <= 10 at 128); cost "
-          f"exponent in the state count {exponent:.2f} over {modes[0]} to {modes[-1]} modes (goal <= 3)")
+          f"exponent in the state count {exponent:.2f} over {modes[fit[0]]} to {modes[-1]} modes (goal <= 3)")
 
 
 def test_default_run_against_imports(tmp_path):
