@@ -601,6 +601,21 @@ def test_bode_magnitude_peaks_at_the_natural_frequencies(structure, circuit):
     np.testing.assert_allclose(mag, np.abs(reference(2j * np.pi * f)).ravel(), rtol=1e-9)
 
 
+@pytest.mark.parametrize("n_modes, points", [(24, 150), (7, 1)])
+def test_bode_magnitude_is_the_state_space_response(circuit, n_modes, points):
+    """The second-order solve (K - w^2 M + j w D) r = Theta_a, in batches, is the
+    first-order open loop's C (j w I - A)^-1 B_a, on a grid through several batches and
+    across the modes (up to 2.6 kHz at 24 modes)."""
+    structure = bm.assemble_piezostructure(**structure_kwargs(n_modes=n_modes))
+    grid = np.linspace(5.0, 2600.0, points)
+    _, mag = cc.sensor_bode_magnitude(structure=structure, sensor=circuit.sensor, actuator=circuit.actuator,
+                                      frequency_hz=grid)
+    sys = cc.open_loop_state_space(structure=structure, sensor=circuit.sensor)
+    pencils = 2j * np.pi * grid[:, None, None] * np.eye(sys.a.shape[0]) - sys.a
+    reference = np.abs(np.linalg.solve(pencils, sys.b[:, circuit.actuator, None])[..., 0] @ sys.c[0])
+    np.testing.assert_allclose(mag, reference, rtol=1e-9)
+
+
 # ------------------------------------------------------------------------- bad input
 
 

@@ -513,14 +513,22 @@ def sensor_bode_magnitude(
     if not 0 <= actuator < structure.n_patches:
         raise ModelError(f"actuator index {actuator!r} does not name one of the {structure.n_patches} patches")
     sys = open_loop_state_space(structure=structure, sensor=sensor)
-    eye = np.eye(sys.a.shape[0])
-    # Every frequency's (j w I - A) x = B_a in one batched solve: the same LAPACK call per
-    # frequency as a loop over them, without the loop. The output row stays one product per
-    # frequency, because a stacked product sums in another order (the last bit moves).
-    pencils = 2j * np.pi * frequency_hz[:, None, None] * eye - sys.a
-    response = np.linalg.solve(pencils, sys.b[:, actuator, None])[..., 0]
-    magnitude = np.array([abs((sys.c @ x)[0]) for x in response])
+    n = structure.n_modes
+    # The open loop is second order: (j w I - A) x = B_a with x = [r; j w r] is
+    # (K - w^2 M + j w D) r = Theta_a, one n x n solve per frequency instead of a 2n x 2n
+    # one (eight times fewer operations), and the output reads r alone. Frequencies are
+    # solved in batches of BODE_BATCH (a batch of 700 pencils of 128 modes is 180 MB).
+    magnitude = np.empty(frequency_hz.size)
+    for lo in range(0, frequency_hz.size, BODE_BATCH):
+        omega = 2.0 * np.pi * frequency_hz[lo:lo + BODE_BATCH, None, None]
+        pencils = structure.stiffness - omega ** 2 * structure.mass + 1j * omega * structure.damping
+        rhs = np.broadcast_to(structure.coupling[:, actuator, None], (omega.shape[0], n, 1))
+        magnitude[lo:lo + BODE_BATCH] = np.abs(np.linalg.solve(pencils, rhs)[..., 0] @ sys.c[0, :n])
     return frequency_hz, magnitude
+
+
+#: Frequencies solved together by :func:`sensor_bode_magnitude`.
+BODE_BATCH = 64
 
 
 def structure_parameters(
