@@ -57,14 +57,18 @@ def test_thesis_sampled_settling_times_stay(loop, sampled, exact):
     assert run[column] == pytest.approx(exact, abs=2e-6)
 
 
-def test_smd_peaks_against_a_dense_grid():
-    out = run_study(["system=smd", "recording=off"])
+@pytest.mark.parametrize("overrides", [["system=smd"], ["system=chain", "controller=dlqr"],
+                                       ["system=chain", "controller=lqr", "sim.samples=97"]])
+def test_smd_peaks_against_a_dense_grid(overrides):
+    out = run_study([*overrides, "recording=off"])
     study = out.result.study
     # A grid 100 times denser inside every interval of the held input, up to the value
-    # just before each reset (the interval's end).
+    # just before each reset (the interval's end); 2000 times for a continuous loop on
+    # 97 samples.
+    points = 101 if study.loop.sampled else 2001
     run = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
-    k = np.repeat(np.arange(study.samples - 1)[:, None], 101, axis=1).ravel()
-    offsets = np.tile(np.linspace(0.0, study.loop.period, 101), study.samples - 1)
+    k = np.repeat(np.arange(study.samples - 1)[:, None], points, axis=1).ravel()
+    offsets = np.tile(np.linspace(0.0, study.loop.period, points), study.samples - 1)
     path = ModalPath(integrator=study.loop_energy.integrator, trajectory=run)
     z = path.states(k, offsets)[0]
     for c, power in enumerate(study.loop_energy.powers):
@@ -72,8 +76,11 @@ def test_smd_peaks_against_a_dense_grid():
         exact = float(out.totals.loc[c, "peak_power_W"])
         assert dense_peak <= exact * (1 + 1e-12)
         assert dense_peak == pytest.approx(exact, rel=1e-6)
-    u = z @ study.loop.signal_map[study.model.n_states:].T
-    assert float(np.max(np.abs(u))) == pytest.approx(float(out.runs.loc[0, "peak_input"]), rel=1e-12)
+    u = float(np.max(np.abs(z @ study.loop.signal_map[study.model.n_states:].T)))
+    exact = float(out.runs.loc[0, "peak_input"])
+    assert u <= exact * (1 + 1e-12)
+    # A held input is constant between samples: the dense grid holds its peak.
+    assert u == pytest.approx(exact, rel=1e-12 if study.loop.sampled else 1e-6)
 
 
 def test_three_sampled_smd_does_not_claim_to_settle_at_the_horizon():
