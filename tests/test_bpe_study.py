@@ -196,6 +196,16 @@ def test_response_that_overflows_completes_cut_short(tmp_path):
     assert_no_nan_or_inf(tmp_path)
 
 
+def test_fast_divergence_whose_current_never_changes_sign_completes(tmp_path):
+    """N = -1e5 diverges so fast that the op-amp current never changes sign before the
+    response overflows: its |i| integral has no crossing to cut at (it raised an
+    IndexError); the run completes with status overflow."""
+    out = run(compose_cfg("system.circuit.n_ratio=-100000", f"store.root={tmp_path}", "recording=off"))
+    assert out["status"] == "overflow"
+    assert "overflowed at t = " in load_runs(tmp_path).loc[0, "status_detail"]
+    assert_no_nan_or_inf(tmp_path)
+
+
 @pytest.mark.parametrize("samples", [61, 6001])
 def test_residual_below_1e9_at_60_samples_as_at_6000(samples):
     result = execute_study(build_study(compose_cfg(f"sim.samples={samples}")))

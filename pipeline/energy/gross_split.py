@@ -340,6 +340,8 @@ def _cut_segments(key: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarr
     cut, returns each piece up to a cut (``at`` minus the previous cut's in the same
     interval) and a mask of each interval's last cut (its tail runs to the interval's
     end)."""
+    if not key.size:  # a signal that never changes sign
+        return at, np.zeros(0, dtype=bool)
     new_key = key[1:] != key[:-1]
     first = np.concatenate(([True], new_key))
     last = np.concatenate((new_key, [True]))
