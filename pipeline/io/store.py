@@ -131,11 +131,28 @@ def check_root(root: str | os.PathLike) -> str:
     return str(path)
 
 
+#: The stores this process has written to, by root and storage options (see
+#: :func:`store_for_writing`).
+_WRITERS: dict[tuple, "Store"] = {}
+
+
 def store_for_writing(config: Mapping) -> "Store":
     """The store a study's ``store`` config names (``root``, ``storage_options``),
-    checked as :meth:`Store.for_writing` does."""
-    options = config.get("storage_options") or {}
-    return Store.for_writing(config["root"], storage_options={str(k): str(v) for k, v in options.items()})
+    checked as :meth:`Store.for_writing` does.
+
+    One :class:`Store` per root and process: a worker of a multirun writes many runs to
+    one store, and the store keeps the tables it has loaded (a load replays the table's
+    log, 20 ms; bringing a loaded table up to date reads only the new commits). The
+    root and the schema version are still checked at every call.
+    """
+    options = {str(k): str(v) for k, v in (config.get("storage_options") or {}).items()}
+    root = check_root(config["root"])
+    key = (root, tuple(sorted(options.items())))
+    store = _WRITERS.get(key)
+    if store is None:
+        store = _WRITERS[key] = Store(root, storage_options=options)
+    store.check_version(again=True)
+    return store
 
 
 def _commit_options() -> dict:
@@ -273,6 +290,9 @@ class Store:
         self.root = text.rstrip("/") if self.remote else str(Path(text.removeprefix("file://")))
         self.storage_options = {str(k): str(v) for k, v in (storage_options or {}).items()}
         self._version_checked = False
+        # Tables loaded for writing, each with the identity of its first commit file
+        # (see _current).
+        self._loaded: dict[str, tuple[object, tuple[int, int] | None]] = {}
 
     def __repr__(self) -> str:
         return f"Store({self.root!r})"
@@ -366,6 +386,36 @@ class Store:
         except deltalake.exceptions.TableNotFoundError:
             return None
 
+    def _first_commit(self, table: str) -> tuple[int, int] | None:
+        """Inode and modification time of a local table's first commit file (None when
+        it is not there): a table deleted and created again has another one."""
+        try:
+            info = (Path(self.root) / table / "_delta_log" / f"{0:020d}.json").stat()
+        except OSError:
+            return None
+        return info.st_ino, info.st_mtime_ns
+
+    def _current(self, table: str):
+        """The table's current version for a commit, like :meth:`delta_table`, but kept
+        from one call to the next and brought up to date (only the commits since are
+        read). Object storage: loaded afresh every time. Do not hold the result across
+        calls: the next call updates it in place."""
+        if self.remote:
+            return self.delta_table(table)
+        kept, identity = self._loaded.get(table, (None, None))
+        if kept is not None and identity is not None and identity == self._first_commit(table):
+            try:
+                kept.update_incremental()
+                return kept
+            except Exception:  # the table changed under us in a way an update cannot follow
+                pass
+        self._loaded.pop(table, None)
+        identity = self._first_commit(table)
+        dt = self.delta_table(table)
+        if dt is not None and identity is not None:
+            self._loaded[table] = (dt, identity)
+        return dt
+
     def _exists(self, table: str) -> bool:
         """Whether ``table`` has been created (its first commit is there)."""
         if self.remote:
@@ -409,7 +459,7 @@ class Store:
         if self._version_one_layout():
             return 1
         try:
-            runs = self.delta_table("runs")
+            runs = self._current("runs")
         except OSError as exc:
             # An object store that cannot be reached or refuses the credentials.
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -425,10 +475,11 @@ class Store:
                              f"a version number")
         return int(match.group(1))
 
-    def check_version(self) -> None:
+    def check_version(self, *, again: bool = False) -> None:
         """Raise :class:`StoreError` unless the store is new or at this code's schema version
-        (once this object has seen it at this version, it does not look again)."""
-        if self._version_checked:
+        (once this object has seen it at this version, it does not look again unless
+        ``again``)."""
+        if self._version_checked and not again:
             return
         found = self.schema_version()
         if found == 1 and self._version_one_layout():
@@ -465,7 +516,7 @@ class Store:
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
             try:
-                dt = loaded if attempt == 0 and loaded is not None else self.delta_table(table)
+                dt = loaded if attempt == 0 and loaded is not None else self._current(table)
                 if dt is None:  # another process is creating it this moment
                     time.sleep(0.05)
                     self.ensure()
@@ -474,7 +525,7 @@ class Store:
                 missing = [f for f in add_columns if f.name not in known]
                 if missing:
                     dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing])
-                    dt = self.delta_table(table)
+                    dt = self._current(table)
                 dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
                 return
             except deltalake.exceptions.CommitFailedError:
@@ -970,7 +1021,7 @@ class RunWriter:
                 self.store.commit(name, [action])
                 committed.append(name)
                 del self._files[name]
-            loaded = self.store.delta_table("runs")
+            loaded = self.store._current("runs")
             runs, added = _reconcile_runs(loaded, runs)
             runs_file = _DataFile(store=self.store, table="runs", schema=runs.schema)
             runs_file.write(runs)
