@@ -104,12 +104,13 @@ def test_a_batch_counts_the_points_whose_tables_it_holds(monkeypatch):
 
 # --------------------------------------------------------------------- batches
 def test_every_batch_point_is_checked_with_one_compose_and_two_full_builds(monkeypatch):
-    import hydra
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
 
     from pipeline.cli import batch as batch_module
 
     calls = {"compose": 0, "build": 0, "check": 0}
-    real_compose, real_build, real_check = hydra.compose, build.build_study, build.check_study
+    real_compose, real_build, real_check = (ConfigLoaderImpl.load_configuration, build.build_study,
+                                            build.check_study)
 
     def counting(name, real):
         def wrapper(*args, **kwargs):
@@ -117,7 +118,8 @@ def test_every_batch_point_is_checked_with_one_compose_and_two_full_builds(monke
             return real(*args, **kwargs)
         return wrapper
 
-    monkeypatch.setattr(hydra, "compose", counting("compose", real_compose))
+    # Hydra's compositions, whoever asks for them (pipeline.cli.compose keeps them).
+    monkeypatch.setattr(ConfigLoaderImpl, "load_configuration", counting("compose", real_compose))
     monkeypatch.setattr(build, "build_study", counting("build", real_build))
     monkeypatch.setattr(build, "check_study", counting("check", real_check))
     with pytest.raises(BadInput, match=r"batch point 37 of 40 \(system.zeta=-0.2\)"):

@@ -3,22 +3,25 @@ and still as strictly: a bad value anywhere in the sweep is refused in one line.
 
 from __future__ import annotations
 
-import hydra
 import pytest
+from hydra._internal.config_loader_impl import ConfigLoaderImpl
+from hydra.types import RunMode
+from omegaconf import OmegaConf
 
 from pipeline.cli import app
 
 
 @pytest.fixture
 def composes(monkeypatch):
+    """Counts Hydra's compositions (its config loader's, whoever asks for them)."""
     count = {"n": 0}
-    original = hydra.compose
+    original = ConfigLoaderImpl.load_configuration
 
     def counted(*args, **kwargs):
         count["n"] += 1
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(hydra, "compose", counted)
+    monkeypatch.setattr(ConfigLoaderImpl, "load_configuration", counted)
     return count
 
 
@@ -42,3 +45,37 @@ def test_group_choices_are_still_composed(composes):
 def test_a_bad_value_anywhere_in_the_sweep_is_refused(sweep, message):
     with pytest.raises(app.BadInput, match=message):
         app.validate(["system=smd", sweep], multirun=True)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["hydra.sweep.dir=/tmp/h", "hydra.mode=MULTIRUN", "system.zeta=0.35", "+experiment=zeta_sweep",
+     "store.root=/tmp/s", "sweep_id=abc"],
+    ["hydra.mode=MULTIRUN", "system=smd", "controller=place", "system.zeta=0.5", "sim.samples=51"],
+    ["hydra.mode=RUN", "system=smd", "system.zeta=0.5", "controller.q=[1,2]", "recording=off"],
+    ["hydra.mode=MULTIRUN", "system=bpe", "system.circuit.n_ratio=-7", "sim.samples=101"],
+])
+def test_a_job_configuration_set_from_a_kept_composition_is_the_one_hydra_composes(overrides):
+    """What a sweep's jobs get from ComposeOnce (plain values set on a composition of
+    the other overrides) is, hydra node included, what Hydra composes for them."""
+    _, composer = app._hydra_app()
+    try:
+        composer.compose_job("config", overrides)  # keeps the composition of the rest
+        mine = composer.compose_job("config", overrides)
+        hydras = composer._inner.load_configuration(config_name="config", overrides=overrides, run_mode=RunMode.RUN)
+    finally:
+        app._close_hydra_app(composer)
+    assert OmegaConf.to_yaml(mine) == OmegaConf.to_yaml(hydras)
+    assert OmegaConf.is_struct(mine) and OmegaConf.get_type(mine.system) is OmegaConf.get_type(hydras.system)
+
+
+def test_a_sweep_of_plain_values_is_composed_once_per_process(composes):
+    """A worker's jobs of one sweep: one composition, then each job's value set on a copy."""
+    _, composer = app._hydra_app()
+    try:
+        for zeta in ("0.1", "0.2", "0.3"):
+            cfg = composer.compose_job("config", ["hydra.mode=MULTIRUN", "system=smd", f"system.zeta={zeta}"])
+            assert cfg.system.zeta == float(zeta)
+            assert list(cfg.hydra.overrides.task) == ["system=smd", f"system.zeta={zeta}"]
+    finally:
+        app._close_hydra_app(composer)
+    assert composes["n"] == 1

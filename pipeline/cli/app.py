@@ -515,149 +515,196 @@ def expand_sweep(overrides: list[str]) -> list[list[str]]:
     return combos
 
 
-def _config_sweeps(base: list[str], *, config_name: str) -> list[str]:
-    """Sweeps an experiment declares in ``hydra.sweeper.params``, as override strings."""
-    from hydra import compose
-
-    cfg = compose(config_name=config_name, overrides=base, return_hydra_config=True)
-    params = cfg.hydra.sweeper.get("params") or {}
-    given = {ov.split("=", 1)[0].lstrip("+~") for ov in base}
-    return [f"{key}={value}" for key, value in params.items() if key not in given]
-
-
-def _derive(first: Any, *, base: list[str], combo: list[str]) -> Any | None:
-    """The configuration of ``combo`` from ``first``, composed from ``base``, when
-    ``combo`` differs from ``base`` only in one plain ``key=value`` of a key that is not a
-    config group (one compose is a tenth of a second, and a sweep over one value has as
-    many combinations as values); None when it must be composed.
-
-    The value is parsed as Hydra parses it and set under the typed schema (struct mode),
-    so a bad value fails as it would in a compose.
-    """
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from hydra.core.override_parser.types import OverrideType, ValueType
-    from omegaconf import OmegaConf
-
-    changed = [ov for ov, b in zip(combo, base) if ov != b]
-    if len(combo) != len(base) or len(changed) != 1:
-        return None
-    (override,) = OverridesParser.create().parse_overrides(changed)
-    key = override.key_or_group
-    if (override.type is not OverrideType.CHANGE or override.package is not None
-            or override.value_type is not ValueType.ELEMENT or key.startswith("hydra.")
-            or (CONF_DIR / key.replace(".", "/")).is_dir() or OmegaConf.select(first, key) is None
-            and key not in _leaf_keys(first)):
-        return None
-    cfg = first.copy()
-    OmegaConf.update(cfg, key, override.value(), merge=False)
-    return cfg
+def _config_sweeps(composed: Any, *, given: list[str]) -> list[str]:
+    """Sweeps an experiment declares in ``hydra.sweeper.params`` (of ``composed``, a
+    composition with its hydra node), as override strings; keys in ``given`` are the
+    command line's."""
+    params = composed.hydra.sweeper.get("params") or {}
+    keys = {ov.split("=", 1)[0].lstrip("+~") for ov in given}
+    return [f"{key}={value}" for key, value in params.items() if key not in keys]
 
 
-def _leaf_keys(cfg: Any) -> set[str]:
-    """Every dotted key of ``cfg`` (leaves whose value is null included)."""
-    from omegaconf import DictConfig
-
-    out: set[str] = set()
-
-    def walk(node: Any, prefix: str) -> None:
-        for key in node.keys():
-            child = node._get_node(key)
-            name = f"{prefix}{key}"
-            if isinstance(child, DictConfig):
-                walk(child, name + ".")
-            else:
-                out.add(name)
-
-    walk(cfg, "")
-    return out
+def _hydra_part(overrides: list[str], *, multirun: bool) -> tuple[list[str], list[str]]:
+    """The ``hydra.*`` overrides, with the mode Hydra adds for the command (it appends
+    ``hydra.mode=RUN`` or ``MULTIRUN`` when the configuration sets none, and none of
+    conf/ does), and the others: what Hydra composes a job from, in its order."""
+    mode = f"hydra.mode={'MULTIRUN' if multirun else 'RUN'}"
+    own = [ov for ov in overrides if ov.lstrip("+~").startswith(("hydra.", "hydra/"))]
+    return [*own, mode], [ov for ov in overrides if ov not in own]
 
 
-def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME) -> None:
+def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME,
+             composer: Any = None) -> Any:
     """Compose and build every study the arguments describe, without running any.
+
+    ``composer``: the :class:`~pipeline.cli.compose.ComposeOnce` the command then runs
+    with (its compositions are the run's, composed once); a new one otherwise. Every
+    combination of a sweep is composed from what a composition of its other overrides
+    gives (one compose for a sweep over plain values, see :mod:`pipeline.cli.compose`).
+
+    Returns
+    -------
+    DictConfig
+        The first combination's configuration (no hydra node).
 
     Raises
     ------
     BadInput
         With a one-line message.
     """
-    from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from pipeline.cli.config import declared_type, register_configs, unknown_keys
-    from pipeline.io.schema import StoreError
-    from pipeline.io.store import store_for_writing
-    from pipeline.study.build import InputError, build_study
+    from pipeline.cli.compose import without_hydra
 
-    register_configs()
     overrides = list(overrides)
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="validate"):
+    own = composer is None
+    if own:
+        composer = _hydra_app()[1]
+    try:
+        hydra_part, task_part = _hydra_part(overrides, multirun=multirun)
         try:
-            combos = expand_sweep(overrides) if multirun else [overrides]
             if multirun:
-                combos = expand_sweep(overrides + _config_sweeps(combos[0], config_name=config_name))
+                combos = expand_sweep(task_part)
+                declared = _config_sweeps(composer.compose_job(config_name, [*hydra_part, *combos[0]]),
+                                          given=task_part)
+                combos = [[*hydra_part, *combo] for combo in expand_sweep(task_part + declared)]
+            else:
+                combos = [overrides + hydra_part[-1:]]
         except (HydraException, OmegaConfBaseException) as exc:
             raise BadInput(_describe_hydra_error(exc)) from None
         first = None
         for combo in combos:
-            where = f" (with {' '.join(combo)})" if multirun and combo else ""
             try:
-                cfg = _derive(first, base=combos[0], combo=combo) if first is not None else None
-                if cfg is None:
-                    cfg = compose(config_name=config_name, overrides=combo)
+                # A single run's composition is exactly the one Hydra's run asks for.
+                cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
+                       else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc)) from None
+            shown = [ov for ov in combo if ov not in hydra_part]
+            _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
                 first = cfg
-            unknown = unknown_keys(cfg)
-            if unknown:
-                raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
-            try:
-                store_for_writing(cfg.store)
-            except StoreError as exc:
-                raise BadInput(f"{exc}{where}") from None
-            try:
-                if cfg.design.objective:
-                    from pipeline.cli.design import validate_design
-                    from pipeline.study.build import _to_plain
+        return first
+    finally:
+        if own:
+            _close_hydra_app(composer)
 
-                    validate_design(_to_plain(cfg))
-                elif cfg.batch.parameter:
-                    from pipeline.cli.batch import validate_batch
-                    from pipeline.study.build import _to_plain
 
-                    validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
-                else:
-                    build_study(cfg)
-            except InputError as exc:
-                raise BadInput(f"{exc}{where}") from None
-            except (KeyError, TypeError) as exc:
-                raise BadInput(f"incomplete configuration: {exc}") from None
+def _run_mode() -> Any:
+    from hydra.types import RunMode
+
+    return RunMode.RUN
+
+
+def _check_composed(cfg: Any, *, where: str) -> None:
+    """Build the study of one composed configuration (no run), or BadInput."""
+    from pipeline.cli.config import declared_type, unknown_keys
+    from pipeline.io.schema import StoreError
+    from pipeline.io.store import store_for_writing
+    from pipeline.study.build import InputError, build_study
+
+    unknown = unknown_keys(cfg)
+    if unknown:
+        raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
+    try:
+        store_for_writing(cfg.store)
+    except StoreError as exc:
+        raise BadInput(f"{exc}{where}") from None
+    try:
+        if cfg.design.objective:
+            from pipeline.cli.design import validate_design
+            from pipeline.study.build import _to_plain
+
+            validate_design(_to_plain(cfg))
+        elif cfg.batch.parameter:
+            from pipeline.cli.batch import validate_batch
+            from pipeline.study.build import _to_plain
+
+            validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
+        else:
+            build_study(cfg)
+    except InputError as exc:
+        raise BadInput(f"{exc}{where}") from None
+    except (KeyError, TypeError) as exc:
+        raise BadInput(f"incomplete configuration: {exc}") from None
 
 
 # --------------------------------------------------------------------- entry points
+#: The job name Hydra gives ``@hydra.main`` in this module (its file's stem): the
+#: ``hydra.job.name`` of every run, whichever entry starts it.
+JOB_NAME = "app"
+
+
+def _job(cfg) -> dict[str, Any]:
+    """Hydra's task function: one job, in whichever process runs it."""
+    # Every job's process, the launcher's workers included (pipeline.allocator).
+    from pipeline.cli.memory import configure_allocator
+
+    configure_allocator()
+    try:
+        return run(cfg)
+    except WriteFailed as exc:
+        if _hydra_runtime()[1] is not None:
+            raise  # a multirun job: its launcher reports it
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(EXIT_WRITE_FAILED) from None
+
+
 def _hydra_entry() -> Any:
+    """``@hydra.main`` over :func:`_job`: for the commands :func:`main` hands to Hydra
+    whole (its own flags)."""
     import hydra
 
-    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)
-    def hydra_main(cfg) -> dict[str, Any]:
-        # Every job's process, the launcher's workers included (pipeline.allocator).
-        from pipeline.cli.memory import configure_allocator
+    return hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)(_job)
 
-        configure_allocator()
-        try:
-            return run(cfg)
-        except WriteFailed as exc:
-            if _hydra_runtime()[1] is not None:
-                raise  # a multirun job: its launcher reports it
-            print(f"error: {exc}", file=sys.stderr)
-            raise SystemExit(EXIT_WRITE_FAILED) from None
 
-    return hydra_main
+def _hydra_app() -> tuple[Any, Any]:
+    """A Hydra app over ``conf/`` as ``@hydra.main`` makes one (the same search path and
+    job name), its config loader wrapped in a :class:`~pipeline.cli.compose.ComposeOnce`;
+    close it with :func:`_close_hydra_app`."""
+    from hydra import version
+    from hydra._internal.hydra import Hydra
+    from hydra._internal.utils import create_config_search_path
+
+    from pipeline.cli.compose import ComposeOnce
+    from pipeline.cli.config import register_configs
+
+    register_configs()
+    version.setbase("1.3")
+    app = Hydra.create_main_hydra2(task_name=JOB_NAME, config_search_path=create_config_search_path(str(CONF_DIR)))
+    composer = ComposeOnce(app.config_loader)
+    app.config_loader = composer
+    return app, composer
+
+
+def _close_hydra_app(composer: Any) -> None:
+    from hydra.core.global_hydra import GlobalHydra
+
+    composer.forget()
+    GlobalHydra.instance().clear()
+
+
+def _plain_command(args: list[str]) -> bool:
+    """Whether the arguments are overrides, ``-m`` and ``--config-name`` alone: the
+    commands :func:`main` runs through its own Hydra app."""
+    it = iter(args)
+    for arg in it:
+        if arg in ("--config-name", "-cn"):
+            next(it, None)
+        elif arg.startswith("-") and arg not in ("-m", "--multirun"):
+            return False
+    return True
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry: validate the arguments, then hand them to Hydra."""
+    """Console entry: validate the arguments, then hand them to Hydra.
+
+    A run or a multirun (overrides and ``-m`` alone) goes through one Hydra app whose
+    config loader keeps what it composed (:mod:`pipeline.cli.compose`): the validation's
+    compositions are the run's, and a sweep's jobs are composed once per process
+    instead of once per job, twice. Any other Hydra flag: Hydra's own entry.
+    """
     import os
 
     # Joblib workers each run one job: one BLAS thread apiece, or they fight over cores.
@@ -668,44 +715,72 @@ def main(argv: list[str] | None = None) -> None:
         print(format_help())
         return
     overrides, multirun, info, config_name = _split_args(args)
-    if not info:
-        try:
-            _refuse_internal_options(overrides)
-            validate(overrides, multirun=multirun, config_name=config_name)
-        except BadInput as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            raise SystemExit(EXIT_BAD_INPUT) from None
-    sweep_id = None
-    if multirun:
-        given = [a.split("=", 1)[1] for a in overrides if a.split("=", 1)[0].lstrip("+") == "sweep_id"]
-        if given:
-            sweep_id = given[0]
+    plain = not info and _plain_command(args)
+    app, composer = _hydra_app() if plain else (None, None)
+    try:
+        composed = None
+        if not info:
+            try:
+                _refuse_internal_options(overrides)
+                composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer)
+            except BadInput as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                raise SystemExit(EXIT_BAD_INPUT) from None
+        sweep_id = None
+        if multirun:
+            given = [a.split("=", 1)[1] for a in overrides if a.split("=", 1)[0].lstrip("+") == "sweep_id"]
+            if given:
+                sweep_id = given[0]
+            else:
+                # Every job of one multirun shares this id (Hydra's own sweep dir is only
+                # timestamped to the second and its job numbers restart at 0).
+                sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
+                args.append(f"sweep_id={sweep_id}")
+                overrides.append(f"sweep_id={sweep_id}")
+        if plain:
+            _run_app(app, overrides=overrides, multirun=multirun, config_name=config_name)
         else:
-            # Every job of one multirun shares this id (Hydra's own sweep dir is only
-            # timestamped to the second and its job numbers restart at 0).
-            sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
-            args.append(f"sweep_id={sweep_id}")
-    from pipeline.cli.config import register_configs
+            from pipeline.cli.config import register_configs
 
-    register_configs()
-    sys.argv = [sys.argv[0], *args]
-    _hydra_entry()()
+            register_configs()
+            sys.argv = [sys.argv[0], *args]
+            _hydra_entry()()
+    finally:
+        if composer is not None:
+            _close_hydra_app(composer)
     if multirun and not info:
-        print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name))
+        print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed))
 
 
-def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME) -> str:
+def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str) -> None:
+    """What ``@hydra.main`` does with a run or a multirun, on ``app``: the mode Hydra
+    would add (:func:`_hydra_part`), then its run or multirun, errors reported as Hydra
+    reports them (a traceback, exit status 1)."""
+    from hydra._internal.utils import run_and_report
+
+    mode = _hydra_part(overrides, multirun=multirun)[0][-1]
+    if multirun:
+        run_and_report(lambda: app.multirun(config_name=config_name, task_function=_job,
+                                            overrides=[*overrides, mode]))
+    else:
+        run_and_report(lambda: app.run(config_name=config_name, task_function=_job, overrides=[*overrides, mode]))
+
+
+def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME,
+                    composed: Any = None) -> str:
     """Where a finished multirun's runs are, read back from the store (not from the jobs):
     the runs of its own sweep id. Then, when ``store.compact_after_multirun``, the
     store's tables are compacted; a compaction that fails is a warning, not the sweep's
-    failure."""
-    from hydra import compose, initialize_config_dir
-
+    failure. ``composed``: the sweep's first configuration, when the caller has it (its
+    store and recording settings); composed from ``overrides`` otherwise."""
     from pipeline.io.store import Store
 
-    base = expand_sweep(overrides)[0]
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="summary"):
-        composed = compose(config_name=config_name, overrides=base)
+    if composed is None:
+        from hydra import compose, initialize_config_dir
+
+        base = expand_sweep(overrides)[0]
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="summary"):
+            composed = compose(config_name=config_name, overrides=base)
     store_cfg, rec_cfg = composed.store, composed.recording
     store = Store(store_cfg.root, storage_options=dict(store_cfg.storage_options or {}))
     statuses = store.count_runs(sweep_id=sweep_id)
