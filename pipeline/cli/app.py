@@ -769,10 +769,11 @@ def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str
 def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME,
                     composed: Any = None) -> str:
     """Where a finished multirun's runs are, read back from the store (not from the jobs):
-    the runs of its own sweep id. Then, when ``store.compact_after_multirun``, the
-    store's tables are compacted; a compaction that fails is a warning, not the sweep's
-    failure. ``composed``: the sweep's first configuration, when the caller has it (its
-    store and recording settings); composed from ``overrides`` otherwise."""
+    the runs of its own sweep id. First, when ``store.compact_after_multirun``, the
+    store's tables are compacted (a compaction that fails is a warning, not the sweep's
+    failure): the count and the sweep's recording then read one file per table instead
+    of one per run. ``composed``: the sweep's first configuration, when the caller has it
+    (its store and recording settings); composed from ``overrides`` otherwise."""
     from pipeline.io.store import Store
 
     if composed is None:
@@ -783,15 +784,15 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
             composed = compose(config_name=config_name, overrides=base)
     store_cfg, rec_cfg = composed.store, composed.recording
     store = Store(store_cfg.root, storage_options=dict(store_cfg.storage_options or {}))
-    statuses = store.count_runs(sweep_id=sweep_id)
-    count = sum(statuses.values())
-    tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
-    recording = _sweep_recording(store=store, sweep_id=sweep_id, rec_cfg=rec_cfg) if count else None
     if store_cfg.compact_after_multirun:
         try:
             store.compact()
         except Exception as exc:  # maintenance may fail; the sweep's runs are written
             log.warning("compaction after the sweep failed (the runs are all written): %s", _one_line(exc))
+    statuses = store.count_runs(sweep_id=sweep_id)
+    count = sum(statuses.values())
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+    recording = _sweep_recording(store=store, sweep_id=sweep_id, rec_cfg=rec_cfg) if count else None
     lines = [f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'})",
              f"  load them: analysis.load_runs('{store.root}', sweep_id='{sweep_id}')"]
     lines.append(f"  recording: {recording}   open it with: rerun {recording}" if recording

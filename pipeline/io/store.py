@@ -143,7 +143,9 @@ def store_for_writing(config: Mapping) -> "Store":
     One :class:`Store` per root and process: a worker of a multirun writes many runs to
     one store, and the store keeps the tables it has loaded (a load replays the table's
     log, 20 ms; bringing a loaded table up to date reads only the new commits). The
-    root and the schema version are still checked at every call.
+    root is checked at every call; the schema version until the process has seen the
+    store at this code's version (a store changes version only by ``migrate``, which
+    is not run beside writers).
     """
     options = {str(k): str(v) for k, v in (config.get("storage_options") or {}).items()}
     root = check_root(config["root"])
@@ -151,7 +153,7 @@ def store_for_writing(config: Mapping) -> "Store":
     store = _WRITERS.get(key)
     if store is None:
         store = _WRITERS[key] = Store(root, storage_options=options)
-    store.check_version(again=True)
+    store.check_version()
     return store
 
 
@@ -475,11 +477,10 @@ class Store:
                              f"a version number")
         return int(match.group(1))
 
-    def check_version(self, *, again: bool = False) -> None:
+    def check_version(self) -> None:
         """Raise :class:`StoreError` unless the store is new or at this code's schema version
-        (once this object has seen it at this version, it does not look again unless
-        ``again``)."""
-        if self._version_checked and not again:
+        (once this object has seen it at this version, it does not look again)."""
+        if self._version_checked:
             return
         found = self.schema_version()
         if found == 1 and self._version_one_layout():
