@@ -692,32 +692,24 @@ class Store:
             try:
                 for group in groups:
                     target = None
-                    pending: list[pa.Table] = []
-
-                    def flush() -> None:
-                        # Small files become one row group together, not one each (a
-                        # reader pays per row group: 300 one-row groups read 70 x slower).
-                        nonlocal target
+                    # One scan of the group's files, in their order: opening a scan
+                    # costs more than reading a small file (a multirun's 155 files took
+                    # 1.1 s one scan each).
+                    rows = _read_files(self.filesystem, [f"{table}/{path}" for path in group], schema=schema)
+                    if keep is not None:
+                        mask = keep(rows)
+                        removed_rows += rows.num_rows - pc.sum(mask.cast(pa.int64())).as_py()
+                        rows = rows.filter(mask)
+                    # Small files become row groups of ROW_GROUP_ROWS together, not one
+                    # each (a reader pays per row group: 300 one-row groups read 70 x slower).
+                    for start in range(0, rows.num_rows, ROW_GROUP_ROWS):
                         if target is None:
                             target = _DataFile(store=self, table=table, schema=schema)
                             written.append(target)
-                        target.write(pa.concat_tables(pending))
-                        pending.clear()
-
+                        target.write(rows.slice(start, ROW_GROUP_ROWS))
                     for path in group:
-                        piece = _read_files(self.filesystem, [f"{table}/{path}"], schema=schema)
-                        if keep is not None:
-                            mask = keep(piece)
-                            removed_rows += piece.num_rows - pc.sum(mask.cast(pa.int64())).as_py()
-                            piece = piece.filter(mask)
-                        if piece.num_rows:
-                            pending.append(piece)
-                            if sum(t.num_rows for t in pending) >= ROW_GROUP_ROWS:
-                                flush()
                         actions.append(deltalake.transaction.RemoveAction(path, data_change, now_ms))
                         replaced += 1
-                    if pending:
-                        flush()
                     if target is not None:
                         # A merged file is as old as its youngest source: how old rows
                         # are is how vacuum tells a killed run's from a committing one's.
