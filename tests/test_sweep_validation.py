@@ -57,25 +57,19 @@ def test_a_bad_value_anywhere_in_the_sweep_is_refused(sweep, message):
 def test_a_job_configuration_set_from_a_kept_composition_is_the_one_hydra_composes(overrides):
     """What a sweep's jobs get from ComposeOnce (plain values set on a composition of
     the other overrides) is, hydra node included, what Hydra composes for them."""
-    _, composer = app._hydra_app()
-    try:
+    with app._hydra_app() as (_, composer):
         composer.compose_job("config", overrides)  # keeps the composition of the rest
         mine = composer.compose_job("config", overrides)
         hydras = composer._inner.load_configuration(config_name="config", overrides=overrides, run_mode=RunMode.RUN)
-    finally:
-        app._close_hydra_app(composer)
     assert OmegaConf.to_yaml(mine) == OmegaConf.to_yaml(hydras)
     assert OmegaConf.is_struct(mine) and OmegaConf.get_type(mine.system) is OmegaConf.get_type(hydras.system)
 
 
 def test_a_sweep_of_plain_values_is_composed_once_per_process(composes):
     """A worker's jobs of one sweep: one composition, then each job's value set on a copy."""
-    _, composer = app._hydra_app()
-    try:
+    with app._hydra_app() as (_, composer):
         for zeta in ("0.1", "0.2", "0.3"):
             cfg = composer.compose_job("config", ["hydra.mode=MULTIRUN", "system=smd", f"system.zeta={zeta}"])
             assert cfg.system.zeta == float(zeta)
             assert list(cfg.hydra.overrides.task) == ["system=smd", f"system.zeta={zeta}"]
-    finally:
-        app._close_hydra_app(composer)
     assert composes["n"] == 1

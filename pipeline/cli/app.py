@@ -10,6 +10,7 @@ written.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib.metadata
 import json
@@ -20,7 +21,7 @@ import sys
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 
 
@@ -558,10 +559,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from pipeline.cli.compose import without_hydra
 
     overrides = list(overrides)
-    own = composer is None
-    if own:
-        composer = _hydra_app()[1]
-    try:
+    with contextlib.nullcontext((None, composer)) if composer is not None else _hydra_app() as (_, composer):
         hydra_part, task_part = _hydra_part(overrides, multirun=multirun)
         try:
             if multirun:
@@ -586,9 +584,6 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             if first is None:
                 first = cfg
         return first
-    finally:
-        if own:
-            _close_hydra_app(composer)
 
 
 def _run_mode() -> Any:
@@ -659,30 +654,30 @@ def _hydra_entry() -> Any:
     return hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=CONFIG_NAME)(_job)
 
 
-def _hydra_app() -> tuple[Any, Any]:
+@contextlib.contextmanager
+def _hydra_app() -> Iterator[tuple[Any, Any]]:
     """A Hydra app over ``conf/`` as ``@hydra.main`` makes one (the same search path and
     job name), its config loader wrapped in a :class:`~pipeline.cli.compose.ComposeOnce`;
-    close it with :func:`_close_hydra_app`."""
+    on leaving, Hydra's global state is as it was (as ``hydra.initialize`` leaves it)."""
     from hydra import version
     from hydra._internal.hydra import Hydra
     from hydra._internal.utils import create_config_search_path
+    from hydra.initialize import get_gh_backup, restore_gh_from_backup
 
     from pipeline.cli.compose import ComposeOnce
     from pipeline.cli.config import register_configs
 
     register_configs()
     version.setbase("1.3")
+    backup = get_gh_backup()
     app = Hydra.create_main_hydra2(task_name=JOB_NAME, config_search_path=create_config_search_path(str(CONF_DIR)))
     composer = ComposeOnce(app.config_loader)
     app.config_loader = composer
-    return app, composer
-
-
-def _close_hydra_app(composer: Any) -> None:
-    from hydra.core.global_hydra import GlobalHydra
-
-    composer.forget()
-    GlobalHydra.instance().clear()
+    try:
+        yield app, composer
+    finally:
+        composer.forget()
+        restore_gh_from_backup(backup)
 
 
 def _plain_command(args: list[str]) -> bool:
@@ -716,8 +711,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     overrides, multirun, info, config_name = _split_args(args)
     plain = not info and _plain_command(args)
-    app, composer = _hydra_app() if plain else (None, None)
-    try:
+    with _hydra_app() if plain else contextlib.nullcontext((None, None)) as (app, composer):
         composed = None
         if not info:
             try:
@@ -745,9 +739,6 @@ def main(argv: list[str] | None = None) -> None:
             register_configs()
             sys.argv = [sys.argv[0], *args]
             _hydra_entry()()
-    finally:
-        if composer is not None:
-            _close_hydra_app(composer)
     if multirun and not info:
         print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed))
 
