@@ -92,7 +92,9 @@ def test_runs_killed_at_random_points_leave_no_partial_run(tmp_path):
     args = [sys.executable, "-m", "pipeline", "system=smd", "sim.samples=400001", "recording=off",
             f"store.root={store}"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    # Time one complete run to aim the kills inside it.
+    # Time one complete run to aim the kills inside it. That first run may be slowed by the
+    # store's creation or by a neighbouring test's load, so a run that ends before its kill
+    # re-aims the next kills inside the time it took.
     t0 = time.perf_counter()
     subprocess.run(args, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=300)
     full = time.perf_counter() - t0
@@ -101,12 +103,18 @@ def test_runs_killed_at_random_points_leave_no_partial_run(tmp_path):
     for _ in range(8):
         if time.monotonic() > deadline:
             break
-        proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.3 * full, 1.0 * full))
-        if proc.poll() is None:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            _, stderr = proc.communicate(timeout=rng.uniform(0.3 * full, 1.0 * full))
+        except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
+            proc.communicate(timeout=60)
             killed += 1
-        proc.wait(timeout=60)
+        else:
+            # A run after a killed one must succeed: what a kill leaves blocks nobody.
+            assert proc.returncode == 0, stderr.decode()[-2000:]
+            full = time.perf_counter() - t0
         whole = check_store_whole(store)
         run_ids = set(whole["run_id"])
         # Every table reads through its log (no file a log holds is half-written); a run
