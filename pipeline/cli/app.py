@@ -535,13 +535,15 @@ def _hydra_part(overrides: list[str], *, multirun: bool) -> tuple[list[str], lis
 
 
 def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME,
-             composer: Any = None) -> Any:
+             composer: Any = None, on_composed: Any = None) -> Any:
     """Compose and build every study the arguments describe, without running any.
 
     ``composer``: the :class:`~pipeline.cli.compose.ComposeOnce` the command then runs
     with (its compositions are the run's, composed once); a new one otherwise. Every
     combination of a sweep is composed from what a composition of its other overrides
     gives (one compose for a sweep over plain values, see :mod:`pipeline.cli.compose`).
+    ``on_composed``: called with a sweep's first composition (hydra node included) before
+    its combinations are checked.
 
     Returns
     -------
@@ -564,8 +566,10 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
         try:
             if multirun:
                 combos = expand_sweep(task_part)
-                declared = _config_sweeps(composer.compose_job(config_name, [*hydra_part, *combos[0]]),
-                                          given=task_part)
+                head = composer.compose_job(config_name, [*hydra_part, *combos[0]])
+                if on_composed is not None:
+                    on_composed(head)
+                declared = _config_sweeps(head, given=task_part)
                 combos = [[*hydra_part, *combo] for combo in expand_sweep(task_part + declared)]
             else:
                 combos = [overrides + hydra_part[-1:]]
@@ -711,13 +715,24 @@ def main(argv: list[str] | None = None) -> None:
         return
     overrides, multirun, info, config_name = _split_args(args)
     plain = not info and _plain_command(args)
+    workers = []
+
+    def start_workers(head) -> None:
+        # The launcher's workers import while the sweep is checked (pipeline.cli.workers).
+        from pipeline.cli.workers import WorkerStart
+
+        workers.append(WorkerStart(launcher=head.hydra.launcher))
+
     with _hydra_app() if plain else contextlib.nullcontext((None, None)) as (app, composer):
         composed = None
         if not info:
             try:
                 _refuse_internal_options(overrides)
-                composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer)
+                composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer,
+                                    on_composed=start_workers if plain and multirun else None)
             except BadInput as exc:
+                for started in workers:
+                    started.wait()  # nothing runs on in the background once the error is said
                 print(f"error: {exc}", file=sys.stderr)
                 raise SystemExit(EXIT_BAD_INPUT) from None
         sweep_id = None
@@ -741,6 +756,8 @@ def main(argv: list[str] | None = None) -> None:
             _hydra_entry()()
     if multirun and not info:
         print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed))
+    for started in workers:
+        started.wait()
 
 
 def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str) -> None:

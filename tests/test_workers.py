@@ -1,0 +1,45 @@
+"""A multirun's joblib workers started while the sweep is checked (pipeline.cli.workers):
+the launcher's own Parallel finds them, already imported."""
+
+from __future__ import annotations
+
+import sys
+
+from hydra import compose, initialize_config_dir
+from joblib import Parallel, delayed
+
+from pipeline.cli.app import CONF_DIR
+from pipeline.cli.config import register_configs
+from pipeline.cli.workers import WorkerStart, _joblib_settings
+
+
+def _launcher(overrides):
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides, return_hydra_config=True).hydra.launcher
+
+
+def _job_view():
+    import os
+
+    # What a job finds in its worker before it imports anything itself.
+    return os.getpid(), "pipeline.study.result" in sys.modules and "pipeline.io.store" in sys.modules
+
+
+def test_the_launchers_jobs_run_in_the_started_workers():
+    launcher = _launcher(["+experiment=zeta_sweep"])
+    start = WorkerStart(launcher=launcher)
+    assert start.started
+    start.wait()
+    assert start.error is None and start.pids
+    # The joblib launcher's own Parallel, from the same node, as Hydra makes it.
+    seen = Parallel(**_joblib_settings(launcher))(delayed(_job_view)() for _ in range(8))
+    assert {pid for pid, _ in seen} <= start.pids
+    assert all(imported for _, imported in seen)
+
+
+def test_other_launchers_start_nothing():
+    start = WorkerStart(launcher=_launcher([]))  # Hydra's basic launcher
+    assert not start.started
+    start.wait()
+    assert start.pids == set() and start.error is None
