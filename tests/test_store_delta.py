@@ -518,3 +518,31 @@ def test_vacuum_between_the_commits_of_a_long_batch_keeps_its_rows(base, tmp_pat
     assert vacuumed, "the vacuum did not run"
     assert point in set(_runs(root)["run_id"])
     assert completeness_problems(root) == [], f"vacuum took {vacuumed[0]['orphan runs']} for orphans"
+
+
+def test_tables_are_checkpointed_every_ten_versions(tmp_path):
+    """The store's tables write a checkpoint every CHECKPOINT_INTERVAL versions, so a
+    commit or a reader replays fewer commits than that (Delta's default is 100); the
+    tables read whole across the checkpoint."""
+    import deltalake
+
+    from pipeline.io.store import CHECKPOINT_INTERVAL, Store
+    from pipeline.io.tables import result_tables
+    from pipeline.study.build import build_study
+    from pipeline.study.result import execute_study
+    from tests.conftest import smd_config
+
+    result = execute_study(build_study(smd_config(sim__samples=21)))
+    store = Store(tmp_path / "store")
+    ids = [f"r{k:03d}" for k in range(CHECKPOINT_INTERVAL + 1)]
+    for run_id in ids:
+        store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta={}))
+    for table in ("runs", "ledger"):
+        dt = deltalake.DeltaTable(str(tmp_path / "store" / table))
+        assert dt.metadata().configuration["delta.checkpointInterval"] == str(CHECKPOINT_INTERVAL)
+        log = tmp_path / "store" / table / "_delta_log"
+        checkpoints = sorted(int(p.name.split(".")[0]) for p in log.glob("*.checkpoint.parquet"))
+        # Delta's default would have none before version 100.
+        assert checkpoints and dt.version() - checkpoints[-1] < CHECKPOINT_INTERVAL, (table, checkpoints)
+        rows = Store(tmp_path / "store").scan(table, columns=["run_id"]).column("run_id").cast(pa.string())
+        assert set(rows.to_pylist()) == set(ids)

@@ -157,11 +157,21 @@ def store_for_writing(config: Mapping) -> "Store":
     return store
 
 
+#: Versions between a table's checkpoints (``delta.checkpointInterval``, set when the
+#: store creates a table; Delta's default is 100). Every commit and every reader brings
+#: its table up to date by replaying the log since the last checkpoint, and a runs
+#: table's commit (its file statistics over some 200 columns) takes about 1 ms a
+#: version to replay: writing a run cost 140 ms 10 versions after a checkpoint and
+#: 380 ms 90 after. A checkpoint costs in proportion to the table's files; at every 10th
+#: version a single-run writer's mean cost over 400 runs was half Delta's default.
+CHECKPOINT_INTERVAL = 10
+
+
 def _commit_options() -> dict:
     """Commit settings of every transaction the store makes: delta-rs retries a commit
     that lost a race (rechecking it against the commits that won), and writes a
-    checkpoint every 100 versions (without it, opening a table replays its whole log;
-    ``create_write_transaction`` makes none unless asked)."""
+    checkpoint every :data:`CHECKPOINT_INTERVAL` versions (without it, opening a table
+    replays its whole log; ``create_write_transaction`` makes none unless asked)."""
     deltalake = _delta()
     return {"commit_properties": deltalake.CommitProperties(max_commit_retries=100),
             "post_commithook_properties": deltalake.PostCommitHookProperties(create_checkpoint=True)}
@@ -502,6 +512,7 @@ class Store:
             try:
                 deltalake.DeltaTable.create(self.table_uri(name), schema=delta_schema(name), mode="ignore",
                                             description=description,
+                                            configuration={"delta.checkpointInterval": str(CHECKPOINT_INTERVAL)},
                                             storage_options=self.storage_options or None)
             except deltalake.exceptions.DeltaError:
                 # Another process created it at the same moment: take theirs.
@@ -659,11 +670,18 @@ class Store:
         dict of str to int
             Files merged per table (they stay on disk until :meth:`vacuum`).
         """
+        from concurrent.futures import ThreadPoolExecutor
+
         self.check_version()
-        out = {}
-        for name in self.existing_tables():
-            out[name] = self._rewrite(name, plan=lambda dt: _compaction_plan(dt, target_bytes), data_change=False)
-        return out
+        names = self.existing_tables()
+        # The tables are independent, and their reads, writes and commits run outside the
+        # GIL (pyarrow, delta-rs): one thread per core compacts them side by side (a
+        # multirun's five tables, 1.7 s one after the other here).
+        with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1)),
+                                thread_name_prefix="compact") as pool:
+            merged = pool.map(lambda name: self._rewrite(name, plan=lambda dt: _compaction_plan(dt, target_bytes),
+                                                         data_change=False), names)
+            return dict(zip(names, merged))
 
     def _rewrite(self, table: str, *, plan, data_change: bool, keep=None) -> int:
         """Replace groups of a table's files in one transaction.
@@ -1006,14 +1024,25 @@ class RunWriter:
         A column whose values cannot take the table's type is left out, with a warning
         (its values stay in ``config_json``).
         """
+        from concurrent.futures import ThreadPoolExecutor
+
         runs_file = None
         committed: list[str] = []
         try:
-            for name, data in list(self._files.items()):
-                action = data.close()
-                self.store.commit(name, [action])
-                committed.append(name)
-                del self._files[name]
+            actions = {name: data.close() for name, data in self._files.items()}
+            # The tables' commits are independent and wait mostly on the file system and
+            # on delta-rs, outside the GIL: side by side (the runs rows still come last).
+            with ThreadPoolExecutor(max_workers=max(1, len(actions)), thread_name_prefix="commit") as pool:
+                pending = {name: pool.submit(self.store.commit, name, [action]) for name, action in actions.items()}
+            failure = None
+            for name, future in pending.items():
+                if future.exception() is None:
+                    committed.append(name)
+                    del self._files[name]
+                elif failure is None:
+                    failure = future.exception()
+            if failure is not None:
+                raise failure
             loaded = self.store._current("runs")
             runs, added = _reconcile_runs(loaded, runs)
             runs_file = _DataFile(store=self.store, table="runs", schema=runs.schema)
