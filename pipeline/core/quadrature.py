@@ -7,7 +7,6 @@ The exact ledger needs no quadrature; this is the comparison figure stored besid
 from __future__ import annotations
 
 import numpy as np
-import scipy.integrate
 
 
 def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
@@ -32,6 +31,10 @@ def simpson_cumulative(power: np.ndarray, period: float) -> np.ndarray:
     """
     n = power.shape[0]
     if n < 3:
+        # Imported here: scipy.integrate is a quarter of a second of every process's
+        # start, and only a run of one or two samples needs it.
+        import scipy.integrate
+
         return scipy.integrate.cumulative_trapezoid(power, dx=period, axis=0, initial=0.0)
     d = period / 3
     pieces = np.empty((n,) + power.shape[1:])

@@ -43,6 +43,7 @@ than 1e-12 of that matrix's largest entry when the count is doubled (measured
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 from typing import Sequence
@@ -272,9 +273,19 @@ def gauss_legendre_nodes(*, start: float, end: float, points: int) -> tuple[np.n
     w : ndarray, shape (points,)
         Weights [m].
     """
-    t, w = np.polynomial.legendre.leggauss(int(points))
+    t, w = _legendre_nodes(int(points))
     half = 0.5 * (end - start)
     return half * t + 0.5 * (end + start), half * w
+
+
+@functools.lru_cache(maxsize=16)
+def _legendre_nodes(points: int) -> tuple[np.ndarray, np.ndarray]:
+    # Kept per point count: numpy's leggauss takes 3 ms at 64 points, three segments a
+    # model, and a batch builds a model per point (read-only, so no caller changes them).
+    t, w = np.polynomial.legendre.leggauss(points)
+    t.setflags(write=False)
+    w.setflags(write=False)
+    return t, w
 
 
 def resolve_quadrature_points(*, quadrature_points: int | None, n_modes: int) -> int:
