@@ -399,12 +399,13 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
     on = _OnPath(signal=signal, path=path)
     amplitude = path.amplitude
     # Only an interval whose bound beats the largest sample value can hold the peak.
-    survivors = np.flatnonzero(on.size_bound(amplitude) > best)
+    bound = on.size_bound(amplitude)
+    survivors = np.flatnonzero(bound > best)
     if not survivors.size:
         return Peak(value=best, time_s=best_t)
     m, h = _grid(integrator=integrator)
     # The most promising intervals first: the level rises early and prunes the rest.
-    survivors = survivors[np.argsort(-on.size_bound(amplitude[survivors]), kind="stable")]
+    survivors = survivors[np.argsort(-bound[survivors], kind="stable")]
     chunk = _chunk_intervals(m)
     for lo in range(0, survivors.size, chunk):
         k = survivors[lo:lo + chunk]

@@ -244,7 +244,7 @@ def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure)
 # --------------------------------------------------------------------- post-processing
 def constant_source_channels(
     *, ledger: Ledger, model: PlantModel, trajectory: Trajectory, integrator: IntervalIntegrator,
-    vcc: float | str, iq: float, resets: bool = True,
+    vcc: float | str, iq: float, resets: bool = True, path: ModalPath | None = None,
 ) -> tuple[Ledger, float]:
     """Append the constant-source op-amp model to the ledger (same simulated run).
 
@@ -254,6 +254,8 @@ def constant_source_channels(
     positive when dissipated), with ``v`` and ``i`` the output terminal's voltage and
     current (``i`` positive out of the op-amp). ``resets``: the loop's state jumps at
     sample instants (a sampled controller), so ``i`` can change sign there too.
+    ``path``: the run's exact path (:func:`pipeline.energy.peaks.modal_path`), when the
+    caller has one, for ``vcc="auto"``'s peak (built here otherwise).
 
     Returns
     -------
@@ -268,7 +270,7 @@ def constant_source_channels(
     # BEAM4.M's Vcc is the peak output voltage: the exact one, so the model does not
     # depend on the sample grid.
     vcc_value = (signal_peak(integrator=integrator, trajectory=trajectory, signal=LinearSignal(v_row),
-                             resets=resets).value if vcc == "auto" else float(vcc))
+                             resets=resets, path=path).value if vcc == "auto" else float(vcc))
     abs_i, changes = integrate_abs_linear(integrator=integrator, row=i_row, trajectory=trajectory, resets=resets,
                                           crossings=ledger.crossings)
     t = ledger.time_s
@@ -381,7 +383,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
         integrator = loop_energy.integrator
         ledger, vcc_value = constant_source_channels(ledger=ledger, model=model, trajectory=trajectory,
                                                       integrator=integrator, vcc=opamp["vcc"], iq=opamp["iq"],
-                                                      resets=loop.sampled)
+                                                      resets=loop.sampled, path=path)
         vs = ledger.index("opamp")
         cs = ledger.index("opamp_constant_source")
         # Exact between samples (signed: the largest dissipation).
