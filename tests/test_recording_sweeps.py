@@ -50,8 +50,11 @@ def _wait_listening(port: int, timeout_s: float = 20.0) -> None:
 def test_a_run_streams_live_to_a_grpc_server_and_still_writes_its_file(tmp_path):
     port = _free_port()
     saved = tmp_path / "live.rrd"
+    # Ctrl-C's default action in the server, which writes its file when interrupted: a
+    # command started in the background by a shell (make test &) inherits SIGINT ignored.
     server = subprocess.Popen([RERUN, "--serve-grpc", "--port", str(port), "--save", str(saved)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_listening(port)
         proc = run_cli(["system=smd", f"store.root={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'h'}",
