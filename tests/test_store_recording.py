@@ -341,3 +341,36 @@ def test_deleted_runs_are_gone_from_every_table(tmp_path, result):
     for table in ("ledger", "totals", "states", "allocation"):
         assert set(store.scan(table, columns=["run_id"]).column("run_id").cast(pa.string()).to_pylist()) == {"b"}
     assert len(load_ledger(store.root)) == 501 * 4
+
+
+def test_abandoning_a_recording_whose_writer_never_stops_returns(tmp_path, monkeypatch):
+    """A failed recording's disconnect that never returns (rerun's, after its file sink
+    failed) does not hold the run: abandon returns after the bound, removes the temporary
+    file, and withdraws rerun's exit-time shutdown, which would wait on it too."""
+    import threading
+    import time
+
+    from pipeline.io import recording
+
+    stream = recording._Stream(path=tmp_path / "r.rrd", application_id="test", recording_id="r", live=None)
+    real = stream.stream
+    release = threading.Event()
+    withdrawn = []
+
+    class Stuck:
+        def disconnect(self):
+            release.wait()  # as rerun's, blocked on a sink that died
+
+    stream.stream = Stuck()
+    monkeypatch.setattr(recording, "DISCONNECT_TIMEOUT_S", 0.2)
+    monkeypatch.setattr(stream.rr, "unregister_shutdown", lambda: withdrawn.append(True))
+    t0 = time.perf_counter()
+    try:
+        stream.abandon()
+        assert time.perf_counter() - t0 < 5.0
+        assert withdrawn == [True] and not stream.tmp.exists()
+        assert recording._LEFT_BEHIND[-1] is stream.stream
+    finally:
+        release.set()
+        recording._LEFT_BEHIND.clear()
+        real.disconnect()

@@ -38,6 +38,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -176,9 +177,43 @@ class _Stream:
 
     def abandon(self) -> None:
         try:
-            self.stream.disconnect()
+            self._disconnect_within(DISCONNECT_TIMEOUT_S)
         finally:
             self.tmp.unlink(missing_ok=True)
+
+    def _disconnect_within(self, seconds: float) -> None:
+        """Disconnect the stream, waiting at most ``seconds`` [s].
+
+        After its file sink failed (a full disk, a file-size limit), rerun's disconnect
+        can wait for the sink forever (seen 1 time in 14 under load): the run whose
+        recording failed must still end, so the stream is then left behind, and rerun's
+        exit-time shutdown, which would wait on it again, is withdrawn."""
+        done = threading.Event()
+        errors: list[BaseException] = []
+
+        def disconnect() -> None:
+            try:
+                self.stream.disconnect()
+            except BaseException as exc:  # handed to the caller's thread
+                errors.append(exc)
+            finally:
+                done.set()
+
+        threading.Thread(target=disconnect, name="recording-disconnect", daemon=True).start()
+        if not done.wait(seconds):
+            log.info("the recording's writer did not stop within %g s; it is left behind", seconds)
+            _LEFT_BEHIND.append(self.stream)  # never dropped: dropping it waits on the sink too
+            self.rr.unregister_shutdown()
+            return
+        if errors:
+            raise errors[0]
+
+
+#: How long abandoning a failed recording waits for rerun to let go of its file [s].
+DISCONNECT_TIMEOUT_S = 10.0
+
+#: Streams whose disconnect never returned (see :meth:`_Stream._disconnect_within`).
+_LEFT_BEHIND: list = []
 
 
 # --------------------------------------------------------------------- shaping
