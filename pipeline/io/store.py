@@ -159,11 +159,11 @@ def store_for_writing(config: Mapping) -> "Store":
 
 #: Versions between a table's checkpoints (``delta.checkpointInterval``, set when the
 #: store creates a table; Delta's default is 100). Every commit and every reader brings
-#: its table up to date by replaying the log since the last checkpoint, and a runs
-#: table's commit (its file statistics over some 200 columns) takes about 1 ms a
-#: version to replay: writing a run cost 140 ms 10 versions after a checkpoint and
-#: 380 ms 90 after. A checkpoint costs in proportion to the table's files; at every 10th
-#: version a single-run writer's mean cost over 400 runs was half Delta's default.
+#: its table up to date by replaying the log since the last checkpoint, about 1 ms a
+#: version for the runs table here: writing a run cost 140 ms 10 versions after a
+#: checkpoint and 380 ms 90 after. A checkpoint costs in proportion to the table's
+#: files; at every 10th version a single-run writer's mean cost over 400 runs was half
+#: that at Delta's default.
 CHECKPOINT_INTERVAL = 10
 
 
