@@ -188,7 +188,6 @@ class _Stream:
         can wait for the sink forever (seen 1 time in 14 under load): the run whose
         recording failed must still end, so the stream is then left behind, and rerun's
         exit-time shutdown, which would wait on it again, is withdrawn."""
-        done = threading.Event()
         errors: list[BaseException] = []
 
         def disconnect() -> None:
@@ -196,11 +195,11 @@ class _Stream:
                 self.stream.disconnect()
             except BaseException as exc:  # handed to the caller's thread
                 errors.append(exc)
-            finally:
-                done.set()
 
-        threading.Thread(target=disconnect, name="recording-disconnect", daemon=True).start()
-        if not done.wait(seconds):
+        thread = threading.Thread(target=disconnect, name="recording-disconnect", daemon=True)
+        thread.start()
+        thread.join(seconds)
+        if thread.is_alive():
             log.info("the recording's writer did not stop within %g s; it is left behind", seconds)
             _LEFT_BEHIND.append(self.stream)  # never dropped: dropping it waits on the sink too
             self.rr.unregister_shutdown()
