@@ -162,7 +162,10 @@ def solve_continuous_energy(
     if generator.shape[0] <= SMALL_LOOP_STATES:
         solved = solve_continuous_kronecker(generator=generator, powers=powers, balancing=balancing)
     else:
-        solved = [solve_continuous_schur(generator=generator, power=q, balancing=balancing) for q in powers]
+        balancing = balance_generator(generator) if balancing is None else balancing
+        schur = _transposed_schur(balancing[1])
+        solved = [solve_continuous_schur(generator=generator, power=q, balancing=balancing, schur=schur)
+                  for q in powers]
     return [w for w, _ in solved], np.array([err for _, err in solved])
 
 
@@ -172,10 +175,34 @@ def _balanced_problem(generator: np.ndarray, balancing: tuple[np.ndarray, np.nda
     return balanced, np.outer(scale, scale)
 
 
+def _transposed_schur(balanced: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Real Schur form ``(T, U)`` of ``Fb^T`` (``Fb^T = U T U^T``), as
+    :func:`scipy.linalg.solve_continuous_lyapunov` computes it for ``a = Fb^T``."""
+    return scipy.linalg.schur(balanced.T, output="real")
+
+
+def _solve_with_schur(schur: tuple[np.ndarray, np.ndarray], rhs: np.ndarray) -> np.ndarray:
+    """``Fb^T W + W Fb = -rhs`` from the Schur form of ``Fb^T``: the steps of
+    :func:`scipy.linalg.solve_continuous_lyapunov` (``a = Fb^T``, ``q = -rhs``) after its
+    Schur decomposition, so the same floats, with the decomposition done once per loop
+    instead of once per solve (a 128-mode BPE run solves about fifty of these on one
+    258-state generator: the decompositions were 2.9 s of it)."""
+    t, u = schur
+    f = u.T.dot((-rhs).dot(u))
+    trsyl = scipy.linalg.get_lapack_funcs("trsyl", (t, f))
+    y, scale, info = trsyl(t, t, f, tranb="T")
+    if info < 0:
+        raise ValueError(f"?TRSYL: illegal value in argument {-info}")
+    y *= scale
+    return u.dot(y).dot(u.T)
+
+
 def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
-                           balancing: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+                           balancing: tuple[np.ndarray, np.ndarray] | None = None,
+                           schur: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
     """One continuous Lyapunov equation ``F^T W + W F = -Q`` by a Schur (Bartels-Stewart)
-    solve (:func:`scipy.linalg.solve_continuous_lyapunov`), balanced and refined.
+    solve (the steps of :func:`scipy.linalg.solve_continuous_lyapunov`), balanced and
+    refined.
 
     Parameters
     ----------
@@ -185,6 +212,9 @@ def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
         Symmetric ``Q`` [W per squared state unit].
     balancing : tuple of ndarray, optional
         :func:`pipeline.core.expm.balance_generator` of ``generator``, when at hand.
+    schur : tuple of ndarray, optional
+        ``scipy.linalg.schur(balanced.T, output="real")`` of that balancing, when at hand
+        (one per loop serves all its solves).
 
     Returns
     -------
@@ -194,17 +224,21 @@ def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
         As in :func:`solve_continuous_energy` [-].
     """
     balanced, outer = _balanced_problem(generator, balancing)
-    fb = balanced.astype(np.longdouble)
+    schur = _transposed_schur(balanced) if schur is None else schur
+    fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
     fnorm = float(np.abs(balanced).max())
     qb = power * outer
     qb_long = qb.astype(np.longdouble)
 
     def residual_of(w: np.ndarray) -> np.ndarray:
-        wl = w.astype(np.longdouble)
-        return np.asarray(fb.T @ wl + wl @ fb + qb_long, dtype=float)
+        # W is symmetric (the refinement keeps it so), so W Fb = (Fb^T W)^T to the bit
+        # (the same products summed in the same order): one extended-precision product
+        # instead of two, half of this solver's time on a 258-state loop.
+        product = fbt @ w.astype(np.longdouble)
+        return np.asarray(product + product.T + qb_long, dtype=float)
 
     def solve(rhs: np.ndarray) -> np.ndarray:
-        return scipy.linalg.solve_continuous_lyapunov(balanced.T, -rhs)
+        return _solve_with_schur(schur, rhs)
 
     wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
     size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
