@@ -67,6 +67,7 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import brentq
 
+from pipeline.core.eigen import stack_eigvals
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
@@ -202,6 +203,11 @@ def _voltage_states(*, n_modes: int, n_patches: int, circuit: CircuitSpec) -> di
     return states
 
 
+def _loop_size(structure: Piezostructure, circuit: CircuitSpec) -> int:
+    # Modal displacements and velocities, the two op-amp nodes, the open patches' voltages.
+    return 2 * structure.n_modes + 2 + len(circuit.open_patches)
+
+
 def _branch_currents(*, structure: Piezostructure, circuit: CircuitSpec, states: dict[int, int],
                      n_ratio: float | np.ndarray) -> dict:
     """Currents as (rate, value) row pairs: ``i = rate @ x' + value @ x`` [A].
@@ -210,7 +216,7 @@ def _branch_currents(*, structure: Piezostructure, circuit: CircuitSpec, states:
     depend on ``N`` then have shape (k, size), each the float operations of one ``N``.
     """
     n = structure.n_modes
-    size = 2 * n + 2 + len(circuit.open_patches)
+    size = _loop_size(structure, circuit)
     rdot = slice(n, 2 * n)
 
     def unit(index: int) -> np.ndarray:
@@ -258,7 +264,7 @@ def _assemble(*, structure: Piezostructure, circuit: CircuitSpec,
     # assembled at once equals one assembled N by N bit for bit.
     n = structure.n_modes
     states = _voltage_states(n_modes=n, n_patches=structure.n_patches, circuit=circuit)
-    size = 2 * n + 2 + len(circuit.open_patches)
+    size = _loop_size(structure, circuit)
     stack = np.shape(n_ratio)[:1]  # () for one N, (k,) for a column of them
     e = np.zeros(stack + (size, size))
     f = np.zeros(stack + (size, size))
@@ -360,10 +366,11 @@ def root_locus(*, structure: Piezostructure, circuit: CircuitSpec, n_ratios: Seq
     ratios = np.asarray(n_ratios, dtype=float).ravel()
     if not np.all(np.isfinite(ratios)) or np.any(ratios == 0):
         raise ModelError("root locus turns ratios must be non-zero and finite")
-    # One assembly and one batched solve and eigenvalue call for the whole grid, instead
-    # of one of each per N (the same LAPACK calls, so the same poles).
+    # One assembly and batched solves and eigenvalue calls for the whole grid, instead of
+    # one of each per N (the same LAPACK calls, so the same poles); a large loop's are
+    # spread over the cores.
     e, f, _ = _assemble(structure=structure, circuit=circuit, n_ratio=ratios[:, None])
-    return _sort_poles(np.linalg.eigvals(np.linalg.solve(e, f)))
+    return _sort_poles(stack_eigvals(f=f, e=e))
 
 
 def _max_real_part(structure: Piezostructure, circuit: CircuitSpec, ratio: float) -> float:
