@@ -81,6 +81,10 @@ class ModalPath:
     Building it takes the run's modal coordinates (a solve over every sample); the peak
     and band searches of one run share one (their ``path`` argument)."""
 
+    #: The sub-steps' exponentials are kept up to this size [bytes] (a 128-mode BPE run's,
+    #: 8634 sub-steps of 258 modes, are 36 MB), else evaluated where asked for.
+    PHASE_TABLE_BYTES = 64 * 2**20
+
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory):
         modal = integrator.modal
         self.lam = modal.lam
@@ -88,6 +92,8 @@ class ModalPath:
         # Loop coordinates of the eigenvectors: z = basis w.
         self.basis = modal.vec * integrator.scale[:, None]
         self.w = modal.coordinates(trajectory.z[:-1] / integrator.scale)  # (K, n)
+        #: The searches' sub-steps: ``substeps`` of ``substep_s`` [s] per interval.
+        self.substeps, self.substep_s = _grid(integrator=integrator)
 
     @functools.cached_property
     def amplitude(self) -> np.ndarray:
@@ -104,13 +110,37 @@ class ModalPath:
     def readouts(self, k: np.ndarray, t: np.ndarray, *, modal: np.ndarray, order: int = 2) -> list[np.ndarray]:
         """``y, y', ...`` up to ``order`` of the read-outs ``y = modal w(t)`` at offset
         ``t`` [s] into interval ``k`` (arrays of the same shape S); each (S..., r)."""
-        out = []
         with np.errstate(under="ignore", over="ignore", invalid="ignore"):
-            e = np.exp(t[..., None] * self.lam) * self.w[k]
+            return self._readouts(np.exp(t[..., None] * self.lam), k, modal=modal, order=order)
+
+    def substep_readouts(self, k: np.ndarray, j: np.ndarray, *, modal: np.ndarray, order: int) -> list[np.ndarray]:
+        """:meth:`readouts` at sub-step ``j`` (integers, ``0..substeps``) of interval ``k``:
+        the same values as at offset ``substep_s * j``, the exponentials looked up in a
+        table made once per path. The searches evaluate some 10^5 sub-steps of a large
+        model, each needing one complex exponential per mode (2.8 s of a 128-mode run)."""
+        table = self._substep_phases
+        if table is None:
+            return self.readouts(k, self.substep_s * j, modal=modal, order=order)
+        with np.errstate(under="ignore", over="ignore", invalid="ignore"):
+            return self._readouts(table[j], k, modal=modal, order=order)
+
+    @functools.cached_property
+    def _substep_phases(self) -> np.ndarray | None:
+        """``exp(lam t)`` at the offsets ``substep_s * j``, ``j = 0..substeps``, shape
+        (substeps + 1, n), evaluated exactly as :meth:`readouts` evaluates them (so the
+        same floats); None above :attr:`PHASE_TABLE_BYTES`."""
+        if (self.substeps + 1) * self.lam.size * 16 > self.PHASE_TABLE_BYTES:
+            return None
+        offsets = self.substep_s * np.arange(self.substeps + 1)
+        with np.errstate(under="ignore", over="ignore", invalid="ignore"):
+            return np.exp(offsets[:, None] * self.lam)
+
+    def _readouts(self, phases: np.ndarray, k: np.ndarray, *, modal: np.ndarray, order: int) -> list[np.ndarray]:
+        e = phases * self.w[k]
+        out = [np.real(e @ modal.T)]
+        for _ in range(order):
+            e = e * self.lam
             out.append(np.real(e @ modal.T))
-            for _ in range(order):
-                e = e * self.lam
-                out.append(np.real(e @ modal.T))
         return out
 
     def states(self, k: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -135,6 +165,16 @@ class _OnPath:
     def slopes(self, k, t):
         """``(g, g')``."""
         g, g1, _ = self.signal.combine_derivatives(*self.path.readouts(k, t, modal=self.modal, order=1))
+        return g, g1
+
+    def substep_values(self, k, j):
+        """:meth:`values` at sub-step ``j`` of interval ``k`` (:meth:`ModalPath.substep_readouts`)."""
+        y = self.path.substep_readouts(k, j, modal=self.modal, order=0)[0]
+        return self.signal.combine(y), y
+
+    def substep_slopes(self, k, j):
+        """:meth:`slopes` at sub-step ``j`` of interval ``k``."""
+        g, g1, _ = self.signal.combine_derivatives(*self.path.substep_readouts(k, j, modal=self.modal, order=1))
         return g, g1
 
     def derivatives(self, k, t):
@@ -298,9 +338,7 @@ class _Brackets:
         empty = np.zeros((0, self.on.modal.shape[0]))
         gs, ps = [np.zeros(0)], [self.on.signal.pieces(empty, np.zeros(0))]
         for lo in range(0, idx.size, self.batch):
-            k = self.intervals[idx[lo:lo + self.batch]]
-            t = self.h * j[lo:lo + self.batch]
-            g, y = self.on.values(k, t)
+            g, y = self.on.substep_values(self.intervals[idx[lo:lo + self.batch]], j[lo:lo + self.batch])
             gs.append(g)
             ps.append(self.on.signal.pieces(y, g))
         g, pieces = np.concatenate(gs), np.concatenate(ps)
@@ -358,7 +396,7 @@ class _Brackets:
         """``g'`` at sub-step ``j`` of interval ``intervals[idx]``."""
         out = [np.zeros(0)]
         for lo in range(0, idx.size, self.batch):
-            out.append(self.on.slopes(self.intervals[idx[lo:lo + self.batch]], self.h * j[lo:lo + self.batch])[1])
+            out.append(self.on.substep_slopes(self.intervals[idx[lo:lo + self.batch]], j[lo:lo + self.batch])[1])
         return np.concatenate(out)
 
 
@@ -403,7 +441,7 @@ def signal_peak(*, integrator: IntervalIntegrator, trajectory: Trajectory, signa
     survivors = np.flatnonzero(bound > best)
     if not survivors.size:
         return Peak(value=best, time_s=best_t)
-    m, h = _grid(integrator=integrator)
+    m, h = path.substeps, path.substep_s
     # The most promising intervals first: the level rises early and prunes the rest.
     survivors = survivors[np.argsort(-bound[survivors], kind="stable")]
     chunk = _chunk_intervals(m)
@@ -502,7 +540,7 @@ def last_time_at_or_above(*, integrator: IntervalIntegrator, trajectory: Traject
     reach = np.flatnonzero(on.size_bound(amplitude) >= threshold)
     if not reach.size:
         return BandExit(time_s=0.0)
-    m, h = _grid(integrator=integrator)
+    m, h = path.substeps, path.substep_s
     # From the end backwards: the first chunk holding a point at or above the threshold
     # holds the last one. The loose bound passes few intervals after the settling time,
     # so the chunks start small and double (the work follows the answer, not the run).
@@ -658,16 +696,16 @@ def interior_stationary_points(*, integrator: IntervalIntegrator, signal: Signal
     value : ndarray, shape (R,)
         ``g`` there [signal units].
     """
-    m, h = _grid(integrator=integrator)
+    m, h = path.substeps, path.substep_s
     on = _OnPath(signal=signal, path=path)
-    offsets = h * np.arange(m + 1)
+    steps = np.arange(m + 1)
     found = [(np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))]
     intervals = np.asarray(intervals, dtype=int)
     for lo in range(0, intervals.size, CHUNK_INTERVALS):
         k = intervals[lo:lo + CHUNK_INTERVALS]
         kk = np.repeat(k[:, None], m + 1, axis=1)
-        tt = np.broadcast_to(offsets, kk.shape)
-        _, g1 = on.slopes(kk.ravel(), tt.ravel())
+        jj = np.broadcast_to(steps, kk.shape)
+        _, g1 = on.substep_slopes(kk.ravel(), jj.ravel())
         g1 = g1.reshape(kk.shape)
         rows, cols = np.nonzero((np.sign(g1[:, :-1]) * np.sign(g1[:, 1:])) < 0)
         if rows.size:
