@@ -670,7 +670,7 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
     return peaks
 
 
-def interior_stationary_points(*, integrator: IntervalIntegrator, signal: Signal, path: ModalPath,
+def interior_stationary_points(*, signal: Signal, path: ModalPath,
                                intervals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every interior stationary point of a signal inside the given intervals, exactly.
 
@@ -681,10 +681,9 @@ def interior_stationary_points(*, integrator: IntervalIntegrator, signal: Signal
 
     Parameters
     ----------
-    integrator : IntervalIntegrator
-        The loop's (needs its eigendecomposition: ``path``).
     signal : LinearSignal, QuadraticSignal or ConstantSourcePower
     path : ModalPath
+        The run's exact path (its sub-steps are the searches').
     intervals : ndarray of int, shape (K,)
         Intervals to search.
 

@@ -324,8 +324,7 @@ class _SourcePath:
 
     def stationary(self, intervals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every interior stationary point of ``p`` in ``intervals``: ``(k, t, p)``."""
-        return interior_stationary_points(integrator=self.integrator, signal=self.signal, path=self.path,
-                                          intervals=intervals)
+        return interior_stationary_points(signal=self.signal, path=self.path, intervals=intervals)
 
 
 def _samples_only(*, time_s: np.ndarray, energy_J: np.ndarray, exact: bool) -> PowerHistory:
