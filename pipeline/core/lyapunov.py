@@ -31,11 +31,15 @@ same solutions again (:class:`pipeline.energy.integrator.IntervalIntegrator`) ke
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.linalg
 
 from pipeline.core.expm import balance_generator
 from pipeline.core.primitives import symmetrize
+
+log = logging.getLogger(__name__)
 
 
 #: Most refinement steps of a Lyapunov solution (two suffice on every loop here).
@@ -193,6 +197,10 @@ def _solve_with_schur(schur: tuple[np.ndarray, np.ndarray], rhs: np.ndarray) -> 
     y, scale, info = trsyl(t, t, f, tranb="T")
     if info < 0:
         raise ValueError(f"?TRSYL: illegal value in argument {-info}")
+    if info == 1:
+        # scipy warns here too; the refinement's residual then says how good the solution is.
+        log.warning("Lyapunov solve: two eigenvalues of the generator sum to (nearly) zero; "
+                    "LAPACK perturbed them to solve")
     y *= scale
     return u.dot(y).dot(u.T)
 
