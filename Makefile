@@ -1,27 +1,30 @@
 # The README's first two commands: `make run` and `make test`. Both create .venv with
 # the project installed (editable, so conf/ is found beside the package) when missing:
-# `make run` only what a run imports, `make test` the test extra on top.
+# `make run` only what a run imports, `make test` the test extra on top. Every install is
+# held to .ci/constraints.txt (the versions the golden stores were made with: another
+# numpy, scipy or OpenBLAS moves the last bits of the numbers).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+CONSTRAINTS := .ci/constraints.txt
 RUN_STAMP := $(VENV)/.installed-run
 TEST_STAMP := $(VENV)/.installed-test
 STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test bench figures clean-outputs venv
+.PHONY: run test bench figures clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(RUN_STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+$(RUN_STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e .
 	touch $(RUN_STAMP)
 
 $(TEST_STAMP): pyproject.toml $(RUN_STAMP)
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[test]'
 	touch $(TEST_STAMP)
 
 venv: $(RUN_STAMP)
@@ -42,3 +45,9 @@ figures: $(RUN_STAMP)
 
 clean-outputs:
 	rm -rf outputs/store outputs/hydra outputs/figures
+
+# After a deliberate upgrade of .venv: pin what is installed now (then remake the golden
+# fingerprints, python -m tests.golden.cases tests/golden/fingerprint, in the same commit).
+constraints: $(TEST_STAMP)
+	{ sed -n '1,3p' $(CONSTRAINTS); $(BIN)/python -m pip freeze --exclude-editable; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.golden.cases import CASES, fingerprint, run_case
+from tests.golden.cases import CASES, environment, fingerprint, run_case
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "fingerprint"
 
@@ -37,4 +37,11 @@ def test_golden_store_is_reproduced_bit_for_bit(case, tmp_path):
                     and have["digest"] == want["digest"])
             if not same:
                 moved.append(f"{table}.{name}")
-    assert not moved, f"{case}: columns changed: {', '.join(moved)}"
+    if moved:
+        made_with = json.loads((GOLDEN / "environment.json").read_text())
+        here = environment()
+        differ = [f"{k} {made_with.get(k)!r} -> {here.get(k)!r}" for k in sorted(set(made_with) | set(here))
+                  if made_with.get(k) != here.get(k)]
+        hint = ("; the fingerprints were made in another environment (" + ", ".join(differ)
+                + "): install .ci/constraints.txt (make test does)") if differ else ""
+        pytest.fail(f"{case}: columns changed: {', '.join(moved)}{hint}")

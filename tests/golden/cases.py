@@ -6,9 +6,14 @@ column's float64 (or int64) bytes and an evenly spaced sample of its values, so 
 test can say *which* column moved and by how much (``np.array_equal`` on the samples,
 digest equality on the whole column) while the files in the repository stay small.
 
-Regenerate (only when a change is *meant* to move numbers, and say so in the commit)::
+Regenerate (only when a change is *meant* to move numbers, or after a deliberate upgrade
+of the pinned environment, and say so in the commit)::
 
     python -m tests.golden.cases tests/golden/fingerprint
+
+The last bits depend on the numerical libraries (numpy, scipy and their OpenBLAS build
+and kernel): the fingerprints are written with ``environment.json`` beside them, and
+``make test`` installs the versions of ``.ci/constraints.txt``, the same ones.
 """
 
 from __future__ import annotations
@@ -123,6 +128,29 @@ def fingerprint(root: Path) -> dict[str, dict[str, dict]]:
     return result
 
 
+#: The packages whose versions the last bits depend on.
+NUMERIC_PACKAGES = ("numpy", "scipy", "control", "pyarrow", "pandas", "deltalake")
+
+
+def environment() -> dict[str, str]:
+    """What the numbers of this process depend on besides the code: the numerical
+    packages' versions, each BLAS library's version and kernel, and the OpenBLAS
+    settings of the environment."""
+    import importlib.metadata
+
+    import scipy.linalg  # noqa: F401  (loads scipy's own BLAS, so that it is listed)
+    from threadpoolctl import threadpool_info
+
+    env = {name: importlib.metadata.version(name) for name in NUMERIC_PACKAGES}
+    for info in threadpool_info():
+        if info.get("user_api") == "blas":
+            env[f"blas:{Path(info['filepath']).parent.name}"] = f"{info.get('internal_api')} {info.get('version')} " \
+                                                               f"{info.get('architecture')}"
+    for key in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"):
+        env[key] = os.environ.get(key, "")
+    return env
+
+
 def case_fingerprint(name: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(tmp) / "store"
@@ -133,6 +161,7 @@ def case_fingerprint(name: str) -> dict:
 def main(out_dir: str) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / "environment.json").write_text(json.dumps(environment(), indent=1, sort_keys=True) + "\n")
     for name in CASES:
         (out / f"{name}.json").write_text(json.dumps(case_fingerprint(name), indent=0, sort_keys=True))
 
