@@ -1,5 +1,5 @@
 # The README's first two commands: `make run` and `make test`. Both create .venv with
-# the project installed (editable, so conf/ is found beside the package) when missing:
+# the project installed (editable: the checkout's code and conf/ run as they are edited) when missing:
 # `make run` only what a run imports, `make test` the test extra on top.
 PYTHON ?= python3
 VENV := .venv
@@ -10,7 +10,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test bench figures clean-outputs venv
+.PHONY: run test bench figures dist clean-outputs venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,19 @@ bench: $(TEST_STAMP)
 # The thesis' figures from the runs in the store (make the runs first: see the README).
 figures: $(RUN_STAMP)
 	$(BIN)/python -m analysis.figures --store $(STORE) --out outputs/figures
+
+# The sdist and the wheel in dist/ (python -m build, in an isolated build environment as
+# the PyPA recommends), checked by twine; build and twine come from the dist extra.
+DIST_STAMP := $(VENV)/.installed-dist
+
+$(DIST_STAMP): pyproject.toml $(RUN_STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dist]'
+	touch $(DIST_STAMP)
+
+dist: $(DIST_STAMP)
+	rm -rf dist
+	$(BIN)/python -m build --outdir dist .
+	$(BIN)/python -m twine check --strict dist/*
 
 clean-outputs:
 	rm -rf outputs/store outputs/hydra outputs/figures
