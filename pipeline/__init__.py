@@ -12,6 +12,21 @@ One subpackage per layer, imports pointing only down (``tests/test_architecture.
 - :mod:`pipeline.cli`: the app, batches, reruns.
 
 See the README's "Conventions" section for signs, units, state order and the store.
+
+``pipeline.__version__`` is the installed distribution's version (``energyflow``, from
+its metadata: ``pyproject.toml`` is the one place it is written), looked up on first use.
 """
 
-__version__ = "0.1.0"
+
+def __getattr__(name: str):
+    # PEP 562: the metadata lookup is made when the version is asked for, not on import.
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("energyflow")
+        except PackageNotFoundError:  # a source tree on sys.path, never installed
+            value = "0+unknown"
+        globals()["__version__"] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -23,12 +23,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
-
+# CONF_DIR: where the packaged configuration is (an installed wheel or the checkout).
+from pipeline.cli.searchpath import CONF_DIR, ConfigDirError, config_dir_argument, config_dirs, user_config_dir
 
 log = logging.getLogger(__name__)
-
-
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
 CONFIG_NAME = "config"
@@ -59,19 +57,33 @@ _INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "-
 # --------------------------------------------------------------------- provenance
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """``git describe`` of the source tree, or the installed package version."""
+    """The package version, with ``git describe`` of the checkout when the code runs
+    from one (``0.1.0 (git ccf7b5b5f3a1-dirty)``); the version alone when installed."""
+    import pipeline
+
+    commit = _checkout_commit()
+    return f"{pipeline.__version__} (git {commit})" if commit else pipeline.__version__
+
+
+def _checkout_commit() -> str | None:
+    """``git describe`` of the repository the package runs from, None when it runs from
+    anywhere else (an installed package, even in a virtual environment inside some
+    other git repository)."""
     root = Path(__file__).resolve().parents[2]
+    if not (root / "pyproject.toml").is_file() or not (root / "conf").is_dir():
+        return None
     try:
+        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"],
+                             capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+        if Path(top).resolve() != root:
+            return None
         out = subprocess.run(
             ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
             capture_output=True, text=True, timeout=5, check=True,
         )
-        return out.stdout.strip()
+        return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
-        try:
-            return "energyflow " + importlib.metadata.version("energyflow")
-        except importlib.metadata.PackageNotFoundError:
-            return "unknown"
+        return None
 
 
 @functools.lru_cache(maxsize=1)
@@ -386,24 +398,27 @@ def _one_line(exc: BaseException) -> str:
     return ": ".join(parts)
 
 
-def _available_options(group: str) -> list[str]:
-    folder = CONF_DIR / group
-    return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+def _available_options(group: str, dirs: tuple[Path, ...] = (CONF_DIR,)) -> list[str]:
+    """The YAML options of ``group`` in the configuration folders ``dirs`` (ours, then
+    the user's ``--config-dir``)."""
+    from pipeline.cli.searchpath import option_files
+
+    return list(option_files(group, dirs))
 
 
-def _refuse_internal_options(overrides: Iterable[str]) -> None:
+def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
     """An option that is one of the typed schemas Hydra's ConfigStore holds (``smd_schema``,
     ``controller_schema``) is internal, not a choice for users: refuse it, naming the real
     options (Hydra would take it, or fail later with a message about another group)."""
     for override in overrides:
         key, sep, value = override.partition("=")
         group = key.lstrip("+~")
-        if not sep or "." in group or not (CONF_DIR / group).is_dir():
+        if not sep or "." in group or not any((folder / group).is_dir() for folder in dirs):
             continue
         for option in (v.strip() for v in value.split(",")):
-            if option.endswith("_schema") and option not in _available_options(group):
+            if option.endswith("_schema") and option not in _available_options(group, dirs):
                 raise BadInput(f"unknown option '{option}' for config group '{group}' "
-                               f"(available: {', '.join(_available_options(group))})")
+                               f"(available: {', '.join(_available_options(group, dirs))})")
 
 
 def _first_comment(path: Path, *, width: int = 96) -> str:
@@ -422,29 +437,33 @@ def _first_comment(path: Path, *, width: int = 96) -> str:
     return line if len(line) <= width else line[: width - 3].rsplit(" ", 1)[0] + "..."
 
 
-def format_help() -> str:
+def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     """``python -m pipeline --help``: the project's groups, their options and the named
-    experiments, a line each, from ``conf/`` (Hydra's own help: ``--hydra-help``)."""
+    experiments, a line each, from ``conf/`` and the user's ``--config-dir`` (``dirs``;
+    Hydra's own help: ``--hydra-help``)."""
+    from pipeline.cli.searchpath import group_names, option_files
+
     lines = [
         "python -m pipeline [overrides]      one study (default: the thesis' BPE closed loop)",
         "python -m pipeline -m [overrides]   a sweep: one run per combination of comma-separated values",
         "",
         "Config groups (group=option), typed by pipeline/cli/config.py and each system's schema:",
     ]
-    groups = sorted(str(p.relative_to(CONF_DIR)) for p in CONF_DIR.rglob("*")
-                    if p.is_dir() and p.name not in ("experiment", "hydra") and any(p.glob("*.yaml")))
+    groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
-        lines.append(f"  {group}: {', '.join(_available_options(group))}")
+        lines.append(f"  {group}: {', '.join(_available_options(group, dirs))}")
     lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
-    for path in sorted((CONF_DIR / "experiment").glob("*.yaml")):
-        lines.append(f"  {path.stem:<18} {_first_comment(path)}")
+    for name, path in option_files("experiment", dirs).items():
+        lines.append(f"  {name:<18} {_first_comment(path)}")
+    if len(dirs) > 1:
+        lines += ["", f"With the configs of {', '.join(str(d) for d in dirs[1:])} beside the package's."]
     lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
               "Other commands: python -m pipeline.rerun RUN_ID, python -m analysis.figures, and",
               "python -m pipeline.store {list,show,diff,delete,compact,vacuum,migrate} (the run catalog)."]
     return "\n".join(lines)
 
 
-def _describe_hydra_error(exc: BaseException) -> str:
+def _describe_hydra_error(exc: BaseException, dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     from hydra.errors import MissingConfigException, OverrideParseException
 
     if isinstance(exc, OverrideParseException):
@@ -457,7 +476,7 @@ def _describe_hydra_error(exc: BaseException) -> str:
                 # "config': Could not find 'controller/foo'" -> name the group's options
                 missing = line.split("Could not find", 1)[1].strip().strip("'")
                 group, _, option = missing.rpartition("/")
-                options = _available_options(group) if group else []
+                options = _available_options(group, dirs) if group else []
                 hint = f" (available: {', '.join(options)})" if options else ""
                 return f"unknown option '{option}' for config group '{group or missing}'{hint}"
         return text
@@ -478,6 +497,8 @@ def _split_args(args: list[str]) -> tuple[list[str], bool, bool, str]:
             config_name = next(it, CONFIG_NAME)
         elif arg in _VALUE_FLAGS:
             next(it, None)
+        elif arg.startswith("--config-dir="):
+            continue
         elif arg.startswith("-"):
             info = True  # an unfamiliar Hydra flag: let Hydra handle it
         else:
@@ -535,7 +556,7 @@ def _hydra_part(overrides: list[str], *, multirun: bool) -> tuple[list[str], lis
 
 
 def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: str = CONFIG_NAME,
-             composer: Any = None, on_composed: Any = None) -> Any:
+             composer: Any = None, on_composed: Any = None, config_dir: str | Path | None = None) -> Any:
     """Compose and build every study the arguments describe, without running any.
 
     ``composer``: the :class:`~pipeline.cli.compose.ComposeOnce` the command then runs
@@ -543,7 +564,8 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     combination of a sweep is composed from what a composition of its other overrides
     gives (one compose for a sweep over plain values, see :mod:`pipeline.cli.compose`).
     ``on_composed``: called with a sweep's first composition (hydra node included) before
-    its combinations are checked.
+    its combinations are checked. ``config_dir``: the user's folder of configs beside
+    ours (``--config-dir``), for a new composer and the messages' lists of options.
 
     Returns
     -------
@@ -561,7 +583,13 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from pipeline.cli.compose import without_hydra
 
     overrides = list(overrides)
-    with contextlib.nullcontext((None, composer)) if composer is not None else _hydra_app() as (_, composer):
+    try:
+        folder = user_config_dir(config_dir)
+    except ConfigDirError as exc:
+        raise BadInput(str(exc)) from None
+    dirs = config_dirs(folder, overrides=overrides)
+    with (contextlib.nullcontext((None, composer)) if composer is not None
+          else _hydra_app(config_dir=folder)) as (_, composer):
         hydra_part, task_part = _hydra_part(overrides, multirun=multirun)
         try:
             if multirun:
@@ -574,7 +602,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             else:
                 combos = [overrides + hydra_part[-1:]]
         except (HydraException, OmegaConfBaseException) as exc:
-            raise BadInput(_describe_hydra_error(exc)) from None
+            raise BadInput(_describe_hydra_error(exc, dirs)) from None
         first = None
         for combo in combos:
             try:
@@ -582,7 +610,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                 cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
                        else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
             except (HydraException, OmegaConfBaseException) as exc:
-                raise BadInput(_describe_hydra_error(exc)) from None
+                raise BadInput(_describe_hydra_error(exc, dirs)) from None
             shown = [ov for ov in combo if ov not in hydra_part]
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
@@ -659,22 +687,23 @@ def _hydra_entry() -> Any:
 
 
 @contextlib.contextmanager
-def _hydra_app() -> Iterator[tuple[Any, Any]]:
+def _hydra_app(config_dir: Path | None = None) -> Iterator[tuple[Any, Any]]:
     """A Hydra app over ``conf/`` as ``@hydra.main`` makes one (the same search path and
-    job name), its config loader wrapped in a :class:`~pipeline.cli.compose.ComposeOnce`;
-    on leaving, Hydra's global state is as it was (as ``hydra.initialize`` leaves it)."""
+    job name; ``config_dir``: an absolute ``--config-dir``, where Hydra adds it), its
+    config loader wrapped in a :class:`~pipeline.cli.compose.ComposeOnce`; on leaving,
+    Hydra's global state is as it was (as ``hydra.initialize`` leaves it)."""
     from hydra import version
     from hydra._internal.hydra import Hydra
-    from hydra._internal.utils import create_config_search_path
     from hydra.initialize import get_gh_backup, restore_gh_from_backup
 
     from pipeline.cli.compose import ComposeOnce
     from pipeline.cli.config import register_configs
+    from pipeline.cli.searchpath import config_search_path
 
     register_configs()
     version.setbase("1.3")
     backup = get_gh_backup()
-    app = Hydra.create_main_hydra2(task_name=JOB_NAME, config_search_path=create_config_search_path(str(CONF_DIR)))
+    app = Hydra.create_main_hydra2(task_name=JOB_NAME, config_search_path=config_search_path(config_dir))
     composer = ComposeOnce(app.config_loader)
     app.config_loader = composer
     try:
@@ -685,12 +714,14 @@ def _hydra_app() -> Iterator[tuple[Any, Any]]:
 
 
 def _plain_command(args: list[str]) -> bool:
-    """Whether the arguments are overrides, ``-m`` and ``--config-name`` alone: the
-    commands :func:`main` runs through its own Hydra app."""
+    """Whether the arguments are overrides, ``-m``, ``--config-name`` and
+    ``--config-dir`` alone: the commands :func:`main` runs through its own Hydra app."""
     it = iter(args)
     for arg in it:
-        if arg in ("--config-name", "-cn"):
+        if arg in ("--config-name", "-cn", "--config-dir", "-cd"):
             next(it, None)
+        elif arg.startswith("--config-dir="):
+            continue
         elif arg.startswith("-") and arg not in ("-m", "--multirun"):
             return False
     return True
@@ -710,10 +741,19 @@ def main(argv: list[str] | None = None) -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
-    if any(arg in ("--help", "-h") for arg in args):
-        print(format_help())
+    if "--version" in args:
+        print(f"energyflow {code_version()}")
         return
+    try:
+        config_dir = user_config_dir(config_dir_argument(args))
+    except ConfigDirError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT) from None
     overrides, multirun, info, config_name = _split_args(args)
+    if any(arg in ("--help", "-h") for arg in args):
+        print(format_help(config_dirs(config_dir, overrides=overrides)))
+        return
+    args = _with_completion_config_dir(args)
     plain = not info and _plain_command(args)
     workers = []
 
@@ -723,13 +763,14 @@ def main(argv: list[str] | None = None) -> None:
 
         workers.append(WorkerStart(launcher=head.hydra.launcher))
 
-    with _hydra_app() if plain else contextlib.nullcontext((None, None)) as (app, composer):
+    with _hydra_app(config_dir) if plain else contextlib.nullcontext((None, None)) as (app, composer):
         composed = None
         if not info:
             try:
-                _refuse_internal_options(overrides)
+                _refuse_internal_options(overrides, config_dirs(config_dir, overrides=overrides))
                 composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer,
-                                    on_composed=start_workers if plain and multirun else None)
+                                    on_composed=start_workers if plain and multirun else None,
+                                    config_dir=config_dir)
             except BadInput as exc:
                 for started in workers:
                     started.wait()  # nothing runs on in the background once the error is said
@@ -758,6 +799,22 @@ def main(argv: list[str] | None = None) -> None:
         print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed))
     for started in workers:
         started.wait()
+
+
+def _with_completion_config_dir(args: list[str]) -> list[str]:
+    """``args`` of a shell-completion query (``-sc query=bash``) with the ``--config-dir``
+    of the line being completed: Hydra's completion script asks the command without it,
+    so the user's options would not be offered."""
+    import os
+    import shlex
+
+    if not any(arg in ("--shell-completion", "-sc") for arg in args) or config_dir_argument(args):
+        return args
+    try:
+        typed = config_dir_argument(shlex.split(os.environ.get("COMP_LINE", "")))
+    except ValueError:  # an unfinished quote in the line being typed
+        return args
+    return [*args, "--config-dir", typed] if typed and Path(typed).expanduser().is_dir() else args
 
 
 def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str) -> None:
