@@ -46,8 +46,16 @@ class StudyOutput:
 
     @property
     def status(self) -> str:
-        """``ok``, ``unstable``, ``overflow``, ``inexact`` or ``rating_exceeded``."""
+        """The most severe condition the run met: ``overflow``, ``unstable``,
+        ``rating_exceeded``, ``inexact`` (in that order), or ``ok`` (README "Conventions",
+        "Status"); :attr:`status_detail` lists every one."""
         return self.result.status
+
+    @property
+    def status_detail(self) -> str:
+        """Every condition the run met, most severe first, each ``<status>: <why>``, then
+        its notes (``note: ...``), joined by ``"; "``."""
+        return self.result.status_detail
 
     @functools.cached_property
     def runs(self):

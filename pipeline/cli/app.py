@@ -141,7 +141,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
                          f"W0={result.ledger.initial_energy_J:.6g} J "
                          f"residual={result.ledger.max_relative_residual:.2e}\n")
         sys.stdout.flush()
-    return {"run_id": run_id, "status": result.status, "store": str(store.root), "recording": recording}
+    return {"run_id": run_id, "status": str(result.status), "store": str(store.root), "recording": recording}
 
 
 def store_result(result, *, store, overrides: list[str], job_num: int | None,
@@ -319,7 +319,8 @@ def format_summary(*, result, run_id: str, store_root: Path, recording: Path | N
             lines.append(f"  {prim.name}: supplied {led.gross_supplied_J[i]:.6g} J, absorbed "
                          f"{led.gross_absorbed_J[i]:.6g} J gross ({led.sign_changes[i]} sign changes)")
     lines.append(f"balance residual max {abs(led.residual_J).max():.3g} J "
-                 f"({led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
+                 f"({led.residual_of_scale:.3g} of its scale {led.balance_scale_J:.4g} J, "
+                 f"{led.max_relative_residual:.3g} of the initial energy; {led.integrator})")
     lines += _mean_power_lines(result)
     lines.append(f"store: {store_root} (Delta tables runs, ledger, totals, states, ...); "
                  f"load it: analysis.load_runs('{store_root}', run_ids=['{run_id}'])")

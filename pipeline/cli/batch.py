@@ -311,7 +311,7 @@ def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses, recor
             parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
             for name, part in parts.items():
                 chunk.setdefault(name, []).append(part)
-            statuses[result.status] = statuses.get(result.status, 0) + 1
+            statuses[str(result.status)] = statuses.get(str(result.status), 0) + 1
             if recording is not None:
                 values = {parameter: point.value}
                 recording.add(point_from_result(result, run_id=point.run_id, values=values,

@@ -184,6 +184,24 @@ class MeanPowers:
         return abs(self.residual_W) / scale if scale > 0 else abs(self.residual_W)
 
     @property
+    def balance_scale_W(self) -> float:
+        """The magnitude of the terms whose sum is the balance [W] (README "Conventions",
+        "Status"): ``|injected|`` plus every dissipator's and source's ``|mean power|``.
+        A source can supply far more than is injected (the BPE op-amp feeds its output
+        resistor); its rounding is relative to what it supplies."""
+        mask = np.array([k in (Kind.DISSIPATOR, Kind.SOURCE) for k in self.kinds], dtype=bool)
+        return abs(self.injected_W) + float(np.abs(self.power_W[mask]).sum())
+
+    @property
+    def residual_of_scale(self) -> float:
+        """``|residual| / balance scale`` [-] (:attr:`balance_scale_W`): the figure the
+        ``inexact`` status judges (0 when every term is zero)."""
+        scale, residual = self.balance_scale_W, abs(self.residual_W)
+        if scale > 0:
+            return residual / scale
+        return 0.0 if residual == 0 else math.inf
+
+    @property
     def share_of_injected(self) -> np.ndarray:
         """Each primitive's mean power over the injected mean power [-], shape (P,)."""
         if self.injected_W == 0:

@@ -128,6 +128,36 @@ class Ledger:
         w0 = self.initial_energy_J
         return float(np.max(np.abs(self.residual_J)) / w0) if w0 > 0 else 0.0
 
+    @property
+    def balance_scale_J(self) -> float:
+        """The magnitude of the terms whose sum is the balance [J] (README "Conventions",
+        "Status"): ``W(0) + max_t W(t)`` (the stored energies, computed as quadratic
+        forms) plus, for every dissipator and source, its gross energy ``supplied +
+        absorbed`` (the integral of ``|P|``, of which its net energy is the signed sum).
+
+        Rounding in each term is relative to that term's magnitude, not to the net
+        result: a loop that sends 439 J through a resistor and back out of a source, on
+        0.049 J stored, balances to about 1e-13 of 439 J, which is 1e-9 of 0.049 J."""
+        stored = self.stored_J.sum(axis=1)
+        flows = sum(float(self.gross_supplied_J[i] + self.gross_absorbed_J[i])
+                    for i, p in enumerate(self.primitives)
+                    if p.kind.balance_sign and p.kind is not Kind.STORAGE)
+        return float(stored[0] + np.max(stored)) + flows
+
+    @property
+    def residual_of_scale(self) -> float:
+        """``max |residual| / balance scale`` over the run [-] (:attr:`balance_scale_J`):
+        the figure the ``inexact`` status judges; NaN for a non-finite ledger (an
+        overflowed run)."""
+        worst = float(np.max(np.abs(self.residual_J)))
+        scale = self.balance_scale_J
+        if not (np.isfinite(worst) and np.isfinite(scale)):
+            return float("nan")
+        if scale > 0:
+            return worst / scale
+        # Every term is zero (nothing stored, nothing flowed): so is their sum.
+        return 0.0 if worst == 0 else float("inf")
+
     def index(self, name: str) -> int:
         return self.names.index(name)
 

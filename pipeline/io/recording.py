@@ -257,11 +257,12 @@ def run_summary(result) -> dict[str, Any]:
         "controller": result.study.law.design,
         "ic": result.study.ic_name,
         "x0": [float(v) for v in result.study.x0],
-        "status": result.status,
+        "status": str(result.status),
         "initial_energy_J": float(led.initial_energy_J),
         "source_energy_J": float(result.source_energy_J),
         "dissipated_energy_J": float(result.dissipated_energy_J),
         "residual_max_rel": float(led.max_relative_residual),
+        "residual_max_of_scale": float(led.residual_of_scale),
     }
     if result.status_detail:
         out["status_detail"] = result.status_detail
@@ -279,7 +280,8 @@ def run_text(result, *, run_id: str) -> str:
              f"(x0 = {np.array2string(result.study.x0, precision=4)}); status **{result.status}**"]
     if result.status_detail:
         lines.append(f"> {result.status_detail}")
-    lines += ["", f"Initial stored energy {w0:.6g} J; balance residual {led.max_relative_residual:.2e} of it.", "",
+    lines += ["", f"Initial stored energy {w0:.6g} J; balance residual {led.max_relative_residual:.2e} of it, "
+              f"{led.residual_of_scale:.2e} of the balance's scale {led.balance_scale_J:.4g} J.", "",
               "| primitive | kind | energy [J] | share | supplied [J] | absorbed [J] |",
               "|---|---|---:|---:|---:|---:|"]
     for i, prim in enumerate(led.primitives):

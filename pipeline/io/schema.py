@@ -77,6 +77,10 @@ RUN_HEAD_FIELDS = [
         ("initial_energy_J", pa.float64()),
         ("residual_max_J", pa.float64()),
         ("residual_max_rel", pa.float64()),
+        # What the status judges (README "Conventions", "Status"): the magnitude of the
+        # balance's terms [J], and max |residual| over it [-].
+        ("balance_scale_J", pa.float64()),
+        ("residual_max_of_scale", pa.float64()),
         ("settling_time_1pct_s", pa.float64()),
         ("settling_time_1pct_sampled_s", pa.float64()),
         ("source_energy_J", pa.float64()),
@@ -91,6 +95,8 @@ RUN_HEAD_FIELDS = [
         ("source_mean_power_W", pa.float64()),
         # ... its worst balance residual over the frequencies, of the injected power [-] ...
         ("mean_power_residual_rel", pa.float64()),
+        # ... and relative to the magnitude of the balance's terms (what the status judges) ...
+        ("mean_power_residual_of_scale", pa.float64()),
         # ... and, for white noise over several inputs, the unit directions of the density
         # (S0 = w w^T) that make the sources absorb the largest and smallest share of the
         # injected power, and those shares [-].

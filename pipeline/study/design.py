@@ -35,6 +35,7 @@ import numpy as np
 
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.study.status import Status
 
 
 log = logging.getLogger(__name__)
@@ -272,6 +273,10 @@ class Candidate:
         return self.violation == 0.0
 
 
+#: Conditions under which a run's figures mean nothing to a design (no finite transient).
+_NO_FIGURES = frozenset({Status.OVERFLOW, Status.UNSTABLE})
+
+
 def _source_channels(result) -> list[int]:
     return [i for i, p in enumerate(result.ledger.primitives) if p.kind is Kind.SOURCE]
 
@@ -286,7 +291,7 @@ def objective_value(result, objective: DesignObjective) -> float:
     """
     led = result.ledger
     sources = _source_channels(result)
-    if result.status in ("overflow", "unstable"):
+    if result.conditions & _NO_FIGURES:
         return math.inf
     if objective is DesignObjective.EXTERNAL_ENERGY:
         return float(sum(led.gross_supplied_J[c] for c in sources))
@@ -322,7 +327,7 @@ def violation_of(result, *, constraints: Mapping[str, float], rating: bool) -> f
     constraints : mapping of str to float
         Runs-table column -> upper bound (``settling_time_1pct_s: 2.0``).
     rating : bool
-        A run whose status is ``rating_exceeded`` violates (by 1).
+        A run that exceeded a rating (condition ``rating_exceeded``, whatever its status) violates (by 1).
     """
     row = None
     total = 0.0
@@ -335,9 +340,9 @@ def violation_of(result, *, constraints: Mapping[str, float], rating: bool) -> f
         excess = float(value) - bound
         if excess > 0:
             total += excess / max(abs(bound), 1e-300)
-    if rating and result.status == "rating_exceeded":
+    if rating and Status.RATING_EXCEEDED in result.conditions:
         total += 1.0
-    if result.status in ("overflow", "unstable"):
+    if result.conditions & _NO_FIGURES:
         return math.inf
     return total
 

@@ -64,6 +64,12 @@ class DisturbanceResult:
         """Worst balance residual over the rows, relative to the injected power [-]."""
         return max((r.relative_residual for r in self.rows), default=0.0)
 
+    @property
+    def max_residual_of_scale(self) -> float:
+        """Worst balance residual over the rows, relative to each row's balance scale
+        (:attr:`MeanPowers.balance_scale_W`) [-]: the figure the ``inexact`` status judges."""
+        return max((r.residual_of_scale for r in self.rows), default=0.0)
+
 
 def _number(value: Any, *, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

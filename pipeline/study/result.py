@@ -25,13 +25,29 @@ from pipeline.energy.signals import LinearSignal
 from pipeline.systems import get_system
 from pipeline.study.build import Study
 from pipeline.study.disturbance import DisturbanceResult, mean_powers
+from pipeline.study.status import Status, StatusReport
 
 
 log = logging.getLogger(__name__)
 
 
-#: Largest accepted ``max |residual| / initial energy`` for an ``ok`` run.
+#: Largest accepted balance residual of an exact run, relative to the balance's scale
+#: (the magnitude of its terms: :attr:`Ledger.balance_scale_J`, and
+#: :attr:`~pipeline.energy.disturbance.MeanPowers.balance_scale_W` for the mean powers);
+#: above it the run is ``inexact`` (README "Conventions", "Status").
 RESIDUAL_TOLERANCE = 1e-9
+
+
+def _ledger_inexact(ledger: Ledger) -> str | None:
+    """Why the run's energy balance is inexact (its ``inexact`` line), or None when it
+    closes to :data:`RESIDUAL_TOLERANCE` of its scale. A non-finite ledger (an overflowed
+    run) is not judged: its residual has no meaning, and ``overflow`` says so."""
+    worst = ledger.residual_of_scale
+    if not np.isfinite(worst) or worst <= RESIDUAL_TOLERANCE:
+        return None
+    return (f"balance residual {worst:.2e} of its scale {ledger.balance_scale_J:.4g} J (the stored energies and "
+            f"the gross energy through every dissipator and source, {ledger.max_relative_residual:.2e} of the "
+            f"initial energy)")
 
 
 
@@ -67,7 +83,9 @@ class StudyResult:
     trajectory: Trajectory
     ledger: Ledger
     stable: bool
-    status: str
+    #: The most severe condition met (``ok`` when none; :class:`Status` is a ``str``).
+    status: Status
+    #: Every condition met, each line prefixed by its status word, then the notes.
     status_detail: str
     settling_time_s: float | None
     run_fields: dict = field(default_factory=dict)
@@ -86,6 +104,8 @@ class StudyResult:
     #: The stationary mean powers under the study's disturbance (None: none, or no
     #: stationary state because the loop is not asymptotically stable).
     disturbance: DisturbanceResult | None = None
+    #: Every condition the run met (empty for ``ok``); ``status`` is the most severe.
+    conditions: frozenset[Status] = frozenset()
 
     # ----------------------------------------------------------------- summaries
     def _kind_sum(self, kind: Kind, values: np.ndarray) -> float:
@@ -167,7 +187,8 @@ class StudyResult:
         result = self.disturbance
         if result is None:
             return {}
-        fields: dict[str, Any] = {"mean_power_residual_rel": result.max_relative_residual}
+        fields: dict[str, Any] = {"mean_power_residual_rel": result.max_relative_residual,
+                                  "mean_power_residual_of_scale": result.max_residual_of_scale}
         if len(result.rows) == 1:
             row = result.rows[0]
             fields |= {"injected_power_W": row.injected_W, "dissipated_mean_power_W": row.dissipated_W,
@@ -242,11 +263,14 @@ class StudyResult:
         if led.total_J is not None:
             mask = np.array([p.kind is Kind.SOURCE for p in led.primitives])
             total_src = float(led.total_J[mask].sum())
+        scale = led.balance_scale_J
+        # Null for an overflowed run, like residual_max_rel.
+        scale_or_null = scale if np.isfinite(scale) and np.all(np.isfinite(led.residual_J)) else None
         row = {
             "run_id": run_id,
             "system": study.system,
             "controller": study.law.design,
-            "status": self.status,
+            "status": Status(self.status).value,
             "status_detail": self.status_detail,
             "horizon_s": study.horizon,
             "samples": int(self.trajectory.time_s.size),
@@ -261,6 +285,9 @@ class StudyResult:
             "residual_max_rel": (led.max_relative_residual
                                  if np.all(np.isfinite(led.residual_J)) and np.isfinite(led.initial_energy_J)
                                  else None),
+            # What the status judges: max |residual| over the magnitude of the balance's terms.
+            "balance_scale_J": scale_or_null,
+            "residual_max_of_scale": (led.residual_of_scale if scale_or_null is not None else None),
             "settling_time_1pct_s": self.settling_time_s,
             "settling_time_1pct_sampled_s": self.settling_time_sampled_s,
             "source_energy_J": self.source_energy_J,
@@ -330,8 +357,9 @@ def execute_study(study: Study) -> StudyResult:
     Returns
     -------
     StudyResult
-        ``status`` is ``ok``, or ``unstable`` / ``overflow`` / ``inexact`` for runs that
-        completed but need the user's attention; ``status_detail`` says why.
+        ``status`` is ``ok``, or the most severe of ``overflow``, ``unstable``,
+        ``rating_exceeded``, ``inexact`` the run meets (:class:`Status`, in that order);
+        ``status_detail`` lists every condition met, each line prefixed by its word.
     """
     trajectory = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
     stable = study.loop_energy.stable
@@ -348,61 +376,61 @@ def execute_study(study: Study) -> StudyResult:
     if allocation is not None:
         # The same whole-transient totals, from the allocation's refined solutions.
         ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
-    notes = []
-    status = "ok"
+    report = StatusReport()
     extras = get_system(study.system).postprocess(parts=study.parts, loop_energy=study.loop_energy,
                                                   trajectory=trajectory, ledger=ledger)
     if extras is not None:
         ledger = extras.ledger
+    # Every condition the run meets goes into the report; the status is the most severe
+    # of them by the documented order (pipeline.study.status), and status_detail lists
+    # them all (README "Conventions", "Status").
     if trajectory.overflowed:
-        status = "overflow"
-        notes.append(
-            f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s; the run is cut short there "
-            "(values that left float64's range are null in the tables)"
-        )
-    elif not stable:
-        status = "unstable"
+        report.add(Status.OVERFLOW,
+                   f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s: the run is cut short there "
+                   "(values that left float64's range are null in the tables)")
+    if not stable:
         stability = study.loop_energy.stability
         if stability.growing:
-            notes.append(f"the loop is unstable: energy grows without bound ({stability.describe()})")
+            report.add(Status.UNSTABLE, f"the loop is unstable: energy grows without bound ({stability.describe()})")
         else:
             # An undamped mode: bounded, but no finite whole-transient energies either.
-            notes.append(f"the loop is marginal, not asymptotically stable: its energy does not decay "
-                         f"({stability.describe()})")
-    # One word for the worst trouble (an inexact ledger before an exceeded rating: the
-    # rating check itself rests on the ledger); status_detail lists every note.
-    if ledger.max_relative_residual > RESIDUAL_TOLERANCE and status == "ok":
-        status = "inexact"
-    if extras is not None and extras.rating_exceeded and status == "ok":
-        status = "rating_exceeded"
+            report.add(Status.UNSTABLE, f"the loop is marginal, not asymptotically stable: its energy does not "
+                                        f"decay ({stability.describe()})")
     if extras is not None:
-        notes.extend(extras.notes)
-    if ledger.max_relative_residual > RESIDUAL_TOLERANCE:
-        notes.append(f"balance residual {ledger.max_relative_residual:.2e} of the initial energy")
+        # A rating is judged on the exact peaks, whatever the balance residual says.
+        for line in extras.rating_notes:
+            report.add(Status.RATING_EXCEEDED, line)
+        if extras.rating_exceeded and not extras.rating_notes:
+            report.add(Status.RATING_EXCEEDED, "a rating or limit was exceeded")
+        for line in extras.notes:
+            report.note(line)
+    inexact = _ledger_inexact(ledger)
+    if inexact:
+        report.add(Status.INEXACT, inexact)
     if trajectory.saturated_samples:
-        notes.append(f"force limit active at {trajectory.saturated_samples} samples")
+        report.note(f"force limit active at {trajectory.saturated_samples} samples")
     if allocation_note:
-        notes.append(allocation_note)
+        report.note(allocation_note)
     disturbance = None
     if study.disturbance is not None:
         if stable:
             disturbance = mean_powers(spec=study.disturbance, loop=study.loop)
-            worst = disturbance.max_relative_residual
+            worst = disturbance.max_residual_of_scale
             if not worst <= RESIDUAL_TOLERANCE:
-                if status == "ok":
-                    status = "inexact"
-                notes.append(f"mean-power balance residual {worst:.2e} of the injected power")
+                report.add(Status.INEXACT, f"mean-power balance residual {worst:.2e} of its scale (the injected "
+                                           f"and every dissipator's and source's mean power, "
+                                           f"{disturbance.max_relative_residual:.2e} of the injected power)")
         else:
-            notes.append("no mean power under the disturbance: the loop has no stationary state "
-                         "(not asymptotically stable)")
+            report.note("no mean power under the disturbance: the loop has no stationary state "
+                        "(not asymptotically stable)")
     settling_sampled = energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     peaks, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory, ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
-        notes.append("stored energy has not settled to 1 % within the horizon")
+        report.note("stored energy has not settled to 1 % within the horizon")
     supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks)
     return StudyResult(
-        study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=status,
-        status_detail="; ".join(notes), settling_time_s=settling, settling_time_sampled_s=settling_sampled,
+        study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=report.status,
+        status_detail=report.detail, settling_time_s=settling, settling_time_sampled_s=settling_sampled,
         peak_power_W=peaks, peak_input=peak_input,
         run_fields=extras.run_fields if extras else {},
         stage_tables=extras.tables if extras else {},
@@ -410,6 +438,7 @@ def execute_study(study: Study) -> StudyResult:
         allocation=allocation,
         supply=supply,
         disturbance=disturbance,
+        conditions=report.met(),
     )
 
 

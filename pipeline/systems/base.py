@@ -84,9 +84,11 @@ class PostProcessed:
     tables : dict of str to dict
         Stage tables as plain columns (name -> {column: ndarray}), written beside the run.
     notes : list of str
-        Lines for ``status_detail``.
+        Lines for ``status_detail`` that are no condition (each shown as ``note: ...``).
     rating_exceeded : bool
         A rating or limit was exceeded (status ``rating_exceeded``).
+    rating_notes : list of str
+        What was exceeded, one line each (each shown as ``rating_exceeded: ...``).
     extra_states : dict of str to ndarray
         More channels for the states table, each shape (N,).
     """
@@ -96,6 +98,7 @@ class PostProcessed:
     tables: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     rating_exceeded: bool = False
+    rating_notes: list = field(default_factory=list)
     extra_states: dict = field(default_factory=dict)
 
 

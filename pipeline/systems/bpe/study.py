@@ -337,6 +337,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     time_s = trajectory.time_s
     fields: dict[str, Any] = {}
     notes: list[str] = []
+    rating_notes: list[str] = []  # what was exceeded (status rating_exceeded)
     notes.extend(structure.notes)  # readings of the model a run should report (reading note 10)
     tables: dict[str, dict[str, np.ndarray]] = {}
     extra_states: dict[str, np.ndarray] = {}
@@ -372,7 +373,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     for name, peak, limit in zip(parts.patch_names, peaks, limits):
         if peak > limit:
             exceeded = True
-            notes.append(f"{name} peak voltage {peak:.4g} V exceeds its {limit:.4g} V limit")
+            rating_notes.append(f"{name} peak voltage {peak:.4g} V exceeds its {limit:.4g} V limit")
     fields["patch_peak_voltages_V"] = peaks.tolist()
     fields["patch_voltage_limits_V"] = limits.tolist()
 
@@ -405,7 +406,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
         rated = peak_cs if opamp["model"] == "constant_source" else peak_vs
         if rated > opamp["power_rating"]:
             exceeded = True
-            notes.append(f"op-amp peak dissipation {rated:.4g} W ({opamp['model']} model) exceeds "
+            rating_notes.append(f"op-amp peak dissipation {rated:.4g} W ({opamp['model']} model) exceeds "
                          f"its {opamp['power_rating']:.4g} W rating")
         stages = settings["stages"]
         try:
@@ -460,7 +461,7 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
     fields["natural_frequencies_Hz"] = bpe_circuit.natural_frequencies_hz(structure=structure).tolist()
     fields["rating_exceeded"] = exceeded
     return PostProcessed(ledger=ledger, run_fields=fields, tables=tables, notes=notes,
-                         rating_exceeded=exceeded, extra_states=extra_states)
+                         rating_exceeded=exceeded, rating_notes=rating_notes, extra_states=extra_states)
 
 
 def _settling(time_s: np.ndarray, r1: np.ndarray) -> float | None:
