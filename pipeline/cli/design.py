@@ -37,11 +37,16 @@ def validate_design(plain: dict) -> None:
     from pipeline.study.design import Evaluator
 
     spec = design_spec(plain)
-    known = set(runs_schema().names)
+    known = {f.name: f.type for f in runs_schema()}
     for name in spec.constraints:
         if name not in known:
             raise DesignError(f"design.constraints.{name}: not a runs-table column (e.g. settling_time_1pct_s, "
                               f"peak_input, actuator_peak_voltage_V, opamp_peak_power_W)")
+        kind = known[name]
+        # An upper bound needs a number: a bool, a text or a list column has none.
+        if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+            raise DesignError(f"design.constraints.{name}: the runs column {name} is not numeric (it holds "
+                              f"{kind}), so it cannot take an upper bound")
     evaluator = Evaluator(plain=plain, spec=spec, sweep_id="validate", execute=lambda cfg: None)
     corners = [tuple(p.lower for p in spec.parameters), tuple(p.upper for p in spec.parameters)]
     if spec.reference is not None:

@@ -193,6 +193,10 @@ def design_spec(plain: Mapping) -> DesignSpec:
     objective = _enum(DesignObjective, design.get("objective"), key="design.objective")
     second = design.get("second_objective")
     second = None if second is None else _enum(DesignObjective, second, key="design.second_objective")
+    if second is objective:
+        # Both axes the same figure: every candidate lies on the diagonal, a one-point front.
+        raise DesignError(f"design.second_objective is design.objective ({objective.value}): a front needs two "
+                          f"different objectives")
     method = _enum(SearchMethod, design.get("method", "bounded"), key="design.method")
     params = []
     for i, spec in enumerate(design.get("parameters") or []):

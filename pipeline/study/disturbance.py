@@ -155,9 +155,13 @@ def _density(cfg: Mapping[str, Any], d: int) -> np.ndarray:
         density = np.asarray(matrix, dtype=float)
     except (TypeError, ValueError):
         raise DisturbanceError(f"disturbance.density_N2_s_per_rad must be a {d} x {d} matrix of numbers") from None
-    if density.shape != (d, d) or not np.all(np.isfinite(density)):
-        raise DisturbanceError(f"disturbance.density_N2_s_per_rad must be a finite {d} x {d} matrix "
+    if density.shape != (d, d):
+        raise DisturbanceError(f"disturbance.density_N2_s_per_rad must be a {d} x {d} matrix "
                                f"(one row per input), got shape {density.shape}")
+    if not np.all(np.isfinite(density)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(density))[0])
+        raise DisturbanceError(f"disturbance.density_N2_s_per_rad must hold finite numbers, got "
+                               f"{float(density[bad])} at row {bad[0]}, column {bad[1]} (0-based)")
     scale = float(np.abs(density).max())
     if scale == 0 or np.abs(density - density.T).max() > 1e-12 * scale:
         raise DisturbanceError("disturbance.density_N2_s_per_rad must be symmetric and not zero")
