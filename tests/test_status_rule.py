@@ -23,7 +23,7 @@ from pipeline.study import result as result_module
 from pipeline.study.build import build_study
 from pipeline.study.disturbance import DisturbanceResult
 from pipeline.study.result import RESIDUAL_TOLERANCE, execute_study
-from pipeline.study.status import SEVERITY, Status, StatusReport
+from pipeline.study.status import SEVERITY, Status, StatusReport, with_note
 
 
 def _run(*overrides: str):
@@ -193,6 +193,12 @@ def test_the_order_names_the_most_severe_and_lists_every_condition():
             assert report.detail == "; ".join([*expected, "note: something to know"])
     with pytest.raises(ValueError):
         StatusReport().add(Status.OK, "ok is no condition")
+    # A line never holds the separator, so status_detail splits into its lines.
+    report = StatusReport()
+    report.add(Status.INEXACT, "a; b")
+    assert report.detail == "inexact: a, b"
+    assert with_note(report.detail, "recording failed: x; y") == "inexact: a, b; note: recording failed: x, y"
+    assert with_note("", "z") == "note: z"
 
 
 def test_status_words_are_the_stored_text():

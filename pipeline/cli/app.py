@@ -185,7 +185,9 @@ def store_result(result, *, store, overrides: list[str], job_num: int | None,
             recording = store.publish_recording(local)
         except Exception as exc:  # the run's tables matter more than its recording
             recording_error = exc
-            detail = "; ".join(filter(None, [detail, f"recording failed: {exc}"]))
+            from pipeline.study.status import with_note
+
+            detail = with_note(detail, f"recording failed: {exc}")
     meta = {
         "created_utc": created,
         "schema_version": SCHEMA_VERSION,

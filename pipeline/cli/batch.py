@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.study.status import with_note
 
 
 log = logging.getLogger(__name__)
@@ -264,7 +265,7 @@ def _finish_recording(recording, *, store, rows: list[dict]) -> None:
         recording.abandon()
         for row in rows:
             row["recording_path"] = None
-            row["status_detail"] = "; ".join(filter(None, [row.get("status_detail"), f"recording failed: {exc}"]))
+            row["status_detail"] = with_note(row.get("status_detail") or "", f"recording failed: {exc}")
 
 
 #: Points per row group of a batch's files: each chunk is written by a background thread

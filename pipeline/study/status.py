@@ -51,6 +51,12 @@ def _one_line(message: str) -> str:
     return " ".join(message.split()).replace(SEPARATOR, ", ")
 
 
+def with_note(detail: str, message: str) -> str:
+    """``detail`` (a ``status_detail``, maybe empty) with one more note line (a recording
+    that failed after the run was evaluated)."""
+    return SEPARATOR.join(filter(None, [detail, f"{NOTE_PREFIX}: {_one_line(message)}"]))
+
+
 @dataclass
 class StatusReport:
     """The conditions a run met and its other notes, collected while it is evaluated."""
