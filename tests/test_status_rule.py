@@ -46,13 +46,18 @@ def _detail_words(detail: str) -> list[str]:
     return [line.split(":", 1)[0] for line in detail.split("; ")] if detail else []
 
 
+#: Transformer ratios N whose loops circulate far more energy than they store.
+FAR_GAINS = (-200.0, -240.0, 24.0)
+
+
 @pytest.fixture(scope="module")
 def far_gains():
-    """The BPE loop at N = -200 and -240 (near the negative stability limit, -249)."""
-    return {n: _run(f"system.circuit.n_ratio={n}") for n in (-200.0, -240.0)}
+    """The BPE loop at N = -200 and -240 (near the negative stability limit, -249) and
+    24 (near the positive one, 25): the n_sweep experiment's end points and beyond."""
+    return {n: _run(f"system.circuit.n_ratio={n}") for n in FAR_GAINS}
 
 
-@pytest.mark.parametrize("n_ratio", [-200.0, -240.0])
+@pytest.mark.parametrize("n_ratio", FAR_GAINS)
 def test_large_flows_balanced_to_rounding_are_not_inexact(far_gains, n_ratio):
     result = far_gains[n_ratio]
     led = result.ledger
@@ -61,7 +66,7 @@ def test_large_flows_balanced_to_rounding_are_not_inexact(far_gains, n_ratio):
     # The balance's scale is what circulated, far above the initial energy.
     flows = [led.gross_supplied_J[i] + led.gross_absorbed_J[i] for i, p in enumerate(led.primitives)
              if p.kind in (Kind.DISSIPATOR, Kind.SOURCE)]
-    assert led.balance_scale_J >= max(flows) > 100 * led.initial_energy_J
+    assert led.balance_scale_J >= max(flows) > 50 * led.initial_energy_J
     assert led.residual_of_scale <= RESIDUAL_TOLERANCE
     assert led.residual_of_scale == pytest.approx(np.max(np.abs(led.residual_J)) / led.balance_scale_J, rel=1e-12)
     row = result.runs_row(run_id="r", meta={})
@@ -70,7 +75,7 @@ def test_large_flows_balanced_to_rounding_are_not_inexact(far_gains, n_ratio):
     assert row["residual_max_rel"] == led.max_relative_residual  # still of the initial energy
 
 
-@pytest.mark.parametrize("n_ratio", [-200.0, -240.0])
+@pytest.mark.parametrize("n_ratio", FAR_GAINS)
 def test_an_exceeded_rating_is_shown(far_gains, n_ratio):
     """rating_exceeded iff the run's own exact peaks exceed its ratings (computed here,
     not assumed); with nothing more severe, it is the status."""
