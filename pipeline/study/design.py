@@ -35,6 +35,7 @@ import numpy as np
 
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.study.status import Status
 
 
 log = logging.getLogger(__name__)
@@ -192,6 +193,10 @@ def design_spec(plain: Mapping) -> DesignSpec:
     objective = _enum(DesignObjective, design.get("objective"), key="design.objective")
     second = design.get("second_objective")
     second = None if second is None else _enum(DesignObjective, second, key="design.second_objective")
+    if second is objective:
+        # Both axes the same figure: every candidate lies on the diagonal, a one-point front.
+        raise DesignError(f"design.second_objective is design.objective ({objective.value}): a front needs two "
+                          f"different objectives")
     method = _enum(SearchMethod, design.get("method", "bounded"), key="design.method")
     params = []
     for i, spec in enumerate(design.get("parameters") or []):
@@ -272,6 +277,10 @@ class Candidate:
         return self.violation == 0.0
 
 
+#: Conditions under which a run's figures mean nothing to a design (no finite transient).
+_NO_FIGURES = frozenset({Status.OVERFLOW, Status.UNSTABLE})
+
+
 def _source_channels(result) -> list[int]:
     return [i for i, p in enumerate(result.ledger.primitives) if p.kind is Kind.SOURCE]
 
@@ -286,7 +295,7 @@ def objective_value(result, objective: DesignObjective) -> float:
     """
     led = result.ledger
     sources = _source_channels(result)
-    if result.status in ("overflow", "unstable"):
+    if result.conditions & _NO_FIGURES:
         return math.inf
     if objective is DesignObjective.EXTERNAL_ENERGY:
         return float(sum(led.gross_supplied_J[c] for c in sources))
@@ -322,7 +331,7 @@ def violation_of(result, *, constraints: Mapping[str, float], rating: bool) -> f
     constraints : mapping of str to float
         Runs-table column -> upper bound (``settling_time_1pct_s: 2.0``).
     rating : bool
-        A run whose status is ``rating_exceeded`` violates (by 1).
+        A run that exceeded a rating (condition ``rating_exceeded``, whatever its status) violates (by 1).
     """
     row = None
     total = 0.0
@@ -335,9 +344,9 @@ def violation_of(result, *, constraints: Mapping[str, float], rating: bool) -> f
         excess = float(value) - bound
         if excess > 0:
             total += excess / max(abs(bound), 1e-300)
-    if rating and result.status == "rating_exceeded":
+    if rating and Status.RATING_EXCEEDED in result.conditions:
         total += 1.0
-    if result.status in ("overflow", "unstable"):
+    if result.conditions & _NO_FIGURES:
         return math.inf
     return total
 
