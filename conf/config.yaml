@@ -22,3 +22,8 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  # No storage option (a credential) in Hydra's .hydra files or console lines
+  # (pipeline/cli/secrets.py).
+  callbacks:
+    redact_secrets:
+      _target_: pipeline.cli.secrets.RedactSecrets

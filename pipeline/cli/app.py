@@ -559,6 +559,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from omegaconf.errors import OmegaConfBaseException
 
     from pipeline.cli.compose import without_hydra
+    from pipeline.study.result import recorded_overrides
 
     overrides = list(overrides)
     with contextlib.nullcontext((None, composer)) if composer is not None else _hydra_app() as (_, composer):
@@ -583,7 +584,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                        else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc)) from None
-            shown = [ov for ov in combo if ov not in hydra_part]
+            shown = recorded_overrides([ov for ov in combo if ov not in hydra_part])
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
                 first = cfg
@@ -731,9 +732,12 @@ def main(argv: list[str] | None = None) -> None:
                 composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer,
                                     on_composed=start_workers if plain and multirun else None)
             except BadInput as exc:
+                from pipeline.cli.secrets import override_secret_values, redact_text
+
                 for started in workers:
                     started.wait()  # nothing runs on in the background once the error is said
-                print(f"error: {exc}", file=sys.stderr)
+                # A message that quotes an override quotes no storage option.
+                print(f"error: {redact_text(str(exc), override_secret_values(overrides))}", file=sys.stderr)
                 raise SystemExit(EXIT_BAD_INPUT) from None
         sweep_id = None
         if multirun:

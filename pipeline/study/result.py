@@ -46,14 +46,21 @@ def recorded_config(config: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: What a secret is written and printed as.
+REDACTED = "<redacted>"
+
+
 def recorded_overrides(overrides: Sequence[str]) -> list[str]:
     """Command-line overrides as a run records them: the value of any override of
-    ``store.storage_options`` replaced by ``<redacted>`` (it can be a credential)."""
+    ``store.storage_options`` (or of a whole ``store={...}`` that holds them) replaced
+    by ``<redacted>``: every storage option can be a credential (README, "Object
+    storage")."""
     out = []
     for override in overrides:
-        key, sep, _ = override.partition("=")
-        if sep and key.lstrip("+~").startswith("store.storage_options"):
-            out.append(f"{key}=<redacted>")
+        key, sep, value = override.partition("=")
+        group = key.lstrip("+~")
+        if sep and (group.startswith("store.storage_options") or (group == "store" and "storage_options" in value)):
+            out.append(f"{key}={REDACTED}")
         else:
             out.append(override)
     return out

@@ -1,0 +1,126 @@
+"""Secrets (storage options) kept out of every file and console line (issue 25, item 4).
+
+A secret is given on the command line, in the environment and in a store YAML on Hydra's
+search path; then every file under the test's folder (Hydra's outputs, the store,
+its recordings) but the YAML itself, and both streams, are searched for it, as bytes.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli.secrets import redact_node, redact_text, secret_named
+from pipeline.study.result import REDACTED, recorded_overrides
+from tests.conftest import run_cli
+
+CLI_SECRET = "cli-Secret-7f3a9c1e5b"
+TOKEN_SECRET = "cli-Token-2b8d4f6a0c"
+ENV_SECRET = "env-Secret-4e6c8a0b2d"
+YAML_SECRET = "yaml-Secret-9d1f3b5c7e"
+SECRETS = (CLI_SECRET, TOKEN_SECRET, ENV_SECRET, YAML_SECRET)
+
+
+def leaks(folder: Path, *streams: str, skip: tuple[Path, ...] = ()) -> list[str]:
+    """Where any of the secrets appears: files under ``folder`` (recursively, as bytes;
+    ``skip``: the user's own input files) and the streams."""
+    found = []
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and not any(path.is_relative_to(s) for s in skip):
+            data = path.read_bytes()
+            found += [f"{path.relative_to(folder)}: {s}" for s in SECRETS if s.encode() in data]
+    for i, text in enumerate(streams):
+        found += [f"stream {i}: {s}" for s in SECRETS if s in text]
+    return found
+
+
+def secret_store_yaml(folder: Path) -> Path:
+    """A config folder whose ``store=with_secret`` holds a secret in storage_options (for
+    ``hydra.searchpath``)."""
+    (folder / "store").mkdir(parents=True)
+    (folder / "store" / "with_secret.yaml").write_text(textwrap.dedent(f"""\
+        defaults:
+          - store_schema
+          - _self_
+        storage_options:
+          AWS_SECRET_ACCESS_KEY: {YAML_SECRET}
+          AWS_REGION: us-east-1
+        """))
+    return folder
+
+
+def test_the_redaction_rule():
+    # Every storage option's value is redacted by the structural rule, whatever its name.
+    assert recorded_overrides(["+store.storage_options.AWS_REGION=eu-west-1", "store.storage_options={a:b}",
+                               "store={root:x,storage_options:{K:v}}", "store.root=s3://b/p", "system.zeta=0.1"]) == [
+        f"+store.storage_options.AWS_REGION={REDACTED}", f"store.storage_options={REDACTED}",
+        f"store={REDACTED}", "store.root=s3://b/p", "system.zeta=0.1"]
+    node = {"store": {"root": "r", "storage_options": {"AWS_REGION": "us-east-1", "X": 3}},
+            "hydra": {"overrides": {"task": ["+store.storage_options.AWS_SESSION_TOKEN=abc", "a=1"]},
+                      "job": {"override_dirname": "+store.storage_options.K=v,w,a=1"}}}
+    assert redact_node(node) == {
+        "store": {"root": "r", "storage_options": {"AWS_REGION": REDACTED, "X": REDACTED}},
+        "hydra": {"overrides": {"task": [f"+store.storage_options.AWS_SESSION_TOKEN={REDACTED}", "a=1"]},
+                  "job": {"override_dirname": f"+store.storage_options.K={REDACTED},a=1"}}}
+    # Overrides in free text (a launcher's echo, an error message) lose their values only.
+    assert redact_text("(with a=1 +store.storage_options.K=abc) b=2") == f"(with a=1 +store.storage_options.K={REDACTED}) b=2"
+    assert redact_text("x +store.storage_options.K=a,b c=1") == f"x +store.storage_options.K={REDACTED} c=1"
+    assert redact_text("['+store.storage_options.K=v', 'a=1']") == f"['+store.storage_options.K={REDACTED}', 'a=1']"
+    # A secret's value is also searched for in free text, in whatever form it appears.
+    assert redact_text(f"store={{storage_options:{{K:'{CLI_SECRET} x'}}}}", [CLI_SECRET]) == \
+        f"store={{storage_options:{{K:'{REDACTED} x'}}}}"
+    assert [n for n in ("AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AZURE_STORAGE_ACCOUNT_KEY",
+                        "AWS_ACCESS_KEY_ID", "AWS_REGION", "AWS_ENDPOINT_URL") if secret_named(n)] == \
+        ["AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AZURE_STORAGE_ACCOUNT_KEY"]
+
+
+def test_a_run_writes_and_prints_no_secret(tmp_path):
+    store = tmp_path / "store"
+    proc = run_cli(["system=smd", "sim.samples=51", f"store.root={store}",
+                    f"+store.storage_options.AWS_SECRET_ACCESS_KEY={CLI_SECRET}",
+                    f"+store.storage_options.AWS_SESSION_TOKEN={TOKEN_SECRET}"],
+                   cwd=tmp_path, env={"AWS_SECRET_ACCESS_KEY": ENV_SECRET})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert list(store.rglob("*.rrd")), "the run's recording is searched too"
+    saved = list((tmp_path / "outputs" / "hydra").rglob("overrides.yaml"))
+    assert saved and f"AWS_SECRET_ACCESS_KEY={REDACTED}" in saved[0].read_text()
+    assert not leaks(tmp_path, proc.stdout, proc.stderr)
+
+
+@pytest.mark.slow
+def test_a_multirun_writes_and_prints_no_secret(tmp_path):
+    # On the command line and in the environment, through the project's own Hydra app.
+    store = tmp_path / "store"
+    proc = run_cli(["-m", "system=smd", "sim.samples=51", "system.zeta=0.1,0.2", "hydra/launcher=joblib",
+                    "hydra.launcher.n_jobs=2", f"store.root={store}",
+                    f"+store.storage_options.AWS_SECRET_ACCESS_KEY={CLI_SECRET}",
+                    f"+store.storage_options.AWS_SESSION_TOKEN={TOKEN_SECRET}"],
+                   cwd=tmp_path, env={"AWS_SECRET_ACCESS_KEY": ENV_SECRET})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "2 runs in" in proc.stdout and list(store.rglob("*.rrd"))
+    echo = [line for line in (proc.stdout + proc.stderr).splitlines() if " : " in line and "#" in line]
+    assert len(echo) == 2 and all(f"AWS_SESSION_TOKEN={REDACTED}" in line for line in echo), echo
+    assert len(list((tmp_path / "outputs" / "hydra" / "multirun").rglob("multirun.yaml"))) == 1
+    assert not leaks(tmp_path, proc.stdout, proc.stderr)
+
+
+@pytest.mark.slow
+def test_a_secret_in_a_store_yaml_is_in_no_file(tmp_path):
+    # In a store YAML on Hydra's search path: a single run through the project's Hydra
+    # app, a multirun through Hydra's own entry (--config-dir sends it there).
+    config_dir = secret_store_yaml(tmp_path / "my_conf")
+    (tmp_path / "empty_conf").mkdir()
+    store = tmp_path / "store"
+    common = [f"hydra.searchpath=[file://{config_dir}]", "system=smd", "sim.samples=51", "recording=off",
+              "store=with_secret", f"store.root={store}"]
+    single = run_cli(common, cwd=tmp_path)
+    assert single.returncode == 0, single.stderr[-2000:]
+    multi = run_cli(["-m", "--config-dir", str(tmp_path / "empty_conf"), *common, "system.zeta=0.1,0.2",
+                     "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], cwd=tmp_path)
+    assert multi.returncode == 0, multi.stderr[-2000:]
+    assert "2 runs in" in multi.stdout
+    configs = list((tmp_path / "outputs" / "hydra").rglob("config.yaml"))
+    assert len(configs) == 3 and all(f"AWS_SECRET_ACCESS_KEY: {REDACTED}" in p.read_text() for p in configs)
+    assert not leaks(tmp_path, single.stdout, single.stderr, multi.stdout, multi.stderr, skip=(config_dir,))
