@@ -1,4 +1,5 @@
-"""Secrets (storage options) kept out of every file and console line (issue 25, item 4).
+"""Secrets (storage options) kept out of every file and console line, and multirun jobs
+that cannot write reported a line each (issue 25, items 4 and 6).
 
 A secret is given on the command line, in the environment and in a store YAML on Hydra's
 search path; then every file under the test's folder (Hydra's outputs, the store,
@@ -7,6 +8,9 @@ its recordings) but the YAML itself, and both streams, are searched for it, as b
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
@@ -14,7 +18,7 @@ import pytest
 
 from pipeline.cli.secrets import redact_node, redact_text, secret_named
 from pipeline.study.result import REDACTED, recorded_overrides
-from tests.conftest import run_cli
+from tests.conftest import ROOT, run_cli
 
 CLI_SECRET = "cli-Secret-7f3a9c1e5b"
 TOKEN_SECRET = "cli-Token-2b8d4f6a0c"
@@ -124,3 +128,35 @@ def test_a_secret_in_a_store_yaml_is_in_no_file(tmp_path):
     configs = list((tmp_path / "outputs" / "hydra").rglob("config.yaml"))
     assert len(configs) == 3 and all(f"AWS_SECRET_ACCESS_KEY: {REDACTED}" in p.read_text() for p in configs)
     assert not leaks(tmp_path, single.stdout, single.stderr, multi.stdout, multi.stderr, skip=(config_dir,))
+
+
+# --------------------------------------------------------------------- a job that cannot write
+_LIMITED = textwrap.dedent("""
+    import resource, signal, sys
+    # The write then fails with EFBIG instead of the process being killed by SIGXFSZ.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    limit = int(sys.argv[1])
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    from pipeline.cli.app import main
+    main(sys.argv[2:])
+""")
+
+
+@pytest.mark.slow
+def test_a_multirun_job_that_cannot_write_is_one_line_and_counted(tmp_path):
+    # 100 kB: a 51-sample SMD run's files fit (the largest is some 40 kB), a 20001-sample
+    # run's ledger (some 1.8 MB) does not; the limit holds for every joblib worker.
+    store = tmp_path / "store"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "0", "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-c", _LIMITED, "100000", "-m", "system=smd", "recording=off",
+                           "sim.samples=51,20001", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+                           f"store.root={store}", f"+store.storage_options.AWS_SECRET_ACCESS_KEY={CLI_SECRET}"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "Error executing job" not in proc.stderr, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1, proc.stderr
+    assert errors[0].startswith("error: job 1 (sim.samples=20001): the run could not be written to "
+                                f"{store}: ") and "File too large" in errors[0], errors[0]
+    assert "1 runs in" in proc.stdout and "(1 ok); 1 job failed" in proc.stdout, proc.stdout
+    assert not leaks(tmp_path, proc.stdout, proc.stderr)

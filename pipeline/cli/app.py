@@ -41,6 +41,11 @@ EXIT_BAD_INPUT = 2
 EXIT_WRITE_FAILED = 1
 
 
+#: The key of a multirun job's return value that says it could not be written (its
+#: reason): the sweep goes on, and its process reports the job (:func:`failed_jobs`).
+FAILED_KEY = "write_failed"
+
+
 #: Packages whose versions every run records.
 RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
                      "hydra-core", "omegaconf")
@@ -646,9 +651,36 @@ def _job(cfg) -> dict[str, Any]:
         return run(cfg)
     except WriteFailed as exc:
         if _hydra_runtime()[1] is not None:
-            raise  # a multirun job: its launcher reports it
+            # A multirun job: the sweep goes on, and its process says which jobs failed
+            # and why, a line each, and counts them (:func:`failed_jobs`).
+            return {FAILED_KEY: str(exc)}
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(EXIT_WRITE_FAILED) from None
+
+
+def failed_jobs(returns: Iterable[Any]) -> list[str]:
+    """One line for each job of a multirun that could not be written: its number, its
+    swept overrides (storage options redacted) and why. ``returns``: what Hydra's
+    multirun returns (a list of batches of ``JobReturn``)."""
+    from hydra.core.utils import JobStatus
+
+    from pipeline.study.result import recorded_overrides
+
+    jobs = [job for batch in returns or [] for job in batch]
+    keyed = [{ov.split("=", 1)[0].lstrip("+~"): ov for ov in recorded_overrides(list(job.overrides or []))}
+             for job in jobs]
+    keys = {key for overrides in keyed for key in overrides}
+    swept = {key for key in keys if len({overrides.get(key) for overrides in keyed}) > 1}
+    lines = []
+    for job, overrides in zip(jobs, keyed):
+        value = job.return_value if job.status == JobStatus.COMPLETED else None
+        if not (isinstance(value, dict) and FAILED_KEY in value):
+            continue
+        shown = [ov for key, ov in overrides.items() if key in swept] if swept else \
+            [ov for key, ov in overrides.items() if key != "sweep_id"]
+        num = job.hydra_cfg.hydra.job.num if job.hydra_cfg is not None else "?"
+        lines.append(f"error: job {num} ({' '.join(shown) or 'no overrides'}): {value[FAILED_KEY]}")
+    return lines
 
 
 def _hydra_entry() -> Any:
@@ -750,42 +782,73 @@ def main(argv: list[str] | None = None) -> None:
                 sweep_id = f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
                 args.append(f"sweep_id={sweep_id}")
                 overrides.append(f"sweep_id={sweep_id}")
+        returns: list = []
         if plain:
-            _run_app(app, overrides=overrides, multirun=multirun, config_name=config_name)
+            returns = _run_app(app, overrides=overrides, multirun=multirun, config_name=config_name)
         else:
             from pipeline.cli.config import register_configs
 
             register_configs()
             sys.argv = [sys.argv[0], *args]
-            _hydra_entry()()
+            with _multirun_returns() as returns:
+                _hydra_entry()()
+    failed = failed_jobs(returns) if multirun else []
+    for line in failed:
+        print(line, file=sys.stderr)
     if multirun and not info:
-        print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed))
+        print(summarize_sweep(sweep_id=sweep_id, overrides=overrides, config_name=config_name, composed=composed,
+                              failed=len(failed)))
     for started in workers:
         started.wait()
+    if failed:
+        raise SystemExit(EXIT_WRITE_FAILED)
 
 
-def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str) -> None:
+@contextlib.contextmanager
+def _multirun_returns() -> Iterator[list]:
+    """What the multiruns Hydra's own entry runs inside return (its entry drops it): a
+    list, filled as each ends."""
+    from hydra._internal.hydra import Hydra
+
+    returns: list = []
+    original = Hydra.multirun
+
+    def multirun(self, *args: Any, **kwargs: Any) -> Any:
+        out = original(self, *args, **kwargs)
+        returns.extend(out or [])
+        return out
+
+    Hydra.multirun = multirun
+    try:
+        yield returns
+    finally:
+        Hydra.multirun = original
+
+
+def _run_app(app: Any, *, overrides: list[str], multirun: bool, config_name: str) -> list:
     """What ``@hydra.main`` does with a run or a multirun, on ``app``: the mode Hydra
     would add (:func:`_hydra_part`), then its run or multirun, errors reported as Hydra
-    reports them (a traceback, exit status 1)."""
+    reports them (a traceback, exit status 1). Returns a multirun's job returns (a list
+    of batches), an empty list for a run."""
     from hydra._internal.utils import run_and_report
 
     mode = _hydra_part(overrides, multirun=multirun)[0][-1]
     if multirun:
-        run_and_report(lambda: app.multirun(config_name=config_name, task_function=_job,
-                                            overrides=[*overrides, mode]))
-    else:
-        run_and_report(lambda: app.run(config_name=config_name, task_function=_job, overrides=[*overrides, mode]))
+        return run_and_report(lambda: app.multirun(config_name=config_name, task_function=_job,
+                                                   overrides=[*overrides, mode])) or []
+    run_and_report(lambda: app.run(config_name=config_name, task_function=_job, overrides=[*overrides, mode]))
+    return []
 
 
 def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = CONFIG_NAME,
-                    composed: Any = None) -> str:
+                    composed: Any = None, failed: int = 0) -> str:
     """Where a finished multirun's runs are, read back from the store (not from the jobs):
     the runs of its own sweep id. First, when ``store.compact_after_multirun``, the
     store's tables are compacted (a compaction that fails is a warning, not the sweep's
     failure): the count and the sweep's recording then read one file per table instead
     of one per run. ``composed``: the sweep's first configuration, when the caller has it
-    (its store and recording settings); composed from ``overrides`` otherwise."""
+    (its store and recording settings); composed from ``overrides`` otherwise.
+    ``failed``: how many of its jobs could not be written (said on the first line)."""
     from pipeline.io.store import Store
 
     if composed is None:
@@ -805,7 +868,9 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
     count = sum(statuses.values())
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
     recording = _sweep_recording(store=store, sweep_id=sweep_id, rec_cfg=rec_cfg) if count else None
-    lines = [f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'})",
+    failures = f"; {failed} job{'s' if failed != 1 else ''} failed (nothing of {'them' if failed != 1 else 'it'} " \
+        f"was kept)" if failed else ""
+    lines = [f"sweep {sweep_id}: {count} runs in {store.root} ({tally or 'none'}){failures}",
              f"  load them: analysis.load_runs('{store.root}', sweep_id='{sweep_id}')"]
     lines.append(f"  recording: {recording}   open it with: rerun {recording}" if recording
                  else "  recording: off")
