@@ -75,6 +75,14 @@ def test_the_redaction_rule():
     # A secret's value is also searched for in free text, in whatever form it appears.
     assert redact_text(f"store={{storage_options:{{K:'{CLI_SECRET} x'}}}}", [CLI_SECRET]) == \
         f"store={{storage_options:{{K:'{REDACTED} x'}}}}"
+    # A failed job's overrides, which Hydra prints in the multirun's process.
+    from hydra.core.utils import JobReturn
+
+    from pipeline.cli.secrets import RedactSecrets
+
+    job = JobReturn(overrides=[f"+store.storage_options.AWS_SECRET_ACCESS_KEY={CLI_SECRET}", "system.zeta=0.1"])
+    RedactSecrets().on_job_end(config=None, job_return=job)
+    assert job.overrides == [f"+store.storage_options.AWS_SECRET_ACCESS_KEY={REDACTED}", "system.zeta=0.1"]
     assert [n for n in ("AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AZURE_STORAGE_ACCOUNT_KEY",
                         "AWS_ACCESS_KEY_ID", "AWS_REGION", "AWS_ENDPOINT_URL") if secret_named(n)] == \
         ["AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AZURE_STORAGE_ACCOUNT_KEY"]
@@ -91,6 +99,26 @@ def test_a_run_writes_and_prints_no_secret(tmp_path):
     saved = list((tmp_path / "outputs" / "hydra").rglob("overrides.yaml"))
     assert saved and f"AWS_SECRET_ACCESS_KEY={REDACTED}" in saved[0].read_text()
     assert not leaks(tmp_path, proc.stdout, proc.stderr)
+
+
+def test_a_file_that_cannot_be_rewritten_is_removed_not_left_with_its_secret(tmp_path, monkeypatch):
+    from pipeline.cli.secrets import redact_yaml_file
+
+    saved, clean = tmp_path / "config.yaml", tmp_path / "hydra.yaml"
+    saved.write_text(f"store:\n  storage_options:\n    AWS_SECRET_ACCESS_KEY: {CLI_SECRET}\n")
+    clean.write_text("a: 1\n")
+    redact_yaml_file(saved)
+    assert saved.read_text() == f"store:\n  storage_options:\n    AWS_SECRET_ACCESS_KEY: {REDACTED}\n"
+    saved.write_text(f"store:\n  storage_options:\n    AWS_SECRET_ACCESS_KEY: {CLI_SECRET}\n")
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", full_disk)
+    redact_yaml_file(saved)
+    redact_yaml_file(clean)
+    assert not saved.exists() and clean.read_text() == "a: 1\n"
+    assert list(tmp_path.iterdir()) == [clean]
 
 
 @pytest.mark.slow

@@ -123,11 +123,11 @@ def redact_node(node: Any, values: Iterable[str] = ()) -> Any:
 
 def redact_yaml_file(path: Path, values: Iterable[str] = ()) -> None:
     """Rewrite a YAML file Hydra wrote with its secrets redacted (in place, through a
-    temporary file; a file that cannot be rewritten, on a full disk, is removed rather
-    than left with its secrets). Nothing happens when the file holds none."""
+    temporary file; a file that may hold secrets and cannot be rewritten, on a full disk,
+    is removed rather than left with them). Nothing happens when the file holds none."""
     from omegaconf import OmegaConf
 
-    path = Path(path)
+    path, values = Path(path), set(values)
     if not path.is_file():
         return
     try:
@@ -142,8 +142,13 @@ def redact_yaml_file(path: Path, values: Iterable[str] = ()) -> None:
         finally:
             temporary.unlink(missing_ok=True)
     except Exception as exc:  # never keep a secret because a rewrite failed
-        path.unlink(missing_ok=True)
-        log.warning("removed %s, which could not be rewritten without its secrets: %s", path, exc)
+        try:
+            text = path.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            text = "storage_options"
+        if "storage_options" in text or any(value in text for value in values):
+            path.unlink(missing_ok=True)
+            log.warning("removed %s, which could not be rewritten without its secrets: %s", path, exc)
 
 
 def config_secret_values(config: Any) -> set[str]:
