@@ -13,7 +13,12 @@ a reader that starts from ``runs`` never sees part of a run. Appends from any nu
 processes (or machines, on shared or object storage) commit beside each other; a writer
 that loses a commit race retries. The runs table gets a column for every key of the
 resolved configuration (:func:`pipeline.io.tables.config_columns`); a key seen for the
-first time is added to the table's schema, the only schema change the store makes.
+first time is added to the table's schema. Every table's schema grows the same way: a
+pinned column (:mod:`pipeline.io.schema`) the table's Delta schema lacks (a table
+written before the column was added) is added at the table's next write, and readers
+get it as nulls for the files written before. A column whose type in a table's Delta
+schema conflicts with the pinned one is refused (:meth:`Store.check_columns`). These
+are the only schema changes the store makes.
 
 Reading goes through the log too (:meth:`Store.scan`): the files of the table's current
 version, opened with pyarrow. A file that maintenance removes between listing and
@@ -499,6 +504,11 @@ class Store:
         if found is not None and found != SCHEMA_VERSION:
             raise StoreError(f"store {self.root} has schema version {found}; this code reads and writes "
                              f"version {SCHEMA_VERSION}")
+        if found == SCHEMA_VERSION:
+            # The tables' Delta schemas against the pinned ones: a table that lacks pinned
+            # columns is grown at its next write; a conflicting column type is refused.
+            for name in self.existing_tables():
+                self.check_columns(name, self._current(name))
         self._version_checked = found == SCHEMA_VERSION
 
     def ensure(self) -> None:
@@ -519,11 +529,54 @@ class Store:
                 if self.delta_table(name) is None:
                     raise
 
+    def _grow(self, table: str, dt, *, add_columns: Iterable[pa.Field] = ()) -> bool:
+        """Add to a table's Delta schema the pinned columns it lacks (a table written
+        before a column was added to :mod:`pipeline.io.schema`) and ``add_columns``
+        (the runs table's new config columns), in one schema change; StoreError for a
+        pinned column whose type there conflicts (:meth:`check_columns`). Whether the
+        schema changed (``dt`` is then out of date)."""
+        self.check_columns(table, dt)
+        stored = pa.schema(dt.schema().to_arrow())
+        missing: dict[str, pa.Field] = {}
+        pinned = delta_schema(table) if table in table_names() else pa.schema([])
+        for field in (*pinned, *add_columns):
+            if field.name not in stored.names and field.name not in missing:
+                missing[field.name] = field
+        if not missing:
+            return False
+        deltalake = _delta()
+        try:
+            dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing.values()])
+        except deltalake.exceptions.DeltaError as exc:
+            # Another writer added the same columns a moment ago: the caller reloads.
+            if "already exists" not in str(exc).lower():
+                raise
+        log.info("table %s of %s gained column(s) %s", table, self.root, ", ".join(missing))
+        return True
+
+    def check_columns(self, table: str, dt=None) -> None:
+        """Raise StoreError (one line: table, column, both types) when a column of the
+        table's Delta schema has another type than this code's pinned schema gives it.
+        Pinned columns the table lacks are no conflict: the next write adds them, and
+        readers get them as nulls for the files written before."""
+        if table not in table_names():
+            return
+        dt = dt if dt is not None else self.delta_table(table)
+        if dt is None:
+            return
+        stored = {f.name: f.type for f in pa.schema(dt.schema().to_arrow())}
+        for field in delta_schema(table):
+            if field.name in stored and not _same_type(stored[field.name], field.type):
+                raise StoreError(f"store {self.root}: table {table} column {field.name} is {stored[field.name]} in "
+                                 f"the store but {field.type} in this code's schema (version {SCHEMA_VERSION}); "
+                                 f"the table cannot be read or written by this code")
+
     def commit(self, table: str, actions: list, *, add_columns: Iterable[pa.Field] = (), loaded=None) -> None:
         """Commit data files already written to ``table`` (Delta add actions) in one
-        transaction, after adding ``add_columns`` to its schema; a commit that loses a
-        race with another writer or with maintenance is tried again. ``loaded``: the
-        table as the caller has just loaded it (saves loading it again)."""
+        transaction, after adding to its schema the pinned columns it lacks and
+        ``add_columns`` (:meth:`_grow`); a commit that loses a race with another writer
+        or with maintenance is tried again. ``loaded``: the table as the caller has just
+        loaded it (saves loading it again)."""
         deltalake = _delta()
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
@@ -533,10 +586,7 @@ class Store:
                     time.sleep(0.05)
                     self.ensure()
                     continue
-                known = set(dt.schema().to_arrow().names) if add_columns else set()
-                missing = [f for f in add_columns if f.name not in known]
-                if missing:
-                    dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing])
+                if self._grow(table, dt, add_columns=add_columns):
                     dt = self._current(table)
                 dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
                 return
@@ -581,12 +631,14 @@ class Store:
     # ----------------------------------------------------------------- reading
     def read_schema(self, table: str, dt=None) -> pa.Schema:
         """The schema a scan of ``table`` returns: the pinned schema (categorical columns
-        as dictionaries), then the columns the table gained (the runs table's config
-        columns), typed as the table stores them."""
+        as dictionaries; a pinned column the table has not gained yet reads as nulls),
+        then the columns the table gained (the runs table's config columns), typed as
+        the table stores them. StoreError for a pinned column of a conflicting type."""
         pinned = table_schema(table)
         dt = dt if dt is not None else self.delta_table(table)
         if dt is None:
             return pinned
+        self.check_columns(table, dt)
         stored = pa.schema(dt.schema().to_arrow())
         extra = [f for f in stored if f.name not in pinned.names]
         return pa.schema([*pinned, *extra])
@@ -698,6 +750,8 @@ class Store:
         deltalake = _delta()
         for attempt in range(COMMIT_ATTEMPTS):
             dt = self.delta_table(table)
+            if dt is not None and self._grow(table, dt):
+                dt = self.delta_table(table)  # a rewrite is a write: the table gains its missing pinned columns
             groups = plan(dt) if dt is not None else []
             if not groups:
                 return 0
