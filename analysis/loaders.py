@@ -70,8 +70,9 @@ def read_schema_version(root: Root, *, storage_options: Mapping[str, str] | None
     store = _store(root, storage_options)
     version = store.schema_version()
     if version is None:
+        stray = store.stray_text()
         raise StoreMissingError(
-            f"{store.root} is not a results store (no runs table); "
+            f"{store.root} is not a results store (no runs table{'; ' + stray if stray else ''}); "
             f"make a run first, e.g. `python -m pipeline store.root={store.root}`"
         )
     return version

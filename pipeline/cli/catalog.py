@@ -13,6 +13,9 @@ Commands (each takes ``--store ROOT``, default ``outputs/store``, a folder or a 
     vacuum    remove files no table version needs and rows of runs that do not exist,
               older than --retention-hours (default 1)
     migrate   turn a version-1 store (a folder of parquet files) into Delta tables
+    check     every data file each table's log names: there, of its logged size and
+              rows, readable parquet (exit status 1 when one is not); --repair removes
+              the damaged ones from their tables and says which runs lost which rows
 
 A terminal gets tables; ``--json`` gives JSON for scripts. Bad input (no such store,
 run or column) is one line on stderr and exit status 2; nothing is changed.
@@ -30,6 +33,9 @@ from typing import Any, Sequence
 from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
 
 EXIT_BAD_INPUT = 2
+
+#: ``check`` found damage it did not repair, or a command met a damaged file.
+EXIT_DAMAGED = 1
 
 #: The columns ``list`` shows (``--json`` gives every pinned column).
 LIST_COLUMNS = ("run_id", "created_utc", "system", "controller", "experiment", "status", "sweep_id",
@@ -94,7 +100,8 @@ def _store(args):
         raise CatalogError(str(exc)) from None
     if args.command != "migrate":
         if version is None:
-            raise CatalogError(f"{store.root} is not a results store (no runs table)")
+            stray = store.stray_text()
+            raise CatalogError(f"{store.root} is not a results store (no runs table{'; ' + stray if stray else ''})")
         try:
             store.check_version()
         except StoreError as exc:
@@ -266,10 +273,26 @@ def cmd_delete(args, store) -> str:
 
 
 def cmd_compact(args, store) -> str:
-    merged = store.compact()
+    damaged: list = []
+    merged = store.compact(damaged=damaged)
     if args.json:
-        return json.dumps({"files_merged": merged})
-    return f"compacted {store.root}: " + ", ".join(f"{k} {v} files merged" for k, v in merged.items())
+        return json.dumps({"files_merged": merged, "damaged_files_skipped": [p.as_dict() for p in damaged]})
+    skipped = (f"; skipped {len(damaged)} damaged file(s) (named above; python -m pipeline.store check "
+               f"{store.root} --repair removes them)" if damaged else "")
+    return f"compacted {store.root}: " + ", ".join(f"{k} {v} files merged" for k, v in merged.items()) + skipped
+
+
+def cmd_check(args, store) -> tuple[str, int]:
+    from pipeline.io.integrity import check_store, format_report
+
+    report = check_store(store, repair=args.repair)
+    code = 0 if report.clean or (args.repair and report.repaired) else EXIT_DAMAGED
+    if args.json:
+        return json.dumps({"root": report.root, "tables": report.tables, "files": report.files,
+                           "damaged": [p.as_dict() for p in report.problems],
+                           "removed": [loss.as_dict() for loss in report.losses],
+                           "not_repaired": report.unrepaired}, indent=1), code
+    return "\n".join(format_report(report, repair=args.repair)), code
 
 
 def cmd_vacuum(args, store) -> str:
@@ -297,7 +320,7 @@ def cmd_migrate(args, store) -> str:
 
 
 COMMANDS = {"list": cmd_list, "show": cmd_show, "diff": cmd_diff, "delete": cmd_delete,
-            "compact": cmd_compact, "vacuum": cmd_vacuum, "migrate": cmd_migrate}
+            "compact": cmd_compact, "vacuum": cmd_vacuum, "migrate": cmd_migrate, "check": cmd_check}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -334,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="leave what is younger (default 1; 0 only when nothing writes to the store)")
     p.add_argument("--dry-run", action="store_true")
     command("migrate", "version-1 store to Delta tables", positional_root=True)
+    p = command("check", "check every data file the tables' logs name", positional_root=True)
+    p.add_argument("--repair", action="store_true",
+                   help="remove damaged files from their tables (the files stay until a vacuum)")
     return parser
 
 
@@ -349,11 +375,17 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         store = _store(args)
-        print(COMMANDS[args.command](args, store))
+        out = COMMANDS[args.command](args, store)
     except CatalogError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return 0
+    except StoreError as exc:
+        # A damaged file met on the way (pipeline.io.store.DamagedFileError): one line.
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_DAMAGED
+    out, code = out if isinstance(out, tuple) else (out, 0)
+    print(out)
+    return code
 
 
 __all__ = ["main", "build_parser", "format_table", "CatalogError"]

@@ -205,6 +205,57 @@ def _delta():
     return deltalake
 
 
+class DamagedFileError(StoreError):
+    """A data file that a table's log names is missing, damaged or not where the log may
+    point (its message names the file and the runs it holds; ``problems`` lists them)."""
+
+    def __init__(self, message: str, problems: list["FileProblem"]):
+        super().__init__(message)
+        self.problems = problems
+
+
+class FileProblem:
+    """A data file a table's log names that cannot be read as logged: what is wrong,
+    and what the log says it holds (its row count and ``run_id`` bounds).
+
+    Attributes
+    ----------
+    table, path : str
+        The table, and the file's path in the log (relative to the table's folder).
+    problem : str
+        One phrase: missing, truncated, not parquet, ...
+    rows : int or None
+        Rows the log says the file holds.
+    first_run, last_run : str or None
+        The file's ``run_id`` bounds in the log (one run when equal).
+    """
+
+    def __init__(self, *, table: str, path: str, problem: str, rows: int | None, first_run: str | None,
+                 last_run: str | None):
+        self.table, self.path, self.problem = table, path, problem
+        self.rows, self.first_run, self.last_run = rows, first_run, last_run
+
+    @property
+    def runs(self) -> str:
+        """The runs the file holds, as the log's statistics tell them."""
+        if self.first_run is None or self.last_run is None:
+            return "runs the log does not name (no run_id statistics)"
+        if self.first_run == self.last_run:
+            return f"run {self.first_run}"
+        return f"runs {self.first_run} to {self.last_run}"
+
+    def describe(self) -> str:
+        rows = "rows" if self.rows is None else f"{self.rows} row(s)"
+        return f"{self.table}/{self.path} is {self.problem}; the log says it holds {rows} of {self.runs}"
+
+    def as_dict(self) -> dict:
+        return {"table": self.table, "path": self.path, "problem": self.problem, "rows": self.rows,
+                "first_run": self.first_run, "last_run": self.last_run}
+
+    def __repr__(self) -> str:
+        return f"FileProblem({self.describe()!r})"
+
+
 class _Stats:
     """A data file's Delta statistics, gathered from its pieces as they are written:
     row count, null counts, and min/max of its text columns (a reader skips files by
@@ -455,14 +506,44 @@ class Store:
         return store
 
     def _version_one_layout(self) -> bool:
+        """Whether the root holds a version-1 store: a ``store.json`` (whatever it says),
+        or, in a ``runs/`` folder without a Delta log, one of version 1's runs files (a
+        parquet file with a ``run_id`` column). Other files there are stray
+        (:meth:`stray_files`), not a version-1 store; beside a Delta runs table every
+        such file is stray (the log does not name it, so it is never read, and vacuum
+        removes it)."""
         if self.remote:
             return False
         root = Path(self.root)
-        meta = root / "store.json"
-        if meta.is_file():
+        if (root / "store.json").is_file():
             return True
         runs = root / "runs"
-        return runs.is_dir() and not (runs / "_delta_log").is_dir() and any(runs.glob("*.parquet"))
+        if (runs / "_delta_log").is_dir():
+            return False
+        return any(_is_version_one_runs_file(path) for path in _version_one_candidates(runs))
+
+    def stray_text(self) -> str:
+        """The stray files of :meth:`stray_files` in words ('' when there are none)."""
+        stray = self.stray_files()
+        if not stray:
+            return ""
+        one = len(stray) == 1
+        return (f"{', '.join(stray)} {'is a stray file' if one else 'are stray files'}, not a version-1 store's "
+                f"runs {'file' if one else 'files'} and in no table's log: never read, and vacuum removes "
+                f"{'it' if one else 'them'}")
+
+    def stray_files(self) -> list[str]:
+        """Files in a local root's ``runs/`` folder that has no Delta log which are not
+        version 1's runs files (garbage, another tool's files): paths relative to the
+        root, at most ten. Empty for a store with a runs table."""
+        if self.remote or (Path(self.root) / "runs" / "_delta_log").is_dir():
+            return []
+        runs = Path(self.root) / "runs"
+        if not runs.is_dir():
+            return []
+        stray = [f"runs/{path.name}" for path in sorted(runs.iterdir())
+                 if not path.name.startswith((".", "_")) and not _is_version_one_runs_file(path)]
+        return stray[:10]
 
     def schema_version(self) -> int | None:
         """The schema version the store was written at; None for a store not written yet.
@@ -504,6 +585,8 @@ class Store:
         if found is not None and found != SCHEMA_VERSION:
             raise StoreError(f"store {self.root} has schema version {found}; this code reads and writes "
                              f"version {SCHEMA_VERSION}")
+        if found is None and self.stray_files():
+            log.warning("store %s: %s", self.root, self.stray_text())
         if found == SCHEMA_VERSION:
             # The tables' Delta schemas against the pinned ones: a table that lacks pinned
             # columns is grown at its next write; a conflicting column type is refused.
@@ -674,16 +757,121 @@ class Store:
             if dt is None:
                 empty = schema.empty_table()
                 return empty.select(columns) if columns is not None else empty
-            files = [f"{table}/{name}" for name in _file_paths(dt, wanted)]
+            paths = _file_paths(dt, wanted)
+            files = [f"{table}/{name}" for name in paths]
             try:
+                self._refuse_escapes(table, paths)
                 return _read_files(self.filesystem, files, schema=schema, columns=columns, filter=filter)
             except (FileNotFoundError, OSError, pa.ArrowInvalid):
                 # Compaction and vacuum replaced a file after it was listed: the newer
-                # version lists the files that hold those rows now.
+                # version lists the files that hold those rows now. A file the current
+                # version still names that cannot be read is damaged: named, not retried.
+                damaged = self.damaged_files(table, paths)
+                if damaged:
+                    raise _damaged_error(self, damaged) from None
                 if attempt == SCAN_ATTEMPTS - 1:
                     raise
                 time.sleep(0.01 * (attempt + 1))
         raise AssertionError("unreachable")
+
+    # ----------------------------------------------------------------- integrity
+    def logged_files(self, table: str, dt=None) -> list[dict]:
+        """The data files a table's current version names, as its log gives them: per
+        file ``path`` (relative to the table's folder), ``size`` [bytes], ``rows``, and
+        the ``run_id`` bounds ``first_run`` and ``last_run`` (None where not logged)."""
+        dt = dt if dt is not None else self.delta_table(table)
+        if dt is None:
+            return []
+        actions = pa.table(dt.get_add_actions(flatten=True))
+
+        def column(name: str) -> list:
+            return actions.column(name).to_pylist() if name in actions.column_names else [None] * actions.num_rows
+
+        return [{"path": path, "size": size, "rows": rows, "first_run": low, "last_run": high}
+                for path, size, rows, low, high in zip(column("path"), column("size_bytes"), column("num_records"),
+                                                       column("min.run_id"), column("max.run_id"))]
+
+    def _escape(self, table: str, path: str, *, links: bool = True) -> str | None:
+        """Why a path the log names is not a file of the table's folder (None if it is):
+        an absolute path, a URI, ``..``, or (``links``, a local store) a symbolic link on
+        the way. The store reads, rewrites and checks only files inside its tables'
+        folders."""
+        parts = path.replace("\\", "/").split("/")
+        if not path or path.startswith("/") or "://" in path or re.match(r"^[A-Za-z]:", path) \
+                or any(p in ("", ".", "..") for p in parts):
+            return "a path outside the table's folder"
+        if self.remote or not links:
+            return None
+        place = Path(self.root) / table
+        if place.is_symlink():
+            return "in a table folder that is a symbolic link"
+        for part in parts:
+            place = place / part
+            if place.is_symlink():
+                return "a symbolic link, not a data file of the store"
+        return None
+
+    def _refuse_escapes(self, table: str, paths: Iterable[str]) -> None:
+        """DamagedFileError when the log names a path outside the table's folder (an
+        absolute one, a URI, ``..``: never opened). Text only, no file system call:
+        every scan makes it."""
+        bad = [path for path in paths if self._escape(table, path, links=False) is not None]
+        if bad:
+            listed = {f["path"]: f for f in self.logged_files(table)}
+            raise _damaged_error(self, [_problem(table, listed.get(path, {"path": path}),
+                                                 "a path outside the table's folder") for path in bad])
+
+    def probe_file(self, table: str, entry: Mapping, *, full: bool = True) -> "FileProblem | None":
+        """What is wrong with one data file the log names (an entry of
+        :meth:`logged_files`), None when it is sound: inside the table's folder, there,
+        of the logged size, a parquet file of the logged row count, and (``full``) every
+        row group readable."""
+        import pyarrow.fs as pafs
+
+        path = entry["path"]
+        why = self._escape(table, path)
+        if why is not None:
+            return _problem(table, entry, why)
+        where = f"{table}/{path}"
+        try:
+            info = self.filesystem.get_file_info(where)
+        except OSError as exc:
+            return _problem(table, entry, f"not readable: {_first_line(exc)}")
+        if info.type == pafs.FileType.NotFound:
+            return _problem(table, entry, "missing")
+        if info.type != pafs.FileType.File:
+            return _problem(table, entry, "not a file")
+        size = entry.get("size")
+        if size is not None and info.size != size:
+            what = "truncated" if info.size < size else "longer than logged"
+            return _problem(table, entry, f"{what}: {info.size} bytes where the log says {size}")
+        try:
+            with self.filesystem.open_input_file(where) as stream:
+                parquet = pq.ParquetFile(stream)
+                rows = entry.get("rows")
+                if rows is not None and parquet.metadata.num_rows != rows:
+                    return _problem(table, entry, f"of another row count: {parquet.metadata.num_rows} rows where "
+                                                  f"the log says {rows}")
+                if full:
+                    for group in range(parquet.num_row_groups):
+                        parquet.read_row_group(group)
+        except (OSError, pa.ArrowException) as exc:
+            return _problem(table, entry, f"not a readable parquet file: {_first_line(exc)}")
+        return None
+
+    def damaged_files(self, table: str, paths: Iterable[str] | None = None) -> list["FileProblem"]:
+        """The files of ``paths`` (all by default) that the table's current version names
+        and that cannot be read (:meth:`probe_file`); a file a newer version no longer
+        names (replaced by compaction meanwhile) is not damaged."""
+        entries = self.logged_files(table)
+        if paths is not None:
+            wanted = set(paths)
+            entries = [e for e in entries if e["path"] in wanted]
+        problems = [p for p in (self.probe_file(table, e, full=False) for e in entries) if p is not None]
+        if not problems:
+            # Sound footers: a damaged page inside a file shows only when it is read.
+            problems = [p for p in (self.probe_file(table, e) for e in entries) if p is not None]
+        return problems
 
     def count_runs(self, *, sweep_id: str | None = None) -> dict[str, int]:
         """Runs per status, of one sweep or of the whole store."""
@@ -707,7 +895,7 @@ class Store:
                             if p.name not in names and (p / "_delta_log" / f"{0:020d}.json").is_file())
         return names
 
-    def compact(self, *, target_bytes: int = 64 << 20) -> dict[str, int]:
+    def compact(self, *, target_bytes: int = 64 << 20, damaged: list | None = None) -> dict[str, int]:
         """Merge every table's small files into files of up to ``target_bytes``, beside
         writers and readers: the merged files replace the small ones in one commit per
         table, which readers see whole, and a compaction that conflicts with a delete
@@ -716,6 +904,11 @@ class Store:
         The merged files are written as every other file of the store (pyarrow, the
         store's encodings), not by delta-rs's optimize, whose files hold text as string
         views, which pyarrow's scans cannot filter against.
+
+        A damaged file (missing, truncated, not parquet: :meth:`probe_file`) is left as
+        it is and the rest compacted; each is logged as a warning (one line naming the
+        file and the runs it holds) and appended to ``damaged`` (:class:`FileProblem`)
+        when a list is given. ``python -m pipeline.store check --repair`` removes them.
 
         Returns
         -------
@@ -731,16 +924,27 @@ class Store:
         # multirun's five tables, 1.7 s one after the other here).
         with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1)),
                                 thread_name_prefix="compact") as pool:
+            skipped: dict[str, list[FileProblem]] = {name: [] for name in names}
             merged = pool.map(lambda name: self._rewrite(name, plan=lambda dt: _compaction_plan(dt, target_bytes),
-                                                         data_change=False), names)
-            return dict(zip(names, merged))
+                                                         data_change=False, skipped=skipped[name]), names)
+            out = dict(zip(names, merged))
+        for name in names:
+            for problem in skipped[name]:
+                log.warning("compact skipped %s; see python -m pipeline.store check %s --repair", problem.describe(),
+                            self.root)
+            if damaged is not None:
+                damaged.extend(skipped[name])
+        return out
 
-    def _rewrite(self, table: str, *, plan, data_change: bool, keep=None) -> int:
+    def _rewrite(self, table: str, *, plan, data_change: bool, keep=None, skipped: list | None = None) -> int:
         """Replace groups of a table's files in one transaction.
 
         ``plan(dt)`` gives the groups of file paths to replace (each group becomes one
         new file); ``keep(table) -> mask``, if given, selects the rows that stay. Tried
-        again from the newer version when the commit conflicts.
+        again from the newer version when the commit conflicts. A file of the plan that
+        the table still names but that cannot be read (:meth:`damaged_files`) raises
+        DamagedFileError, or, with a ``skipped`` list, is appended to it (a
+        :class:`FileProblem`) and left out of the plan.
 
         Returns
         -------
@@ -753,8 +957,21 @@ class Store:
             if dt is not None and self._grow(table, dt):
                 dt = self.delta_table(table)  # a rewrite is a write: the table gains its missing pinned columns
             groups = plan(dt) if dt is not None else []
+            if skipped is not None:
+                # A path the log names outside the table's folder (or through a symbolic
+                # link) is never opened.
+                entries = {e["path"]: e for e in self.logged_files(table, dt)}
+                skip = {p.path for p in skipped}
+                for path in [path for group in groups for path in group if path not in skip]:
+                    why = self._escape(table, path)
+                    if why is not None:
+                        skipped.append(_problem(table, entries.get(path, {"path": path}), why))
+                skip = {p.path for p in skipped}
+                groups = [[path for path in group if path not in skip] for group in groups]
+                groups = [group for group in groups if len(group) >= (1 if keep is not None else 2)]
             if not groups:
                 return 0
+            self._refuse_escapes(table, [path for group in groups for path in group])
             schema = self.read_schema(table, dt)
             listed = pa.table(dt.get_add_actions(flatten=True))
             made = dict(zip(listed.column("path").to_pylist(), listed.column("modification_time").to_pylist()))
@@ -796,9 +1013,16 @@ class Store:
                 if attempt == COMMIT_ATTEMPTS - 1:
                     raise
             except (FileNotFoundError, OSError, pa.ArrowInvalid):
-                # A file of the plan was replaced and vacuumed meanwhile: plan again.
+                # A file of the plan was replaced and vacuumed meanwhile: plan again. One
+                # the table still names is damaged: named, or skipped.
                 for data in written:
                     data.discard()
+                damaged = self.damaged_files(table, [path for group in groups for path in group])
+                if damaged and skipped is None:
+                    raise _damaged_error(self, damaged) from None
+                if damaged:
+                    skipped.extend(damaged)
+                    continue
                 if attempt == COMMIT_ATTEMPTS - 1:
                     raise
             except BaseException:
@@ -939,6 +1163,41 @@ class Store:
                 if not dry_run:
                     self.remove_file(info.path)
         return removed
+
+
+def _version_one_candidates(folder: Path) -> list[Path]:
+    """The files of a folder that can be version 1's parquet files (as its readers took
+    them: ``*.parquet``, not hidden; symbolic links are not followed)."""
+    if not folder.is_dir() or folder.is_symlink():
+        return []
+    return sorted(p for p in folder.glob("*.parquet") if not p.name.startswith((".", "_")) and not p.is_symlink())
+
+
+def _is_version_one_runs_file(path: Path) -> bool:
+    """Whether ``path`` is a parquet file with runs rows (its footer names ``run_id``)."""
+    if path.is_symlink() or not path.is_file() or path.suffix != ".parquet":
+        return False
+    try:
+        return "run_id" in pq.read_schema(path).names
+    except (OSError, pa.ArrowException):
+        return False
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _problem(table: str, entry: Mapping, problem: str) -> FileProblem:
+    return FileProblem(table=table, path=entry["path"], problem=problem, rows=entry.get("rows"),
+                       first_run=entry.get("first_run"), last_run=entry.get("last_run"))
+
+
+def _damaged_error(store: "Store", problems: list[FileProblem]) -> DamagedFileError:
+    """One line naming the (first) damaged file, the runs it holds, and the repair."""
+    more = f" (and {len(problems) - 1} more damaged file(s))" if len(problems) > 1 else ""
+    return DamagedFileError(f"store {store.root}: {problems[0].describe()}{more}; see "
+                            f"python -m pipeline.store check {store.root} --repair", problems)
 
 
 def _s3_filesystem(options: Mapping[str, str]):
@@ -1173,4 +1432,5 @@ def _same_type(stored: pa.DataType, given: pa.DataType) -> bool:
 
 
 __all__ = ["Store", "RunWriter", "new_run_id", "run_id_time", "check_root", "is_uri", "StoreError",
+           "DamagedFileError", "FileProblem",
            "DESCRIPTION", "DEFAULT_RETENTION_HOURS", "store_for_writing"]
