@@ -6,7 +6,9 @@ store): ``check`` names each with the runs it holds and exits non-zero, ``compac
 compacts around them with one line each, the loaders raise one StoreError line naming
 file and run, ``check --repair`` removes them from their tables through the log and says
 which runs lost which rows, a second check is clean, and nothing outside the store (a
-canary folder) is touched.
+canary folder) is touched; the same on the local S3 server. Damage met by vacuum and
+delete is one line too, and stray files in ``runs/`` (item 8) are named, not taken for a
+version-1 store.
 
 The store is written in this process (three SMD runs); ``compact`` runs as a process,
 since its one line on stderr is what is tested.
@@ -25,6 +27,7 @@ import pytest
 from pipeline.io.schema import StoreError
 from pipeline.io.store import Store
 from tests.conftest_store import run, snapshot
+from tests.test_store_s3 import s3  # noqa: F401  (the local S3 server, a module fixture)
 
 A, B, C = "20261225T010000-00000000000a", "20261225T010001-00000000000b", "20261225T010002-00000000000c"
 
@@ -234,3 +237,64 @@ def test_stray_files_do_not_stop_a_store_and_vacuum_removes_them(tmp_path, smd_r
     assert sorted(Path(p).name for p in removed["runs"]) == sorted(p.name for p in strays), removed
     assert not strays[0].exists() and not strays[1].exists()
     assert sorted(load_runs(root)["run_id"]) == [A, C]
+
+
+def test_vacuum_and_delete_name_a_damaged_file_in_one_line(tmp_path, smd_result):
+    from pipeline.io.store import DamagedFileError
+
+    root = tmp_path / "store"
+    _write(root, smd_result, [A, B])
+    entry = _truncate(root, "ledger", A)
+    for action in (lambda: Store(root).vacuum(retention_hours=0), lambda: Store(root).delete_runs([A])):
+        with pytest.raises(DamagedFileError) as caught:
+            action()
+        message = str(caught.value)
+        assert "\n" not in message and entry["path"] in message and f"run {A}" in message, message
+        assert "check" in message and "--repair" in message
+
+
+# --------------------------------------------------------------------- object storage
+@pytest.mark.slow
+def test_check_and_repair_on_object_storage(s3, smd_result, capsys):
+    import boto3
+
+    from analysis.loaders import load_totals
+    from pipeline.io.tables import result_tables
+
+    options = s3.options()
+    root = f"s3://{s3.bucket}/check-store"
+    store = Store(root, storage_options=options)
+    for run_id in (A, B):
+        store.write_run(run_id=run_id, tables=result_tables(smd_result, run_id=run_id, meta={}))
+    client = boto3.client("s3", endpoint_url=s3.endpoint, aws_access_key_id="testing",
+                          aws_secret_access_key="testing", region_name="us-east-1")
+    canaries = {"outside/canary.txt": b"keep me", "check-store-sibling/totals/x.parquet": b"keep me too"}
+    for key, body in canaries.items():
+        client.put_object(Bucket=s3.bucket, Key=key, Body=body)
+    entry = _entry_of(store, "totals", A)
+    key = f"check-store/totals/{entry['path']}"
+    body = client.get_object(Bucket=s3.bucket, Key=key)["Body"].read()
+    client.put_object(Bucket=s3.bucket, Key=key, Body=body[: len(body) // 2])
+    flags = [item for k, v in options.items() for item in ("--storage-option", f"{k}={v}")]
+
+    from pipeline.cli.catalog import main
+
+    assert main(["check", root, *flags]) == 1
+    out = capsys.readouterr().out
+    assert f"totals/{entry['path']} is truncated" in out and f"run {A}" in out, out
+    damaged: list = []
+    Store(root, storage_options=options).compact(damaged=damaged)
+    assert [p.path for p in damaged] == [entry["path"]]
+    assert main(["check", root, "--repair", *flags]) == 0
+    out = capsys.readouterr().out
+    assert f"run(s) {A} lost {entry['rows']} row(s) of totals" in out, out
+    assert main(["check", root, *flags]) == 0
+    assert capsys.readouterr().out.strip().endswith(": clean")
+    assert set(load_totals(root, storage_options=options)["run_id"].astype(str)) == {B}
+    for key, body in canaries.items():
+        assert client.get_object(Bucket=s3.bucket, Key=key)["Body"].read() == body, key
+
+
+def _entry_of(store: Store, table: str, run_id: str) -> dict:
+    (entry,) = [e for e in store.logged_files(table) if e["first_run"] == e["last_run"] == run_id]
+    return entry

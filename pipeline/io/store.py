@@ -956,7 +956,17 @@ class Store:
             dt = self.delta_table(table)
             if dt is not None and self._grow(table, dt):
                 dt = self.delta_table(table)  # a rewrite is a write: the table gains its missing pinned columns
-            groups = plan(dt) if dt is not None else []
+            try:
+                groups = plan(dt) if dt is not None else []
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                # A plan that reads files (a delete's) met one it cannot read: damaged, or
+                # replaced meanwhile (plan again).
+                damaged = self.damaged_files(table)
+                if damaged:
+                    raise _damaged_error(self, damaged) from None
+                if attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+                continue
             if skipped is not None:
                 # A path the log names outside the table's folder (or through a symbolic
                 # link) is never opened.
@@ -1049,9 +1059,16 @@ class Store:
         cutoff_ms = None if older_than is None else older_than.timestamp() * 1000.0
         times = [None if t is None else _epoch_ms(t) for t in actions.column("modification_time").to_pylist()]
         old, young = set(), set()
+        self._refuse_escapes(table, actions.column("path").to_pylist())
         for path, modified in zip(actions.column("path").to_pylist(), times):
-            ids = pc.unique(_read_files(self.filesystem, [f"{table}/{path}"], schema=schema,
-                                        columns=["run_id"]).column("run_id").cast(pa.string())).to_pylist()
+            try:
+                rows = _read_files(self.filesystem, [f"{table}/{path}"], schema=schema, columns=["run_id"])
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                damaged = self.damaged_files(table, [path])
+                if damaged:  # one line naming it, not a traceback (check --repair removes it)
+                    raise _damaged_error(self, damaged) from None
+                raise
+            ids = pc.unique(rows.column("run_id").cast(pa.string())).to_pylist()
             is_old = cutoff_ms is None or (modified is not None and modified < cutoff_ms)
             (old if is_old else young).update(i for i in ids if i is not None)
         return sorted(old - young - known)
