@@ -22,7 +22,12 @@ are the only schema changes the store makes.
 
 Reading goes through the log too (:meth:`Store.scan`): the files of the table's current
 version, opened with pyarrow. A file that maintenance removes between listing and
-reading makes the scan start again from the newer version.
+reading makes the scan start again from the newer version. A file the current version
+still names that cannot be read (missing, truncated, not parquet) or whose logged path
+leaves its table's folder raises :class:`DamagedFileError`, one line naming the file and
+the runs its log statistics give; compaction leaves such a file and compacts the rest,
+and :mod:`pipeline.io.integrity` (``python -m pipeline.store check``) finds and removes
+them.
 
 ``root`` is a local folder or a URI delta-rs takes (``s3://bucket/prefix``); credentials
 and endpoints come from the environment or from ``storage_options`` (the names delta-rs
