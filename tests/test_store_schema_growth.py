@@ -197,3 +197,32 @@ def test_a_column_of_a_conflicting_type_is_refused_with_one_line(tmp_path):
         for word in ("totals", "peak_power_W", "string", "double"):
             assert word in message, message
     assert NEW not in Store(root).scan("runs").column("run_id").to_pylist(), "a refused write wrote its run"
+
+
+def test_a_study_run_into_an_older_store_grows_the_tables_it_writes(tmp_path):
+    """The same through a whole run (pipeline.cli.app.run, as ``python -m pipeline``
+    does), into a store whose every table lacks one pinned column."""
+    from pipeline.cli.app import run
+    from tests.conftest import smd_config
+
+    root = tmp_path / "store"
+    first = run(smd_config(store__root=str(root)))["run_id"]
+    # A runs column an SMD run sets (the middle one is a BPE figure, null here).
+    dropped = {table: _dropped(table) for table in table_names()} | {"runs": "initial_energy_J"}
+    for table, column in dropped.items():
+        _make_older(root, table, drop=column)
+    second = run(smd_config(store__root=str(root)))["run_id"]
+    store = Store(root)
+    written = []
+    for table, column in dropped.items():
+        rows = store.scan(table, columns=["run_id", column])  # the pinned column, whether grown or not
+        ids = rows.column("run_id").cast(pa.string())
+        new = rows.filter(pc.equal(ids, second)).column(column)
+        old = rows.filter(pc.equal(ids, first)).column(column)
+        assert old.null_count == len(old), f"{table}.{column}: old rows should read as null"
+        if len(new):  # a table the run wrote has grown; one it did not write grows at its first write
+            written.append(table)
+            assert column in _delta_names(root, table), table
+            assert len(old) == len(new), table
+            assert new.null_count < len(new), f"{table}.{column}: the new run's values were not written"
+    assert {"runs", "ledger", "totals", "states"} <= set(written), written
