@@ -16,7 +16,9 @@ last), so every loader here starts from the ``runs`` table:
 
 Every loader checks the store's schema version first and raises
 :class:`StoreVersionError` naming both versions (and, for a version-1 store, the
-command that migrates it).
+command that migrates it). A data file the log names that cannot be read (truncated,
+missing) raises :class:`pipeline.io.store.DamagedFileError`, a :class:`StoreError` of
+one line naming the file and its runs (``python -m pipeline.store check --repair``).
 """
 
 from __future__ import annotations

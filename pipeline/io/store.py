@@ -36,6 +36,7 @@ documents, e.g. ``AWS_ENDPOINT_URL``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -219,6 +220,7 @@ class DamagedFileError(StoreError):
         self.problems = problems
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class FileProblem:
     """A data file a table's log names that cannot be read as logged: what is wrong,
     and what the log says it holds (its row count and ``run_id`` bounds).
@@ -235,10 +237,12 @@ class FileProblem:
         The file's ``run_id`` bounds in the log (one run when equal).
     """
 
-    def __init__(self, *, table: str, path: str, problem: str, rows: int | None, first_run: str | None,
-                 last_run: str | None):
-        self.table, self.path, self.problem = table, path, problem
-        self.rows, self.first_run, self.last_run = rows, first_run, last_run
+    table: str
+    path: str
+    problem: str
+    rows: int | None = None
+    first_run: str | None = None
+    last_run: str | None = None
 
     @property
     def runs(self) -> str:
@@ -254,11 +258,7 @@ class FileProblem:
         return f"{self.table}/{self.path} is {self.problem}; the log says it holds {rows} of {self.runs}"
 
     def as_dict(self) -> dict:
-        return {"table": self.table, "path": self.path, "problem": self.problem, "rows": self.rows,
-                "first_run": self.first_run, "last_run": self.last_run}
-
-    def __repr__(self) -> str:
-        return f"FileProblem({self.describe()!r})"
+        return dataclasses.asdict(self)
 
 
 class _Stats:
