@@ -16,7 +16,9 @@ last), so every loader here starts from the ``runs`` table:
 
 Every loader checks the store's schema version first and raises
 :class:`StoreVersionError` naming both versions (and, for a version-1 store, the
-command that migrates it).
+command that migrates it). A data file the log names that cannot be read (truncated,
+missing) raises :class:`pipeline.io.store.DamagedFileError`, a :class:`StoreError` of
+one line naming the file and its runs (``python -m pipeline.store check --repair``).
 """
 
 from __future__ import annotations
@@ -70,8 +72,9 @@ def read_schema_version(root: Root, *, storage_options: Mapping[str, str] | None
     store = _store(root, storage_options)
     version = store.schema_version()
     if version is None:
+        stray = store.stray_text()
         raise StoreMissingError(
-            f"{store.root} is not a results store (no runs table); "
+            f"{store.root} is not a results store (no runs table{'; ' + stray if stray else ''}); "
             f"make a run first, e.g. `python -m pipeline store.root={store.root}`"
         )
     return version

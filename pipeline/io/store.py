@@ -13,11 +13,21 @@ a reader that starts from ``runs`` never sees part of a run. Appends from any nu
 processes (or machines, on shared or object storage) commit beside each other; a writer
 that loses a commit race retries. The runs table gets a column for every key of the
 resolved configuration (:func:`pipeline.io.tables.config_columns`); a key seen for the
-first time is added to the table's schema, the only schema change the store makes.
+first time is added to the table's schema. Every table's schema grows the same way: a
+pinned column (:mod:`pipeline.io.schema`) the table's Delta schema lacks (a table
+written before the column was added) is added at the table's next write, and readers
+get it as nulls for the files written before. A column whose type in a table's Delta
+schema conflicts with the pinned one is refused (:meth:`Store.check_columns`). These
+are the only schema changes the store makes.
 
 Reading goes through the log too (:meth:`Store.scan`): the files of the table's current
 version, opened with pyarrow. A file that maintenance removes between listing and
-reading makes the scan start again from the newer version.
+reading makes the scan start again from the newer version. A file the current version
+still names that cannot be read (missing, truncated, not parquet) or whose logged path
+leaves its table's folder raises :class:`DamagedFileError`, one line naming the file and
+the runs its log statistics give; compaction leaves such a file and compacts the rest,
+and :mod:`pipeline.io.integrity` (``python -m pipeline.store check``) finds and removes
+them.
 
 ``root`` is a local folder or a URI delta-rs takes (``s3://bucket/prefix``); credentials
 and endpoints come from the environment or from ``storage_options`` (the names delta-rs
@@ -26,6 +36,7 @@ documents, e.g. ``AWS_ENDPOINT_URL``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -198,6 +209,56 @@ def _delta():
     import deltalake
 
     return deltalake
+
+
+class DamagedFileError(StoreError):
+    """A data file that a table's log names is missing, damaged or not where the log may
+    point (its message names the file and the runs it holds; ``problems`` lists them)."""
+
+    def __init__(self, message: str, problems: list["FileProblem"]):
+        super().__init__(message)
+        self.problems = problems
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class FileProblem:
+    """A data file a table's log names that cannot be read as logged: what is wrong,
+    and what the log says it holds (its row count and ``run_id`` bounds).
+
+    Attributes
+    ----------
+    table, path : str
+        The table, and the file's path in the log (relative to the table's folder).
+    problem : str
+        One phrase: missing, truncated, not parquet, ...
+    rows : int or None
+        Rows the log says the file holds.
+    first_run, last_run : str or None
+        The file's ``run_id`` bounds in the log (one run when equal).
+    """
+
+    table: str
+    path: str
+    problem: str
+    rows: int | None = None
+    first_run: str | None = None
+    last_run: str | None = None
+
+    @property
+    def runs(self) -> str:
+        """The runs the file holds, as the log's statistics tell them."""
+        if self.first_run is None or self.last_run is None:
+            return "runs the log does not name (no run_id statistics)"
+        if self.first_run == self.last_run:
+            return f"run {self.first_run}"
+        return f"runs {self.first_run} to {self.last_run}"
+
+    def describe(self) -> str:
+        rows = "rows" if self.rows is None else f"{self.rows} row(s)"
+        return f"{self.table}/{self.path} is {self.problem}; the log says it holds {rows} of {self.runs}"
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 class _Stats:
@@ -450,14 +511,44 @@ class Store:
         return store
 
     def _version_one_layout(self) -> bool:
+        """Whether the root holds a version-1 store: a ``store.json`` (whatever it says),
+        or, in a ``runs/`` folder without a Delta log, one of version 1's runs files (a
+        parquet file with a ``run_id`` column). Other files there are stray
+        (:meth:`stray_files`), not a version-1 store; beside a Delta runs table every
+        such file is stray (the log does not name it, so it is never read, and vacuum
+        removes it)."""
         if self.remote:
             return False
         root = Path(self.root)
-        meta = root / "store.json"
-        if meta.is_file():
+        if (root / "store.json").is_file():
             return True
         runs = root / "runs"
-        return runs.is_dir() and not (runs / "_delta_log").is_dir() and any(runs.glob("*.parquet"))
+        if (runs / "_delta_log").is_dir():
+            return False
+        return any(_is_version_one_runs_file(path) for path in _version_one_candidates(runs))
+
+    def stray_text(self) -> str:
+        """The stray files of :meth:`stray_files` in words ('' when there are none)."""
+        stray = self.stray_files()
+        if not stray:
+            return ""
+        one = len(stray) == 1
+        return (f"{', '.join(stray)} {'is a stray file' if one else 'are stray files'}, not a version-1 store's "
+                f"runs {'file' if one else 'files'} and in no table's log: never read, and vacuum removes "
+                f"{'it' if one else 'them'}")
+
+    def stray_files(self) -> list[str]:
+        """Files in a local root's ``runs/`` folder that has no Delta log which are not
+        version 1's runs files (garbage, another tool's files): paths relative to the
+        root, at most ten. Empty for a store with a runs table."""
+        if self.remote or (Path(self.root) / "runs" / "_delta_log").is_dir():
+            return []
+        runs = Path(self.root) / "runs"
+        if not runs.is_dir():
+            return []
+        stray = [f"runs/{path.name}" for path in sorted(runs.iterdir())
+                 if not path.name.startswith((".", "_")) and not _is_version_one_runs_file(path)]
+        return stray[:10]
 
     def schema_version(self) -> int | None:
         """The schema version the store was written at; None for a store not written yet.
@@ -499,6 +590,13 @@ class Store:
         if found is not None and found != SCHEMA_VERSION:
             raise StoreError(f"store {self.root} has schema version {found}; this code reads and writes "
                              f"version {SCHEMA_VERSION}")
+        if found is None and self.stray_files():
+            log.warning("store %s: %s", self.root, self.stray_text())
+        if found == SCHEMA_VERSION:
+            # The tables' Delta schemas against the pinned ones: a table that lacks pinned
+            # columns is grown at its next write; a conflicting column type is refused.
+            for name in self.existing_tables():
+                self.check_columns(name, self._current(name))
         self._version_checked = found == SCHEMA_VERSION
 
     def ensure(self) -> None:
@@ -519,11 +617,54 @@ class Store:
                 if self.delta_table(name) is None:
                     raise
 
+    def _grow(self, table: str, dt, *, add_columns: Iterable[pa.Field] = ()) -> bool:
+        """Add to a table's Delta schema the pinned columns it lacks (a table written
+        before a column was added to :mod:`pipeline.io.schema`) and ``add_columns``
+        (the runs table's new config columns), in one schema change; StoreError for a
+        pinned column whose type there conflicts (:meth:`check_columns`). Whether the
+        schema changed (``dt`` is then out of date)."""
+        self.check_columns(table, dt)
+        stored = pa.schema(dt.schema().to_arrow())
+        missing: dict[str, pa.Field] = {}
+        pinned = delta_schema(table) if table in table_names() else pa.schema([])
+        for field in (*pinned, *add_columns):
+            if field.name not in stored.names and field.name not in missing:
+                missing[field.name] = field
+        if not missing:
+            return False
+        deltalake = _delta()
+        try:
+            dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing.values()])
+        except deltalake.exceptions.DeltaError as exc:
+            # Another writer added the same columns a moment ago: the caller reloads.
+            if "already exists" not in str(exc).lower():
+                raise
+        log.info("table %s of %s gained column(s) %s", table, self.root, ", ".join(missing))
+        return True
+
+    def check_columns(self, table: str, dt=None) -> None:
+        """Raise StoreError (one line: table, column, both types) when a column of the
+        table's Delta schema has another type than this code's pinned schema gives it.
+        Pinned columns the table lacks are no conflict: the next write adds them, and
+        readers get them as nulls for the files written before."""
+        if table not in table_names():
+            return
+        dt = dt if dt is not None else self.delta_table(table)
+        if dt is None:
+            return
+        stored = {f.name: f.type for f in pa.schema(dt.schema().to_arrow())}
+        for field in delta_schema(table):
+            if field.name in stored and not _same_type(stored[field.name], field.type):
+                raise StoreError(f"store {self.root}: table {table} column {field.name} is {stored[field.name]} in "
+                                 f"the store but {field.type} in this code's schema (version {SCHEMA_VERSION}); "
+                                 f"the table cannot be read or written by this code")
+
     def commit(self, table: str, actions: list, *, add_columns: Iterable[pa.Field] = (), loaded=None) -> None:
         """Commit data files already written to ``table`` (Delta add actions) in one
-        transaction, after adding ``add_columns`` to its schema; a commit that loses a
-        race with another writer or with maintenance is tried again. ``loaded``: the
-        table as the caller has just loaded it (saves loading it again)."""
+        transaction, after adding to its schema the pinned columns it lacks and
+        ``add_columns`` (:meth:`_grow`); a commit that loses a race with another writer
+        or with maintenance is tried again. ``loaded``: the table as the caller has just
+        loaded it (saves loading it again)."""
         deltalake = _delta()
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
@@ -533,10 +674,7 @@ class Store:
                     time.sleep(0.05)
                     self.ensure()
                     continue
-                known = set(dt.schema().to_arrow().names) if add_columns else set()
-                missing = [f for f in add_columns if f.name not in known]
-                if missing:
-                    dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing])
+                if self._grow(table, dt, add_columns=add_columns):
                     dt = self._current(table)
                 dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
                 return
@@ -581,12 +719,14 @@ class Store:
     # ----------------------------------------------------------------- reading
     def read_schema(self, table: str, dt=None) -> pa.Schema:
         """The schema a scan of ``table`` returns: the pinned schema (categorical columns
-        as dictionaries), then the columns the table gained (the runs table's config
-        columns), typed as the table stores them."""
+        as dictionaries; a pinned column the table has not gained yet reads as nulls),
+        then the columns the table gained (the runs table's config columns), typed as
+        the table stores them. StoreError for a pinned column of a conflicting type."""
         pinned = table_schema(table)
         dt = dt if dt is not None else self.delta_table(table)
         if dt is None:
             return pinned
+        self.check_columns(table, dt)
         stored = pa.schema(dt.schema().to_arrow())
         extra = [f for f in stored if f.name not in pinned.names]
         return pa.schema([*pinned, *extra])
@@ -622,16 +762,121 @@ class Store:
             if dt is None:
                 empty = schema.empty_table()
                 return empty.select(columns) if columns is not None else empty
-            files = [f"{table}/{name}" for name in _file_paths(dt, wanted)]
+            paths = _file_paths(dt, wanted)
+            files = [f"{table}/{name}" for name in paths]
             try:
+                self._refuse_escapes(table, paths)
                 return _read_files(self.filesystem, files, schema=schema, columns=columns, filter=filter)
             except (FileNotFoundError, OSError, pa.ArrowInvalid):
                 # Compaction and vacuum replaced a file after it was listed: the newer
-                # version lists the files that hold those rows now.
+                # version lists the files that hold those rows now. A file the current
+                # version still names that cannot be read is damaged: named, not retried.
+                damaged = self.damaged_files(table, paths)
+                if damaged:
+                    raise _damaged_error(self, damaged) from None
                 if attempt == SCAN_ATTEMPTS - 1:
                     raise
                 time.sleep(0.01 * (attempt + 1))
         raise AssertionError("unreachable")
+
+    # ----------------------------------------------------------------- integrity
+    def logged_files(self, table: str, dt=None) -> list[dict]:
+        """The data files a table's current version names, as its log gives them: per
+        file ``path`` (relative to the table's folder), ``size`` [bytes], ``rows``, and
+        the ``run_id`` bounds ``first_run`` and ``last_run`` (None where not logged)."""
+        dt = dt if dt is not None else self.delta_table(table)
+        if dt is None:
+            return []
+        actions = pa.table(dt.get_add_actions(flatten=True))
+
+        def column(name: str) -> list:
+            return actions.column(name).to_pylist() if name in actions.column_names else [None] * actions.num_rows
+
+        return [{"path": path, "size": size, "rows": rows, "first_run": low, "last_run": high}
+                for path, size, rows, low, high in zip(column("path"), column("size_bytes"), column("num_records"),
+                                                       column("min.run_id"), column("max.run_id"))]
+
+    def _escape(self, table: str, path: str, *, links: bool = True) -> str | None:
+        """Why a path the log names is not a file of the table's folder (None if it is):
+        an absolute path, a URI, ``..``, or (``links``, a local store) a symbolic link on
+        the way. The store reads, rewrites and checks only files inside its tables'
+        folders."""
+        parts = path.replace("\\", "/").split("/")
+        if not path or path.startswith("/") or "://" in path or re.match(r"^[A-Za-z]:", path) \
+                or any(p in ("", ".", "..") for p in parts):
+            return "a path outside the table's folder"
+        if self.remote or not links:
+            return None
+        place = Path(self.root) / table
+        if place.is_symlink():
+            return "in a table folder that is a symbolic link"
+        for part in parts:
+            place = place / part
+            if place.is_symlink():
+                return "a symbolic link, not a data file of the store"
+        return None
+
+    def _refuse_escapes(self, table: str, paths: Iterable[str]) -> None:
+        """DamagedFileError when the log names a path outside the table's folder (an
+        absolute one, a URI, ``..``: never opened). Text only, no file system call:
+        every scan makes it."""
+        bad = [path for path in paths if self._escape(table, path, links=False) is not None]
+        if bad:
+            listed = {f["path"]: f for f in self.logged_files(table)}
+            raise _damaged_error(self, [_problem(table, listed.get(path, {"path": path}),
+                                                 "a path outside the table's folder") for path in bad])
+
+    def probe_file(self, table: str, entry: Mapping, *, full: bool = True) -> "FileProblem | None":
+        """What is wrong with one data file the log names (an entry of
+        :meth:`logged_files`), None when it is sound: inside the table's folder, there,
+        of the logged size, a parquet file of the logged row count, and (``full``) every
+        row group readable."""
+        import pyarrow.fs as pafs
+
+        path = entry["path"]
+        why = self._escape(table, path)
+        if why is not None:
+            return _problem(table, entry, why)
+        where = f"{table}/{path}"
+        try:
+            info = self.filesystem.get_file_info(where)
+        except OSError as exc:
+            return _problem(table, entry, f"not readable: {_first_line(exc)}")
+        if info.type == pafs.FileType.NotFound:
+            return _problem(table, entry, "missing")
+        if info.type != pafs.FileType.File:
+            return _problem(table, entry, "not a file")
+        size = entry.get("size")
+        if size is not None and info.size != size:
+            what = "truncated" if info.size < size else "longer than logged"
+            return _problem(table, entry, f"{what}: {info.size} bytes where the log says {size}")
+        try:
+            with self.filesystem.open_input_file(where) as stream:
+                parquet = pq.ParquetFile(stream)
+                rows = entry.get("rows")
+                if rows is not None and parquet.metadata.num_rows != rows:
+                    return _problem(table, entry, f"of another row count: {parquet.metadata.num_rows} rows where "
+                                                  f"the log says {rows}")
+                if full:
+                    for group in range(parquet.num_row_groups):
+                        parquet.read_row_group(group)
+        except (OSError, pa.ArrowException) as exc:
+            return _problem(table, entry, f"not a readable parquet file: {_first_line(exc)}")
+        return None
+
+    def damaged_files(self, table: str, paths: Iterable[str] | None = None) -> list["FileProblem"]:
+        """The files of ``paths`` (all by default) that the table's current version names
+        and that cannot be read (:meth:`probe_file`); a file a newer version no longer
+        names (replaced by compaction meanwhile) is not damaged."""
+        entries = self.logged_files(table)
+        if paths is not None:
+            wanted = set(paths)
+            entries = [e for e in entries if e["path"] in wanted]
+        problems = [p for p in (self.probe_file(table, e, full=False) for e in entries) if p is not None]
+        if not problems:
+            # Sound footers: a damaged page inside a file shows only when it is read.
+            problems = [p for p in (self.probe_file(table, e) for e in entries) if p is not None]
+        return problems
 
     def count_runs(self, *, sweep_id: str | None = None) -> dict[str, int]:
         """Runs per status, of one sweep or of the whole store."""
@@ -655,7 +900,7 @@ class Store:
                             if p.name not in names and (p / "_delta_log" / f"{0:020d}.json").is_file())
         return names
 
-    def compact(self, *, target_bytes: int = 64 << 20) -> dict[str, int]:
+    def compact(self, *, target_bytes: int = 64 << 20, damaged: list | None = None) -> dict[str, int]:
         """Merge every table's small files into files of up to ``target_bytes``, beside
         writers and readers: the merged files replace the small ones in one commit per
         table, which readers see whole, and a compaction that conflicts with a delete
@@ -664,6 +909,11 @@ class Store:
         The merged files are written as every other file of the store (pyarrow, the
         store's encodings), not by delta-rs's optimize, whose files hold text as string
         views, which pyarrow's scans cannot filter against.
+
+        A damaged file (missing, truncated, not parquet: :meth:`probe_file`) is left as
+        it is and the rest compacted; each is logged as a warning (one line naming the
+        file and the runs it holds) and appended to ``damaged`` (:class:`FileProblem`)
+        when a list is given. ``python -m pipeline.store check --repair`` removes them.
 
         Returns
         -------
@@ -679,16 +929,27 @@ class Store:
         # multirun's five tables, 1.7 s one after the other here).
         with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1)),
                                 thread_name_prefix="compact") as pool:
+            skipped: dict[str, list[FileProblem]] = {name: [] for name in names}
             merged = pool.map(lambda name: self._rewrite(name, plan=lambda dt: _compaction_plan(dt, target_bytes),
-                                                         data_change=False), names)
-            return dict(zip(names, merged))
+                                                         data_change=False, skipped=skipped[name]), names)
+            out = dict(zip(names, merged))
+        for name in names:
+            for problem in skipped[name]:
+                log.warning("compact skipped %s; see python -m pipeline.store check %s --repair", problem.describe(),
+                            self.root)
+            if damaged is not None:
+                damaged.extend(skipped[name])
+        return out
 
-    def _rewrite(self, table: str, *, plan, data_change: bool, keep=None) -> int:
+    def _rewrite(self, table: str, *, plan, data_change: bool, keep=None, skipped: list | None = None) -> int:
         """Replace groups of a table's files in one transaction.
 
         ``plan(dt)`` gives the groups of file paths to replace (each group becomes one
         new file); ``keep(table) -> mask``, if given, selects the rows that stay. Tried
-        again from the newer version when the commit conflicts.
+        again from the newer version when the commit conflicts. A file of the plan that
+        the table still names but that cannot be read (:meth:`damaged_files`) raises
+        DamagedFileError, or, with a ``skipped`` list, is appended to it (a
+        :class:`FileProblem`) and left out of the plan.
 
         Returns
         -------
@@ -698,9 +959,34 @@ class Store:
         deltalake = _delta()
         for attempt in range(COMMIT_ATTEMPTS):
             dt = self.delta_table(table)
-            groups = plan(dt) if dt is not None else []
+            if dt is not None and self._grow(table, dt):
+                dt = self.delta_table(table)  # a rewrite is a write: the table gains its missing pinned columns
+            try:
+                groups = plan(dt) if dt is not None else []
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                # A plan that reads files (a delete's) met one it cannot read: damaged, or
+                # replaced meanwhile (plan again).
+                damaged = self.damaged_files(table)
+                if damaged:
+                    raise _damaged_error(self, damaged) from None
+                if attempt == COMMIT_ATTEMPTS - 1:
+                    raise
+                continue
+            if skipped is not None:
+                # A path the log names outside the table's folder (or through a symbolic
+                # link) is never opened.
+                entries = {e["path"]: e for e in self.logged_files(table, dt)}
+                skip = {p.path for p in skipped}
+                for path in [path for group in groups for path in group if path not in skip]:
+                    why = self._escape(table, path)
+                    if why is not None:
+                        skipped.append(_problem(table, entries.get(path, {"path": path}), why))
+                skip = {p.path for p in skipped}
+                groups = [[path for path in group if path not in skip] for group in groups]
+                groups = [group for group in groups if len(group) >= (1 if keep is not None else 2)]
             if not groups:
                 return 0
+            self._refuse_escapes(table, [path for group in groups for path in group])
             schema = self.read_schema(table, dt)
             listed = pa.table(dt.get_add_actions(flatten=True))
             made = dict(zip(listed.column("path").to_pylist(), listed.column("modification_time").to_pylist()))
@@ -742,9 +1028,16 @@ class Store:
                 if attempt == COMMIT_ATTEMPTS - 1:
                     raise
             except (FileNotFoundError, OSError, pa.ArrowInvalid):
-                # A file of the plan was replaced and vacuumed meanwhile: plan again.
+                # A file of the plan was replaced and vacuumed meanwhile: plan again. One
+                # the table still names is damaged: named, or skipped.
                 for data in written:
                     data.discard()
+                damaged = self.damaged_files(table, [path for group in groups for path in group])
+                if damaged and skipped is None:
+                    raise _damaged_error(self, damaged) from None
+                if damaged:
+                    skipped.extend(damaged)
+                    continue
                 if attempt == COMMIT_ATTEMPTS - 1:
                     raise
             except BaseException:
@@ -771,9 +1064,16 @@ class Store:
         cutoff_ms = None if older_than is None else older_than.timestamp() * 1000.0
         times = [None if t is None else _epoch_ms(t) for t in actions.column("modification_time").to_pylist()]
         old, young = set(), set()
+        self._refuse_escapes(table, actions.column("path").to_pylist())
         for path, modified in zip(actions.column("path").to_pylist(), times):
-            ids = pc.unique(_read_files(self.filesystem, [f"{table}/{path}"], schema=schema,
-                                        columns=["run_id"]).column("run_id").cast(pa.string())).to_pylist()
+            try:
+                rows = _read_files(self.filesystem, [f"{table}/{path}"], schema=schema, columns=["run_id"])
+            except (FileNotFoundError, OSError, pa.ArrowInvalid):
+                damaged = self.damaged_files(table, [path])
+                if damaged:  # one line naming it, not a traceback (check --repair removes it)
+                    raise _damaged_error(self, damaged) from None
+                raise
+            ids = pc.unique(rows.column("run_id").cast(pa.string())).to_pylist()
             is_old = cutoff_ms is None or (modified is not None and modified < cutoff_ms)
             (old if is_old else young).update(i for i in ids if i is not None)
         return sorted(old - young - known)
@@ -885,6 +1185,41 @@ class Store:
                 if not dry_run:
                     self.remove_file(info.path)
         return removed
+
+
+def _version_one_candidates(folder: Path) -> list[Path]:
+    """The files of a folder that can be version 1's parquet files (as its readers took
+    them: ``*.parquet``, not hidden; symbolic links are not followed)."""
+    if not folder.is_dir() or folder.is_symlink():
+        return []
+    return sorted(p for p in folder.glob("*.parquet") if not p.name.startswith((".", "_")) and not p.is_symlink())
+
+
+def _is_version_one_runs_file(path: Path) -> bool:
+    """Whether ``path`` is a parquet file with runs rows (its footer names ``run_id``)."""
+    if path.is_symlink() or not path.is_file() or path.suffix != ".parquet":
+        return False
+    try:
+        return "run_id" in pq.read_schema(path).names
+    except (OSError, pa.ArrowException):
+        return False
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _problem(table: str, entry: Mapping, problem: str) -> FileProblem:
+    return FileProblem(table=table, path=entry["path"], problem=problem, rows=entry.get("rows"),
+                       first_run=entry.get("first_run"), last_run=entry.get("last_run"))
+
+
+def _damaged_error(store: "Store", problems: list[FileProblem]) -> DamagedFileError:
+    """One line naming the (first) damaged file, the runs it holds, and the repair."""
+    more = f" (and {len(problems) - 1} more damaged file(s))" if len(problems) > 1 else ""
+    return DamagedFileError(f"store {store.root}: {problems[0].describe()}{more}; see "
+                            f"python -m pipeline.store check {store.root} --repair", problems)
 
 
 def _s3_filesystem(options: Mapping[str, str]):
@@ -1119,4 +1454,5 @@ def _same_type(stored: pa.DataType, given: pa.DataType) -> bool:
 
 
 __all__ = ["Store", "RunWriter", "new_run_id", "run_id_time", "check_root", "is_uri", "StoreError",
+           "DamagedFileError", "FileProblem",
            "DESCRIPTION", "DEFAULT_RETENTION_HOURS", "store_for_writing"]
