@@ -634,7 +634,15 @@ def modal_path(*, integrator: IntervalIntegrator, trajectory: Trajectory) -> Mod
 
 
 def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPath | None = None) -> np.ndarray:
-    """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,).
+    """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,)
+    (the values of :func:`channel_peak_points`)."""
+    return channel_peak_points(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger, path=path)[0]
+
+
+def channel_peak_points(*, loop_energy, trajectory: Trajectory, ledger,
+                        path: ModalPath | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W] and when it
+    occurs [s], shape (P,) each.
 
     The model's primitives are quadratic forms of the loop state (``loop_energy.powers``);
     an appended channel uses its :attr:`~pipeline.energy.ledger.ChannelInfo.peak_signal`,
@@ -648,14 +656,30 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
     ledger : Ledger
     path : ModalPath, optional
         The run's exact path (:func:`modal_path`), shared by every channel's search.
+
+    Returns
+    -------
+    peaks_W : ndarray, shape (P,)
+    times_s : ndarray, shape (P,)
+        The instant of each peak (the first sample of the largest ``|P|`` where the
+        samples are all there is; NaN for a channel with no samples or a NaN peak).
     """
     powers = loop_energy.powers
-    sampled = np.max(np.abs(ledger.power_W), axis=0) if ledger.power_W.size else np.zeros(len(ledger.primitives))
+    n_channels = len(ledger.primitives)
+    if ledger.power_W.size:
+        magnitude = np.abs(ledger.power_W)
+        sampled = np.max(magnitude, axis=0)
+        # argmax of a column holding NaN would point at the NaN; such a peak has no time.
+        at = np.argmax(np.where(np.isnan(magnitude), -np.inf, magnitude), axis=0)
+        times = np.where(np.isfinite(sampled), np.asarray(ledger.time_s, dtype=float)[at], np.nan)
+    else:
+        sampled, times = np.zeros(n_channels), np.full(n_channels, np.nan)
     peaks = np.array(sampled, dtype=float)
+    times = np.array(times, dtype=float)
     try:
         integrator = loop_energy.integrator
     except ValueError:  # no exact integrator: the samples are all there is
-        return peaks
+        return peaks, times
     if path is None and len(trajectory.time_s) > 1:
         path = modal_path(integrator=integrator, trajectory=trajectory)
     loop = loop_energy.loop
@@ -665,9 +689,10 @@ def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPat
                   if c < len(powers) else getattr(channel, "peak_signal", None))
         if signal is None or not np.isfinite(peaks[c]) or (c < len(powers) and not np.any(powers[c])):
             continue
-        peaks[c] = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal,
-                               resets=loop_energy.loop.sampled, path=path).value
-    return peaks
+        peak = signal_peak(integrator=integrator, trajectory=trajectory, signal=signal,
+                           resets=loop_energy.loop.sampled, path=path)
+        peaks[c], times[c] = peak.value, peak.time_s
+    return peaks, times
 
 
 def interior_stationary_points(*, signal: Signal, path: ModalPath,

@@ -528,7 +528,8 @@ class SupplyResult:
 
 
 def analyse_channel(*, history: PowerHistory, source_path: _SourcePath | None, buffer: Buffer, primitive: str,
-                    sample_power_W: np.ndarray, exact_peak_W: float | None = None) -> SupplyResult:
+                    sample_power_W: np.ndarray, exact_peak_W: float | None = None,
+                    exact_peak_time_s: float | None = None) -> SupplyResult:
     """The :class:`SupplyResult` of one channel's history with ``buffer``.
 
     Parameters
@@ -543,6 +544,8 @@ def analyse_channel(*, history: PowerHistory, source_path: _SourcePath | None, b
     exact_peak_W : float, optional
         The channel's exact peak of ``|p|`` [W], used for a channel that never absorbs
         and has no path (its peak without a buffer is that peak).
+    exact_peak_time_s : float, optional
+        When that peak occurs [s] (NaN when not given).
     """
     seg = history.segment_J
     eta_c, eta_d = buffer.charge_efficiency, buffer.discharge_efficiency
@@ -554,7 +557,8 @@ def analyse_channel(*, history: PowerHistory, source_path: _SourcePath | None, b
     zero = np.zeros(seg.size)
     never_absorbs = history.absorbed_J == 0.0
     if never_absorbs and source_path is None and exact_peak_W is not None:
-        peak0, t0 = float(exact_peak_W), math.nan
+        peak0 = float(exact_peak_W)
+        t0 = math.nan if exact_peak_time_s is None else float(exact_peak_time_s)
     else:
         peak0, t0 = external_peak(history=history, start_level_J=zero, discharge_efficiency=eta_d,
                                   source_path=source_path, sample_power_W=sample_power_W)
@@ -602,7 +606,8 @@ def supply_channels(*, ledger: Ledger, names: Sequence[str] | None, extra: Seque
 
 
 def analyse_supply(*, loop_energy: LoopEnergy, trajectory: Trajectory, ledger: Ledger, buffer: Buffer,
-                   channels: Sequence[int], peaks_W: np.ndarray | None = None) -> list[SupplyResult]:
+                   channels: Sequence[int], peaks_W: np.ndarray | None = None,
+                   peak_times_s: np.ndarray | None = None) -> list[SupplyResult]:
     """The supply analysis of each channel of a run.
 
     Parameters
@@ -615,6 +620,9 @@ def analyse_supply(*, loop_energy: LoopEnergy, trajectory: Trajectory, ledger: L
         Ledger channels (:func:`supply_channels`).
     peaks_W : ndarray, shape (P,), optional
         The channels' exact peaks of ``|p|`` [W] (the run's ``peak_power_W``).
+    peak_times_s : ndarray, shape (P,), optional
+        When each of those peaks occurs [s] (:func:`pipeline.energy.peaks.channel_peak_points`):
+        the time of a peak taken from ``peaks_W``.
 
     Returns
     -------
@@ -626,7 +634,8 @@ def analyse_supply(*, loop_energy: LoopEnergy, trajectory: Trajectory, ledger: L
                                               channel=c)
         out.append(analyse_channel(history=history, source_path=source_path, buffer=buffer,
                                    primitive=ledger.names[c], sample_power_W=ledger.power_W[:, c],
-                                   exact_peak_W=None if peaks_W is None else float(peaks_W[c])))
+                                   exact_peak_W=None if peaks_W is None else float(peaks_W[c]),
+                                   exact_peak_time_s=None if peak_times_s is None else float(peak_times_s[c])))
     return out
 
 

@@ -20,7 +20,7 @@ from pipeline.core.columns import Categorical, Nullable, columns_to_frame
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import Trajectory, simulate_loop
 from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, energy_settling_time_sampled
-from pipeline.energy.peaks import channel_peaks, modal_path, signal_peak
+from pipeline.energy.peaks import channel_peak_points, modal_path, signal_peak
 from pipeline.energy.signals import LinearSignal
 from pipeline.systems import get_system
 from pipeline.study.build import Study
@@ -396,10 +396,11 @@ def execute_study(study: Study) -> StudyResult:
             notes.append("no mean power under the disturbance: the loop has no stationary state "
                          "(not asymptotically stable)")
     settling_sampled = energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
-    peaks, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory, ledger=ledger)
+    peaks, peak_times, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory,
+                                                                         ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
         notes.append("stored energy has not settled to 1 % within the horizon")
-    supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks)
+    supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks, peak_times=peak_times)
     return StudyResult(
         study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=status,
         status_detail="; ".join(notes), settling_time_s=settling, settling_time_sampled_s=settling_sampled,
@@ -413,7 +414,8 @@ def execute_study(study: Study) -> StudyResult:
     )
 
 
-def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, peaks: np.ndarray | None):
+def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, peaks: np.ndarray | None,
+                     peak_times: np.ndarray | None):
     """The run's supply analysis (:mod:`pipeline.energy.supply`) when ``supply.enabled``
     (its configuration was validated with the study), else None. An overflowed run has
     none: its energies have no meaning."""
@@ -425,27 +427,29 @@ def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, pe
     channels = supply_channels(ledger=ledger, names=supply_cfg.get("channels"),
                                extra=getattr(get_system(study.system), "supply_channels", ()))
     return analyse_supply(loop_energy=study.loop_energy, trajectory=trajectory, ledger=ledger,
-                          buffer=buffer_from_config(supply_cfg), channels=channels, peaks_W=peaks)
+                          buffer=buffer_from_config(supply_cfg), channels=channels, peaks_W=peaks,
+                          peak_times_s=peak_times)
 
 
 def _exact_peaks_and_settling(*, study: Study, trajectory: Trajectory,
-                              ledger: Ledger) -> tuple[np.ndarray | None, float | None, float | None]:
-    """Every channel's exact peak power [W], the inputs' exact peak [input units] and the
+                              ledger: Ledger) -> tuple[np.ndarray | None, np.ndarray | None, float | None,
+                                                       float | None]:
+    """Every channel's exact peak power [W] and its time [s], the inputs' exact peak [input units] and the
     exact 1 % energy settling time [s] (None) of a run, between samples
     (:mod:`pipeline.energy.peaks`); the sampled figures stand where no exact route exists
     (an overflowed run, a loop without an exact integrator)."""
     loop_energy = study.loop_energy
     if trajectory.overflowed or trajectory.z.shape[0] < 2:
-        return None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
-                                                        period=study.loop.period)
+        return None, None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
+                                                              period=study.loop.period)
     try:
         integrator = loop_energy.integrator
     except ValueError:
-        return None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
-                                                        period=study.loop.period)
+        return None, None, None, energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1),
+                                                              period=study.loop.period)
     # One exact path for every search of the run (building it is a solve over every sample).
     path = modal_path(integrator=integrator, trajectory=trajectory)
-    peaks = channel_peaks(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger, path=path)
+    peaks, peak_times = channel_peak_points(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger, path=path)
     n_states = study.model.n_states
     rows = study.loop.signal_map[n_states:]
     peak_input = None
@@ -453,4 +457,4 @@ def _exact_peaks_and_settling(*, study: Study, trajectory: Trajectory,
         peak_input = max(signal_peak(integrator=integrator, trajectory=trajectory, signal=LinearSignal(row),
                                      resets=study.loop.sampled, path=path).value for row in rows)
     settling = energy_settling_time(loop_energy=loop_energy, trajectory=trajectory, path=path)
-    return peaks, peak_input, settling
+    return peaks, peak_times, peak_input, settling
