@@ -157,3 +157,27 @@ def float_list(values: Any, *, label: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise SimulationError(f"{label} must be finite, got {values!r}")
     return arr
+
+
+def recorded_ic_name(*, name: Any, choice: str, option_choices: Mapping[str, str]) -> str:
+    """The ``ic`` a run records: the option's name, unless the state came from another
+    choice than the one that option makes (README "Configuration", ``ic``).
+
+    An option such as ``chain_mode`` names a kind of initial state; a run of it given
+    ``ic.x0`` (and ``ic.mode=null``) was not started in a mode, and recording
+    ``chain_mode`` would say it was. Such a run records the key that set its state
+    (``x0``, ``mass``, ``modal_displacement``, ...); the values are in the runs row's
+    ``ic.*`` and ``x0`` columns either way.
+
+    Parameters
+    ----------
+    name : str
+        The configuration's ``ic.name``.
+    choice : str
+        The key that set the state.
+    option_choices : mapping
+        The system's shipped options (``conf/ic``) and the choice each makes. A name not
+        in it (a user's own option) is kept.
+    """
+    name = str(name)
+    return name if option_choices.get(name, choice) == choice else choice

@@ -55,7 +55,7 @@ from omegaconf import MISSING
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.disturbance import DisturbanceInputs
-from pipeline.systems.base import FieldType, RunField, SystemParts, float_list
+from pipeline.systems.base import FieldType, RunField, SystemParts, float_list, recorded_ic_name
 from pipeline.systems.smd import damping_coefficient
 
 
@@ -84,6 +84,15 @@ class ChainInitialConfig:
     mass: Optional[int] = None  # the one displaced mass (1-based)
     displacement: Optional[float] = None  # its displacement [m]
     x0: Optional[list[float]] = None  # [x_1 .. x_n m, v_1 .. v_n m/s]
+
+
+#: The keys of which a chain initial condition gives exactly one.
+IC_CHOICES = ("mode", "mass", "x0")
+
+#: The shipped options (``conf/ic/chain_*.yaml``) and the choice each makes: a run of
+#: one whose state another choice set records that choice's key as its ``ic``
+#: (:func:`pipeline.systems.base.recorded_ic_name`).
+IC_OPTION_CHOICES = {"chain_mode": "mode", "chain_mass": "mass"}
 
 
 @dataclass(frozen=True)
@@ -421,13 +430,14 @@ def initial_state(*, spec: ChainSpec, ic: Mapping[str, Any]) -> np.ndarray:
         mode or mass number out of range, a wrong ``x0`` length.
     """
     n = spec.n_masses
-    given = [key for key in ("mode", "mass", "x0") if ic.get(key) is not None]
+    given = [key for key in IC_CHOICES if ic.get(key) is not None]
     if not given:
         if any(key in ic for key in ("mode", "mass")):
             raise SimulationError("ic: give one of mode (with amplitude [m]), mass (with displacement [m]) and x0")
         raise SimulationError(f"ic {ic.get('name')!r} is not a chain initial condition (use ic=chain_...)")
     if len(given) > 1:
-        raise SimulationError(f"ic: give only one of mode, mass and x0 (got {' and '.join(given)})")
+        raise SimulationError(f"ic: give only one of mode, mass and x0 (got {' and '.join(given)}; "
+                              f"set the others to null, e.g. ic.{given[0]}=null)")
     x0 = np.zeros(2 * n)
     choice = given[0]
     if choice == "x0":
@@ -486,8 +496,11 @@ class ChainSystem:
             end_damping=sys_cfg.get("end_damping", 0.0),
             actuators=sys_cfg.get("actuators", (1,)),
         )
-        x0 = initial_state(spec=spec, ic=cfg["ic"])
-        return SystemParts(model=chain_model(spec), x0=x0, ic_name=str(cfg["ic"].get("name")), context=spec)
+        ic = cfg["ic"]
+        x0 = initial_state(spec=spec, ic=ic)
+        (choice,) = [key for key in IC_CHOICES if ic.get(key) is not None]  # one: initial_state checked
+        ic_name = recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
+        return SystemParts(model=chain_model(spec), x0=x0, ic_name=ic_name, context=spec)
 
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The chain adds nothing to the generic ledger."""

@@ -36,7 +36,7 @@ from pipeline.energy.ledger import ChannelInfo, Ledger
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.energy.peaks import last_time_at_or_above, modal_path, ModalPath, signal_peak
 from pipeline.energy.signals import ConstantSourcePower, LinearSignal, QuadraticSignal
-from pipeline.systems.base import PostProcessed
+from pipeline.systems.base import PostProcessed, recorded_ic_name
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 from pipeline.systems.bpe import circuit as bpe_circuit
@@ -219,6 +219,12 @@ def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:
             "model_bytes": 8 * (8 * points * n + 12 * n * n)}
 
 
+#: The shipped options (``conf/ic/bpe_*.yaml``) and the key each sets the state by: a
+#: run of one whose state the other key set records that key as its ``ic``
+#: (:func:`pipeline.systems.base.recorded_ic_name`).
+IC_OPTION_CHOICES = {"bpe_section4_2": "tip_displacement", "bpe_beam2": "modal_displacement"}
+
+
 def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
     if "modal_displacement" not in ic:
         raise ModelError(f"ic {ic.get('name')!r} is not a BPE initial condition (use ic=bpe_...)")
@@ -238,7 +244,8 @@ def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure)
     if not np.all(np.isfinite(values)):
         raise ModelError("ic: modal values must be finite")
     x0 = bpe_circuit.initial_state(n_states=model.n_states, n_modes=n, modal_displacement=r, modal_velocity=rdot)
-    return x0, str(ic.get("name"))
+    choice = "tip_displacement" if tip is not None else "modal_displacement"
+    return x0, recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
 
 
 # --------------------------------------------------------------------- post-processing
