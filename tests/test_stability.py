@@ -114,7 +114,8 @@ def test_undamped_smd_is_marginal_not_stable(tmp_path):
     assert "marginal, not asymptotically stable" in row["status_detail"]
     assert "grows without bound" not in row["status_detail"]
     totals = load_totals(root)
-    assert len(totals) == 4 and totals["energy_total_J"].isna().all()
+    # mass, spring, damper: no controller, so no force source (issue 25, item 10c).
+    assert len(totals) == 3 and totals["energy_total_J"].isna().all()
     assert load_allocation(root).empty
 
 

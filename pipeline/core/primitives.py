@@ -25,7 +25,7 @@ as a matrix identity, checked by :func:`check_conservation` before any simulatio
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -221,6 +221,22 @@ class PlantModel:
             if prim.name == name:
                 return prim
         raise KeyError(name)
+
+    def with_inputs_at_zero(self) -> "PlantModel":
+        """The model as it is when its inputs are always zero (no controller): without
+        the primitives whose power reads the inputs only (``Q``'s state block zero, the
+        rest not: the actuators' force sources), which then carry no power.
+
+        A primitive whose power is zero through and through (a damper of coefficient 0)
+        is kept: it is part of the structure, not of the control.
+        """
+        n = self.n_states
+
+        def input_only(prim: Primitive) -> bool:
+            return bool(np.any(prim.power)) and not np.any(prim.power[:n, :n])
+
+        kept = tuple(p for p in self.primitives if not input_only(p))
+        return self if len(kept) == len(self.primitives) else replace(self, primitives=kept)
 
 
 @dataclass(frozen=True)

@@ -349,6 +349,9 @@ def _build_study(plain: dict) -> Study:
         discrete=ctl.get("discrete", True),
         force_limit=ctl.get("force_limit"),
     )
+    if law.design == "none":
+        # No controller: the inputs stay zero, so their force sources carry no power.
+        model = model.with_inputs_at_zero()
     loop = build_loop(model=model, law=law, period=period)
     loop_energy = LoopEnergy(loop)
     try:
