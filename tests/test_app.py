@@ -51,7 +51,9 @@ def test_every_option_of_every_group_composes_and_builds(group):
 @pytest.mark.parametrize("group", ["beam", "patches", "material", "circuit", "opamp"])
 def test_every_bpe_data_option_composes_and_builds(group):
     for option in sorted(p.stem for p in (CONF_DIR / "system" / group).glob("*.yaml")):
-        validate([f"system/{group}={option}"])
+        # The bare beam (no patches) has no circuit: only its open loop builds.
+        needs = ["system.loop=open"] if (group, option) == ("patches", "none") else []
+        validate([f"system/{group}={option}", *needs])
 
 
 @pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))

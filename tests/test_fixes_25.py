@@ -147,3 +147,57 @@ def test_the_bpe_without_controller_keeps_its_circuit_source():
     """The BPE's source is the op-amp's (the circuit's feedback), not a controller's."""
     study = build_study(compose_cfg("system=bpe", "controller=none"))
     assert "opamp_source" in [p.name for p in study.model.primitives]
+
+
+# --------------------------------------------------------------------- (d) a beam without patches
+def test_a_bare_beam_runs_open_loop_with_the_bare_beam_model():
+    from pipeline.systems.bpe import beam as bm
+
+    cfg = compose_cfg("system/patches=none", "system.loop=open", "sim.samples=201", "sim.horizon=0.2")
+    assert dict(cfg.system.patches) == {}
+    result = execute_study(build_study(cfg))
+    assert result.status == "ok", result.status_detail
+    assert result.ledger.names == ("beam_kinetic", "beam_potential", "beam_damping")
+    assert result.ledger.max_relative_residual < 1e-9
+    row = result.runs_row(run_id="r", meta={})
+    assert row["n_patches"] == 0 and row["patch_names"] == [] and row["patch_peak_voltages_V"] == []
+    assert "frequency_response" not in result.stage_tables
+    # The very structure of a beam assembled with no patches (no piezo mass or stiffness).
+    from pipeline.systems.bpe.piezo import PiezoMaterial
+
+    system = cfg.system
+    material = {k: v for k, v in dict(system.material).items() if k != "voltage_limit_per_thickness"}
+    bare = bm.assemble_piezostructure(beam=bm.BeamSpec(**dict(system.beam)), patches=(),
+                                      material=PiezoMaterial(**material), n_modes=system.n_modes,
+                                      stiffness_form=system.stiffness_form, zeta=system.zeta,
+                                      quadrature_points=system.quadrature_points)
+    structure = result.study.parts.context.structure
+    np.testing.assert_array_equal(structure.stiffness, bare.stiffness)
+    np.testing.assert_array_equal(structure.mass, bare.mass)
+    # Lighter and softer than the beam with the thesis' patches: it differs.
+    thesis = build_study(compose_cfg("system.loop=open")).parts.context.structure
+    assert not np.allclose(thesis.natural_frequencies, structure.natural_frequencies)
+
+
+def test_a_bare_beam_closed_loop_is_refused_in_one_line():
+    from pipeline.core.primitives import ModelError
+
+    with pytest.raises(ModelError) as err:
+        build_study(compose_cfg("system/patches=none"))
+    message = str(err.value)
+    assert "\n" not in message and "system.patches" in message and "system.loop=open" in message
+
+
+@pytest.mark.parametrize("override", ["system.patches={}", "system.patches={ }", "+system.patches={}"])
+def test_an_empty_patches_dict_is_refused_not_silently_the_thesis_patches(override, tmp_path, capsys):
+    from pipeline.cli.app import main
+    from tests.conftest import snapshot
+
+    root = tmp_path / "store"
+    with pytest.raises(SystemExit) as exit_info:
+        main([override, "system.loop=open", f"store.root={root}", "recording=off",
+              f"hydra.run.dir={tmp_path / 'hydra'}"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and "system/patches=none" in err, err
+    assert snapshot(root) == {}

@@ -406,6 +406,24 @@ def _refuse_internal_options(overrides: Iterable[str]) -> None:
                                f"(available: {', '.join(_available_options(group))})")
 
 
+def _refuse_empty_dict_overrides(overrides: Iterable[str]) -> None:
+    """``key={}`` on a config group's node changes nothing: Hydra merges a dict override
+    into the dict there, so ``system.patches={}`` would keep the thesis' two patches.
+    Refuse it, naming the group's option that holds none when there is one
+    (``system/patches=none``)."""
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        if not sep or key.startswith("~") or value.replace(" ", "") != "{}":
+            continue
+        name = key.lstrip("+")
+        group = name.replace(".", "/")
+        if not (CONF_DIR / group).is_dir():
+            continue  # not a group's node: Hydra says what it makes of it
+        hint = (f"; for none, choose {group}=none" if (CONF_DIR / group / "none.yaml").is_file()
+                else f"; choose another {group} option or set its entries one by one")
+        raise BadInput(f"{override} changes nothing: Hydra merges a dict into what {name} holds{hint}")
+
+
 def _first_comment(path: Path, *, width: int = 96) -> str:
     """The opening comment of a YAML file as one line of at most ``width`` characters."""
     words: list[str] = []
@@ -728,6 +746,7 @@ def main(argv: list[str] | None = None) -> None:
         if not info:
             try:
                 _refuse_internal_options(overrides)
+                _refuse_empty_dict_overrides(overrides)
                 composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer,
                                     on_composed=start_workers if plain and multirun else None)
             except BadInput as exc:

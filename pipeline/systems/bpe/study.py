@@ -62,8 +62,8 @@ class BPEParts:
     circuit: bpe_circuit.CircuitSpec | None
     patch_names: tuple[str, ...]
     patches: tuple[PatchSpec, ...]
-    sensor: int
-    actuator: int
+    sensor: int | None  # None: a bare beam (no patches)
+    actuator: int | None
     settings: dict = field(default_factory=dict)
 
 
@@ -93,8 +93,10 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     sys_cfg = cfg["system"]
     beam = _spec(BeamSpec, sys_cfg["beam"], where="system.beam")
     names = list(sys_cfg["patches"])
-    if not names:
-        raise ModelError("system.patches must hold at least one patch")
+    if not names and sys_cfg["loop"] == "closed":
+        # The charge amplifier reads a sensor pair and drives an actuator pair.
+        raise ModelError("system.patches is empty: the closed loop needs its sensor and actuator patches "
+                         "(a bare beam is an open loop: add system.loop=open)")
     patches = tuple(_spec(PatchSpec, sys_cfg["patches"][n], where=f"system.patches.{n}") for n in names)
     mat_cfg = dict(sys_cfg["material"])
     voltage_limit = mat_cfg.pop("voltage_limit_per_thickness")
@@ -126,10 +128,12 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     params = bpe_circuit.structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
     loop_kind = sys_cfg["loop"]
     ccfg = sys_cfg["circuit"]
-    sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
-    actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
-    if sensor == actuator:
-        raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
+    sensor = actuator = None  # a bare beam (open loop, no patches) has neither
+    if names:
+        sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
+        actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
+        if sensor == actuator:
+            raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
     if loop_kind == "closed":
         circuit = _spec(
             bpe_circuit.CircuitSpec,
@@ -436,13 +440,15 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
                 "real_per_s": poles.real.ravel(),
                 "imag_rad_per_s": poles.imag.ravel(),
             }
-    else:
+    elif sensor is not None:
         # Open loop: the sensor's open-circuit voltage, v2 = -Theta_s^T r / C_p,s (BEAM2O.M).
         ss = bpe_circuit.open_loop_state_space(structure=structure, sensor=sensor)
         extra_states["sensor_open_circuit_voltage_V"] = z[:, : ss.c.shape[1]] @ ss.c[0]
 
     stages = settings["stages"]
-    if stages["bode"]:
+    if stages["bode"] and sensor is None:
+        notes.append("no frequency response: the beam has no patches (no sensor, no actuator)")
+    elif stages["bode"]:
         lo, hi = stages["bode_hz"]
         freq, mag = bpe_circuit.sensor_bode_magnitude(
             structure=structure, sensor=sensor, actuator=actuator,
