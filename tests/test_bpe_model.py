@@ -89,7 +89,8 @@ def test_configured_specs_assemble_the_runs_structure(structure):
 
 def test_specs_hold_no_thesis_defaults():
     """The thesis' numbers live in conf/ only: every physical field must be given."""
-    structural = {"faces", "open_patches"}
+    # Choices of model, not data: a pair's faces, the shorted patches, the beam's modulus form.
+    structural = {"faces", "open_patches", "bending_modulus"}
     for spec in (bm.BeamSpec, pz.PatchSpec, pz.PiezoMaterial, cc.CircuitSpec):
         defaulted = {
             f.name for f in dataclasses.fields(spec)

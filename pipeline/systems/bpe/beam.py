@@ -30,6 +30,10 @@ Rayleigh-Ritz with modal coordinates ``r`` gives ``M r'' + D r' + K r = Theta v`
     (``hp = hs``) it raises the first three frequencies (first: 19.44 Hz against
     14.67 Hz) and lowers the fourth slightly.
 
+- the beam's bending modulus ``Cshat``: BEAM1.M's ``[-1 vs 0 0 0 0] Cs [-1 vs 0 0 0
+  0]^T = Es (1 - vs - vs^2 - vs^3) / ((1 + vs)(1 - 2 vs))`` by default, 1.168 ``Es`` at
+  ``vs = 0.334`` (a bare beam's frequencies 8.06 % above Euler-Bernoulli's); ``Es`` or
+  ``Es / (1 - vs^2)`` by choice (:class:`BendingModulus`, ``system.beam.bending_modulus``);
 - coupling ``Theta[:, p] = Sp ehat int_p psi'' dx / tp`` [N/V] (``Sp`` with the width
   the stiffness form names);
 - capacitance ``C_p = diag(ep (2 tp hp) (a2 - a1) / tp^2)`` [F];
@@ -43,6 +47,7 @@ than 1e-12 of that matrix's largest entry when the count is doubled (measured
 
 from __future__ import annotations
 
+import enum
 import functools
 import logging
 from dataclasses import dataclass
@@ -60,6 +65,27 @@ logger = logging.getLogger(__name__)
 
 #: Stiffness forms understood by :func:`assemble_piezostructure`.
 STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")
+
+
+class BendingModulus(str, enum.Enum):
+    """The modulus ``Cshat`` the beam bends with [Pa] (``system.beam.bending_modulus``;
+    README "Reading the thesis").
+
+    BEAM1.M contracts the isotropic 3-D stiffness ``Cs`` with the strain shape ``[-1, vs,
+    0, 0, 0, 0]``: the width contracts by Poisson's ratio as under a uniaxial stress, but
+    the thickness not at all, and holding it adds stiffness. That gives ``Es (1 - vs - vs^2
+    - vs^3) / ((1 + vs)(1 - 2 vs))``, 1.168 ``Es`` at the aluminium's ``vs = 0.334``: the
+    bare beam's ``EI`` is 16.8 % above Euler-Bernoulli's and its natural frequencies 8.06 %
+    (their ratio is the square root). Neither the thesis' text nor the listing says why.
+    ``plane_strain`` (no width strain) is 1.126 ``Es`` there.
+    """
+
+    #: BEAM1.M's contraction (the thesis' numbers).
+    THESIS = "thesis"
+    #: ``Es``: a slender beam free to contract sideways (the Euler-Bernoulli beam).
+    EULER_BERNOULLI = "euler_bernoulli"
+    #: ``Es / (1 - vs^2)``: no lateral strain (a wide plate in cylindrical bending).
+    PLANE_STRAIN = "plane_strain"
 
 
 @dataclass(frozen=True)
@@ -80,6 +106,9 @@ class BeamSpec:
         Elastic modulus ``Es`` [Pa].
     poisson : float
         Poisson's ratio ``vs`` [-].
+    bending_modulus : BendingModulus or str
+        Which modulus the beam bends with (:class:`BendingModulus`; its value as text
+        is taken too).
     """
 
     length: float
@@ -88,8 +117,15 @@ class BeamSpec:
     density: float
     modulus: float
     poisson: float
+    bending_modulus: BendingModulus = BendingModulus.THESIS
 
     def __post_init__(self) -> None:
+        choice = self.bending_modulus
+        try:
+            object.__setattr__(self, "bending_modulus", BendingModulus(choice))
+        except ValueError:
+            raise ModelError(f"beam bending_modulus must be one of {', '.join(m.value for m in BendingModulus)}, "
+                             f"got {choice!r}") from None
         for name in ("length", "width", "thickness", "density", "modulus"):
             if not getattr(self, name) > 0:
                 raise ModelError(f"beam {name} must be positive, got {getattr(self, name)!r}")
@@ -175,7 +211,19 @@ def beam_elastic_matrix(*, beam: BeamSpec) -> np.ndarray:
 
 
 def compute_beam_bending_modulus(*, beam: BeamSpec) -> float:
-    """Effective bending modulus ``Cshat = [-1 vs 0 0 0 0] Cs [-1 vs 0 0 0 0]^T`` [Pa]."""
+    """Effective bending modulus ``Cshat`` of the beam [Pa], as ``beam.bending_modulus``
+    names it (:class:`BendingModulus`).
+
+    ``thesis`` (BEAM1.M): ``[-1 vs 0 0 0 0] Cs [-1 vs 0 0 0 0]^T``, the 3-D stiffness
+    contracted with the strain shape ``[-1, vs, 0]``, which is ``Es (1 - vs - vs^2 - vs^3)
+    / ((1 + vs)(1 - 2 vs))``; ``euler_bernoulli``: ``Es``; ``plane_strain``: ``Es / (1 -
+    vs^2)``.
+    """
+    choice = beam.bending_modulus
+    if choice is BendingModulus.EULER_BERNOULLI:
+        return float(beam.modulus)
+    if choice is BendingModulus.PLANE_STRAIN:
+        return float(beam.modulus / (1.0 - beam.poisson**2))
     shape = np.array([-1.0, beam.poisson, 0.0, 0.0, 0.0, 0.0])
     return float(shape @ beam_elastic_matrix(beam=beam) @ shape)
 

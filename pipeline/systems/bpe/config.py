@@ -24,6 +24,9 @@ class BeamConfig:
     density: float = MISSING  # [kg/m^3]
     modulus: float = MISSING  # [Pa]
     poisson: float = MISSING  # [-]
+    # Which modulus the beam bends with: thesis (BEAM1.M) | euler_bernoulli (E) |
+    # plane_strain (E / (1 - nu^2)); pipeline.systems.bpe.beam.BendingModulus.
+    bending_modulus: str = "thesis"
 
 
 @dataclass
