@@ -284,6 +284,37 @@ class _DataFile:
         self._store.remove_file(self.path)
 
 
+#: This process' staging folder for recordings on their way to object storage, as
+#: ``(pid, folder)`` (:func:`recording_staging_folder`).
+_STAGING: tuple[int, Path] | None = None
+
+
+def recording_staging_folder() -> Path:
+    """This process' private folder for recordings bound for object storage: made on
+    first use with :func:`tempfile.mkdtemp` (mode 0700, a name no other process has) and
+    removed when the process exits. A fixed shared folder of the temporary directory
+    would let other users read, replace or pre-empt a run's recording before it is
+    uploaded. A forked child makes its own."""
+    global _STAGING
+    pid = os.getpid()
+    if _STAGING is None or _STAGING[0] != pid:
+        import atexit
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix="energyflow-recordings-"))
+        atexit.register(_remove_staging, pid=pid, folder=folder)
+        _STAGING = (pid, folder)
+    return _STAGING[1]
+
+
+def _remove_staging(*, pid: int, folder: Path) -> None:
+    # Only by the process that made it (a forked child inherits the exit handlers).
+    if os.getpid() == pid:
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 class Store:
     """The results store at ``root`` (tables created on first write).
 
@@ -363,9 +394,7 @@ class Store:
         """Where a run's recording is written: below the root for a local store, below a
         local staging folder for object storage (:meth:`publish_recording` uploads it)."""
         if self.remote:
-            import tempfile
-
-            return Path(tempfile.gettempdir()) / "energyflow-recordings" / f"{run_id}.rrd"
+            return recording_staging_folder() / f"{run_id}.rrd"
         return Path(self.root) / "recordings" / f"{run_id}.rrd"
 
     def recording_location(self, name: str) -> str:
