@@ -72,8 +72,10 @@ def test_one_mass_chain_is_the_smd_bit_for_bit(design, x0):
     chain = execute_study(build_study(chain_config(
         chain=dict(masses=[1.0], stiffnesses=[1.0], dampings=[damping], actuators=[1]),
         ic={"x0": list(x0)}, design=design, horizon=4.0, samples=501)))
-    assert chain.ledger.names == ("mass_1", "spring_1", "damper_1", "force_1")
-    assert smd.ledger.names == ("mass", "spring", "damper", "force")
+    # No controller: no force source is listed (issue 25, item 10c).
+    force = () if design == "none" else ("force",)
+    assert chain.ledger.names == ("mass_1", "spring_1", "damper_1", *(f"{f}_1" for f in force))
+    assert smd.ledger.names == ("mass", "spring", "damper", *force)
     for name in ("a", "b"):
         assert np.array_equal(getattr(chain.study.model, name), getattr(smd.study.model, name)), name
     assert np.array_equal(chain.study.law.gain, smd.study.law.gain)
@@ -180,10 +182,12 @@ def test_chain_ledger_balances_and_its_allocation_matches_a_long_simulation(name
     result = execute_study(study)
     assert result.status == "ok", result.status_detail
     assert result.ledger.max_relative_residual < BALANCE_TOLERANCE
-    forces = [result.ledger.index(f"force_{a}") for a in CHAINS[name]["actuators"]]
     if design != "none":
         # Both actuators act.
+        forces = [result.ledger.index(f"force_{a}") for a in CHAINS[name]["actuators"]]
         assert all(np.abs(result.ledger.power_W[:, i]).max() > 0 for i in forces)
+    else:  # no controller: no force source is listed (issue 25, item 10c)
+        assert not any(n.startswith("force_") for n in result.ledger.names)
     allocation = result.allocation
     assert allocation is not None and allocation.balance_error() < 1e-9
     # The allocation's whole-transient totals against the exact ledger of a run long

@@ -136,6 +136,16 @@ def test_no_controller_lists_no_force_source(overrides):
     assert result.ledger.max_relative_residual < 1e-9
 
 
+def test_no_controller_refuses_a_supply_analysis_of_its_force_before_running():
+    from pipeline.energy.supply import SupplyError
+
+    with pytest.raises(SupplyError) as err:
+        build_study(compose_cfg("system=smd", "controller=none", "supply.enabled=true", "supply.channels=[force]"))
+    assert "\n" not in str(err.value) and "'force'" in str(err.value)
+    study = build_study(compose_cfg("system=smd", "controller=none"))
+    assert [p.name for p in study.parts.model.primitives] == [p.name for p in study.model.primitives]
+
+
 @pytest.mark.parametrize("overrides", [["system=chain"], ["system=smd"]])
 def test_with_a_controller_the_force_source_is_listed(overrides):
     result = execute_study(build_study(compose_cfg(*overrides, "sim.samples=41", "sim.horizon=2.0")))

@@ -12,7 +12,7 @@ import contextlib
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -290,8 +290,19 @@ def _checked_parts(plain: Mapping, *, tables_held: int = 1,
             f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
         )
     _check_controller(plain["controller"])
+    if _design(plain, plugin=plugin) == "none":
+        # No controller: the inputs stay zero, so their force sources carry no power and
+        # are not listed (after the conservation check, which holds for every input).
+        model = model.with_inputs_at_zero()
+        parts = replace(parts, model=model)
     _check_supply(plain, plugin=plugin, model=model)
     return plugin, parts, horizon, samples
+
+
+def _design(plain: Mapping, *, plugin) -> Any:
+    """The controller design a configuration asks for (``auto``: the system's default)."""
+    design = plain["controller"]["design"]
+    return plugin.default_design if design == "auto" else design
 
 
 def check_study(cfg: Any, *, tables_held: int = 1, recorded: bool | None = None) -> None:
@@ -338,7 +349,7 @@ def _build_study(plain: dict) -> Study:
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
     period = horizon / (samples - 1)
     ctl = plain["controller"]
-    design = plugin.default_design if ctl["design"] == "auto" else ctl["design"]
+    design = _design(plain, plugin=plugin)
     law = design_controller(
         design=design,
         model=model,
@@ -349,9 +360,6 @@ def _build_study(plain: dict) -> Study:
         discrete=ctl.get("discrete", True),
         force_limit=ctl.get("force_limit"),
     )
-    if law.design == "none":
-        # No controller: the inputs stay zero, so their force sources carry no power.
-        model = model.with_inputs_at_zero()
     loop = build_loop(model=model, law=law, period=period)
     loop_energy = LoopEnergy(loop)
     try:
