@@ -429,6 +429,24 @@ def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = 
                                f"(available: {', '.join(_available_options(group, dirs))})")
 
 
+def _refuse_empty_dict_overrides(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
+    """``key={}`` on a config group's node changes nothing: Hydra merges a dict override
+    into the dict there, so ``system.patches={}`` would keep the thesis' two patches.
+    Refuse it, naming the group's option that holds none when there is one
+    (``system/patches=none``)."""
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        if not sep or key.startswith("~") or value.replace(" ", "") != "{}":
+            continue
+        name = key.lstrip("+")
+        group = name.replace(".", "/")
+        if not any((folder / group).is_dir() for folder in dirs):
+            continue  # not a group's node: Hydra says what it makes of it
+        hint = (f"; for none, choose {group}=none" if any((folder / group / "none.yaml").is_file() for folder in dirs)
+                else f"; choose another {group} option or set its entries one by one")
+        raise BadInput(f"{override} changes nothing: Hydra merges a dict into what {name} holds{hint}")
+
+
 def _first_comment(path: Path, *, width: int = 96) -> str:
     """The opening comment of a YAML file as one line of at most ``width`` characters."""
     words: list[str] = []
@@ -803,7 +821,9 @@ def main(argv: list[str] | None = None) -> None:
         composed = None
         if not info:
             try:
-                _refuse_internal_options(overrides, config_dirs(config_dir, overrides=overrides))
+                dirs = config_dirs(config_dir, overrides=overrides)
+                _refuse_internal_options(overrides, dirs)
+                _refuse_empty_dict_overrides(overrides, dirs)
                 composed = validate(overrides, multirun=multirun, config_name=config_name, composer=composer,
                                     on_composed=start_workers if plain and multirun else None,
                                     config_dir=config_dir)

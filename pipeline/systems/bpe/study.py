@@ -36,7 +36,7 @@ from pipeline.energy.ledger import ChannelInfo, Ledger
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.energy.peaks import last_time_at_or_above, modal_path, ModalPath, signal_peak
 from pipeline.energy.signals import ConstantSourcePower, LinearSignal, QuadraticSignal
-from pipeline.systems.base import PostProcessed
+from pipeline.systems.base import PostProcessed, recorded_ic_name
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 from pipeline.systems.bpe import circuit as bpe_circuit
@@ -62,8 +62,8 @@ class BPEParts:
     circuit: bpe_circuit.CircuitSpec | None
     patch_names: tuple[str, ...]
     patches: tuple[PatchSpec, ...]
-    sensor: int
-    actuator: int
+    sensor: int | None  # None: a bare beam (no patches)
+    actuator: int | None
     settings: dict = field(default_factory=dict)
 
 
@@ -93,8 +93,10 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     sys_cfg = cfg["system"]
     beam = _spec(BeamSpec, sys_cfg["beam"], where="system.beam")
     names = list(sys_cfg["patches"])
-    if not names:
-        raise ModelError("system.patches must hold at least one patch")
+    if not names and sys_cfg["loop"] == "closed":
+        # The charge amplifier reads a sensor pair and drives an actuator pair.
+        raise ModelError("system.patches is empty: the closed loop needs its sensor and actuator patches "
+                         "(a bare beam is an open loop: add system.loop=open)")
     patches = tuple(_spec(PatchSpec, sys_cfg["patches"][n], where=f"system.patches.{n}") for n in names)
     mat_cfg = dict(sys_cfg["material"])
     voltage_limit = mat_cfg.pop("voltage_limit_per_thickness")
@@ -126,10 +128,12 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     params = bpe_circuit.structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
     loop_kind = sys_cfg["loop"]
     ccfg = sys_cfg["circuit"]
-    sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
-    actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
-    if sensor == actuator:
-        raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
+    sensor = actuator = None  # a bare beam (open loop, no patches) has neither
+    if names:
+        sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
+        actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
+        if sensor == actuator:
+            raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
     if loop_kind == "closed":
         circuit = _spec(
             bpe_circuit.CircuitSpec,
@@ -219,6 +223,12 @@ def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:
             "model_bytes": 8 * (8 * points * n + 12 * n * n)}
 
 
+#: The shipped options (``conf/ic/bpe_*.yaml``) and the key each sets the state by: a
+#: run of one whose state the other key set records that key as its ``ic``
+#: (:func:`pipeline.systems.base.recorded_ic_name`).
+IC_OPTION_CHOICES = {"bpe_section4_2": "tip_displacement", "bpe_beam2": "modal_displacement"}
+
+
 def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
     if "modal_displacement" not in ic:
         raise ModelError(f"ic {ic.get('name')!r} is not a BPE initial condition (use ic=bpe_...)")
@@ -238,7 +248,8 @@ def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure)
     if not np.all(np.isfinite(values)):
         raise ModelError("ic: modal values must be finite")
     x0 = bpe_circuit.initial_state(n_states=model.n_states, n_modes=n, modal_displacement=r, modal_velocity=rdot)
-    return x0, str(ic.get("name"))
+    choice = "tip_displacement" if tip is not None else "modal_displacement"
+    return x0, recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
 
 
 # --------------------------------------------------------------------- post-processing
@@ -430,13 +441,15 @@ def postprocess_bpe(*, parts: BPEParts, loop_energy: LoopEnergy, trajectory: Tra
                 "real_per_s": poles.real.ravel(),
                 "imag_rad_per_s": poles.imag.ravel(),
             }
-    else:
+    elif sensor is not None:
         # Open loop: the sensor's open-circuit voltage, v2 = -Theta_s^T r / C_p,s (BEAM2O.M).
         ss = bpe_circuit.open_loop_state_space(structure=structure, sensor=sensor)
         extra_states["sensor_open_circuit_voltage_V"] = z[:, : ss.c.shape[1]] @ ss.c[0]
 
     stages = settings["stages"]
-    if stages["bode"]:
+    if stages["bode"] and sensor is None:
+        notes.append("no frequency response: the beam has no patches (no sensor, no actuator)")
+    elif stages["bode"]:
         lo, hi = stages["bode_hz"]
         freq, mag = bpe_circuit.sensor_bode_magnitude(
             structure=structure, sensor=sensor, actuator=actuator,
