@@ -45,6 +45,27 @@ class CatalogError(Exception):
     """Bad input to a catalog command; its message is one line."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one line naming what is wrong (``error: python -m
+    pipeline.store list: argument --limit: ...``) and exit status 2, not its usage text.
+    Subcommands' parsers are made of the same class."""
+
+    def error(self, message: str):
+        print(f"error: {self.prog}: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _positive_int(text: str) -> int:
+    """A count that must be at least 1 (``--limit``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of runs (at least 1), got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1 (the number of runs shown), got {value}")
+    return value
+
+
 def _parse_value(text: str) -> Any:
     """A ``--where`` value: JSON (numbers, true/false, null) if it parses, else text."""
     try:
@@ -301,7 +322,7 @@ COMMANDS = {"list": cmd_list, "show": cmd_show, "diff": cmd_diff, "delete": cmd_
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m pipeline.store", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="python -m pipeline.store", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     def command(name: str, help: str, *, positional_root: bool = False) -> argparse.ArgumentParser:
@@ -318,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     for flag in ("system", "controller", "status", "sweep", "experiment"):
         p.add_argument(f"--{flag}")
     p.add_argument("--where", action="append", metavar="KEY=VALUE", help="any runs column (repeatable)")
-    p.add_argument("--limit", type=int)
+    p.add_argument("--limit", type=_positive_int, help="show the newest LIMIT runs (at least 1)")
     p = command("show", "one run")
     p.add_argument("run_id")
     p = command("diff", "two runs side by side")
