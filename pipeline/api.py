@@ -138,7 +138,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
         Bad input, with one line naming what is wrong; nothing is written.
     """
     from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.io.store import new_run_id, store_for_writing
+    from pipeline.io.store import check_store_id, new_run_id, store_for_writing
     from pipeline.study.build import InputError, build_study
     from pipeline.study.result import execute_study, recorded_overrides
 
@@ -158,6 +158,8 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     try:
         study = build_study(cfg)
         target = store_for_writing(study.config["store"]) if store is not None else None
+        if study.config.get("sweep_id") is not None:
+            check_store_id(str(study.config["sweep_id"]), what="sweep_id")
     except (*InputError, StoreError) as exc:
         raise ValueError(str(exc)) from None
     result = execute_study(study)

@@ -600,7 +600,7 @@ def _check_composed(cfg: Any, *, where: str) -> None:
     """Build the study of one composed configuration (no run), or BadInput."""
     from pipeline.cli.config import declared_type, unknown_keys
     from pipeline.io.schema import StoreError
-    from pipeline.io.store import store_for_writing
+    from pipeline.io.store import check_store_id, store_for_writing
     from pipeline.study.build import InputError, build_study
 
     unknown = unknown_keys(cfg)
@@ -608,6 +608,8 @@ def _check_composed(cfg: Any, *, where: str) -> None:
         raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
     try:
         store_for_writing(cfg.store)
+        if cfg.get("sweep_id") is not None:
+            check_store_id(str(cfg.sweep_id), what="sweep_id")  # it names the sweep's recording
     except StoreError as exc:
         raise BadInput(f"{exc}{where}") from None
     try:

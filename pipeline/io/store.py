@@ -32,7 +32,9 @@ import logging
 import os
 import random
 import re
+import stat
 import time
+import urllib.parse
 import uuid
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -73,6 +75,43 @@ SCAN_ATTEMPTS = 8
 DEFAULT_RETENTION_HOURS = 1
 
 _RUN_ID_TIME = re.compile(r"^(?:batch-)?(\d{8}T\d{6})-")
+
+#: The form of every id the store turns into a file name (run ids, and the batch, design
+#: and sweep ids that name a shared recording, ``recordings/<id>.rrd``): one name of
+#: letters, digits, ``.``, ``_`` and ``-`` that begins with a letter or a digit, so never
+#: ``..``, a hidden name, a path or an absolute path. Every id this code makes has it
+#: (:func:`new_run_id`, ``batch-<run id>``, ``design-<run id>``, a multirun's
+#: ``<time>-<hex>``), and so do the ids users give (``sweep_id=noise-sweep``).
+ID_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}"
+
+_ID = re.compile(ID_PATTERN)
+
+
+def is_store_id(value: object) -> bool:
+    """Whether ``value`` is an id of the form :data:`ID_PATTERN` (a text, never a path)."""
+    return isinstance(value, str) and _ID.fullmatch(value) is not None
+
+
+def check_store_id(value: object, *, what: str = "run id") -> str:
+    """``value`` if it is an id of the form :data:`ID_PATTERN`, else StoreError naming it.
+
+    A run id is data, read back from tables other writers share, never a path: an id of
+    another form is refused before it can name a file.
+    """
+    if not is_store_id(value):
+        raise StoreError(f"{what} {value!r} is not an id of this store (1 to 128 letters, digits, '.', '_' or "
+                         f"'-', beginning with a letter or digit; never a path)")
+    return value
+
+
+def recording_name(recording_path: object) -> str | None:
+    """The file name (``<id>.rrd``) of the recording a runs row's ``recording_path``
+    names, or None when it names none of the store's form (a foreign or malformed value
+    then names no file of the store)."""
+    if not isinstance(recording_path, str) or not recording_path.endswith(".rrd"):
+        return None
+    name = recording_path.replace("\\", "/").rsplit("/", 1)[-1]
+    return name if is_store_id(name.removesuffix(".rrd")) else None
 
 
 def new_run_id(*, now: datetime | None = None) -> str:
@@ -128,7 +167,37 @@ def check_root(root: str | os.PathLike) -> str:
             sub = path / name
             if os.path.lexists(sub) and not (sub.is_dir() and os.access(sub, os.W_OK | os.X_OK)):
                 raise StoreError(f"store.root {path} cannot be written: {sub} is not a writable directory")
+        foreign = _foreign_entries(path)
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+            raise StoreError(f"store.root {path} holds other files ({shown}) but no results store; give an empty "
+                             f"or new folder, or an existing store")
     return str(path)
+
+
+#: Entries of a store's root besides its tables: the recordings, and what a migration
+#: of a version-1 store leaves (its ``store.json``, the ``v1-backup`` folder).
+_STORE_ENTRIES = ("recordings", "store.json", "v1-backup")
+
+
+def _foreign_entries(path: Path) -> list[str]:
+    """The entries of an existing folder that keep a store from being made in it: none
+    when the folder is empty, or is a store already (a Delta table, or a version-1
+    store, which the version check then names); else its entries that are not a
+    store's own (hidden names do not count). A store's first writer creates its
+    folders one by one, so a folder of only those is one being made."""
+    try:
+        entries = sorted(e.name for e in os.scandir(path) if not e.name.startswith("."))
+    except OSError:
+        return []  # what cannot be listed is reported by the write that needs it
+    if not entries:
+        return []
+    own = {*table_names(), *_STORE_ENTRIES}
+    if any(name in own and os.path.isdir(path / name / "_delta_log") for name in entries):
+        return []
+    if (path / "store.json").is_file() or any((path / "runs").glob("*.parquet")):
+        return []
+    return [name for name in entries if name not in own]
 
 
 #: The stores this process has written to, by root and storage options (see
@@ -341,19 +410,45 @@ class Store:
 
         return pafs.PyFileSystem(DeltaStorageHandler(self.root, self.storage_options or None))
 
-    def _is_file(self, table: str, listed: str) -> bool:
-        """Whether a file delta-rs lists for ``table`` (a path relative to the table, or
-        an absolute one) is on disk."""
-        import pyarrow.fs as pafs
+    def confine(self, path: str) -> str:
+        """``path`` (relative to the root, ``/``-separated) if it names a place inside the
+        store, else StoreError naming why.
 
-        relative = listed.split(f"/{table}/", 1)[-1] if "/" in listed and not listed.startswith(table) else listed
-        try:
-            return self.filesystem.get_file_info(f"{table}/{relative}").type == pafs.FileType.File
-        except OSError:
-            return False
+        Only plain names: no ``..``, ``.``, empty or absolute part (pyarrow's
+        SubTreeFileSystem does not confine them). Locally, no folder on the way from the
+        root may be a symbolic link: the store never follows one (the root itself may
+        be one). The last part may be a link; removing it removes the link itself.
+        """
+        parts = path.split("/")
+        if not path or path.startswith("/") or "\\" in path or any(part in ("", ".", "..") for part in parts):
+            raise StoreError(f"{path!r} is not a path inside store {self.root}")
+        if not self.remote:
+            here = self._resolved_root
+            for part in parts[:-1]:
+                here = here / part
+                if here.is_symlink():
+                    raise StoreError(f"{path} is reached through {here}, a symbolic link; the store never follows one")
+        return path
+
+    @functools.cached_property
+    def _resolved_root(self) -> Path:
+        return Path(self.root).resolve()
 
     def remove_file(self, path: str) -> None:
-        """Delete ``path`` (relative to the root) if it is there."""
+        """Delete ``path`` (relative to the root) if it is there: the file, or a symbolic
+        link itself, never what it points to. A path that :meth:`confine` refuses is
+        left alone, with a warning."""
+        try:
+            self.confine(path)
+        except StoreError as exc:
+            log.warning("not removed: %s", exc)
+            return
+        if not self.remote:
+            try:
+                os.unlink(self._resolved_root / path)
+            except OSError:  # not there, or a folder (never removed)
+                pass
+            return
         try:
             self.filesystem.delete_file(path)
         except (FileNotFoundError, OSError):
@@ -361,19 +456,22 @@ class Store:
 
     def recording_path(self, run_id: str) -> Path:
         """Where a run's recording is written: below the root for a local store, below a
-        local staging folder for object storage (:meth:`publish_recording` uploads it)."""
+        local staging folder for object storage (:meth:`publish_recording` uploads it).
+        StoreError for an id that is not of the store's form (:func:`check_store_id`)."""
+        check_store_id(run_id, what="recording id")
         if self.remote:
             import tempfile
 
             return Path(tempfile.gettempdir()) / "energyflow-recordings" / f"{run_id}.rrd"
-        return Path(self.root) / "recordings" / f"{run_id}.rrd"
+        return Path(self.root) / self.confine(f"recordings/{run_id}.rrd")
 
     def recording_location(self, name: str) -> str:
         """Where the recording ``<name>.rrd`` is once published: a path, or a URI for
-        object storage."""
+        object storage. StoreError for a name that is not an id of the store's form."""
+        check_store_id(name, what="recording id")
         if self.remote:
-            return f"{self.root}/recordings/{name}.rrd"
-        return str(Path(self.root) / "recordings" / f"{name}.rrd")
+            return f"{self.root}/{self.confine(f'recordings/{name}.rrd')}"
+        return str(Path(self.root) / self.confine(f"recordings/{name}.rrd"))
 
     def publish_recording(self, local: Path) -> str:
         """The recording's place in the store (uploaded first for object storage)."""
@@ -574,7 +672,9 @@ class Store:
             raise
 
     def open_run(self, *, run_id: str) -> "RunWriter":
-        """A writer for one run (or batch) whose tables arrive piece by piece."""
+        """A writer for one run (or batch) whose tables arrive piece by piece
+        (StoreError for an id not of the store's form, :func:`check_store_id`)."""
+        check_store_id(run_id)
         self.ensure()
         return RunWriter(store=self, run_id=run_id)
 
@@ -651,8 +751,10 @@ class Store:
         if not self.remote and Path(self.root).is_dir():
             # A folder whose log has no first commit is a table whose creation was killed:
             # not a table (yet).
+            # A symbolic link to a table elsewhere is not one of the store's.
             names += sorted(p.name for p in Path(self.root).iterdir()
-                            if p.name not in names and (p / "_delta_log" / f"{0:020d}.json").is_file())
+                            if p.name not in names and not p.is_symlink()
+                            and (p / "_delta_log" / f"{0:020d}.json").is_file())
         return names
 
     def compact(self, *, target_bytes: int = 64 << 20) -> dict[str, int]:
@@ -805,29 +907,60 @@ class Store:
         every reader from then on), then their rows in the other tables and their
         recordings. Their files leave the disk at the next :meth:`vacuum`.
 
+        A recording is removed only when no runs row left names it: a multirun's or a
+        batch's one recording (``recordings/<sweep or batch id>.rrd``, which every run of
+        it names) stays until its last run is deleted. A run id that is not of the
+        store's form (a foreign writer's row) has its rows deleted like any other, but
+        names no file: no recording is looked for (a warning says so).
+
         Returns
         -------
         int
             Runs deleted.
         """
+        import pyarrow.dataset as ds
+
         self.check_version()
         ids = sorted(set(run_ids))
+        if not ids:
+            return 0
+        named = self.scan("runs", columns=["run_id", "recording_path"], filter=ds.field("run_id").isin(ids),
+                          run_ids=ids).to_pylist()
         gone = self.delete_rows("runs", ids)
         for name in self.existing_tables():
             if name != "runs":
                 self.delete_rows(name, ids)
-        for run_id in ids:
-            self.remove_file(f"recordings/{run_id}.rrd")
+        malformed = [run_id for run_id in ids if not is_store_id(run_id)]
+        if malformed:
+            log.warning("run id(s) %s are not ids of this store: their rows are deleted, no file is derived from "
+                        "them", ", ".join(repr(i) for i in malformed))
+        recordings = {f"{run_id}.rrd" for run_id in ids if is_store_id(run_id)}
+        recordings.update(n for n in (recording_name(row["recording_path"]) for row in named) if n is not None)
+        for name in sorted(recordings - self._named_recordings()):
+            self.remove_file(f"recordings/{name}")
         return gone
+
+    def _named_recordings(self) -> set[str]:
+        """The recording file names (``<id>.rrd``) the runs rows name: every row's
+        ``recording_path`` (a run's own, or the sweep's or batch's it belongs to), and
+        ``<run_id>.rrd`` of every run (its own recording, however its path was recorded)."""
+        rows = self.scan("runs", columns=["run_id", "recording_path"])
+        names = {f"{run_id}.rrd" for run_id in rows.column("run_id").to_pylist() if is_store_id(run_id)}
+        names.update(n for n in map(recording_name, rows.column("recording_path").to_pylist()) if n is not None)
+        return names
 
     def vacuum(self, *, retention_hours: int = DEFAULT_RETENTION_HOURS, dry_run: bool = False) -> dict[str, list[str]]:
         """Remove what no transaction needs: rows of runs that have no runs row (killed
         or deleted runs), then every file no version of a table within the retention
         window references (files replaced by compaction or deletes, a killed writer's
-        uncommitted files, stray and broken files), and recordings of runs that do not
-        exist. Only what is older than ``retention_hours`` goes: a running writer's
-        files and rows are younger. ``retention_hours=0`` is for a store no one is
-        writing to.
+        uncommitted files, stray and broken files), and recordings no runs row names.
+        Only what is older than ``retention_hours`` goes: a running writer's files and
+        rows are younger. ``retention_hours=0`` is for a store no one is writing to.
+
+        Nothing outside the store goes: a symbolic link inside a table folder or
+        ``recordings/`` is never followed (a linked file that no table references is
+        unlinked, the link alone; what a linked folder holds is left alone, with a
+        warning), and a path is never made from a run id of another form.
 
         Returns
         -------
@@ -855,36 +988,143 @@ class Store:
             dt = self.delta_table(name)
             if dt is None:
                 continue
-            # delta-rs lists files it removed before among the candidates again: report
-            # only those that are there.
-            candidates = dt.vacuum(retention_hours=retention_hours, dry_run=True, enforce_retention_duration=False,
-                                   full=True)
-            present = [c for c in candidates if self._is_file(name, c)]
-            if not dry_run and candidates:
-                dt.vacuum(retention_hours=retention_hours, dry_run=False, enforce_retention_duration=False, full=True)
-            out[name] = present
+            out[name] = self._remove_unreferenced(name, dt, retention_hours=retention_hours, cutoff=cutoff,
+                                                  dry_run=dry_run)
         out["recordings"] = self._vacuum_recordings(cutoff=cutoff, dry_run=dry_run)
         return out
 
-    def _vacuum_recordings(self, *, cutoff: datetime, dry_run: bool) -> list[str]:
+    def _unreferenced(self, table: str, dt, *, retention_hours: int, cutoff: datetime) -> tuple[list[str], list[str]]:
+        """The files of ``table`` that no version within the retention references and
+        that are older than ``cutoff`` (paths relative to the table's folder), and the
+        places left alone (symbolic links to folders, paths out of the store).
+
+        Object storage: delta-rs's full vacuum lists them. A local folder is listed here,
+        without following a symbolic link (delta-rs's listing follows links to folders:
+        it would offer what they hold, and fails on a loop); what the log still needs is
+        the current version's files and the files removed within the retention (delta-rs's
+        lite vacuum, which lists no folder, names those removed before the retention).
+        Hidden names (``_delta_log``, ``.`` or ``_`` at the start) are never candidates.
+        """
+        vacuum = functools.partial(dt.vacuum, dry_run=True, enforce_retention_duration=False)
+        if self.remote:
+            candidates = vacuum(retention_hours=retention_hours, full=True)
+            found, kept = [], []
+            for listed in candidates:
+                relative = listed.split(f"/{table}/", 1)[-1] if "://" in listed or listed.startswith("/") else listed
+                try:
+                    self.confine(f"{table}/{relative}")
+                    found.append(relative)
+                except StoreError:
+                    kept.append(relative)
+            return found, kept
+        tombstones = {urllib.parse.unquote(p) for p in vacuum(retention_hours=0, full=False)}
+        expired = tombstones if retention_hours == 0 else {
+            urllib.parse.unquote(p) for p in vacuum(retention_hours=retention_hours, full=False)}
+        needed = {urllib.parse.unquote(p) for p in _file_paths(dt, None)} | (tombstones - expired)
+        folder = self._resolved_root / table
+        if folder.is_symlink():
+            return [], ["its folder (a symbolic link)"]
+        if not folder.is_dir():
+            return [], []
+        found, kept = [], []
+        for here, dirs, files in os.walk(folder, followlinks=False):
+            base = Path(here).relative_to(folder).as_posix()
+            prefix = "" if base == "." else f"{base}/"
+            for name in list(dirs):
+                if name.startswith((".", "_")) or os.path.islink(os.path.join(here, name)):
+                    dirs.remove(name)  # never entered (a link to a folder: left alone, said)
+                    if not name.startswith((".", "_")):
+                        kept.append(f"{prefix}{name}")
+            for name in files:
+                relative = f"{prefix}{name}"
+                if name.startswith((".", "_")) or relative in needed:
+                    continue
+                try:
+                    modified = os.lstat(os.path.join(here, name)).st_mtime
+                except OSError:  # removed meanwhile
+                    continue
+                if modified < cutoff.timestamp():
+                    found.append(relative)
+        return sorted(found), kept
+
+    def _remove_unreferenced(self, table: str, dt, *, retention_hours: int, cutoff: datetime,
+                             dry_run: bool) -> list[str]:
+        """Remove the files of ``table`` that :meth:`_unreferenced` finds; those removed
+        (or, with ``dry_run``, that would be), relative to the table's folder. What is
+        left alone is said in one warning per table."""
         import pyarrow.fs as pafs
 
-        infos = self.filesystem.get_file_info(pafs.FileSelector("recordings", allow_not_found=True))
-        if not infos:
-            return []
-        known = set(self.scan("runs", columns=["run_id"]).column("run_id").to_pylist())
+        candidates, kept = self._unreferenced(table, dt, retention_hours=retention_hours, cutoff=cutoff)
         removed = []
-        for info in infos:
-            if info.type != pafs.FileType.File:
-                continue
-            run_id = info.base_name.removesuffix(".rrd")
-            mtime = info.mtime
-            old = mtime is None or mtime.replace(tzinfo=mtime.tzinfo or timezone.utc) < cutoff
-            if run_id not in known and old:
-                removed.append(info.path)
-                if not dry_run:
-                    self.remove_file(info.path)
+        for relative in candidates:
+            path = f"{table}/{relative}"
+            if self.remote:
+                # delta-rs lists files it removed before among the candidates again:
+                # only those there are reported.
+                try:
+                    if self.filesystem.get_file_info(path).type != pafs.FileType.File:
+                        continue
+                except OSError:
+                    continue
+            removed.append(relative)
+            if not dry_run:
+                self.remove_file(path)
+        if kept:
+            shown = ", ".join(kept[:3]) + (f" and {len(kept) - 3} more" if len(kept) > 3 else "")
+            log.warning("vacuum left %s of table %s alone: symbolic links to folders (never followed) or paths out of "
+                        "the store", shown, table)
         return removed
+
+    def _vacuum_recordings(self, *, cutoff: datetime, dry_run: bool) -> list[str]:
+        """Remove the files in ``recordings/`` that no runs row names (see
+        :meth:`_named_recordings`) and that are older than ``cutoff``; never a folder or
+        a link to one, never through a symbolic link (a link to a file is judged, and
+        removed, as itself)."""
+        entries = self._recording_entries()
+        if not entries:
+            return []
+        named = self._named_recordings()
+        removed = []
+        for name, mtime in entries:
+            if name in named or not mtime < cutoff:
+                continue
+            removed.append(f"recordings/{name}")
+            if not dry_run:
+                self.remove_file(f"recordings/{name}")
+        return removed
+
+    def _recording_entries(self) -> list[tuple[str, datetime]]:
+        """The files (and, locally, symbolic links to files or to nothing) directly in
+        ``recordings/``, each with its modification time (a link's own); none when the
+        folder is a symbolic link (a warning)."""
+        import pyarrow.fs as pafs
+
+        if self.remote:
+            infos = self.filesystem.get_file_info(pafs.FileSelector("recordings", allow_not_found=True))
+            out = []
+            for info in infos:
+                if info.type != pafs.FileType.File:
+                    continue
+                # No time given: taken as old (as a file from long ago).
+                mtime = info.mtime or datetime.fromtimestamp(0, timezone.utc)
+                out.append((info.base_name, mtime if mtime.tzinfo else mtime.replace(tzinfo=timezone.utc)))
+            return out
+        folder = self._resolved_root / "recordings"
+        if folder.is_symlink():
+            log.warning("vacuum left %s alone: it is a symbolic link, which the store never follows", folder)
+            return []
+        if not folder.is_dir():
+            return []
+        out = []
+        for entry in os.scandir(folder):
+            if entry.is_dir():  # a folder, or a link to one: never entered, never removed
+                continue
+            try:
+                mtime = entry.stat(follow_symlinks=False).st_mtime
+            except OSError:  # removed meanwhile
+                continue
+            out.append((entry.name, datetime.fromtimestamp(mtime, timezone.utc)))
+        return out
 
 
 def _s3_filesystem(options: Mapping[str, str]):
@@ -1029,6 +1269,7 @@ class RunWriter:
         runs_file = None
         committed: list[str] = []
         try:
+            _check_ids(runs)
             actions = {name: data.close() for name, data in self._files.items()}
             # The tables' commits are independent and wait mostly on the file system and
             # on delta-rs, outside the GIL: side by side (the runs rows still come last).
@@ -1071,6 +1312,18 @@ class RunWriter:
         for data in self._files.values():
             data.discard()
         self._files.clear()
+
+
+def _check_ids(runs: pa.Table) -> None:
+    """StoreError unless every runs row's ``run_id`` (and ``batch_id`` and ``sweep_id``,
+    where given) is an id of the store's form: ids name files (recordings), so none that
+    could be a path is ever written."""
+    for column, what in (("run_id", "run id"), ("batch_id", "batch id"), ("sweep_id", "sweep id")):
+        if column not in runs.column_names:
+            continue
+        for value in pc.unique(runs.column(column).cast(pa.string())).to_pylist():
+            if value is not None or column == "run_id":
+                check_store_id(value, what=what)
 
 
 def _reconcile_runs(dt, runs: pa.Table) -> tuple[pa.Table, list[pa.Field]]:
@@ -1119,4 +1372,5 @@ def _same_type(stored: pa.DataType, given: pa.DataType) -> bool:
 
 
 __all__ = ["Store", "RunWriter", "new_run_id", "run_id_time", "check_root", "is_uri", "StoreError",
-           "DESCRIPTION", "DEFAULT_RETENTION_HOURS", "store_for_writing"]
+           "DESCRIPTION", "DEFAULT_RETENTION_HOURS", "store_for_writing", "ID_PATTERN", "is_store_id",
+           "check_store_id", "recording_name"]
