@@ -24,7 +24,8 @@ from pipeline.systems.bpe import circuit as cc
 from pipeline.io.schema import ALLOCATION_SCHEMA
 from pipeline.energy.allocation import AllocationError, compute_allocation, energy_norm, extreme_initial_conditions
 from pipeline.core.lyapunov import solve_continuous_energy
-from pipeline.control.designs import FeedbackLaw, design_controller
+from pipeline.control.base import FeedbackLaw
+from pipeline.control.designs import design_controller
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.ledger import compute_ledger
 from pipeline.energy.loop_energy import LoopEnergy
@@ -46,7 +47,7 @@ FIG4_4_X0 = np.array([-1.0, -0.5])
 # ---------------------------------------------------------------------------- helpers
 def smd_loop(*, design: str, zeta: float, discrete: bool = True, force_limit: float | None = None):
     model = build_smd(mass=1.0, stiffness=1.0, zeta=zeta)
-    law = design_controller(design=design, model=model, period=SMD_PERIOD, discrete=discrete,
+    law = design_controller(design=design, model=model, period=SMD_PERIOD, settings={"discrete": discrete},
                             force_limit=force_limit)
     return build_loop(model=model, law=law, period=SMD_PERIOD)
 

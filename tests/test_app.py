@@ -265,7 +265,11 @@ def test_a_run_imports_only_what_it_uses(tmp_path):
 def test_help_lists_the_projects_groups_and_experiments_not_internal_schemas(capsys):
     main(["--help"])
     text = capsys.readouterr().out
-    assert "system: bpe, chain, smd" in text and "controller: auto, dlqr, energy_lqr, lqr, none, place" in text
+    from pipeline.control.designs import registry
+
+    assert "system: bpe, chain, smd" in text
+    # Every registered design (and auto, the system's choice), whoever added it.
+    assert f"controller: {', '.join(sorted(['auto', *registry()]))}" in text
     assert "_schema" not in text
     for path in (CONF_DIR / "experiment").glob("*.yaml"):
         assert f"  {path.stem} " in text

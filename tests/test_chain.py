@@ -17,7 +17,8 @@ import scipy.linalg
 
 from analysis.loaders import load_runs, load_states, load_totals
 from pipeline.cli.app import main
-from pipeline.control.designs import DESIGNS, ControllerError, design_controller, discretize_zoh, energy_weight
+from pipeline.control.base import ControllerError, discretize_zoh, energy_weight
+from pipeline.control.designs import design_controller, registry
 from pipeline.core.primitives import Kind, ModelError, check_conservation
 from pipeline.energy.allocation import extreme_initial_conditions
 from pipeline.study.build import build_study
@@ -226,20 +227,21 @@ def test_extreme_initial_conditions_of_each_source(name):
 
 # --------------------------------------------------------------------------- designs
 def test_design_table_and_an_unknown_design():
-    assert set(DESIGNS) == set(ALL_DESIGNS)
+    # The thesis' designs are registered; the message names every registered one.
+    assert set(ALL_DESIGNS) <= set(registry())
     model = build_chain(masses=[1.0, 1.0], stiffnesses=[1.0, 1.0], zeta=0.1, actuators=[1, 2])
     with pytest.raises(ControllerError) as info:
         design_controller(design="hinf", model=model, period=PERIOD)
     message = str(info.value)
     assert "\n" not in message and "'hinf'" in message
-    assert all(name in message for name in ALL_DESIGNS)
+    assert all(name in message for name in registry())
 
 
 @pytest.mark.parametrize("r", [0.5, 3.0])
 def test_dlqr_with_two_inputs_weights_them_with_r_times_identity(r):
     model = build_chain(masses=[1.0, 2.0, 0.5], stiffnesses=[2.0, 1.0, 1.5], dampings=[0.4, 0.3, 0.5],
                         actuators=[1, 3])
-    law = design_controller(design="dlqr", model=model, period=PERIOD, r=r)
+    law = design_controller(design="dlqr", model=model, period=PERIOD, settings={"r": r})
     phi, gamma = discretize_zoh(a=model.a, b=model.b, period=PERIOD)
     rmat = r * np.eye(2)
     p = scipy.linalg.solve_discrete_are(phi, gamma, np.eye(6), rmat)
@@ -276,7 +278,8 @@ def test_place_default_on_a_free_floating_chain_moves_its_rigid_mode_to_minus_on
 def test_place_with_too_many_far_poles_for_one_input_is_refused():
     model = build_chain(masses=[1.0, 1.25, 1.5, 1.75, 2.0], stiffnesses=[1.0] * 5, zeta=0.05, actuators=[3])
     with pytest.raises(ControllerError, match="cannot be placed accurately"):
-        design_controller(design="place", model=model, period=PERIOD, poles=list(-np.arange(1.0, 11.0)))
+        design_controller(design="place", model=model, period=PERIOD,
+                          settings={"poles": list(-np.arange(1.0, 11.0))})
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [

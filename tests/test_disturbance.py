@@ -26,8 +26,8 @@ BALANCE_RTOL = 1e-9
 def smd_loop(*, design: str, zeta: float = 0.15, mass: float = 1.0, stiffness: float = 1.0,
              period: float = 0.008):
     model = build_smd(mass=mass, stiffness=stiffness, zeta=zeta)
-    law = design_controller(design=design, model=model, period=period, q=None, r=1.0, poles=None,
-                            discrete=True, force_limit=None)
+    law = design_controller(design=design, model=model, period=period,
+                            settings={"q": None, "r": 1.0, "poles": None, "discrete": True}, force_limit=None)
     inputs = DisturbanceInputs(names=("mass",), matrix=np.array([[0.0], [1.0 / mass]]),
                                velocity=np.array([[0.0, 1.0]]))
     return build_loop(model=model, law=law, period=period), inputs
@@ -319,8 +319,8 @@ def test_extreme_noise_directions_bound_every_direction():
     model = chain_model(spec)
     parts = SystemParts(model=model, x0=np.zeros(6), ic_name="x", context=spec)
     inputs = CHAIN.disturbance_inputs(cfg={}, parts=parts).select(["mass_2", "mass_3"])
-    law = design_controller(design="dlqr", model=model, period=0.01, q=None, r=1.0, poles=None, discrete=True,
-                            force_limit=None)
+    law = design_controller(design="dlqr", model=model, period=0.01,
+                            settings={"q": None, "r": 1.0, "poles": None, "discrete": True}, force_limit=None)
     loop = build_loop(model=model, law=law, period=0.01)
     ext = extreme_disturbance_directions(loop=loop, inputs=inputs, primitive=Kind.SOURCE)
     assert ext.smallest_share < ext.largest_share

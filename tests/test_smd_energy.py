@@ -21,7 +21,8 @@ from tests.conftest import smd_config
 def smd_ledger(*, design="dlqr", zeta=0.15, x0=(0.1, 0.0), samples=501, horizon=4.0, **ctl):
     model = build_smd(mass=1.0, stiffness=1.0, zeta=zeta)
     period = horizon / (samples - 1)
-    law = design_controller(design=design, model=model, period=period, **ctl)
+    force_limit = ctl.pop("force_limit", None)
+    law = design_controller(design=design, model=model, period=period, settings=ctl, force_limit=force_limit)
     loop = build_loop(model=model, law=law, period=period)
     traj = simulate_loop(loop=loop, x0=np.asarray(x0, float), samples=samples)
     return loop, traj, compute_ledger(loop_energy=LoopEnergy(loop), trajectory=traj)
@@ -94,7 +95,7 @@ def test_other_designs_close_their_balance(design):
 
 
 def test_energy_lqr_weights_stored_energy():
-    from pipeline.control.designs import energy_weight
+    from pipeline.control.base import energy_weight
 
     model = build_smd(mass=2.0, stiffness=5.0, zeta=0.1)
     assert np.allclose(energy_weight(model), 0.5 * np.diag([5.0, 2.0]))

@@ -20,18 +20,6 @@ from pipeline.io.schema import DEFAULT_STORE_ROOT
 
 
 @dataclass
-class ControllerConfig:
-    """Full-state feedback design (see :mod:`pipeline.controllers`)."""
-
-    design: str = MISSING  # auto | dlqr | place | lqr | energy_lqr | none
-    q: Optional[list[float]] = None  # diagonal state weight; identity when null
-    r: float = 1.0  # input weight [1/N^2]
-    poles: Optional[list[float]] = None  # s-plane poles for place [1/s]
-    discrete: bool = True  # energy_lqr: sampled (dlqr) or continuous (lqr)
-    force_limit: Optional[float] = None  # saturation of the held force [N]
-
-
-@dataclass
 class SimConfig:
     """Time grid: ``samples`` instants from 0 to ``horizon`` inclusive."""
 
@@ -170,7 +158,8 @@ class DisturbanceConfig:
 @dataclass
 class Config:
     system: Any = MISSING
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    # Typed by the group's controller_schema (pipeline.control.designs.settings_schema).
+    controller: Any = MISSING
     ic: Any = MISSING
     sim: SimConfig = field(default_factory=SimConfig)
     store: StoreConfig = field(default_factory=StoreConfig)
@@ -184,10 +173,12 @@ class Config:
 
 
 def register_configs() -> None:
-    """Register the schemas with Hydra's ConfigStore (idempotent): the study's own, and
-    every registered system's ``<name>_schema`` and ``<name>_ic_schema``."""
+    """Register the schemas with Hydra's ConfigStore (idempotent): the study's own,
+    every registered system's ``<name>_schema`` and ``<name>_ic_schema``, and the
+    ``controller_schema`` of the registered designs."""
     from hydra.core.config_store import ConfigStore
 
+    from pipeline.control.designs import settings_schema
     from pipeline.systems import registry
 
     cs = ConfigStore.instance()
@@ -195,7 +186,7 @@ def register_configs() -> None:
     for name, system in registry().items():
         cs.store(group="system", name=f"{name}_schema", node=system.config_schema)
         cs.store(group="ic", name=f"{name}_ic_schema", node=system.ic_schema)
-    cs.store(group="controller", name="controller_schema", node=ControllerConfig)
+    cs.store(group="controller", name="controller_schema", node=settings_schema())
     cs.store(group="sim", name="sim_schema", node=SimConfig)
     cs.store(group="store", name="store_schema", node=StoreConfig)
     cs.store(group="recording", name="recording_schema", node=RecordingConfig)

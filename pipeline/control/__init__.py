@@ -1,2 +1,4 @@
-"""Control: full-state-feedback designs (``dlqr``, ``place``, ``lqr``, ``energy_lqr``, ``none``)
-as a table of design functions returning a :class:`~pipeline.control.designs.FeedbackLaw`."""
+"""Control: feedback designs as plug-ins, one module per design under
+:mod:`pipeline.control.designs` (found by :func:`pipeline.control.designs.registry`), and
+what they share in :mod:`pipeline.control.base` (the
+:class:`~pipeline.control.base.FeedbackLaw` every design returns)."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.control.designs import FeedbackLaw
+from pipeline.control.base import FeedbackLaw
 from pipeline.core.expm import balance_generator, balanced_expm
 from pipeline.core.primitives import PlantModel
 

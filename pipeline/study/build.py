@@ -17,7 +17,8 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from pipeline.control.designs import ControllerError, FeedbackLaw, design_controller
+from pipeline.control.base import ControllerError, FeedbackLaw
+from pipeline.control.designs import SHARED_KEYS, design_controller
 from pipeline.core.primitives import ModelError, PlantModel, check_conservation
 from pipeline.dynamics.loop import Loop, build_loop
 from pipeline.dynamics.simulate import SimulationError
@@ -339,16 +340,10 @@ def _build_study(plain: dict) -> Study:
     period = horizon / (samples - 1)
     ctl = plain["controller"]
     design = plugin.default_design if ctl["design"] == "auto" else ctl["design"]
-    law = design_controller(
-        design=design,
-        model=model,
-        period=period,
-        q=ctl.get("q"),
-        r=ctl.get("r", 1.0),
-        poles=ctl.get("poles"),
-        discrete=ctl.get("discrete", True),
-        force_limit=ctl.get("force_limit"),
-    )
+    # The design takes its own settings from the block (pipeline.control.designs).
+    settings = {key: value for key, value in ctl.items() if key not in SHARED_KEYS}
+    law = design_controller(design=design, model=model, period=period, settings=settings,
+                            force_limit=ctl.get("force_limit"))
     loop = build_loop(model=model, law=law, period=period)
     loop_energy = LoopEnergy(loop)
     try:

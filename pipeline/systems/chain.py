@@ -33,7 +33,7 @@ The chain of one mass is the spring-mass-damper: ``masses=[m]``, ``stiffnesses=[
 Controllers: every design of :mod:`pipeline.control.designs`, with one input per
 actuator (``R = r I``). ``place`` needs ``2n`` poles; ``controller.poles=null`` gives the
 default, every mode kept at its natural frequency and damped to a damping ratio of at
-least 0.7 (:func:`pipeline.control.designs.default_poles`).
+least 0.7 (:func:`pipeline.control.designs.place.default_poles`).
 
 Initial conditions (:class:`ChainInitialConfig`, ``conf/ic/chain*.yaml``), released at
 rest unless ``x0`` gives the velocities: ``mode`` and ``amplitude`` (undamped mode shape

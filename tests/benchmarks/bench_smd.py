@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from pipeline.control.designs import discretize_zoh
+from pipeline.control.base import discretize_zoh
 from pipeline.energy.thesis_method import thesis_smd_energy
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
