@@ -56,7 +56,8 @@ class Proc:
                 self._rc = self.popen.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
                 self.kill()
-                raise AssertionError(f"timed out after {timeout} s: {' '.join(self.args)}\n{self.stderr[-3000:]}")
+                raise AssertionError(
+                    f"timed out after {timeout} s: {' '.join(self.args)}\n{self.stderr[-3000:]}") from None
         return self._rc
 
     def kill(self) -> None:

@@ -285,6 +285,6 @@ def test_an_internal_schema_given_as_an_option_is_refused(args, group, tmp_path,
         main([*args, f"store.root={tmp_path / 'store'}"])
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"error: unknown option '") and f"for config group '{group}' (available: " in err
+    assert err.startswith("error: unknown option '") and f"for config group '{group}' (available: " in err
     assert "_schema" not in err.split("(available:")[1]
     assert not (tmp_path / "store").exists()

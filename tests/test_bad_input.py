@@ -138,7 +138,8 @@ def test_every_batch_point_is_checked_with_one_compose_and_two_full_builds(monke
     ({"values": None, "linspace": [101, 300, 3]}, "batch point 2 of 3 (sim.samples=200.5): sim.samples takes whole numbers"),
     ({"values": None, "linspace": [0, 1, 2.5]}, "batch.linspace count must be a whole number >= 1, got 2.5"),
     ({"values": None, "linspace": [0, float("inf"), 2]}, "batch.linspace start and stop must be finite numbers, got [0, inf, 2]"),
-    ({"values": [101, float("nan")], "linspace": None}, "batch point 2 of 2 (sim.samples=nan): batch points must be finite numbers"),
+    ({"values": [101, float("nan")], "linspace": None},
+     "batch point 2 of 2 (sim.samples=nan): batch points must be finite numbers"),
 ])
 def test_batch_points_take_the_swept_key_type(values, message):
     from pipeline.cli.batch import batch_points

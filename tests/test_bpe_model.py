@@ -540,7 +540,7 @@ def test_opamp_output_rows_are_the_terminal_voltage_and_current(structure, circu
     x_minus, x_mid, x_plus = (scipy.linalg.expm(loop.a * s) @ x0 for s in (t - h, t, t + h))
     dx = (x_plus - x_minus) / (2 * h)
     port = loop.primitive("opamp_output")
-    v, v1, v2 = x_mid[8] / c.n_ratio, x_mid[8], x_mid[9]
+    v, v2 = x_mid[8] / c.n_ratio, x_mid[9]
     assert port.effort @ x_mid == pytest.approx(v, rel=1e-12)
     actuator_current = structure.coupling[:, 0] @ x_mid[4:8] + structure.capacitance[0, 0] * dx[8]
     into_node_b = c.n_ratio * actuator_current

@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from analysis.loaders import load_runs
 from pipeline.io.recording import entity_name, magnitude_groups, point_label, quiet

@@ -16,7 +16,7 @@ import pytest
 
 from analysis.loaders import load_ledger, load_runs, load_states, load_totals
 from pipeline.io.store import Store
-from tests.conftest import ROOT, run_cli
+from tests.conftest import run_cli
 
 
 def check_store_whole(root: Path) -> pd.DataFrame:

@@ -18,7 +18,7 @@ run's ``status`` and ``status_detail`` say why.
 from __future__ import annotations
 
 import json
-from typing import Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -29,6 +29,9 @@ from pipeline.core.primitives import Kind
 from pipeline.energy.allocation import EnergyAllocation, allocation_from_frame
 from pipeline.io.schema import runs_schema, table_schema
 from pipeline.study.result import StudyResult, recorded_config
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _is_list(kind: pa.DataType) -> bool:

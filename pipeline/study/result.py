@@ -2,7 +2,8 @@
 
 :func:`build_study` turns a resolved configuration into plain objects and validates
 all of it (it raises on bad input before any work); :func:`execute_study` simulates
-and computes the ledger; :class:`StudyResult` knows how to become plain columns (and :mod:`pipeline.io.tables` makes the store's tables of them).
+and computes the ledger; :class:`StudyResult` knows how to become plain columns (and
+:mod:`pipeline.io.tables` makes the store's tables of them).
 Nothing here touches the file system.
 """
 

@@ -15,7 +15,6 @@ figure at 4 s. Absolute times are labelled as such.
 from __future__ import annotations
 
 import os
-import time
 
 import control as ct
 import numpy as np

@@ -7,7 +7,6 @@ method's energy error against the exact figure. Absolute times are labelled as s
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
