@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test bench figures dist clean-outputs venv constraints
+.PHONY: run test lint bench figures dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,17 @@ run: $(RUN_STAMP)
 # The suite's modules spread over TEST_WORKERS processes (pytest-xdist), each module whole.
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+
+# ruff over the tree, the rules of pyproject.toml's [tool.ruff] (no formatting); CI runs
+# it before make test. The lint extra is ruff alone, pinned.
+LINT_STAMP := $(VENV)/.installed-lint
+
+$(LINT_STAMP): pyproject.toml $(RUN_STAMP)
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[lint]'
+	touch $(LINT_STAMP)
+
+lint: $(LINT_STAMP)
+	$(BIN)/python -m ruff check .
 
 bench: $(TEST_STAMP)
 	$(BIN)/python -m pytest tests/benchmarks -q -s -o python_files='bench_*.py' --benchmark-enable --benchmark-columns=min,mean,rounds $(PYTEST_ARGS)
