@@ -1,4 +1,4 @@
-"""``python -m pipeline``: the Hydra app (see :mod:`pipeline.app`)."""
+"""``python -m pipeline``: the Hydra app (see :mod:`pipeline.cli.app`)."""
 
 from pipeline.cli.app import main
 

@@ -1,7 +1,7 @@
 """Tests of the energy allocation: whole-transient energies as quadratic forms of x0.
 
 Every allocation is checked against the project's own simulation (the exact ledger,
-:mod:`pipeline.ledger`): its whole-transient totals ``total_J`` and, over a long
+:mod:`pipeline.energy.ledger`): its whole-transient totals ``total_J`` and, over a long
 horizon, the accumulated interval energies. For the sampled SMD loops the ledger's
 interval energies come from Van Loan's block exponential, independent of any Lyapunov
 equation. For the stiff BPE loop the ledger's own Lyapunov solutions are the less

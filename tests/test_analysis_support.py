@@ -1,4 +1,4 @@
-"""Stores for the analysis tests, made in-process by :func:`pipeline.app.run`.
+"""Stores for the analysis tests, made in-process by :func:`pipeline.cli.app.run`.
 
 SMD runs take the plain-dict configuration of ``tests/conftest.py``; BPE runs are the
 named experiments composed by Hydra from ``conf/`` (their configuration has many

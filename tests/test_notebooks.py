@@ -1,7 +1,7 @@
 """The notebooks in ``analysis/notebooks/``: committed without outputs, and each runs end to end.
 
 Every notebook reads its store from ``$ENERGYFLOW_STORE`` (first code cell). The
-execution tests build a small store in-process with :func:`pipeline.app.run` (the
+execution tests build a small store in-process with :func:`pipeline.cli.app.run` (the
 helpers of ``tests/test_analysis_support.py``): two ``fig4_1`` runs (the notebook must
 pick the later), one ``fig4_4`` run, a seven-point zeta sweep tagged ``zeta_sweep``,
 the small sweeps of the other studies (``tests/test_sweep_figures.py``'s store: four

@@ -122,7 +122,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     Parameters
     ----------
     cfg : DictConfig or mapping
-        Shaped like :class:`pipeline.config.Config`.
+        Shaped like :class:`pipeline.cli.config.Config`.
     extra_meta : dict, optional
         More runs-table fields (``rerun_of``).
 

@@ -317,7 +317,7 @@ class _Brackets:
     ``raise_level``: a peak search (``level`` is the best value so far and rises with
     every point evaluated); otherwise a band search for the *last* point at or above a
     fixed threshold, where everything before the latest such point found so far
-    (:attr:`last_above`) is dropped too.
+    (``last_above``) is dropped too.
     """
 
     def __init__(self, *, on: _OnPath, intervals: np.ndarray, curvature: "_Curvature", m: int, h: float,

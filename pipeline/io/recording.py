@@ -316,7 +316,7 @@ def write_recording(
     application_id: str = "energyflow",
     live: str | None = None,
 ) -> Path:
-    """Write the recording of a :class:`pipeline.study.StudyResult` to ``path``.
+    """Write the recording of a :class:`~pipeline.study.result.StudyResult` to ``path``.
 
     Parameters
     ----------

@@ -1,9 +1,9 @@
 """Arrow tables of the store from a run's plain columns (:mod:`pipeline.core.columns`).
 
-A run's tables (:meth:`pipeline.study.StudyResult.to_columns`) are first dicts of
+A run's tables (:meth:`~pipeline.study.result.StudyResult.to_columns`) are first dicts of
 columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
 :class:`Nullable` (floats whose NaN is stored as null). :func:`build_table` makes a
-pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
+pyarrow table of a pinned schema from one such dict; :func:`~pipeline.core.columns.concat_columns` joins the
 dicts of many runs first, which is what a batch does for each row group (one arrow
 conversion per column and chunk of points instead of one per point: the conversions'
 fixed cost was a fifth of a batch point's time).

@@ -1,8 +1,8 @@
 """One study: a model, a controller and an initial condition, simulated and accounted.
 
 :func:`build_study` turns a resolved configuration into plain objects and validates
-all of it (it raises on bad input before any work); :func:`execute_study` simulates
-and computes the ledger; :class:`StudyResult` knows how to become the store's tables.
+all of it (it raises on bad input before any work); :func:`~pipeline.study.result.execute_study` simulates
+and computes the ledger; :class:`~pipeline.study.result.StudyResult` knows how to become the store's tables.
 Nothing here writes to the file system (the size guard reads the available memory).
 """
 
@@ -332,7 +332,7 @@ def build_study(cfg: Any) -> Study:
     Parameters
     ----------
     cfg : DictConfig or mapping
-        A resolved configuration shaped like :class:`pipeline.config.Config`.
+        A resolved configuration shaped like :class:`pipeline.cli.config.Config`.
 
     Raises
     ------

@@ -1,6 +1,6 @@
 """One study: a model, a controller and an initial condition, simulated and accounted.
 
-:func:`build_study` turns a resolved configuration into plain objects and validates
+:func:`~pipeline.study.build.build_study` turns a resolved configuration into plain objects and validates
 all of it (it raises on bad input before any work); :func:`execute_study` simulates
 and computes the ledger; :class:`StudyResult` knows how to become plain columns (and
 :mod:`pipeline.io.tables` makes the store's tables of them).
@@ -141,7 +141,7 @@ class StudyResult:
 
     # ----------------------------------------------------------------- tables
     def totals_columns(self, *, run_id: str) -> dict:
-        """The ``totals`` table as columns (:mod:`pipeline.columns`)."""
+        """The ``totals`` table as columns (:mod:`pipeline.core.columns`)."""
         led = self.ledger
         w0 = led.initial_energy_J
         names = led.names
@@ -222,7 +222,7 @@ class StudyResult:
 
     def ledger_columns(self, *, run_id: str) -> dict:
         """The whole ledger table as columns (one row per kept sample and primitive,
-        primitive-major); the same rows as :meth:`ledger_batches`, in one go (faster
+        primitive-major); the same rows as :func:`~pipeline.io.tables.ledger_batches`, in one go (faster
         for the short runs of a batch)."""
         led = self.ledger
         idx = self.kept_samples
@@ -245,7 +245,7 @@ class StudyResult:
         }
 
     def states_columns(self, *, run_id: str) -> dict:
-        """The whole states table as columns (see :meth:`states_batches`)."""
+        """The whole states table as columns (see :func:`~pipeline.io.tables.states_batches`)."""
         model = self.study.model
         idx = self.kept_samples
         s = self.trajectory.z[idx] @ self.study.loop.signal_map.T
@@ -325,7 +325,7 @@ class StudyResult:
 
     def to_columns(self, *, run_id: str) -> dict[str, dict]:
         """The ledger, totals, states and allocation tables as columns
-        (:mod:`pipeline.columns`; a batch joins many runs' before converting)."""
+        (:mod:`pipeline.core.columns`; a batch joins many runs' before converting)."""
         columns = {
             "ledger": self.ledger_columns(run_id=run_id),
             "totals": self.totals_columns(run_id=run_id),
