@@ -26,7 +26,10 @@ SWEEP_LINE = re.compile(r"^sweep (\S+): (\d+) runs in ", re.M)
 #: The summary line of a batch.
 BATCH_LINE = re.compile(r"^batch (\S+): (\d+) points of ", re.M)
 
-#: The exit-time abort of delta-rs' pyarrow engine (../shared/PITFALLS.md).
+#: What stderr shows when a process aborts at exit after reading through delta-rs's
+#: pyarrow engine (``terminate called without an active exception``, exit status 134,
+#: after its results are printed; delta-rs #2184). The store reads the data files the
+#: log lists with pyarrow directly to avoid it; the store tests check no CLI does.
 ABORT_TEXT = "terminate called"
 
 

@@ -17,8 +17,8 @@ run must
 - (BPE) have a transformer that conserves power at every sample.
 
 The examples are derandomised and no example database is used, so every run of the
-suite checks the same cases. Known bugs found by these properties are pinned by the
-``xfail(strict=True)`` tests at the end, with minimal reproductions.
+suite checks the same cases. Bugs these properties found, since fixed, are kept as
+regression tests at the end, each a minimal reproduction.
 """
 
 from __future__ import annotations
@@ -51,8 +51,8 @@ BALANCE_TOLERANCE = 1e-9
 #: BPE loops near their stability limit pass 1e4-1e5 times the initial energy through
 #: the op-amp source; rounding then scales with that circulation, so the BPE balance is
 #: checked against 1e-9 W0 + CIRCULATION_ROUNDING * (gross source energy). For the
-#: thesis-like loops the second term is negligible. (The strict 1e-9 W0 bound fails
-#: near the limit: see test_bpe_balance_closes_near_the_stability_limit.)
+#: thesis-like loops the second term is negligible. (The strict 1e-9 W0 bound is
+#: checked at N = -240 by test_bpe_balance_closes_near_the_stability_limit.)
 CIRCULATION_ROUNDING = 1e-11
 #: Rounding allowed on monotonicity / sign checks, relative to the energy scale.
 ROUNDING = 1e-12
@@ -64,8 +64,8 @@ ROUNDING = 1e-12
 SMD_QUADRATURE_TOLERANCE = 1e-10
 BPE_QUADRATURE_TOLERANCE = 1e-6
 #: Sampled SMD loops are drawn only where the plant decays by at most e^-5 per period
-#: (max |Re eig(A)| T <= 5); beyond that the ledger's Van Loan integrator loses
-#: accuracy or refuses the loop (known bugs, pinned by the xfail tests below).
+#: (max |Re eig(A)| T <= 5). Longer periods, where the ledger's Van Loan integrator
+#: once lost accuracy or refused the loop, are the regression tests at the end.
 STIFF_SAMPLED_LIMIT = 5.0
 
 GAUSS_NODES, GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(10)
@@ -291,7 +291,8 @@ def test_smd_ledger_properties(cfg):
     assert_signs_and_monotonicity(led)
     assert_matches_quadrature(result, tolerance=SMD_QUADRATURE_TOLERANCE)
     # An open loop with 0 < zeta < 1e-12 decays on a time scale the Lyapunov solve cannot
-    # resolve: see test_totals_of_a_barely_damped_open_loop_balance (xfail, a known bug).
+    # resolve: it is marginal, with no whole-transient totals
+    # (test_totals_of_a_barely_damped_open_loop_balance).
     if result.stable and not (design == "none" and zeta < 1e-12):
         assert_totals_balance(led)
 
@@ -420,7 +421,7 @@ def test_bpe_constant_source_channels_match_quadrature():
         assert exact == pytest.approx(energy[c], rel=1e-6), name
 
 
-# --------------------------------------------------------------------------- known bugs
+# ------------------------------------------------------- regression tests (bugs found above)
 def test_sampled_loop_with_long_period_is_exact():
     """m = 1, k = 1, zeta = 2, dlqr, one 4 s sample period (plant pole -3.73 1/s)."""
     cfg = smd_config(system__zeta=2.0, ic__x0=[0.0, 1.0], sim__horizon=4.0, sim__samples=2)

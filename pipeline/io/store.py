@@ -494,8 +494,10 @@ class Store:
             return pafs.SubTreeFileSystem(str(Path(self.root).resolve()), pafs.LocalFileSystem())
         if self.root.startswith(("s3://", "s3a://")):
             # pyarrow's own S3 client, not delta-rs's object store through PyFileSystem:
-            # reading through the latter aborted a process at exit now and then
-            # (PITFALLS.md), and it holds the GIL while it waits for the network.
+            # reading through the latter aborted a process at exit now and then (the
+            # C++ runtime's "terminate called without an active exception", exit status
+            # 134, after the results were printed; delta-rs #2184), and it holds the GIL
+            # while it waits for the network.
             bucket_and_prefix = self.root.split("://", 1)[1]
             return pafs.SubTreeFileSystem(bucket_and_prefix, _s3_filesystem(self.storage_options))
         from deltalake.fs import DeltaStorageHandler
