@@ -37,11 +37,12 @@ test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 # ruff over the tree, the rules of pyproject.toml's [tool.ruff] (no formatting); CI runs
-# it before make test. The lint extra is ruff alone, pinned.
+# it before make test. It needs ruff alone (the lint extra), not the project, so it
+# installs only ruff, at the version .ci/constraints.txt pins.
 LINT_STAMP := $(VENV)/.installed-lint
 
-$(LINT_STAMP): pyproject.toml $(RUN_STAMP)
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[lint]'
+$(LINT_STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) ruff
 	touch $(LINT_STAMP)
 
 lint: $(LINT_STAMP)
