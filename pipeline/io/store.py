@@ -43,7 +43,6 @@ import logging
 import os
 import random
 import re
-import stat
 import time
 import urllib.parse
 import uuid
