@@ -1,9 +1,9 @@
 """Arrow tables of the store from a run's plain columns (:mod:`pipeline.core.columns`).
 
-A run's tables (:meth:`pipeline.study.StudyResult.to_columns`) are first dicts of
+A run's tables (:meth:`~pipeline.study.result.StudyResult.to_columns`) are first dicts of
 columns: numpy arrays, :class:`Categorical` (integer codes into a few labels) and
 :class:`Nullable` (floats whose NaN is stored as null). :func:`build_table` makes a
-pyarrow table of a pinned schema from one such dict; :func:`concat_columns` joins the
+pyarrow table of a pinned schema from one such dict; :func:`~pipeline.core.columns.concat_columns` joins the
 dicts of many runs first, which is what a batch does for each row group (one arrow
 conversion per column and chunk of points instead of one per point: the conversions'
 fixed cost was a fifth of a batch point's time).
@@ -18,7 +18,7 @@ run's ``status`` and ``status_detail`` say why.
 from __future__ import annotations
 
 import json
-from typing import Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -29,6 +29,9 @@ from pipeline.core.primitives import Kind
 from pipeline.energy.allocation import EnergyAllocation, allocation_from_frame
 from pipeline.io.schema import runs_schema, table_schema
 from pipeline.study.result import StudyResult, recorded_config
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _is_list(kind: pa.DataType) -> bool:
