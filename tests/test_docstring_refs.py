@@ -29,11 +29,7 @@ PACKAGES = ("pipeline", "analysis", "tests")
 #: References known to be broken in files another change is rewriting right now, each
 #: with the reason; an entry that no longer matches a broken reference fails the test, so
 #: the list cannot outlive its cause.
-PENDING: dict[tuple[str, str], str] = {
-    ("pipeline/cli/config.py", "pipeline.controllers"):
-        "the controller schema moves beside its design (issue 26, items 1 and 3); the module is "
-        "pipeline.control.designs",
-}
+PENDING: dict[tuple[str, str], str] = {}
 
 #: A role and its target: :func:`name`, :class:`~a.b.C`, :meth:`title <a.b.C.m>`.
 REFERENCE = re.compile(r":(mod|func|class|meth|data|attr|exc|obj|const):`([^`]+)`")

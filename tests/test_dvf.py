@@ -23,8 +23,6 @@ import yaml
 
 from pipeline.control.base import ControllerError
 from pipeline.control.designs import design_controller, registry, settings_schema
-from pipeline.dynamics.loop import build_loop
-from pipeline.dynamics.simulate import simulate_loop
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
 from pipeline.systems.chain import build_chain
