@@ -17,9 +17,15 @@ below are also reachable as ``analysis.<name>``, imported on first use):
 - :mod:`analysis.crossover`: where a source's net energy changes sign along a
   parameter (thesis Fig. 4.3), from a stored sweep (refined by root-finding on
   in-process studies in :mod:`pipeline.study.crossover`, which is no reading of the store).
-- :mod:`analysis.plots`: frames in, matplotlib figures out (no pyplot, no display).
-- :mod:`analysis.figures`: the thesis' figures as a registry, and the command
-  ``python -m analysis.figures [--store outputs/store] [--out outputs/figures]``.
+- :mod:`analysis.signals`, :mod:`analysis.studies`: numbers the figures show beside the
+  ledger (sign changes, dominant frequency, envelopes; a BPE sweep's rows, stability
+  limits, root loci, settling, the exact power between samples), computed, not drawn.
+- :mod:`analysis.plots`: frames in, matplotlib figures out (no pyplot, no display), one
+  module per family (``run``, ``smd``, ``bpe``, ``sweeps``, ``supply``, ``design``) and
+  one style (``style``).
+- :mod:`analysis.figures`: the thesis' figures as a registry (``registry``, the figures
+  by family beside it), and the command ``python -m analysis.figures [--store
+  outputs/store] [--out outputs/figures]`` (``cli``).
 
 Sign convention, units and column names are the README's "Conventions".
 """

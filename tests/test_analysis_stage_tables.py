@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.figures import (FIGURES, MissingRunError, _keeps_thesis_model, draw_fig4_7, draw_figB_1,
+from analysis.figures import (FIGURES, MissingRunError, draw_fig4_7, draw_figB_1, keeps_thesis_model,
                               locus_arrays)
 from analysis.loaders import (load_energy_allocation, load_mode_shapes, load_open_loop_poles, load_root_locus,
                               load_runs, load_totals)
@@ -108,7 +108,7 @@ def _row(**over) -> pd.Series:
     ({"overrides": ["+system.patches.pair3={start:0.25,end:0.3}"]}, False),
 ])
 def test_which_runs_keep_the_thesis_model(over, keeps):
-    assert _keeps_thesis_model(_row(**over)) is keeps
+    assert keeps_thesis_model(_row(**over)) is keeps
 
 
 def test_every_experiment_a_figure_names_has_its_config(tmp_path):

@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 from matplotlib.text import Text
 
-from analysis.figures import (SWEEP_FIGURES, SWEEP_STUDY_FIGURES, Target, _run_figure_targets, draw_ic_sweep,
-                              draw_ic_sweep_bpe, draw_n_sweep, draw_place_vs_lqr, draw_run_panels, draw_run_shares,
-                              draw_sweep_panels, draw_sweep_shares, write_figures)
+from analysis.figures import (SWEEP_FIGURES, SWEEP_STUDY_FIGURES, Target, draw_ic_sweep, draw_ic_sweep_bpe,
+                              draw_n_sweep, draw_place_vs_lqr, draw_run_panels, draw_run_shares, draw_sweep_panels,
+                              draw_sweep_shares, run_figure_targets, write_figures)
 from analysis.frames import ROUNDING_RTOL
 from analysis.loaders import load_energy_allocation, load_root_locus, load_runs, load_totals
-from analysis.plots import _renderer
+from analysis.plots.style import renderer
 from tests.test_analysis_figures import assert_real_png
 from tests.test_analysis_support import run_quietly, smd_run
 
@@ -96,13 +96,13 @@ def caption(fig) -> str:
 
 def overlapping_texts(fig, axes) -> list[tuple[str, str]]:
     """Pairs of visible, non-empty texts of ``axes`` (tick labels included) whose boxes overlap."""
-    renderer = _renderer(fig)
+    drawn = renderer(fig)
     texts = []
     for ax in axes:
         for text in ax.findobj(Text):
             if text.get_visible() and text.get_text().strip() and text.axes is ax:
                 texts.append(text)
-    boxes = [(t.get_text(), Text.get_window_extent(t, renderer)) for t in texts]
+    boxes = [(t.get_text(), Text.get_window_extent(t, drawn)) for t in texts]
     return [(a, b) for (a, box_a), (b, box_b) in itertools.combinations(boxes, 2)
             if box_a.overlaps(box_b) and box_a.width > 0 and box_b.width > 0]
 
@@ -243,7 +243,7 @@ def test_sweep_panels_draw_one_line_per_point(sweep_store):
 @pytest.mark.slow
 def test_every_experiment_that_is_a_sweep_gets_its_sweep_figures(sweep_store, tmp_path):
     root, _ = sweep_store
-    targets = _run_figure_targets(root, None)
+    targets = run_figure_targets(root, None)
     assert {name: targets[name] for name in SWEEP_IDS} == {name: Target("sweep", sweep_id)
                                                            for name, sweep_id in SWEEP_IDS.items()}
     report = write_figures(root=root, out=tmp_path, names=SWEEP_STUDY_FIGURES)

@@ -1,0 +1,417 @@
+"""Figures of a sweep: energies against a parameter, shares over initial conditions, a heat map, panels."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from analysis.frames import ROUNDING_RTOL, order_primitives, primitive_kinds, zero_rounding
+from analysis.plots.style import (SYMLOG_SHARE_PCT, choose_scale, color_for, finish_figure, format_quantity,
+                                  percent_formatter, style_context)
+from analysis.signals import envelope
+
+if TYPE_CHECKING:
+    from analysis.crossover import Crossover
+
+
+def plot_sweep(
+    *,
+    frame: pd.DataFrame,
+    parameter: str,
+    primitives: Sequence[str],
+    title: str,
+    caption: str | None = None,
+    parameter_label: str | None = None,
+    parameter_symbol: str | None = None,
+    crossover: "Crossover | None" = None,
+    transient: pd.DataFrame | None = None,
+    initial_energy: float | None = None,
+    regions: tuple[str, str] | None = None,
+) -> Figure:
+    """Energies of primitives against a swept parameter, with a crossover marked.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        From :func:`analysis.frames.sweep_frame`: ``parameter`` plus one column per
+        primitive [J], one row per sweep point, shape (K, ...).
+    parameter : str
+        Column of the parameter.
+    primitives : sequence of str
+        Columns to draw.
+    title, caption : str
+        Figure title and small print.
+    parameter_label : str, optional
+        Axis label of the parameter, with its unit (default: the column name).
+    parameter_symbol : str, optional
+        Short name used in the crossover label (default: the column name).
+    crossover : analysis.crossover.Crossover, optional
+        Marked with a vertical line and a label.
+    transient : pandas.DataFrame, optional
+        The same sweep with whole-transient energies, drawn dashed beside it.
+    initial_energy : float, optional
+        ``W(0)`` [J], drawn as a horizontal line.
+    regions : (str, str), optional
+        Labels for the two sides of the crossover.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    with style_context():
+        values = frame[list(primitives)].to_numpy().ravel()
+        if initial_energy is not None:
+            values = np.append(values, initial_energy)
+        fac, unit = choose_scale(values, unit="J")
+        fig = Figure(figsize=(10, 6.5), layout="constrained")
+        ax = fig.subplots()
+        x = frame[parameter].to_numpy(dtype=float)
+        for i, name in enumerate(primitives):
+            color = color_for(name, i)
+            ax.plot(x, frame[name].to_numpy(dtype=float) * fac, color=color, lw=1.8, marker="o", ms=4,
+                    label=f"{name}: energy over the horizon")
+            if transient is not None and name in transient.columns:
+                ax.plot(transient[parameter].to_numpy(dtype=float), transient[name].to_numpy(dtype=float) * fac,
+                        color=color, lw=1.0, ls="--", label=f"{name}: whole transient (t \u2192 \u221e)")
+        ax.axhline(0.0, color="black", lw=0.8)
+        if initial_energy is not None:
+            ax.axhline(initial_energy * fac, color="#888888", ls=":", lw=1.0)
+            ax.annotate(f"W(0) = {format_quantity(initial_energy, unit='J')}", xy=(x.min(), initial_energy * fac),
+                        xytext=(4, 4), textcoords="offset points", fontsize=9, color="#555555")
+        if crossover is not None:
+            xc = crossover.estimate
+            ax.axvline(xc, color="#444444", ls="--", lw=1.0)
+            ax.plot([xc], [0.0], marker="D", color="#444444", ms=7, zorder=5)
+            ax.annotate(
+                f"{crossover.primitive} energy changes sign\nat {parameter_symbol or parameter} \u2248 {xc:.3f}\n"
+                f"({crossover.method.replace('_', ' ')}, {crossover.measure})",
+                xy=(xc, 0.0), xytext=(25, -60), textcoords="offset points", fontsize=10,
+                arrowprops={"arrowstyle": "->", "color": "#444444"},
+                bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "#999999"},
+            )
+            if regions is not None:
+                ymax = ax.get_ylim()[1]
+                ax.text(xc - 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[0], ha="right", va="top",
+                        fontsize=9, color="#555555")
+                ax.text(xc + 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[1], ha="left", va="top",
+                        fontsize=9, color="#555555")
+        ax.set_xlabel(parameter_label or parameter)
+        ax.set_ylabel(f"energy [{unit}]")
+        ax.set_xlim(x.min(), x.max())
+        ax.legend(loc="lower right")
+        finish_figure(fig, title=title, caption=caption)
+    return fig
+
+
+def plot_initial_condition_shares(
+    *,
+    points: pd.DataFrame,
+    bounds,
+    title: str,
+    caption: str | None = None,
+    plane: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    state_labels: Sequence[str] | None = None,
+) -> Figure:
+    """A source's share of the initial energy over a sweep of initial conditions.
+
+    Parameters
+    ----------
+    points : pandas.DataFrame
+        One row per run: ``label`` (its actual x0), ``share`` [-] (whole transient) and
+        ``x0`` (the state, for ``plane``).
+    bounds : analysis.frames.ShareBounds
+        The smallest and largest share over every initial state, and the states of
+        1 J that reach them.
+    title, caption : str
+        Figure title and small print.
+    plane : (ndarray, ndarray, ndarray), optional
+        For a two-state loop: grid axes ``(x [unit 1], y [unit 2])`` and the share
+        over the grid, shape (len(y), len(x)) [-]; drawn as a map on the left with the
+        sweep's x0s and the two extreme directions.
+    state_labels : sequence of str, optional
+        Axis labels of the plane, or tick labels of the extreme states' bars.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Right: one marker per run (gid ``point``), the bounds as horizontal lines (gid
+        ``bound``); symlog beyond +-100 % when a bound exceeds :data:`SYMLOG_SHARE_PCT`.
+        Left: the plane, or the two extreme states as bars (each component times the
+        square root of its state's own stored-energy coefficient [sqrt(J)]).
+    """
+    with style_context():
+        fig = Figure(figsize=(14, 6.8), layout="constrained")
+        ax_left, ax_pts = fig.subplots(1, 2, width_ratios=(1, 1.15))
+        pct = points["share"].to_numpy(dtype=float) * 100
+        lo, hi = 100 * bounds.min_share, 100 * bounds.max_share
+        x = np.arange(len(points))
+        ax_pts.axhspan(lo, hi, color="#d62728", alpha=0.08, lw=0)
+        ax_pts.axhline(hi, color="#d62728", ls="--", lw=1.2, gid="bound",
+                       label=f"largest over every x0: {hi:.4g} %")
+        ax_pts.axhline(lo, color="#1f77b4", ls="--", lw=1.2, gid="bound",
+                       label=f"smallest over every x0: {lo:.4g} %")
+        ax_pts.plot(x, pct, ls="none", marker="o", ms=8, color="#222222", gid="point",
+                    label="the sweep's runs (whole transient)")
+        for xi, value in zip(x, pct):
+            ax_pts.annotate(f"{value:.3g} %", xy=(xi, value), xytext=(7, 0), textcoords="offset points",
+                            va="center", fontsize=8)
+        ax_pts.axhline(0.0, color="black", lw=0.8)
+        low = min(lo, float(np.nanmin(pct))) if pct.size else lo
+        high = max(hi, float(np.nanmax(pct))) if pct.size else hi
+        if max(abs(low), abs(high)) > SYMLOG_SHARE_PCT:
+            ax_pts.set_yscale("symlog", linthresh=100.0)
+            ax_pts.yaxis.set_major_formatter(percent_formatter())
+            ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]\n(linear to \u00b1100 %, logarithmic beyond)")
+            ax_pts.set_ylim(3 * min(low, 0.0) - 30, 3 * max(high, 0.0) + 30)
+        else:
+            ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]")
+            pad = 0.25 * (high - low) + 0.5
+            ax_pts.set_ylim(low - pad, high + pad)
+        ax_pts.set_xticks(x, list(points["label"]), rotation=30, ha="right", fontsize=8)
+        ax_pts.set_xlim(-0.6, len(points) - 0.1)
+        ax_pts.set_title("each run's share, and the bounds over every initial state", loc="left")
+        ax_pts.legend(loc="best", fontsize=8, framealpha=0.9)
+        ax_pts.grid(axis="x", visible=False)
+
+        if plane is not None:
+            gx, gy, share = plane
+            levels = np.linspace(100 * np.nanmin(share), 100 * np.nanmax(share), 13)
+            filled = ax_left.contourf(gx, gy, 100 * share, levels=levels, cmap="RdBu_r", alpha=0.85)
+            bar = fig.colorbar(filled, ax=ax_left, format="%.3g",
+                               label=f"{bounds.primitive}: share of W(0) [%] (from the allocation)")
+            bar.set_ticks(levels[::2])
+            xy = np.stack(points["x0"].to_numpy())
+            ax_left.plot(xy[:, 0], xy[:, 1], ls="none", marker="o", ms=7, mfc="white", mec="#222222",
+                         label="the sweep's x0s")
+            reach = 1.5 * max(np.abs(gx).max(), np.abs(gy).max())
+            for state, share_value, style, name in ((bounds.max_state, hi, "-", "largest"),
+                                                    (bounds.min_state, lo, "--", "smallest")):
+                direction = state / np.linalg.norm(state)
+                ax_left.plot([-reach * direction[0], reach * direction[0]],
+                             [-reach * direction[1], reach * direction[1]], color="#222222", ls=style, lw=1.4,
+                             label=f"x0 along this line: the {name} share, {share_value:.4g} %")
+            ax_left.set_xlim(gx.min(), gx.max())
+            ax_left.set_ylim(gy.min(), gy.max())
+            labels = list(state_labels or ("state 1", "state 2"))
+            ax_left.set_xlabel(labels[0])
+            ax_left.set_ylabel(labels[1])
+            ax_left.set_title("share over the plane of initial states", loc="left")
+            ax_left.legend(loc="lower left", fontsize=8, framealpha=0.9)
+        else:
+            names = list(state_labels or bounds.state_names)
+            k = np.arange(len(names))
+            weight = np.sqrt(np.clip(bounds.energy_diagonal, 0.0, None))
+            for offset, state, share_value, color, name in ((-0.2, bounds.max_state, hi, "#d62728", "largest"),
+                                                            (0.2, bounds.min_state, lo, "#1f77b4", "smallest")):
+                ax_left.bar(k + offset, state * weight, width=0.4, color=color,
+                            label=f"x0 of the {name} share ({share_value:.4g} %)")
+            ax_left.axhline(0.0, color="black", lw=0.8)
+            ax_left.set_xticks(k, names, rotation=40, ha="right", fontsize=8)
+            ax_left.set_ylabel("component \u00d7 \u221a(its own stored-energy coefficient) [\u221aJ]")
+            ax_left.set_title("the extreme initial states (1 J of stored energy)", loc="left")
+            ax_left.legend(loc="best", fontsize=8)
+            ax_left.grid(axis="x", visible=False)
+        finish_figure(fig, title=title, caption=caption)
+    return fig
+
+
+def plot_sweep_shares(
+    *,
+    shares: pd.DataFrame,
+    kinds: Mapping[str, str],
+    title: str,
+    caption: str | None = None,
+    parameter_label: str = "sweep point",
+) -> Figure:
+    """Every primitive's share of the initial energy at every point of a sweep (a heat map).
+
+    Parameters
+    ----------
+    shares : pandas.DataFrame
+        Shares [-], one row per primitive (index: names, in the model's order) and one
+        column per sweep point (columns: the points' labels, in the sweep's order);
+        rounding already set to 0, NaN where a run has no such primitive.
+    kinds : mapping
+        Kind of each primitive (row labels).
+    title, caption : str
+        Figure title and small print.
+    parameter_label : str
+        What the columns are (the swept keys).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Cells coloured on a symmetric logarithmic scale (linear within +-1 %) and
+        written with their value [%], so that shares of 0.5 % and 5000 % both read.
+        Primitives are the rows, sweep points the columns; a sweep with many more
+        points than primitives is drawn the other way round (points as rows, their
+        labels written level).
+    """
+    from matplotlib.colors import SymLogNorm
+
+    with style_context():
+        values = 100 * shares.to_numpy(dtype=float)
+        primitive_labels = [f"{p} ({kinds.get(p, '')})" for p in shares.index]
+        point_labels = [str(c) for c in shares.columns]
+        points_as_rows = len(point_labels) > max(16, 2 * len(primitive_labels))
+        if points_as_rows:
+            values = values.T
+            row_labels, column_labels = point_labels, primitive_labels
+        else:
+            row_labels, column_labels = primitive_labels, point_labels
+        n_rows, n_cols = values.shape
+        column_len = max((len(c) for c in column_labels), default=4)
+        row_len = max((len(r) for r in row_labels), default=4)
+        width = min(max(8.0, 0.62 * n_cols + 2.5 + 0.06 * row_len), 30.0)
+        fig = Figure(figsize=(width, 0.36 * n_rows + 2.4 + 0.065 * column_len), layout="constrained")
+        ax = fig.subplots()
+        peak = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 1.0
+        norm = SymLogNorm(linthresh=1.0, vmin=-max(peak, 1.0), vmax=max(peak, 1.0), base=10)
+        image = ax.imshow(np.ma.masked_invalid(values), cmap="RdBu_r", norm=norm, aspect="auto")
+        font = 7.0 if n_cols <= 20 else 6.0
+        for i in range(n_rows):
+            for j in range(n_cols):
+                v = values[i, j]
+                text = "" if not np.isfinite(v) else "0" if v == 0 else f"{v:.3g}" if abs(v) < 1e4 else f"{v:.2g}"
+                dark = np.isfinite(v) and abs(norm(v) - 0.5) > 0.3
+                cell = ax.text(j, i, text, ha="center", va="center", fontsize=font,
+                               color="white" if dark else "#222222")
+                cell.set_in_layout(False)
+        ax.set_yticks(np.arange(n_rows), row_labels, fontsize=8)
+        ax.set_xticks(np.arange(n_cols), column_labels, rotation=90, fontsize=7.5)
+        if points_as_rows:
+            ax.set_ylabel(parameter_label)
+            ax.xaxis.tick_top()
+        else:
+            ax.set_xlabel(parameter_label)
+        ax.grid(False)
+        ax.tick_params(length=0)
+        bar = fig.colorbar(image, ax=ax, shrink=0.9)
+        bar.set_label("share of W(0) [%] (linear within \u00b11 %, logarithmic beyond)")
+        finish_figure(fig, title=title, caption=caption)
+    return fig
+
+
+#: Most sweep points :func:`plot_sweep_panels` names one by one in its legend.
+LEGEND_POINTS = 16
+
+
+def plot_sweep_panels(
+    *,
+    ledger: pd.DataFrame,
+    labels: Mapping[str, str],
+    initial_energy: Mapping[str, float],
+    title: str,
+    caption: str | None = None,
+    primitives: Sequence[str] | None = None,
+    colour_key: Mapping[str, object] | None = None,
+    colour_title: str = "",
+) -> Figure:
+    """Small multiples over a sweep: one row per primitive, one line per sweep point.
+
+    Parameters
+    ----------
+    ledger : pandas.DataFrame
+        Long ledger of the sweep's runs.
+    labels : mapping
+        run id -> the point's label (its swept values), in the sweep's order.
+    initial_energy : mapping
+        run id -> ``W(0)`` [J] (rounding: :func:`plot_primitive_panels`).
+    title, caption : str
+        Figure title and small print.
+    primitives : sequence of str, optional
+        Rows (default: all, in the model's order).
+    colour_key : mapping, optional
+        run id -> the value of one swept key (e.g. the design), for a sweep of more
+        than :data:`LEGEND_POINTS` points: the lines are coloured by it instead (a colour
+        bar for distinct numbers, one colour per value otherwise).
+    colour_title : str
+        Name of that key.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Power on the left, energy since t = 0 on the right, each panel in its own unit
+        (symlog when the sweep's peaks in it span more than three decades). Up to
+        :data:`LEGEND_POINTS` points are coloured in the sweep's order and each named in
+        the legend; more are coloured by ``colour_key``.
+    """
+    import matplotlib
+
+    with style_context():
+        order = list(primitives) if primitives is not None else order_primitives(ledger)
+        kinds = primitive_kinds(ledger)
+        groups = {(str(prim), str(run)): frame.sort_values("time_s")
+                  for (prim, run), frame in ledger.groupby(["primitive", "run_id"], sort=False, observed=True)}
+        present = {run for _, run in groups}
+        runs = [r for r in labels if r in present]
+        cmap = matplotlib.colormaps["viridis"]
+        colors = {r: cmap(k / max(len(runs) - 1, 1) * 0.92) for k, r in enumerate(runs)}
+        keys = [colour_key[r] for r in runs] if colour_key is not None and len(runs) > LEGEND_POINTS else None
+        value_norm = None
+        if keys is not None and all(isinstance(k, (int, float)) for k in keys) and len(set(keys)) == len(keys):
+            value_norm = matplotlib.colors.Normalize(vmin=min(keys), vmax=max(keys))
+            colors = {r: cmap(0.92 * value_norm(k)) for r, k in zip(runs, keys)}
+        elif keys is not None:
+            values = list(dict.fromkeys(keys))
+            palette = matplotlib.colormaps["tab10"]
+            colors = {r: palette(values.index(k) % 10) for r, k in zip(runs, keys)}
+        n = len(order)
+        fig = Figure(figsize=(13, 1.6 * n + 2.2), layout="constrained")
+        axes = np.atleast_2d(fig.subplots(n, 2, sharex=True))
+        for i, name in enumerate(order):
+            for col, (value, unit, what) in enumerate((("power_W", "W", "power"), ("energy_J", "J", "energy"))):
+                ax = axes[i, col]
+                traces = {}
+                for run in runs:
+                    trace = groups.get((name, run))
+                    if trace is None or trace.empty:
+                        continue
+                    w0 = float(initial_energy.get(run, 0.0))
+                    t = trace["time_s"].to_numpy()
+                    horizon = float(t[-1] - t[0]) if t.size > 1 else 1.0
+                    energy = zero_rounding(trace["energy_J"].to_numpy(), scale=w0)
+                    if value == "power_W":
+                        # A power that moves only rounding-level energy is rounding too.
+                        values = zero_rounding(trace[value].to_numpy(), scale=w0 / horizon) * bool(np.any(energy))
+                    else:
+                        values = energy
+                    traces[run] = envelope(t, values)
+                peaks = np.array([np.max(np.abs(v), initial=0.0) for _, v in traces.values()])
+                fac, label_unit = choose_scale(np.concatenate([v for _, v in traces.values()]) if traces
+                                               else np.zeros(1), unit=unit)
+                for run, (t, v) in traces.items():
+                    ax.plot(t, v * fac, color=colors[run], lw=0.9, label=labels[run])
+                ax.axhline(0.0, color="black", lw=0.6)
+                positive = peaks[peaks > 0]
+                note = ""
+                if positive.size and positive.max() > 1e3 * positive.min():
+                    ax.set_yscale("symlog", linthresh=float(positive.min()) * fac)
+                    note = " (symlog)"
+                if not positive.size:
+                    note = f" (rounding, below {ROUNDING_RTOL:g} W(0): drawn as 0)"
+                ax.set_ylabel(f"{'P' if col == 0 else 'E'} [{label_unit}]", fontsize=8.5)
+                ax.set_title(f"{name} ({kinds.get(name, '')}): {what}{note}", loc="left", fontsize=9.5, pad=3)
+                ax.tick_params(labelsize=8)
+        for ax in axes[-1]:
+            ax.set_xlabel("time [s]")
+        # Right of the panels, level with their middle (the title has the top).
+        if keys is None:
+            handles, names = axes[0, 0].get_legend_handles_labels()
+            fig.legend(handles, names, loc="outside right center", fontsize=8,
+                       title="sweep points\n(colour: the sweep's order)", title_fontsize=8.5)
+        elif value_norm is not None:
+            mappable = matplotlib.cm.ScalarMappable(norm=value_norm, cmap=matplotlib.colors.ListedColormap(
+                cmap(np.linspace(0.0, 0.92, 256))))
+            fig.colorbar(mappable, ax=axes, location="right", shrink=0.5, label=f"{colour_title} (one line each)")
+        else:
+            values = list(dict.fromkeys(keys))
+            handles = [Line2D([], [], color=colors[runs[keys.index(v)]], lw=1.6, label=str(v)) for v in values]
+            fig.legend(handles=handles, loc="outside right center", fontsize=8, title_fontsize=8.5,
+                       title=f"colour: {colour_title}\n(one line per point\nof the other swept keys)")
+        finish_figure(fig, title=title, caption=caption)
+    return fig
