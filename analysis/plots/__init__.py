@@ -11,7 +11,9 @@ else).
 One module per family, one style for all:
 
 - :mod:`analysis.plots.style`: matplotlib settings, colours, axis scales, the title and
-  caption strip, tick and label helpers;
+  caption strip, tick and label helpers; a primitive's label and colour come from its
+  system's plug-in (``display``, through :mod:`pipeline.io.display`), else its name and a
+  colour made from it;
 - :mod:`analysis.plots.run`: one run (power and energy, balance, zoom, shares, panels,
   channels);
 - :mod:`analysis.plots.smd`, :mod:`analysis.plots.bpe`: the two systems' studies;
@@ -26,15 +28,15 @@ from analysis.plots.design import plot_front
 from analysis.plots.run import (plot_channels, plot_energy_balance, plot_energy_shares, plot_power_energy,
                                 plot_power_zoom, plot_primitive_panels)
 from analysis.plots.smd import plot_design_sweep, plot_mean_power_sweep
-from analysis.plots.style import (DESIGN_STYLES, FALLBACK_COLORS, KIND_COLORS, PRIMITIVE_COLORS, STORED_COLOR,
-                                  STYLE, SYMLOG_SHARE_PCT, choose_scale, color_for, format_quantity)
+from analysis.plots.style import (DESIGN_STYLES, FALLBACK_COLORS, KIND_COLORS, STORED_COLOR, STYLE, SYMLOG_SHARE_PCT,
+                                  choose_scale, color_for, format_quantity, generated_color, label_for,
+                                  primitive_display)
 from analysis.plots.supply import plot_supply
 from analysis.plots.sweeps import (LEGEND_POINTS, plot_initial_condition_shares, plot_sweep, plot_sweep_panels,
                                    plot_sweep_shares)
 from analysis.signals import ENVELOPE_POINTS, dominant_frequency, envelope, sign_crossings
 
 __all__ = [
-    "PRIMITIVE_COLORS",
     "FALLBACK_COLORS",
     "KIND_COLORS",
     "STORED_COLOR",
@@ -44,6 +46,9 @@ __all__ = [
     "LEGEND_POINTS",
     "ENVELOPE_POINTS",
     "color_for",
+    "label_for",
+    "primitive_display",
+    "generated_color",
     "choose_scale",
     "format_quantity",
     "dominant_frequency",

@@ -10,7 +10,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from analysis.plots.style import color_for, finish_figure, style_context, symlog_x_ticks, thin_tick_labels
+from analysis.plots.style import color_for, finish_figure, label_for, style_context, symlog_x_ticks, thin_tick_labels
 
 
 def plot_root_locus(
@@ -289,19 +289,20 @@ def plot_mean_power_spectrum(*, frame: pd.DataFrame, primitives: Sequence[str], 
         injected = frame.drop_duplicates("frequency_Hz").sort_values("frequency_Hz")
         nu = injected["frequency_Hz"].to_numpy(float)
         top.loglog(nu, injected["injected_power_W"].to_numpy(float), color="#555555", lw=2.0, label="injected")
-        for i, name in enumerate(primitives):
+        for name in primitives:
             rows = frame[frame["primitive"] == name].sort_values("frequency_Hz")
             if rows.empty:
                 continue
             f = rows["frequency_Hz"].to_numpy(float)
             p = rows["mean_power_W"].to_numpy(float)
-            color = color_for(name, i)
+            color = color_for(name)
             positive = np.where(p > 0, p, np.nan)
             negative = np.where(p < 0, -p, np.nan)
-            top.loglog(f, positive, color=color, label=name)
-            top.loglog(f, negative, color=color, ls="--", label=f"{name} (absorbing: -P)" if np.isfinite(negative).any()
-                       else None)
-            bottom.semilogx(f, 100 * p / rows["injected_power_W"].to_numpy(float), color=color, label=name)
+            label = label_for(name)
+            top.loglog(f, positive, color=color, label=label)
+            top.loglog(f, negative, color=color, ls="--",
+                       label=f"{label} (absorbing: -P)" if np.isfinite(negative).any() else None)
+            bottom.semilogx(f, 100 * p / rows["injected_power_W"].to_numpy(float), color=color, label=label)
         for mode, where in enumerate(modes_Hz, start=1):
             if nu.size and nu.min() <= where <= nu.max():
                 for ax in (top, bottom):

@@ -12,7 +12,7 @@ from matplotlib.text import Text
 from analysis.frames import (BALANCE_KINDS, ROUNDING_RTOL, order_primitives, pivot_ledger, primitive_kinds,
                              stored_energy, zero_rounding)
 from analysis.plots.style import (FALLBACK_COLORS, KIND_COLORS, STORED_COLOR, SYMLOG_SHARE_PCT, choose_scale,
-                                  color_for, finish_figure, format_quantity, percent_formatter, renderer,
+                                  color_for, finish_figure, format_quantity, label_for, percent_formatter, renderer,
                                   style_context, thin_tick_labels)
 from analysis.signals import dominant_frequency, sign_changes
 
@@ -81,10 +81,10 @@ def plot_power_energy(
         fig = Figure(figsize=(10, 7.5), layout="constrained")
         ax_p, ax_e = fig.subplots(2, 1, sharex=True)
         kinds = primitive_kinds(ledger)
-        for i, name in enumerate(power.columns):
-            color = color_for(name, i)
+        for name in power.columns:
+            color = color_for(name)
             kind = kinds.get(name, "")
-            ax_p.plot(t, power[name].to_numpy() * p_fac, color=color, lw=1.6, label=f"{name} ({kind})")
+            ax_p.plot(t, power[name].to_numpy() * p_fac, color=color, lw=1.6, label=f"{label_for(name)} ({kind})")
         ax_p.axhline(0.0, color="black", lw=0.8)
         if power_limit is not None:
             ax_p.axhline(power_limit[0] * p_fac, color="#d62728", lw=1.0, ls="--", label=power_limit[1])
@@ -99,7 +99,7 @@ def plot_power_energy(
                 verb = "delivers" if values[np.nonzero(values)[0][0]] > 0 else "absorbs"
                 ax_p.axvline(t0, color=color_for(name), lw=0.9, ls=":")
                 ax_p.plot([t0], [0.0], marker="o", ms=5, color=color_for(name), zorder=5)
-                notes.append(f"{name} {verb} power until t = {t0:.3g} s")
+                notes.append(f"{label_for(name)} {verb} power until t = {t0:.3g} s")
         if notes:
             # In the panel title rather than on the curves, where it can hide data.
             ax_p.set_title("; ".join(notes), loc="right", fontsize=10, color="#444444")
@@ -107,11 +107,11 @@ def plot_power_energy(
         ax_p.set_title("power (positive into passive primitives, out of sources)", loc="left")
         ax_p.legend(loc="upper right", ncols=2 if len(power.columns) > 4 else 1)
 
-        for i, name in enumerate(energy.columns):
-            color = color_for(name, i)
+        for name in energy.columns:
+            color = color_for(name)
             end = float(energy[name].iloc[-1])
             share = f", {100 * end / w0:.1f} % of W(0)" if w0 else ""
-            label = f"{name}: {format_quantity(end, unit='J')} at {horizon:.3g} s{share}"
+            label = f"{label_for(name)}: {format_quantity(end, unit='J')} at {horizon:.3g} s{share}"
             ax_e.plot(t, energy[name].to_numpy() * e_fac, color=color, lw=1.8, label=label)
             if show_simpson and len(t) > 2:
                 step = max(1, len(t) // 25)
@@ -176,11 +176,11 @@ def plot_energy_balance(
                 label="stored energy W(t) (kinetic, potential, capacitive)")
         ax.axhline(w0 * fac, color="#888888", ls=":", lw=1.0, label=f"W(0) = {format_quantity(w0, unit='J')}")
         # With one dissipator and no source, its curve is the solid one; skip the copy.
-        for i, name in enumerate(diss if len(diss) + len(srcs) > 1 else []):
+        for name in diss if len(diss) + len(srcs) > 1 else []:
             end = float(energy[name].iloc[-1])
-            label = f"{name}: {format_quantity(end, unit='J')} at {t[-1]:.3g} s"
+            label = f"{label_for(name)}: {format_quantity(end, unit='J')} at {t[-1]:.3g} s"
             if abs(end) >= 0.005 * w0:
-                ax.plot(t, energy[name].to_numpy() * fac, color=color_for(name, i), lw=1.0, alpha=0.8, label=label)
+                ax.plot(t, energy[name].to_numpy() * fac, color=color_for(name), lw=1.0, alpha=0.8, label=label)
             else:
                 # Too small to see against W(0): named in the legend only.
                 ax.plot([], [], ls="none", label=label + " (too small to draw)")
@@ -242,19 +242,19 @@ def plot_power_zoom(
         axes = fig.subplots(3 if detail else 2, 1)
         ax_full, ax_zoom = axes[0], axes[1]
         kind = primitive_kinds(ledger).get(primitive, "")
-        color = color_for(primitive)
-        ax_full.plot(t, p * fac, color=color, lw=0.8, label=f"{primitive} ({kind}), power at the samples")
+        color, shown = color_for(primitive), label_for(primitive)
+        ax_full.plot(t, p * fac, color=color, lw=0.8, label=f"{shown} ({kind}), power at the samples")
         window = t <= zoom_s
         if dense is None:
-            ax_zoom.plot(t, p * fac, color=color, lw=1.4, label=f"{primitive} ({kind}), power at the samples")
+            ax_zoom.plot(t, p * fac, color=color, lw=1.4, label=f"{shown} ({kind}), power at the samples")
         else:
             for ax in axes[1:]:
-                ax.plot(dense[0], dense[1] * fac, color=color, lw=1.1, label=f"{primitive} ({kind}), {dense_label}")
+                ax.plot(dense[0], dense[1] * fac, color=color, lw=1.1, label=f"{shown} ({kind}), {dense_label}")
                 ax.plot(t[window], p[window] * fac, ls="none", marker="o", ms=2.6 if ax is ax_zoom else 4,
                         color="#222222", label=f"the run's samples (every {1e3 * (t[1] - t[0]):.3g} ms)")
         for ax in axes:
             ax.legend(loc="upper right")
-            ax.set_ylabel(f"power of {primitive} [{unit}]")
+            ax.set_ylabel(f"power of {shown} [{unit}]")
             ax.set_xlabel("time [s]")
         if dense is not None:
             # Head room for the legends above the highest peak.
@@ -501,7 +501,7 @@ def plot_primitive_panels(
         fig = Figure(figsize=(12, 1.55 * n + 1.4), layout="constrained")
         axes = np.atleast_2d(fig.subplots(n, 2, sharex=True))
         for i, name in enumerate(order):
-            color = color_for(name, i)
+            color = color_for(name)
             kind = kinds.get(name, "")
             ax_p, ax_e = axes[i]
             p = zero_rounding(power[name].to_numpy(), scale=w0 / horizon)

@@ -89,13 +89,13 @@ def plot_mean_power_sweep(*, frame: pd.DataFrame, parameter: str, title: str, ca
         scale, unit = choose_scale(frame["injected_power_W"].to_numpy(float), unit="W")
         for column, label, color in (("injected_power_W", "injected by the disturbance", "#555555"),
                                      ("dissipated_mean_power_W", "into the damper", color_for("damper")),
-                                     ("source_mean_power_W", "out of the force source", color_for("force", 1))):
+                                     ("source_mean_power_W", "out of the force source", color_for("force"))):
             top.plot(x, frame[column].to_numpy(float) * scale, marker="o", ms=3, label=label, color=color)
         top.axhline(0.0, color="#999999", lw=0.8)
         top.set_ylabel(f"mean power [{unit}]")
         top.legend(loc="best", fontsize=9)
         share = frame["source_mean_power_W"].to_numpy(float) / frame["injected_power_W"].to_numpy(float)
-        bottom.plot(x, 100 * share, marker="o", ms=3, color=color_for("force", 1))
+        bottom.plot(x, 100 * share, marker="o", ms=3, color=color_for("force"))
         bottom.axhline(0.0, color="#999999", lw=0.8)
         bottom.set_ylabel("source supply / injected [%]")
         bottom.set_xlabel(parameter)

@@ -1,47 +1,27 @@
-"""The one style of every figure: matplotlib settings, the colours of kinds and of the
-SMD designs, axis scales with a decimal prefix, the title and caption strip, tick and
-label helpers. Importing it changes nothing globally (figures are drawn inside
-:func:`style_context`)."""
+"""The one style of every figure: matplotlib settings, the primitives' labels and colours
+(declared by each system's plug-in, read through :mod:`pipeline.io.display`), the colours
+of kinds and of the SMD designs, axis scales with a decimal prefix, the title and caption
+strip, tick and label helpers. Importing it changes nothing globally (figures are drawn
+inside :func:`style_context`)."""
 
 from __future__ import annotations
 
+import colorsys
 import math
+import zlib
 from typing import Iterable
 
 import numpy as np
 from matplotlib.figure import Figure
 
-
-#: Colours of named primitives, kept across figures so a primitive looks the same
-#: everywhere; others take the next colour of :data:`FALLBACK_COLORS`.
-PRIMITIVE_COLORS = {
-    "force": "#d62728",
-    "damper": "#1f77b4",
-    "mass": "#9467bd",
-    "spring": "#2ca02c",
-    "beam_kinetic": "#9467bd",
-    "beam_potential": "#2ca02c",
-    "beam_damping": "#1f77b4",
-    "opamp_source": "#d62728",
-    "output_resistor": "#ff7f0e",
-    "input_resistor": "#bcbd22",
-    "feedback_resistor": "#17becf",
-    "feedback_capacitor": "#8c564b",
-    "piezo1_capacitance": "#e377c2",
-    "piezo2_capacitance": "#f7b6d2",
-    "piezo1_port": "#7f7f7f",
-    "piezo2_port": "#c7c7c7",
-    "transformer": "#aec7e8",
-    "opamp": "#000000",
-    "opamp_output": "#98df8a",
-    "opamp_rails": "#8c564b",
-    "opamp_constant_source": "#000000",
-}
+from pipeline.io.display import PrimitiveDisplay, display_table
 
 
+#: Colours of series that are no primitive (channels, designs without a style of their own),
+#: in the order they are drawn.
 FALLBACK_COLORS = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d")
 
-
+#: Colours of the primitives' kinds (the shares' bars).
 KIND_COLORS = {
     "storage": "#2ca02c",
     "dissipator": "#1f77b4",
@@ -50,7 +30,7 @@ KIND_COLORS = {
     "aggregate": "#9467bd",
 }
 
-
+#: The total stored energy W(t).
 STORED_COLOR = "#222222"
 
 
@@ -73,9 +53,41 @@ STYLE = {
 _PREFIXES = ((1.0, ""), (1e-3, "m"), (1e-6, "\u00b5"), (1e-9, "n"), (1e-12, "p"), (1e-15, "f"), (1e-18, "a"))
 
 
-def color_for(name: str, index: int = 0) -> str:
-    """Colour of a primitive (fixed for known names, cycling for others)."""
-    return PRIMITIVE_COLORS.get(name, FALLBACK_COLORS[index % len(FALLBACK_COLORS)])
+def primitive_display(name: str) -> PrimitiveDisplay:
+    """How a primitive is drawn: the label and colour its system's plug-in declares
+    (:func:`pipeline.io.display.display_table`), else its name and a colour made from it.
+
+    Parameters
+    ----------
+    name : str
+        Primitive name as the store has it, e.g. ``damper``.
+
+    Returns
+    -------
+    PrimitiveDisplay
+        The same for a name in every figure, also for a primitive no system declares
+        (a new system's figures are readable without editing :mod:`analysis`).
+    """
+    declared = display_table().get(name)
+    return declared if declared is not None else PrimitiveDisplay(label=name, color=generated_color(name))
+
+
+def generated_color(name: str) -> str:
+    """A colour made from a name: the same name gets the same colour in every figure and
+    run, different names hues about 0.62 turns apart per step of their hash."""
+    hue = (zlib.crc32(name.encode()) * 0.6180339887) % 1.0
+    red, green, blue = colorsys.hls_to_rgb(hue, 0.42, 0.62)
+    return "#{:02x}{:02x}{:02x}".format(*(round(255 * c) for c in (red, green, blue)))
+
+
+def color_for(name: str) -> str:
+    """Colour of a primitive (:func:`primitive_display`)."""
+    return primitive_display(name).color
+
+
+def label_for(name: str) -> str:
+    """Legend label of a primitive (:func:`primitive_display`)."""
+    return primitive_display(name).label
 
 
 def choose_scale(values: Iterable[float] | np.ndarray, *, unit: str) -> tuple[float, str]:

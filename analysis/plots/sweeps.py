@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from analysis.frames import ROUNDING_RTOL, order_primitives, primitive_kinds, zero_rounding
-from analysis.plots.style import (SYMLOG_SHARE_PCT, choose_scale, color_for, finish_figure, format_quantity,
+from analysis.plots.style import (SYMLOG_SHARE_PCT, choose_scale, color_for, finish_figure, format_quantity, label_for,
                                   percent_formatter, style_context)
 from analysis.signals import envelope
 
@@ -70,13 +70,13 @@ def plot_sweep(
         fig = Figure(figsize=(10, 6.5), layout="constrained")
         ax = fig.subplots()
         x = frame[parameter].to_numpy(dtype=float)
-        for i, name in enumerate(primitives):
-            color = color_for(name, i)
+        for name in primitives:
+            color = color_for(name)
             ax.plot(x, frame[name].to_numpy(dtype=float) * fac, color=color, lw=1.8, marker="o", ms=4,
-                    label=f"{name}: energy over the horizon")
+                    label=f"{label_for(name)}: energy over the horizon")
             if transient is not None and name in transient.columns:
                 ax.plot(transient[parameter].to_numpy(dtype=float), transient[name].to_numpy(dtype=float) * fac,
-                        color=color, lw=1.0, ls="--", label=f"{name}: whole transient (t \u2192 \u221e)")
+                        color=color, lw=1.0, ls="--", label=f"{label_for(name)}: whole transient (t \u2192 \u221e)")
         ax.axhline(0.0, color="black", lw=0.8)
         if initial_energy is not None:
             ax.axhline(initial_energy * fac, color="#888888", ls=":", lw=1.0)

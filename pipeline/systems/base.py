@@ -102,6 +102,22 @@ class PostProcessed:
     extra_states: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class PrimitiveDisplay:
+    """How figures show one primitive of a system (its legend label and its colour).
+
+    Parameters
+    ----------
+    label : str
+        Legend and panel text, e.g. ``"op-amp output resistor R_o"``.
+    color : str
+        A matplotlib colour, e.g. ``"#1f77b4"``; kept across figures.
+    """
+
+    label: str
+    color: str
+
+
 class System(Protocol):
     """A physical model as a plug-in.
 
@@ -130,6 +146,11 @@ class System(Protocol):
     run_fields: tuple[RunField, ...]
     stage_tables: Mapping[str, tuple[RunField, ...]]
 
+    # Optional: ``display``, a mapping of primitive name -> PrimitiveDisplay: the label and
+    # colour figures give the primitives the system names (read by the analysis through
+    # pipeline.io.display); a primitive without one is drawn with a colour made from its
+    # name and the name as its label.
+    #
     # Optional: ``size_hint(cfg) -> dict | None`` (``states``, ``inputs``, ``channels``,
     # ``model_bytes``) lets the study refuse, before the build, a model that would not fit in
     # memory (pipeline.study.build).

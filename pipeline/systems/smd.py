@@ -17,7 +17,7 @@ from omegaconf import MISSING
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.disturbance import DisturbanceInputs
-from pipeline.systems.base import FieldType, RunField, SystemParts, float_list
+from pipeline.systems.base import FieldType, PrimitiveDisplay, RunField, SystemParts, float_list
 
 STATE_NAMES = ("position_m", "velocity_m_per_s")
 INPUT_NAMES = ("force_N",)
@@ -191,6 +191,13 @@ class SMDSystem:
         RunField("zeta", FieldType.FLOAT, "damping ratio [-]"),
     )
     stage_tables: dict = {}
+    #: Legend labels and colours of its primitives in every figure.
+    display = {
+        "mass": PrimitiveDisplay(label="mass", color="#9467bd"),
+        "spring": PrimitiveDisplay(label="spring", color="#2ca02c"),
+        "damper": PrimitiveDisplay(label="damper", color="#1f77b4"),
+        "force": PrimitiveDisplay(label="control force", color="#d62728"),
+    }
 
     def build(self, cfg: Mapping[str, Any]) -> SystemParts:
         sys_cfg = cfg["system"]

@@ -7,7 +7,7 @@ from typing import Any, Mapping
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.ledger import Ledger
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts
+from pipeline.systems.base import FieldType, PostProcessed, PrimitiveDisplay, RunField, SystemParts
 from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
 from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.systems.bpe.study import bpe_disturbance_inputs, bpe_size_hint, build_bpe_parts, postprocess_bpe
@@ -83,6 +83,27 @@ class BPESystem:
     #: Appended ledger channels that are an external supply (the supply analysis covers
     #: them beside the source primitives): the constant-source op-amp model's rails.
     supply_channels = ("opamp_rails",)
+    #: Legend labels and colours of its primitives in every figure (piezo patches
+    #: beyond two, and other names, are drawn with generated colours).
+    display = {
+        "beam_kinetic": PrimitiveDisplay(label="beam, kinetic", color="#9467bd"),
+        "beam_potential": PrimitiveDisplay(label="beam, strain", color="#2ca02c"),
+        "beam_damping": PrimitiveDisplay(label="beam damping", color="#1f77b4"),
+        "opamp_source": PrimitiveDisplay(label="op-amp internal source", color="#d62728"),
+        "output_resistor": PrimitiveDisplay(label="output resistor R_o", color="#ff7f0e"),
+        "input_resistor": PrimitiveDisplay(label="input resistor R_i", color="#bcbd22"),
+        "feedback_resistor": PrimitiveDisplay(label="feedback resistor R_f", color="#17becf"),
+        "feedback_capacitor": PrimitiveDisplay(label="feedback capacitor C_f", color="#8c564b"),
+        "piezo1_capacitance": PrimitiveDisplay(label="piezo 1 capacitance", color="#e377c2"),
+        "piezo2_capacitance": PrimitiveDisplay(label="piezo 2 capacitance", color="#f7b6d2"),
+        "piezo1_port": PrimitiveDisplay(label="piezo 1 port", color="#7f7f7f"),
+        "piezo2_port": PrimitiveDisplay(label="piezo 2 port", color="#c7c7c7"),
+        "transformer": PrimitiveDisplay(label="transformer", color="#aec7e8"),
+        "opamp": PrimitiveDisplay(label="op-amp (R_i + R_o - source)", color="#000000"),
+        "opamp_output": PrimitiveDisplay(label="op-amp output", color="#98df8a"),
+        "opamp_rails": PrimitiveDisplay(label="op-amp rails", color="#8c564b"),
+        "opamp_constant_source": PrimitiveDisplay(label="op-amp, constant-source model", color="#000000"),
+    }
     stage_tables = {
         "root_locus": (
             RunField("n_ratio", F, "turns ratio N [-]"),
