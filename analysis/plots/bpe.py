@@ -167,104 +167,137 @@ def plot_turns_ratio_sweep(
         ``voltage_limit``.
     """
     with style_context():
-        n = frame["n_ratio"].to_numpy(dtype=float)
         fig = Figure(figsize=(13, 10.5), layout="constrained")
         axes = fig.subplots(3, 2, sharex=True)
         (ax_set, ax_zeta), (ax_rate, ax_energy), (ax_power, ax_volt) = axes
-        stable = frame["stable"].to_numpy(dtype=bool) if "stable" in frame.columns else np.ones(n.size, bool)
-
-        def series(ax, column, label, color, marker="o", ls="-"):
-            values = frame[column].to_numpy(dtype=float)
-            (line,) = ax.plot(n, values, color=color, marker=marker, ms=5, lw=1.4, ls=ls, label=label)
-            if not stable.all():
-                ax.plot(n[~stable], values[~stable], ls="none", marker="x", ms=9, mew=2, color="#d62728")
-            return line
-
-        settling = (("settling_5pct_s", "5 % settling (first mode)", "#1f77b4", "o", "-"),
-                    ("settling_1pct_s", "1 % settling (stored energy)", "#ff7f0e", "s", "--"))
-        for column, label, color, marker, ls in settling:
-            series(ax_set, column, label, color, marker, ls)
-            late = frame[column].isna().to_numpy()
-            if horizon_s is not None and late.any():
-                ax_set.plot(n[late], np.full(late.sum(), horizon_s), ls="none", marker="^", ms=8, mfc="none",
-                            mec=color, mew=1.5, label=f"{label.split(' (')[0]}: not settled within {horizon_s:g} s")
-        if horizon_s is not None:
-            ax_set.axhline(horizon_s, color="#888888", ls=":", lw=1.0)
-        ax_set.set_ylabel("settling time [s]")
-        ax_set.set_title("settling time", loc="left")
-        top = np.nanmax(frame[["settling_5pct_s", "settling_1pct_s"]].to_numpy(dtype=float), initial=0.0)
-        ax_set.set_ylim(0.0, 1.45 * max(top, horizon_s or 0.0))
-        ax_set.legend(loc="upper center", fontsize=8, ncols=2)
-
-        series(ax_zeta, "slowest_damping", "damping ratio of the slowest closed-loop pole", "#2ca02c")
-        ax_zeta.set_yscale("log")
-        ax_zeta.set_ylabel("damping ratio [-]")
-        ax_zeta.set_title("damping: the slowest closed-loop pole's damping ratio", loc="left")
-
-        series(ax_rate, "slowest_decay_per_s", "decay rate -Re(\u03bb) of the slowest pole", "#17becf")
-        ax_rate.set_yscale("log")
-        ax_rate.set_ylabel("decay rate [1/s]")
-        ax_rate.set_title("damping: the slowest pole's decay rate -Re(\u03bb)", loc="left")
-
-        series(ax_energy, "opamp_source_J", "op-amp internal source: net supplied", "#d62728")
-        series(ax_energy, "opamp_J", "op-amp (R_i + R_o - source): net absorbed", "#000000", "s", "--")
-        if "opamp_constant_source_J" in frame.columns:
-            series(ax_energy, "opamp_constant_source_J", "constant-source model: supplied", "#8c564b", "D", ":")
-        ax_energy.set_yscale("symlog", linthresh=1e-3)
-        ax_energy.axhline(0.0, color="black", lw=0.8)
-        ax_energy.set_ylabel("energy over the horizon [J]\n(linear within \u00b11 mJ)")
-        ax_energy.set_title("op-amp energy", loc="left")
-        ax_energy.legend(loc="upper right", fontsize=8)
-
-        series(ax_power, "opamp_peak_power_W", "variable-source model (the run's)", "#000000")
-        if "opamp_cs_peak_power_W" in frame.columns:
-            series(ax_power, "opamp_cs_peak_power_W", "constant-source model", "#8c564b", "D", ":")
-        if power_rating is not None:
-            ax_power.axhline(power_rating, color="#d62728", ls="--", lw=1.2, gid="rating",
-                             label=f"op-amp rating {power_rating:g} W")
-        ax_power.set_yscale("log")
-        ax_power.set_ylabel("peak op-amp dissipation [W]")
-        ax_power.set_title("op-amp peak power against its rating", loc="left")
-        ax_power.legend(loc="upper right", fontsize=8)
-
-        series(ax_volt, "actuator_peak_voltage_V", "actuator pair peak voltage", "#e377c2")
-        if voltage_limit is not None:
-            ax_volt.axhline(voltage_limit, color="#d62728", ls="--", lw=1.2, gid="voltage_limit",
-                            label=f"piezo limit {voltage_limit:.3g} V")
-        ax_volt.set_yscale("log")
-        ax_volt.set_ylabel("peak voltage [V]")
-        ax_volt.set_title("actuator voltage against the piezo limit", loc="left")
-        ax_volt.legend(loc="upper right", fontsize=8)
-
-        finite_limits = [v for v in stability_limits if v is not None and np.isfinite(v)]
-        lo = min([n.min(), *finite_limits]) * 1.18 if n.min() < 0 else n.min() - 1
-        hi = max([n.max(), *finite_limits]) * 1.18 if n.max() > 0 else n.max() + 1
-        small = float(np.min(np.abs(n[n != 0]))) if np.any(n != 0) else 1.0
-        for ax in axes.ravel():
-            ax.set_xscale("symlog", linthresh=2.0 * small, linscale=0.8)
-            ax.set_xlim(lo, hi)
-            for limit in finite_limits:
-                ax.axvline(limit, color="#d62728", lw=1.2, ls="-.", gid="stability_limit",
-                           label=f"stability limit N = {limit:.4g}")
-                if limit < 0:
-                    ax.axvspan(lo, limit, color="#d62728", alpha=0.08, lw=0)
-                else:
-                    ax.axvspan(limit, hi, color="#d62728", alpha=0.08, lw=0)
-            symlog_x_ticks(ax, n)
-        from matplotlib.patches import Patch
-
-        if finite_limits:
-            handles = [Line2D([], [], color="#d62728", lw=1.2, ls="-.",
-                              label="stability limits: N = " + ", ".join(f"{v:.5g}" for v in finite_limits)),
-                       Patch(color="#d62728", alpha=0.15, lw=0, label="unstable beyond them"),
-                       Line2D([], [], ls="none", marker="x", ms=8, mew=2, color="#d62728", label="an unstable run")]
-            # In the damping panel's empty lower half, off the curves and the caption.
-            ax_zeta.legend(handles=handles, loc="lower center", fontsize=8.5, framealpha=0.9)
-        for ax in axes[-1]:
-            ax.set_xlabel("transformer turns ratio N [-] (symlog axis)")
+        series = _series_drawer(frame)
+        _settling_panel(ax_set, series=series, frame=frame, horizon_s=horizon_s)
+        _damping_panels(ax_zeta, ax_rate, series=series)
+        _opamp_energy_panel(ax_energy, series=series, frame=frame)
+        _peak_panels(ax_power, ax_volt, series=series, frame=frame, power_rating=power_rating,
+                     voltage_limit=voltage_limit)
+        _turns_ratio_axis(axes, n=frame["n_ratio"].to_numpy(dtype=float), stability_limits=stability_limits,
+                          legend_ax=ax_zeta)
         finish_figure(fig, title=title, caption=caption)
         thin_tick_labels(fig, axes[-1])
     return fig
+
+
+def _series_drawer(frame: pd.DataFrame):
+    """``series(ax, column, label, color, marker="o", ls="-")``: a column of the sweep
+    against N, one marker per point, its unstable runs crossed."""
+    n = frame["n_ratio"].to_numpy(dtype=float)
+    stable = frame["stable"].to_numpy(dtype=bool) if "stable" in frame.columns else np.ones(n.size, bool)
+
+    def series(ax, column, label, color, marker="o", ls="-"):
+        values = frame[column].to_numpy(dtype=float)
+        (line,) = ax.plot(n, values, color=color, marker=marker, ms=5, lw=1.4, ls=ls, label=label)
+        if not stable.all():
+            ax.plot(n[~stable], values[~stable], ls="none", marker="x", ms=9, mew=2, color="#d62728")
+        return line
+
+    return series
+
+
+def _settling_panel(ax, *, series, frame: pd.DataFrame, horizon_s: float | None) -> None:
+    """Both settling times; points that did not settle drawn at the horizon."""
+    n = frame["n_ratio"].to_numpy(dtype=float)
+    settling = (("settling_5pct_s", "5 % settling (first mode)", "#1f77b4", "o", "-"),
+                ("settling_1pct_s", "1 % settling (stored energy)", "#ff7f0e", "s", "--"))
+    for column, label, color, marker, ls in settling:
+        series(ax, column, label, color, marker, ls)
+        late = frame[column].isna().to_numpy()
+        if horizon_s is not None and late.any():
+            ax.plot(n[late], np.full(late.sum(), horizon_s), ls="none", marker="^", ms=8, mfc="none",
+                    mec=color, mew=1.5, label=f"{label.split(' (')[0]}: not settled within {horizon_s:g} s")
+    if horizon_s is not None:
+        ax.axhline(horizon_s, color="#888888", ls=":", lw=1.0)
+    ax.set_ylabel("settling time [s]")
+    ax.set_title("settling time", loc="left")
+    top = np.nanmax(frame[["settling_5pct_s", "settling_1pct_s"]].to_numpy(dtype=float), initial=0.0)
+    ax.set_ylim(0.0, 1.45 * max(top, horizon_s or 0.0))
+    ax.legend(loc="upper center", fontsize=8, ncols=2)
+
+
+def _damping_panels(ax_zeta, ax_rate, *, series) -> None:
+    """The slowest closed-loop pole's damping ratio and decay rate."""
+    series(ax_zeta, "slowest_damping", "damping ratio of the slowest closed-loop pole", "#2ca02c")
+    ax_zeta.set_yscale("log")
+    ax_zeta.set_ylabel("damping ratio [-]")
+    ax_zeta.set_title("damping: the slowest closed-loop pole's damping ratio", loc="left")
+    series(ax_rate, "slowest_decay_per_s", "decay rate -Re(\u03bb) of the slowest pole", "#17becf")
+    ax_rate.set_yscale("log")
+    ax_rate.set_ylabel("decay rate [1/s]")
+    ax_rate.set_title("damping: the slowest pole's decay rate -Re(\u03bb)", loc="left")
+
+
+def _opamp_energy_panel(ax, *, series, frame: pd.DataFrame) -> None:
+    """The op-amp's energies over the horizon (symlog)."""
+    series(ax, "opamp_source_J", "op-amp internal source: net supplied", "#d62728")
+    series(ax, "opamp_J", "op-amp (R_i + R_o - source): net absorbed", "#000000", "s", "--")
+    if "opamp_constant_source_J" in frame.columns:
+        series(ax, "opamp_constant_source_J", "constant-source model: supplied", "#8c564b", "D", ":")
+    ax.set_yscale("symlog", linthresh=1e-3)
+    ax.axhline(0.0, color="black", lw=0.8)
+    ax.set_ylabel("energy over the horizon [J]\n(linear within \u00b11 mJ)")
+    ax.set_title("op-amp energy", loc="left")
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def _peak_panels(ax_power, ax_volt, *, series, frame: pd.DataFrame, power_rating: float | None,
+                 voltage_limit: float | None) -> None:
+    """The op-amp's peak power against its rating, the actuator's peak voltage against its limit."""
+    series(ax_power, "opamp_peak_power_W", "variable-source model (the run's)", "#000000")
+    if "opamp_cs_peak_power_W" in frame.columns:
+        series(ax_power, "opamp_cs_peak_power_W", "constant-source model", "#8c564b", "D", ":")
+    if power_rating is not None:
+        ax_power.axhline(power_rating, color="#d62728", ls="--", lw=1.2, gid="rating",
+                         label=f"op-amp rating {power_rating:g} W")
+    ax_power.set_yscale("log")
+    ax_power.set_ylabel("peak op-amp dissipation [W]")
+    ax_power.set_title("op-amp peak power against its rating", loc="left")
+    ax_power.legend(loc="upper right", fontsize=8)
+
+    series(ax_volt, "actuator_peak_voltage_V", "actuator pair peak voltage", "#e377c2")
+    if voltage_limit is not None:
+        ax_volt.axhline(voltage_limit, color="#d62728", ls="--", lw=1.2, gid="voltage_limit",
+                        label=f"piezo limit {voltage_limit:.3g} V")
+    ax_volt.set_yscale("log")
+    ax_volt.set_ylabel("peak voltage [V]")
+    ax_volt.set_title("actuator voltage against the piezo limit", loc="left")
+    ax_volt.legend(loc="upper right", fontsize=8)
+
+
+def _turns_ratio_axis(axes, *, n: np.ndarray, stability_limits: tuple[float | None, float | None],
+                      legend_ax) -> None:
+    """The shared symlog N axis, the stability limits and their unstable sides in every
+    panel, and their legend in ``legend_ax``."""
+    from matplotlib.patches import Patch
+
+    finite_limits = [v for v in stability_limits if v is not None and np.isfinite(v)]
+    lo = min([n.min(), *finite_limits]) * 1.18 if n.min() < 0 else n.min() - 1
+    hi = max([n.max(), *finite_limits]) * 1.18 if n.max() > 0 else n.max() + 1
+    small = float(np.min(np.abs(n[n != 0]))) if np.any(n != 0) else 1.0
+    for ax in axes.ravel():
+        ax.set_xscale("symlog", linthresh=2.0 * small, linscale=0.8)
+        ax.set_xlim(lo, hi)
+        for limit in finite_limits:
+            ax.axvline(limit, color="#d62728", lw=1.2, ls="-.", gid="stability_limit",
+                       label=f"stability limit N = {limit:.4g}")
+            if limit < 0:
+                ax.axvspan(lo, limit, color="#d62728", alpha=0.08, lw=0)
+            else:
+                ax.axvspan(limit, hi, color="#d62728", alpha=0.08, lw=0)
+        symlog_x_ticks(ax, n)
+    if finite_limits:
+        handles = [Line2D([], [], color="#d62728", lw=1.2, ls="-.",
+                          label="stability limits: N = " + ", ".join(f"{v:.5g}" for v in finite_limits)),
+                   Patch(color="#d62728", alpha=0.15, lw=0, label="unstable beyond them"),
+                   Line2D([], [], ls="none", marker="x", ms=8, mew=2, color="#d62728", label="an unstable run")]
+        # In the damping panel's empty lower half, off the curves and the caption.
+        legend_ax.legend(handles=handles, loc="lower center", fontsize=8.5, framealpha=0.9)
+    for ax in axes[-1]:
+        ax.set_xlabel("transformer turns ratio N [-] (symlog axis)")
 
 
 def plot_mean_power_spectrum(*, frame: pd.DataFrame, primitives: Sequence[str], modes_Hz: Sequence[float],

@@ -80,59 +80,77 @@ def plot_power_energy(
 
         fig = Figure(figsize=(10, 7.5), layout="constrained")
         ax_p, ax_e = fig.subplots(2, 1, sharex=True)
-        kinds = primitive_kinds(ledger)
-        for name in power.columns:
-            color = color_for(name)
-            kind = kinds.get(name, "")
-            ax_p.plot(t, power[name].to_numpy() * p_fac, color=color, lw=1.6, label=f"{label_for(name)} ({kind})")
-        ax_p.axhline(0.0, color="black", lw=0.8)
-        if power_limit is not None:
-            ax_p.axhline(power_limit[0] * p_fac, color="#d62728", lw=1.0, ls="--", label=power_limit[1])
-        notes = []
-        for name in annotate_sign_change:
-            if name not in power.columns:
-                continue
-            values = power[name].to_numpy()
-            times = sign_changes(t, values)
-            if times.size:
-                t0 = float(times[0])
-                verb = "delivers" if values[np.nonzero(values)[0][0]] > 0 else "absorbs"
-                ax_p.axvline(t0, color=color_for(name), lw=0.9, ls=":")
-                ax_p.plot([t0], [0.0], marker="o", ms=5, color=color_for(name), zorder=5)
-                notes.append(f"{label_for(name)} {verb} power until t = {t0:.3g} s")
-        if notes:
-            # In the panel title rather than on the curves, where it can hide data.
-            ax_p.set_title("; ".join(notes), loc="right", fontsize=10, color="#444444")
-        ax_p.set_ylabel(f"power [{p_unit}]")
-        ax_p.set_title("power (positive into passive primitives, out of sources)", loc="left")
-        ax_p.legend(loc="upper right", ncols=2 if len(power.columns) > 4 else 1)
-
-        for name in energy.columns:
-            color = color_for(name)
-            end = float(energy[name].iloc[-1])
-            share = f", {100 * end / w0:.1f} % of W(0)" if w0 else ""
-            label = f"{label_for(name)}: {format_quantity(end, unit='J')} at {horizon:.3g} s{share}"
-            ax_e.plot(t, energy[name].to_numpy() * e_fac, color=color, lw=1.8, label=label)
-            if show_simpson and len(t) > 2:
-                step = max(1, len(t) // 25)
-                ax_e.plot(t[::step], simpson[name].to_numpy()[::step] * e_fac, ls="none", marker="o",
-                          ms=4.5, mfc="none", mec=color, mew=1.0)
-        if show_simpson:
-            ax_e.plot([], [], ls="none", marker="o", mfc="none", mec="#555555", label="Simpson's rule (thesis) at samples")
-        if stored is not None:
-            ax_e.plot(stored.index.to_numpy(), stored.to_numpy() * e_fac, color=STORED_COLOR, ls="--", lw=1.5,
-                      label=f"stored energy W(t): {format_quantity(float(stored.iloc[-1]), unit='J')} at {horizon:.3g} s")
-            if w0:
-                ax_e.axhline(w0 * e_fac, color="#888888", ls=":", lw=1.0,
-                             label=f"W(0) = {format_quantity(w0, unit='J')} (initial stored energy)")
-        ax_e.axhline(0.0, color="black", lw=0.8)
-        ax_e.set_ylabel(f"energy since t = 0 [{e_unit}]")
-        ax_e.set_xlabel("time [s]")
-        ax_e.set_title("energy (exact lines; a source's negative energy is energy it absorbed)", loc="left")
-        ax_e.legend(loc="best")
-        ax_e.set_xlim(t[0], t[-1])
+        _power_panel(ax_p, power=power, factor=p_fac, unit=p_unit, kinds=primitive_kinds(ledger),
+                     annotate_sign_change=annotate_sign_change, power_limit=power_limit)
+        _energy_panel(ax_e, energy=energy, simpson=simpson, stored=stored, w0=w0, horizon=horizon,
+                      show_simpson=show_simpson, factor=e_fac, unit=e_unit)
         finish_figure(fig, title=title, caption=caption)
     return fig
+
+
+def _power_panel(ax_p, *, power: pd.DataFrame, factor: float, unit: str, kinds: Mapping[str, str],
+                 annotate_sign_change: Sequence[str], power_limit: tuple[float, str] | None) -> None:
+    """Power of each primitive [W, drawn times ``factor`` in ``unit``], the rating line,
+    the first sign change of the named primitives."""
+    t = power.index.to_numpy()
+    p_fac, p_unit = factor, unit
+    for name in power.columns:
+        color = color_for(name)
+        kind = kinds.get(name, "")
+        ax_p.plot(t, power[name].to_numpy() * p_fac, color=color, lw=1.6, label=f"{label_for(name)} ({kind})")
+    ax_p.axhline(0.0, color="black", lw=0.8)
+    if power_limit is not None:
+        ax_p.axhline(power_limit[0] * p_fac, color="#d62728", lw=1.0, ls="--", label=power_limit[1])
+    notes = []
+    for name in annotate_sign_change:
+        if name not in power.columns:
+            continue
+        values = power[name].to_numpy()
+        times = sign_changes(t, values)
+        if times.size:
+            t0 = float(times[0])
+            verb = "delivers" if values[np.nonzero(values)[0][0]] > 0 else "absorbs"
+            ax_p.axvline(t0, color=color_for(name), lw=0.9, ls=":")
+            ax_p.plot([t0], [0.0], marker="o", ms=5, color=color_for(name), zorder=5)
+            notes.append(f"{label_for(name)} {verb} power until t = {t0:.3g} s")
+    if notes:
+        # In the panel title rather than on the curves, where it can hide data.
+        ax_p.set_title("; ".join(notes), loc="right", fontsize=10, color="#444444")
+    ax_p.set_ylabel(f"power [{p_unit}]")
+    ax_p.set_title("power (positive into passive primitives, out of sources)", loc="left")
+    ax_p.legend(loc="upper right", ncols=2 if len(power.columns) > 4 else 1)
+
+
+def _energy_panel(ax_e, *, energy: pd.DataFrame, simpson: pd.DataFrame, stored: pd.Series | None,
+                  w0: float | None, horizon: float, show_simpson: bool, factor: float, unit: str) -> None:
+    """Energy of each primitive with its share of W(0), Simpson's figures at a few
+    samples, W(t) and W(0)."""
+    t = energy.index.to_numpy()
+    e_fac, e_unit = factor, unit
+    for name in energy.columns:
+        color = color_for(name)
+        end = float(energy[name].iloc[-1])
+        share = f", {100 * end / w0:.1f} % of W(0)" if w0 else ""
+        label = f"{label_for(name)}: {format_quantity(end, unit='J')} at {horizon:.3g} s{share}"
+        ax_e.plot(t, energy[name].to_numpy() * e_fac, color=color, lw=1.8, label=label)
+        if show_simpson and len(t) > 2:
+            step = max(1, len(t) // 25)
+            ax_e.plot(t[::step], simpson[name].to_numpy()[::step] * e_fac, ls="none", marker="o",
+                      ms=4.5, mfc="none", mec=color, mew=1.0)
+    if show_simpson:
+        ax_e.plot([], [], ls="none", marker="o", mfc="none", mec="#555555", label="Simpson's rule (thesis) at samples")
+    if stored is not None:
+        ax_e.plot(stored.index.to_numpy(), stored.to_numpy() * e_fac, color=STORED_COLOR, ls="--", lw=1.5,
+                  label=f"stored energy W(t): {format_quantity(float(stored.iloc[-1]), unit='J')} at {horizon:.3g} s")
+        if w0:
+            ax_e.axhline(w0 * e_fac, color="#888888", ls=":", lw=1.0,
+                         label=f"W(0) = {format_quantity(w0, unit='J')} (initial stored energy)")
+    ax_e.axhline(0.0, color="black", lw=0.8)
+    ax_e.set_ylabel(f"energy since t = 0 [{e_unit}]")
+    ax_e.set_xlabel("time [s]")
+    ax_e.set_title("energy (exact lines; a source's negative energy is energy it absorbed)", loc="left")
+    ax_e.legend(loc="best")
+    ax_e.set_xlim(t[0], t[-1])
 
 
 def plot_energy_balance(
@@ -310,9 +328,6 @@ def plot_energy_shares(
         two stacked bars, what came in and what went out; a segment too narrow for its
         label is labelled above or below its bar, labels stacked so none overlaps another.
     """
-    from matplotlib.patches import Patch
-    from matplotlib.transforms import blended_transform_factory
-
     with style_context():
         order = order_primitives(shares)
         data = shares.assign(primitive=shares["primitive"].astype(str), kind=shares["kind"].astype(str))
@@ -323,58 +338,8 @@ def plot_energy_shares(
         n = len(order)
         fig = Figure(figsize=(13, max(4.8, 0.42 * n + 2.6)), layout="constrained")
         ax_bar, ax_bud = fig.subplots(1, 2, width_ratios=(1.45, 1))
-        y = np.arange(n)[::-1]
-        pct = np.where(rounding, 0.0, data["share"].to_numpy(dtype=float) * 100)
-        colors = [KIND_COLORS.get(k, "#7f7f7f") for k in data["kind"]]
-        bars = ax_bar.barh(y, pct, color=colors, edgecolor="#333333", linewidth=0.6)
-        for bar, kind in zip(bars, data["kind"]):
-            if kind not in BALANCE_KINDS:
-                bar.set_hatch("//")
-                bar.set_alpha(0.55)
-        extent = np.abs(pct)
-        handles = [Patch(facecolor=c, edgecolor="#333333", label=k, hatch="" if k in BALANCE_KINDS else "//")
-                   for k, c in KIND_COLORS.items() if k in set(data["kind"])]
-        if transient is not None:
-            tr = transient.assign(primitive=transient["primitive"].astype(str)).set_index("primitive").reindex(order)
-            tr_energy = tr["energy_J"].to_numpy(dtype=float)
-            tr_pct = np.where(np.abs(tr_energy) < ROUNDING_RTOL * w0, 0.0, tr["share"].to_numpy(dtype=float) * 100)
-            (marks,) = ax_bar.plot(tr_pct, y, ls="none", marker="|", ms=16, mew=2.2, color="black",
-                                   label="whole transient (t \u2192 \u221e)")
-            handles.append(marks)
-            extent = np.fmax(extent, np.abs(tr_pct))
-        # Aggregates (sums such as an op-amp's rail power) can be many times W(0);
-        # they do not set the scale, and bars beyond it are clipped and marked.
-        scaled = np.array([k != "aggregate" for k in data["kind"]])
-        basis = extent[scaled] if scaled.any() else extent
-        span = max(float(np.nanmax(basis)) if basis.size else 1.0, 1.0)
-        symlog = span > SYMLOG_SHARE_PCT
-        limit = span * (1.6 if symlog else 1.08)
-        for bar, value in zip(bars, pct):
-            if abs(value) > limit:
-                bar.set_width(np.sign(value) * limit)
-                ax_bar.text(np.sign(value) * limit, bar.get_y() + bar.get_height() / 2,
-                            "\u25b6" if value > 0 else "\u25c0", ha="right" if value > 0 else "left",
-                            va="center", fontsize=10, color="#333333")
-        # The figures go in a column right of the axes, like a table, where they
-        # cannot cover a bar.
-        column = blended_transform_factory(ax_bar.transAxes, ax_bar.transData)
-        for yi, value, e, zero in zip(y, pct, energy, rounding):
-            text = "  0 %\n0 J (rounding)" if zero else f"{value:+6.1f} %\n{format_quantity(e, unit='J')}"
-            ax_bar.text(1.02, yi, text, transform=column, va="center", ha="left", fontsize=8.5, family="monospace")
-        ax_bar.axvline(0.0, color="black", lw=0.8)
-        ax_bar.set_yticks(y, [f"{p}\n({k})" for p, k in zip(order, data["kind"])], fontsize=8.5)
-        ax_bar.set_xlim(-limit, limit)
-        ax_bar.set_ylim(-0.7, n - 0.3)
-        if symlog:
-            ax_bar.set_xscale("symlog", linthresh=100.0, linscale=1.0)
-            ax_bar.xaxis.set_major_formatter(percent_formatter())
-            ax_bar.set_xlabel("energy over the horizon as a share of W(0) [%] (linear to \u00b1100 %, "
-                              "logarithmic beyond)")
-        else:
-            ax_bar.set_xlabel("energy over the horizon as a share of W(0) [%]")
-        ax_bar.set_title("per primitive (signs: README conventions)", loc="left")
-        ax_bar.grid(axis="y", visible=False)
-
+        handles, symlog = _share_bars(ax_bar, data=data, order=order, transient=transient, w0=w0, energy=energy,
+                                      rounding=rounding)
         _draw_balance(fig, ax_bud, budget)
         ax_bud.legend(handles=handles, loc="lower center", ncols=3, fontsize=8.5, frameon=False)
         finish_figure(fig, title=title, caption=caption)
@@ -382,6 +347,69 @@ def plot_energy_shares(
         if symlog:
             thin_tick_labels(fig, [ax_bar], formatter=percent_formatter())
     return fig
+
+
+def _share_bars(ax_bar, *, data: pd.DataFrame, order: Sequence[str], transient: pd.DataFrame | None, w0: float,
+                energy: np.ndarray, rounding: np.ndarray) -> tuple[list, bool]:
+    """The per-primitive bars of :func:`plot_energy_shares`, their figures in a column
+    beside the axes; returns the legend handles (kinds, transient marks) and whether the
+    axis is symlog."""
+    from matplotlib.patches import Patch
+    from matplotlib.transforms import blended_transform_factory
+
+    n = len(order)
+    y = np.arange(n)[::-1]
+    pct = np.where(rounding, 0.0, data["share"].to_numpy(dtype=float) * 100)
+    colors = [KIND_COLORS.get(k, "#7f7f7f") for k in data["kind"]]
+    bars = ax_bar.barh(y, pct, color=colors, edgecolor="#333333", linewidth=0.6)
+    for bar, kind in zip(bars, data["kind"]):
+        if kind not in BALANCE_KINDS:
+            bar.set_hatch("//")
+            bar.set_alpha(0.55)
+    extent = np.abs(pct)
+    handles = [Patch(facecolor=c, edgecolor="#333333", label=k, hatch="" if k in BALANCE_KINDS else "//")
+               for k, c in KIND_COLORS.items() if k in set(data["kind"])]
+    if transient is not None:
+        tr = transient.assign(primitive=transient["primitive"].astype(str)).set_index("primitive").reindex(order)
+        tr_energy = tr["energy_J"].to_numpy(dtype=float)
+        tr_pct = np.where(np.abs(tr_energy) < ROUNDING_RTOL * w0, 0.0, tr["share"].to_numpy(dtype=float) * 100)
+        (marks,) = ax_bar.plot(tr_pct, y, ls="none", marker="|", ms=16, mew=2.2, color="black",
+                               label="whole transient (t \u2192 \u221e)")
+        handles.append(marks)
+        extent = np.fmax(extent, np.abs(tr_pct))
+    # Aggregates (sums such as an op-amp's rail power) can be many times W(0);
+    # they do not set the scale, and bars beyond it are clipped and marked.
+    scaled = np.array([k != "aggregate" for k in data["kind"]])
+    basis = extent[scaled] if scaled.any() else extent
+    span = max(float(np.nanmax(basis)) if basis.size else 1.0, 1.0)
+    symlog = span > SYMLOG_SHARE_PCT
+    limit = span * (1.6 if symlog else 1.08)
+    for bar, value in zip(bars, pct):
+        if abs(value) > limit:
+            bar.set_width(np.sign(value) * limit)
+            ax_bar.text(np.sign(value) * limit, bar.get_y() + bar.get_height() / 2,
+                        "\u25b6" if value > 0 else "\u25c0", ha="right" if value > 0 else "left",
+                        va="center", fontsize=10, color="#333333")
+    # The figures go in a column right of the axes, like a table, where they
+    # cannot cover a bar.
+    column = blended_transform_factory(ax_bar.transAxes, ax_bar.transData)
+    for yi, value, e, zero in zip(y, pct, energy, rounding):
+        text = "  0 %\n0 J (rounding)" if zero else f"{value:+6.1f} %\n{format_quantity(e, unit='J')}"
+        ax_bar.text(1.02, yi, text, transform=column, va="center", ha="left", fontsize=8.5, family="monospace")
+    ax_bar.axvline(0.0, color="black", lw=0.8)
+    ax_bar.set_yticks(y, [f"{p}\n({k})" for p, k in zip(order, data["kind"])], fontsize=8.5)
+    ax_bar.set_xlim(-limit, limit)
+    ax_bar.set_ylim(-0.7, n - 0.3)
+    if symlog:
+        ax_bar.set_xscale("symlog", linthresh=100.0, linscale=1.0)
+        ax_bar.xaxis.set_major_formatter(percent_formatter())
+        ax_bar.set_xlabel("energy over the horizon as a share of W(0) [%] (linear to \u00b1100 %, "
+                          "logarithmic beyond)")
+    else:
+        ax_bar.set_xlabel("energy over the horizon as a share of W(0) [%]")
+    ax_bar.set_title("per primitive (signs: README conventions)", loc="left")
+    ax_bar.grid(axis="y", visible=False)
+    return handles, symlog
 
 
 def _initial_energy_of(data: pd.DataFrame) -> float:

@@ -83,28 +83,33 @@ def plot_sweep(
             ax.annotate(f"W(0) = {format_quantity(initial_energy, unit='J')}", xy=(x.min(), initial_energy * fac),
                         xytext=(4, 4), textcoords="offset points", fontsize=9, color="#555555")
         if crossover is not None:
-            xc = crossover.estimate
-            ax.axvline(xc, color="#444444", ls="--", lw=1.0)
-            ax.plot([xc], [0.0], marker="D", color="#444444", ms=7, zorder=5)
-            ax.annotate(
-                f"{crossover.primitive} energy changes sign\nat {parameter_symbol or parameter} \u2248 {xc:.3f}\n"
-                f"({crossover.method.replace('_', ' ')}, {crossover.measure})",
-                xy=(xc, 0.0), xytext=(25, -60), textcoords="offset points", fontsize=10,
-                arrowprops={"arrowstyle": "->", "color": "#444444"},
-                bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "#999999"},
-            )
-            if regions is not None:
-                ymax = ax.get_ylim()[1]
-                ax.text(xc - 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[0], ha="right", va="top",
-                        fontsize=9, color="#555555")
-                ax.text(xc + 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[1], ha="left", va="top",
-                        fontsize=9, color="#555555")
+            _mark_crossover(ax, crossover=crossover, x=x, symbol=parameter_symbol or parameter, regions=regions)
         ax.set_xlabel(parameter_label or parameter)
         ax.set_ylabel(f"energy [{unit}]")
         ax.set_xlim(x.min(), x.max())
         ax.legend(loc="lower right")
         finish_figure(fig, title=title, caption=caption)
     return fig
+
+
+def _mark_crossover(ax, *, crossover: "Crossover", x: np.ndarray, symbol: str, regions: tuple[str, str] | None) -> None:
+    """A crossover as a vertical line and a boxed label, the two sides' names on top."""
+    xc = crossover.estimate
+    ax.axvline(xc, color="#444444", ls="--", lw=1.0)
+    ax.plot([xc], [0.0], marker="D", color="#444444", ms=7, zorder=5)
+    ax.annotate(
+        f"{crossover.primitive} energy changes sign\nat {symbol} \u2248 {xc:.3f}\n"
+        f"({crossover.method.replace('_', ' ')}, {crossover.measure})",
+        xy=(xc, 0.0), xytext=(25, -60), textcoords="offset points", fontsize=10,
+        arrowprops={"arrowstyle": "->", "color": "#444444"},
+        bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "#999999"},
+    )
+    if regions is not None:
+        ymax = ax.get_ylim()[1]
+        ax.text(xc - 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[0], ha="right", va="top",
+                fontsize=9, color="#555555")
+        ax.text(xc + 0.02 * (x.max() - x.min()), 0.97 * ymax, regions[1], ha="left", va="top",
+                fontsize=9, color="#555555")
 
 
 def plot_initial_condition_shares(
@@ -146,77 +151,96 @@ def plot_initial_condition_shares(
     with style_context():
         fig = Figure(figsize=(14, 6.8), layout="constrained")
         ax_left, ax_pts = fig.subplots(1, 2, width_ratios=(1, 1.15))
-        pct = points["share"].to_numpy(dtype=float) * 100
         lo, hi = 100 * bounds.min_share, 100 * bounds.max_share
-        x = np.arange(len(points))
-        ax_pts.axhspan(lo, hi, color="#d62728", alpha=0.08, lw=0)
-        ax_pts.axhline(hi, color="#d62728", ls="--", lw=1.2, gid="bound",
-                       label=f"largest over every x0: {hi:.4g} %")
-        ax_pts.axhline(lo, color="#1f77b4", ls="--", lw=1.2, gid="bound",
-                       label=f"smallest over every x0: {lo:.4g} %")
-        ax_pts.plot(x, pct, ls="none", marker="o", ms=8, color="#222222", gid="point",
-                    label="the sweep's runs (whole transient)")
-        for xi, value in zip(x, pct):
-            ax_pts.annotate(f"{value:.3g} %", xy=(xi, value), xytext=(7, 0), textcoords="offset points",
-                            va="center", fontsize=8)
-        ax_pts.axhline(0.0, color="black", lw=0.8)
-        low = min(lo, float(np.nanmin(pct))) if pct.size else lo
-        high = max(hi, float(np.nanmax(pct))) if pct.size else hi
-        if max(abs(low), abs(high)) > SYMLOG_SHARE_PCT:
-            ax_pts.set_yscale("symlog", linthresh=100.0)
-            ax_pts.yaxis.set_major_formatter(percent_formatter())
-            ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]\n(linear to \u00b1100 %, logarithmic beyond)")
-            ax_pts.set_ylim(3 * min(low, 0.0) - 30, 3 * max(high, 0.0) + 30)
-        else:
-            ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]")
-            pad = 0.25 * (high - low) + 0.5
-            ax_pts.set_ylim(low - pad, high + pad)
-        ax_pts.set_xticks(x, list(points["label"]), rotation=30, ha="right", fontsize=8)
-        ax_pts.set_xlim(-0.6, len(points) - 0.1)
-        ax_pts.set_title("each run's share, and the bounds over every initial state", loc="left")
-        ax_pts.legend(loc="best", fontsize=8, framealpha=0.9)
-        ax_pts.grid(axis="x", visible=False)
-
+        _share_points_panel(ax_pts, points=points, bounds=bounds)
         if plane is not None:
-            gx, gy, share = plane
-            levels = np.linspace(100 * np.nanmin(share), 100 * np.nanmax(share), 13)
-            filled = ax_left.contourf(gx, gy, 100 * share, levels=levels, cmap="RdBu_r", alpha=0.85)
-            bar = fig.colorbar(filled, ax=ax_left, format="%.3g",
-                               label=f"{bounds.primitive}: share of W(0) [%] (from the allocation)")
-            bar.set_ticks(levels[::2])
-            xy = np.stack(points["x0"].to_numpy())
-            ax_left.plot(xy[:, 0], xy[:, 1], ls="none", marker="o", ms=7, mfc="white", mec="#222222",
-                         label="the sweep's x0s")
-            reach = 1.5 * max(np.abs(gx).max(), np.abs(gy).max())
-            for state, share_value, style, name in ((bounds.max_state, hi, "-", "largest"),
-                                                    (bounds.min_state, lo, "--", "smallest")):
-                direction = state / np.linalg.norm(state)
-                ax_left.plot([-reach * direction[0], reach * direction[0]],
-                             [-reach * direction[1], reach * direction[1]], color="#222222", ls=style, lw=1.4,
-                             label=f"x0 along this line: the {name} share, {share_value:.4g} %")
-            ax_left.set_xlim(gx.min(), gx.max())
-            ax_left.set_ylim(gy.min(), gy.max())
-            labels = list(state_labels or ("state 1", "state 2"))
-            ax_left.set_xlabel(labels[0])
-            ax_left.set_ylabel(labels[1])
-            ax_left.set_title("share over the plane of initial states", loc="left")
-            ax_left.legend(loc="lower left", fontsize=8, framealpha=0.9)
+            _share_plane_panel(fig, ax_left, plane=plane, points=points, bounds=bounds, state_labels=state_labels,
+                               lo=lo, hi=hi)
         else:
-            names = list(state_labels or bounds.state_names)
-            k = np.arange(len(names))
-            weight = np.sqrt(np.clip(bounds.energy_diagonal, 0.0, None))
-            for offset, state, share_value, color, name in ((-0.2, bounds.max_state, hi, "#d62728", "largest"),
-                                                            (0.2, bounds.min_state, lo, "#1f77b4", "smallest")):
-                ax_left.bar(k + offset, state * weight, width=0.4, color=color,
-                            label=f"x0 of the {name} share ({share_value:.4g} %)")
-            ax_left.axhline(0.0, color="black", lw=0.8)
-            ax_left.set_xticks(k, names, rotation=40, ha="right", fontsize=8)
-            ax_left.set_ylabel("component \u00d7 \u221a(its own stored-energy coefficient) [\u221aJ]")
-            ax_left.set_title("the extreme initial states (1 J of stored energy)", loc="left")
-            ax_left.legend(loc="best", fontsize=8)
-            ax_left.grid(axis="x", visible=False)
+            _extreme_states_panel(ax_left, bounds=bounds, state_labels=state_labels, lo=lo, hi=hi)
         finish_figure(fig, title=title, caption=caption)
     return fig
+
+
+def _share_points_panel(ax_pts, *, points: pd.DataFrame, bounds) -> None:
+    """Each run's share as a marker, the bounds over every initial state as lines."""
+    pct = points["share"].to_numpy(dtype=float) * 100
+    lo, hi = 100 * bounds.min_share, 100 * bounds.max_share
+    x = np.arange(len(points))
+    ax_pts.axhspan(lo, hi, color="#d62728", alpha=0.08, lw=0)
+    ax_pts.axhline(hi, color="#d62728", ls="--", lw=1.2, gid="bound",
+                   label=f"largest over every x0: {hi:.4g} %")
+    ax_pts.axhline(lo, color="#1f77b4", ls="--", lw=1.2, gid="bound",
+                   label=f"smallest over every x0: {lo:.4g} %")
+    ax_pts.plot(x, pct, ls="none", marker="o", ms=8, color="#222222", gid="point",
+                label="the sweep's runs (whole transient)")
+    for xi, value in zip(x, pct):
+        ax_pts.annotate(f"{value:.3g} %", xy=(xi, value), xytext=(7, 0), textcoords="offset points",
+                        va="center", fontsize=8)
+    ax_pts.axhline(0.0, color="black", lw=0.8)
+    low = min(lo, float(np.nanmin(pct))) if pct.size else lo
+    high = max(hi, float(np.nanmax(pct))) if pct.size else hi
+    if max(abs(low), abs(high)) > SYMLOG_SHARE_PCT:
+        ax_pts.set_yscale("symlog", linthresh=100.0)
+        ax_pts.yaxis.set_major_formatter(percent_formatter())
+        ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]\n(linear to \u00b1100 %, logarithmic beyond)")
+        ax_pts.set_ylim(3 * min(low, 0.0) - 30, 3 * max(high, 0.0) + 30)
+    else:
+        ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]")
+        pad = 0.25 * (high - low) + 0.5
+        ax_pts.set_ylim(low - pad, high + pad)
+    ax_pts.set_xticks(x, list(points["label"]), rotation=30, ha="right", fontsize=8)
+    ax_pts.set_xlim(-0.6, len(points) - 0.1)
+    ax_pts.set_title("each run's share, and the bounds over every initial state", loc="left")
+    ax_pts.legend(loc="best", fontsize=8, framealpha=0.9)
+    ax_pts.grid(axis="x", visible=False)
+
+
+def _share_plane_panel(fig: Figure, ax_left, *, plane, points: pd.DataFrame, bounds, state_labels, lo: float,
+                       hi: float) -> None:
+    """A two-state loop: the share over the plane of initial states, the sweep's x0s and
+    the two extreme directions."""
+    gx, gy, share = plane
+    levels = np.linspace(100 * np.nanmin(share), 100 * np.nanmax(share), 13)
+    filled = ax_left.contourf(gx, gy, 100 * share, levels=levels, cmap="RdBu_r", alpha=0.85)
+    bar = fig.colorbar(filled, ax=ax_left, format="%.3g",
+                       label=f"{bounds.primitive}: share of W(0) [%] (from the allocation)")
+    bar.set_ticks(levels[::2])
+    xy = np.stack(points["x0"].to_numpy())
+    ax_left.plot(xy[:, 0], xy[:, 1], ls="none", marker="o", ms=7, mfc="white", mec="#222222",
+                 label="the sweep's x0s")
+    reach = 1.5 * max(np.abs(gx).max(), np.abs(gy).max())
+    for state, share_value, style, name in ((bounds.max_state, hi, "-", "largest"),
+                                            (bounds.min_state, lo, "--", "smallest")):
+        direction = state / np.linalg.norm(state)
+        ax_left.plot([-reach * direction[0], reach * direction[0]],
+                     [-reach * direction[1], reach * direction[1]], color="#222222", ls=style, lw=1.4,
+                     label=f"x0 along this line: the {name} share, {share_value:.4g} %")
+    ax_left.set_xlim(gx.min(), gx.max())
+    ax_left.set_ylim(gy.min(), gy.max())
+    labels = list(state_labels or ("state 1", "state 2"))
+    ax_left.set_xlabel(labels[0])
+    ax_left.set_ylabel(labels[1])
+    ax_left.set_title("share over the plane of initial states", loc="left")
+    ax_left.legend(loc="lower left", fontsize=8, framealpha=0.9)
+
+
+def _extreme_states_panel(ax_left, *, bounds, state_labels, lo: float, hi: float) -> None:
+    """The two extreme initial states (1 J) as bars, each component scaled by the root of
+    its own stored-energy coefficient."""
+    names = list(state_labels or bounds.state_names)
+    k = np.arange(len(names))
+    weight = np.sqrt(np.clip(bounds.energy_diagonal, 0.0, None))
+    for offset, state, share_value, color, name in ((-0.2, bounds.max_state, hi, "#d62728", "largest"),
+                                                    (0.2, bounds.min_state, lo, "#1f77b4", "smallest")):
+        ax_left.bar(k + offset, state * weight, width=0.4, color=color,
+                    label=f"x0 of the {name} share ({share_value:.4g} %)")
+    ax_left.axhline(0.0, color="black", lw=0.8)
+    ax_left.set_xticks(k, names, rotation=40, ha="right", fontsize=8)
+    ax_left.set_ylabel("component \u00d7 \u221a(its own stored-energy coefficient) [\u221aJ]")
+    ax_left.set_title("the extreme initial states (1 J of stored energy)", loc="left")
+    ax_left.legend(loc="best", fontsize=8)
+    ax_left.grid(axis="x", visible=False)
 
 
 def plot_sweep_shares(
@@ -340,8 +364,6 @@ def plot_sweep_panels(
         :data:`LEGEND_POINTS` points are coloured in the sweep's order and each named in
         the legend; more are coloured by ``colour_key``.
     """
-    import matplotlib
-
     with style_context():
         order = list(primitives) if primitives is not None else order_primitives(ledger)
         kinds = primitive_kinds(ledger)
@@ -349,69 +371,106 @@ def plot_sweep_panels(
                   for (prim, run), frame in ledger.groupby(["primitive", "run_id"], sort=False, observed=True)}
         present = {run for _, run in groups}
         runs = [r for r in labels if r in present]
-        cmap = matplotlib.colormaps["viridis"]
-        colors = {r: cmap(k / max(len(runs) - 1, 1) * 0.92) for k, r in enumerate(runs)}
         keys = [colour_key[r] for r in runs] if colour_key is not None and len(runs) > LEGEND_POINTS else None
-        value_norm = None
-        if keys is not None and all(isinstance(k, (int, float)) for k in keys) and len(set(keys)) == len(keys):
-            value_norm = matplotlib.colors.Normalize(vmin=min(keys), vmax=max(keys))
-            colors = {r: cmap(0.92 * value_norm(k)) for r, k in zip(runs, keys)}
-        elif keys is not None:
-            values = list(dict.fromkeys(keys))
-            palette = matplotlib.colormaps["tab10"]
-            colors = {r: palette(values.index(k) % 10) for r, k in zip(runs, keys)}
+        colors, value_norm = _sweep_colours(runs, keys)
         n = len(order)
         fig = Figure(figsize=(13, 1.6 * n + 2.2), layout="constrained")
         axes = np.atleast_2d(fig.subplots(n, 2, sharex=True))
         for i, name in enumerate(order):
             for col, (value, unit, what) in enumerate((("power_W", "W", "power"), ("energy_J", "J", "energy"))):
-                ax = axes[i, col]
-                traces = {}
-                for run in runs:
-                    trace = groups.get((name, run))
-                    if trace is None or trace.empty:
-                        continue
-                    w0 = float(initial_energy.get(run, 0.0))
-                    t = trace["time_s"].to_numpy()
-                    horizon = float(t[-1] - t[0]) if t.size > 1 else 1.0
-                    energy = zero_rounding(trace["energy_J"].to_numpy(), scale=w0)
-                    if value == "power_W":
-                        # A power that moves only rounding-level energy is rounding too.
-                        values = zero_rounding(trace[value].to_numpy(), scale=w0 / horizon) * bool(np.any(energy))
-                    else:
-                        values = energy
-                    traces[run] = envelope(t, values)
-                peaks = np.array([np.max(np.abs(v), initial=0.0) for _, v in traces.values()])
-                fac, label_unit = choose_scale(np.concatenate([v for _, v in traces.values()]) if traces
-                                               else np.zeros(1), unit=unit)
-                for run, (t, v) in traces.items():
-                    ax.plot(t, v * fac, color=colors[run], lw=0.9, label=labels[run])
-                ax.axhline(0.0, color="black", lw=0.6)
-                positive = peaks[peaks > 0]
-                note = ""
-                if positive.size and positive.max() > 1e3 * positive.min():
-                    ax.set_yscale("symlog", linthresh=float(positive.min()) * fac)
-                    note = " (symlog)"
-                if not positive.size:
-                    note = f" (rounding, below {ROUNDING_RTOL:g} W(0): drawn as 0)"
-                ax.set_ylabel(f"{'P' if col == 0 else 'E'} [{label_unit}]", fontsize=8.5)
-                ax.set_title(f"{name} ({kinds.get(name, '')}): {what}{note}", loc="left", fontsize=9.5, pad=3)
-                ax.tick_params(labelsize=8)
+                traces = _sweep_traces(groups, primitive=name, runs=runs, initial_energy=initial_energy, value=value)
+                _sweep_panel(axes[i, col], traces=traces, colors=colors, labels=labels, unit=unit,
+                             title=f"{name} ({kinds.get(name, '')}): {what}")
         for ax in axes[-1]:
             ax.set_xlabel("time [s]")
-        # Right of the panels, level with their middle (the title has the top).
-        if keys is None:
-            handles, names = axes[0, 0].get_legend_handles_labels()
-            fig.legend(handles, names, loc="outside right center", fontsize=8,
-                       title="sweep points\n(colour: the sweep's order)", title_fontsize=8.5)
-        elif value_norm is not None:
-            mappable = matplotlib.cm.ScalarMappable(norm=value_norm, cmap=matplotlib.colors.ListedColormap(
-                cmap(np.linspace(0.0, 0.92, 256))))
-            fig.colorbar(mappable, ax=axes, location="right", shrink=0.5, label=f"{colour_title} (one line each)")
-        else:
-            values = list(dict.fromkeys(keys))
-            handles = [Line2D([], [], color=colors[runs[keys.index(v)]], lw=1.6, label=str(v)) for v in values]
-            fig.legend(handles=handles, loc="outside right center", fontsize=8, title_fontsize=8.5,
-                       title=f"colour: {colour_title}\n(one line per point\nof the other swept keys)")
+        _sweep_legend(fig, axes, runs=runs, keys=keys, colors=colors, value_norm=value_norm,
+                      colour_title=colour_title)
         finish_figure(fig, title=title, caption=caption)
     return fig
+
+
+#: The colour map of sweep points (its top is cut off, too light on white).
+_SWEEP_CMAP = "viridis"
+
+
+def _sweep_colours(runs: Sequence[str], keys: Sequence | None) -> tuple[dict, object]:
+    """A colour per run: in the sweep's order, or by ``keys`` (a colour map over distinct
+    numbers, returned as its norm; else one colour per value)."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps[_SWEEP_CMAP]
+    colors = {r: cmap(k / max(len(runs) - 1, 1) * 0.92) for k, r in enumerate(runs)}
+    value_norm = None
+    if keys is not None and all(isinstance(k, (int, float)) for k in keys) and len(set(keys)) == len(keys):
+        value_norm = matplotlib.colors.Normalize(vmin=min(keys), vmax=max(keys))
+        colors = {r: cmap(0.92 * value_norm(k)) for r, k in zip(runs, keys)}
+    elif keys is not None:
+        values = list(dict.fromkeys(keys))
+        palette = matplotlib.colormaps["tab10"]
+        colors = {r: palette(values.index(k) % 10) for r, k in zip(runs, keys)}
+    return colors, value_norm
+
+
+def _sweep_traces(groups: Mapping, *, primitive: str, runs: Sequence[str], initial_energy: Mapping[str, float],
+                  value: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """run id -> (times [s], values) of one primitive's ``power_W`` or ``energy_J``, rounding
+    set to 0 (:func:`plot_primitive_panels`' rule) and thinned by :func:`analysis.signals.envelope`."""
+    traces = {}
+    for run in runs:
+        trace = groups.get((primitive, run))
+        if trace is None or trace.empty:
+            continue
+        w0 = float(initial_energy.get(run, 0.0))
+        t = trace["time_s"].to_numpy()
+        horizon = float(t[-1] - t[0]) if t.size > 1 else 1.0
+        energy = zero_rounding(trace["energy_J"].to_numpy(), scale=w0)
+        if value == "power_W":
+            # A power that moves only rounding-level energy is rounding too.
+            values = zero_rounding(trace[value].to_numpy(), scale=w0 / horizon) * bool(np.any(energy))
+        else:
+            values = energy
+        traces[run] = envelope(t, values)
+    return traces
+
+
+def _sweep_panel(ax, *, traces: Mapping, colors: Mapping, labels: Mapping[str, str], unit: str, title: str) -> None:
+    """One panel of :func:`plot_sweep_panels`: a line per run in its own unit, symlog when
+    the peaks span more than three decades."""
+    peaks = np.array([np.max(np.abs(v), initial=0.0) for _, v in traces.values()])
+    fac, label_unit = choose_scale(np.concatenate([v for _, v in traces.values()]) if traces
+                                   else np.zeros(1), unit=unit)
+    for run, (t, v) in traces.items():
+        ax.plot(t, v * fac, color=colors[run], lw=0.9, label=labels[run])
+    ax.axhline(0.0, color="black", lw=0.6)
+    positive = peaks[peaks > 0]
+    note = ""
+    if positive.size and positive.max() > 1e3 * positive.min():
+        ax.set_yscale("symlog", linthresh=float(positive.min()) * fac)
+        note = " (symlog)"
+    if not positive.size:
+        note = f" (rounding, below {ROUNDING_RTOL:g} W(0): drawn as 0)"
+    ax.set_ylabel(f"{'P' if unit == 'W' else 'E'} [{label_unit}]", fontsize=8.5)
+    ax.set_title(f"{title}{note}", loc="left", fontsize=9.5, pad=3)
+    ax.tick_params(labelsize=8)
+
+
+def _sweep_legend(fig: Figure, axes, *, runs: Sequence[str], keys: Sequence | None, colors: Mapping,
+                  value_norm, colour_title: str) -> None:
+    """Right of the panels, level with their middle (the title has the top): the points, a
+    colour bar of ``keys``, or one entry per value of ``keys``."""
+    import matplotlib
+
+    if keys is None:
+        handles, names = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, names, loc="outside right center", fontsize=8,
+                   title="sweep points\n(colour: the sweep's order)", title_fontsize=8.5)
+    elif value_norm is not None:
+        cmap = matplotlib.colormaps[_SWEEP_CMAP]
+        mappable = matplotlib.cm.ScalarMappable(norm=value_norm, cmap=matplotlib.colors.ListedColormap(
+            cmap(np.linspace(0.0, 0.92, 256))))
+        fig.colorbar(mappable, ax=axes, location="right", shrink=0.5, label=f"{colour_title} (one line each)")
+    else:
+        values = list(dict.fromkeys(keys))
+        handles = [Line2D([], [], color=colors[runs[keys.index(v)]], lw=1.6, label=str(v)) for v in values]
+        fig.legend(handles=handles, loc="outside right center", fontsize=8, title_fontsize=8.5,
+                   title=f"colour: {colour_title}\n(one line per point\nof the other swept keys)")
