@@ -344,7 +344,7 @@ def plot_sweep_panels(
     labels : mapping
         run id -> the point's label (its swept values), in the sweep's order.
     initial_energy : mapping
-        run id -> ``W(0)`` [J] (rounding: :func:`plot_primitive_panels`).
+        run id -> ``W(0)`` [J] (rounding: :func:`analysis.plots.run.plot_primitive_panels`).
     title, caption : str
         Figure title and small print.
     primitives : sequence of str, optional
@@ -414,7 +414,7 @@ def _sweep_colours(runs: Sequence[str], keys: Sequence | None) -> tuple[dict, ob
 def _sweep_traces(groups: Mapping, *, primitive: str, runs: Sequence[str], initial_energy: Mapping[str, float],
                   value: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """run id -> (times [s], values) of one primitive's ``power_W`` or ``energy_J``, rounding
-    set to 0 (:func:`plot_primitive_panels`' rule) and thinned by :func:`analysis.signals.envelope`."""
+    set to 0 (:func:`analysis.plots.run.plot_primitive_panels`' rule) and thinned by :func:`analysis.signals.envelope`."""
     traces = {}
     for run in runs:
         trace = groups.get((primitive, run))
