@@ -258,9 +258,9 @@ def _shared_meta(plain: Mapping[str, Any]) -> dict[str, Any]:
 
 def _run_design(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.design import run_design
-    from pipeline.study.build import _to_plain
+    from pipeline.study.build import to_plain
 
-    plain = _to_plain(cfg)
+    plain = to_plain(cfg)
     meta = _shared_meta(plain)
     try:
         out = run_design(plain, meta=meta)
@@ -291,9 +291,9 @@ def _run_design(cfg: Any) -> dict[str, Any]:
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
     from pipeline.cli.config import declared_type
-    from pipeline.study.build import _to_plain
+    from pipeline.study.build import to_plain
 
-    plain = _to_plain(cfg)
+    plain = to_plain(cfg)
     meta = {**_shared_meta(plain), "recording_path": None}
     key = plain["batch"]["parameter"]
     try:
@@ -670,14 +670,14 @@ def _check_composed(cfg: Any, *, where: str) -> None:
     try:
         if cfg.design.objective:
             from pipeline.cli.design import validate_design
-            from pipeline.study.build import _to_plain
+            from pipeline.study.build import to_plain
 
-            validate_design(_to_plain(cfg))
+            validate_design(to_plain(cfg))
         elif cfg.batch.parameter:
             from pipeline.cli.batch import validate_batch
-            from pipeline.study.build import _to_plain
+            from pipeline.study.build import to_plain
 
-            validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
+            validate_batch(to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
         else:
             build_study(cfg)
     except InputError as exc:

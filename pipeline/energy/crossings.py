@@ -24,10 +24,26 @@ from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.integrator import IntervalIntegrator
 
 
-def _subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> int:
-    """Sub-steps per interval so that the fastest oscillation that survives an interval
-    is sampled ``points_per_period`` times per period: a channel can then change sign
-    twice inside one sample interval and still be seen."""
+def subdivisions(integrator: IntervalIntegrator, *, points_per_period: int) -> int:
+    """Sub-steps per sample interval so that the fastest oscillation that survives an
+    interval is sampled ``points_per_period`` times per period: a channel can then change
+    sign twice inside one sample interval and still be seen.
+
+    Shared by the crossing search (:class:`SubGrid`) and the peak search
+    (:mod:`pipeline.energy.peaks`), so both look at the same sub-steps.
+
+    Parameters
+    ----------
+    integrator : IntervalIntegrator
+        The run's exact interval integrator (its loop's eigenvalues [1/s] and period [s]).
+    points_per_period : int
+        Sub-steps per period of the fastest surviving oscillation [-].
+
+    Returns
+    -------
+    int
+        Sub-steps per sample interval, at least 1.
+    """
     eig = integrator.modal.lam if integrator.modal is not None else np.linalg.eigvals(integrator.balanced)
     alive = np.abs(eig.real) * integrator.period < 50.0
     omega = float(np.max(np.abs(eig.imag[alive]), initial=0.0))
@@ -47,7 +63,7 @@ class SubGrid:
     KEEP_BYTES = 64 * 2**20
 
     def __init__(self, *, integrator: IntervalIntegrator, trajectory: Trajectory, points_per_period: int = 16):
-        self.m = _subdivisions(integrator, points_per_period=points_per_period)
+        self.m = subdivisions(integrator, points_per_period=points_per_period)
         self.h = integrator.period / self.m
         # float64: the sub-steps only bracket crossings (the exact end state is put back).
         self._step = scipy.linalg.expm(integrator.balanced * self.h) * integrator.scale[:, None] / integrator.scale[None, :]
@@ -188,7 +204,7 @@ def crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray,
     """
     modal = integrator.modal
     rows, which = _distinct_directions(rows)
-    m = _subdivisions(integrator, points_per_period=points_per_period)
+    m = subdivisions(integrator, points_per_period=points_per_period)
     h = integrator.period / m
     # rows @ Phi_h^j for j = 0..m: every sub-step value of every signal is one product.
     # From the eigendecomposition (float64 is plenty: these only bracket).

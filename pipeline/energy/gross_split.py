@@ -23,6 +23,7 @@ import numpy as np
 import scipy.optimize
 
 from pipeline.core.quadratic import quadratic_form, quadratic_forms
+from pipeline.core.roots import bracketed_roots
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.crossings import (DIRECTION_RTOL, CrossingSetup, SignalCrossings, SubGrid, crossing_setup,
                                        find_crossings)
@@ -30,34 +31,6 @@ from pipeline.energy.integrator import IntervalIntegrator
 
 
 # ------------------------------------------------------------- split on the power itself
-def _bisect(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, *, rtol: float = 1e-14) -> np.ndarray:
-    """Roots of ``f`` in many brackets ``[lo, hi]`` (``f(lo) f(hi) < 0``) at once.
-
-    The Illinois variant of regula falsi: superlinear for the smooth channels here
-    (about ten evaluations instead of bisection's 47), and it never leaves its bracket.
-    """
-    f_lo, f_hi = f(lo), f(hi)
-    width = hi - lo
-    side = np.zeros(lo.shape, dtype=np.int8)
-    x = 0.5 * (lo + hi)
-    for _ in range(100):
-        denom = f_hi - f_lo
-        x = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        x = np.clip(x, lo, hi)
-        f_x = f(x)
-        left = np.sign(f_x) == np.sign(f_lo)
-        # Move the bracket end on the root's side; halve the stale end's value when the
-        # same end is kept twice (Illinois), which restores superlinear convergence.
-        lo = np.where(left, x, lo)
-        f_lo = np.where(left, f_x, np.where(side == -1, 0.5 * f_lo, f_lo))
-        hi = np.where(left, hi, x)
-        f_hi = np.where(left, np.where(side == 1, 0.5 * f_hi, f_hi), f_x)
-        side = np.where(left, 1, -1).astype(np.int8)
-        if np.all((hi - lo <= rtol * width) | (f_x == 0)):
-            break
-    return x
-
-
 def _signed_parts(*, pieces: np.ndarray, first: np.ndarray, crossed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positive and negative parts of sub-step integrals ``pieces``; a ``crossed`` sub-step
     is two pieces, ``first`` (up to its crossing) and the rest. Both results >= 0."""
@@ -76,7 +49,8 @@ def _integrals_to_crossings(*, integrator: IntervalIntegrator, starts: np.ndarra
     if not starts.shape[0]:
         return np.zeros(0)
     if modal_value is not None:
-        t_star = _bisect(lambda t: modal_value(starts, t), np.zeros(starts.shape[0]), np.full(starts.shape[0], h))
+        t_star = bracketed_roots(lambda t: modal_value(starts, t), np.zeros(starts.shape[0]),
+                                 np.full(starts.shape[0], h))
         return modal_integral(starts, t_star)
     out = np.empty(starts.shape[0])
     for c, zk in enumerate(starts):
@@ -222,7 +196,7 @@ def gross_energies(
                     y = np.exp(np.outer(t, modal.lam)) * w
                     return np.real(np.einsum("ki,kij,kj->k", y, qsel, y))
 
-                t_star = _bisect(value_at, np.zeros(ks.size), np.full(ks.size, grid.h))
+                t_star = bracketed_roots(value_at, np.zeros(ks.size), np.full(ks.size, grid.h))
                 weights = modal.phi1(mu[None, :, :], t_star[:, None, None])
                 first[ks, js, ps] = np.real(np.einsum("ki,kij,kj->k", w, qsel * weights, w))
             else:

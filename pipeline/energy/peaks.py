@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.dynamics.simulate import Trajectory
-from pipeline.energy.crossings import CROSSING_POINTS_PER_PERIOD, SubGrid, _subdivisions
+from pipeline.energy.crossings import CROSSING_POINTS_PER_PERIOD, SubGrid, subdivisions
 from pipeline.energy.integrator import IntervalIntegrator
 from pipeline.energy.signals import Signal, power_signal
 
@@ -267,7 +267,7 @@ def _stationary_points(*, on: _OnPath, k: np.ndarray, a: np.ndarray, b: np.ndarr
 
 
 def _grid(*, integrator: IntervalIntegrator) -> tuple[int, float]:
-    m = _subdivisions(integrator, points_per_period=CROSSING_POINTS_PER_PERIOD)
+    m = subdivisions(integrator, points_per_period=CROSSING_POINTS_PER_PERIOD)
     return m, integrator.period / m
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import pyarrow as pa
 
-from pipeline.io.store import COMMIT_ATTEMPTS, FileProblem, Store, _commit_options, _delta
+from pipeline.io.store import COMMIT_ATTEMPTS, FileProblem, Store, commit_options, deltalake_module
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +92,7 @@ def check_store(store: Store, *, repair: bool = False) -> CheckReport:
     -------
     CheckReport
     """
-    deltalake = _delta()
+    deltalake = deltalake_module()
     report = CheckReport(root=store.root)
     for table in store.existing_tables():
         try:
@@ -123,7 +123,7 @@ def check_store(store: Store, *, repair: bool = False) -> CheckReport:
 def _remove(store: Store, table: str, problems: list[FileProblem], report: CheckReport) -> list[FileProblem]:
     """Remove the problems' files from ``table`` in one transaction (again from the
     newer version when it loses a race); those that are no longer in the table after."""
-    deltalake = _delta()
+    deltalake = deltalake_module()
     for attempt in range(COMMIT_ATTEMPTS):
         dt = store.delta_table(table)
         listed = {e["path"] for e in store.logged_files(table, dt)}
@@ -133,7 +133,7 @@ def _remove(store: Store, table: str, problems: list[FileProblem], report: Check
         now_ms = int(time.time() * 1000)
         actions = [deltalake.transaction.RemoveAction(p.path, True, now_ms) for p in pending]
         try:
-            dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
+            dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **commit_options())
             break
         except deltalake.exceptions.CommitFailedError:
             time.sleep(random.uniform(0.01, 0.1) * min(attempt + 1, 8))

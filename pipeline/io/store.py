@@ -247,12 +247,12 @@ def store_for_writing(config: Mapping) -> "Store":
 CHECKPOINT_INTERVAL = 10
 
 
-def _commit_options() -> dict:
+def commit_options() -> dict:
     """Commit settings of every transaction the store makes: delta-rs retries a commit
     that lost a race (rechecking it against the commits that won), and writes a
     checkpoint every :data:`CHECKPOINT_INTERVAL` versions (without it, opening a table
     replays its whole log; ``create_write_transaction`` makes none unless asked)."""
-    deltalake = _delta()
+    deltalake = deltalake_module()
     return {"commit_properties": deltalake.CommitProperties(max_commit_retries=100),
             "post_commithook_properties": deltalake.PostCommitHookProperties(create_checkpoint=True)}
 
@@ -273,7 +273,7 @@ def _writer_options(schema: pa.Schema) -> dict:
     }
 
 
-def _delta():
+def deltalake_module():
     """The deltalake package, imported on first use (it is not needed to build a study)."""
     import deltalake
 
@@ -400,7 +400,7 @@ class _DataFile:
         self._stream.close()
         size = self._store.filesystem.get_file_info(self.path).size
         when = int(time.time() * 1000) if modified_ms is None else modified_ms
-        return _delta().transaction.AddAction(self.name, size, {}, when, data_change, self.stats.to_json())
+        return deltalake_module().transaction.AddAction(self.name, size, {}, when, data_change, self.stats.to_json())
 
     def discard(self) -> None:
         try:
@@ -580,7 +580,7 @@ class Store:
     # ----------------------------------------------------------------- tables
     def delta_table(self, table: str):
         """The table's current version (a ``deltalake.DeltaTable``), None before its first write."""
-        deltalake = _delta()
+        deltalake = deltalake_module()
         try:
             return deltalake.DeltaTable(self.table_uri(table), storage_options=self.storage_options or None)
         except deltalake.exceptions.TableNotFoundError:
@@ -619,7 +619,7 @@ class Store:
     def _exists(self, table: str) -> bool:
         """Whether ``table`` has been created (its first commit is there)."""
         if self.remote:
-            return _delta().DeltaTable.is_deltatable(self.table_uri(table), self.storage_options or None)
+            return deltalake_module().DeltaTable.is_deltatable(self.table_uri(table), self.storage_options or None)
         return (Path(self.root) / table / "_delta_log" / f"{0:020d}.json").is_file()
 
     @classmethod
@@ -728,7 +728,7 @@ class Store:
 
     def ensure(self) -> None:
         """Create every table that is not there yet (each with its pinned schema)."""
-        deltalake = _delta()
+        deltalake = deltalake_module()
         self.check_version()
         for name in table_names():
             if self._exists(name):
@@ -759,7 +759,7 @@ class Store:
                 missing[field.name] = field
         if not missing:
             return False
-        deltalake = _delta()
+        deltalake = deltalake_module()
         try:
             dt.alter.add_columns([deltalake.schema.Field.from_arrow(f) for f in missing.values()])
         except deltalake.exceptions.DeltaError as exc:
@@ -792,7 +792,7 @@ class Store:
         ``add_columns`` (:meth:`_grow`); a commit that loses a race with another writer
         or with maintenance is tried again. ``loaded``: the table as the caller has just
         loaded it (saves loading it again)."""
-        deltalake = _delta()
+        deltalake = deltalake_module()
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
             try:
@@ -803,7 +803,7 @@ class Store:
                     continue
                 if self._grow(table, dt, add_columns=add_columns):
                     dt = self._current(table)
-                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
+                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **commit_options())
                 return
             except deltalake.exceptions.CommitFailedError:
                 if attempt == COMMIT_ATTEMPTS - 1:
@@ -1087,7 +1087,7 @@ class Store:
         int
             Files replaced (or, with ``keep``, rows removed).
         """
-        deltalake = _delta()
+        deltalake = deltalake_module()
         for attempt in range(COMMIT_ATTEMPTS):
             dt = self.delta_table(table)
             if dt is not None and self._grow(table, dt):
@@ -1151,7 +1151,7 @@ class Store:
                         youngest = max((_epoch_ms(made[p]) for p in group if made.get(p) is not None), default=None)
                         actions.append(target.close(data_change=data_change,
                                                     modified_ms=None if youngest is None else int(youngest)))
-                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **_commit_options())
+                dt.create_write_transaction(actions, mode="append", schema=dt.schema(), **commit_options())
                 return removed_rows if keep is not None else replaced
             except deltalake.exceptions.CommitFailedError:
                 for data in written:

@@ -52,7 +52,21 @@ class Study:
     disturbance: DisturbanceSpec | None = None
 
 
-def _to_plain(cfg: Any) -> dict:
+def to_plain(cfg: Any) -> dict:
+    """A configuration as plain Python containers: a Hydra ``DictConfig`` resolved
+    (interpolations filled in) into nested dicts and lists; a mapping as a shallow dict,
+    shared read-only with ``cfg`` (no copy).
+
+    Parameters
+    ----------
+    cfg : DictConfig or mapping
+        A composed configuration (:class:`pipeline.cli.config.Config`'s shape).
+
+    Returns
+    -------
+    dict
+        The configuration every builder below the command line reads.
+    """
     try:
         from omegaconf import DictConfig, OmegaConf
 
@@ -323,7 +337,7 @@ def check_study(cfg: Any, *, tables_held: int = 1, recorded: bool | None = None)
         With one line that names what is wrong.
     """
     with _warnings_held():
-        _checked_parts(_to_plain(cfg), tables_held=tables_held, recorded=recorded)
+        _checked_parts(to_plain(cfg), tables_held=tables_held, recorded=recorded)
 
 
 def build_study(cfg: Any) -> Study:
@@ -340,7 +354,7 @@ def build_study(cfg: Any) -> Study:
         With one line that names what is wrong.
     """
     with _warnings_held():
-        return _build_study(_to_plain(cfg))
+        return _build_study(to_plain(cfg))
 
 
 def _build_study(plain: dict) -> Study:
