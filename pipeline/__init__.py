@@ -9,6 +9,7 @@ One subpackage per layer, imports pointing only down (``tests/test_architecture.
 - :mod:`pipeline.systems`: one module or package per physical system (plug-ins);
 - :mod:`pipeline.study`: a configuration built, simulated and accounted;
 - :mod:`pipeline.io`: schema, tables, store, recording;
+- :mod:`pipeline.config`: the configuration's folders, typed schemas and composition;
 - :mod:`pipeline.cli`: the app, batches, reruns.
 
 See the README's "Conventions" section for signs, units, state order and the store.

@@ -17,7 +17,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
 
-from pipeline.cli.app import CONF_DIR, CONFIG_NAME, code_version
+from pipeline.cli.app import code_version
 from pipeline.study.result import StudyResult
 
 
@@ -95,29 +95,17 @@ class StudyOutput:
 
 
 def compose_config(overrides: Sequence[str] = ()):
-    """The resolved configuration the command line would run for ``overrides``.
+    """The resolved configuration the command line would run for ``overrides``
+    (:func:`pipeline.config.composition.compose_config`).
 
     Raises
     ------
     ValueError
         One line naming what is wrong (an unknown option, a misspelt key, a bad value).
     """
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
+    from pipeline.config.composition import compose_config as compose
 
-    from pipeline.cli.app import _describe_hydra_error
-    from pipeline.cli.config import register_configs
-
-    register_configs()
-    # A notebook may call this many times, or after another Hydra user.
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="notebook"):
-        try:
-            return compose(config_name=CONFIG_NAME, overrides=list(overrides))
-        except (HydraException, OmegaConfBaseException) as exc:
-            raise ValueError(_describe_hydra_error(exc)) from None
+    return compose(overrides, job_name="notebook")
 
 
 def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
@@ -154,7 +142,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     if store is not None:
         overrides.append(f"store.root={store}")
     overrides.append(f"recording.enabled={'true' if recording and store is not None else 'false'}")
-    from pipeline.cli.config import unknown_keys
+    from pipeline.config.schemas import unknown_keys
     from pipeline.io.schema import StoreError
 
     cfg = compose_config(overrides)

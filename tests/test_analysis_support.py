@@ -45,7 +45,7 @@ def bpe_run(root: Path, *, experiment: str, samples: int = 2001) -> str:
     from hydra import compose, initialize_config_dir
 
     from pipeline.cli.app import CONF_DIR, CONFIG_NAME
-    from pipeline.cli.config import register_configs
+    from pipeline.config.schemas import register_configs
 
     register_configs()
     overrides = [f"+experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off"]

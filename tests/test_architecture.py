@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 #: Bottom to top; a module may import from its own layer or any layer below.
-LAYERS = ("core", "control", "dynamics", "energy", "systems", "study", "io", "cli")
+LAYERS = ("core", "control", "dynamics", "energy", "systems", "study", "io", "config", "cli")
 
 
 def _module_name(path: Path) -> str:

@@ -279,7 +279,7 @@ def test_unknown_keys_are_refused_but_dict_entries_are_not():
     from omegaconf import OmegaConf
 
     from pipeline.cli.app import CONF_DIR
-    from pipeline.cli.config import register_configs, unknown_keys
+    from pipeline.config.schemas import register_configs, unknown_keys
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

@@ -8,7 +8,7 @@ from hydra import compose, initialize_config_dir
 
 from analysis.loaders import load_frequency_response, load_root_locus, load_runs
 from pipeline.cli.app import CONF_DIR, run
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.cli import searchpath
 from pipeline.cli.app import CONF_DIR, BadInput, _with_completion_config_dir, format_help, main, validate
+from pipeline.config import searchpath
 from tests.conftest import ROOT, snapshot
 
 

@@ -18,7 +18,7 @@ import scipy.linalg
 from hydra import compose, initialize_config_dir
 
 from pipeline.cli.app import CONF_DIR
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.energy.signals import QuadraticSignal
 from pipeline.energy.supply import supply_columns
 from pipeline.study.build import build_study

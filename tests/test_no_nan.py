@@ -19,7 +19,7 @@ from hydra import compose, initialize_config_dir
 
 from analysis.loaders import load_runs
 from pipeline.cli.app import CONF_DIR, run, store_result
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.control.designs import FeedbackLaw
 from pipeline.dynamics.loop import build_loop
 from pipeline.energy.loop_energy import LoopEnergy

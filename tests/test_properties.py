@@ -304,7 +304,7 @@ def _bpe_base() -> dict:
     from omegaconf import OmegaConf
 
     from pipeline.cli.app import CONF_DIR
-    from pipeline.cli.config import register_configs
+    from pipeline.config.schemas import register_configs
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

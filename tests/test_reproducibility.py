@@ -51,7 +51,7 @@ def small_bpe_config(store_root: Path | None = None) -> dict:
     from omegaconf import OmegaConf
 
     from pipeline.cli.app import CONF_DIR
-    from pipeline.cli.config import register_configs
+    from pipeline.config.schemas import register_configs
 
     register_configs()
     overrides = ["recording=off", "sim.samples=601", "sim.horizon=0.6", "system.n_modes=3",
@@ -212,7 +212,7 @@ def test_cli_run_record_holds_what_is_needed_to_rerun_it(cli_store):
     from omegaconf import OmegaConf
 
     from pipeline.cli.app import CONF_DIR, package_versions
-    from pipeline.cli.config import register_configs
+    from pipeline.config.schemas import register_configs
 
     root, ids = cli_store
     row = runs_table(root).set_index("run_id").loc[ids[0]]

@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_dir
 
 from analysis.loaders import load_allocation, load_root_locus, load_runs, load_totals
 from pipeline.cli.app import CONF_DIR, run
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.energy.loop_energy import DAMPING_FLOOR, loop_stability
 from pipeline.study.build import build_study
 

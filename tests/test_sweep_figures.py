@@ -51,7 +51,7 @@ def composed_run(root: Path, overrides: list[str]) -> str:
     from hydra import compose, initialize_config_dir
 
     from pipeline.cli.app import CONF_DIR, CONFIG_NAME
-    from pipeline.cli.config import register_configs
+    from pipeline.config.schemas import register_configs
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="sweep_figure_tests"):

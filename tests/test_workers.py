@@ -9,7 +9,7 @@ from hydra import compose, initialize_config_dir
 from joblib import Parallel, delayed
 
 from pipeline.cli.app import CONF_DIR
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.cli.workers import WorkerStart, _joblib_settings
 
 

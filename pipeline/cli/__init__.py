@@ -1,2 +1,2 @@
-"""Command line: the Hydra app (``python -m pipeline``), batches, reruns of stored runs, and
-the typed configuration schemas."""
+"""Command line: the Hydra app (``python -m pipeline``), batches, design studies, reruns of
+stored runs, the run catalog and store maintenance."""

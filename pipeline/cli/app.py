@@ -23,13 +23,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
+from pipeline.config.composition import CONFIG_NAME, available_options, describe_hydra_error, one_line
 # CONF_DIR: where the packaged configuration is (an installed wheel or the checkout).
-from pipeline.cli.searchpath import CONF_DIR, ConfigDirError, config_dir_argument, config_dirs, user_config_dir
+from pipeline.config.searchpath import CONF_DIR, ConfigDirError, config_dir_argument, config_dirs, user_config_dir
 
 log = logging.getLogger(__name__)
-
-
-CONFIG_NAME = "config"
 
 
 EXIT_BAD_INPUT = 2
@@ -122,7 +120,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     Parameters
     ----------
     cfg : DictConfig or mapping
-        Shaped like :class:`pipeline.config.Config`.
+        Shaped like :class:`pipeline.config.schemas.Config`.
     extra_meta : dict, optional
         More runs-table fields (``rerun_of``).
 
@@ -147,7 +145,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
                                             extra_meta=extra_meta)
     except OSError as exc:
-        raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
+        raise WriteFailed(f"the run could not be written to {store.root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
@@ -265,7 +263,7 @@ def _run_design(cfg: Any) -> dict[str, Any]:
     try:
         out = run_design(plain, meta=meta)
     except OSError as exc:
-        raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {_one_line(exc)} "
+        raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     lines = [f"design {out['design_id']}: {out['candidates']} candidates of {', '.join(out['parameters'])} "
@@ -290,7 +288,7 @@ def _run_design(cfg: Any) -> dict[str, Any]:
 
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
-    from pipeline.cli.config import declared_type
+    from pipeline.config.schemas import declared_type
     from pipeline.study.build import to_plain
 
     plain = to_plain(cfg)
@@ -300,7 +298,7 @@ def _run_batch(cfg: Any) -> dict[str, Any]:
         out = run_batch(plain, meta=meta, kind=declared_type(cfg, key))
     except OSError as exc:
         root = plain["store"]["root"]
-        raise WriteFailed(f"the batch could not be written to {root}: {_one_line(exc)} "
+        raise WriteFailed(f"the batch could not be written to {root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
@@ -382,38 +380,6 @@ class WriteFailed(OSError):
     is as it was. Its message is one line."""
 
 
-def _one_line(exc: BaseException) -> str:
-    parts = []
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        text = str(exc).strip().splitlines()
-        if not text and parts:
-            # A cause without a message (OmegaConf chains a bare ValueError) adds nothing.
-            exc = exc.__cause__ or exc.__context__
-            continue
-        first = text[0].strip() if text else type(exc).__name__
-        if "full_key:" in str(exc):
-            key = [ln.split(":", 1)[1].strip() for ln in text if ln.strip().startswith("full_key:")]
-            if key and key[0] and key[0] not in first:
-                first = f"{first} (key {key[0]})"
-        first = first.rstrip(".")
-        # OmegaConf chains a templated copy of its message ("Value '$VALUE' ...") and
-        # parse errors end in ": None"; neither helps a reader.
-        if first and first != "None" and "$VALUE" not in first and first not in parts:
-            parts.append(first)
-        exc = exc.__cause__ or exc.__context__
-    return ": ".join(parts)
-
-
-def _available_options(group: str, dirs: tuple[Path, ...] = (CONF_DIR,)) -> list[str]:
-    """The YAML options of ``group`` in the configuration folders ``dirs`` (ours, then
-    the user's ``--config-dir``)."""
-    from pipeline.cli.searchpath import option_files
-
-    return list(option_files(group, dirs))
-
-
 def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
     """An option that is one of the typed schemas Hydra's ConfigStore holds (``smd_schema``,
     ``controller_schema``) is internal, not a choice for users: refuse it, naming the real
@@ -424,9 +390,9 @@ def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = 
         if not sep or "." in group or not any((folder / group).is_dir() for folder in dirs):
             continue
         for option in (v.strip() for v in value.split(",")):
-            if option.endswith("_schema") and option not in _available_options(group, dirs):
+            if option.endswith("_schema") and option not in available_options(group, dirs):
                 raise BadInput(f"unknown option '{option}' for config group '{group}' "
-                               f"(available: {', '.join(_available_options(group, dirs))})")
+                               f"(available: {', '.join(available_options(group, dirs))})")
 
 
 def _refuse_empty_dict_overrides(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
@@ -467,17 +433,17 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     """``python -m pipeline --help``: the project's groups, their options and the named
     experiments, a line each, from ``conf/`` and the user's ``--config-dir`` (``dirs``;
     Hydra's own help: ``--hydra-help``)."""
-    from pipeline.cli.searchpath import group_names, option_files
+    from pipeline.config.searchpath import group_names, option_files
 
     lines = [
         "python -m pipeline [overrides]      one study (default: the thesis' BPE closed loop)",
         "python -m pipeline -m [overrides]   a sweep: one run per combination of comma-separated values",
         "",
-        "Config groups (group=option), typed by pipeline/cli/config.py and each system's schema:",
+        "Config groups (group=option), typed by pipeline/config/schemas.py and each system's schema:",
     ]
     groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
-        lines.append(f"  {group}: {', '.join(_available_options(group, dirs))}")
+        lines.append(f"  {group}: {', '.join(available_options(group, dirs))}")
     lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
     for name, path in option_files("experiment", dirs).items():
         lines.append(f"  {name:<18} {_first_comment(path)}")
@@ -487,26 +453,6 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
               "Other commands: python -m pipeline.rerun RUN_ID, python -m analysis.figures, and",
               "python -m pipeline.store {list,show,diff,delete,compact,vacuum,migrate} (the run catalog)."]
     return "\n".join(lines)
-
-
-def _describe_hydra_error(exc: BaseException, dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
-    from hydra.errors import MissingConfigException, OverrideParseException
-
-    if isinstance(exc, OverrideParseException):
-        return f"malformed override: {_one_line(exc)}"
-    if isinstance(exc, MissingConfigException):
-        text = str(exc).splitlines()[0]
-        for line in str(exc).splitlines():
-            if "Could not find" in line:
-                text = line.split("In '", 1)[-1] if "In '" in line else line
-                # "config': Could not find 'controller/foo'" -> name the group's options
-                missing = line.split("Could not find", 1)[1].strip().strip("'")
-                group, _, option = missing.rpartition("/")
-                options = _available_options(group, dirs) if group else []
-                hint = f" (available: {', '.join(options)})" if options else ""
-                return f"unknown option '{option}' for config group '{group or missing}'{hint}"
-        return text
-    return _one_line(exc)
 
 
 def _split_args(args: list[str]) -> tuple[list[str], bool, bool, str]:
@@ -629,7 +575,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             else:
                 combos = [overrides + hydra_part[-1:]]
         except (HydraException, OmegaConfBaseException) as exc:
-            raise BadInput(_describe_hydra_error(exc, dirs)) from None
+            raise BadInput(describe_hydra_error(exc, dirs)) from None
         first = None
         for combo in combos:
             try:
@@ -637,7 +583,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                 cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
                        else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
             except (HydraException, OmegaConfBaseException) as exc:
-                raise BadInput(_describe_hydra_error(exc, dirs)) from None
+                raise BadInput(describe_hydra_error(exc, dirs)) from None
             shown = recorded_overrides([ov for ov in combo if ov not in hydra_part])
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
@@ -653,7 +599,7 @@ def _run_mode() -> Any:
 
 def _check_composed(cfg: Any, *, where: str) -> None:
     """Build the study of one composed configuration (no run), or BadInput."""
-    from pipeline.cli.config import declared_type, unknown_keys
+    from pipeline.config.schemas import declared_type, unknown_keys
     from pipeline.io.schema import StoreError
     from pipeline.io.store import check_store_id, store_for_writing
     from pipeline.study.build import InputError, build_study
@@ -753,8 +699,8 @@ def _hydra_app(config_dir: Path | None = None) -> Iterator[tuple[Any, Any]]:
     from hydra.initialize import get_gh_backup, restore_gh_from_backup
 
     from pipeline.cli.compose import ComposeOnce
-    from pipeline.cli.config import register_configs
-    from pipeline.cli.searchpath import config_search_path
+    from pipeline.config.schemas import register_configs
+    from pipeline.config.searchpath import config_search_path
 
     register_configs()
     version.setbase("1.3")
@@ -852,7 +798,7 @@ def main(argv: list[str] | None = None) -> None:
         if plain:
             returns = _run_app(app, overrides=overrides, multirun=multirun, config_name=config_name)
         else:
-            from pipeline.cli.config import register_configs
+            from pipeline.config.schemas import register_configs
 
             register_configs()
             sys.argv = [sys.argv[0], *args]
@@ -945,7 +891,7 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
         try:
             store.compact()
         except Exception as exc:  # maintenance may fail; the sweep's runs are written
-            log.warning("compaction after the sweep failed (the runs are all written): %s", _one_line(exc))
+            log.warning("compaction after the sweep failed (the runs are all written): %s", one_line(exc))
     statuses = store.count_runs(sweep_id=sweep_id)
     count = sum(statuses.values())
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
@@ -974,7 +920,7 @@ def _sweep_recording(*, store, sweep_id: str, rec_cfg: Any) -> str | None:
                                          application_id=rec_cfg.get("application_id", "energyflow"), live=live)
         return store.publish_recording(local)
     except Exception as exc:  # the runs are written; their recording is a convenience
-        log.warning("the sweep's recording could not be written (the runs are all written): %s", _one_line(exc))
+        log.warning("the sweep's recording could not be written (the runs are all written): %s", one_line(exc))
         return None
 
 

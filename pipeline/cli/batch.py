@@ -84,7 +84,7 @@ def batch_points(plain: dict, *, kind: type | None = None) -> list[float | int]:
         The resolved configuration with ``batch.parameter`` set.
     kind : type, optional
         ``int`` or ``float``, as the key's schema declares it
-        (:func:`pipeline.cli.config.declared_type`); by default the type of the key's
+        (:func:`pipeline.config.schemas.declared_type`); by default the type of the key's
         value in ``plain`` (a float unless it is an integer).
 
     Raises

@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 JOB_MODULES = (
     "hydra_plugins.hydra_joblib_launcher._core",
     "pipeline.cli.app",
-    "pipeline.cli.config",
+    "pipeline.config.schemas",
     "pipeline.study.build",
     "pipeline.study.result",
     "pipeline.energy.peaks",

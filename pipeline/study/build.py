@@ -60,7 +60,7 @@ def to_plain(cfg: Any) -> dict:
     Parameters
     ----------
     cfg : DictConfig or mapping
-        A composed configuration (:class:`pipeline.cli.config.Config`'s shape).
+        A composed configuration (:class:`pipeline.config.schemas.Config`'s shape).
 
     Returns
     -------

@@ -24,7 +24,7 @@ from hydra import compose, initialize_config_dir
 
 from pipeline.cli.app import CONF_DIR
 from pipeline.systems.bpe.study import constant_source_channels
-from pipeline.cli.config import register_configs
+from pipeline.config.schemas import register_configs
 from pipeline.cli.memory import configure_allocator
 from pipeline.energy.ledger import compute_ledger
 from pipeline.energy.loop_energy import LoopEnergy
