@@ -6,8 +6,10 @@
 
 The overrides are the command line's (``python -m pipeline`` takes the same ones), so a
 notebook and a sweep describe a study in one language. With ``store=`` the run is also
-written to a store, exactly as the command line writes it; without, nothing is written.
-Frames follow the store's schema (README, "Conventions").
+written to a store, exactly as the command line writes it (:mod:`pipeline.io.writer`);
+without, nothing is written. Frames follow the store's schema (README, "Conventions").
+The configuration is composed as the command line composes it
+(:mod:`pipeline.config.composition`); nothing here imports the command line.
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
 
-from pipeline.cli.app import code_version
 from pipeline.study.result import StudyResult
 
 
@@ -133,8 +134,10 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     ValueError
         Bad input, with one line naming what is wrong; nothing is written.
     """
-    from pipeline.io.schema import SCHEMA_VERSION
+    from pipeline.config.schemas import unknown_keys
+    from pipeline.io.schema import StoreError
     from pipeline.io.store import check_store_id, new_run_id, store_for_writing
+    from pipeline.io.writer import run_metadata, write_result
     from pipeline.study.build import InputError, build_study
     from pipeline.study.result import execute_study, recorded_overrides
 
@@ -142,9 +145,6 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     if store is not None:
         overrides.append(f"store.root={store}")
     overrides.append(f"recording.enabled={'true' if recording and store is not None else 'false'}")
-    from pipeline.config.schemas import unknown_keys
-    from pipeline.io.schema import StoreError
-
     cfg = compose_config(overrides)
     if cfg.batch.parameter:
         raise ValueError("run_study runs one study; run a batch with python -m pipeline batch.parameter=...")
@@ -160,14 +160,11 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
         raise ValueError(str(exc)) from None
     result = execute_study(study)
     if target is not None:
-        from pipeline.cli.app import store_result
-
-        run_id, rec, meta = store_result(result, store=target, overrides=recorded_overrides(overrides), job_num=None)
-        root = target.root
+        written = write_result(result, store=target, overrides=recorded_overrides(overrides))
+        run_id, rec, meta, root = written.run_id, written.recording, written.meta, target.root
     else:
+        # Not stored: the runs row the store would hold, under an id of the same form.
         created = datetime.now(timezone.utc)
         run_id, rec, root = new_run_id(now=created), None, None
-        meta = {"created_utc": created, "schema_version": SCHEMA_VERSION,
-                "experiment": study.config.get("experiment"), "overrides": recorded_overrides(overrides),
-                "code_version": code_version(), "status_detail": result.status_detail}
+        meta = run_metadata(result, created_utc=created, overrides=recorded_overrides(overrides))
     return StudyOutput(result=result, run_id=run_id, store_root=root, recording=rec, meta=meta)

@@ -116,10 +116,10 @@ def test_analysis_loaders_find_batch_points_in_the_batch_files(tmp_path, monkeyp
 def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
-    from pipeline.cli import batch
+    from pipeline.io import writer
 
     monkeypatch.chdir(tmp_path)  # Hydra's run folder, outputs/hydra, lands here
-    monkeypatch.setattr(batch, "CHUNK_POINTS", 8)
+    monkeypatch.setattr(writer, "CHUNK_POINTS", 8)
     store = tmp_path / "store"
     main(["system=smd", "batch.parameter=system.zeta", "batch.linspace=[0,1.5,30]", "batch.progress=false",
           f"store.root={store}"])
@@ -133,9 +133,10 @@ def test_long_batch_is_written_in_row_groups_by_chunks(tmp_path, monkeypatch):
 
 def test_batch_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
     from pipeline.cli import batch
+    from pipeline.io import writer
     from pipeline.study import result as study
 
-    monkeypatch.setattr(batch, "CHUNK_POINTS", 4)
+    monkeypatch.setattr(writer, "CHUNK_POINTS", 4)
     real = study.execute_study
     calls = {"n": 0}
 
@@ -151,7 +152,7 @@ def test_batch_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
     plain["batch"] = {"parameter": "system.zeta", "values": None, "linspace": [0, 1.5, 20], "progress": False}
     plain["store"] = {**plain.get("store", {}), "root": str(store)}
     with pytest.raises(RuntimeError, match="simulated failure"):
-        batch.run_batch(plain, meta={})
+        batch.run_batch(plain, overrides=[])
     assert calls["n"] == 11
     # Nothing committed, and no data file or temporary file left: only the tables' logs.
     for table in Store(store).existing_tables():

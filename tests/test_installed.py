@@ -121,7 +121,8 @@ def test_the_wheel_holds_the_configs_and_the_package_runs_from_the_venv(installe
 
     probe = textwrap.dedent("""
         import json, pipeline, analysis
-        from pipeline.cli.app import CONF_DIR, code_version
+        from pipeline.cli.app import CONF_DIR
+        from pipeline.io.provenance import code_version
         print(json.dumps({"pipeline": pipeline.__file__, "analysis": analysis.__file__,
                           "conf": str(CONF_DIR), "version": pipeline.__version__, "code": code_version()}))
     """)

@@ -18,13 +18,14 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from analysis.loaders import load_runs
-from pipeline.cli.app import CONF_DIR, run, store_result
+from pipeline.cli.app import CONF_DIR, run
 from pipeline.config.schemas import register_configs
 from pipeline.control.designs import FeedbackLaw
 from pipeline.dynamics.loop import build_loop
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.io.store import Store
 from pipeline.io.tables import finite_or_null
+from pipeline.io.writer import write_result
 from pipeline.study import result as result_module
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
@@ -72,7 +73,7 @@ def _cli_run(root, *overrides: str) -> dict:
 
 
 def _stored(root, result) -> dict:
-    store_result(result, store=Store.for_writing(str(root)), overrides=[], job_num=None)
+    write_result(result, store=Store.for_writing(str(root)), overrides=[])
     return runs_row(root)
 
 

@@ -211,8 +211,9 @@ def test_cli_run_record_holds_what_is_needed_to_rerun_it(cli_store):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pipeline.cli.app import CONF_DIR, package_versions
+    from pipeline.cli.app import CONF_DIR
     from pipeline.config.schemas import register_configs
+    from pipeline.io.provenance import package_versions
 
     root, ids = cli_store
     row = runs_table(root).set_index("run_id").loc[ids[0]]

@@ -16,7 +16,7 @@ items 1-3 and the store's part of 8).
   one line and exit status 2.
 
 The stores are written in this process (SMD runs of 101 samples, a 2-point batch, a
-2-job "multirun" through the job path of :func:`pipeline.cli.app.store_result`); the
+2-job "multirun" through the job path of :func:`pipeline.io.writer.write_result`); the
 catalog commands run through its ``main``.
 """
 
@@ -73,10 +73,11 @@ class Made:
 
 
 def _make_store(root: str, *, options: dict | None = None, sweep_id: str = "sweep-a") -> Made:
-    from pipeline.cli.app import run, store_result
+    from pipeline.cli.app import run
     from pipeline.cli.batch import run_batch
     from pipeline.io.recording import write_sweep_recording_from_store
     from pipeline.io.store import store_for_writing
+    from pipeline.io.writer import write_result
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
@@ -90,7 +91,7 @@ def _make_store(root: str, *, options: dict | None = None, sweep_id: str = "swee
         single = run(config())["run_id"]
         cfg = config()
         cfg["batch"] = {"parameter": "system.zeta", "values": [0.1, 0.3], "linspace": None, "progress": False}
-        batch = run_batch(cfg, meta={"schema_version": 2})
+        batch = run_batch(cfg, overrides=[])
     # A multirun's jobs: each names the sweep's one recording, written when the sweep ends.
     cfg = config()
     cfg["sweep_id"] = sweep_id
@@ -98,9 +99,9 @@ def _make_store(root: str, *, options: dict | None = None, sweep_id: str = "swee
     sweep_runs = []
     for job in range(2):
         cfg["controller"]["r"] = 0.5 + job
-        run_id, recording, _ = store_result(execute_study(build_study(cfg)), store=store, overrides=[], job_num=job)
-        assert recording == store.recording_location(sweep_id)
-        sweep_runs.append(run_id)
+        written = write_result(execute_study(build_study(cfg)), store=store, overrides=[], job_num=job)
+        assert written.recording == store.recording_location(sweep_id)
+        sweep_runs.append(written.run_id)
     local = store.recording_path(sweep_id)
     write_sweep_recording_from_store(store=store, sweep_id=sweep_id, path=local)
     store.publish_recording(local)

@@ -2,7 +2,7 @@
 
 ``@hydra.main`` is a thin adapter over :func:`run`, which does one study end to end:
 build and validate it, simulate, compute the ledger, write the recording and the store's
-tables, print a summary. Before Hydra starts, :func:`main` composes the configuration
+tables (:mod:`pipeline.io.writer`), print a summary. Before Hydra starts, :func:`main` composes the configuration
 (every combination's values, for a multirun) and builds each study without running it,
 so bad input stops with one line naming what is wrong, exit status 2, and nothing
 written.
@@ -11,17 +11,13 @@ written.
 from __future__ import annotations
 
 import contextlib
-import functools
-import importlib.metadata
-import json
 import logging
 import math
-import subprocess
 import sys
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any, Iterable, Iterator
 
 from pipeline.config.composition import CONFIG_NAME, available_options, describe_hydra_error, one_line
 # CONF_DIR: where the packaged configuration is (an installed wheel or the checkout).
@@ -42,11 +38,6 @@ EXIT_WRITE_FAILED = 1
 FAILED_KEY = "write_failed"
 
 
-#: Packages whose versions every run records.
-RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
-                     "hydra-core", "omegaconf")
-
-
 # Hydra flags that take a value (the value is not an override).
 _VALUE_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd",
                 "--experimental-rerun", "--info", "-i"}
@@ -57,50 +48,11 @@ _INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "-
                "--shell-completion", "-sc", "--version"}
 
 
-# --------------------------------------------------------------------- provenance
-@functools.lru_cache(maxsize=1)
-def code_version() -> str:
-    """The package version, with ``git describe`` of the checkout when the code runs
-    from one (``0.1.0 (git ccf7b5b5f3a1-dirty)``); the version alone when installed."""
-    import pipeline
-
-    commit = _checkout_commit()
-    return f"{pipeline.__version__} (git {commit})" if commit else pipeline.__version__
-
-
-def _checkout_commit() -> str | None:
-    """``git describe`` of the repository the package runs from, None when it runs from
-    anywhere else (an installed package, even in a virtual environment inside some
-    other git repository)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "pyproject.toml").is_file() or not (root / "conf").is_dir():
-        return None
-    try:
-        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"],
-                             capture_output=True, text=True, timeout=5, check=True).stdout.strip()
-        if Path(top).resolve() != root:
-            return None
-        out = subprocess.run(
-            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True, text=True, timeout=5, check=True,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-@functools.lru_cache(maxsize=1)
-def package_versions() -> dict[str, str]:
-    versions = {"python": sys.version.split()[0]}
-    for name in RECORDED_PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = "missing"
-    return versions
-
-
+# --------------------------------------------------------------------- the job's identity
 def _hydra_runtime() -> tuple[list[str], int | None]:
+    """What identifies the Hydra job running now: its task overrides (storage options
+    redacted) and, in a multirun, its job number (None otherwise); nothing outside a
+    Hydra job."""
     try:
         from hydra.core.hydra_config import HydraConfig
 
@@ -130,6 +82,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
     from pipeline.io.store import store_for_writing
+    from pipeline.io.writer import write_result
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
@@ -142,11 +95,11 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
     try:
-        run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
-                                            extra_meta=extra_meta)
+        written = write_result(result, store=store, overrides=overrides, job_num=job_num, extra_meta=extra_meta)
     except OSError as exc:
         raise WriteFailed(f"the run could not be written to {store.root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
+    run_id, recording = written.run_id, written.recording
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:
@@ -159,76 +112,6 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     return {"run_id": run_id, "status": str(result.status), "store": str(store.root), "recording": recording}
 
 
-def store_result(result, *, store, overrides: list[str], job_num: int | None,
-                 extra_meta: dict | None = None) -> tuple[str, Path | None, dict]:
-    """Write a run's recording (when enabled) and its tables to ``store``.
-
-    Returns
-    -------
-    run_id : str
-    recording : str or None
-        Where the recording is (a path, or a URI for object storage), None when
-        recordings are off or writing it failed (the run's ``status_detail`` then says
-        why).
-    meta : dict
-        The runs-table fields written beside the result's own (provenance, ids).
-    """
-    from pipeline.io.recording import live_url, recordings_enabled, write_recording
-    from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.io.store import new_run_id
-    from pipeline.io.tables import result_tables
-
-    study = result.study
-    created = datetime.now(timezone.utc)
-    run_id = new_run_id(now=created)
-    rec_cfg = study.config["recording"]
-    recording = None
-    detail = result.status_detail
-    recording_error = None
-    sweep_id = study.config.get("sweep_id")
-    if not recordings_enabled(rec_cfg):
-        pass
-    elif job_num is not None and sweep_id:
-        # A multirun job: the sweep's one recording holds this point (written from the
-        # store when the sweep ends; pipeline.io.recording, "a sweep").
-        recording = store.recording_location(sweep_id)
-    else:
-        try:
-            live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
-            local = write_recording(result=result, path=store.recording_path(run_id), run_id=run_id,
-                                    application_id=rec_cfg.get("application_id", "energyflow"), live=live)
-            recording = store.publish_recording(local)
-        except Exception as exc:  # the run's tables matter more than its recording
-            recording_error = exc
-            from pipeline.study.status import with_note
-
-            detail = with_note(detail, f"recording failed: {exc}")
-    meta = {
-        "created_utc": created,
-        "schema_version": SCHEMA_VERSION,
-        "experiment": study.config.get("experiment"),
-        "sweep_id": study.config.get("sweep_id"),
-        "job_num": job_num,
-        "overrides": overrides,
-        "code_version": code_version(),
-        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-        "recording_path": recording,
-        "status_detail": detail,
-        **(extra_meta or {}),
-    }
-    try:
-        store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
-    except BaseException:
-        # The store as it was: no recording of a run that has no tables.
-        if recording is not None:
-            store.remove_file(f"recordings/{run_id}.rrd")
-        raise
-    if recording_error is not None:
-        # Said once the tables are in: a run whose tables fail too has one message.
-        log.error("recording failed, the run's tables are written: %s", recording_error)
-    return run_id, recording, meta
-
-
 def _batch_parameter(cfg: Any) -> str | None:
     batch = cfg.get("batch") if hasattr(cfg, "get") else None
     return batch.get("parameter") if batch else None
@@ -239,29 +122,13 @@ def _design_objective(cfg: Any) -> str | None:
     return design.get("objective") if design else None
 
 
-def _shared_meta(plain: Mapping[str, Any]) -> dict[str, Any]:
-    """Runs-table fields every run of one process shares (a batch's points, a design's
-    candidates): schema version, experiment, overrides, code and package versions."""
-    from pipeline.io.schema import SCHEMA_VERSION
-
-    overrides, _ = _hydra_runtime()
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "experiment": plain.get("experiment"),
-        "overrides": overrides,
-        "code_version": code_version(),
-        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-    }
-
-
 def _run_design(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.design import run_design
     from pipeline.study.build import to_plain
 
     plain = to_plain(cfg)
-    meta = _shared_meta(plain)
     try:
-        out = run_design(plain, meta=meta)
+        out = run_design(plain, overrides=_hydra_runtime()[0])
     except OSError as exc:
         raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
@@ -292,10 +159,9 @@ def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.study.build import to_plain
 
     plain = to_plain(cfg)
-    meta = {**_shared_meta(plain), "recording_path": None}
     key = plain["batch"]["parameter"]
     try:
-        out = run_batch(plain, meta=meta, kind=declared_type(cfg, key))
+        out = run_batch(plain, overrides=_hydra_runtime()[0], kind=declared_type(cfg, key))
     except OSError as exc:
         root = plain["store"]["root"]
         raise WriteFailed(f"the batch could not be written to {root}: {one_line(exc)} "
@@ -744,6 +610,8 @@ def main(argv: list[str] | None = None) -> None:
         os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
     if "--version" in args:
+        from pipeline.io.provenance import code_version
+
         print(f"energyflow {code_version()}")
         return
     try:

@@ -4,42 +4,31 @@
 evaluates every point with the same exact ledger as a single run, in a tight loop with a
 progress bar, and writes the same rows as single runs would (one runs row, ledger,
 totals, ... per point, each with its own run id), but into one data file and one
-commit per table for the whole batch. The files are written in row groups of
-:data:`CHUNK_POINTS` points by a background thread while the next points are computed,
-so memory stays bounded however long the batch; the points appear in the store only
-when the batch completes (``runs`` last). Every point's ``batch_id`` is the batch's id;
+commit per table for the whole batch (:func:`pipeline.io.writer.write_results`). The
+files are written in row groups of :data:`pipeline.io.writer.CHUNK_POINTS` points by a
+background thread while the next points are computed, so memory stays bounded however
+long the batch; the points appear in the store only when the batch completes (``runs``
+last). Every point's ``batch_id`` is the batch's id;
 its ``sweep_id`` is the batch's id too, or the multirun's when the batch is one job of a
-multirun (whose summary then counts every point); ``job_num`` is the point's index. No
-recordings are written for a batch.
+multirun (whose summary then counts every point); ``job_num`` is the point's index. With
+recordings on, the batch has one recording, a subtree per point.
 """
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
-from dataclasses import dataclass
-from datetime import datetime, timezone
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 import numpy as np
-import pyarrow as pa
 
 from pipeline.dynamics.simulate import SimulationError
-from pipeline.study.status import with_note
+
+if TYPE_CHECKING:
+    from pipeline.io.writer import RunPoint
 
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class BatchPoint:
-    """One evaluated point: its parameter value and result."""
-
-    index: int
-    value: float | int
-    run_id: str
-    result: Any
 
 
 def _is_number(value: Any) -> bool:
@@ -147,6 +136,7 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
     ModelError, ControllerError, SimulationError
         One line naming the first bad point.
     """
+    from pipeline.io.writer import CHUNK_POINTS
     from pipeline.study.build import InputError, build_study, check_study
 
     points = batch_points(plain, kind=kind)
@@ -164,11 +154,12 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
             raise SimulationError(f"batch point {index + 1} of {len(points)} ({key}={value}): {exc}") from None
 
 
-def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> Iterator[BatchPoint]:
+def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> Iterator["RunPoint"]:
     """Evaluate every point of the batch (a generator, so progress can be shown). Each
     point's ``sweep_id`` is the multirun's when the batch is a job of one, else the
-    batch's own id."""
+    batch's own id; its ``values`` are ``{batch.parameter: value}``."""
     from pipeline.io.store import new_run_id
+    from pipeline.io.writer import RunPoint
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
@@ -177,18 +168,19 @@ def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> It
         cfg = set_dotted(plain, key, value)
         cfg["sweep_id"] = plain.get("sweep_id") or batch_id
         result = execute_study(build_study(cfg))
-        yield BatchPoint(index=index, value=value, run_id=new_run_id(), result=result)
+        yield RunPoint(index=index, run_id=new_run_id(), result=result, values={key: value})
 
 
-def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str, Any]:
-    """Run a batch and write it to the store: one data file and commit per table.
+def run_batch(plain: dict, *, overrides: Sequence[str], kind: type | None = None) -> dict[str, Any]:
+    """Run a batch and write it to the store: one data file and commit per table
+    (:func:`pipeline.io.writer.write_results`).
 
     Parameters
     ----------
     plain : dict
         The resolved configuration with ``batch.parameter`` set.
-    meta : dict
-        Run metadata shared by every point (code version, overrides, ...).
+    overrides : sequence of str
+        The command line's overrides (redacted), recorded in every point's runs row.
     kind : type, optional
         The swept key's type (:func:`batch_points`).
 
@@ -198,131 +190,19 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
         ``batch_id``, ``points``, ``statuses`` (count per status), ``store``.
     """
     from pipeline.io.store import new_run_id, store_for_writing
+    from pipeline.io.writer import write_results
 
     store = store_for_writing(plain["store"])
     batch_id = "batch-" + new_run_id()
     points = batch_points(plain, kind=kind)
+    parameter = plain["batch"]["parameter"]
     iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
     if plain["batch"].get("progress", True):
         from tqdm import tqdm
 
-        iterator = tqdm(iterator, total=len(points), desc=f"batch {plain['batch']['parameter']}",
-                        unit="pt", disable=None)
-    from pipeline.io.tables import runs_table
-
-    rows: list[dict] = []
-    configs: list[dict] = []
-    statuses: dict[str, int] = {}
-    recording = _open_recording(plain, store=store, batch_id=batch_id)
-    meta = {**meta, "recording_path": store.recording_location(batch_id) if recording is not None else None}
-    writer = store.open_run(run_id=batch_id)
-    # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
-    # tables over and over (0.5 ms a point at 1,000 points); nothing here makes reference
-    # cycles, so it is paused for the loop and reference counting frees each point's
-    # result.
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        _collect(iterator, meta=meta, batch_id=batch_id, writer=writer, rows=rows, configs=configs,
-                 statuses=statuses, recording=recording, parameter=plain["batch"]["parameter"])
-        if recording is not None:
-            _finish_recording(recording, store=store, rows=rows)
-        writer.commit(runs=runs_table(rows, configs=configs))
-    except BaseException:
-        writer.abort()
-        if recording is not None:
-            recording.abandon()
-            store.remove_file(f"recordings/{batch_id}.rrd")
-        raise
-    finally:
-        if gc_was_enabled:
-            gc.enable()
+        iterator = tqdm(iterator, total=len(points), desc=f"batch {parameter}", unit="pt", disable=None)
+    statuses = write_results(iterator, store=store, group_id=batch_id, overrides=overrides,
+                             recording=plain.get("recording", {}), parameters=[parameter])
     log.info("batch %s: %d points written to %s", batch_id, len(points), store.root)
     return {"batch_id": batch_id, "points": len(points), "statuses": statuses, "store": str(store.root),
             "sweep_id": plain.get("sweep_id") or batch_id}
-
-
-def _open_recording(plain: dict, *, store, batch_id: str):
-    """The batch's recording (one subtree per point), None when recordings are off."""
-    from pipeline.io.recording import SweepRecording, live_url, recordings_enabled
-
-    rec_cfg = plain.get("recording", {})
-    if not recordings_enabled(rec_cfg):
-        return None
-    live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
-    return SweepRecording(path=store.recording_path(batch_id), sweep_id=batch_id,
-                          parameters=[plain["batch"]["parameter"]], max_samples=int(rec_cfg.get("sweep_samples", 128)),
-                          application_id=rec_cfg.get("application_id", "energyflow"), live=live)
-
-
-def _finish_recording(recording, *, store, rows: list[dict]) -> None:
-    """Close the batch's recording; if that fails, the points are kept without one (their
-    ``recording_path`` null, ``status_detail`` saying why)."""
-    try:
-        store.publish_recording(recording.finish())
-    except Exception as exc:  # the points matter more than their recording
-        log.error("the batch's recording failed, its points are written: %s", exc)
-        recording.abandon()
-        for row in rows:
-            row["recording_path"] = None
-            row["status_detail"] = with_note(row.get("status_detail") or "", f"recording failed: {exc}")
-
-
-#: Points per row group of a batch's files: each chunk is written by a background thread
-#: while the next is computed (pyarrow encodes and compresses without the GIL), and a
-#: batch of any length holds at most two chunks of tables in memory.
-CHUNK_POINTS = 50
-
-
-def _collect(iterator, *, meta, batch_id, writer, rows, configs, statuses, recording=None, parameter=None) -> None:
-    """Each point's runs row and configuration (appended to ``rows`` and ``configs``) and
-    tables (written by ``writer`` in chunks of :data:`CHUNK_POINTS` points, from one
-    background thread)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from pipeline.core.columns import concat_columns
-    from pipeline.io.schema import runs_schema, table_schema
-    from pipeline.io.recording import point_from_result, point_label
-    from pipeline.io.tables import build_table
-
-    def tables_of(chunk: dict[str, list]) -> dict[str, pa.Table]:
-        # The points' columns are joined, then converted once per chunk (a table per
-        # point cost a fifth of the point's time). In this thread: the many small steps
-        # would each wait for the GIL in the writer's.
-        return {name: build_table(concat_columns(parts), table_schema(name)) for name, parts in chunk.items()}
-
-    def write(tables: dict[str, pa.Table]) -> None:
-        for name, table in tables.items():
-            writer.append(name, table)
-
-    pending = None
-    chunk: dict[str, list] = {}
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
-        for n, point in enumerate(iterator, start=1):
-            result = point.result
-            point_meta = {**meta, "job_num": point.index, "sweep_id": result.study.config["sweep_id"],
-                          "batch_id": batch_id,
-                          "created_utc": datetime.now(timezone.utc),
-                          "status_detail": result.status_detail}
-            # Runs rows are gathered as dicts and made one table at the end: one arrow
-            # conversion for the batch instead of one per point.
-            row = result.runs_row(run_id=point.run_id, meta=point_meta)
-            rows.append({name: row.get(name) for name in runs_schema().names})
-            configs.append(result.study.config)
-            parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
-            for name, part in parts.items():
-                chunk.setdefault(name, []).append(part)
-            statuses[str(result.status)] = statuses.get(str(result.status), 0) + 1
-            if recording is not None:
-                values = {parameter: point.value}
-                recording.add(point_from_result(result, run_id=point.run_id, values=values,
-                                                label=point_label(values, index=point.index)))
-            if n % CHUNK_POINTS == 0:
-                if pending is not None:
-                    pending.result()  # at most one chunk in flight; re-raises its error
-                pending = pool.submit(write, tables_of(chunk))
-                chunk = {}
-        if pending is not None:
-            pending.result()
-        if chunk:
-            write(tables_of(chunk))

@@ -4,16 +4,16 @@
 ``design`` block names (:mod:`pipeline.study.design`) and writes every evaluated
 candidate as a run of one sweep (``sweep_id`` and ``batch_id``: the design's id,
 ``job_num``: the candidate's index), in one commit per table as a batch does
-(:mod:`pipeline.cli.batch`), then the ``design`` table (a search: one row per candidate,
-the optimum marked ``optimum``) or the ``front`` table (a front: both objectives, the
-Pareto-optimal candidates marked ``pareto``, the reference design ``reference``). No
-recordings are written for a design study.
+(:func:`pipeline.io.writer.write_results`), with the ``design`` table (a search: one
+row per candidate, the optimum marked ``optimum``) or the ``front`` table (a front: both
+objectives, the Pareto-optimal candidates marked ``pareto``, the reference design
+``reference``). No recordings are written for a design study.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, Sequence
 
 import pyarrow as pa
 
@@ -68,15 +68,15 @@ def _table(columns: dict, name: str) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
-def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
+def run_design(plain: dict, *, overrides: Sequence[str]) -> dict[str, Any]:
     """Run a design study and write it to the store.
 
     Parameters
     ----------
     plain : dict
         The resolved configuration with ``design.objective`` set.
-    meta : dict
-        Run metadata shared by every candidate (code version, overrides, ...).
+    overrides : sequence of str
+        The command line's overrides (redacted), recorded in every candidate's runs row.
 
     Returns
     -------
@@ -85,9 +85,8 @@ def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
         optimum's run id and values, None for a front or when none is feasible),
         ``pareto`` (how many candidates are Pareto-optimal).
     """
-    from pipeline.cli.batch import BatchPoint, _collect
     from pipeline.io.store import new_run_id, store_for_writing
-    from pipeline.io.tables import runs_table
+    from pipeline.io.writer import RunPoint, write_results
     from pipeline.study.build import build_study
     from pipeline.study.design import design_columns, front_columns, run_design_study
     from pipeline.study.result import execute_study
@@ -96,23 +95,14 @@ def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
     design_id = plain.get("sweep_id") or "design-" + new_run_id()
     outcome = run_design_study(plain=plain, sweep_id=design_id, execute=lambda cfg: execute_study(build_study(cfg)))
     run_ids = [new_run_id() for _ in outcome.candidates]
-    points = [BatchPoint(index=c.index, value=c.values[0], run_id=run_id, result=c.result)
+    keys = [p.key for p in outcome.spec.parameters]
+    points = [RunPoint(index=c.index, run_id=run_id, result=c.result, values=dict(zip(keys, c.values)))
               for c, run_id in zip(outcome.candidates, run_ids)]
-    rows: list[dict] = []
-    configs: list[dict] = []
-    statuses: dict[str, int] = {}
-    writer = store.open_run(run_id=design_id)
-    try:
-        _collect(iter(points), meta={**meta, "recording_path": None}, batch_id=design_id, writer=writer, rows=rows,
-                 configs=configs, statuses=statuses)
-        if outcome.spec.front:
-            writer.append("front", _table(front_columns(outcome, run_ids=run_ids, front_id=design_id), "front"))
-        else:
-            writer.append("design", _table(design_columns(outcome, run_ids=run_ids, design_id=design_id), "design"))
-        writer.commit(runs=runs_table(rows, configs=configs))
-    except BaseException:
-        writer.abort()
-        raise
+    if outcome.spec.front:
+        tables = {"front": _table(front_columns(outcome, run_ids=run_ids, front_id=design_id), "front")}
+    else:
+        tables = {"design": _table(design_columns(outcome, run_ids=run_ids, design_id=design_id), "design")}
+    statuses = write_results(points, store=store, group_id=design_id, overrides=overrides, tables=tables)
     optimum = None
     if outcome.optimum is not None:
         optimum = {"run_id": run_ids[outcome.optimum.index], "values": list(outcome.optimum.values),
@@ -120,7 +110,7 @@ def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
     log.info("design %s: %d candidates written to %s", design_id, len(points), store.root)
     return {"design_id": design_id, "candidates": len(points), "statuses": statuses, "store": str(store.root),
             "optimum": optimum, "pareto": int(outcome.pareto.sum()), "front": outcome.spec.front,
-            "parameters": [p.key for p in outcome.spec.parameters], "objective": outcome.spec.objective.value,
+            "parameters": keys, "objective": outcome.spec.objective.value,
             "reference": next(({"run_id": run_ids[c.index], "objective": c.objective, "second": c.second,
                                 "pareto": bool(outcome.pareto[c.index]) if outcome.spec.front else None}
                                for c in outcome.candidates if c.reference), None)}

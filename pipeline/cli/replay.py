@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
-    from pipeline.cli.app import code_version, package_versions, run
+    from pipeline.cli.app import run
+    from pipeline.io.provenance import code_version, package_versions
 
     config = replay_config(record, store_root=store.root)
     config["store"]["storage_options"] = store.storage_options

@@ -37,6 +37,7 @@ JOB_MODULES = (
     "pipeline.io.store",
     "pipeline.io.tables",
     "pipeline.io.recording",
+    "pipeline.io.writer",
 )
 
 _JOBLIB_TARGET = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"

@@ -1,0 +1,361 @@
+"""The run writer: evaluated studies written to a store as runs, every table in one place.
+
+Every way a run reaches the store goes through here: a single run of the command line
+and each job of a multirun (``python -m pipeline``), ``pipeline.api.run_study(store=...)``
+and a rerun (:func:`write_result`, one run in one commit per table), and the points of a
+batch or the candidates of a design study (:func:`write_results`, many runs in one data
+file and one commit per table). The caller says what identifies the runs (their ids, the
+group's id, each one's job number, the overrides, what a rerun repeats); the runs row's
+metadata is made by one function, :func:`run_metadata`, for all of them, so a column
+added there is in every runs row however it was written.
+
+What is not here is the caller's: composing and checking the configuration, evaluating
+the studies, choosing ids, reporting to a terminal.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import logging
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
+
+from pipeline.io.provenance import code_version, package_versions
+from pipeline.io.schema import SCHEMA_VERSION
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from pipeline.io.recording import SweepRecording
+    from pipeline.io.store import RunWriter, Store
+    from pipeline.study.result import StudyResult
+
+log = logging.getLogger(__name__)
+
+
+#: Runs per row group of a batch's or design's files: each chunk is written by a
+#: background thread while the next is computed (pyarrow encodes and compresses without
+#: the GIL), and a group of any length holds at most two chunks of tables in memory.
+CHUNK_POINTS = 50
+
+
+def run_metadata(result: "StudyResult", *, created_utc: datetime, overrides: Sequence[str],
+                 job_num: int | None = None, batch_id: str | None = None, recording_path: str | None = None,
+                 status_detail: str | None = None, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The runs-table fields of a run that its result does not hold: when and from what it
+    was made, and what identifies it. The one place they are made.
+
+    Parameters
+    ----------
+    result : StudyResult
+        The evaluated study; its configuration gives ``experiment`` and ``sweep_id``
+        (a multirun's, a batch's or a design's id, as the caller set it).
+    created_utc : datetime
+        When the run was made (UTC).
+    overrides : sequence of str
+        The command line's overrides, storage options redacted
+        (:func:`pipeline.study.result.recorded_overrides`).
+    job_num : int, optional
+        A multirun job's number, a batch point's or design candidate's index.
+    batch_id : str, optional
+        The batch's or design study's id, None for a run of neither.
+    recording_path : str, optional
+        Where the run's recording is (a path or a URI), None without one.
+    status_detail : str, optional
+        The result's own ``status_detail`` unless given (one with a note added).
+    extra : mapping, optional
+        More runs-table fields (``rerun_of``).
+
+    Returns
+    -------
+    dict
+        Fields by runs-table column: ``created_utc``, ``schema_version``, ``experiment``,
+        ``sweep_id``, ``job_num``, ``batch_id``, ``overrides``, ``code_version``,
+        ``package_versions_json``, ``recording_path``, ``status_detail`` and ``extra``'s.
+    """
+    config = result.study.config
+    return {
+        "created_utc": created_utc,
+        "schema_version": SCHEMA_VERSION,
+        "experiment": config.get("experiment"),
+        "sweep_id": config.get("sweep_id"),
+        "job_num": job_num,
+        "batch_id": batch_id,
+        "overrides": list(overrides),
+        "code_version": code_version(),
+        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
+        "recording_path": recording_path,
+        "status_detail": result.status_detail if status_detail is None else status_detail,
+        **(extra or {}),
+    }
+
+
+@dataclass(frozen=True)
+class WrittenRun:
+    """A run :func:`write_result` wrote.
+
+    Attributes
+    ----------
+    run_id : str
+    recording : str or None
+        Where its recording is (a path, or a URI for object storage), None when
+        recordings are off or writing it failed (its ``status_detail`` then says why).
+    meta : dict
+        Its runs-table fields beside the result's own (:func:`run_metadata`).
+    """
+
+    run_id: str
+    recording: str | None
+    meta: dict
+
+
+def write_result(result: "StudyResult", *, store: "Store", overrides: Sequence[str], job_num: int | None = None,
+                 extra_meta: Mapping[str, Any] | None = None) -> WrittenRun:
+    """Write one evaluated study as a run: its recording (when enabled), then every table
+    in one commit per table (the ledger and states streamed, a primitive at a time).
+
+    Parameters
+    ----------
+    result : StudyResult
+        The evaluated study.
+    store : Store
+        Opened for writing.
+    overrides : sequence of str
+        The command line's overrides (redacted).
+    job_num : int, optional
+        A multirun job's number: with the configuration's ``sweep_id``, the run's
+        recording is the sweep's one (written from the store when the sweep ends;
+        :mod:`pipeline.io.recording`, "a sweep") instead of its own.
+    extra_meta : mapping, optional
+        More runs-table fields (``rerun_of``).
+
+    Returns
+    -------
+    WrittenRun
+
+    Raises
+    ------
+    OSError
+        The tables could not be written; the store is as it was (no recording kept of a
+        run that has no tables). A recording that fails is a note, not an error.
+    """
+    from pipeline.io.recording import live_url, recordings_enabled, write_recording
+    from pipeline.io.store import new_run_id
+    from pipeline.io.tables import result_tables
+
+    study = result.study
+    created = datetime.now(timezone.utc)
+    run_id = new_run_id(now=created)
+    rec_cfg = study.config["recording"]
+    recording = None
+    detail = result.status_detail
+    recording_error = None
+    sweep_id = study.config.get("sweep_id")
+    if not recordings_enabled(rec_cfg):
+        pass
+    elif job_num is not None and sweep_id:
+        recording = store.recording_location(sweep_id)
+    else:
+        try:
+            live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
+            local = write_recording(result=result, path=store.recording_path(run_id), run_id=run_id,
+                                    application_id=rec_cfg.get("application_id", "energyflow"), live=live)
+            recording = store.publish_recording(local)
+        except Exception as exc:  # the run's tables matter more than its recording
+            recording_error = exc
+            from pipeline.study.status import with_note
+
+            detail = with_note(detail, f"recording failed: {exc}")
+    meta = run_metadata(result, created_utc=created, overrides=overrides, job_num=job_num,
+                        recording_path=recording, status_detail=detail, extra=extra_meta)
+    try:
+        store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
+    except BaseException:
+        # The store as it was: no recording of a run that has no tables.
+        if recording is not None:
+            store.remove_file(f"recordings/{run_id}.rrd")
+        raise
+    if recording_error is not None:
+        # Said once the tables are in: a run whose tables fail too has one message.
+        log.error("recording failed, the run's tables are written: %s", recording_error)
+    return WrittenRun(run_id=run_id, recording=recording, meta=meta)
+
+
+@dataclass(frozen=True)
+class RunPoint:
+    """One evaluated run of a group (a batch's point, a design's candidate).
+
+    Attributes
+    ----------
+    index : int
+        Its place in the group: the runs row's ``job_num``.
+    run_id : str
+    result : StudyResult
+    values : mapping
+        The swept keys' values, by dotted key (its label in the group's recording).
+    """
+
+    index: int
+    run_id: str
+    result: Any
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+
+def write_results(points: Iterable[RunPoint], *, store: "Store", group_id: str, overrides: Sequence[str],
+                  recording: Mapping[str, Any] | None = None, parameters: Sequence[str] = (),
+                  tables: Mapping[str, "pa.Table"] | None = None) -> dict[str, int]:
+    """Write a group of evaluated runs (a batch, a design study): one data file and one
+    commit per table for the whole group, the runs table last, so the runs appear
+    together when the group completes, or not at all.
+
+    ``points`` may be a generator that evaluates each run as it is asked for: the tables
+    are written in row groups of :data:`CHUNK_POINTS` runs by a background thread while
+    the next runs are computed, so memory stays bounded however long the group.
+
+    Parameters
+    ----------
+    points : iterable of RunPoint
+        The runs, each with its id and index (``job_num``).
+    store : Store
+        Opened for writing.
+    group_id : str
+        The group's id: every run's ``batch_id``, the name of its data files' commit
+        and of its recording.
+    overrides : sequence of str
+        The command line's overrides (redacted), shared by every run.
+    recording : mapping, optional
+        The ``recording`` configuration: when enabled, the group's one recording, a
+        subtree per run labelled by its ``values``; None writes none.
+    parameters : sequence of str
+        The swept keys (the recording's).
+    tables : mapping of str to pyarrow.Table, optional
+        More tables of the group (``design``, ``front``), committed with its runs.
+
+    Returns
+    -------
+    dict
+        How many runs ended in each status.
+
+    Raises
+    ------
+    OSError
+        Nothing of the group was kept (an error of ``points`` too).
+    """
+    from pipeline.io.tables import runs_table
+
+    sweep = _open_recording(recording, store=store, group_id=group_id, parameters=parameters)
+    recording_path = store.recording_location(group_id) if sweep is not None else None
+    rows: list[dict] = []
+    configs: list[dict] = []
+    statuses: dict[str, int] = {}
+    writer = store.open_run(run_id=group_id)
+    # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
+    # tables over and over (0.5 ms a point at 1,000 points); nothing here makes reference
+    # cycles, so it is paused for the loop and reference counting frees each run's result.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        _write_chunks(points, writer=writer, group_id=group_id, overrides=overrides, recording_path=recording_path,
+                      rows=rows, configs=configs, statuses=statuses, sweep=sweep)
+        if sweep is not None:
+            _finish_recording(sweep, store=store, group_id=group_id, rows=rows)
+        for name, table in (tables or {}).items():
+            writer.append(name, table)
+        writer.commit(runs=runs_table(rows, configs=configs))
+    except BaseException:
+        writer.abort()
+        if sweep is not None:
+            sweep.abandon()
+            store.remove_file(f"recordings/{group_id}.rrd")
+        raise
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return statuses
+
+
+def _open_recording(rec_cfg: Mapping[str, Any] | None, *, store: "Store", group_id: str,
+                    parameters: Sequence[str]) -> "SweepRecording | None":
+    """The group's recording (one subtree per run), None when recordings are off."""
+    from pipeline.io.recording import SweepRecording, live_url, recordings_enabled
+
+    if rec_cfg is None or not recordings_enabled(rec_cfg):
+        return None
+    live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
+    return SweepRecording(path=store.recording_path(group_id), sweep_id=group_id, parameters=list(parameters),
+                          max_samples=int(rec_cfg.get("sweep_samples", 128)),
+                          application_id=rec_cfg.get("application_id", "energyflow"), live=live)
+
+
+def _finish_recording(sweep: "SweepRecording", *, store: "Store", group_id: str, rows: list[dict]) -> None:
+    """Close the group's recording; if that fails, the runs are kept without one (their
+    ``recording_path`` null, ``status_detail`` saying why)."""
+    from pipeline.study.status import with_note
+
+    try:
+        store.publish_recording(sweep.finish())
+    except Exception as exc:  # the runs matter more than their recording
+        log.error("the recording of %s failed, its runs are written: %s", group_id, exc)
+        sweep.abandon()
+        for row in rows:
+            row["recording_path"] = None
+            row["status_detail"] = with_note(row.get("status_detail") or "", f"recording failed: {exc}")
+
+
+def _write_chunks(points: Iterable[RunPoint], *, writer: "RunWriter", group_id: str, overrides: Sequence[str],
+                  recording_path: str | None, rows: list[dict], configs: list[dict], statuses: dict[str, int],
+                  sweep: "SweepRecording | None") -> None:
+    """Each run's runs row and configuration (appended to ``rows`` and ``configs``) and
+    tables (written by ``writer`` in chunks of :data:`CHUNK_POINTS` runs, from one
+    background thread)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pipeline.core.columns import concat_columns
+    from pipeline.io.recording import point_from_result, point_label
+    from pipeline.io.schema import runs_schema, table_schema
+    from pipeline.io.tables import build_table
+
+    def tables_of(chunk: dict[str, list]) -> dict[str, "pa.Table"]:
+        # The runs' columns are joined, then converted once per chunk (a table per run
+        # cost a fifth of the run's time). In this thread: the many small steps would
+        # each wait for the GIL in the writer's.
+        return {name: build_table(concat_columns(parts), table_schema(name)) for name, parts in chunk.items()}
+
+    def write(tables: dict[str, "pa.Table"]) -> None:
+        for name, table in tables.items():
+            writer.append(name, table)
+
+    names = runs_schema().names
+    pending = None
+    chunk: dict[str, list] = {}
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
+        for n, point in enumerate(points, start=1):
+            result = point.result
+            meta = run_metadata(result, created_utc=datetime.now(timezone.utc), overrides=overrides,
+                                job_num=point.index, batch_id=group_id, recording_path=recording_path)
+            # Runs rows are gathered as dicts and made one table at the end: one arrow
+            # conversion for the group instead of one per run.
+            row = result.runs_row(run_id=point.run_id, meta=meta)
+            rows.append({name: row.get(name) for name in names})
+            configs.append(result.study.config)
+            parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
+            for name, part in parts.items():
+                chunk.setdefault(name, []).append(part)
+            statuses[str(result.status)] = statuses.get(str(result.status), 0) + 1
+            if sweep is not None:
+                sweep.add(point_from_result(result, run_id=point.run_id, values=dict(point.values),
+                                            label=point_label(point.values, index=point.index)))
+            if n % CHUNK_POINTS == 0:
+                if pending is not None:
+                    pending.result()  # at most one chunk in flight; re-raises its error
+                pending = pool.submit(write, tables_of(chunk))
+                chunk = {}
+        if pending is not None:
+            pending.result()
+        if chunk:
+            write(tables_of(chunk))
+
+
+__all__ = ["CHUNK_POINTS", "RunPoint", "WrittenRun", "run_metadata", "write_result", "write_results"]
