@@ -1,7 +1,10 @@
 """The package's layers, checked from the modules' own imports (every import, also the
 ones inside functions): imports point down or sideways, never up, and no module imports
 itself back through others. ``analysis`` reads the store: from ``pipeline`` it imports
-only the store's public API (``pipeline.io``)."""
+only the store's public API (``pipeline.io``). The command line is a front end: nothing
+outside ``pipeline/cli/`` imports it but the ``python -m`` entry shims
+(:data:`ENTRY_SHIMS`). No module of ``pipeline`` or ``analysis`` uses another project
+module's private name (``from X import _name``, ``X._name``); tests may."""
 
 from __future__ import annotations
 
@@ -90,6 +93,142 @@ def test_no_import_circle():
 
 
 _graph_cache = _graph("pipeline")
+
+
+#: The ``python -m`` entries that only forward to a command-line ``main``: the one
+#: exception to "nothing outside pipeline/cli/ imports pipeline.cli".
+ENTRY_SHIMS = {"pipeline.__main__": "pipeline.cli.app", "pipeline.rerun": "pipeline.cli.replay",
+               "pipeline.store": "pipeline.cli.catalog"}
+
+
+def _is_cli(module: str) -> bool:
+    return module == "pipeline.cli" or module.startswith("pipeline.cli.")
+
+
+def test_nothing_outside_the_cli_imports_it():
+    """The command line sits on top: :mod:`pipeline.api`, the layers and ``analysis``
+    reach what they share with it below it (pipeline.config, pipeline.io.writer)."""
+    graph = {**_graph("pipeline"), **_graph("analysis")}
+    leaks = [f"{m} -> {dep}" for m, deps in graph.items() if not _is_cli(m) and m not in ENTRY_SHIMS
+             for dep in sorted(deps) if _is_cli(dep)]
+    assert not leaks, "imports of the command line from outside pipeline/cli/:\n" + "\n".join(leaks)
+
+
+@pytest.mark.parametrize("shim", sorted(ENTRY_SHIMS))
+def test_the_entry_shims_only_forward_to_a_cli_main(shim):
+    """Each shim imports ``main`` from its command-line module and nothing else of the
+    project, and defines nothing: it is ``python -m`` glue, not a way around the rule."""
+    path = ROOT / Path(*shim.split(".")).with_suffix(".py")
+    tree = ast.parse(path.read_text())
+    imports = [(node.module, [a.name for a in node.names]) for node in ast.walk(tree)
+               if isinstance(node, ast.ImportFrom)]
+    assert imports == [(ENTRY_SHIMS[shim], ["main"])], imports
+    assert not any(isinstance(node, (ast.Import, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+                   for node in ast.walk(tree))
+
+
+# ------------------------------------------------------------------ private names
+def _project_module(name: str) -> bool:
+    return name.split(".")[0] in ("pipeline", "analysis")
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _is_module(dotted: str) -> bool:
+    as_path = ROOT / Path(*dotted.split("."))
+    return as_path.with_suffix(".py").exists() or (as_path / "__init__.py").exists()
+
+
+def _dotted(node: ast.AST) -> list[str] | None:
+    """``a.b.c`` of an attribute chain on a name, as its parts; None for anything else."""
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return [node.id, *reversed(parts)]
+
+
+def private_uses(source: str, *, module: str) -> list[str]:
+    """Where ``source`` (the text of project module ``module``) uses a private name of
+    another project module: ``from X import _name`` (also ``_name`` a private
+    submodule), ``import X._mod``, and ``X._name`` on a name bound to a project module
+    (``import X``, ``import X as m``, ``from P import X`` of a submodule)."""
+    tree = ast.parse(source)
+    found: list[str] = []
+    bound: dict[str, str] = {}  # local name -> the project module it is bound to
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if not _project_module(alias.name):
+                    continue
+                parts = alias.name.split(".")
+                if any(_is_private(p) for p in parts):
+                    found.append(f"line {node.lineno}: import {alias.name}")
+                if alias.asname:
+                    bound[alias.asname] = alias.name
+                else:
+                    bound[parts[0]] = parts[0]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and _project_module(node.module):
+            if node.module == module:
+                continue  # a module's own names
+            if any(_is_private(p) for p in node.module.split(".")):
+                found.append(f"line {node.lineno}: from {node.module} import ...")
+            for alias in node.names:
+                if _is_private(alias.name):
+                    found.append(f"line {node.lineno}: from {node.module} import {alias.name}")
+                elif _is_module(f"{node.module}.{alias.name}"):
+                    bound[alias.asname or alias.name] = f"{node.module}.{alias.name}"
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Attribute) or not _is_private(node.attr):
+            continue
+        parts = _dotted(node)
+        if parts is None or parts[0] not in bound:
+            continue
+        # The longest module the chain names before its private attribute.
+        chain = bound[parts[0]].split(".") + parts[1:-1]
+        owner = next((".".join(chain[:i]) for i in range(len(chain), 0, -1) if _is_module(".".join(chain[:i]))),
+                     None)
+        if owner is not None and owner == ".".join(chain) and owner != module:
+            found.append(f"line {node.lineno}: {'.'.join(parts)}")
+    return found
+
+
+def test_no_module_imports_another_modules_private_name():
+    """A name shared between modules is public (no underscore, a docstring) or lives
+    where it belongs; ``pipeline`` and ``analysis`` are checked, the tests may look
+    inside."""
+    leaks = []
+    for package in ("pipeline", "analysis"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            leaks += [f"{_module_name(path)}: {use}"
+                      for use in private_uses(path.read_text(), module=_module_name(path))]
+    assert not leaks, "private names used across modules:\n" + "\n".join(leaks)
+
+
+@pytest.mark.parametrize("source, flagged", [
+    ("from pipeline.energy.crossings import _x\n", True),
+    ("from pipeline.energy.crossings import SubGrid as _grid\n", False),
+    ("import pipeline.io.store as st\nst._hidden()\n", True),
+    ("import pipeline.io.store\npipeline.io.store._hidden()\n", True),
+    ("from pipeline.io import store\nstore._hidden\n", True),
+    ("from pipeline.io import store\nstore.Store()._cache\n", False),  # an object's, not the module's
+    ("from hydra._internal.utils import run_and_report\n", False),  # not a project module
+    ("from pipeline.study.build import __doc__\n", False),
+    ("def f(self):\n    return self._x\n", False),
+])
+def test_private_uses_flags_what_it_should(source, flagged):
+    """The check itself: a private name of another project module is flagged, however it
+    is reached; an object's private attribute, a third party's or a dunder is not."""
+    assert bool(private_uses(source, module="pipeline.some.module")) is flagged
+
+
+def test_a_modules_own_private_names_are_its_own():
+    assert private_uses("from pipeline.io.store import _hidden\n", module="pipeline.io.store") == []
+    assert private_uses("import pipeline.io.store as st\nst._hidden\n", module="pipeline.io.store") == []
 
 
 def test_analysis_reads_only_the_store_api():
