@@ -24,6 +24,10 @@ def test_run_study_returns_frames_and_writes_nothing_by_default(tmp_path, monkey
     assert out.runs.shape[0] == 1 and out.runs.at[0, "controller"] == "place"
     assert out.runs.at[0, "zeta"] == 0.5 and out.runs.at[0, "run_id"] == out.run_id
     assert out.allocation is not None and set(out.allocation.primitive) >= {"damper", "force"}
+    # Its runs row's metadata is the store's (pipeline.io.writer.run_metadata), unstored too.
+    from pipeline.io.provenance import code_version
+
+    assert out.runs.at[0, "code_version"] == code_version() and out.runs.at[0, "package_versions_json"]
 
 
 def test_run_study_with_a_store_writes_what_the_cli_writes(tmp_path):
