@@ -2,7 +2,7 @@
 
 ``@hydra.main`` is a thin adapter over :func:`run`, which does one study end to end:
 build and validate it, simulate, compute the ledger, write the recording and the store's
-tables, print a summary. Before Hydra starts, :func:`main` composes the configuration
+tables (:mod:`pipeline.io.writer`), print a summary. Before Hydra starts, :func:`main` composes the configuration
 (every combination's values, for a multirun) and builds each study without running it,
 so bad input stops with one line naming what is wrong, exit status 2, and nothing
 written.
@@ -11,25 +11,19 @@ written.
 from __future__ import annotations
 
 import contextlib
-import functools
-import importlib.metadata
-import json
 import logging
 import math
-import subprocess
 import sys
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any, Iterable, Iterator
 
+from pipeline.config.composition import CONFIG_NAME, available_options, describe_hydra_error, one_line
 # CONF_DIR: where the packaged configuration is (an installed wheel or the checkout).
-from pipeline.cli.searchpath import CONF_DIR, ConfigDirError, config_dir_argument, config_dirs, user_config_dir
+from pipeline.config.searchpath import CONF_DIR, ConfigDirError, config_dir_argument, config_dirs, user_config_dir
 
 log = logging.getLogger(__name__)
-
-
-CONFIG_NAME = "config"
 
 
 EXIT_BAD_INPUT = 2
@@ -44,11 +38,6 @@ EXIT_WRITE_FAILED = 1
 FAILED_KEY = "write_failed"
 
 
-#: Packages whose versions every run records.
-RECORDED_PACKAGES = ("numpy", "scipy", "control", "pandas", "pyarrow", "rerun-sdk",
-                     "hydra-core", "omegaconf")
-
-
 # Hydra flags that take a value (the value is not an override).
 _VALUE_FLAGS = {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd",
                 "--experimental-rerun", "--info", "-i"}
@@ -59,50 +48,11 @@ _INFO_FLAGS = {"--help", "-h", "--hydra-help", "--info", "-i", "--cfg", "-c", "-
                "--shell-completion", "-sc", "--version"}
 
 
-# --------------------------------------------------------------------- provenance
-@functools.lru_cache(maxsize=1)
-def code_version() -> str:
-    """The package version, with ``git describe`` of the checkout when the code runs
-    from one (``0.1.0 (git ccf7b5b5f3a1-dirty)``); the version alone when installed."""
-    import pipeline
-
-    commit = _checkout_commit()
-    return f"{pipeline.__version__} (git {commit})" if commit else pipeline.__version__
-
-
-def _checkout_commit() -> str | None:
-    """``git describe`` of the repository the package runs from, None when it runs from
-    anywhere else (an installed package, even in a virtual environment inside some
-    other git repository)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "pyproject.toml").is_file() or not (root / "conf").is_dir():
-        return None
-    try:
-        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"],
-                             capture_output=True, text=True, timeout=5, check=True).stdout.strip()
-        if Path(top).resolve() != root:
-            return None
-        out = subprocess.run(
-            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True, text=True, timeout=5, check=True,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-@functools.lru_cache(maxsize=1)
-def package_versions() -> dict[str, str]:
-    versions = {"python": sys.version.split()[0]}
-    for name in RECORDED_PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = "missing"
-    return versions
-
-
+# --------------------------------------------------------------------- the job's identity
 def _hydra_runtime() -> tuple[list[str], int | None]:
+    """What identifies the Hydra job running now: its task overrides (storage options
+    redacted) and, in a multirun, its job number (None otherwise); nothing outside a
+    Hydra job."""
     try:
         from hydra.core.hydra_config import HydraConfig
 
@@ -122,7 +72,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     Parameters
     ----------
     cfg : DictConfig or mapping
-        Shaped like :class:`pipeline.cli.config.Config`.
+        Shaped like :class:`pipeline.config.schemas.Config`.
     extra_meta : dict, optional
         More runs-table fields (``rerun_of``).
 
@@ -132,6 +82,7 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         Small and picklable: ``run_id``, ``status``, ``store`` and ``recording`` paths.
     """
     from pipeline.io.store import store_for_writing
+    from pipeline.io.writer import write_result
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
 
@@ -144,11 +95,11 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
     try:
-        run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
-                                            extra_meta=extra_meta)
+        written = write_result(result, store=store, overrides=overrides, job_num=job_num, extra_meta=extra_meta)
     except OSError as exc:
-        raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
+        raise WriteFailed(f"the run could not be written to {store.root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
+    run_id, recording = written.run_id, written.recording
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:
@@ -161,76 +112,6 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     return {"run_id": run_id, "status": str(result.status), "store": str(store.root), "recording": recording}
 
 
-def store_result(result, *, store, overrides: list[str], job_num: int | None,
-                 extra_meta: dict | None = None) -> tuple[str, Path | None, dict]:
-    """Write a run's recording (when enabled) and its tables to ``store``.
-
-    Returns
-    -------
-    run_id : str
-    recording : str or None
-        Where the recording is (a path, or a URI for object storage), None when
-        recordings are off or writing it failed (the run's ``status_detail`` then says
-        why).
-    meta : dict
-        The runs-table fields written beside the result's own (provenance, ids).
-    """
-    from pipeline.io.recording import live_url, recordings_enabled, write_recording
-    from pipeline.io.schema import SCHEMA_VERSION
-    from pipeline.io.store import new_run_id
-    from pipeline.io.tables import result_tables
-
-    study = result.study
-    created = datetime.now(timezone.utc)
-    run_id = new_run_id(now=created)
-    rec_cfg = study.config["recording"]
-    recording = None
-    detail = result.status_detail
-    recording_error = None
-    sweep_id = study.config.get("sweep_id")
-    if not recordings_enabled(rec_cfg):
-        pass
-    elif job_num is not None and sweep_id:
-        # A multirun job: the sweep's one recording holds this point (written from the
-        # store when the sweep ends; pipeline.io.recording, "a sweep").
-        recording = store.recording_location(sweep_id)
-    else:
-        try:
-            live = live_url(connect=rec_cfg.get("connect"), spawn=bool(rec_cfg.get("spawn", False)))
-            local = write_recording(result=result, path=store.recording_path(run_id), run_id=run_id,
-                                    application_id=rec_cfg.get("application_id", "energyflow"), live=live)
-            recording = store.publish_recording(local)
-        except Exception as exc:  # the run's tables matter more than its recording
-            recording_error = exc
-            from pipeline.study.status import with_note
-
-            detail = with_note(detail, f"recording failed: {exc}")
-    meta = {
-        "created_utc": created,
-        "schema_version": SCHEMA_VERSION,
-        "experiment": study.config.get("experiment"),
-        "sweep_id": study.config.get("sweep_id"),
-        "job_num": job_num,
-        "overrides": overrides,
-        "code_version": code_version(),
-        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-        "recording_path": recording,
-        "status_detail": detail,
-        **(extra_meta or {}),
-    }
-    try:
-        store.write_run(run_id=run_id, tables=result_tables(result, run_id=run_id, meta=meta, streaming=True))
-    except BaseException:
-        # The store as it was: no recording of a run that has no tables.
-        if recording is not None:
-            store.remove_file(f"recordings/{run_id}.rrd")
-        raise
-    if recording_error is not None:
-        # Said once the tables are in: a run whose tables fail too has one message.
-        log.error("recording failed, the run's tables are written: %s", recording_error)
-    return run_id, recording, meta
-
-
 def _batch_parameter(cfg: Any) -> str | None:
     batch = cfg.get("batch") if hasattr(cfg, "get") else None
     return batch.get("parameter") if batch else None
@@ -241,31 +122,15 @@ def _design_objective(cfg: Any) -> str | None:
     return design.get("objective") if design else None
 
 
-def _shared_meta(plain: Mapping[str, Any]) -> dict[str, Any]:
-    """Runs-table fields every run of one process shares (a batch's points, a design's
-    candidates): schema version, experiment, overrides, code and package versions."""
-    from pipeline.io.schema import SCHEMA_VERSION
-
-    overrides, _ = _hydra_runtime()
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "experiment": plain.get("experiment"),
-        "overrides": overrides,
-        "code_version": code_version(),
-        "package_versions_json": json.dumps(package_versions(), sort_keys=True),
-    }
-
-
 def _run_design(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.design import run_design
-    from pipeline.study.build import _to_plain
+    from pipeline.study.build import to_plain
 
-    plain = _to_plain(cfg)
-    meta = _shared_meta(plain)
+    plain = to_plain(cfg)
     try:
-        out = run_design(plain, meta=meta)
+        out = run_design(plain, overrides=_hydra_runtime()[0])
     except OSError as exc:
-        raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {_one_line(exc)} "
+        raise WriteFailed(f"the design study could not be written to {plain['store']['root']}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     lines = [f"design {out['design_id']}: {out['candidates']} candidates of {', '.join(out['parameters'])} "
@@ -290,17 +155,16 @@ def _run_design(cfg: Any) -> dict[str, Any]:
 
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
-    from pipeline.cli.config import declared_type
-    from pipeline.study.build import _to_plain
+    from pipeline.config.schemas import declared_type
+    from pipeline.study.build import to_plain
 
-    plain = _to_plain(cfg)
-    meta = {**_shared_meta(plain), "recording_path": None}
+    plain = to_plain(cfg)
     key = plain["batch"]["parameter"]
     try:
-        out = run_batch(plain, meta=meta, kind=declared_type(cfg, key))
+        out = run_batch(plain, overrides=_hydra_runtime()[0], kind=declared_type(cfg, key))
     except OSError as exc:
         root = plain["store"]["root"]
-        raise WriteFailed(f"the batch could not be written to {root}: {_one_line(exc)} "
+        raise WriteFailed(f"the batch could not be written to {root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
     print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
@@ -382,38 +246,6 @@ class WriteFailed(OSError):
     is as it was. Its message is one line."""
 
 
-def _one_line(exc: BaseException) -> str:
-    parts = []
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        text = str(exc).strip().splitlines()
-        if not text and parts:
-            # A cause without a message (OmegaConf chains a bare ValueError) adds nothing.
-            exc = exc.__cause__ or exc.__context__
-            continue
-        first = text[0].strip() if text else type(exc).__name__
-        if "full_key:" in str(exc):
-            key = [ln.split(":", 1)[1].strip() for ln in text if ln.strip().startswith("full_key:")]
-            if key and key[0] and key[0] not in first:
-                first = f"{first} (key {key[0]})"
-        first = first.rstrip(".")
-        # OmegaConf chains a templated copy of its message ("Value '$VALUE' ...") and
-        # parse errors end in ": None"; neither helps a reader.
-        if first and first != "None" and "$VALUE" not in first and first not in parts:
-            parts.append(first)
-        exc = exc.__cause__ or exc.__context__
-    return ": ".join(parts)
-
-
-def _available_options(group: str, dirs: tuple[Path, ...] = (CONF_DIR,)) -> list[str]:
-    """The YAML options of ``group`` in the configuration folders ``dirs`` (ours, then
-    the user's ``--config-dir``)."""
-    from pipeline.cli.searchpath import option_files
-
-    return list(option_files(group, dirs))
-
-
 def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
     """An option that is one of the typed schemas Hydra's ConfigStore holds (``smd_schema``,
     ``controller_schema``) is internal, not a choice for users: refuse it, naming the real
@@ -424,9 +256,9 @@ def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = 
         if not sep or "." in group or not any((folder / group).is_dir() for folder in dirs):
             continue
         for option in (v.strip() for v in value.split(",")):
-            if option.endswith("_schema") and option not in _available_options(group, dirs):
+            if option.endswith("_schema") and option not in available_options(group, dirs):
                 raise BadInput(f"unknown option '{option}' for config group '{group}' "
-                               f"(available: {', '.join(_available_options(group, dirs))})")
+                               f"(available: {', '.join(available_options(group, dirs))})")
 
 
 def _refuse_empty_dict_overrides(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
@@ -467,17 +299,17 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     """``python -m pipeline --help``: the project's groups, their options and the named
     experiments, a line each, from ``conf/`` and the user's ``--config-dir`` (``dirs``;
     Hydra's own help: ``--hydra-help``)."""
-    from pipeline.cli.searchpath import group_names, option_files
+    from pipeline.config.searchpath import group_names, option_files
 
     lines = [
         "python -m pipeline [overrides]      one study (default: the thesis' BPE closed loop)",
         "python -m pipeline -m [overrides]   a sweep: one run per combination of comma-separated values",
         "",
-        "Config groups (group=option), typed by pipeline/cli/config.py and each system's schema:",
+        "Config groups (group=option), typed by pipeline/config/schemas.py and each system's schema:",
     ]
     groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
-        lines.append(f"  {group}: {', '.join(_available_options(group, dirs))}")
+        lines.append(f"  {group}: {', '.join(available_options(group, dirs))}")
     lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
     for name, path in option_files("experiment", dirs).items():
         lines.append(f"  {name:<18} {_first_comment(path)}")
@@ -487,26 +319,6 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
               "Other commands: python -m pipeline.rerun RUN_ID, python -m analysis.figures, and",
               "python -m pipeline.store {list,show,diff,delete,compact,vacuum,migrate} (the run catalog)."]
     return "\n".join(lines)
-
-
-def _describe_hydra_error(exc: BaseException, dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
-    from hydra.errors import MissingConfigException, OverrideParseException
-
-    if isinstance(exc, OverrideParseException):
-        return f"malformed override: {_one_line(exc)}"
-    if isinstance(exc, MissingConfigException):
-        text = str(exc).splitlines()[0]
-        for line in str(exc).splitlines():
-            if "Could not find" in line:
-                text = line.split("In '", 1)[-1] if "In '" in line else line
-                # "config': Could not find 'controller/foo'" -> name the group's options
-                missing = line.split("Could not find", 1)[1].strip().strip("'")
-                group, _, option = missing.rpartition("/")
-                options = _available_options(group, dirs) if group else []
-                hint = f" (available: {', '.join(options)})" if options else ""
-                return f"unknown option '{option}' for config group '{group or missing}'{hint}"
-        return text
-    return _one_line(exc)
 
 
 def _split_args(args: list[str]) -> tuple[list[str], bool, bool, str]:
@@ -629,7 +441,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             else:
                 combos = [overrides + hydra_part[-1:]]
         except (HydraException, OmegaConfBaseException) as exc:
-            raise BadInput(_describe_hydra_error(exc, dirs)) from None
+            raise BadInput(describe_hydra_error(exc, dirs)) from None
         first = None
         for combo in combos:
             try:
@@ -637,7 +449,7 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
                 cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
                        else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
             except (HydraException, OmegaConfBaseException) as exc:
-                raise BadInput(_describe_hydra_error(exc, dirs)) from None
+                raise BadInput(describe_hydra_error(exc, dirs)) from None
             shown = recorded_overrides([ov for ov in combo if ov not in hydra_part])
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
@@ -653,7 +465,7 @@ def _run_mode() -> Any:
 
 def _check_composed(cfg: Any, *, where: str) -> None:
     """Build the study of one composed configuration (no run), or BadInput."""
-    from pipeline.cli.config import declared_type, unknown_keys
+    from pipeline.config.schemas import declared_type, unknown_keys
     from pipeline.io.schema import StoreError
     from pipeline.io.store import check_store_id, store_for_writing
     from pipeline.study.build import InputError, build_study
@@ -670,14 +482,14 @@ def _check_composed(cfg: Any, *, where: str) -> None:
     try:
         if cfg.design.objective:
             from pipeline.cli.design import validate_design
-            from pipeline.study.build import _to_plain
+            from pipeline.study.build import to_plain
 
-            validate_design(_to_plain(cfg))
+            validate_design(to_plain(cfg))
         elif cfg.batch.parameter:
             from pipeline.cli.batch import validate_batch
-            from pipeline.study.build import _to_plain
+            from pipeline.study.build import to_plain
 
-            validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
+            validate_batch(to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
         else:
             build_study(cfg)
     except InputError as exc:
@@ -753,8 +565,8 @@ def _hydra_app(config_dir: Path | None = None) -> Iterator[tuple[Any, Any]]:
     from hydra.initialize import get_gh_backup, restore_gh_from_backup
 
     from pipeline.cli.compose import ComposeOnce
-    from pipeline.cli.config import register_configs
-    from pipeline.cli.searchpath import config_search_path
+    from pipeline.config.schemas import register_configs
+    from pipeline.config.searchpath import config_search_path
 
     register_configs()
     version.setbase("1.3")
@@ -798,6 +610,8 @@ def main(argv: list[str] | None = None) -> None:
         os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
     if "--version" in args:
+        from pipeline.io.provenance import code_version
+
         print(f"energyflow {code_version()}")
         return
     try:
@@ -852,7 +666,7 @@ def main(argv: list[str] | None = None) -> None:
         if plain:
             returns = _run_app(app, overrides=overrides, multirun=multirun, config_name=config_name)
         else:
-            from pipeline.cli.config import register_configs
+            from pipeline.config.schemas import register_configs
 
             register_configs()
             sys.argv = [sys.argv[0], *args]
@@ -945,7 +759,7 @@ def summarize_sweep(*, sweep_id: str, overrides: list[str], config_name: str = C
         try:
             store.compact()
         except Exception as exc:  # maintenance may fail; the sweep's runs are written
-            log.warning("compaction after the sweep failed (the runs are all written): %s", _one_line(exc))
+            log.warning("compaction after the sweep failed (the runs are all written): %s", one_line(exc))
     statuses = store.count_runs(sweep_id=sweep_id)
     count = sum(statuses.values())
     tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
@@ -974,7 +788,7 @@ def _sweep_recording(*, store, sweep_id: str, rec_cfg: Any) -> str | None:
                                          application_id=rec_cfg.get("application_id", "energyflow"), live=live)
         return store.publish_recording(local)
     except Exception as exc:  # the runs are written; their recording is a convenience
-        log.warning("the sweep's recording could not be written (the runs are all written): %s", _one_line(exc))
+        log.warning("the sweep's recording could not be written (the runs are all written): %s", one_line(exc))
         return None
 
 
