@@ -155,7 +155,7 @@ def test_every_docstring_reference_resolves():
     ("class", "pipeline.io.store.Store", True),          # absolute
     ("mod", "pipeline.io", True),
     ("func", "pipeline.io.store.no_such_function", False),
-    ("mod", "pipeline.config", False),
+    ("mod", "pipeline.no_such_layer", False),
     ("class", "NoSuchClass", False),
 ])
 def test_the_resolver_tells_a_target_from_a_missing_one(role, target, expected):

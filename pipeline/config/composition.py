@@ -70,7 +70,7 @@ def describe_hydra_error(exc: BaseException, dirs: Sequence[Path] = (CONF_DIR,))
     exc : BaseException
         Raised by Hydra's compose (``HydraException``, ``OmegaConfBaseException``).
     dirs : sequence of Path
-        The configuration folders the composition searched (:func:`config_dirs`).
+        The configuration folders the composition searched (:func:`pipeline.config.searchpath.config_dirs`).
     """
     from hydra.errors import MissingConfigException, OverrideParseException
 
