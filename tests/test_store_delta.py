@@ -284,7 +284,7 @@ def test_catalog_list_show_diff_delete_and_bad_input(base, tmp_path, capsys):
     assert sorted(row["run_id"] for row in limited) == sorted(newest_two)
     assert json.loads(_catalog_in_process(capsys, "list", "--store", s, "--system", "chain", "--json")) == []
     text = _catalog_in_process(capsys, "list", "--store", s)
-    assert text.strip().splitlines()[-1] == f"{len(base.all_runs)} run(s)"
+    assert text.strip().splitlines()[-1] == f"{len(base.all_runs)} runs"
     assert text.splitlines()[0].split()[:2] == ["run_id", "created_utc"]
 
     shown = json.loads(_catalog_in_process(capsys, "show", r01, "--store", s, "--json"))

@@ -502,7 +502,8 @@ def test_catalog_argument_errors_are_one_line_and_exit_2(made, tmp_path, capsys)
     newest = sorted(_run_ids(made.root))
     for limit in (1, 3, 100):
         listed = _ok(capsys, "list", "--store", made.root, "--limit", str(limit)).strip().splitlines()
-        assert listed[-1] == f"{min(limit, len(newest))} run(s)"
+        total = f"{len(newest)} run" + ("s" if len(newest) != 1 else "")
+        assert listed[-1] == (total if limit >= len(newest) else f"{limit} of {total}")
     # A real process: the exit status and the one line.
     proc = subprocess.run([PY, "-m", "pipeline.store", "list", "--store", made.root, "--limit", "abc"], cwd=REPO,
                           env=cli_env(), capture_output=True, text=True, timeout=120)

@@ -4,9 +4,16 @@ Commands (each takes ``--store ROOT``, default ``outputs/store``, a folder or a 
 ``--storage-option KEY=VALUE`` for object storage)::
 
     list      runs, newest first; filters --system, --controller, --status, --sweep,
-              --experiment, --where KEY=VALUE (any runs column, config keys included)
-    show      one run: status, headline figures, config, where its rows and recording are
-    diff      two runs: the config keys and headline figures that differ, side by side
+              --experiment, --where EXPR (any runs column, config keys included:
+              KEY=V, KEY!=V, KEY>V, KEY<V, KEY>=V, KEY<=V, KEY=A,B,C or
+              'KEY in (A,B)', 'KEY not in (A,B)'; V null is a missing value);
+              --columns A,B,... chooses the columns; under --sweep the swept keys
+              are columns; --limit N says "N of M runs"
+    show      one run: status, headline figures, per-primitive totals, config, where
+              its rows and recording are
+    diff      two runs: the config keys and headline figures that differ, side by
+              side; --sweep ID: which keys vary across the sweep's runs and which
+              figures change most (relative spread)
     delete    runs (by id, or --sweep): one transaction on the runs table, then their
               rows in the other tables, then a vacuum
     compact   merge every table's small files (one rewrite commit per table)
@@ -24,10 +31,13 @@ run or column) is one line on stderr and exit status 2; nothing is changed.
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import math
+import re
 import sys
-from datetime import datetime
+from dataclasses import dataclass
+from datetime import datetime, timezone
 from typing import Any, Sequence
 
 from pipeline.io.schema import DEFAULT_STORE_ROOT, StoreError
@@ -80,29 +90,126 @@ def _parse_value(text: str) -> Any:
         return text
 
 
-def _condition(key: str, text: str, typ, *, item: str):
-    """``column == value`` with the value in the column's type (text columns take the
-    text as it is; ``null`` matches missing values)."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
+#: ``--where`` operators, longest first (so ``>=`` is not read as ``>`` then ``=5``).
+_OPERATORS = (">=", "<=", "!=", "==", "=", ">", "<")
+_COMPARISON = re.compile(r"^\s*(?P<key>[^\s=<>!]+)\s*(?P<op>>=|<=|!=|==|=|>|<)\s*(?P<value>.*?)\s*$")
+_MEMBERSHIP = re.compile(r"^\s*(?P<key>[^\s=<>!(]+)\s+(?P<op>not\s+in|in)\s*\((?P<values>.*)\)\s*$", re.I)
 
-    if text == "null":
-        return pc.field(key).is_null()
-    if pa.types.is_dictionary(typ):
-        typ = typ.value_type
+
+@dataclass(frozen=True)
+class WhereTerm:
+    """One parsed ``--where`` expression: a runs column, an operator and its value(s).
+
+    ``op`` is one of ``= != > < >= <= in not in``; ``values`` holds one text for a
+    comparison and one or more for ``in`` / ``not in`` (``KEY=a,b`` is ``KEY in (a,b)``,
+    ``KEY!=a,b`` is ``KEY not in (a,b)``).
+    """
+
+    key: str
+    op: str
+    values: tuple[str, ...]
+
+
+def parse_where(item: str) -> WhereTerm:
+    """Read one ``--where`` expression (see the module's docstring for the syntax).
+
+    Raises
+    ------
+    CatalogError
+        The expression has no operator, no column or no value.
+    """
+    match = _MEMBERSHIP.match(item)
+    if match:
+        op = "not in" if match["op"].lower().startswith("not") else "in"
+        values = tuple(v.strip().strip("'\"") for v in match["values"].split(","))
+        if not any(values) or not all(values):
+            raise CatalogError(f"--where {item!r}: {op} wants a list of values, e.g. system.zeta in (0.1,0.2)")
+        return WhereTerm(key=match["key"], op=op, values=values)
+    match = _COMPARISON.match(item)
+    if not match:
+        raise CatalogError(f"--where {item!r}: expected KEY OP VALUE with OP one of {' '.join(_OPERATORS)}, "
+                           f"or KEY in (A,B,...), e.g. --where 'settling_time_1pct_s<3'")
+    key, op, value = match["key"], match["op"], match["value"]
+    op = "=" if op == "==" else op
+    if value == "":
+        raise CatalogError(f"--where {item!r}: no value after {op!r} (use null for a missing value)")
+    if op in ("=", "!=") and "," in value:
+        values = tuple(v.strip() for v in value.split(","))
+        if not all(values):
+            raise CatalogError(f"--where {item!r}: an empty value in the list")
+        return WhereTerm(key=key, op="in" if op == "=" else "not in", values=values)
+    return WhereTerm(key=key, op=op, values=(value,))
+
+
+def _did_you_mean(name: str, choices: Sequence[str]) -> str:
+    """`` (did you mean a, b?)`` with the closest names, or nothing when none is close."""
+    close = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
+    if not close:
+        # A config key given by its leaf (``zeta`` for ``system.zeta``).
+        close = sorted(c for c in choices if c.rsplit(".", 1)[-1] == name)[:3]
+    return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def _unknown_column(what: str, name: str, schema) -> CatalogError:
+    return CatalogError(f"{what}: the runs table has no column {name!r}{_did_you_mean(name, schema.names)}")
+
+
+def _typed(key: str, text: str, typ, *, item: str):
+    """One ``--where`` value as a scalar of the column's type."""
+    import pyarrow as pa
+
     if pa.types.is_string(typ) or pa.types.is_large_string(typ):
-        return pc.field(key) == text
-    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
-        raise CatalogError(f"--where {item!r}: {key} holds lists, which --where does not compare; "
-                           f"filter the frame of analysis.load_runs instead")
+        return pa.scalar(text, type=typ)
+    if pa.types.is_timestamp(typ):
+        try:
+            moment = datetime.fromisoformat(text)
+        except ValueError:
+            raise CatalogError(f"--where {item!r}: {key} holds times, and {text!r} is not one "
+                               f"(give an ISO date or time, e.g. 2026-12-25 or 2026-12-25T06:00)") from None
+        if moment.tzinfo is None and typ.tz is not None:
+            moment = moment.replace(tzinfo=timezone.utc)
+        return pa.scalar(moment).cast(typ)
     value = _parse_value(text)
+    kind = "true or false" if pa.types.is_boolean(typ) else "a number" if (
+        pa.types.is_integer(typ) or pa.types.is_floating(typ)) else str(typ)
     try:
         if isinstance(value, (dict, list)) or (pa.types.is_boolean(typ) != isinstance(value, bool)):
             raise ValueError
-        scalar = pa.scalar(value).cast(typ)
+        if pa.types.is_integer(typ) and isinstance(value, float) and not value.is_integer():
+            raise ValueError
+        return pa.scalar(value).cast(typ)
     except (ValueError, TypeError, pa.ArrowInvalid, pa.ArrowNotImplementedError):
-        raise CatalogError(f"--where {item!r}: {key} holds {typ} values, and {text!r} is not one") from None
-    return pc.field(key) == scalar
+        raise CatalogError(f"--where {item!r}: {key} holds {typ} values ({kind}), and {text!r} is not one") from None
+
+
+def _condition(term: WhereTerm, typ, *, item: str):
+    """A pyarrow expression for one ``--where`` term, its values in the column's type
+    (text columns take the text as it is; ``null`` matches missing values)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    key, field = term.key, pc.field(term.key)
+    if pa.types.is_dictionary(typ):
+        typ = typ.value_type
+    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
+        raise CatalogError(f"--where {item!r}: {key} holds lists, which --where does not compare; "
+                           f"filter the frame of analysis.load_runs instead")
+    if term.values == ("null",):
+        if term.op not in ("=", "!="):
+            raise CatalogError(f"--where {item!r}: null (a missing value) is only compared with = or !=")
+        return field.is_null() if term.op == "=" else field.is_valid()
+    if term.op in ("in", "not in"):
+        if "null" in term.values:
+            raise CatalogError(f"--where {item!r}: null cannot be one of a list; use {key}=null")
+        scalars = [_typed(key, v, typ, item=item) for v in term.values]
+        member = field.isin(pa.array([s.as_py() for s in scalars], type=typ))
+        # ``not in`` keeps the missing values out, as ``!=`` does.
+        return member if term.op == "in" else (~member & field.is_valid())
+    if pa.types.is_boolean(typ) and term.op not in ("=", "!="):
+        raise CatalogError(f"--where {item!r}: {key} holds true/false, which only = and != compare")
+    value = _typed(key, term.values[0], typ, item=item)
+    return {"=": field == value, "!=": field != value, ">": field > value, "<": field < value,
+            ">=": field >= value, "<=": field <= value}[term.op]
 
 
 def _store(args):
@@ -177,6 +284,31 @@ def _config_items(row: dict) -> dict[str, Any]:
     return {k: v for k, v in row.items() if "." in k and v is not None}
 
 
+def _runs_count(n: int) -> str:
+    return f"{n} run" if n == 1 else f"{n} runs"
+
+
+def swept_keys(rows: Sequence[dict]) -> list[str]:
+    """The config keys (dotted columns) whose values differ between the rows, sorted."""
+    keys = sorted({k for r in rows for k in r if "." in k})
+    out = []
+    for key in keys:
+        seen = {json.dumps(_plain(r.get(key)), sort_keys=True, default=str) for r in rows}
+        if len(seen) > 1:
+            out.append(key)
+    return out
+
+
+def _columns_option(text: str, schema) -> list[str]:
+    columns = [c.strip() for c in text.split(",") if c.strip()]
+    if not columns:
+        raise CatalogError("--columns: expected a comma-separated list of runs columns, e.g. run_id,status")
+    for name in columns:
+        if name not in schema.names:
+            raise _unknown_column(f"--columns {name!r}", name, schema)
+    return columns
+
+
 # --------------------------------------------------------------------- commands
 def cmd_list(args, store) -> str:
     import pyarrow.compute as pc
@@ -188,23 +320,34 @@ def cmd_list(args, store) -> str:
             parts.append(pc.field(column) == value)
     schema = store.read_schema("runs")
     for item in args.where or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise CatalogError(f"--where {item!r}: expected KEY=VALUE")
-        if key not in schema.names:
-            raise CatalogError(f"--where {item!r}: the runs table has no column {key!r}")
-        parts.append(_condition(key, value, schema.field(key).type, item=item))
+        term = parse_where(item)
+        if term.key not in schema.names:
+            raise _unknown_column(f"--where {item!r}", term.key, schema)
+        parts.append(_condition(term, schema.field(term.key).type, item=item))
+    columns = _columns_option(args.columns, schema) if args.columns else None
     expression = None
     for part in parts:
         expression = part if expression is None else expression & part
     rows = _runs(store, filter=expression)
+    total = len(rows)
+    swept: list[str] = []
+    if args.sweep is not None and columns is None:
+        # The keys that vary across the sweep's runs (all of them, not only those shown).
+        sweep_rows = rows if not args.where else _runs(store, filter=pc.field("sweep_id") == args.sweep)
+        swept = swept_keys(sweep_rows)
     if args.limit is not None:
         rows = rows[: args.limit]
+    if columns is None:
+        columns = [LIST_COLUMNS[0], *swept, *LIST_COLUMNS[1:]]
     if args.json:
+        if args.columns:
+            return json.dumps([{c: _plain(r.get(c)) for c in columns} for r in rows], indent=1)
         return json.dumps([{c: _plain(r.get(c)) for c in LIST_COLUMNS} | _config_items(r) for r in rows], indent=1)
     if not rows:
         return "no runs match"
-    return format_table(rows, LIST_COLUMNS) + f"\n{len(rows)} run(s)"
+    count = _runs_count(total) if len(rows) == total else f"{len(rows)} of {_runs_count(total)}"
+    note = f" (swept: {', '.join(swept)})" if swept else ""
+    return format_table(rows, columns) + f"\n{count}{note}"
 
 
 def _files(store, row: dict) -> dict[str, int]:
@@ -222,6 +365,22 @@ def _files(store, row: dict) -> dict[str, int]:
     return out
 
 
+#: The columns of a run's per-primitive totals (``show``), from the totals table.
+TOTALS_COLUMNS = ("primitive", "kind", "energy_total_J", "gross_supplied_J", "gross_absorbed_J", "peak_power_W",
+                  "share_total_of_initial")
+
+
+def _totals(store, run_id: str) -> list[dict]:
+    """A run's rows of the totals table (one per primitive), in the stored order."""
+    import pyarrow.compute as pc
+
+    if "totals" not in store.existing_tables():
+        return []
+    table = store.scan("totals", columns=list(TOTALS_COLUMNS), run_ids=[run_id],
+                       filter=pc.field("run_id").cast("string") == run_id)
+    return table.to_pylist()
+
+
 def cmd_show(args, store) -> str:
     row = _one_run(store, args.run_id)
     headline = {k: _plain(row.get(k)) for k in HEADLINE}
@@ -230,14 +389,22 @@ def cmd_show(args, store) -> str:
     rows = _files(store, row)
     where = {"store": store.root, "tables": rows, "recording": row.get("recording_path")}
     config = {k: _plain(v) for k, v in _config_items(row).items()}
+    totals = _totals(store, row["run_id"])
     if args.json:
         return json.dumps({"run": ids, "headline": headline, "where": where, "config": config,
+                           "totals": [{k: _plain(v) for k, v in t.items()} for t in totals],
                            "overrides": row.get("overrides")}, indent=1)
     lines = [f"run {row['run_id']}"]
     lines += [f"  {k:<22}{_text(v)}" for k, v in ids.items() if k != "run_id"]
     lines.append(f"  {'overrides':<22}{' '.join(row.get('overrides') or []) or '-'}")
     lines.append("headline")
     lines += [f"  {k:<22}{_text(row.get(k))}" for k in HEADLINE]
+    lines.append("totals per primitive (energy_total_J: net energy out of the structure over the horizon; "
+                 "share_total_of_initial: that over the initial energy)")
+    if totals:
+        lines += ["  " + line for line in format_table(totals, TOTALS_COLUMNS).splitlines()]
+    else:
+        lines.append("  - (no totals rows)")
     lines.append("where")
     lines.append(f"  {'store':<22}{store.root}")
     lines += [f"  {name:<22}{n} rows" for name, n in rows.items()]
@@ -247,7 +414,115 @@ def cmd_show(args, store) -> str:
     return "\n".join(lines)
 
 
+#: Runs columns that are bookkeeping, not figures (left out of a sweep's spread).
+_NOT_FIGURES = {"job_num", "schema_version"}
+
+
+def figure_spread(rows: Sequence[dict], *, schema) -> list[dict]:
+    """The numeric headline figures of some runs, by relative spread, largest first.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Runs rows.
+    schema : pyarrow.Schema
+        The runs table's schema (which columns are numeric).
+
+    Returns
+    -------
+    list of dict
+        ``figure``, ``min``, ``max``, ``spread`` [-] (``(max - min) / max(|min|, |max|)``;
+        0 when every value is equal), ``runs`` (how many have a finite value), and the run
+        ids at the minimum and maximum. Config keys (dotted names), bookkeeping columns and
+        the ledger's residuals (round-off diagnostics, whose spread says nothing about the
+        sweep; ``diff --sweep`` gives their largest value apart) are left out; so are
+        figures no run has.
+    """
+    import pyarrow as pa
+
+    out = []
+    for field in schema:
+        typ = field.type
+        if ("." in field.name or field.name in _NOT_FIGURES or "residual" in field.name
+                or pa.types.is_boolean(typ)):
+            continue
+        if not (pa.types.is_integer(typ) or pa.types.is_floating(typ)):
+            continue
+        values = [(float(r[field.name]), r["run_id"]) for r in rows
+                  if r.get(field.name) is not None and math.isfinite(float(r[field.name]))]
+        if not values:
+            continue
+        low, high = min(values), max(values)
+        scale = max(abs(low[0]), abs(high[0]))
+        spread = (high[0] - low[0]) / scale if scale > 0 else 0.0
+        out.append({"figure": field.name, "min": low[0], "max": high[0], "spread": spread, "runs": len(values),
+                    "min_run": low[1], "max_run": high[1]})
+    out.sort(key=lambda d: (-d["spread"], d["figure"]))
+    return out
+
+
+def _diff_sweep(args, store) -> str:
+    import pyarrow.compute as pc
+
+    rows = _runs(store, filter=pc.field("sweep_id") == args.sweep)
+    if not rows:
+        raise CatalogError(f"no runs of sweep {args.sweep!r} in {store.root}")
+    schema = store.read_schema("runs")
+    keys = swept_keys(rows)
+    varying = {}
+    for key in keys:
+        distinct = sorted({json.dumps(_plain(r.get(key)), default=str) for r in rows})
+        values = [json.loads(v) for v in distinct]
+        numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        varying[key] = {"distinct": len(values),
+                        "min": min(numbers) if len(numbers) == len(values) else None,
+                        "max": max(numbers) if len(numbers) == len(values) else None,
+                        "values": values}
+    for key in ("system", "controller", "ic", "experiment"):
+        if len({r.get(key) for r in rows}) > 1:
+            varying[key] = {"distinct": len({r.get(key) for r in rows}), "min": None, "max": None,
+                            "values": sorted({str(r.get(key)) for r in rows})}
+    spread = figure_spread(rows, schema=schema)
+    statuses: dict[str, int] = {}
+    for r in rows:
+        statuses[str(r.get("status"))] = statuses.get(str(r.get("status")), 0) + 1
+    if args.json:
+        return json.dumps({"sweep_id": args.sweep, "runs": len(rows), "statuses": statuses, "varying": varying,
+                           "figures": spread}, indent=1)
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+    out = [f"sweep {args.sweep}: {_runs_count(len(rows))} ({tally})", ""]
+    if varying:
+        out.append("keys that vary")
+        shown = [{"key": k, "distinct": v["distinct"],
+                  "values": (f"{_text(v['min'])} .. {_text(v['max'])}" if v["min"] is not None and v["distinct"] > 4
+                             else ", ".join(_text(x) for x in v["values"]))} for k, v in varying.items()]
+        out.append(format_table(shown, ("key", "distinct", "values")))
+    else:
+        out.append("keys that vary: none (every run has the same config)")
+    out.append("")
+    top = [d for d in spread if d["spread"] > 0][: args.top]
+    if top:
+        out.append(f"figures that change most (relative spread = (max - min) / max(|min|, |max|); "
+                   f"{len(top)} of {len(spread)} figures)")
+        out.append(format_table(top, ("figure", "min", "max", "spread", "min_run", "max_run")))
+        same = sum(1 for d in spread if d["spread"] == 0)
+        if same:
+            out.append(f"{same} figure(s) equal in every run")
+    else:
+        out.append("figures: equal in every run")
+    residual = [float(r["residual_max_rel"]) for r in rows if r.get("residual_max_rel") is not None]
+    if residual:
+        out.append(f"ledger residual_max_rel at most {max(residual):.3g} over the sweep")
+    return "\n".join(out)
+
+
 def cmd_diff(args, store) -> str:
+    if args.sweep is not None:
+        if args.run_a is not None:
+            raise CatalogError("diff: give two run ids or --sweep ID, not both")
+        return _diff_sweep(args, store)
+    if args.run_a is None or args.run_b is None:
+        raise CatalogError("diff: give two run ids (diff RUN_A RUN_B) or --sweep ID")
     a, b = _one_run(store, args.run_a), _one_run(store, args.run_b)
     keys = sorted(set(_config_items(a)) | set(_config_items(b)))
     config = {k: (_plain(a.get(k)), _plain(b.get(k))) for k in keys if a.get(k) != b.get(k)}
@@ -361,13 +636,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("list", "runs, newest first")
     for flag in ("system", "controller", "status", "sweep", "experiment"):
         p.add_argument(f"--{flag}")
-    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="any runs column (repeatable)")
+    p.add_argument("--where", action="append", metavar="EXPR",
+                   help="KEY=V, KEY!=V, KEY>V, KEY<V, KEY>=V, KEY<=V, KEY=A,B,C or 'KEY in (A,B)' on any runs "
+                        "column (repeatable; all must hold)")
+    p.add_argument("--columns", metavar="A,B,...", help="the runs columns to show, in this order")
     p.add_argument("--limit", type=_positive_int, help="show the newest LIMIT runs (at least 1)")
     p = command("show", "one run")
     p.add_argument("run_id")
-    p = command("diff", "two runs side by side")
-    p.add_argument("run_a")
-    p.add_argument("run_b")
+    p = command("diff", "two runs side by side, or a whole sweep (--sweep)")
+    p.add_argument("run_a", nargs="?")
+    p.add_argument("run_b", nargs="?")
+    p.add_argument("--sweep", help="compare every run of this sweep: the keys that vary, the figures that change")
+    p.add_argument("--top", type=_positive_int, default=12, help="with --sweep: how many figures (default 12)")
     p = command("delete", "delete runs, then vacuum")
     p.add_argument("run_ids", nargs="*")
     p.add_argument("--sweep")
@@ -409,4 +689,5 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
-__all__ = ["main", "build_parser", "format_table", "CatalogError"]
+__all__ = ["main", "build_parser", "format_table", "CatalogError", "WhereTerm", "parse_where", "swept_keys",
+           "figure_spread"]
