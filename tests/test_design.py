@@ -87,6 +87,36 @@ def test_a_design_study_writes_every_candidate_as_a_run_of_one_sweep(tmp_path, c
     optimum_run = runs.set_index("run_id").loc[best["run_id"]]
     assert optimum_run["settling_time_1pct_s"] <= 3.0
     assert optimum_run["controller.r"] == pytest.approx(best["values"][0])
+    # The reference design says whether it meets the constraints, and which it violates.
+    ref = design[design["reference"]].iloc[0]
+    ref_run = runs.set_index("run_id").loc[ref["run_id"]]
+    line = next(t for t in out.splitlines() if "reference design:" in t)
+    if ref["feasible"]:
+        assert "infeasible" not in line
+    else:
+        assert ref_run["settling_time_1pct_s"] > 3.0
+        assert f"infeasible: settling_time_1pct_s {ref_run['settling_time_1pct_s']:.3g} > 3" in line, line
+
+
+def test_violated_constraints_name_each_bound_a_run_exceeds():
+    from pipeline.cli.design import reference_text
+    from pipeline.study.design import violated_constraints
+
+    result = _execute(smd_config(ic__x0=[-1.0, -0.5]))
+    settle, peak = result.settling_time_s, result.runs_row(run_id="", meta={})["peak_input"]
+    loose = {"settling_time_1pct_s": settle * 1.01, "peak_input": peak * 1.01}
+    assert violated_constraints(result, constraints=loose, rating=False) == []
+    tight = {"settling_time_1pct_s": settle * 0.99, "peak_input": peak * 1.01}
+    said = violated_constraints(result, constraints=tight, rating=False)
+    assert said == [f"settling_time_1pct_s {settle:.3g} > {settle * 0.99:g}"]
+    both = violated_constraints(result, constraints={"settling_time_1pct_s": settle * 0.99,
+                                                     "peak_input": peak * 0.5}, rating=False)
+    assert [s.split()[0] for s in both] == ["settling_time_1pct_s", "peak_input"]
+    out = {"objective": "external_energy", "reference": {"run_id": "x", "objective": 1.0, "pareto": None,
+                                                         "feasible": False, "violated": both}}
+    assert reference_text(out).endswith(f"infeasible: {'; '.join(both)} (run x)")
+    out["reference"] |= {"feasible": True, "violated": []}
+    assert "infeasible" not in reference_text(out)
 
 
 @pytest.mark.parametrize("override, says", [

@@ -257,7 +257,7 @@ def _shared_meta(plain: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _run_design(cfg: Any) -> dict[str, Any]:
-    from pipeline.cli.design import run_design
+    from pipeline.cli.design import reference_text, run_design
     from pipeline.study.build import _to_plain
 
     plain = _to_plain(cfg)
@@ -279,10 +279,7 @@ def _run_design(cfg: Any) -> dict[str, Any]:
     else:
         lines.append("  optimum: none of the candidates is feasible")
     if out["reference"] is not None:
-        ref = out["reference"]
-        on_front = "" if ref["pareto"] is None else (" on the front" if ref["pareto"] else " off the front")
-        lines.append(f"  reference design: {out['objective']} = {ref['objective']:.6g}{on_front} "
-                     f"(run {ref['run_id']})")
+        lines.append(reference_text(out))
     lines.append(f"  load them: analysis.load_runs('{out['store']}', sweep_id='{out['design_id']}')")
     print("\n".join(lines))
     return out

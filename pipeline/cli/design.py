@@ -17,7 +17,7 @@ from typing import Any
 
 import pyarrow as pa
 
-from pipeline.study.design import DesignError, design_spec
+from pipeline.study.design import DesignError, design_spec, violated_constraints
 
 
 log = logging.getLogger(__name__)
@@ -122,5 +122,22 @@ def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
             "optimum": optimum, "pareto": int(outcome.pareto.sum()), "front": outcome.spec.front,
             "parameters": [p.key for p in outcome.spec.parameters], "objective": outcome.spec.objective.value,
             "reference": next(({"run_id": run_ids[c.index], "objective": c.objective, "second": c.second,
-                                "pareto": bool(outcome.pareto[c.index]) if outcome.spec.front else None}
+                                "pareto": bool(outcome.pareto[c.index]) if outcome.spec.front else None,
+                                "feasible": c.feasible,
+                                "violated": violated_constraints(c.result, constraints=outcome.spec.constraints,
+                                                                 rating=outcome.spec.rating)}
                                for c in outcome.candidates if c.reference), None)}
+
+
+def reference_text(out: dict) -> str:
+    """The summary's line for a design study's reference design: its objective, whether it
+    is on the front, and, when it violates a constraint, that it is infeasible and why
+    (``reference design: external_energy = 0.00937 (infeasible: settling_time_1pct_s 3.95 > 3;
+    run ...)``)."""
+    ref = out["reference"]
+    on_front = "" if ref["pareto"] is None else (" on the front" if ref["pareto"] else " off the front")
+    infeasible = ""
+    if not ref.get("feasible", True):
+        why = "; ".join(ref.get("violated") or []) or "a constraint violated"
+        infeasible = f", infeasible: {why}"
+    return f"  reference design: {out['objective']} = {ref['objective']:.6g}{on_front}{infeasible} (run {ref['run_id']})"

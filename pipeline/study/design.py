@@ -351,6 +351,37 @@ def violation_of(result, *, constraints: Mapping[str, float], rating: bool) -> f
     return total
 
 
+def violated_constraints(result, *, constraints: Mapping[str, float], rating: bool) -> list[str]:
+    """The constraints a run violates, each as one phrase (``settling_time_1pct_s 3.95 > 3``).
+
+    Parameters
+    ----------
+    result : StudyResult
+    constraints : mapping of str to float
+        Runs-table column -> upper bound, as :func:`violation_of` takes them.
+    rating : bool
+        Whether an exceeded rating counts as a violation.
+
+    Returns
+    -------
+    list of str
+        Empty when the run is feasible; a figure that is undefined reads ``undefined``.
+    """
+    row = result.runs_row(run_id="", meta={})
+    out = []
+    for name, bound in constraints.items():
+        value = row.get(name)
+        if value is None or not math.isfinite(float(value)):
+            out.append(f"{name} undefined (bound {bound:g})")
+        elif float(value) > bound:
+            out.append(f"{name} {float(value):.3g} > {bound:g}")
+    if rating and Status.RATING_EXCEEDED in result.conditions:
+        out.append("a rating exceeded")
+    if result.conditions & _NO_FIGURES and not out:
+        out.append("no figures (" + ", ".join(sorted(str(c.value) for c in result.conditions & _NO_FIGURES)) + ")")
+    return out
+
+
 class Evaluator:
     """Evaluates candidates once each (a repeated point is looked up), in order.
 
