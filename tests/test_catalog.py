@@ -92,6 +92,7 @@ def test_where_compares_config_keys_and_lists_of_values(store, capsys):
 @pytest.mark.parametrize("expr, words", [
     ("system.zetta>0.1", ["no column 'system.zetta'", "did you mean system.zeta"]),
     ("r<1", ["no column 'r'", "did you mean controller.r"]),
+    ("settling<1", ["no column 'settling'", "settling_time_1pct_s"]),
     ("system.zeta>abc", ["system.zeta", "'abc' is not one"]),
     ("stable>true", ["only = and != compare"]),
     ("job_num<1.5", ["'1.5' is not one"]),

@@ -145,8 +145,10 @@ def _did_you_mean(name: str, choices: Sequence[str]) -> str:
     """`` (did you mean a, b?)`` with the closest names, or nothing when none is close."""
     close = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
     if not close:
-        # A config key given by its leaf (``zeta`` for ``system.zeta``).
+        # A config key given by its leaf (``r`` for ``controller.r``), or a part of a name
+        # (``settling`` for ``settling_time_1pct_s``).
         close = sorted(c for c in choices if c.rsplit(".", 1)[-1] == name)[:3]
+        close = close or sorted(c for c in choices if len(name) >= 3 and name.lower() in c.lower())[:3]
     return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
