@@ -15,6 +15,8 @@ from typing import Any, Optional
 
 from omegaconf import MISSING
 
+from pipeline.energy.disturbance import DisturbanceConfig
+from pipeline.energy.supply import SupplyConfig
 from pipeline.io.schema import DEFAULT_STORE_ROOT
 
 
@@ -66,30 +68,6 @@ class BatchConfig:
 
 
 @dataclass
-class BufferConfig:
-    """The storage element beside each source (pipeline/energy/supply.py)."""
-
-    kind: str = "energy"  # capacitor | energy (pipeline.energy.supply.BufferKind)
-    capacitance_F: Optional[float] = None  # capacitor: capacitance [F]
-    voltage_V: Optional[float] = None  # capacitor: nominal voltage [V]; usable 1/2 C V^2
-    capacity_J: Optional[float] = None  # energy buffer: usable capacity [J]; null: unbounded
-
-
-@dataclass
-class SupplyConfig:
-    """Supply analysis of a run's sources: external energy with and without a buffer,
-    the smallest buffer, the peak external power (README "Supply analysis"). Off by
-    default: a run without it writes exactly what it wrote before."""
-
-    enabled: bool = False
-    buffer: BufferConfig = field(default_factory=BufferConfig)
-    efficiency: float = 1.0  # round trip, in (0, 1]; sqrt(efficiency) each way
-    # Ledger channels to analyse; null: every source primitive and the system's supply
-    # channels (the BPE's opamp_rails).
-    channels: Optional[list[str]] = None
-
-
-@dataclass
 class DesignParameter:
     """One config key a design study searches (pipeline/study/design.py)."""
 
@@ -118,41 +96,6 @@ class DesignConfig:
     constraints: dict[str, float] = field(default_factory=dict)
     rating: bool = False  # a candidate whose op-amp exceeds its rating is infeasible
     reference: Optional[list[float]] = None  # a reference design's values (the thesis'), evaluated and marked
-
-
-@dataclass
-class FrequencyGridConfig:
-    """A harmonic disturbance's frequency grid: ``count`` frequencies from ``start_Hz`` to
-    ``stop_Hz``, both included."""
-
-    start_Hz: Optional[float] = None  # [Hz], > 0
-    stop_Hz: Optional[float] = None  # [Hz], >= start_Hz
-    count: Optional[int] = None  # [-], >= 2 for a range
-    spacing: str = "log"  # log | linear (pipeline.energy.disturbance.FrequencySpacing)
-
-
-@dataclass
-class DisturbanceConfig:
-    """What drives the structure besides its initial condition
-    (:mod:`pipeline.energy.disturbance`; README "Disturbances: mean power").
-
-    ``kind``: ``none`` (the initial-condition study alone), ``white_noise`` or
-    ``harmonic`` (:class:`pipeline.energy.disturbance.DisturbanceKind`). ``inputs`` names
-    the forces, as the system offers them: ``mass`` (SMD), ``mass_<i>`` (chain, 1-based),
-    ``tip`` and ``point`` (BPE; ``point`` at ``position_m`` from the clamp).
-    """
-
-    kind: str = "none"  # none | white_noise | harmonic
-    inputs: list[str] = field(default_factory=list)
-    position_m: Optional[float] = None  # BPE ``point`` force: distance from the clamp [m]
-    # white_noise: two-sided spectral density over angular frequency [N^2 s/rad] of each
-    # input (independent inputs), autocorrelation 2 pi S0 delta(tau) ...
-    s0_N2_s_per_rad: Optional[float] = None
-    # ... or the whole density matrix, one row and column per input [N^2 s/rad]
-    density_N2_s_per_rad: Optional[list[Any]] = None  # rows of numbers (checked by the study)
-    amplitude_N: Optional[float] = None  # harmonic: every input's amplitude, in phase [N]
-    frequency_Hz: Optional[float] = None  # harmonic: one frequency [Hz] ...
-    grid: FrequencyGridConfig = field(default_factory=FrequencyGridConfig)  # ... or a grid
 
 
 @dataclass

@@ -63,7 +63,8 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, Optional
 
 import numpy as np
 import scipy.linalg
@@ -98,6 +99,44 @@ class DisturbanceError(ModelError):
 NYQUIST_LOCK_RTOL = 1e-9
 
 
+# --------------------------------------------------------------------- configuration
+@dataclass
+class FrequencyGridConfig:
+    """A harmonic disturbance's frequency grid: ``count`` frequencies from ``start_Hz`` to
+    ``stop_Hz``, both included."""
+
+    start_Hz: Optional[float] = None  # [Hz], > 0
+    stop_Hz: Optional[float] = None  # [Hz], >= start_Hz
+    count: Optional[int] = None  # [-], >= 2 for a range
+    spacing: str = "log"  # log | linear (FrequencySpacing)
+
+
+@dataclass
+class DisturbanceConfig:
+    """The ``disturbance`` config block (the schema the CLI registers): what drives the
+    structure besides its initial condition (README "Disturbances: mean power"; checked
+    by :func:`pipeline.study.disturbance.disturbance_spec`).
+
+    ``kind``: ``none`` (the initial-condition study alone), ``white_noise`` or
+    ``harmonic`` (:class:`DisturbanceKind`). ``inputs`` names
+    the forces, as the system offers them: ``mass`` (SMD), ``mass_<i>`` (chain, 1-based),
+    ``tip`` and ``point`` (BPE; ``point`` at ``position_m`` from the clamp).
+    """
+
+    kind: str = "none"  # none | white_noise | harmonic
+    inputs: list[str] = field(default_factory=list)
+    position_m: Optional[float] = None  # BPE ``point`` force: distance from the clamp [m]
+    # white_noise: two-sided spectral density over angular frequency [N^2 s/rad] of each
+    # input (independent inputs), autocorrelation 2 pi S0 delta(tau) ...
+    s0_N2_s_per_rad: Optional[float] = None
+    # ... or the whole density matrix, one row and column per input [N^2 s/rad]
+    density_N2_s_per_rad: Optional[list[Any]] = None  # rows of numbers (checked by the study)
+    amplitude_N: Optional[float] = None  # harmonic: every input's amplitude, in phase [N]
+    frequency_Hz: Optional[float] = None  # harmonic: one frequency [Hz] ...
+    grid: FrequencyGridConfig = field(default_factory=FrequencyGridConfig)  # ... or a grid
+
+
+# --------------------------------------------------------------------- the forces
 @dataclass(frozen=True)
 class DisturbanceInputs:
     """The forces a system can be disturbed by (``System.disturbance_inputs``).

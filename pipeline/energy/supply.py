@@ -50,8 +50,8 @@ from __future__ import annotations
 import enum
 import logging
 import math
-from dataclasses import dataclass
-from typing import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -168,6 +168,64 @@ def buffer_from_config(supply: Mapping) -> Buffer:
         raise SupplyError(f"supply.buffer.capacity_J must be a usable energy >= 0 [J] (null: unbounded), "
                           f"got {capacity}")
     return Buffer(kind=kind, capacity_J=float(capacity), efficiency=float(efficiency))
+
+
+@dataclass
+class BufferConfig:
+    """The ``supply.buffer`` config block: the storage element beside each source."""
+
+    kind: str = "energy"  # capacitor | energy (BufferKind)
+    capacitance_F: Optional[float] = None  # capacitor: capacitance [F]
+    voltage_V: Optional[float] = None  # capacitor: nominal voltage [V]; usable 1/2 C V^2
+    capacity_J: Optional[float] = None  # energy buffer: usable capacity [J]; null: unbounded
+
+
+@dataclass
+class SupplyConfig:
+    """The ``supply`` config block (the schema the CLI registers): supply analysis of a
+    run's sources, external energy with and without a buffer, the smallest buffer, the
+    peak external power (README "Supply analysis"). Off by default: a run without it
+    writes exactly what it wrote before."""
+
+    enabled: bool = False
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    efficiency: float = 1.0  # round trip, in (0, 1]; sqrt(efficiency) each way
+    # Ledger channels to analyse; null: every source primitive and the system's supply
+    # channels (the BPE's opamp_rails).
+    channels: Optional[list[str]] = None
+
+
+@dataclass(frozen=True)
+class SupplySpec:
+    """A validated, enabled ``supply`` block: what the supply analysis of a run needs.
+
+    Parameters
+    ----------
+    buffer : Buffer
+    channels : tuple of str, optional
+        Ledger channels to analyse; None: every source primitive and the system's supply
+        channels.
+    """
+
+    buffer: Buffer
+    channels: tuple[str, ...] | None = None
+
+
+def supply_spec(supply: Mapping[str, Any] | None) -> SupplySpec | None:
+    """The :class:`SupplySpec` of a plain ``supply`` block, validated once; None when the
+    block is absent or not enabled (a run recorded before the block existed has none).
+
+    Raises
+    ------
+    SupplyError
+        One line naming the bad key.
+    """
+    supply = supply or {}
+    if not supply.get("enabled", False):
+        return None
+    names = supply.get("channels")
+    return SupplySpec(buffer=buffer_from_config(supply),
+                      channels=None if names is None else tuple(names))
 
 
 # --------------------------------------------------------------------- the pure recursion

@@ -24,7 +24,7 @@ from pipeline.dynamics.loop import Loop, build_loop
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.integrator import IntegratorError
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.supply import SupplyError, buffer_from_config
+from pipeline.energy.supply import SupplyError, SupplySpec, supply_spec
 from pipeline.systems import get_system
 from pipeline.systems.base import SystemParts
 from pipeline.study.disturbance import DisturbanceSpec, disturbance_spec
@@ -51,6 +51,10 @@ class Study:
     parts: SystemParts | None = None
     #: The stationary disturbance whose mean powers the run adds (None: ``disturbance=none``).
     disturbance: DisturbanceSpec | None = None
+    #: The validated supply analysis the run adds (None: ``supply.enabled`` false).
+    supply: SupplySpec | None = None
+    #: Keep every k-th sample in the ledger and states tables (``sim.ledger_stride``).
+    ledger_stride: int = 1
 
 
 def _to_plain(cfg: Any) -> dict:
@@ -233,21 +237,18 @@ def _check_controller(ctl: Mapping) -> None:
             raise ControllerError(f"controller.{key} must hold finite numbers, got {values}")
 
 
-def _check_supply(plain: Mapping, *, plugin, model: PlantModel) -> None:
-    """The ``supply`` block (when enabled): its buffer, efficiency and channel names
-    (primitives of the model or supply channels the system appends)."""
-    supply = plain.get("supply") or {}
-    if not supply.get("enabled", False):
-        return
-    buffer_from_config(supply)
-    names = supply.get("channels")
-    if names is None:
-        return
+def _check_supply(plain: Mapping, *, plugin, model: PlantModel) -> SupplySpec | None:
+    """The ``supply`` block, parsed once (None unless enabled): its buffer, efficiency
+    and channel names (primitives of the model or supply channels the system appends)."""
+    spec = supply_spec(plain.get("supply"))
+    if spec is None or spec.channels is None:
+        return spec
     known = [p.name for p in model.primitives] + list(getattr(plugin, "supply_channels", ()))
-    for name in names:
+    for name in spec.channels:
         if name not in known:
             raise SupplyError(f"supply.channels: no channel {name!r} in the {plugin.name} model "
                               f"(channels: {', '.join(known)})")
+    return spec
 
 
 def _check_model_finite(model: PlantModel) -> None:
@@ -259,7 +260,7 @@ def _check_model_finite(model: PlantModel) -> None:
 
 
 def _checked_parts(plain: Mapping, *, tables_held: int = 1,
-                   recorded: bool | None = None) -> tuple[Any, SystemParts, float, int]:
+                   recorded: bool | None = None) -> tuple[Any, SystemParts, float, int, SupplySpec | None]:
     """The checks that need no controller design, loop or integrator: the time grid, the
     size guard, the system's model and initial state, and its conservation identity."""
     horizon, samples = _check_sim(plain["sim"])
@@ -296,8 +297,8 @@ def _checked_parts(plain: Mapping, *, tables_held: int = 1,
         # are not listed (after the conservation check, which holds for every input).
         model = model.with_inputs_at_zero()
         parts = replace(parts, model=model)
-    _check_supply(plain, plugin=plugin, model=model)
-    return plugin, parts, horizon, samples
+    supply = _check_supply(plain, plugin=plugin, model=model)
+    return plugin, parts, horizon, samples, supply
 
 
 def _design(plain: Mapping, *, plugin) -> Any:
@@ -345,7 +346,7 @@ def build_study(cfg: Any) -> Study:
 
 
 def _build_study(plain: dict) -> Study:
-    plugin, parts, horizon, samples = _checked_parts(plain)
+    plugin, parts, horizon, samples, supply = _checked_parts(plain)
     system = plain["system"]["name"]
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
     period = horizon / (samples - 1)
@@ -364,4 +365,5 @@ def _build_study(plain: dict) -> Study:
         raise SimulationError(f"sim: {exc}") from None
     disturbance = disturbance_spec(plain=plain, plugin=plugin, parts=parts, loop=loop)
     return Study(system=system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0, horizon=horizon,
-                 samples=samples, ic_name=ic_name, config=plain, parts=parts, disturbance=disturbance)
+                 samples=samples, ic_name=ic_name, config=plain, parts=parts, disturbance=disturbance,
+                 supply=supply, ledger_stride=int(plain["sim"].get("ledger_stride", 1)))

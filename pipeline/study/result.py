@@ -216,7 +216,7 @@ class StudyResult:
         """Indices of the samples the ledger and states tables keep (``sim.ledger_stride``;
         the last sample always), shape (K,). Totals and residuals use every sample."""
         n = self.trajectory.time_s.size
-        stride = int(self.study.config.get("sim", {}).get("ledger_stride", 1) or 1)
+        stride = self.study.ledger_stride
         idx = np.arange(0, n, stride)
         return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
@@ -456,15 +456,14 @@ def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, pe
     """The run's supply analysis (:mod:`pipeline.energy.supply`) when ``supply.enabled``
     (its configuration was validated with the study), else None. An overflowed run has
     none: its energies have no meaning."""
-    supply_cfg = study.config.get("supply") or {}
-    if not supply_cfg.get("enabled", False) or trajectory.overflowed:
+    if study.supply is None or trajectory.overflowed:
         return None
-    from pipeline.energy.supply import analyse_supply, buffer_from_config, supply_channels
+    from pipeline.energy.supply import analyse_supply, supply_channels
 
-    channels = supply_channels(ledger=ledger, names=supply_cfg.get("channels"),
+    channels = supply_channels(ledger=ledger, names=study.supply.channels,
                                extra=getattr(get_system(study.system), "supply_channels", ()))
     return analyse_supply(loop_energy=study.loop_energy, trajectory=trajectory, ledger=ledger,
-                          buffer=buffer_from_config(supply_cfg), channels=channels, peaks_W=peaks,
+                          buffer=study.supply.buffer, channels=channels, peaks_W=peaks,
                           peak_times_s=peak_times)
 
 
