@@ -149,6 +149,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     from pipeline.io.store import check_store_id, new_run_id, store_for_writing
     from pipeline.study.build import InputError, build_study
     from pipeline.study.result import execute_study, recorded_overrides
+    from pipeline.study.spec import spec_from_config
 
     overrides = list(overrides)
     if store is not None:
@@ -164,7 +165,7 @@ def run_study(overrides: Sequence[str] = (), *, store: str | Path | None = None,
     if unknown:
         raise ValueError(unknown[0])
     try:
-        study = build_study(cfg)
+        study = build_study(spec_from_config(cfg))
         target = store_for_writing(study.config["store"]) if store is not None else None
         if study.config.get("sweep_id") is not None:
             check_store_id(str(study.config["sweep_id"]), what="sweep_id")

@@ -96,3 +96,37 @@ def test_analysis_reads_only_the_store_api():
     leaks = [f"{m} -> {dep}" for m, deps in _graph("analysis").items() for dep in deps
              if not (dep == "pipeline.io" or dep.startswith("pipeline.io."))]
     assert not leaks, "analysis imports beyond the store's API:\n" + "\n".join(leaks)
+
+
+#: The one module below the CLI that turns a composed configuration (OmegaConf's
+#: DictConfig) into plain data: :func:`pipeline.study.spec.plain_config`.
+CONFIG_EDGE = {"pipeline.study.spec"}
+
+
+def _third_party_imports(path: Path, package: str) -> list[tuple[str, tuple[str, ...]]]:
+    """Every import of ``package`` (or a submodule) in ``path``: (module, names imported)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found += [(a.name, ()) for a in node.names if a.name.split(".")[0] == package]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == package:
+            found.append((node.module, tuple(a.name for a in node.names)))
+    return found
+
+
+def test_no_hydra_or_dictconfig_below_the_cli():
+    """Below the CLI nothing composes a configuration or holds a DictConfig: Hydra is the
+    CLI's, and OmegaConf appears only as the schemas' ``MISSING`` sentinel (a required
+    field of a dataclass the CLI registers) and in the one module that makes a composed
+    configuration plain (:data:`CONFIG_EDGE`); everything else reads the typed spec."""
+    leaks = []
+    for path in sorted((ROOT / "pipeline").rglob("*.py")):
+        module = _module_name(path)
+        if _layer(module) >= LAYERS.index("cli"):  # the CLI, and the entry modules above it
+            continue
+        leaks += [f"{module} imports {name}" for name, _ in _third_party_imports(path, "hydra")]
+        for name, names in _third_party_imports(path, "omegaconf"):
+            if module in CONFIG_EDGE or (name == "omegaconf" and names == ("MISSING",)):
+                continue
+            leaks.append(f"{module} imports {name} {', '.join(names)}".rstrip())
+    assert not leaks, "Hydra or OmegaConf below the CLI:\n" + "\n".join(leaks)

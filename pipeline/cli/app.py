@@ -134,12 +134,13 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     from pipeline.io.store import store_for_writing
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
+    from pipeline.study.spec import spec_from_config
 
     if _design_objective(cfg):
         return _run_design(cfg)
     if _batch_parameter(cfg):
         return _run_batch(cfg)
-    study = build_study(cfg)
+    study = build_study(spec_from_config(cfg))
     store = store_for_writing(study.config["store"])
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
@@ -679,7 +680,9 @@ def _check_composed(cfg: Any, *, where: str) -> None:
 
             validate_batch(_to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
         else:
-            build_study(cfg)
+            from pipeline.study.spec import spec_from_config
+
+            build_study(spec_from_config(cfg))
     except InputError as exc:
         raise BadInput(f"{exc}{where}") from None
     except (KeyError, TypeError) as exc:

@@ -148,6 +148,7 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
         One line naming the first bad point.
     """
     from pipeline.study.build import InputError, build_study, check_study
+    from pipeline.study.spec import spec_from_config
 
     points = batch_points(plain, kind=kind)
     key = plain["batch"]["parameter"]
@@ -157,9 +158,10 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
     for index, value in enumerate(points):
         cfg = set_dotted(plain, key, value)
         try:
-            check_study(cfg, tables_held=held, recorded=False)
+            spec = spec_from_config(cfg)
+            check_study(spec, tables_held=held, recorded=False)
             if index in (0, len(points) - 1):
-                build_study(cfg)
+                build_study(spec)
         except InputError as exc:
             raise SimulationError(f"batch point {index + 1} of {len(points)} ({key}={value}): {exc}") from None
 
@@ -171,12 +173,13 @@ def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> It
     from pipeline.io.store import new_run_id
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
+    from pipeline.study.spec import spec_from_config
 
     key = plain["batch"]["parameter"]
     for index, value in enumerate(batch_points(plain, kind=kind)):
         cfg = set_dotted(plain, key, value)
         cfg["sweep_id"] = plain.get("sweep_id") or batch_id
-        result = execute_study(build_study(cfg))
+        result = execute_study(build_study(spec_from_config(cfg)))
         yield BatchPoint(index=index, value=value, run_id=new_run_id(), result=result)
 
 

@@ -35,6 +35,7 @@ def validate_design(plain: dict) -> None:
     from pipeline.io.schema import runs_schema
     from pipeline.study.build import InputError, build_study
     from pipeline.study.design import Evaluator
+    from pipeline.study.spec import spec_from_config
 
     spec = design_spec(plain)
     known = {f.name: f.type for f in runs_schema()}
@@ -53,7 +54,7 @@ def validate_design(plain: dict) -> None:
         corners.append(spec.reference)
     for values in corners:
         try:
-            build_study(evaluator.config_of(values))
+            build_study(spec_from_config(evaluator.config_of(values)))
         except InputError as exc:
             where = ", ".join(f"{p.key}={v:g}" for p, v in zip(spec.parameters, values))
             raise DesignError(f"design candidate ({where}): {exc}") from None
@@ -91,10 +92,12 @@ def run_design(plain: dict, *, meta: dict) -> dict[str, Any]:
     from pipeline.study.build import build_study
     from pipeline.study.design import design_columns, front_columns, run_design_study
     from pipeline.study.result import execute_study
+    from pipeline.study.spec import spec_from_config
 
     store = store_for_writing(plain["store"])
     design_id = plain.get("sweep_id") or "design-" + new_run_id()
-    outcome = run_design_study(plain=plain, sweep_id=design_id, execute=lambda cfg: execute_study(build_study(cfg)))
+    outcome = run_design_study(plain=plain, sweep_id=design_id,
+                               execute=lambda cfg: execute_study(build_study(spec_from_config(cfg))))
     run_ids = [new_run_id() for _ in outcome.candidates]
     points = [BatchPoint(index=c.index, value=c.values[0], run_id=run_id, result=c.result)
               for c, run_id in zip(outcome.candidates, run_ids)]

@@ -1,7 +1,8 @@
 """One study: a model, a controller and an initial condition, simulated and accounted.
 
-:func:`build_study` turns a resolved configuration into plain objects and validates
-all of it (it raises on bad input before any work); :func:`~pipeline.study.result.execute_study` simulates
+:func:`build_study` turns a study's spec (:func:`pipeline.study.spec.spec_from_config`:
+the configuration validated once) into plain objects and validates what needs the model
+(it raises on bad input before any work); :func:`~pipeline.study.result.execute_study` simulates
 and computes the ledger; :class:`~pipeline.study.result.StudyResult` knows how to become the store's tables.
 Nothing here writes to the file system (the size guard reads the available memory).
 """
@@ -9,28 +10,32 @@ Nothing here writes to the file system (the size guard reads the available memor
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Iterator, Mapping
 
 import numpy as np
 
 from pipeline.control.base import ControllerError, FeedbackLaw
-from pipeline.control.designs import SHARED_KEYS, design_controller
+from pipeline.control.designs import design_controller
 from pipeline.core.primitives import ModelError, PlantModel, check_conservation
 from pipeline.dynamics.loop import Loop, build_loop
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.integrator import IntegratorError
 from pipeline.energy.loop_energy import LoopEnergy
-from pipeline.energy.supply import SupplyError, SupplySpec, supply_spec
+from pipeline.energy.supply import SupplyError, SupplySpec
 from pipeline.systems import get_system
 from pipeline.systems.base import SystemParts
 from pipeline.study.disturbance import DisturbanceSpec, disturbance_spec
+from pipeline.study.spec import StudySpec, plain_config, spec_from_config
 
 
 InputError = (ModelError, ControllerError, SimulationError, SupplyError)
+
+#: The CLI's name for :func:`pipeline.study.spec.plain_config` (kept until the CLI imports
+#: the public one).
+_to_plain = plain_config
 
 
 @dataclass(frozen=True)
@@ -47,38 +52,26 @@ class Study:
     horizon: float
     samples: int
     ic_name: str
-    config: dict = field(default_factory=dict)
+    #: The validated configuration the study was built from.
+    spec: StudySpec
     parts: SystemParts | None = None
     #: The stationary disturbance whose mean powers the run adds (None: ``disturbance=none``).
     disturbance: DisturbanceSpec | None = None
-    #: The validated supply analysis the run adds (None: ``supply.enabled`` false).
-    supply: SupplySpec | None = None
-    #: Keep every k-th sample in the ledger and states tables (``sim.ledger_stride``).
-    ledger_stride: int = 1
 
+    @property
+    def config(self) -> Mapping[str, Any]:
+        """The resolved plain configuration, as the run records it (data, read-only)."""
+        return self.spec.config
 
-def _to_plain(cfg: Any) -> dict:
-    try:
-        from omegaconf import DictConfig, OmegaConf
+    @property
+    def supply(self) -> SupplySpec | None:
+        """The validated supply analysis the run adds (None: ``supply.enabled`` false)."""
+        return self.spec.supply
 
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        pass
-    # A plain mapping is used read-only below; no copy needed.
-    return dict(cfg)
-
-
-def _check_sim(sim: Mapping) -> tuple[float, int]:
-    horizon, samples = sim["horizon"], sim["samples"]
-    if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
-        raise SimulationError(f"sim.horizon must be a positive time [s], got {horizon}")
-    if not isinstance(samples, int) or samples < 2:
-        raise SimulationError(f"sim.samples must be an integer >= 2 (t = 0 and the horizon), got {samples}")
-    stride = sim.get("ledger_stride", 1)
-    if not isinstance(stride, int) or stride < 1:
-        raise SimulationError(f"sim.ledger_stride must be an integer >= 1, got {stride}")
-    return float(horizon), int(samples)
+    @property
+    def ledger_stride(self) -> int:
+        """Keep every k-th sample in the ledger and states tables (``sim.ledger_stride``)."""
+        return self.spec.sim.ledger_stride
 
 
 # --------------------------------------------------------------------- size guard
@@ -168,11 +161,11 @@ def _size_text(n_bytes: float) -> str:
     return f"{n_bytes / 2**30:.3g} GiB"
 
 
-def _check_size(*, plain: Mapping, samples: int, channels: int, signals: int, loop_states: int,
+def _check_size(*, spec: StudySpec, samples: int, channels: int, signals: int, loop_states: int,
                 model_bytes: int = 0, tables_held: int = 1, recorded: bool | None = None, what: str) -> None:
     """Refuse, before it is built, a run that would not fit in the available memory."""
-    stride = plain["sim"].get("ledger_stride", 1)
-    recording = bool((plain.get("recording") or {}).get("enabled", False)) if recorded is None else recorded
+    stride = spec.sim.ledger_stride
+    recording = spec.recording if recorded is None else recorded
     need = estimate_run_bytes(samples=samples, stride=stride, channels=channels, signals=signals,
                               loop_states=loop_states, recording=recording, tables_held=tables_held,
                               model_bytes=model_bytes)
@@ -186,7 +179,7 @@ def _check_size(*, plain: Mapping, samples: int, channels: int, signals: int, lo
         )
 
 
-def _check_size_hint(*, plugin, plain: Mapping, samples: int, tables_held: int, recorded: bool | None) -> None:
+def _check_size_hint(*, plugin, spec: StudySpec, samples: int, tables_held: int, recorded: bool | None) -> None:
     """The size guard on what the system says it will build, before it builds it.
 
     A system may offer ``size_hint(cfg)``: a mapping with ``states``, ``inputs``,
@@ -195,11 +188,11 @@ def _check_size_hint(*, plugin, plain: Mapping, samples: int, tables_held: int, 
     checks then name what is wrong).
     """
     hint_of = getattr(plugin, "size_hint", None)
-    hint = hint_of(plain) if hint_of is not None else None
+    hint = hint_of(spec.config) if hint_of is not None else None
     if not hint:
         return
     states, inputs = int(hint.get("states", 0)), int(hint.get("inputs", 0))
-    _check_size(plain=plain, samples=samples, channels=int(hint.get("channels", 0)), signals=states + inputs,
+    _check_size(spec=spec, samples=samples, channels=int(hint.get("channels", 0)), signals=states + inputs,
                 loop_states=states + inputs, model_bytes=int(hint.get("model_bytes", 0)),
                 tables_held=tables_held, recorded=recorded,
                 what=f"{samples} samples, {plugin.name} model of {states} states, "
@@ -224,31 +217,17 @@ def _warnings_held() -> Iterator[None]:
 _SHOWN_WARNINGS: dict = {}
 
 
-def _check_controller(ctl: Mapping) -> None:
-    for key in ("q", "poles"):
-        values = ctl.get(key)
-        if values is None:
-            continue
-        try:
-            finite = bool(np.all(np.isfinite(np.asarray(values, dtype=float))))
-        except (TypeError, ValueError):
-            finite = False
-        if not finite:
-            raise ControllerError(f"controller.{key} must hold finite numbers, got {values}")
-
-
-def _check_supply(plain: Mapping, *, plugin, model: PlantModel) -> SupplySpec | None:
-    """The ``supply`` block, parsed once (None unless enabled): its buffer, efficiency
-    and channel names (primitives of the model or supply channels the system appends)."""
-    spec = supply_spec(plain.get("supply"))
-    if spec is None or spec.channels is None:
-        return spec
+def _check_supply(spec: StudySpec, *, plugin, model: PlantModel) -> None:
+    """The supply block's channel names (when it is enabled and names them): primitives of
+    the model or supply channels the system appends (the rest was checked with the spec)."""
+    supply = spec.supply
+    if supply is None or supply.channels is None:
+        return
     known = [p.name for p in model.primitives] + list(getattr(plugin, "supply_channels", ()))
-    for name in spec.channels:
+    for name in supply.channels:
         if name not in known:
             raise SupplyError(f"supply.channels: no channel {name!r} in the {plugin.name} model "
                               f"(channels: {', '.join(known)})")
-    return spec
 
 
 def _check_model_finite(model: PlantModel) -> None:
@@ -259,19 +238,19 @@ def _check_model_finite(model: PlantModel) -> None:
                              f"(a parameter too large or too small for the model's arithmetic)")
 
 
-def _checked_parts(plain: Mapping, *, tables_held: int = 1,
-                   recorded: bool | None = None) -> tuple[Any, SystemParts, float, int, SupplySpec | None]:
-    """The checks that need no controller design, loop or integrator: the time grid, the
-    size guard, the system's model and initial state, and its conservation identity."""
-    horizon, samples = _check_sim(plain["sim"])
-    system = plain["system"]["name"]
+def _checked_parts(spec: StudySpec, *, tables_held: int = 1,
+                   recorded: bool | None = None) -> tuple[Any, SystemParts]:
+    """The checks that need no controller design, loop or integrator: the size guard, the
+    system's model and initial state, and its conservation identity."""
+    samples = spec.sim.samples
+    system = spec.system
     try:
         plugin = get_system(system)
     except KeyError as exc:
         raise ModelError(exc.args[0]) from None
-    _check_size_hint(plugin=plugin, plain=plain, samples=samples, tables_held=tables_held, recorded=recorded)
+    _check_size_hint(plugin=plugin, spec=spec, samples=samples, tables_held=tables_held, recorded=recorded)
     try:
-        parts = plugin.build(plain)
+        parts = plugin.build(spec.config)
     except MemoryError as exc:
         available = available_memory_bytes()
         raise ModelError(f"building the {system} model needs more memory than is available "
@@ -279,7 +258,7 @@ def _checked_parts(plain: Mapping, *, tables_held: int = 1,
     model = parts.model
     loop_states = model.n_states + model.n_inputs
     held = f", the tables of {tables_held} points at once" if tables_held > 1 else ""
-    _check_size(plain=plain, samples=samples, channels=len(model.primitives), signals=loop_states,
+    _check_size(spec=spec, samples=samples, channels=len(model.primitives), signals=loop_states,
                 loop_states=loop_states, tables_held=tables_held, recorded=recorded,
                 what=f"{samples} samples x {len(model.primitives)} ledger channels and {loop_states} "
                      f"states and inputs{held}")
@@ -291,29 +270,34 @@ def _checked_parts(plain: Mapping, *, tables_held: int = 1,
             f"model {model.name!r} violates its conservation identity "
             f"(balance error {report.balance_error:.2e}, storage {report.storage_errors})"
         )
-    _check_controller(plain["controller"])
-    if _design(plain, plugin=plugin) == "none":
+    if _design(spec, plugin=plugin) == "none":
         # No controller: the inputs stay zero, so their force sources carry no power and
         # are not listed (after the conservation check, which holds for every input).
         model = model.with_inputs_at_zero()
         parts = replace(parts, model=model)
-    supply = _check_supply(plain, plugin=plugin, model=model)
-    return plugin, parts, horizon, samples, supply
+    _check_supply(spec, plugin=plugin, model=model)
+    return plugin, parts
 
 
-def _design(plain: Mapping, *, plugin) -> Any:
+def _design(spec: StudySpec, *, plugin) -> Any:
     """The controller design a configuration asks for (``auto``: the system's default)."""
-    design = plain["controller"]["design"]
+    design = spec.controller.design
     return plugin.default_design if design == "auto" else design
 
 
-def check_study(cfg: Any, *, tables_held: int = 1, recorded: bool | None = None) -> None:
+def _spec(cfg: Any) -> StudySpec:
+    return cfg if isinstance(cfg, StudySpec) else spec_from_config(cfg)
+
+
+def check_study(cfg: StudySpec | Any, *, tables_held: int = 1, recorded: bool | None = None) -> None:
     """Validate what can be validated without designing the controller or building the
     loop (a batch checks every point this way, at a few percent of the point's cost).
 
     Parameters
     ----------
-    cfg : DictConfig or mapping
+    cfg : StudySpec, DictConfig or mapping
+        The study's spec (:func:`pipeline.study.spec.spec_from_config`), or a composed
+        configuration to make it from.
     tables_held : int
         Points whose tables are in memory at once (a batch's chunks), for the size guard.
     recorded : bool, optional
@@ -325,16 +309,17 @@ def check_study(cfg: Any, *, tables_held: int = 1, recorded: bool | None = None)
         With one line that names what is wrong.
     """
     with _warnings_held():
-        _checked_parts(_to_plain(cfg), tables_held=tables_held, recorded=recorded)
+        _checked_parts(_spec(cfg), tables_held=tables_held, recorded=recorded)
 
 
-def build_study(cfg: Any) -> Study:
-    """Validate a configuration and build its model, controller and loop.
+def build_study(cfg: StudySpec | Any) -> Study:
+    """Validate a study and build its model, controller and loop.
 
     Parameters
     ----------
-    cfg : DictConfig or mapping
-        A resolved configuration shaped like :class:`pipeline.cli.config.Config`.
+    cfg : StudySpec, DictConfig or mapping
+        The study's spec (:func:`pipeline.study.spec.spec_from_config`), or a composed
+        configuration to make it from (shaped like :class:`pipeline.cli.config.Config`).
 
     Raises
     ------
@@ -342,20 +327,16 @@ def build_study(cfg: Any) -> Study:
         With one line that names what is wrong.
     """
     with _warnings_held():
-        return _build_study(_to_plain(cfg))
+        return _build_study(_spec(cfg))
 
 
-def _build_study(plain: dict) -> Study:
-    plugin, parts, horizon, samples, supply = _checked_parts(plain)
-    system = plain["system"]["name"]
+def _build_study(spec: StudySpec) -> Study:
+    plugin, parts = _checked_parts(spec)
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
-    period = horizon / (samples - 1)
-    ctl = plain["controller"]
-    design = _design(plain, plugin=plugin)
-    # The design takes its own settings from the block (pipeline.control.designs).
-    settings = {key: value for key, value in ctl.items() if key not in SHARED_KEYS}
-    law = design_controller(design=design, model=model, period=period, settings=settings,
-                            force_limit=ctl.get("force_limit"))
+    period = spec.sim.period_s
+    ctl = spec.controller
+    law = design_controller(design=_design(spec, plugin=plugin), model=model, period=period,
+                            settings=dict(ctl.settings), force_limit=ctl.force_limit)
     loop = build_loop(model=model, law=law, period=period)
     loop_energy = LoopEnergy(loop)
     try:
@@ -363,7 +344,7 @@ def _build_study(plain: dict) -> Study:
         loop_energy.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
-    disturbance = disturbance_spec(plain=plain, plugin=plugin, parts=parts, loop=loop)
-    return Study(system=system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0, horizon=horizon,
-                 samples=samples, ic_name=ic_name, config=plain, parts=parts, disturbance=disturbance,
-                 supply=supply, ledger_stride=int(plain["sim"].get("ledger_stride", 1)))
+    disturbance = disturbance_spec(plain=spec.config, plugin=plugin, parts=parts, loop=loop)
+    return Study(system=spec.system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0,
+                 horizon=spec.sim.horizon_s, samples=spec.sim.samples, ic_name=ic_name, spec=spec, parts=parts,
+                 disturbance=disturbance)

@@ -92,14 +92,10 @@ def _direction(first: float, second: float) -> str:
 
 
 def _plain_config(config: Any) -> dict:
-    try:
-        from omegaconf import DictConfig, OmegaConf
+    """A fresh plain copy of ``config`` (a DictConfig resolved), safe to modify."""
+    from pipeline.study.spec import plain_config
 
-        if isinstance(config, DictConfig):
-            return OmegaConf.to_container(config, resolve=True)  # type: ignore[return-value]
-    except ImportError:  # pragma: no cover - omegaconf is a pipeline dependency
-        pass
-    return copy.deepcopy(dict(config))
+    return copy.deepcopy(plain_config(config))
 
 
 def _set_dotted(config: dict, key: str, value: float) -> None:
