@@ -1,4 +1,12 @@
-"""Typed configuration schemas, registered with Hydra's ConfigStore.
+"""The typed configuration, composed from the schemas that live beside what they
+configure, and registered with Hydra's ConfigStore.
+
+Each block's schema is where its meaning is: ``sim`` in :mod:`pipeline.study.spec`,
+``supply`` in :mod:`pipeline.energy.supply`, ``disturbance`` in
+:mod:`pipeline.energy.disturbance`, ``design`` in :mod:`pipeline.study.design`,
+``store`` in :mod:`pipeline.io.schema`, ``recording`` in :mod:`pipeline.io.recording`, a
+system's in its plug-in, a controller design's beside its design; the batch's (a CLI
+feature) is here.
 
 The YAML files under ``conf/`` mirror these dataclasses: every option of a group starts
 from its schema (``defaults: [<group>_schema, _self_]``), so a misspelt key, a wrong
@@ -17,42 +25,11 @@ from omegaconf import MISSING
 
 from pipeline.energy.disturbance import DisturbanceConfig
 from pipeline.energy.supply import SupplyConfig
-from pipeline.io.schema import DEFAULT_STORE_ROOT
+from pipeline.io.recording import RecordingConfig
+from pipeline.io.schema import StoreConfig
+from pipeline.study.design import DesignConfig
+from pipeline.study.spec import SimConfig
 
-
-
-@dataclass
-class SimConfig:
-    """Time grid: ``samples`` instants from 0 to ``horizon`` inclusive."""
-
-    horizon: float = 4.0  # [s]
-    samples: int = 501  # [-], >= 2; any count, odd or even
-    ledger_stride: int = 1  # keep every k-th sample in the ledger/states tables (totals stay exact)
-
-
-@dataclass
-class StoreConfig:
-    """Where runs are written: a folder or an object-storage URI (``s3://bucket/prefix``)."""
-
-    root: str = DEFAULT_STORE_ROOT  # relative paths are taken from the working directory
-    # delta-rs storage options (AWS_ENDPOINT_URL, AWS_ACCESS_KEY_ID, ...); the environment
-    # gives what is not here. Never recorded in a run's config (they can be credentials).
-    storage_options: dict[str, str] = field(default_factory=dict)
-    # Compact every table when a multirun ends (a failure is a warning, never the sweep's).
-    compact_after_multirun: bool = True
-
-
-@dataclass
-class RecordingConfig:
-    """Rerun recordings: one per single run, one per sweep (multirun or batch) with a
-    subtree per point (pipeline/io/recording.py)."""
-
-    enabled: bool = True
-    spawn: bool = False  # start a rerun viewer and stream to it live (never unless asked)
-    # A rerun gRPC URL to stream to live as well, e.g. rerun+http://127.0.0.1:9876/proxy
-    connect: Optional[str] = None
-    sweep_samples: int = 128  # instants per series and point in a sweep's recording (size: README)
-    application_id: str = "energyflow"
 
 
 @dataclass
@@ -65,37 +42,6 @@ class BatchConfig:
     values: Optional[list[Any]] = None
     linspace: Optional[list[float]] = None  # [start, stop, count], ends included
     progress: bool = True  # progress bar on stderr (off when not a terminal)
-
-
-@dataclass
-class DesignParameter:
-    """One config key a design study searches (pipeline/study/design.py)."""
-
-    key: str = MISSING  # dotted config key, a list item as key[i]: controller.r, controller.q[1]
-    lower: float = MISSING  # [the key's unit]
-    upper: float = MISSING
-    log: bool = False  # search log10 of the value (weights, resistances)
-
-
-@dataclass
-class DesignConfig:
-    """An energy-aware design study or trade-off front (README "Energy-aware design");
-    off while ``objective`` is null."""
-
-    # external_energy | buffered_external_energy | peak_source_power |
-    # worst_absorbed_share | settling_time (pipeline.study.design.DesignObjective)
-    objective: Optional[str] = None
-    second_objective: Optional[str] = None  # set: a Pareto front of objective against it
-    parameters: list[DesignParameter] = field(default_factory=list)
-    method: str = "bounded"  # bounded | differential_evolution | minimize | grid
-    grid_points: int = 41  # per parameter: the grid method and fronts
-    max_evaluations: int = 200  # the optimisers' budget of candidate runs
-    xatol: float = 1e-4  # bounded / minimize: tolerance in the search coordinate
-    seed: int = 0  # differential_evolution
-    # Upper bounds on runs-table columns, e.g. {settling_time_1pct_s: 2.0, peak_input: 0.5}
-    constraints: dict[str, float] = field(default_factory=dict)
-    rating: bool = False  # a candidate whose op-amp exceeds its rating is infeasible
-    reference: Optional[list[float]] = None  # a reference design's values (the thesis'), evaluated and marked
 
 
 @dataclass

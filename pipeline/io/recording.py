@@ -43,7 +43,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Optional, Sequence
 from urllib.parse import urlparse
 
 import numpy as np
@@ -51,6 +51,19 @@ import numpy as np
 from pipeline.study.result import recorded_config
 
 log = logging.getLogger(__name__)
+
+@dataclass
+class RecordingConfig:
+    """The ``recording`` config block (the schema the CLI registers). Rerun recordings:
+    one per single run, one per sweep (multirun or batch) with a subtree per point."""
+
+    enabled: bool = True
+    spawn: bool = False  # start a rerun viewer and stream to it live (never unless asked)
+    # A rerun gRPC URL to stream to live as well, e.g. rerun+http://127.0.0.1:9876/proxy
+    connect: Optional[str] = None
+    sweep_samples: int = 128  # instants per series and point in a sweep's recording (size: README)
+    application_id: str = "energyflow"
+
 
 #: A value whose size is below this fraction of its quantity's scale is rounding noise.
 ROUNDING = 1e-12

@@ -34,6 +34,7 @@ dictionary type.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass, field
 
 import pyarrow as pa
 
@@ -45,6 +46,18 @@ SCHEMA_VERSION = 2
 
 #: Where runs write when ``store.root`` is not given (relative to the working directory).
 DEFAULT_STORE_ROOT = "outputs/store"
+
+
+@dataclass
+class StoreConfig:
+    """The ``store`` config block (the schema the CLI registers): where runs are written: a folder or an object-storage URI (``s3://bucket/prefix``)."""
+
+    root: str = DEFAULT_STORE_ROOT  # relative paths are taken from the working directory
+    # delta-rs storage options (AWS_ENDPOINT_URL, AWS_ACCESS_KEY_ID, ...); the environment
+    # gives what is not here. Never recorded in a run's config (they can be credentials).
+    storage_options: dict[str, str] = field(default_factory=dict)
+    # Compact every table when a multirun ends (a failure is a warning, never the sweep's).
+    compact_after_multirun: bool = True
 
 
 #: The tables every run may write; systems add their stage tables (:func:`table_names`).

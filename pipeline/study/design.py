@@ -29,9 +29,11 @@ import logging
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
+
+from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import SimulationError
@@ -157,6 +159,39 @@ def set_parameter(plain: Mapping, key: str, value: float) -> dict:
     values[index] = float(value)
     node[leaf] = values
     return out
+
+
+@dataclass
+class DesignParameter:
+    """One config key a design study searches (an item of the ``design`` block's
+    ``parameters``; checked into a :class:`Parameter` by :func:`design_spec`)."""
+
+    key: str = MISSING  # dotted config key, a list item as key[i]: controller.r, controller.q[1]
+    lower: float = MISSING  # [the key's unit]
+    upper: float = MISSING
+    log: bool = False  # search log10 of the value (weights, resistances)
+
+
+@dataclass
+class DesignConfig:
+    """The ``design`` config block (the schema the CLI registers; checked into a
+    :class:`DesignSpec` by :func:`design_spec`): an energy-aware design study or trade-off front (README "Energy-aware design");
+    off while ``objective`` is null."""
+
+    # external_energy | buffered_external_energy | peak_source_power |
+    # worst_absorbed_share | settling_time (DesignObjective)
+    objective: Optional[str] = None
+    second_objective: Optional[str] = None  # set: a Pareto front of objective against it
+    parameters: list[DesignParameter] = field(default_factory=list)
+    method: str = "bounded"  # bounded | differential_evolution | minimize | grid
+    grid_points: int = 41  # per parameter: the grid method and fronts
+    max_evaluations: int = 200  # the optimisers' budget of candidate runs
+    xatol: float = 1e-4  # bounded / minimize: tolerance in the search coordinate
+    seed: int = 0  # differential_evolution
+    # Upper bounds on runs-table columns, e.g. {settling_time_1pct_s: 2.0, peak_input: 0.5}
+    constraints: dict[str, float] = field(default_factory=dict)
+    rating: bool = False  # a candidate whose op-amp exceeds its rating is infeasible
+    reference: Optional[list[float]] = None  # a reference design's values (the thesis'), evaluated and marked
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,16 @@ from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.supply import SupplySpec, supply_spec
 
 
+@dataclass
+class SimConfig:
+    """The ``sim`` config block (the schema the CLI registers): ``samples`` instants from
+    0 to ``horizon`` inclusive; checked into a :class:`SimSpec` by :func:`sim_spec`."""
+
+    horizon: float = 4.0  # [s]
+    samples: int = 501  # [-], >= 2; any count, odd or even
+    ledger_stride: int = 1  # keep every k-th sample in the ledger/states tables (totals stay exact)
+
+
 @dataclass(frozen=True)
 class SimSpec:
     """The time grid: ``samples`` instants from 0 to ``horizon_s`` inclusive.
