@@ -85,12 +85,13 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
     from pipeline.io.writer import write_result
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
+    from pipeline.study.spec import spec_from_config
 
     if _design_objective(cfg):
         return _run_design(cfg)
     if _batch_parameter(cfg):
         return _run_batch(cfg)
-    study = build_study(cfg)
+    study = build_study(spec_from_config(cfg))
     store = store_for_writing(study.config["store"])
     result = execute_study(study)
     overrides, job_num = _hydra_runtime()
@@ -124,9 +125,9 @@ def _design_objective(cfg: Any) -> str | None:
 
 def _run_design(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.design import reference_text, run_design
-    from pipeline.study.build import to_plain
+    from pipeline.study.spec import plain_config
 
-    plain = to_plain(cfg)
+    plain = plain_config(cfg)
     try:
         out = run_design(plain, overrides=_hydra_runtime()[0])
     except OSError as exc:
@@ -153,9 +154,9 @@ def _run_design(cfg: Any) -> dict[str, Any]:
 def _run_batch(cfg: Any) -> dict[str, Any]:
     from pipeline.cli.batch import run_batch
     from pipeline.config.schemas import declared_type
-    from pipeline.study.build import to_plain
+    from pipeline.study.spec import plain_config
 
-    plain = to_plain(cfg)
+    plain = plain_config(cfg)
     key = plain["batch"]["parameter"]
     try:
         out = run_batch(plain, overrides=_hydra_runtime()[0], kind=declared_type(cfg, key))
@@ -479,16 +480,18 @@ def _check_composed(cfg: Any, *, where: str) -> None:
     try:
         if cfg.design.objective:
             from pipeline.cli.design import validate_design
-            from pipeline.study.build import to_plain
+            from pipeline.study.spec import plain_config
 
-            validate_design(to_plain(cfg))
+            validate_design(plain_config(cfg))
         elif cfg.batch.parameter:
             from pipeline.cli.batch import validate_batch
-            from pipeline.study.build import to_plain
+            from pipeline.study.spec import plain_config
 
-            validate_batch(to_plain(cfg), kind=declared_type(cfg, cfg.batch.parameter))
+            validate_batch(plain_config(cfg), kind=declared_type(cfg, cfg.batch.parameter))
         else:
-            build_study(cfg)
+            from pipeline.study.spec import spec_from_config
+
+            build_study(spec_from_config(cfg))
     except InputError as exc:
         raise BadInput(f"{exc}{where}") from None
     except (KeyError, TypeError) as exc:
