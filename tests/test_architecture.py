@@ -253,19 +253,20 @@ def _third_party_imports(path: Path, package: str) -> list[tuple[str, tuple[str,
     return found
 
 
-def test_no_hydra_or_dictconfig_below_the_cli():
-    """Below the CLI nothing composes a configuration or holds a DictConfig: Hydra is the
-    CLI's, and OmegaConf appears only as the schemas' ``MISSING`` sentinel (a required
+def test_no_hydra_or_dictconfig_below_the_configuration_layer():
+    """Below ``pipeline.config`` (composing, for the CLI and the API) nothing composes a
+    configuration or holds a DictConfig: Hydra is the configuration layer's and the CLI's,
+    and OmegaConf appears only as the schemas' ``MISSING`` sentinel (a required
     field of a dataclass the CLI registers) and in the one module that makes a composed
     configuration plain (:data:`CONFIG_EDGE`); everything else reads the typed spec."""
     leaks = []
     for path in sorted((ROOT / "pipeline").rglob("*.py")):
         module = _module_name(path)
-        if _layer(module) >= LAYERS.index("cli"):  # the CLI, and the entry modules above it
+        if _layer(module) >= LAYERS.index("config"):  # composing, the CLI, the entry modules
             continue
         leaks += [f"{module} imports {name}" for name, _ in _third_party_imports(path, "hydra")]
         for name, names in _third_party_imports(path, "omegaconf"):
             if module in CONFIG_EDGE or (name == "omegaconf" and names == ("MISSING",)):
                 continue
             leaks.append(f"{module} imports {name} {', '.join(names)}".rstrip())
-    assert not leaks, "Hydra or OmegaConf below the CLI:\n" + "\n".join(leaks)
+    assert not leaks, "Hydra or OmegaConf below the configuration layer:\n" + "\n".join(leaks)
