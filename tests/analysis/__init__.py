@@ -1,0 +1,1 @@
+"""Tests of analysis/: loaders, figures and notebooks over real stores."""

@@ -1,0 +1,1 @@
+"""Tests of pipeline.cli and pipeline.api: the command line, batches, sweeps, launchers, bad input."""

@@ -1,0 +1,1 @@
+"""Tests of pipeline.control: the controller registry and the designs."""

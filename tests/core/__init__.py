@@ -1,0 +1,1 @@
+"""Tests of pipeline.core: the numerical kernels (eigenvalues, transition matrices, quadrature)."""

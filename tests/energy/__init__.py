@@ -1,0 +1,1 @@
+"""Tests of pipeline.energy: the ledger, allocation, disturbances, peaks and the supply."""

@@ -1,0 +1,1 @@
+"""Tests of pipeline.io other than the Delta store (tests/store): recordings."""

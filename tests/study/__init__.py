@@ -1,0 +1,1 @@
+"""Tests of pipeline.study: building, executing and judging a study."""

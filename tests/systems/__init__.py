@@ -1,0 +1,1 @@
+"""Tests of pipeline.systems: the plant models (SMD, chain, BPE)."""
