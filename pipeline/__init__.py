@@ -1,6 +1,6 @@
 """Energy-flow analysis of controlled structures (McAlister 1994, reproduced exactly).
 
-One subpackage per layer, imports pointing only down (``tests/test_architecture.py``):
+One subpackage per layer, imports pointing only down (``tests/integration/test_architecture.py``):
 
 - :mod:`pipeline.core`: primitives (components and ports) and numerical kernels;
 - :mod:`pipeline.control`: feedback designs;

@@ -1,4 +1,4 @@
-"""Helpers of the Delta store tests (tests/test_store_delta.py, tests/test_store_s3.py):
+"""Helpers of the Delta store tests (tests/store/test_store_delta.py, tests/store/test_store_s3.py):
 CLI processes with their output in files, parsing of what the CLI prints, and the
 store-wide checks (every run complete and once, no file or row the log does not need)."""
 

@@ -9,7 +9,7 @@ command-line overrides (``"ic=bpe_beam2"``, ``"system.loop=open"``,
 structure, model and initial state come from
 :func:`pipeline.systems.bpe.study.build_bpe_parts`, the code a run uses; the beam and
 material specs (which it does not return) from the same configuration entries
-(``tests/test_bpe_model.py`` checks that they assemble the run's matrices bit for bit).
+(``tests/systems/test_bpe_model.py`` checks that they assemble the run's matrices bit for bit).
 
 >>> from pipeline.systems.bpe import beam as bm
 >>> from tests import thesis_data as thesis

@@ -19,7 +19,7 @@ from analysis.selection import (latest_experiment_sweep, read_config_value, sele
 
 def experiment_hint(experiments: Sequence[str]) -> str:
     """How to make a run of the first of ``experiments`` (every experiment a figure
-    names has its ``conf/experiment/<name>.yaml``: tests/test_analysis_figures.py)."""
+    names has its ``conf/experiment/<name>.yaml``: tests/analysis/test_analysis_figures.py)."""
     return f"run `python -m pipeline +experiment={experiments[0]}` first"
 
 

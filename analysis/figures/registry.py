@@ -108,7 +108,7 @@ DISTURBANCE_FIGURES = ("zeta_sweep_noise", "bpe_tip_harmonic")
 
 #: Figures of runs made with ``supply.enabled`` and of design fronts: a default store
 #: has none, so they are skipped with the command that makes their runs
-#: (tests/test_supply.py and tests/test_design.py draw them).
+#: (tests/energy/test_supply.py and tests/study/test_design.py draw them).
 SUPPLY_AND_DESIGN_FIGURES = ("supply_fig4_1", "supply_fig4_4", "supply_bpe_variable_source",
                              "supply_bpe_constant_source", "front_smd_lqr", "front_bpe")
 

@@ -180,7 +180,7 @@ def crossing_setup(*, integrator: IntervalIntegrator, rows: np.ndarray,
         Sub-steps per period of the fastest oscillation that survives an interval. 16,
         twice what the Nyquist rate asks of a linear signal: at 8, two modes on a coarse
         grid (5 ms samples) hid pairs of crossings a sub-step apart
-        (``tests/test_ledger_kernels.py``).
+        (``tests/core/test_ledger_kernels.py``).
 
     Returns
     -------

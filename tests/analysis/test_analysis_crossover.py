@@ -10,7 +10,7 @@ from analysis.frames import sweep_frame
 from analysis.loaders import load_runs, load_totals
 from pipeline.study.crossover import Crossover, compute_energy, crossover_by_root
 from tests.conftest import smd_config
-from tests.test_analysis_support import SWEEP_ID, ZETAS, analysis_store  # noqa: F401  (fixture)
+from tests.analysis.test_analysis_support import SWEEP_ID, ZETAS, analysis_store  # noqa: F401  (fixture)
 
 #: Spacing of the 31-point sweep over 0 .. 1.5.
 RESOLUTION = ZETAS[1] - ZETAS[0]

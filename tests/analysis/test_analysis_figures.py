@@ -9,12 +9,12 @@ import pytest
 
 from analysis.figures import (DISTURBANCE_FIGURES, FIGURES, RUN_FIGURES, SUPPLY_AND_DESIGN_FIGURES, SWEEP_STUDY_FIGURES,
                               draw_fig4_6, draw_fig4_10, draw_fig4_12, draw_fig4_13, draw_fig4_14, main, write_figures)
-from tests.test_analysis_support import analysis_store, bpe_run, smd_run  # noqa: F401  (fixture)
+from tests.analysis.test_analysis_support import analysis_store, bpe_run, smd_run  # noqa: F401  (fixture)
 
 #: All drawable from the test store: SMD runs, a zeta sweep, the three BPE runs, and
 #: the model figures. The sweep studies' figures need their multiruns
-#: (tests/test_sweep_figures.py makes them), the disturbance studies' and the supply and
-#: design figures their own runs (tests/test_disturbance.py, test_supply.py, test_design.py).
+#: (tests/analysis/test_sweep_figures.py makes them), the disturbance studies' and the supply and
+#: design figures their own runs (tests/energy/test_disturbance.py, test_supply.py, test_design.py).
 EXPECTED = set(FIGURES) - set(SWEEP_STUDY_FIGURES) - set(DISTURBANCE_FIGURES) - set(SUPPLY_AND_DESIGN_FIGURES)
 
 

@@ -25,7 +25,7 @@ from analysis.loaders import (
 from analysis.selection import select_latest_run, select_latest_sweep
 from pipeline.io.schema import SCHEMA_VERSION
 from pipeline.io.store import DESCRIPTION, Store
-from tests.test_analysis_support import smd_run
+from tests.analysis.test_analysis_support import smd_run
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from analysis.loaders import (load_energy_allocation, load_mode_shapes, load_ope
 from pipeline.io.schema import SCHEMA_VERSION
 from pipeline.io.store import Store
 from tests.conftest import ROOT
-from tests.test_analysis_support import analysis_store, smd_run  # noqa: F401  (fixture)
+from tests.analysis.test_analysis_support import analysis_store, smd_run  # noqa: F401  (fixture)
 
 #: Points of the mode-shape grid a BPE run writes (pipeline.systems.bpe.study.MODE_SHAPE_POINTS).
 SHAPE_POINTS = 201

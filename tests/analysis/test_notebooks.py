@@ -2,9 +2,9 @@
 
 Every notebook reads its store from ``$ENERGYFLOW_STORE`` (first code cell). The
 execution tests build a small store in-process with :func:`pipeline.cli.app.run` (the
-helpers of ``tests/test_analysis_support.py``): two ``fig4_1`` runs (the notebook must
+helpers of ``tests/analysis/test_analysis_support.py``): two ``fig4_1`` runs (the notebook must
 pick the later), one ``fig4_4`` run, a seven-point zeta sweep tagged ``zeta_sweep``,
-the small sweeps of the other studies (``tests/test_sweep_figures.py``'s store: four
+the small sweeps of the other studies (``tests/analysis/test_sweep_figures.py``'s store: four
 turns ratios, eight design runs, three SMD and two BPE initial conditions; and four
 chain runs, two designs by two modes) for the sections of ``sweeps``, and one
 closed-loop BPE run (``fig4_10``) at 801 samples. Each notebook is then
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-import tests.test_analysis_support as support
+import tests.analysis.test_analysis_support as support
 from tests.conftest import ROOT
-from tests.test_sweep_figures import SWEEP_IDS, build_sweep_store, composed_run
+from tests.analysis.test_sweep_figures import SWEEP_IDS, build_sweep_store, composed_run
 
 NOTEBOOKS = ROOT / "analysis" / "notebooks"
 

@@ -28,8 +28,8 @@ from analysis.figures import (SWEEP_FIGURES, SWEEP_STUDY_FIGURES, Target, draw_i
 from analysis.frames import ROUNDING_RTOL
 from analysis.loaders import load_energy_allocation, load_root_locus, load_runs, load_totals
 from analysis.plots.style import renderer
-from tests.test_analysis_figures import assert_real_png
-from tests.test_analysis_support import run_quietly, smd_run
+from tests.analysis.test_analysis_figures import assert_real_png
+from tests.analysis.test_analysis_support import run_quietly, smd_run
 
 #: Turns ratios of the small N sweep: both sides of N = 0, one far from it.
 N_RATIOS = (-100.0, -5.0, 5.0, 20.0)

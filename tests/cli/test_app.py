@@ -120,7 +120,7 @@ BAD_INPUTS = [
     (["system=smd", "+system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa): '+' adds no keys"),
     (["+system.patches.pair1.colour=red"], "Key 'colour' not in 'PatchConfig'"),
     (["system=smd", "+seed=3"], "Key 'seed' not in 'Config'"),
-    # Extreme values (their numpy warnings are dropped: tests/test_bad_input.py).
+    # Extreme values (their numpy warnings are dropped: tests/cli/test_bad_input.py).
     (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
     (["system=smd", "controller.q=[inf,1]"], "controller.q must hold finite numbers, got [inf, 1.0]"),
     (["system=smd", "sim.horizon=1e-300"], "no stabilising solution"),

@@ -1,6 +1,6 @@
 """Bad input of issue 25, item 8 (the design block and the white-noise density): one line
 naming what is wrong, exit status 2, nothing written. Through the command line's own
-entry point, in-process (as tests/test_bad_input.py does)."""
+entry point, in-process (as tests/cli/test_bad_input.py does)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Where the configuration is found, and the user's own configs beside ours
-(``--config-dir``, ``hydra.searchpath``), in process; ``tests/test_installed.py`` runs the
+(``--config-dir``, ``hydra.searchpath``), in process; ``tests/integration/test_installed.py`` runs the
 same as an installed package."""
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from tests.conftest import run_cli
-from tests.test_sweeps import check_store_whole
+from tests.cli.test_sweeps import check_store_whole
 
 
 @pytest.mark.slow

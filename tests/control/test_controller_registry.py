@@ -23,7 +23,7 @@ from pipeline.control.designs import (
 )
 from pipeline.systems.smd import build_smd
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "controller"
+CONF = Path(__file__).resolve().parents[2] / "conf" / "controller"
 
 
 def test_the_thesis_designs_are_registered_by_their_modules():

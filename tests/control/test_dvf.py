@@ -29,7 +29,7 @@ from pipeline.systems.chain import build_chain
 from pipeline.systems.smd import build_smd, damping_coefficient
 from tests.conftest import smd_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MASS, STIFFNESS, ZETA = 1.0, 1.0, 0.15
 DAMPING = damping_coefficient(mass=MASS, stiffness=STIFFNESS, zeta=ZETA)
 

@@ -28,7 +28,7 @@ from pipeline.dynamics.loop import build_loop
 from pipeline.core.expm import expm_extended
 from pipeline.dynamics.simulate import simulate_loop
 from pipeline.study.build import build_study
-from tests.test_bpe_study import compose_cfg
+from tests.study.test_bpe_study import compose_cfg
 
 
 @pytest.fixture(scope="module")
@@ -200,7 +200,7 @@ def test_close_double_crossings_on_a_coarse_grid_are_found():
     below zero twice inside sub-steps that a sparser search stepped over. Its gross
     energy and sign changes against 1600-fold dense sampling of the exact trajectory."""
     from pipeline.study.result import execute_study
-    from tests.test_properties import bpe_config
+    from tests.integration.test_properties import bpe_config
 
     result = execute_study(build_study(bpe_config(n_ratio=-2.0, zeta=0.03125, n_modes=2, r=(0.0, 0.0),
                                                   rdot=(0.0, 1.0), samples=200, horizon=1.0)))

@@ -297,7 +297,7 @@ def test_smd_white_noise_runs_write_one_row_per_primitive_and_their_headline(dis
 
 def test_the_disturbance_figures_are_drawn_from_the_store(disturbed_store, tmp_path):
     from analysis.figures import DISTURBANCE_FIGURES, write_figures
-    from tests.test_analysis_figures import assert_real_png
+    from tests.analysis.test_analysis_figures import assert_real_png
 
     root, _, _ = disturbed_store
     report = write_figures(root=root, out=tmp_path, names=DISTURBANCE_FIGURES, per_run=False)

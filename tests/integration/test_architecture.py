@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 #: Bottom to top; a module may import from its own layer or any layer below.
 LAYERS = ("core", "control", "dynamics", "energy", "systems", "study", "io", "cli")

@@ -17,7 +17,7 @@ import pytest
 
 from tests.golden.cases import CASES, environment, fingerprint, run_case
 
-GOLDEN = Path(__file__).resolve().parent / "golden" / "fingerprint"
+GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "fingerprint"
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

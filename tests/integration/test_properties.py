@@ -205,7 +205,7 @@ def assert_totals_balance(ledger, *, circulation_rounding: float = 0.0) -> None:
 #: slowly across |p|'s kinks (one per sign change), which limits that reference to about
 #: 1.4e-5 of W0 + gross on the coarsest grids drawn (seen; there the exact split agrees
 #: with the general quadratic route to 3e-11 and with 1600-fold dense sampling to 3e-8).
-#: This catches a lost lobe or a sign error, not rounding; tests/test_ledger_kernels.py
+#: This catches a lost lobe or a sign error, not rounding; tests/core/test_ledger_kernels.py
 #: holds the precise comparisons.
 GROSS_QUADRATURE_TOLERANCE = 1e-4
 

@@ -27,7 +27,7 @@ import pytest
 from pipeline.io.schema import StoreError
 from pipeline.io.store import Store
 from tests.conftest_store import run, snapshot
-from tests.test_store_s3 import s3  # noqa: F401  (the local S3 server, a module fixture)
+from tests.store.test_store_s3 import s3  # noqa: F401  (the local S3 server, a module fixture)
 
 A, B, C = "20261225T010000-00000000000a", "20261225T010001-00000000000b", "20261225T010002-00000000000c"
 

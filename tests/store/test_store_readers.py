@@ -106,7 +106,7 @@ def test_a_list_of_texts_after_empty_lists_is_kept(tmp_path):
     """The default ``disturbance.inputs: []`` first, then ``[mass]``: the second run's
     value reaches its runs column (an empty list once typed the column as numbers)."""
     from analysis.loaders import load_runs
-    from tests.test_sweep_figures import composed_run
+    from tests.analysis.test_sweep_figures import composed_run
 
     root = tmp_path / "store"
     composed_run(root, ["system=smd", "sim.samples=51"])

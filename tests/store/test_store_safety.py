@@ -11,7 +11,7 @@ items 1-3 and the store's part of 8).
 - Every recording a runs row names (a run's own, a multirun's ``<sweep_id>.rrd``, a
   batch's ``<batch_id>.rrd``) survives ``vacuum`` at any retention; orphan recordings go;
   ``delete`` removes a shared recording only with the last run that names it. Locally and
-  on the S3 test server (moto, as in tests/test_store_s3.py).
+  on the S3 test server (moto, as in tests/store/test_store_s3.py).
 - ``store.root`` at a folder of other files is refused; the catalog's bad arguments are
   one line and exit status 2.
 
@@ -38,8 +38,8 @@ import pytest
 
 from tests.conftest import smd_config
 from tests.conftest_store import PY, REPO, cli_env, completeness_problems, snapshot, table_folders
-from tests.test_store_s3 import s3  # noqa: F401  (the moto server fixture)
-from tests.test_store_delta import _write_version_one
+from tests.store.test_store_s3 import s3  # noqa: F401  (the moto server fixture)
+from tests.store.test_store_delta import _write_version_one
 
 #: Three hours ago: older than the default retention (1 h).
 OLD = time.time() - 3 * 3600

@@ -316,7 +316,7 @@ def test_recordings_for_object_storage_are_staged_in_a_private_folder_per_proces
     assert store.recording_path("run-b").parent == folder
     assert Store(tmp_path / "store").recording_path("run-a") == tmp_path / "store" / "recordings" / "run-a.rrd"
     # Another process has its own, and removes it when it exits.
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     out = subprocess.run([sys.executable, "-c", STAGING_PROBE], env=env, capture_output=True, text=True,
                          timeout=60, check=True).stdout.split()
     other = Path(out[0])
