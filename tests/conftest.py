@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 from pathlib import Path
@@ -54,13 +55,75 @@ def run_cli(args: list[str], *, cwd: Path, env: dict | None = None, timeout: flo
                           capture_output=True, text=True, timeout=timeout)
 
 
+#: Modules whose use means a test starts processes (``import subprocess`` inside a
+#: function counts: its name is among the function's names too).
+PROCESS_MODULES = frozenset({"subprocess", "multiprocessing"})
+
+
+def _code_objects(code):
+    """A code object and every one nested in it (inner functions, comprehensions)."""
+    yield code
+    for const in code.co_consts:
+        if inspect.iscode(const):
+            yield from _code_objects(const)
+
+
+def starts_processes(func, seen: set | None = None) -> bool:
+    """Whether ``func`` starts processes: it names :data:`PROCESS_MODULES`, or calls a
+    function of the test helpers (``tests.*``, followed through one another) that does.
+
+    Read from the functions' code, not run, so that ``-m "not processes"`` selects before
+    anything starts; a helper of ``tests/conftest.py`` (``run_cli``) or
+    ``tests/conftest_store.py`` (``start``, ``run``) is found like any other.
+    """
+    func = inspect.unwrap(func)
+    code = getattr(func, "__code__", None)
+    seen = set() if seen is None else seen
+    if code is None or code in seen:
+        return False
+    seen.add(code)
+    names = {name for c in _code_objects(code) for name in c.co_names}
+    if names & PROCESS_MODULES:
+        return True
+    for name in names:
+        target = func.__globals__.get(name)
+        if inspect.ismodule(target) and target.__name__ in PROCESS_MODULES:
+            return True
+        if (inspect.isfunction(target) and target.__module__.startswith("tests.")
+                and starts_processes(target, seen)):
+            return True
+    return False
+
+
+def _fixture_functions(item):
+    """The functions of every fixture ``item`` requests (its own and theirs)."""
+    info = getattr(item, "_fixtureinfo", None)
+    for definitions in (info.name2fixturedefs.values() if info else ()):
+        for definition in definitions:
+            yield definition.func
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """Modules with the most ``slow`` tests first, each module's order kept.
+    """Markers from what a test uses, then modules with the most ``slow`` tests first.
+
+    ``processes`` goes on every test that starts one, itself, through a helper or
+    through a fixture (:func:`starts_processes`); ``s3`` (and ``processes``: moto runs
+    in its own process) on every test that takes the ``s3`` fixture of
+    ``tests/store/test_store_s3.py``. Modules mark what no code reading can see
+    (``notebooks``, ``ray``, joblib's workers) with a ``pytestmark``.
 
     ``make test`` spreads whole modules over the cores (pytest-xdist, ``--dist
     loadfile``, so a module's fixtures are built once); starting the longest first keeps
     one long module from running alone at the end.
     """
+    for item in items:
+        if "s3" in item.fixturenames:
+            item.add_marker(pytest.mark.s3)
+        if item.get_closest_marker("processes") is None and (
+                item.get_closest_marker("s3") is not None
+                or any(starts_processes(f) for f in [getattr(item, "function", None), *_fixture_functions(item)]
+                       if f is not None)):
+            item.add_marker(pytest.mark.processes)
     slow: dict[str, int] = {}
     for item in items:
         slow[item.module.__name__] = slow.get(item.module.__name__, 0) + (item.get_closest_marker("slow") is not None)

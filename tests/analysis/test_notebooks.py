@@ -124,6 +124,8 @@ def _text(nb) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.notebooks
+@pytest.mark.processes  # a Jupyter kernel per notebook
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_notebook_runs_end_to_end(name, notebook_store):
     root, ids = notebook_store

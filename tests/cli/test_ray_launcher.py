@@ -9,6 +9,7 @@ from tests.cli.test_sweeps import check_store_whole
 
 
 @pytest.mark.slow
+@pytest.mark.ray
 def test_small_sweep_through_the_ray_launcher_into_one_store(tmp_path):
     store = tmp_path / "store"
     proc = run_cli(

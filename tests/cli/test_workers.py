@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 
+import pytest
 from hydra import compose, initialize_config_dir
 from joblib import Parallel, delayed
 
@@ -26,6 +27,7 @@ def _job_view():
     return os.getpid(), "pipeline.study.result" in sys.modules and "pipeline.io.store" in sys.modules
 
 
+@pytest.mark.processes  # joblib's loky workers
 def test_the_launchers_jobs_run_in_the_started_workers():
     launcher = _launcher(["+experiment=zeta_sweep"])
     start = WorkerStart(launcher=launcher)
