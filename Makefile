@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test lint bench figures dist clean-outputs venv constraints
+.PHONY: run test test-fast lint bench figures dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -32,9 +32,18 @@ venv: $(RUN_STAMP)
 run: $(RUN_STAMP)
 	$(BIN)/python -m pipeline $(ARGS)
 
-# The suite's modules spread over TEST_WORKERS processes (pytest-xdist), each module whole.
+# The suite's modules spread over TEST_WORKERS processes (pytest-xdist), each module whole;
+# the 25 slowest tests listed at the end.
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=25 $(PYTEST_ARGS)
+
+# A maintainer's inner loop: every layer's in-process tests, without the slow ones and
+# without what starts processes, the S3 server, notebooks, Ray or the installed package
+# (the markers of pyproject.toml; tests/conftest.py sets processes and s3 itself).
+FAST := not slow and not processes and not s3 and not notebooks and not ray and not installed
+
+test-fast: $(TEST_STAMP)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "$(FAST)" $(PYTEST_ARGS)
 
 # ruff over the tree, the rules of pyproject.toml's [tool.ruff] (no formatting); CI runs
 # it before make test. It needs ruff alone (the lint extra), not the project, so it

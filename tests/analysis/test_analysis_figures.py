@@ -47,6 +47,7 @@ def test_every_drawable_figure_is_written(drawn):
         assert_real_png(report.written[name])
 
 
+@pytest.mark.slow
 def test_sweep_study_figures_name_their_multirun(drawn):
     report, _, _ = drawn
     for name in SWEEP_STUDY_FIGURES:
@@ -95,6 +96,7 @@ def test_figs_4_10_to_4_14_read_one_run_of_their_one_study(tmp_path):
     assert f"run {fig4_13}" in text and "all four read this run" not in text
 
 
+@pytest.mark.slow
 def test_per_run_figures_for_named_runs(drawn):
     report, out, ids = drawn
     for run_id in (ids["fig4_1"], ids["fig4_10"]):

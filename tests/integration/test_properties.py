@@ -270,6 +270,7 @@ def smd_cases(draw):
     return cfg
 
 
+@pytest.mark.slow
 @settings(max_examples=250, **PROPERTY_SETTINGS)
 @given(cfg=smd_cases())
 def test_smd_ledger_properties(cfg):
@@ -355,6 +356,7 @@ def assert_transformer_conserves_power(led) -> None:
     assert np.max(np.abs(transformer)) <= 1e-9 * np.max(np.abs(source))
 
 
+@pytest.mark.slow
 @settings(max_examples=50, **PROPERTY_SETTINGS)
 @given(cfg=bpe_cases())
 def test_bpe_ledger_properties(cfg):

@@ -220,6 +220,7 @@ def _plant_links(root: Path, outside: Path, *, within: bool) -> dict[str, list[P
     return planted
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("within", [False, True], ids=["links-out", "links-out-in-and-loops"])
 def test_maintenance_follows_no_symlink_in_any_table_folder_or_recordings(made, tmp_path, capsys, within):
     from pipeline.io.store import Store
@@ -263,6 +264,7 @@ def test_maintenance_follows_no_symlink_in_any_table_folder_or_recordings(made, 
                 assert link.is_symlink(), link
 
 
+@pytest.mark.slow
 def test_a_linked_recordings_folder_and_table_folder_are_left_alone(made, tmp_path, capsys):
     """The layouts a user might make to put part of a store on another disk: the whole
     ``recordings/`` and a table's folder are links. Maintenance works on the rest and
@@ -289,6 +291,7 @@ def test_a_linked_recordings_folder_and_table_folder_are_left_alone(made, tmp_pa
 
 
 # --------------------------------------------------------------------- 2. run ids
+@pytest.mark.slow
 def test_rows_of_another_writer_with_path_like_run_ids_touch_nothing_outside(made, tmp_path, capsys, caplog):
     work = _copy(made, tmp_path / "store")
     root = Path(work.root)
@@ -379,6 +382,7 @@ def test_a_path_like_sweep_id_is_bad_input(tmp_path, multirun):
 
 
 # --------------------------------------------------------------------- 3. recordings kept
+@pytest.mark.slow
 def test_every_recording_a_row_names_survives_vacuum_and_orphans_go(made, tmp_path, capsys):
     from pipeline.io.store import Store, new_run_id
 
