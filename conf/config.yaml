@@ -13,6 +13,9 @@ defaults:
   - recording: default
   - disturbance: none
   - _self_
+  # A named study (conf/experiment/NAME.yaml): `experiment=NAME` chooses one. Last, so
+  # that its values override everything above, as `+experiment=NAME` did (still taken).
+  - experiment: null
 
 hydra:
   run:

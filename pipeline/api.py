@@ -109,13 +109,14 @@ def compose_config(overrides: Sequence[str] = ()):
 
     from pipeline.cli.app import _describe_hydra_error
     from pipeline.cli.config import register_configs
+    from pipeline.cli.experiments import normalise_overrides
 
     register_configs()
     # A notebook may call this many times, or after another Hydra user.
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="notebook"):
         try:
-            return compose(config_name=CONFIG_NAME, overrides=list(overrides))
+            return compose(config_name=CONFIG_NAME, overrides=normalise_overrides(overrides))
         except (HydraException, OmegaConfBaseException) as exc:
             raise ValueError(_describe_hydra_error(exc)) from None
 

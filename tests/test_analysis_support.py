@@ -48,7 +48,7 @@ def bpe_run(root: Path, *, experiment: str, samples: int = 2001) -> str:
     from pipeline.cli.config import register_configs
 
     register_configs()
-    overrides = [f"+experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off"]
+    overrides = [f"experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off"]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="analysis_tests"):
         cfg = compose(config_name=CONFIG_NAME, overrides=overrides)
     return run_quietly(cfg)

@@ -63,7 +63,7 @@ def test_every_experiment_composes_builds_and_is_documented(experiment):
     assert text.startswith("# @package _global_")
     assert f"experiment: {experiment}" in text
     readme = (ROOT / "README.md").read_text()
-    assert f"+experiment={experiment}" in readme
+    assert f"experiment={experiment}" in readme
 
 
 BAD_INPUTS = [
@@ -86,7 +86,7 @@ BAD_INPUTS = [
     (["system=smd", "controller.r=0"], "controller.r must be positive definite"),
     (["system=smd", "controller=lqr", "controller.q=[1,-1]"], "controller.q must be positive semi-definite"),
     (["system=smd", "controller=lqr", "controller.force_limit=0.5"], "force_limit needs a sampled"),
-    (["system=smd", "system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig'"),
+    (["system=smd", "system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under system: "),
     (["system=smd", "system.mass=heavy"], "could not be converted to Float"),
     (["sim.samples=[1"], "malformed override"),
     (["system=smd", "system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
@@ -117,9 +117,9 @@ BAD_INPUTS = [
     # The BPE system sizes its model from the configuration, before assembling it.
     (["system.n_modes=100000"], "bpe model of 200002 states"),
     # '+' adds no keys to a typed schema.
-    (["system=smd", "+system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa): '+' adds no keys"),
-    (["+system.patches.pair1.colour=red"], "Key 'colour' not in 'PatchConfig'"),
-    (["system=smd", "+seed=3"], "Key 'seed' not in 'Config'"),
+    (["system=smd", "+system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under system: name, mass, stiffness, zeta, damping): '+' adds no keys"),
+    (["+system.patches.pair1.colour=red"], "unknown key system.patches.pair1.colour (valid keys under system.patches.pair1: start, "),
+    (["system=smd", "+seed=3"], "unknown config group or key seed (config groups: controller, "),
     # Extreme values (their numpy warnings are dropped: tests/test_bad_input.py).
     (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
     (["system=smd", "controller.q=[inf,1]"], "controller.q must hold finite numbers, got [inf, 1.0]"),

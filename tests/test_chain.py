@@ -318,7 +318,7 @@ BAD_INPUTS = [
     (["system=chain", "controller=place", "controller.poles=[-1,-2]"], "controller.poles must hold 6 poles"),
     (["system=chain", "controller.r=0"], "controller.r must be positive definite"),
     (["system=chain", "controller=lqr", "controller.q=[1,1]"], "controller.q must have 6 diagonal entries"),
-    (["system=chain", "system.masss=[1]"], "Key 'masss' not in 'ChainSystemConfig'"),
+    (["system=chain", "system.masss=[1]"], "unknown key system.masss (did you mean system.masses? valid keys under system: "),
 ]
 
 

@@ -56,7 +56,7 @@ def _supply_runs():
                      "channels": None}
     yield "smd", smd
     for opamp in ("variable_source", "constant_source"):
-        yield f"bpe_{opamp}", compose_cfg("+experiment=supply_bpe", f"system/opamp={opamp}")
+        yield f"bpe_{opamp}", compose_cfg("experiment=supply_bpe", f"system/opamp={opamp}")
 
 
 @pytest.mark.parametrize("name, cfg", list(_supply_runs()), ids=lambda v: v if isinstance(v, str) else "")

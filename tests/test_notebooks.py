@@ -80,12 +80,12 @@ def notebook_store(tmp_path_factory) -> tuple[Path, dict]:
         "sweep": [support.smd_run(root, experiment="zeta_sweep", sweep_id=SWEEP_ID, system__zeta=z,
                                   sim__samples=SMD_SAMPLES) for z in SWEEP_ZETAS],
         **build_sweep_store(root),
-        "chain_mode_sweep": [composed_run(root, ["+experiment=chain_mode_sweep", f"controller={design}",
+        "chain_mode_sweep": [composed_run(root, ["experiment=chain_mode_sweep", f"controller={design}",
                                                  f"ic.mode={mode}", "sim.samples=601", f"sweep_id={CHAIN_SWEEP_ID}"])
                              for design in ("dlqr", "lqr") for mode in (1, 2)],
         "fig4_10": support.bpe_run(root, experiment="fig4_10", samples=801),
         # Sections 7 and 8 of sweeps: a small sweep under white noise, a run with a buffer.
-        "zeta_sweep_noise": [composed_run(root, ["+experiment=zeta_sweep_noise", f"system.zeta={z}", "sim.samples=201",
+        "zeta_sweep_noise": [composed_run(root, ["experiment=zeta_sweep_noise", f"system.zeta={z}", "sim.samples=201",
                                                  f"sweep_id={NOISE_SWEEP_ID}"]) for z in (0.0, 0.7, 1.5)],
         "supply": composed_run(root, ["system=smd", "ic=smd_fig4_4", "sim.samples=201", "supply.enabled=true",
                                       "supply.efficiency=0.81"]),

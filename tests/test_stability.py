@@ -102,7 +102,7 @@ def test_n_sweep_experiment_flags_no_stable_point():
     ratios = [float(v) for v in str(params["hydra"]["sweeper"]["params"]["system.circuit.n_ratio"]).split(",")]
     assert -2.0 in ratios and 2.0 in ratios
     for n_ratio in ratios:
-        study = build_study(compose_cfg("+experiment=n_sweep", f"system.circuit.n_ratio={n_ratio}"))
+        study = build_study(compose_cfg("experiment=n_sweep", f"system.circuit.n_ratio={n_ratio}"))
         assert study.loop_energy.stable, (n_ratio, study.loop_energy.stability.describe())
 
 

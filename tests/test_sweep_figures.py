@@ -64,7 +64,7 @@ def build_sweep_store(root: Path) -> dict[str, list[str]]:
     """The four small sweeps of this module's docstring; run ids by experiment."""
     ids: dict[str, list[str]] = {name: [] for name in SWEEP_IDS}
     for ratio in N_RATIOS:
-        ids["n_sweep"].append(composed_run(root, ["+experiment=n_sweep", f"system.circuit.n_ratio={ratio}",
+        ids["n_sweep"].append(composed_run(root, ["experiment=n_sweep", f"system.circuit.n_ratio={ratio}",
                                                   f"sim.samples={BPE_SAMPLES}", f"sweep_id={SWEEP_IDS['n_sweep']}"]))
     for design, zeta, (ic, x0) in itertools.product(DESIGNS, ZETAS, (("smd_fig4_1", [0.1, 0.0]),
                                                                      ("smd_fig4_4", [-1.0, -0.5]))):
@@ -76,7 +76,7 @@ def build_sweep_store(root: Path) -> dict[str, list[str]]:
                                        sim__samples=SMD_SAMPLES))
     for modal in BPE_MODAL:
         text = "[" + ",".join(f"{v:g}" for v in modal) + "]"
-        ids["ic_sweep_bpe"].append(composed_run(root, ["+experiment=ic_sweep_bpe", f"ic.modal_displacement={text}",
+        ids["ic_sweep_bpe"].append(composed_run(root, ["experiment=ic_sweep_bpe", f"ic.modal_displacement={text}",
                                                        f"sim.samples={BPE_SAMPLES}",
                                                        f"sweep_id={SWEEP_IDS['ic_sweep_bpe']}"]))
     return ids

@@ -48,7 +48,7 @@ def test_a_bad_value_anywhere_in_the_sweep_is_refused(sweep, message):
 
 
 @pytest.mark.parametrize("overrides", [
-    ["hydra.sweep.dir=/tmp/h", "hydra.mode=MULTIRUN", "system.zeta=0.35", "+experiment=zeta_sweep",
+    ["hydra.sweep.dir=/tmp/h", "hydra.mode=MULTIRUN", "system.zeta=0.35", "experiment=zeta_sweep",
      "store.root=/tmp/s", "sweep_id=abc"],
     ["hydra.mode=MULTIRUN", "system=smd", "controller=place", "system.zeta=0.5", "sim.samples=51"],
     ["hydra.mode=RUN", "system=smd", "system.zeta=0.5", "controller.q=[1,2]", "recording=off"],

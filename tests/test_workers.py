@@ -27,7 +27,7 @@ def _job_view():
 
 
 def test_the_launchers_jobs_run_in_the_started_workers():
-    launcher = _launcher(["+experiment=zeta_sweep"])
+    launcher = _launcher(["experiment=zeta_sweep"])
     start = WorkerStart(launcher=launcher)
     assert start.started
     start.wait()

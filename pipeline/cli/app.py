@@ -425,8 +425,9 @@ def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = 
             continue
         for option in (v.strip() for v in value.split(",")):
             if option.endswith("_schema") and option not in _available_options(group, dirs):
-                raise BadInput(f"unknown option '{option}' for config group '{group}' "
-                               f"(available: {', '.join(_available_options(group, dirs))})")
+                from pipeline.cli.hints import unknown_option
+
+                raise BadInput(unknown_option(option, group, _available_options(group, dirs)))
 
 
 def _refuse_empty_dict_overrides(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
@@ -467,6 +468,7 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     """``python -m pipeline --help``: the project's groups, their options and the named
     experiments, a line each, from ``conf/`` and the user's ``--config-dir`` (``dirs``;
     Hydra's own help: ``--hydra-help``)."""
+    from pipeline.cli.experiments import sweep_label
     from pipeline.cli.searchpath import group_names, option_files
 
     lines = [
@@ -478,9 +480,10 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
         lines.append(f"  {group}: {', '.join(_available_options(group, dirs))}")
-    lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
+    lines += ["", "Named experiments (experiment=NAME; those marked [sweep, -m] are multiruns: add -m):"]
     for name, path in option_files("experiment", dirs).items():
-        lines.append(f"  {name:<18} {_first_comment(path)}")
+        label = sweep_label(path)
+        lines.append(f"  {name:<18} {label + ' ' if label else ''}{_first_comment(path, width=96 - len(label))}")
     if len(dirs) > 1:
         lines += ["", f"With the configs of {', '.join(str(d) for d in dirs[1:])} beside the package's."]
     lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
@@ -492,8 +495,13 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
 def _describe_hydra_error(exc: BaseException, dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     from hydra.errors import MissingConfigException, OverrideParseException
 
+    from pipeline.cli.hints import describe_key_error, unknown_option
+
     if isinstance(exc, OverrideParseException):
         return f"malformed override: {_one_line(exc)}"
+    unknown = describe_key_error(exc, dirs=dirs)
+    if unknown:
+        return unknown
     if isinstance(exc, MissingConfigException):
         text = str(exc).splitlines()[0]
         for line in str(exc).splitlines():
@@ -503,8 +511,9 @@ def _describe_hydra_error(exc: BaseException, dirs: tuple[Path, ...] = (CONF_DIR
                 missing = line.split("Could not find", 1)[1].strip().strip("'")
                 group, _, option = missing.rpartition("/")
                 options = _available_options(group, dirs) if group else []
-                hint = f" (available: {', '.join(options)})" if options else ""
-                return f"unknown option '{option}' for config group '{group or missing}'{hint}"
+                if options:
+                    return unknown_option(option, group, options)
+                return f"unknown option '{option}' for config group '{group or missing}'"
         return text
     return _one_line(exc)
 
@@ -609,7 +618,9 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from pipeline.cli.compose import without_hydra
     from pipeline.study.result import recorded_overrides
 
-    overrides = list(overrides)
+    from pipeline.cli.experiments import normalise_overrides, refuse_sweep_without_multirun
+
+    overrides = normalise_overrides(overrides)
     try:
         folder = user_config_dir(config_dir)
     except ConfigDirError as exc:
@@ -635,9 +646,14 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             try:
                 # A single run's composition is exactly the one Hydra's run asks for.
                 cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
-                       else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
+                       else composer.load_configuration(config_name, combo, _run_mode()))
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(_describe_hydra_error(exc, dirs)) from None
+            if not multirun:
+                refused = refuse_sweep_without_multirun(cfg, given=task_part)
+                if refused:
+                    raise BadInput(refused)
+                cfg = without_hydra(cfg)
             shown = recorded_overrides([ov for ov in combo if ov not in hydra_part])
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
@@ -660,7 +676,10 @@ def _check_composed(cfg: Any, *, where: str) -> None:
 
     unknown = unknown_keys(cfg)
     if unknown:
-        raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
+        from pipeline.cli.hints import describe_unknown_keys
+
+        raise BadInput(f"{describe_unknown_keys(cfg, unknown[0], dirs=(CONF_DIR,))}: '+' adds no keys to a "
+                       f"typed configuration{where}")
     try:
         store_for_writing(cfg.store)
         if cfg.get("sweep_id") is not None:
@@ -796,7 +815,9 @@ def main(argv: list[str] | None = None) -> None:
     # Joblib workers each run one job: one BLAS thread apiece, or they fight over cores.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    args = list(sys.argv[1:] if argv is None else argv)
+    from pipeline.cli.experiments import normalise_overrides
+
+    args = normalise_overrides(sys.argv[1:] if argv is None else argv)
     if "--version" in args:
         print(f"energyflow {code_version()}")
         return
@@ -810,6 +831,13 @@ def main(argv: list[str] | None = None) -> None:
         print(format_help(config_dirs(config_dir, overrides=overrides)))
         return
     args = _with_completion_config_dir(args)
+    from pipeline.cli.completion import complete, completion_request
+
+    request = completion_request(args)
+    if request is not None:
+        with _hydra_app(user_config_dir(config_dir_argument(args))) as (app, _):
+            if complete(app, request, config_name=config_name):
+                return
     plain = not info and _plain_command(args)
     workers = []
 
