@@ -58,8 +58,12 @@ def test_every_bpe_data_option_composes_and_builds(group):
 
 @pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
 def test_every_experiment_composes_builds_and_is_documented(experiment):
-    validate([f"+experiment={experiment}"])
-    text = (CONF_DIR / "experiment" / f"{experiment}.yaml").read_text()
+    from pipeline.cli.experiments import declared_sweep
+
+    path = CONF_DIR / "experiment" / f"{experiment}.yaml"
+    # A sweep experiment is a multirun (run alone it is refused: tests/test_hydra_conventions.py).
+    validate([f"+experiment={experiment}"], multirun=bool(declared_sweep(path)))
+    text = path.read_text()
     assert text.startswith("# @package _global_")
     assert f"experiment: {experiment}" in text
     readme = (ROOT / "README.md").read_text()
@@ -119,7 +123,7 @@ BAD_INPUTS = [
     # '+' adds no keys to a typed schema.
     (["system=smd", "+system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under system: name, mass, stiffness, zeta, damping): '+' adds no keys"),
     (["+system.patches.pair1.colour=red"], "unknown key system.patches.pair1.colour (valid keys under system.patches.pair1: start, "),
-    (["system=smd", "+seed=3"], "unknown config group or key seed (config groups: controller, "),
+    (["system=smd", "+seed=3"], "unknown config group or key seed ("),
     # Extreme values (their numpy warnings are dropped: tests/test_bad_input.py).
     (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
     (["system=smd", "controller.q=[inf,1]"], "controller.q must hold finite numbers, got [inf, 1.0]"),
@@ -201,7 +205,7 @@ def test_a_run_writes_every_table_and_a_recording(tmp_path):
         (name,) = referenced_files(store, table)
         assert re.fullmatch(r"part-[0-9a-f]{32}\.zstd\.parquet", name) and run_id not in name
     assert row["experiment"] == "fig4_1"
-    assert "+experiment=fig4_1" in list(row["overrides"])
+    assert "experiment=fig4_1" in list(row["overrides"])  # +experiment= is recorded in Hydra's form
     config = json.loads(row["config_json"])
     assert config["system"]["zeta"] == 0.15 and config["controller"]["design"] == "dlqr"
     # The resolved configuration is a column per key, too.

@@ -51,7 +51,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"skipped {name}: {reason}")
     for name, reason in report.failed.items():
         print(f"FAILED  {name}: {reason}", file=sys.stderr)
+    print(count_line(report))
     if not report.written:
         print("nothing could be drawn", file=sys.stderr)
         return 1
     return 1 if report.failed else 0
+
+
+def count_line(report) -> str:
+    """``drew 23 of 28 figures; 5 skipped (their runs are missing): a, b, ...; 1 failed: c``."""
+    total = len(report.written) + len(report.skipped) + len(report.failed)
+    parts = [f"drew {len(report.written)} of {total} figure{'s' if total != 1 else ''}"]
+    if report.skipped:
+        parts.append(f"{len(report.skipped)} skipped (their runs are missing): {', '.join(report.skipped)}")
+    if report.failed:
+        parts.append(f"{len(report.failed)} failed: {', '.join(report.failed)}")
+    return "; ".join(parts)

@@ -139,26 +139,49 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         return _run_design(cfg)
     if _batch_parameter(cfg):
         return _run_batch(cfg)
-    study = build_study(cfg)
-    store = store_for_writing(study.config["store"])
-    result = execute_study(study)
+    from pipeline.cli.progress import RunProgress, job_line
+    from pipeline.study.stages import Stage
+
     overrides, job_num = _hydra_runtime()
+    # Stage lines for a single run that takes a while (a sweep's jobs say a line each).
+    progress = RunProgress() if job_num is None else None
+    clock = progress.clock if progress is not None else None
     try:
-        run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
-                                            extra_meta=extra_meta)
-    except OSError as exc:
-        raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
-                          f"(nothing of it was kept)") from exc
+        if clock is not None:
+            clock.start(Stage.BUILD)
+        study = build_study(cfg)
+        store = store_for_writing(study.config["store"])
+        result = execute_study(study, clock=clock)
+        if clock is not None:
+            clock.start(Stage.WRITE)
+        try:
+            run_id, recording, _ = store_result(result, store=store, overrides=overrides, job_num=job_num,
+                                                extra_meta=extra_meta)
+        except OSError as exc:
+            raise WriteFailed(f"the run could not be written to {store.root}: {_one_line(exc)} "
+                              f"(nothing of it was kept)") from exc
+    finally:
+        if progress is not None:
+            progress.finish()
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:
         # One line per job, in one write: jobs of a joblib sweep share the terminal, and a
         # line written in pieces interleaves with another job's.
-        sys.stdout.write(f"job {job_num}: run {run_id} status={result.status} "
-                         f"W0={result.ledger.initial_energy_J:.6g} J "
-                         f"residual={result.ledger.max_relative_residual:.2e}\n")
+        sys.stdout.write(job_line(job_num=job_num, run_id=run_id, result=result, overrides=overrides,
+                                  declared=_declared_sweep_keys()))
         sys.stdout.flush()
     return {"run_id": run_id, "status": str(result.status), "store": str(store.root), "recording": recording}
+
+
+def _declared_sweep_keys() -> list[str]:
+    """The keys the running job's configuration sweeps (``hydra.sweeper.params``)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return [str(key) for key in (HydraConfig.get().sweeper.get("params") or {})]
+    except (ImportError, ValueError):
+        return []
 
 
 def store_result(result, *, store, overrides: list[str], job_num: int | None,
@@ -839,6 +862,10 @@ def main(argv: list[str] | None = None) -> None:
             if complete(app, request, config_name=config_name):
                 return
     plain = not info and _plain_command(args)
+    if multirun and not info:
+        from pipeline.cli.progress import mark_swept_keys
+
+        mark_swept_keys(overrides)  # for the job lines, before any worker starts
     workers = []
 
     def start_workers(head) -> None:

@@ -204,10 +204,9 @@ def run_batch(plain: dict, *, meta: dict, kind: type | None = None) -> dict[str,
     points = batch_points(plain, kind=kind)
     iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
     if plain["batch"].get("progress", True):
-        from tqdm import tqdm
+        from pipeline.cli.progress import batch_progress
 
-        iterator = tqdm(iterator, total=len(points), desc=f"batch {plain['batch']['parameter']}",
-                        unit="pt", disable=None)
+        iterator = batch_progress(iterator, total=len(points), desc=f"batch {plain['batch']['parameter']}")
     from pipeline.io.tables import runs_table
 
     rows: list[dict] = []

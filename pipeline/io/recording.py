@@ -167,6 +167,8 @@ class _Stream:
         if live is not None:
             sinks.append(rr.GrpcSink(live))
         self.stream.set_sinks(*sinks)
+        if live is not None:
+            log.info("streaming to %s (recording %s)", live, recording_id)
 
     def finish(self) -> Path:
         # A live sink that went away must not hold the run: bounded flush.

@@ -27,6 +27,7 @@ from pipeline.systems import get_system
 from pipeline.study.build import Study
 from pipeline.study.disturbance import DisturbanceResult, mean_powers
 from pipeline.study.status import Status, StatusReport
+from pipeline.study.stages import Stage, StageClock
 
 
 log = logging.getLogger(__name__)
@@ -359,8 +360,11 @@ class StudyResult:
 
 
 
-def execute_study(study: Study) -> StudyResult:
+def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResult:
     """Simulate ``study`` and compute its exact ledger.
+
+    ``clock``: times the stages (:mod:`pipeline.study.stages`), for a caller that shows
+    progress; the result is the same with or without one.
 
     Returns
     -------
@@ -369,7 +373,10 @@ def execute_study(study: Study) -> StudyResult:
         ``rating_exceeded``, ``inexact`` the run meets (:class:`Status`, in that order);
         ``status_detail`` lists every condition met, each line prefixed by its word.
     """
+    clock = clock if clock is not None else StageClock()
+    clock.start(Stage.SIMULATE)
     trajectory = simulate_loop(loop=study.loop, x0=study.x0, samples=study.samples)
+    clock.start(Stage.LEDGER)
     stable = study.loop_energy.stable
     saturating = study.law.sampled and study.law.force_limit is not None
     allocation, allocation_note = None, None
@@ -385,6 +392,7 @@ def execute_study(study: Study) -> StudyResult:
         # The same whole-transient totals, from the allocation's refined solutions.
         ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
     report = StatusReport()
+    clock.start(Stage.STAGE_TABLES)
     extras = get_system(study.system).postprocess(parts=study.parts, loop_energy=study.loop_energy,
                                                   trajectory=trajectory, ledger=ledger)
     if extras is not None:
@@ -421,6 +429,7 @@ def execute_study(study: Study) -> StudyResult:
         report.note(allocation_note)
     disturbance = None
     if study.disturbance is not None:
+        clock.start(Stage.MEAN_POWER)
         if stable:
             disturbance = mean_powers(spec=study.disturbance, loop=study.loop)
             worst = disturbance.max_residual_of_scale
@@ -431,12 +440,16 @@ def execute_study(study: Study) -> StudyResult:
         else:
             report.note("no mean power under the disturbance: the loop has no stationary state "
                         "(not asymptotically stable)")
+    clock.start(Stage.PEAKS)
     settling_sampled = energy_settling_time_sampled(stored_J=ledger.stored_J.sum(axis=1), period=study.loop.period)
     peaks, peak_times, peak_input, settling = _exact_peaks_and_settling(study=study, trajectory=trajectory,
                                                                          ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
         report.note("stored energy has not settled to 1 % within the horizon")
+    if (study.config.get("supply") or {}).get("enabled", False):
+        clock.start(Stage.SUPPLY)
     supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks, peak_times=peak_times)
+    clock.stop()
     return StudyResult(
         study=study, trajectory=trajectory, ledger=ledger, stable=stable, status=report.status,
         status_detail=report.detail, settling_time_s=settling, settling_time_sampled_s=settling_sampled,
