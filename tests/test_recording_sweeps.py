@@ -99,7 +99,9 @@ def test_a_multirun_has_one_recording_with_every_point_and_job_lines_whole(tmp_p
     assert proc.returncode == 0, proc.stderr
     job_lines = [ln for ln in proc.stdout.splitlines() if "job " in ln and "run " in ln]
     assert len(job_lines) == 4
-    assert all(re.fullmatch(r"job \d+: run \S+ status=\w+ W0=\S+ J residual=\S+", ln) for ln in job_lines), job_lines
+    # Each names its swept value (pipeline.cli.progress.job_line).
+    assert all(re.fullmatch(r"job \d+ system\.zeta=\S+: run \S+ status=\w+ W0=\S+ J sources=\S+ J dissipated=\S+ J "
+                            r"settling=\S+( s)? residual=\S+", ln) for ln in job_lines), job_lines
     runs = load_runs(store)
     paths = set(runs["recording_path"])
     assert len(paths) == 1
