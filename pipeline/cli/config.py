@@ -62,7 +62,7 @@ class BatchConfig:
     # Explicit points, each converted to the swept key's own type (integers stay integers).
     values: Optional[list[Any]] = None
     linspace: Optional[list[float]] = None  # [start, stop, count], ends included
-    progress: bool = True  # progress bar on stderr (off when not a terminal)
+    progress: bool = True  # progress on stderr: a bar on a terminal, else a line every few seconds
 
 
 @dataclass
