@@ -9,7 +9,6 @@ import io
 import logging
 import re
 
-import pytest
 
 from pipeline.cli import progress
 from pipeline.cli.app import main
