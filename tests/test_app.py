@@ -121,8 +121,10 @@ BAD_INPUTS = [
     # The BPE system sizes its model from the configuration, before assembling it.
     (["system.n_modes=100000"], "bpe model of 200002 states"),
     # '+' adds no keys to a typed schema.
-    (["system=smd", "+system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under system: name, mass, stiffness, zeta, damping): '+' adds no keys"),
-    (["+system.patches.pair1.colour=red"], "unknown key system.patches.pair1.colour (valid keys under system.patches.pair1: start, "),
+    (["system=smd", "+system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under "
+                                        "system: name, mass, stiffness, zeta, damping): '+' adds no keys"),
+    (["+system.patches.pair1.colour=red"],
+     "unknown key system.patches.pair1.colour (valid keys under system.patches.pair1: start, "),
     (["system=smd", "+seed=3"], "unknown config group or key seed ("),
     # Extreme values (their numpy warnings are dropped: tests/test_bad_input.py).
     (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
