@@ -91,26 +91,50 @@ def run(cfg: Any, *, extra_meta: dict | None = None) -> dict[str, Any]:
         return _run_design(cfg)
     if _batch_parameter(cfg):
         return _run_batch(cfg)
-    study = build_study(spec_from_config(cfg))
-    store = store_for_writing(study.config["store"])
-    result = execute_study(study)
+    from pipeline.cli.progress import RunProgress, job_line
+    from pipeline.study.stages import Stage
+
     overrides, job_num = _hydra_runtime()
+    # Stage lines for a single run that takes a while (a sweep's jobs say a line each).
+    progress = RunProgress() if job_num is None else None
+    clock = progress.clock if progress is not None else None
     try:
-        written = write_result(result, store=store, overrides=overrides, job_num=job_num, extra_meta=extra_meta)
-    except OSError as exc:
-        raise WriteFailed(f"the run could not be written to {store.root}: {one_line(exc)} "
-                          f"(nothing of it was kept)") from exc
-    run_id, recording = written.run_id, written.recording
+        if clock is not None:
+            clock.start(Stage.BUILD)
+        study = build_study(spec_from_config(cfg))
+        store = store_for_writing(study.config["store"])
+        result = execute_study(study, clock=clock)
+        if clock is not None:
+            clock.start(Stage.WRITE)
+        try:
+            written = write_result(result, store=store, overrides=overrides, job_num=job_num,
+                                   extra_meta=extra_meta)
+        except OSError as exc:
+            raise WriteFailed(f"the run could not be written to {store.root}: {one_line(exc)} "
+                              f"(nothing of it was kept)") from exc
+        run_id, recording = written.run_id, written.recording
+    finally:
+        if progress is not None:
+            progress.finish()
     if job_num is None:
         print(format_summary(result=result, run_id=run_id, store_root=store.root, recording=recording))
     else:
         # One line per job, in one write: jobs of a joblib sweep share the terminal, and a
         # line written in pieces interleaves with another job's.
-        sys.stdout.write(f"job {job_num}: run {run_id} status={result.status} "
-                         f"W0={result.ledger.initial_energy_J:.6g} J "
-                         f"residual={result.ledger.max_relative_residual:.2e}\n")
+        sys.stdout.write(job_line(job_num=job_num, run_id=run_id, result=result, overrides=overrides,
+                                  declared=_declared_sweep_keys()))
         sys.stdout.flush()
     return {"run_id": run_id, "status": str(result.status), "store": str(store.root), "recording": recording}
+
+
+def _declared_sweep_keys() -> list[str]:
+    """The keys the running job's configuration sweeps (``hydra.sweeper.params``)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return [str(key) for key in (HydraConfig.get().sweeper.get("params") or {})]
+    except (ImportError, ValueError):
+        return []
 
 
 def _batch_parameter(cfg: Any) -> str | None:
@@ -255,8 +279,9 @@ def _refuse_internal_options(overrides: Iterable[str], dirs: tuple[Path, ...] = 
             continue
         for option in (v.strip() for v in value.split(",")):
             if option.endswith("_schema") and option not in available_options(group, dirs):
-                raise BadInput(f"unknown option '{option}' for config group '{group}' "
-                               f"(available: {', '.join(available_options(group, dirs))})")
+                from pipeline.config.hints import unknown_option
+
+                raise BadInput(unknown_option(option, group, available_options(group, dirs)))
 
 
 def _refuse_empty_dict_overrides(overrides: Iterable[str], dirs: tuple[Path, ...] = (CONF_DIR,)) -> None:
@@ -297,6 +322,7 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     """``python -m pipeline --help``: the project's groups, their options and the named
     experiments, a line each, from ``conf/`` and the user's ``--config-dir`` (``dirs``;
     Hydra's own help: ``--hydra-help``)."""
+    from pipeline.config.experiments import sweep_label
     from pipeline.config.searchpath import group_names, option_files
 
     lines = [
@@ -308,9 +334,10 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
         lines.append(f"  {group}: {', '.join(available_options(group, dirs))}")
-    lines += ["", "Named experiments (+experiment=NAME; the sweeps run with -m):"]
+    lines += ["", "Named experiments (experiment=NAME; those marked [sweep, -m] are multiruns: add -m):"]
     for name, path in option_files("experiment", dirs).items():
-        lines.append(f"  {name:<18} {_first_comment(path)}")
+        label = sweep_label(path)
+        lines.append(f"  {name:<18} {label + ' ' if label else ''}{_first_comment(path, width=96 - len(label))}")
     if len(dirs) > 1:
         lines += ["", f"With the configs of {', '.join(str(d) for d in dirs[1:])} beside the package's."]
     lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
@@ -419,7 +446,9 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
     from pipeline.cli.compose import without_hydra
     from pipeline.study.result import recorded_overrides
 
-    overrides = list(overrides)
+    from pipeline.config.experiments import normalise_overrides, refuse_sweep_without_multirun
+
+    overrides = normalise_overrides(overrides)
     try:
         folder = user_config_dir(config_dir)
     except ConfigDirError as exc:
@@ -445,9 +474,14 @@ def validate(overrides: Iterable[str], *, multirun: bool = False, config_name: s
             try:
                 # A single run's composition is exactly the one Hydra's run asks for.
                 cfg = (composer.compose_job(config_name, combo, with_hydra=False) if multirun
-                       else without_hydra(composer.load_configuration(config_name, combo, _run_mode())))
+                       else composer.load_configuration(config_name, combo, _run_mode()))
             except (HydraException, OmegaConfBaseException) as exc:
                 raise BadInput(describe_hydra_error(exc, dirs)) from None
+            if not multirun:
+                refused = refuse_sweep_without_multirun(cfg, given=task_part)
+                if refused:
+                    raise BadInput(refused)
+                cfg = without_hydra(cfg)
             shown = recorded_overrides([ov for ov in combo if ov not in hydra_part])
             _check_composed(cfg, where=f" (with {' '.join(shown)})" if multirun and shown else "")
             if first is None:
@@ -470,7 +504,10 @@ def _check_composed(cfg: Any, *, where: str) -> None:
 
     unknown = unknown_keys(cfg)
     if unknown:
-        raise BadInput(f"{unknown[0]}: '+' adds no keys to a typed configuration{where}")
+        from pipeline.config.hints import describe_unknown_keys
+
+        raise BadInput(f"{describe_unknown_keys(cfg, unknown[0], dirs=(CONF_DIR,))}: '+' adds no keys to a "
+                       f"typed configuration{where}")
     try:
         store_for_writing(cfg.store)
         if cfg.get("sweep_id") is not None:
@@ -608,7 +645,9 @@ def main(argv: list[str] | None = None) -> None:
     # Joblib workers each run one job: one BLAS thread apiece, or they fight over cores.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    args = list(sys.argv[1:] if argv is None else argv)
+    from pipeline.config.experiments import normalise_overrides
+
+    args = normalise_overrides(sys.argv[1:] if argv is None else argv)
     if "--version" in args:
         from pipeline.io.provenance import code_version
 
@@ -624,7 +663,18 @@ def main(argv: list[str] | None = None) -> None:
         print(format_help(config_dirs(config_dir, overrides=overrides)))
         return
     args = _with_completion_config_dir(args)
+    from pipeline.cli.completion import complete, completion_request
+
+    request = completion_request(args)
+    if request is not None:
+        with _hydra_app(user_config_dir(config_dir_argument(args))) as (app, _):
+            if complete(app, request, config_name=config_name):
+                return
     plain = not info and _plain_command(args)
+    if multirun and not info:
+        from pipeline.cli.progress import mark_swept_keys
+
+        mark_swept_keys(overrides)  # for the job lines, before any worker starts
     workers = []
 
     def start_workers(head) -> None:

@@ -201,9 +201,9 @@ def run_batch(plain: dict, *, overrides: Sequence[str], kind: type | None = None
     parameter = plain["batch"]["parameter"]
     iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
     if plain["batch"].get("progress", True):
-        from tqdm import tqdm
+        from pipeline.cli.progress import batch_progress
 
-        iterator = tqdm(iterator, total=len(points), desc=f"batch {parameter}", unit="pt", disable=None)
+        iterator = batch_progress(iterator, total=len(points), desc=f"batch {parameter}")
     statuses = write_results(iterator, store=store, group_id=batch_id, overrides=overrides,
                              recording=plain.get("recording", {}), parameters=[parameter])
     log.info("batch %s: %d points written to %s", batch_id, len(points), store.root)

@@ -74,8 +74,13 @@ def describe_hydra_error(exc: BaseException, dirs: Sequence[Path] = (CONF_DIR,))
     """
     from hydra.errors import MissingConfigException, OverrideParseException
 
+    from pipeline.config.hints import describe_key_error, unknown_option
+
     if isinstance(exc, OverrideParseException):
         return f"malformed override: {one_line(exc)}"
+    unknown = describe_key_error(exc, dirs=dirs)
+    if unknown:
+        return unknown
     if isinstance(exc, MissingConfigException):
         text = str(exc).splitlines()[0]
         for line in str(exc).splitlines():
@@ -85,8 +90,9 @@ def describe_hydra_error(exc: BaseException, dirs: Sequence[Path] = (CONF_DIR,))
                 missing = line.split("Could not find", 1)[1].strip().strip("'")
                 group, _, option = missing.rpartition("/")
                 options = available_options(group, dirs) if group else []
-                hint = f" (available: {', '.join(options)})" if options else ""
-                return f"unknown option '{option}' for config group '{group or missing}'{hint}"
+                if options:
+                    return unknown_option(option, group, options)
+                return f"unknown option '{option}' for config group '{group or missing}'"
         return text
     return one_line(exc)
 
@@ -120,13 +126,14 @@ def compose_config(overrides: Sequence[str] = (), *, job_name: str = "notebook")
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    from pipeline.config.experiments import normalise_overrides
     from pipeline.config.schemas import register_configs
 
     register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name=job_name):
         try:
-            return compose(config_name=CONFIG_NAME, overrides=list(overrides))
+            return compose(config_name=CONFIG_NAME, overrides=normalise_overrides(overrides))
         except (HydraException, OmegaConfBaseException) as exc:
             raise ValueError(describe_hydra_error(exc)) from None
 

@@ -58,12 +58,16 @@ def test_every_bpe_data_option_composes_and_builds(group):
 
 @pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")))
 def test_every_experiment_composes_builds_and_is_documented(experiment):
-    validate([f"+experiment={experiment}"])
-    text = (CONF_DIR / "experiment" / f"{experiment}.yaml").read_text()
+    from pipeline.config.experiments import declared_sweep
+
+    path = CONF_DIR / "experiment" / f"{experiment}.yaml"
+    # A sweep experiment is a multirun (run alone it is refused: tests/cli/test_hydra_conventions.py).
+    validate([f"+experiment={experiment}"], multirun=bool(declared_sweep(path)))
+    text = path.read_text()
     assert text.startswith("# @package _global_")
     assert f"experiment: {experiment}" in text
     readme = (ROOT / "README.md").read_text()
-    assert f"+experiment={experiment}" in readme
+    assert f"experiment={experiment}" in readme
 
 
 BAD_INPUTS = [
@@ -86,7 +90,7 @@ BAD_INPUTS = [
     (["system=smd", "controller.r=0"], "controller.r must be positive definite"),
     (["system=smd", "controller=lqr", "controller.q=[1,-1]"], "controller.q must be positive semi-definite"),
     (["system=smd", "controller=lqr", "controller.force_limit=0.5"], "force_limit needs a sampled"),
-    (["system=smd", "system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig'"),
+    (["system=smd", "system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under system: "),
     (["system=smd", "system.mass=heavy"], "could not be converted to Float"),
     (["sim.samples=[1"], "malformed override"),
     (["system=smd", "system.zeta=0.1", "system.damping=0.3"], "exactly one of zeta"),
@@ -117,9 +121,11 @@ BAD_INPUTS = [
     # The BPE system sizes its model from the configuration, before assembling it.
     (["system.n_modes=100000"], "bpe model of 200002 states"),
     # '+' adds no keys to a typed schema.
-    (["system=smd", "+system.zetaa=1"], "Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa): '+' adds no keys"),
-    (["+system.patches.pair1.colour=red"], "Key 'colour' not in 'PatchConfig'"),
-    (["system=smd", "+seed=3"], "Key 'seed' not in 'Config'"),
+    (["system=smd", "+system.zetaa=1"], "unknown key system.zetaa (did you mean system.zeta? valid keys under "
+                                        "system: name, mass, stiffness, zeta, damping): '+' adds no keys"),
+    (["+system.patches.pair1.colour=red"],
+     "unknown key system.patches.pair1.colour (valid keys under system.patches.pair1: start, "),
+    (["system=smd", "+seed=3"], "unknown config group or key seed ("),
     # Extreme values (their numpy warnings are dropped: tests/cli/test_bad_input.py).
     (["system=smd", "system.mass=1e308"], "the energy terms of 'mass' overflow float64"),
     (["system=smd", "controller.q=[inf,1]"], "controller.q must hold finite numbers, got [inf, 1.0]"),
@@ -201,7 +207,7 @@ def test_a_run_writes_every_table_and_a_recording(tmp_path):
         (name,) = referenced_files(store, table)
         assert re.fullmatch(r"part-[0-9a-f]{32}\.zstd\.parquet", name) and run_id not in name
     assert row["experiment"] == "fig4_1"
-    assert "+experiment=fig4_1" in list(row["overrides"])
+    assert "experiment=fig4_1" in list(row["overrides"])  # +experiment= is recorded in Hydra's form
     config = json.loads(row["config_json"])
     assert config["system"]["zeta"] == 0.15 and config["controller"]["design"] == "dlqr"
     # The resolved configuration is a column per key, too.
