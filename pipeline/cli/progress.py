@@ -39,7 +39,7 @@ PLAIN_INTERVAL_S = 5.0
 
 
 class RunProgress:
-    """Stage lines of one run (see the module's docstring); :attr:`clock` is handed to
+    """Stage lines of one run (see the module's docstring); the ``clock`` attribute is handed to
     the study layer. :meth:`finish` at the end (also on failure)."""
 
     def __init__(self, *, quiet_s: float | None = None):
