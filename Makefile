@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test lint bench figures dist clean-outputs venv constraints
+.PHONY: run test lint docs bench figures dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,18 @@ $(LINT_STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 
 lint: $(LINT_STAMP)
 	$(BIN)/python -m ruff check .
+
+# The documentation site (Sphinx, MyST pages, numpydoc docstrings, furo) in outputs/docs,
+# every warning an error; the docs extra on top of the runtime install (autodoc imports
+# the modules). The CLI reference is generated from conf/ at build time (docs/_ext).
+DOCS_STAMP := $(VENV)/.installed-docs
+
+$(DOCS_STAMP): pyproject.toml $(RUN_STAMP)
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -q -b html docs outputs/docs
 
 bench: $(TEST_STAMP)
 	$(BIN)/python -m pytest tests/benchmarks -q -s -o python_files='bench_*.py' --benchmark-enable --benchmark-columns=min,mean,rounds $(PYTEST_ARGS)

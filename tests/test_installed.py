@@ -35,7 +35,7 @@ VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["versi
 
 #: What the distributions are built from: the tree as a fresh clone has it.
 SOURCES = ("pyproject.toml", "README.md", "LICENSE", "MANIFEST.in", "Makefile", "conf", "pipeline", "analysis",
-           "tests")
+           "tests", "docs")
 
 
 def _clean_env(**extra: str) -> dict[str, str]:
