@@ -106,7 +106,9 @@ def test_the_sdist_holds_the_configs_tests_notebooks_readme_and_license(installe
     wanted = {p.relative_to(ROOT).as_posix() for d in ("conf", "tests", "analysis/notebooks")
               for p in (ROOT / d).rglob("*") if p.is_file() and p.suffix != ".pyc"
               and not {"__pycache__", ".ipynb_checkpoints", ".hydra"} & set(p.parts)}
-    assert {"README.md", "LICENSE", "pyproject.toml", "conf/config.yaml", "tests/test_installed.py"} <= names
+    assert {"README.md", "LICENSE", "pyproject.toml", "conf/config.yaml", "tests/test_installed.py",
+            "docs/conf.py", "docs/_ext/confref.py"} <= names
+    assert not any(n.startswith(("docs/_build/", "docs/_generated/", "docs/_autosummary/")) for n in names)
     assert any(n.startswith("analysis/notebooks/") and n.endswith(".ipynb") for n in names)
     assert wanted <= names, sorted(wanted - names)
 
