@@ -50,7 +50,8 @@ lint: $(LINT_STAMP)
 
 # The documentation site (Sphinx, MyST pages, numpydoc docstrings, furo) in outputs/docs,
 # every warning an error; the docs extra on top of the runtime install (autodoc imports
-# the modules). The CLI reference is generated from conf/ at build time (docs/_ext).
+# the modules). The CLI reference is generated from conf/ at build time (docs/_ext); the
+# API pages' stubs are made afresh each time (a module no longer listed leaves none behind).
 DOCS_STAMP := $(VENV)/.installed-docs
 
 $(DOCS_STAMP): pyproject.toml $(RUN_STAMP)
@@ -58,6 +59,7 @@ $(DOCS_STAMP): pyproject.toml $(RUN_STAMP)
 	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
+	rm -rf docs/_autosummary
 	$(BIN)/python -m sphinx -W --keep-going -q -b html docs outputs/docs
 
 bench: $(TEST_STAMP)
