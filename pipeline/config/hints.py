@@ -76,7 +76,7 @@ def describe_key_error(exc: BaseException, *, dirs: Sequence[Path] = ()) -> str 
 
 def describe_unknown_keys(cfg: Any, message: str, *, dirs: Sequence[Path] = ()) -> str:
     """``message`` (``Key 'zetaa' not in 'SMDSystemConfig' (key system.zetaa)``, as
-    :func:`pipeline.cli.config.unknown_keys` words an added key) reworded with the valid
+    :func:`pipeline.config.schemas.unknown_keys` words an added key) reworded with the valid
     keys of its node in the composed ``cfg``."""
     from omegaconf import DictConfig, OmegaConf
 

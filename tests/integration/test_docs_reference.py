@@ -50,7 +50,8 @@ def test_every_group_option_and_experiment_is_listed(confref):
     assert experiments
     for name, path in experiments.items():
         sweep = bool(confref.swept_params(path))
-        assert (f"python -m pipeline -m +experiment={name}`" in table) == sweep
+        # conf/config.yaml lists the experiment group, so the plain form (experiment=NAME).
+        assert (f"python -m pipeline -m experiment={name}`" in table) == sweep
         assert f"### `{name}`{' (sweep)' if sweep else ''}\n" in sections
     assert any(confref.swept_params(path) for path in experiments.values())
 
