@@ -1,0 +1,313 @@
+"""Structures from matrices (``system=matrices``, :mod:`pipeline.systems.matrices`),
+issue 27 item 1 and its acceptance: a chain written to ``.npz``, ``.mat`` and ``.mtx``
+gives the chain's totals; modal and Rayleigh damping give what the equivalent explicit
+``C`` gives; the modal reduction keeps the retained modes' energies and reports the
+dropped energy as a hand computation says.
+
+Every model here is built by hand from its parameters (the chain's M, K, C, B from its
+element lists), independently of the plug-ins.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+import scipy.linalg
+import scipy.sparse
+
+from analysis.loaders import load_runs
+from pipeline.api import run_study
+from pipeline.core.primitives import Kind
+from tests.conftest import run_cli
+
+#: Largest accepted difference of a role's totals, relative to the initial energy [-].
+TOLERANCE = 1e-10
+
+#: Short grids: the sampled loop's period stays 0.01 s.
+GRID = ["sim.horizon=4", "sim.samples=401"]
+
+#: Chains of the acceptance (the parameters of conf/system/chain.yaml's keys): uneven
+#: masses and dampers with two actuators, and a uniform chain with element damping from
+#: zeta, an end spring and damper and one actuator at the middle.
+CHAINS = {
+    "three_masses": dict(masses=[1.0, 2.0, 0.5], stiffnesses=[2.0, 1.0, 1.5], dampings=[0.4, 0.3, 0.5],
+                         end_stiffness=0.0, end_damping=0.0, actuators=[1, 3]),
+    "five_masses": dict(masses=[1.0] * 5, stiffnesses=[1.0] * 5, zeta=0.3, end_stiffness=0.5,
+                        end_damping=0.2, actuators=[3]),
+}
+
+
+def _chain_matrices(chain: dict) -> dict[str, np.ndarray]:
+    """The chain's M, K, C, B by hand from its elements (element i joins mass i to i - 1)."""
+    m = np.asarray(chain["masses"], dtype=float)
+    k = np.asarray(chain["stiffnesses"], dtype=float)
+    if "zeta" in chain:
+        c = 2.0 * chain["zeta"] * np.sqrt(k / m) * m
+    else:
+        c = np.asarray(chain["dampings"], dtype=float)
+    n = m.size
+
+    def assemble(values: np.ndarray, end: float) -> np.ndarray:
+        out = np.zeros((n, n))
+        for i, value in enumerate(values):
+            out[i, i] += value
+            if i > 0:
+                out[i - 1, i - 1] += value
+                out[i, i - 1] -= value
+                out[i - 1, i] -= value
+        out[-1, -1] += end
+        return out
+
+    b = np.zeros((n, len(chain["actuators"])))
+    for j, mass_no in enumerate(chain["actuators"]):
+        b[mass_no - 1, j] = 1.0
+    return {"M": np.diag(m), "K": assemble(k, chain["end_stiffness"]),
+            "C": assemble(c, chain["end_damping"]), "B": b}
+
+
+def _list(values) -> str:
+    return "[" + ",".join(repr(float(v)) for v in values) + "]"
+
+
+def _chain_overrides(chain: dict) -> list[str]:
+    out = ["system=chain", f"system.masses={_list(chain['masses'])}",
+           f"system.stiffnesses={_list(chain['stiffnesses'])}",
+           f"system.end_stiffness={chain['end_stiffness']}", f"system.end_damping={chain['end_damping']}",
+           f"system.actuators=[{','.join(str(a) for a in chain['actuators'])}]"]
+    if "zeta" in chain:
+        out.append(f"system.zeta={chain['zeta']}")
+    else:
+        out += ["system.zeta=null", f"system.dampings={_list(chain['dampings'])}"]
+    return out
+
+
+def _role_totals(out) -> dict[str, np.ndarray]:
+    """Per role (storage, dissipator, source): the sums of the totals' energies."""
+    totals = out.totals
+    columns = ["energy_end_J", "energy_total_J", "energy_simpson_J"]
+    return {kind.value: totals.loc[totals["kind"] == kind.value, columns].to_numpy(dtype=float).sum(axis=0)
+            for kind in (Kind.STORAGE, Kind.DISSIPATOR, Kind.SOURCE)}
+
+
+def _assert_same_roles(got, want, *, scale: float) -> None:
+    a, b = _role_totals(got), _role_totals(want)
+    for role in a:
+        err = np.abs(a[role] - b[role]).max() / scale
+        assert err <= TOLERANCE, f"{role}: totals differ by {err:.3g} of the initial energy ({a[role]} vs {b[role]})"
+
+
+def _matrices(path, *extra: str, x0=None, design: str = "dlqr"):
+    ic = ["ic.mode=null", f"ic.x0={_list(x0)}"] if x0 is not None else []
+    return run_study(["system=matrices", f"system.file={path}", f"controller={design}", *GRID, *ic, *extra])
+
+
+def _x0(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-0.1, 0.1, size=2 * n)
+
+
+# --------------------------------------------------------------------- the chain
+@pytest.mark.parametrize("name", sorted(CHAINS))
+@pytest.mark.parametrize("form", ["npz", "mat"])
+def test_a_chain_from_its_matrices_gives_the_chains_totals(name, form, tmp_path):
+    chain = CHAINS[name]
+    mats = _chain_matrices(chain)
+    n = mats["M"].shape[0]
+    path = tmp_path / f"chain.{form}"
+    if form == "npz":
+        np.savez(path, **mats)
+    else:
+        scipy.io.savemat(path, mats)
+    x0 = _x0(n)
+    want = run_study([*_chain_overrides(chain), "controller=dlqr", *GRID, "ic=chain_mass", "ic.mass=null",
+                      f"ic.x0={_list(x0)}"])
+    got = _matrices(path, x0=x0)
+    scale = want.result.ledger.initial_energy_J
+    assert got.runs["initial_energy_J"][0] == pytest.approx(scale, rel=1e-12)
+    _assert_same_roles(got, want, scale=scale)
+    # The same states (the chain's names: DOFs named 1..n) and the same trajectory.
+    assert got.result.study.model.state_names == want.result.study.model.state_names
+    states = got.result.trajectory.z[:, :2 * n]
+    assert np.abs(states - want.result.trajectory.z[:, :2 * n]).max() <= 1e-10 * np.abs(states).max()
+    assert [*got.totals["primitive"]] == ["kinetic_energy", "strain_energy", "damping",
+                                          *(f"force_{j + 1}" for j in range(len(chain["actuators"])))]
+    assert got.status == "ok" and got.runs["damping_form"][0] == "matrix"
+    assert got.runs["n_dof"][0] == n and len(got.runs["model_sha256"][0]) == 64
+
+
+def test_names_from_the_file_or_the_config_name_states_inputs_and_sources(tmp_path):
+    mats = _chain_matrices(CHAINS["three_masses"])
+    np.savez(tmp_path / "named.npz", **mats, dof_names=np.array(["base", "mid", "top"]),
+             input_names=np.array(["low", "high"]))
+    scipy.io.savemat(tmp_path / "named.mat", {**mats, "dof_names": np.array(["base", "mid", "top"], dtype=object),
+                                              "input_names": np.array(["low", "high"], dtype=object)})
+    for path in (tmp_path / "named.npz", tmp_path / "named.mat"):
+        model = _matrices(path, "controller.r=2.0").result.study.model
+        assert model.state_names == ("position_base_m", "position_mid_m", "position_top_m",
+                                     "velocity_base_m_per_s", "velocity_mid_m_per_s", "velocity_top_m_per_s")
+        assert model.input_names == ("force_low_N", "force_high_N")
+        assert [p.name for p in model.primitives][-2:] == ["force_low", "force_high"]
+    model = _matrices(tmp_path / "named.npz", "system.input_names=[a,b]").result.study.model
+    assert model.input_names == ("force_a_N", "force_b_N")
+
+
+# --------------------------------------------------------------------- damping forms
+def _structure(n: int = 4, inputs: int = 2, seed: int = 3) -> dict[str, np.ndarray]:
+    """A full (not diagonal) positive definite M and K, and a random B."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, n))
+    mass = a @ a.T + n * np.eye(n)
+    b = rng.normal(size=(n, n))
+    stiffness = 5.0 * (b @ b.T + np.eye(n))
+    return {"M": mass, "K": stiffness, "B": rng.normal(size=(n, inputs))}
+
+
+def _modes(mats):
+    omega_sq, phi = scipy.linalg.eigh(mats["K"], mats["M"])
+    return omega_sq, phi
+
+
+@pytest.mark.parametrize("zeta", [[0.02, 0.05, 0.1, 0.2], [0.05]], ids=["per_mode", "one_value"])
+def test_modal_damping_gives_what_the_equivalent_explicit_c_gives(zeta, tmp_path):
+    mats = _structure()
+    omega_sq, phi = _modes(mats)
+    ratios = np.resize(np.asarray(zeta), omega_sq.size)
+    # C with Phi^T C Phi = diag(2 zeta omega): C = Phi^-T diag Phi^-1, Phi^-1 = Phi^T M.
+    inv = np.linalg.inv(phi)
+    explicit = inv.T @ np.diag(2.0 * ratios * np.sqrt(omega_sq)) @ inv
+    np.savez(tmp_path / "bare.npz", **mats)
+    np.savez(tmp_path / "damped.npz", **mats, C=0.5 * (explicit + explicit.T))
+    x0 = _x0(4, seed=1)
+    modal = _matrices(tmp_path / "bare.npz", f"system.zeta={_list(zeta)}", x0=x0)
+    want = _matrices(tmp_path / "damped.npz", x0=x0)
+    scale = want.result.ledger.initial_energy_J
+    _assert_same_roles(modal, want, scale=scale)
+    totals = modal.totals.set_index("primitive")
+    names = [f"{kind}_mode_{j}" for j in range(1, 5) for kind in ("kinetic", "strain", "damping")]
+    assert set(names) <= set(totals.index)
+    # The whole model's terms are reported too, as the sums of the modes' (aggregates).
+    explicit_totals = want.totals.set_index("primitive")
+    for whole, kind in (("kinetic_energy", "kinetic"), ("strain_energy", "strain"), ("damping", "damping")):
+        assert totals.loc[whole, "kind"] == "aggregate"
+        per_mode = totals.loc[[f"{kind}_mode_{j}" for j in range(1, 5)], "energy_end_J"].sum()
+        assert abs(totals.loc[whole, "energy_end_J"] - per_mode) <= TOLERANCE * scale
+        assert abs(totals.loc[whole, "energy_end_J"] - explicit_totals.loc[whole, "energy_end_J"]) <= TOLERANCE * scale
+    # Mode j's damping, by hand: the time integral of 2 zeta_j omega_j qdot_j^2.
+    ledger = modal.result.ledger
+    t = modal.result.trajectory.time_s
+    qdot = (phi.T @ mats["M"] @ modal.result.trajectory.z[:, 4:8].T)  # (modes, N)
+    for j in range(4):
+        hand = np.trapezoid(2 * ratios[j] * np.sqrt(omega_sq[j]) * qdot[j] ** 2, t)
+        channel = ledger.energy_J[-1, ledger.names.index(f"damping_mode_{j + 1}")]
+        assert abs(hand - channel) <= 1e-4 * scale  # the trapezoid's own error on 401 samples
+    assert modal.runs["damping_form"][0] == "modal"
+    assert modal.runs["modal_damping_ratios"][0].tolist() == pytest.approx(ratios.tolist())
+
+
+def test_rayleigh_damping_gives_what_alpha_m_plus_beta_k_explicit_gives(tmp_path):
+    mats = _structure(n=5, inputs=1, seed=7)
+    alpha, beta = 0.08, 0.004
+    np.savez(tmp_path / "bare.npz", **mats)
+    np.savez(tmp_path / "damped.npz", **mats, C=alpha * mats["M"] + beta * mats["K"])
+    x0 = _x0(5, seed=2)
+    got = _matrices(tmp_path / "bare.npz", f"system.rayleigh=[{alpha},{beta}]", x0=x0)
+    want = _matrices(tmp_path / "damped.npz", x0=x0)
+    _assert_same_roles(got, want, scale=want.result.ledger.initial_energy_J)
+    assert got.runs["rayleigh_alpha_per_s"][0] == alpha and got.runs["rayleigh_beta_s"][0] == beta
+
+
+# --------------------------------------------------------------------- reduction
+def test_reduction_keeps_the_retained_modes_energies_when_x0_lies_in_them(tmp_path):
+    mats = _structure(n=6, inputs=1, seed=11)
+    omega_sq, phi = _modes(mats)
+    np.savez(tmp_path / "model.npz", **mats)
+    r = 3
+    rng = np.random.default_rng(5)
+    q0, qdot0 = rng.normal(size=r), rng.normal(size=r)
+    x0 = 0.05 * np.concatenate([phi[:, :r] @ q0, phi[:, :r] @ qdot0])
+    zeta = [0.01, 0.03, 0.05, 0.07, 0.09, 0.11]
+    # No controller: modal damping keeps the modes apart, so the full model's retained
+    # modes do exactly what the reduced model's modes do.
+    full = _matrices(tmp_path / "model.npz", f"system.zeta={_list(zeta)}", x0=x0, design="none")
+    reduced = _matrices(tmp_path / "model.npz", f"system.zeta={_list(zeta)}", f"system.n_modes={r}",
+                        x0=x0, design="none")
+    scale = full.result.ledger.initial_energy_J
+    assert reduced.result.ledger.initial_energy_J == pytest.approx(scale, rel=1e-12)
+    a, b = full.totals.set_index("primitive"), reduced.totals.set_index("primitive")
+    kept = [f"{kind}_mode_{j}" for j in range(1, r + 1) for kind in ("kinetic", "strain", "damping")]
+    assert set(b.index) == {*kept, "kinetic_energy", "strain_energy", "damping"}
+    for name in kept:
+        for column in ("energy_end_J", "energy_total_J"):
+            assert abs(a.loc[name, column] - b.loc[name, column]) <= TOLERANCE * scale, (name, column)
+    for name in (f"{kind}_mode_{j}" for j in range(r + 1, 7) for kind in ("kinetic", "strain", "damping")):
+        assert abs(a.loc[name, "energy_total_J"]) <= TOLERANCE * scale  # nothing in the dropped modes
+    runs = reduced.runs
+    assert abs(runs["dropped_initial_energy_J"][0]) <= 1e-12 * scale
+    assert runs["n_modes_retained"][0] == r
+    assert reduced.result.study.model.state_names[0] == "modal_coordinate_1_m_sqrt_kg"
+
+
+@pytest.mark.parametrize("damping", ["system.rayleigh=[0.05,0.002]", "system.zeta=0.04"])
+def test_reduction_reports_the_dropped_energy_of_the_initial_state(damping, tmp_path):
+    mats = _structure(n=6, inputs=2, seed=13)
+    omega_sq, phi = _modes(mats)
+    np.savez(tmp_path / "model.npz", **mats)
+    r = 2
+    x0 = _x0(6, seed=9)
+    out = _matrices(tmp_path / "model.npz", damping, f"system.n_modes={r}", x0=x0)
+    m, k = mats["M"], mats["K"]
+
+    def energy(x, v):
+        return 0.5 * v @ m @ v + 0.5 * x @ k @ x
+
+    # By hand, in physical coordinates: project on the retained modes, x_r = Phi_r Phi_r^T M x.
+    project = phi[:, :r] @ phi[:, :r].T @ m
+    x, v = x0[:6], x0[6:]
+    whole, kept = energy(x, v), energy(project @ x, project @ v)
+    runs = out.runs
+    assert runs["dropped_initial_energy_J"][0] == pytest.approx(whole - kept, rel=1e-9)
+    assert runs["dropped_initial_energy_fraction"][0] == pytest.approx((whole - kept) / whole, rel=1e-9)
+    assert out.result.ledger.initial_energy_J == pytest.approx(kept, rel=1e-10)
+    assert "note: modal reduction to 2 of 6 modes dropped" in out.status_detail
+    assert out.status == "ok"
+    # The reduced model's states are the retained modes' coordinates of x0.
+    q0 = phi[:, :r].T @ m @ x
+    assert out.result.study.x0[:r] == pytest.approx(q0, rel=1e-10)
+
+
+# --------------------------------------------------------------------- MatrixMarket
+def test_matrix_market_files_give_what_the_npz_gives(tmp_path):
+    mats = _chain_matrices(CHAINS["five_masses"])
+    np.savez(tmp_path / "model.npz", **mats)
+    folder = tmp_path / "mtx"
+    folder.mkdir()
+    for key, value in mats.items():
+        # Sparse (coordinate) for the square matrices, as finite-element codes export them.
+        scipy.io.mmwrite(folder / f"{key}.mtx", scipy.sparse.coo_matrix(value) if key != "B" else value)
+    x0 = _x0(5, seed=4)
+    want = _matrices(tmp_path / "model.npz", x0=x0)
+    by_folder = _matrices(folder, x0=x0)
+    mapping = ",".join(f"{key}:{folder / f'{key}.mtx'}" for key in mats)
+    by_mapping = _matrices(f"{{{mapping}}}", x0=x0)
+    scale = want.result.ledger.initial_energy_J
+    for got in (by_folder, by_mapping):
+        _assert_same_roles(got, want, scale=scale)
+        assert got.runs["model_sha256"][0] == want.runs["model_sha256"][0]
+
+
+# --------------------------------------------------------------------- the command line
+def test_the_command_line_runs_a_model_file_and_stores_it(tmp_path):
+    mats = _chain_matrices(CHAINS["three_masses"])
+    np.savez(tmp_path / "model.npz", **mats)
+    root = tmp_path / "store"
+    proc = run_cli(["system=matrices", f"system.file={tmp_path / 'model.npz'}", "system.n_modes=2",
+                    "sim.horizon=2", "sim.samples=201", f"store.root={root}",
+                    f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr
+    runs = load_runs(root)
+    assert len(runs) == 1 and runs["system"][0] == "matrices"
+    assert runs["model_file"][0] == str(tmp_path / "model.npz") and runs["n_modes_retained"][0] == 2
+    # The default ic (matrices_mode) lies in mode 1: nothing dropped.
+    assert abs(runs["dropped_initial_energy_J"][0]) <= 1e-12 * runs["initial_energy_J"][0]
