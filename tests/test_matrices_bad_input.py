@@ -194,4 +194,4 @@ def test_bad_settings_are_named(extra, words, tmp_path, capsys):
 
 def test_no_file_is_refused(tmp_path, capsys):
     err = _refused(["system.zeta=0.1"], tmp_path=tmp_path, capsys=capsys)
-    assert "system.file" in err, err
+    assert "system.file must name the model" in err, err

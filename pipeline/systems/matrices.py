@@ -139,7 +139,7 @@ def _source(file: Any) -> tuple[str, dict[str, Path]]:
                 raise ModelError(f"system.file.{key} must be a path to an .mtx file, got {value!r}")
             paths[key] = Path(value)
         return "mtx", paths
-    if file is None or not isinstance(file, (str, os.PathLike)) or not str(file):
+    if file is None or str(file) in ("", "???") or not isinstance(file, (str, os.PathLike)):
         raise ModelError("system.file must name the model: an .npz or .mat file, a folder of .mtx files, "
                          f"or {{M: m.mtx, K: k.mtx, B: b.mtx}}; got {file!r}")
     path = Path(file)
