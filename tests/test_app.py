@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import shutil
@@ -30,6 +31,23 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
+@functools.cache
+def _matrices_file() -> str:
+    """A small model file for ``system=matrices`` (which has no default file: conf/
+    holds no binaries), written once per session."""
+    import tempfile
+
+    import numpy as np
+
+    path = Path(tempfile.mkdtemp(prefix="energyflow-matrices-")) / "model.npz"
+    np.savez(path, M=np.eye(2), K=np.array([[2.0, -1.0], [-1.0, 1.0]]), B=np.array([[1.0], [0.0]]))
+    return str(path)
+
+
+#: What a system needs beside its option to build (a file it cannot ship).
+SYSTEM_NEEDS = {"matrices": lambda: [f"system.file={_matrices_file()}", "system.zeta=0.05"]}
+
+
 def system_for(group: str, option: str) -> list[str]:
     """Options that only fit one system say so by their name (smd_*, bpe_*, chain_*)."""
     from pipeline.systems import registry
@@ -38,7 +56,8 @@ def system_for(group: str, option: str) -> list[str]:
         return ["system=smd"]
     for system in registry():
         if option == system or option.startswith(f"{system}_"):
-            return [f"system={system}"] if group != "system" else []
+            needs = SYSTEM_NEEDS.get(system, list)()
+            return [f"system={system}", *needs] if group != "system" else needs
     return []
 
 
@@ -269,7 +288,7 @@ def test_help_lists_the_projects_groups_and_experiments_not_internal_schemas(cap
     text = capsys.readouterr().out
     from pipeline.control.designs import registry
 
-    assert "system: bpe, chain, smd" in text
+    assert "system: bpe, chain, matrices, smd" in text
     # Every registered design (and auto, the system's choice), whoever added it.
     assert f"controller: {', '.join(sorted(['auto', *registry()]))}" in text
     assert "_schema" not in text

@@ -309,5 +309,5 @@ def test_the_command_line_runs_a_model_file_and_stores_it(tmp_path):
     runs = load_runs(root)
     assert len(runs) == 1 and runs["system"][0] == "matrices"
     assert runs["model_file"][0] == str(tmp_path / "model.npz") and runs["n_modes_retained"][0] == 2
-    # The default ic (matrices_mode) lies in mode 1: nothing dropped.
+    # The default ic (matrices) lies in mode 1: nothing dropped.
     assert abs(runs["dropped_initial_energy_J"][0]) <= 1e-12 * runs["initial_energy_J"][0]

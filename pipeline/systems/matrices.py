@@ -31,7 +31,7 @@ velocity ``B[:, j]^T v``). With modal damping the balance runs per mode instead:
 (dissipator, 2 zeta_j omega_j qdot_j^2), and the whole-model ``kinetic_energy``,
 ``strain_energy`` and ``damping`` are their sums (aggregates, outside the balance).
 
-Initial conditions (:class:`MatricesInitialConfig`, ``conf/ic/matrices*.yaml``): ``x0``,
+Initial conditions (:class:`MatricesInitialConfig`, ``conf/ic/matrices.yaml``): ``x0``,
 the whole physical state (2 n_dof values, ``[x; v]``), or ``mode`` with ``amplitude``
 (the undamped mode shape scaled so that its largest displacement is ``amplitude``,
 released at rest). With reduction ``x0`` is projected on the retained modes and the
@@ -114,7 +114,7 @@ class MatricesInitialConfig:
 
 
 IC_CHOICES = ("mode", "x0")
-IC_OPTION_CHOICES = {"matrices_mode": "mode"}
+IC_OPTION_CHOICES = {"matrices": "mode"}
 
 
 class DampingForm(str, enum.Enum):
@@ -622,7 +622,7 @@ def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
     given = [key for key in IC_CHOICES if ic.get(key) is not None]
     if not given:
         raise SimulationError(f"ic {ic.get('name')!r}: give ic.x0 (the whole state, {2 * n} values "
-                              f"[x m, v m/s]) or ic.mode with ic.amplitude [m] (ic=matrices_mode)")
+                              f"[x m, v m/s]) or ic.mode with ic.amplitude [m] (ic=matrices)")
     if len(given) > 1:
         raise SimulationError("ic: give only one of mode and x0 (set the other to null, e.g. ic.mode=null)")
     if given[0] == "x0":
