@@ -311,3 +311,39 @@ def test_the_command_line_runs_a_model_file_and_stores_it(tmp_path):
     assert runs["model_file"][0] == str(tmp_path / "model.npz") and runs["n_modes_retained"][0] == 2
     # The default ic (matrices) lies in mode 1: nothing dropped.
     assert abs(runs["dropped_initial_energy_J"][0]) <= 1e-12 * runs["initial_energy_J"][0]
+
+
+# --------------------------------------------------------------------- sizes, disturbances
+@pytest.mark.parametrize("form", ["npz", "npz_compressed", "mat", "mtx"])
+def test_the_size_guard_reads_the_sizes_from_the_headers(form, tmp_path):
+    from pipeline.systems.matrices import SYSTEM
+
+    mats = _structure(n=5, inputs=2)
+    if form.startswith("npz"):
+        path = tmp_path / "model.npz"
+        (np.savez_compressed if form == "npz_compressed" else np.savez)(path, **mats)
+    elif form == "mat":
+        path = tmp_path / "model.mat"
+        scipy.io.savemat(path, {**mats, "M": scipy.sparse.csc_matrix(mats["M"])})
+    else:
+        path = tmp_path / "mtx"
+        path.mkdir()
+        for key, value in mats.items():
+            scipy.io.mmwrite(path / f"{key}.mtx", value)
+    hint = SYSTEM.size_hint({"system": {"file": str(path), "zeta": None, "n_modes": None}})
+    assert (hint["states"], hint["inputs"], hint["channels"]) == (10, 2, 5)
+    hint = SYSTEM.size_hint({"system": {"file": str(path), "zeta": 0.1, "n_modes": 3}})
+    assert (hint["states"], hint["inputs"], hint["channels"]) == (6, 2, 3 * 3 + 3 + 2)
+    assert SYSTEM.size_hint({"system": {"file": str(tmp_path / "none.npz")}}) is None
+
+
+def test_white_noise_on_a_dof_gives_the_chains_mean_powers(tmp_path):
+    chain = CHAINS["three_masses"]
+    np.savez(tmp_path / "chain.npz", **_chain_matrices(chain))
+    noise = ["disturbance=white_noise", "disturbance.s0_N2_s_per_rad=0.002"]
+    want = run_study([*_chain_overrides(chain), "controller=dlqr", *GRID, *noise, "disturbance.inputs=[mass_2]"])
+    got = run_study(["system=matrices", f"system.file={tmp_path / 'chain.npz'}", "controller=dlqr", *GRID,
+                     *noise, "disturbance.inputs=[dof_2]"])
+    for column in ("injected_power_W", "dissipated_mean_power_W", "source_mean_power_W"):
+        a, b = got.runs[column][0], want.runs[column][0]
+        assert abs(a - b) <= 1e-10 * abs(want.runs["injected_power_W"][0]), (column, a, b)

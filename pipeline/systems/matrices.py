@@ -243,7 +243,9 @@ def _header_shapes(file: Any) -> dict[str, tuple[int, ...]] | None:
                 for key in ("M", "B"):
                     with archive.open(f"{key}.npy") as fh:
                         version = np.lib.format.read_magic(fh)
-                        shape, _, _ = np.lib.format._read_array_header(fh, version)  # noqa: SLF001
+                        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                       else np.lib.format.read_array_header_2_0)
+                        shape, _, _ = read_header(fh)
                         shapes[key] = tuple(int(s) for s in shape)
         else:
             import scipy.io
