@@ -95,7 +95,9 @@ def _role_totals(out) -> dict[str, np.ndarray]:
 def _assert_same_roles(got, want, *, scale: float) -> None:
     a, b = _role_totals(got), _role_totals(want)
     for role in a:
-        err = np.abs(a[role] - b[role]).max() / scale
+        # A loop that is not asymptotically stable has no whole-transient total (NaN).
+        assert np.array_equal(np.isnan(a[role]), np.isnan(b[role])), (role, a[role], b[role])
+        err = np.nanmax(np.abs(a[role] - b[role])) / scale
         assert err <= TOLERANCE, f"{role}: totals differ by {err:.3g} of the initial energy ({a[role]} vs {b[role]})"
 
 
@@ -347,3 +349,115 @@ def test_white_noise_on_a_dof_gives_the_chains_mean_powers(tmp_path):
     for column in ("injected_power_W", "dissipated_mean_power_W", "source_mean_power_W"):
         a, b = got.runs[column][0], want.runs[column][0]
         assert abs(a - b) <= 1e-10 * abs(want.runs["injected_power_W"][0]), (column, a, b)
+
+
+# --------------------------------------------------------------------- piezoelectric patches
+def _piezo_structure() -> dict[str, np.ndarray]:
+    """Three DOFs, one force input and two patches (coupling [N/V], capacitance [F])."""
+    mats = _structure(n=3, inputs=1, seed=21)
+    mats["Theta"] = np.array([[0.8, 0.0], [-0.3, 0.5], [0.1, -0.6]])
+    mats["Cp"] = np.array([0.2, 0.4])
+    return mats
+
+
+def _hand_piezo_a(mats, *, zeta_c: np.ndarray, r1: float, r2: float, l2: float) -> np.ndarray:
+    """The state matrix by hand, states [x; v; V_1; V_2; i_2]: patch 1 shunted by R, patch 2
+    by R-L in series: M x'' + C x' + K x = Theta V, Cp V' = -Theta^T v - (V/R or i)."""
+    m, k, th, cp = mats["M"], mats["K"], mats["Theta"], mats["Cp"]
+    minv = np.linalg.inv(m)
+    a = np.zeros((9, 9))
+    a[:3, 3:6] = np.eye(3)
+    a[3:6, :3] = -minv @ k
+    a[3:6, 3:6] = -minv @ zeta_c
+    a[3:6, 6] = minv @ th[:, 0]
+    a[3:6, 7] = minv @ th[:, 1]
+    a[6, 3:6] = -th[:, 0] / cp[0]
+    a[6, 6] = -1.0 / (r1 * cp[0])
+    a[7, 3:6] = -th[:, 1] / cp[1]
+    a[7, 8] = -1.0 / cp[1]
+    a[8, 7] = 1.0 / l2
+    a[8, 8] = -r2 / l2
+    return a
+
+
+def test_shunted_patches_follow_the_hand_built_equations_and_balance(tmp_path):
+    mats = _piezo_structure()
+    alpha, beta = 0.05, 0.001
+    np.savez(tmp_path / "piezo.npz", **mats)
+    r1, r2, l2 = 3.0, 1.5, 0.8
+    x0 = np.concatenate([_x0(3, seed=6), [0.01, 0.0, 0.0]])
+    out = _matrices(tmp_path / "piezo.npz", f"system.rayleigh=[{alpha},{beta}]",
+                    "system.patch_names=[p1,p2]",
+                    f"system.patches={{p1:{{connection:shunt,r:{r1}}},p2:{{connection:shunt,r:{r2},l:{l2}}}}}",
+                    x0=x0, design="none")
+    model = out.result.study.model
+    want = _hand_piezo_a(mats, zeta_c=alpha * mats["M"] + beta * mats["K"], r1=r1, r2=r2, l2=l2)
+    assert np.abs(model.a - want).max() <= 1e-12 * np.abs(want).max()
+    assert model.state_names[-3:] == ("patch_voltage_p1_V", "patch_voltage_p2_V", "shunt_current_p2_A")
+    t = out.result.trajectory.time_s
+    exact = np.array([scipy.linalg.expm(want * ti) @ x0 for ti in t[::50]])
+    assert np.abs(out.result.trajectory.z[::50, :9] - exact).max() <= 1e-10 * np.abs(x0).max()
+    assert out.status == "ok" and out.result.ledger.max_relative_residual <= 1e-9
+    totals = out.totals.set_index("primitive")
+    for name, kind in (("patch_p1_capacitance", "storage"), ("patch_p1_coupling", "coupling"),
+                       ("patch_p1_shunt_resistor", "dissipator"), ("patch_p2_shunt_inductor", "storage"),
+                       ("patch_p2_shunt_resistor", "dissipator")):
+        assert totals.loc[name, "kind"] == kind
+    # The shunt resistor's energy against the trapezoid of V^2 / R on the samples.
+    volts = out.result.trajectory.z[:, 6]
+    hand = np.trapezoid(volts ** 2 / r1, t)
+    assert totals.loc["patch_p1_shunt_resistor", "energy_end_J"] == pytest.approx(hand, rel=1e-3)
+    assert out.runs["patch_connections"][0].tolist() == ["shunt", "shunt"]
+
+
+def test_an_open_patch_stiffens_the_structure_by_theta_theta_t_over_cp(tmp_path):
+    mats = _piezo_structure()
+    np.savez(tmp_path / "piezo.npz", **mats)
+    out = _matrices(tmp_path / "piezo.npz", "system.zeta=0", "system.patches={1:{connection:open}}",
+                    design="none")
+    th, cp = mats["Theta"][:, 0], mats["Cp"][0]
+    omega_sq = scipy.linalg.eigh(mats["K"] + np.outer(th, th) / cp, mats["M"], eigvals_only=True)
+    poles = np.linalg.eigvals(out.result.study.model.a)
+    assert poles.size == 6  # the open patch adds no state
+    assert np.sort(np.abs(poles.imag))[::2] == pytest.approx(np.sqrt(omega_sq), rel=1e-9)
+    # Under dlqr (Q = I on the six mechanical states) the open patch runs and balances.
+    closed = _matrices(tmp_path / "piezo.npz", "system.zeta=0.02", "system.patches={1:{connection:open}}")
+    assert closed.status == "ok" and closed.result.ledger.max_relative_residual <= 1e-9
+    # Undamped and open: the stored energy stays, traded between the structure and Cp.
+    ledger = out.result.ledger
+    assert ledger.max_relative_residual <= 1e-9
+    stored = ledger.stored_J[:, ledger.storage_names.index("patch_1_capacitance")]
+    assert stored.max() > 1e-6 * ledger.initial_energy_J
+
+
+def test_a_driven_patch_is_a_force_input_along_its_theta(tmp_path):
+    mats = _piezo_structure()
+    np.savez(tmp_path / "piezo.npz", **mats)
+    as_force = {key: mats[key] for key in ("M", "K")}
+    as_force["B"] = np.column_stack([mats["B"], mats["Theta"][:, 1]])
+    np.savez(tmp_path / "force.npz", **as_force)
+    x0 = _x0(3, seed=8)
+    got = _matrices(tmp_path / "piezo.npz", "system.zeta=0.05", "system.patches={2:{connection:driven}}", x0=x0)
+    want = _matrices(tmp_path / "force.npz", "system.zeta=0.05", x0=x0)
+    assert got.result.study.model.input_names == ("force_1_N", "voltage_2_V")
+    _assert_same_roles(got, want, scale=want.result.ledger.initial_energy_J)
+    a, b = got.totals.set_index("primitive"), want.totals.set_index("primitive")
+    assert a.loc["patch_2_source", "energy_end_J"] == pytest.approx(b.loc["force_2", "energy_end_J"], rel=1e-9)
+
+
+def test_patches_in_modal_coordinates_give_what_the_physical_model_gives(tmp_path):
+    mats = _piezo_structure()
+    np.savez(tmp_path / "piezo.npz", **mats)
+    x0 = np.concatenate([_x0(3, seed=12), [0.02, 0.001]])  # patch 2's V and i (patch 1 open: none)
+    patches = "system.patches={1:{connection:open},2:{connection:shunt,r:2.0,l:0.5}}"
+    # No controller: the modal model's dlqr weighs other states (modal coordinates).
+    full = _matrices(tmp_path / "piezo.npz", "system.rayleigh=[0.02,0.002]", patches, x0=x0, design="none")
+    modal = _matrices(tmp_path / "piezo.npz", "system.rayleigh=[0.02,0.002]", patches, "system.n_modes=3",
+                      x0=x0, design="none")
+    assert full.status == "ok" and modal.status == "ok"
+    scale = full.result.ledger.initial_energy_J
+    _assert_same_roles(modal, full, scale=scale)
+    a, b = full.totals.set_index("primitive"), modal.totals.set_index("primitive")
+    for name in ("patch_1_capacitance", "patch_1_coupling", "patch_2_shunt_inductor", "patch_2_shunt_resistor"):
+        assert abs(a.loc[name, "energy_end_J"] - b.loc[name, "energy_end_J"]) <= TOLERANCE * scale, name
+    assert abs(modal.runs["dropped_initial_energy_J"][0]) <= 1e-12 * scale

@@ -195,3 +195,31 @@ def test_bad_settings_are_named(extra, words, tmp_path, capsys):
 def test_no_file_is_refused(tmp_path, capsys):
     err = _refused(["system.zeta=0.1"], tmp_path=tmp_path, capsys=capsys)
     assert "system.file must name the model" in err, err
+
+
+def _piezo(**over) -> dict[str, np.ndarray]:
+    return {**_good(), "Theta": np.array([[0.5], [0.1]]), "Cp": np.array([0.2]), **over}
+
+
+@pytest.mark.parametrize("arrays, extra, words", [
+    ({"Theta": None}, [], "give both Theta"),
+    ({"Cp": np.array([0.2, 0.3])}, [], "Cp must hold one capacitance per column of Theta (1), got 2"),
+    ({"Cp": np.array([-0.2])}, [], "every capacitance Cp must be positive"),
+    ({"Theta": np.ones((3, 1))}, [], "Theta must be n_dof x n_patches (2 rows)"),
+    ({}, ["system.patches={9:{connection:open}}"], "no patch '9' (patches: 1)"),
+    ({}, ["system.patches={1:{connection:closed}}"], "connection must be one of shorted, open, shunt, driven"),
+    ({}, ["system.patches={1:{connection:shunt}}"], "system.patches.1.r must be a positive ohm value"),
+    ({}, ["system.patches={1:{connection:shunt,r:1,l:-1}}"], "system.patches.1.l must be a positive H value"),
+    ({}, ["system.patches={1:{connection:open,r:1}}"], "r and l belong to connection=shunt"),
+    ({}, ["system.patches={1:{connection:open,c:1}}"], "unknown key 'c'"),
+])
+def test_bad_patches_are_named(arrays, extra, words, tmp_path, capsys):
+    mats = {key: value for key, value in _piezo(**arrays).items() if value is not None}
+    err = _refused([_file(tmp_path, **mats), "system.zeta=0.1", *extra], tmp_path=tmp_path, capsys=capsys)
+    assert words in err, err
+
+
+def test_patches_without_theta_in_the_file_are_refused(tmp_path, capsys):
+    err = _refused([_file(tmp_path, **_good()), "system.zeta=0.1", "system.patches={1:{connection:open}}"],
+                   tmp_path=tmp_path, capsys=capsys)
+    assert "holds no Theta and Cp" in err, err

@@ -11,3 +11,5 @@ rayleigh: null       # [alpha 1/s, beta s]: C = alpha M + beta K
 n_modes: null        # keep the lowest n_modes modes (modal coordinates); null: every DOF
 dof_names: null      # one name per DOF (default: the file's dof_names, else 1..n_dof)
 input_names: null    # one name per column of B (default: the file's input_names, else 1..n_inputs)
+patch_names: null    # one name per column of the file's Theta (default: the file's patch_names, else 1..)
+patches: null        # piezo patches (file arrays Theta [N/V], Cp [F]): {name: {connection: shorted|open|shunt|driven, r: ohm, l: H}}

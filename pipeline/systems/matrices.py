@@ -31,12 +31,25 @@ velocity ``B[:, j]^T v``). With modal damping the balance runs per mode instead:
 (dissipator, 2 zeta_j omega_j qdot_j^2), and the whole-model ``kinetic_energy``,
 ``strain_energy`` and ``damping`` are their sums (aggregates, outside the balance).
 
+Piezoelectric patches (optional): the file's ``Theta`` (n_dof x n_patches, [N/V]) and
+``Cp`` (n_patches, [F]): ``M x'' + C x' + K x = B u + Theta V`` and the electrodes' charge
+``Theta^T x + Cp V`` (``K`` is then the short-circuit stiffness). Each patch, by
+``system.patches.<name>.connection``: ``shorted`` (the default, ``V = 0``), ``open`` (no
+current, electrodes uncharged: ``V = -Theta^T x / Cp``, a stiffening, no state), ``shunt`` (a resistor ``r``
+[ohm], or ``r`` and an inductor ``l`` [H] in series, whose current
+``shunt_current_<name>_A`` is a state) or ``driven`` (the voltage is an input,
+``voltage_<name>_V``). Primitives ``patch_<name>_capacitance`` (storage, 1/2 Cp V^2),
+``patch_<name>_coupling`` (coupling, -V Theta^T v: from the structure into the
+electrodes), ``patch_<name>_shunt_resistor``, ``patch_<name>_shunt_inductor`` and, driven,
+``patch_<name>_source`` (V Theta^T v; the ideal source charges Cp with its voltage, so Cp's
+energy is the source's and is not listed).
+
 Initial conditions (:class:`MatricesInitialConfig`, ``conf/ic/matrices.yaml``): ``x0``,
-the whole physical state (2 n_dof values, ``[x; v]``), or ``mode`` with ``amplitude``
-(the undamped mode shape scaled so that its largest displacement is ``amplitude``,
-released at rest). With reduction ``x0`` is projected on the retained modes and the
-energy of the dropped modes is reported (runs ``dropped_initial_energy_J``, a
-``status_detail`` note).
+the whole physical state (2 n_dof values, ``[x; v]``, then optionally the patches'
+electrical states), or ``mode`` with ``amplitude`` (the undamped mode shape scaled so
+that its largest displacement is ``amplitude``, released at rest). With reduction ``x0``
+is projected on the retained modes and the energy of the dropped modes is reported (runs
+``dropped_initial_energy_J``, a ``status_detail`` note).
 
 Bad input is one line (:class:`~pipeline.core.primitives.ModelError` or
 :class:`~pipeline.dynamics.simulate.SimulationError`): a missing, unreadable or
@@ -77,7 +90,7 @@ DEFINITENESS_TOLERANCE = 1e-12
 
 #: The arrays a model file must hold, and the optional ones.
 REQUIRED_ARRAYS = ("M", "K", "B")
-OPTIONAL_ARRAYS = ("C", "dof_names", "input_names")
+OPTIONAL_ARRAYS = ("C", "Theta", "Cp", "dof_names", "input_names", "patch_names")
 
 #: File forms by suffix.
 SUFFIXES = (".npz", ".mat", ".mtx")
@@ -101,6 +114,8 @@ class MatricesSystemConfig:
     n_modes: Optional[int] = None  # keep the lowest n_modes modes (null: all DOFs)
     dof_names: Optional[list[str]] = None  # one per DOF (default: the file's, else 1..n_dof)
     input_names: Optional[list[str]] = None  # one per column of B (default: the file's, else 1..n_inputs)
+    patch_names: Optional[list[str]] = None  # one per column of Theta (default: the file's, else 1..n_patches)
+    patches: Any = None  # {name: {connection: shorted|open|shunt|driven, r: ohm, l: H}}; unlisted: shorted
 
 
 @dataclass
@@ -132,7 +147,7 @@ def _source(file: Any) -> tuple[str, dict[str, Path]]:
     if isinstance(file, Mapping):
         paths = {}
         for key, value in file.items():
-            if key not in ("M", "K", "B", "C"):
+            if key not in ("M", "K", "B", "C", "Theta", "Cp"):
                 raise ModelError(f"system.file: unknown matrix {key!r} (give M, K, B and optionally C, "
                                  f"each an .mtx file)")
             if not isinstance(value, (str, os.PathLike)):
@@ -147,7 +162,7 @@ def _source(file: Any) -> tuple[str, dict[str, Path]]:
         found = {p.stem: p for p in sorted(path.glob("*.mtx"))}
         if not found:
             raise ModelError(f"system.file: folder {path} holds no .mtx files (expected M.mtx, K.mtx, B.mtx)")
-        return "mtx", {key: found[key] for key in ("M", "K", "B", "C") if key in found} or found
+        return "mtx", {key: found[key] for key in ("M", "K", "B", "C", "Theta", "Cp") if key in found} or found
     if not path.exists():
         raise ModelError(f"system.file: no file {path}")
     suffix = path.suffix.lower()
@@ -313,6 +328,46 @@ def _name_list(given: Any, *, from_file: Any, count: int, key: str) -> tuple[str
     return tuple(names)
 
 
+class Connection(str, enum.Enum):
+    """How a piezoelectric patch's electrodes are connected."""
+
+    SHORTED = "shorted"  # V = 0: no electrical state; K is the short-circuit stiffness
+    OPEN = "open"  # no current, uncharged: V = -Theta^T x / Cp, a stiffening (no state)
+    SHUNT = "shunt"  # a resistor R, or R and an inductor L in series, across the electrodes
+    DRIVEN = "driven"  # the voltage is an input (an ideal voltage source)
+
+
+@dataclass(frozen=True)
+class Patch:
+    """One piezoelectric patch: ``M x'' + ... = Theta V``, charge ``Theta^T x + Cp V``.
+
+    Parameters
+    ----------
+    name : str
+    theta : ndarray, shape (n_dof,)
+        Its column of ``Theta`` [N/V] (physical coordinates).
+    capacitance : float
+        ``Cp`` [F], at constant (clamped) strain.
+    connection : Connection
+    resistance, inductance : float or None
+        The shunt's R [ohm] and L [H] (L None: a resistive shunt).
+    """
+
+    name: str
+    theta: np.ndarray
+    capacitance: float
+    connection: Connection
+    resistance: float | None = None
+    inductance: float | None = None
+
+    @property
+    def states(self) -> int:
+        """Electrical states: the voltage (shunt), and the shunt's current (R-L)."""
+        if self.connection in (Connection.SHORTED, Connection.OPEN, Connection.DRIVEN):
+            return 0
+        return 2 if self.inductance is not None else 1
+
+
 @dataclass(frozen=True)
 class MatricesSpec:
     """A validated matrix model, in physical coordinates, and how it is to be run.
@@ -337,6 +392,8 @@ class MatricesSpec:
     dof_names, input_names : tuple of str
     where : str
         The file read.
+    patches : tuple of Patch
+        The piezoelectric patches of ``Theta`` and ``Cp`` (empty without them).
     digest : str
         SHA-256 of the model's arrays (M, K, B, C as read, float64 C order).
     """
@@ -355,6 +412,11 @@ class MatricesSpec:
     input_names: tuple[str, ...]
     where: str
     digest: str
+    patches: tuple[Patch, ...] = ()
+
+    @property
+    def electrical_states(self) -> int:
+        return sum(p.states for p in self.patches)
 
     @property
     def n_dof(self) -> int:
@@ -383,7 +445,8 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     """
     arrays, where = read_model_file(sys_cfg.get("file"))
     label = f"system.file {where}"
-    mats = {key: _dense(arrays[key], key=key, where=where) for key in ("M", "K", "B", "C") if key in arrays}
+    mats = {key: _dense(arrays[key], key=key, where=where)
+            for key in ("M", "K", "B", "C", "Theta", "Cp") if key in arrays}
     m_raw = mats["M"]
     if m_raw.ndim != 2 or m_raw.shape[0] != m_raw.shape[1] or m_raw.shape[0] == 0:
         raise ModelError(f"{label}: M must be a square n_dof x n_dof matrix, got shape {m_raw.shape}")
@@ -401,7 +464,7 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     _definite(mass, key="M", label=label, strict=True)
     _definite(stiffness, key="K", label=label, strict=False)
     digest = hashlib.sha256()
-    for key in ("M", "K", "B", "C"):
+    for key in ("M", "K", "B", "C", "Theta", "Cp"):
         if key in mats:
             digest.update(key.encode())
             digest.update(np.ascontiguousarray(mats[key], dtype=float).tobytes())
@@ -459,18 +522,86 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     dof_names = _name_list(sys_cfg.get("dof_names"), from_file=arrays.get("dof_names"), count=n, key="dof_names")
     input_names = _name_list(sys_cfg.get("input_names"), from_file=arrays.get("input_names"),
                              count=b.shape[1], key="input_names")
+    patches = _patches(mats, arrays=arrays, sys_cfg=sys_cfg, n=n, label=label)
     return MatricesSpec(mass=mass, stiffness=stiffness, damping=damping, influence=b, damping_form=form,
                         zeta=zeta, rayleigh=rayleigh, omega_sq=omega_sq, modes=modes, n_modes=n_modes,
-                        dof_names=dof_names, input_names=input_names, where=where, digest=digest.hexdigest())
+                        dof_names=dof_names, input_names=input_names, where=where, digest=digest.hexdigest(),
+                        patches=patches)
+
+
+def _patches(mats: Mapping[str, np.ndarray], *, arrays: Mapping[str, Any], sys_cfg: Mapping[str, Any], n: int,
+             label: str) -> tuple[Patch, ...]:
+    """The piezoelectric patches of the file's ``Theta`` and ``Cp`` and how each is connected."""
+    config = sys_cfg.get("patches") or {}
+    if "Theta" not in mats and "Cp" not in mats:
+        if config:
+            raise ModelError(f"system.patches: {label} holds no Theta and Cp (the patches' coupling and capacitance)")
+        return ()
+    if "Theta" not in mats or "Cp" not in mats:
+        raise ModelError(f"{label}: give both Theta (n_dof x n_patches) [N/V] and Cp (n_patches) [F], "
+                         f"got only {'Theta' if 'Theta' in mats else 'Cp'}")
+    theta = mats["Theta"]
+    if theta.ndim == 1 and theta.shape[0] == n:
+        theta = theta[:, None]
+    if theta.ndim != 2 or theta.shape[0] != n:
+        raise ModelError(f"{label}: Theta must be n_dof x n_patches ({n} rows), got shape {theta.shape}")
+    cp = mats["Cp"].ravel()
+    if cp.size != theta.shape[1]:
+        raise ModelError(f"{label}: Cp must hold one capacitance per column of Theta ({theta.shape[1]}), got {cp.size}")
+    if np.any(cp <= 0):
+        raise ModelError(f"{label}: every capacitance Cp must be positive [F], got {cp.tolist()}")
+    names = _name_list(sys_cfg.get("patch_names"), from_file=arrays.get("patch_names"), count=cp.size,
+                       key="patch_names")
+    if not isinstance(config, Mapping):
+        raise ModelError(f"system.patches must map patch names to their connection, got {config!r}")
+    unknown = [str(key) for key in config if str(key) not in names]
+    if unknown:
+        raise ModelError(f"system.patches: no patch {unknown[0]!r} (patches: {', '.join(names)})")
+    out = []
+    for k, name in enumerate(names):
+        entry = config.get(name, config.get(int(name), {}) if name.isdigit() else {}) or {}
+        if not isinstance(entry, Mapping):
+            raise ModelError(f"system.patches.{name} must be a mapping (connection, r, l), got {entry!r}")
+        extra = set(entry) - {"connection", "r", "l"}
+        if extra:
+            raise ModelError(f"system.patches.{name}: unknown key {sorted(extra)[0]!r} (keys: connection, r, l)")
+        try:
+            connection = Connection(entry.get("connection", Connection.SHORTED.value))
+        except ValueError:
+            raise ModelError(f"system.patches.{name}.connection must be one of "
+                             f"{', '.join(c.value for c in Connection)}, got {entry.get('connection')!r}") from None
+        r_ohm, l_h = entry.get("r"), entry.get("l")
+        if connection is Connection.SHUNT:
+            for key, value, unit in (("r", r_ohm, "ohm"), ("l", l_h, "H")):
+                if value is None and key == "l":
+                    continue
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                        or value <= 0:
+                    raise ModelError(f"system.patches.{name}.{key} must be a positive {unit} value for a shunt, "
+                                     f"got {value!r}")
+        elif r_ohm is not None or l_h is not None:
+            raise ModelError(f"system.patches.{name}: r and l belong to connection=shunt, not {connection.value}")
+        out.append(Patch(name=name, theta=theta[:, k].copy(), capacitance=float(cp[k]), connection=connection,
+                         resistance=None if r_ohm is None else float(r_ohm),
+                         inductance=None if l_h is None else float(l_h)))
+    return tuple(out)
 
 
 # --------------------------------------------------------------------- the model
 def state_names(spec: MatricesSpec) -> tuple[str, ...]:
-    """The model's state names (the module docstring)."""
+    """The model's state names (the module docstring), then the patches' electrical states."""
+    electrical = []
+    for patch in spec.patches:
+        if patch.states:
+            electrical.append(f"patch_voltage_{patch.name}_V")
+        if patch.states == 2:
+            electrical.append(f"shunt_current_{patch.name}_A")
     if spec.n_modes is None:
-        return (*(f"position_{d}_m" for d in spec.dof_names), *(f"velocity_{d}_m_per_s" for d in spec.dof_names))
+        return (*(f"position_{d}_m" for d in spec.dof_names), *(f"velocity_{d}_m_per_s" for d in spec.dof_names),
+                *electrical)
     r = range(1, spec.n_modes + 1)
-    return (*(f"modal_coordinate_{j}_m_sqrt_kg" for j in r), *(f"modal_velocity_{j}_m_sqrt_kg_per_s" for j in r))
+    return (*(f"modal_coordinate_{j}_m_sqrt_kg" for j in r), *(f"modal_velocity_{j}_m_sqrt_kg_per_s" for j in r),
+            *electrical)
 
 
 def run_matrices(spec: MatricesSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -499,6 +630,84 @@ def run_matrices(spec: MatricesSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.eye(r), np.diag(spec.omega_sq[:r]), damping, phi.T @ spec.influence, np.eye(r)
 
 
+def _patch_dynamics(spec: MatricesSpec, *, a: np.ndarray, b: np.ndarray, eye: np.ndarray, pos: np.ndarray,
+                    vel: np.ndarray, mass: np.ndarray, r: int, m_in: int) -> list:
+    """Fill the patches' rows and columns of ``a`` and ``b`` (in place) and return, per
+    primitive, a function of the signal generator that builds it.
+
+    With ``V`` the patch voltage and ``i`` the current into its electrode: the structure
+    feels ``Theta V`` (``M x'' + C x' + K x = B u + Theta V``) and the electrode's charge is
+    ``Theta^T x + Cp V``, so ``i = Theta^T v + Cp V'``. Open: ``i = 0`` with the electrodes
+    uncharged, so ``V = -Theta^T x / Cp`` (no state: the patch stiffens the structure by
+    ``Theta Theta^T / Cp``, and its charge, conserved, adds no marginal pole); shunt: ``i = -V / R``
+    or, with L, ``i = -i_L``, ``L i_L' = V - R i_L``; driven: ``V`` an input (an ideal
+    voltage source in parallel with Cp, which it charges: Cp's energy is the source's).
+    """
+    builders: list = []
+    if not spec.patches:
+        return builders
+    thetas = np.column_stack([p.theta for p in spec.patches])
+    if spec.n_modes is not None:
+        thetas = spec.modes[:, :r].T @ thetas
+    pulls = scipy.linalg.solve(mass, thetas, assume_a="pos")  # M^-1 Theta, (r, patches)
+    row, column = 2 * r, m_in
+    n_x = a.shape[0]
+    for k, patch in enumerate(spec.patches):
+        theta_v = thetas[:, k] @ vel  # Theta_k^T v over the signal vector
+        name = f"patch_{patch.name}"
+        if patch.connection is Connection.DRIVEN:
+            b[r:2 * r, column] = pulls[:, k]
+            voltage = eye[n_x + column]
+            builders.append(lambda gen, name=name, voltage=voltage, theta_v=theta_v: Primitive.from_port(
+                name=f"{name}_source", kind=Kind.SOURCE, domain="electromechanical", effort=voltage, flow=theta_v,
+                description=f"voltage source driving {name}: V Theta^T v out of the source"))
+            column += 1
+            continue
+        if patch.connection is Connection.SHORTED:
+            continue
+        cp = patch.capacitance
+        if patch.connection is Connection.OPEN:
+            theta_x = thetas[:, k] @ pos
+            a[r:2 * r, :r] -= np.outer(pulls[:, k], thetas[:, k]) / cp
+            builders.append(lambda gen, name=name, theta_x=theta_x, cp=cp: Primitive.storage_element(
+                name=f"{name}_capacitance", domain="electrical", energy=np.outer(theta_x, theta_x) / cp,
+                generator=gen, description=f"{name}'s capacitance, open: 1/2 Cp V^2 = 1/2 (Theta^T x)^2 / Cp"))
+            builders.append(lambda gen, name=name, theta_x=theta_x, theta_v=theta_v, cp=cp: Primitive.from_port(
+                name=f"{name}_coupling", kind=Kind.COUPLING, domain="electromechanical", effort=-theta_x / cp,
+                flow=-theta_v, description=f"{name}: power converted from the structure into its electrodes, "
+                                           "-V Theta^T v"))
+            continue
+        v_row = row
+        voltage = eye[v_row]
+        a[r:2 * r, v_row] = pulls[:, k]
+        a[v_row, r:2 * r] = -thetas[:, k] / cp
+        builders.append(lambda gen, name=name, voltage=voltage, cp=cp: Primitive.storage_element(
+            name=f"{name}_capacitance", domain="electrical", energy=cp * np.outer(voltage, voltage), generator=gen,
+            description=f"{name}'s capacitance: 1/2 Cp V^2"))
+        builders.append(lambda gen, name=name, voltage=voltage, theta_v=theta_v: Primitive.from_port(
+            name=f"{name}_coupling", kind=Kind.COUPLING, domain="electromechanical", effort=voltage, flow=-theta_v,
+            description=f"{name}: power converted from the structure into its electrodes, -V Theta^T v"))
+        if patch.connection is Connection.SHUNT and patch.inductance is None:
+            a[v_row, v_row] = -1.0 / (patch.resistance * cp)
+            builders.append(lambda gen, name=name, voltage=voltage, res=patch.resistance: Primitive.from_port(
+                name=f"{name}_shunt_resistor", kind=Kind.DISSIPATOR, domain="electrical", effort=voltage,
+                flow=voltage / res, description=f"{name}'s shunt resistor: V^2 / R"))
+        elif patch.connection is Connection.SHUNT:
+            i_row = v_row + 1
+            current = eye[i_row]
+            a[v_row, i_row] = -1.0 / cp
+            a[i_row, v_row] = 1.0 / patch.inductance
+            a[i_row, i_row] = -patch.resistance / patch.inductance
+            builders.append(lambda gen, name=name, current=current, ind=patch.inductance: Primitive.storage_element(
+                name=f"{name}_shunt_inductor", domain="electrical", energy=ind * np.outer(current, current),
+                generator=gen, description=f"{name}'s shunt inductor: 1/2 L i^2"))
+            builders.append(lambda gen, name=name, current=current, res=patch.resistance: Primitive.from_port(
+                name=f"{name}_shunt_resistor", kind=Kind.DISSIPATOR, domain="electrical", effort=res * current,
+                flow=current, description=f"{name}'s shunt resistor: R i^2"))
+        row += patch.states
+    return builders
+
+
 def matrices_model(spec: MatricesSpec) -> PlantModel:
     """The plant and its primitives (the module docstring), every one a quadratic form
     derived from ``M``, ``K``, ``C`` and ``B``.
@@ -512,18 +721,22 @@ def matrices_model(spec: MatricesSpec) -> PlantModel:
     mass, stiffness, damping, influence, modes = run_matrices(spec)
     r, m_in = mass.shape[0], influence.shape[1]
     solved = scipy.linalg.solve(mass, np.hstack([stiffness, damping, influence]), assume_a="pos")
-    a = np.zeros((2 * r, 2 * r))
-    a[:r, r:] = np.eye(r)
-    a[r:, :r] = -solved[:, :r]
-    a[r:, r:] = -solved[:, r:2 * r]
-    b = np.zeros((2 * r, m_in))
-    b[r:, :] = solved[:, 2 * r:]
-    size = 2 * r + m_in
+    n_el = spec.electrical_states
+    driven = [p for p in spec.patches if p.connection is Connection.DRIVEN]
+    n_x, n_u = 2 * r + n_el, m_in + len(driven)
+    a = np.zeros((n_x, n_x))
+    a[:r, r:2 * r] = np.eye(r)
+    a[r:2 * r, :r] = -solved[:, :r]
+    a[r:2 * r, r:2 * r] = -solved[:, r:2 * r]
+    b = np.zeros((n_x, n_u))
+    b[r:2 * r, :m_in] = solved[:, 2 * r:]
+    size = n_x + n_u
     eye = np.eye(size)
     pos, vel = eye[:r], eye[r:2 * r]  # rows: x = pos @ s, v = vel @ s
+    patch_prims = _patch_dynamics(spec, a=a, b=b, eye=eye, pos=pos, vel=vel, mass=mass, r=r, m_in=m_in)
     generator = np.zeros((size, size))
-    generator[:2 * r, :2 * r] = a
-    generator[:2 * r, 2 * r:] = b
+    generator[:n_x, :n_x] = a
+    generator[:n_x, n_x:] = b
 
     def storage(name: str, matrix: np.ndarray, rows: np.ndarray, what: str) -> Primitive:
         return Primitive.storage_element(name=name, domain="mechanical", energy=rows.T @ matrix @ rows,
@@ -536,7 +749,7 @@ def matrices_model(spec: MatricesSpec) -> PlantModel:
                             power=symmetrize((damping @ vel).T @ vel),
                             description="damping of the whole model: v^T C v")
     forces = [
-        Primitive.from_port(name=f"force_{name}", kind=Kind.SOURCE, domain="mechanical", effort=eye[2 * r + j],
+        Primitive.from_port(name=f"force_{name}", kind=Kind.SOURCE, domain="mechanical", effort=eye[n_x + j],
                             flow=influence[:, j] @ vel,
                             description=f"effort source {name}: u_{j + 1} (B[:, {j}]^T v) out of the source")
         for j, name in enumerate(spec.input_names)
@@ -567,12 +780,14 @@ def matrices_model(spec: MatricesSpec) -> PlantModel:
                                 description=p.description + " (the sum of the modes')")
                       for p in (kinetic, strain, dissipation)]
         primitives = (*per_mode, *aggregates, *forces)
+    primitives = (*primitives, *(build(generator) for build in patch_prims))
     return PlantModel(
         name="matrices",
         a=a,
         b=b,
         state_names=state_names(spec),
-        input_names=tuple(f"force_{name}_N" for name in spec.input_names),
+        input_names=(*(f"force_{name}_N" for name in spec.input_names),
+                     *(f"voltage_{p.name}_V" for p in driven)),
         primitives=primitives,
         parameters={
             "model_file": spec.where,
@@ -587,6 +802,9 @@ def matrices_model(spec: MatricesSpec) -> PlantModel:
             "dof_names": list(spec.dof_names),
             "input_names": list(spec.input_names),
             "natural_frequencies_Hz": (np.sqrt(spec.omega_sq[:spec.n_coordinates]) / (2 * math.pi)).tolist(),
+            "patch_names": [p.name for p in spec.patches] or None,
+            "patch_connections": [p.connection.value for p in spec.patches] or None,
+            "patch_capacitances_F": [p.capacitance for p in spec.patches] or None,
         },
     )
 
@@ -621,6 +839,7 @@ def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
         out of range, a wrong ``x0`` length.
     """
     n = spec.n_dof
+    electrical = np.zeros(spec.electrical_states)
     given = [key for key in IC_CHOICES if ic.get(key) is not None]
     if not given:
         raise SimulationError(f"ic {ic.get('name')!r}: give ic.x0 (the whole state, {2 * n} values "
@@ -629,8 +848,13 @@ def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
         raise SimulationError("ic: give only one of mode and x0 (set the other to null, e.g. ic.mode=null)")
     if given[0] == "x0":
         full = float_list(ic["x0"], label="ic.x0")
+        n_el = spec.electrical_states
+        if full.size == 2 * n + n_el and n_el:
+            full, electrical = full[:2 * n], full[2 * n:]
         if full.shape != (2 * n,):
-            raise SimulationError(f"ic.x0 must hold {2 * n} values (x then v of the {n} DOFs), got {full.size}")
+            also = f", or {2 * n + n_el} with the patches' electrical states" if n_el else ""
+            raise SimulationError(f"ic.x0 must hold {2 * n} values (x then v of the {n} DOFs{also}), "
+                                  f"got {full.size}")
     else:
         try:
             number = _count(ic["mode"], label="ic.mode")
@@ -647,13 +871,20 @@ def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
         full[:n] = float(size) * shape / shape[np.argmax(np.abs(shape))]
     x, v = full[:n], full[n:]
     energy = 0.5 * float(v @ spec.mass @ v) + 0.5 * float(x @ spec.stiffness @ x)
+    at = 0
+    for patch in spec.patches:  # the electrical states' energy (Cp V^2 / 2, L i^2 / 2)
+        if patch.states:
+            energy += 0.5 * patch.capacitance * float(electrical[at]) ** 2
+        if patch.states == 2:
+            energy += 0.5 * patch.inductance * float(electrical[at + 1]) ** 2
+        at += patch.states
     if spec.n_modes is None:
-        return InitialState(x0=full, energy_J=energy, dropped_J=0.0)
+        return InitialState(x0=np.concatenate([full, electrical]), energy_J=energy, dropped_J=0.0)
     psi = (spec.mass @ spec.modes).T  # every mode's coordinate of a physical state
     q, qdot = psi @ x, psi @ v
     r = spec.n_modes
     dropped = 0.5 * float(np.sum(qdot[r:] ** 2) + np.sum(spec.omega_sq[r:] * q[r:] ** 2))
-    return InitialState(x0=np.concatenate([q[:r], qdot[:r]]), energy_J=energy, dropped_J=dropped)
+    return InitialState(x0=np.concatenate([q[:r], qdot[:r], electrical]), energy_J=energy, dropped_J=dropped)
 
 
 # --------------------------------------------------------------------- the plug-in
@@ -685,6 +916,9 @@ class MatricesSystem:
         RunField("dof_names", FieldType.TEXT_LIST, "names of the DOFs"),
         RunField("input_names", FieldType.TEXT_LIST, "names of the inputs (columns of B)"),
         RunField("natural_frequencies_Hz", FieldType.FLOAT_LIST, "undamped natural frequencies [Hz]"),
+        RunField("patch_names", FieldType.TEXT_LIST, "piezoelectric patches (columns of Theta)"),
+        RunField("patch_connections", FieldType.TEXT_LIST, "each patch's connection: shorted, open, shunt, driven"),
+        RunField("patch_capacitances_F", FieldType.FLOAT_LIST, "each patch's capacitance Cp [F]"),
         RunField("dropped_initial_energy_J", FieldType.FLOAT,
                  "energy of the initial state on the modes the reduction dropped [J]"),
         RunField("dropped_initial_energy_fraction", FieldType.FLOAT,
