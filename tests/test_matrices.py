@@ -461,3 +461,27 @@ def test_patches_in_modal_coordinates_give_what_the_physical_model_gives(tmp_pat
     for name in ("patch_1_capacitance", "patch_1_coupling", "patch_2_shunt_inductor", "patch_2_shunt_resistor"):
         assert abs(a.loc[name, "energy_end_J"] - b.loc[name, "energy_end_J"]) <= TOLERANCE * scale, name
     assert abs(modal.runs["dropped_initial_energy_J"][0]) <= 1e-12 * scale
+
+
+# --------------------------------------------------------------------- the BPE's beam
+def test_the_bpe_open_loop_from_its_matrices_gives_the_bpes_totals(tmp_path):
+    """The BPE with its electrodes shorted (``system.loop=open``) is its modal M, K and C
+    (C not symmetric: BEAM1.M's; its skew part does no work) with no inputs."""
+    grid = ["sim.horizon=0.5", "sim.samples=501"]
+    want = run_study(["system=bpe", "system.loop=open", *grid])
+    study = want.result.study
+    structure = study.parts.context.structure
+    n = structure.mass.shape[0]
+    assert np.abs(structure.damping - structure.damping.T).max() > 0  # the case this covers
+    scipy.io.savemat(tmp_path / "bpe.mat", {"M": structure.mass, "K": structure.stiffness, "C": structure.damping,
+                                            "B": np.zeros((n, 0))})
+    got = run_study(["system=matrices", f"system.file={tmp_path / 'bpe.mat'}", "controller=none", *grid,
+                     "ic.mode=null", f"ic.x0={_list(study.x0)}"])
+    assert np.array_equal(got.result.study.model.a, study.model.a) or \
+        np.abs(got.result.study.model.a - study.model.a).max() <= 1e-12 * np.abs(study.model.a).max()
+    _assert_same_roles(got, want, scale=want.result.ledger.initial_energy_J)
+    a, b = got.totals.set_index("primitive"), want.totals.set_index("primitive")
+    for mine, theirs in (("kinetic_energy", "beam_kinetic"), ("strain_energy", "beam_potential"),
+                         ("damping", "beam_damping")):
+        assert abs(a.loc[mine, "energy_end_J"] - b.loc[theirs, "energy_end_J"]) \
+            <= TOLERANCE * want.result.ledger.initial_energy_J, mine

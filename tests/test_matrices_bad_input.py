@@ -76,7 +76,7 @@ def test_an_indefinite_stiffness_matrix_is_refused(tmp_path, capsys):
 
 def test_an_indefinite_damping_matrix_is_refused(tmp_path, capsys):
     err = _refused([_file(tmp_path, **_good(), C=np.diag([0.1, -0.1]))], tmp_path=tmp_path, capsys=capsys)
-    assert "C is indefinite" in err, err
+    assert "C (its symmetric part) is indefinite" in err, err
 
 
 @pytest.mark.parametrize("key, shape, words", [

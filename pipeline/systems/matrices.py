@@ -54,9 +54,12 @@ is projected on the retained modes and the energy of the dropped modes is report
 Bad input is one line (:class:`~pipeline.core.primitives.ModelError` or
 :class:`~pipeline.dynamics.simulate.SimulationError`): a missing, unreadable or
 unsupported file, missing arrays (naming those found), wrong shapes, NaN or infinity,
-non-symmetric ``M``, ``K`` or ``C`` (beyond :data:`SYMMETRY_TOLERANCE` of the largest
-entry), ``M`` not positive definite or ``K``, ``C`` indefinite (an eigenvalue below
-:data:`DEFINITENESS_TOLERANCE` times the largest), not exactly one damping form.
+non-symmetric ``M`` or ``K`` (beyond :data:`SYMMETRY_TOLERANCE` of the largest entry),
+``M`` not positive definite, ``K`` or the symmetric part of ``C`` indefinite (an
+eigenvalue below :data:`DEFINITENESS_TOLERANCE` times the largest), not exactly one
+damping form. A ``C`` that is not symmetric is taken as it is: its skew part is
+gyroscopic (it does no work), and ``damping`` dissipates ``v^T C v`` through its
+symmetric part.
 """
 
 from __future__ import annotations
@@ -80,7 +83,7 @@ from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts, float_list, recorded_ic_name
 
-#: Largest accepted ``max |A - A^T|`` of ``M``, ``K`` and ``C``, relative to ``max |A|`` [-]
+#: Largest accepted ``max |A - A^T|`` of ``M`` and ``K``, relative to ``max |A|`` [-]
 #: (text exports of finite-element codes round at 1e-16 to 1e-12).
 SYMMETRY_TOLERANCE = 1e-9
 
@@ -303,7 +306,8 @@ def _definite(arr: np.ndarray, *, key: str, label: str, strict: bool) -> None:
         raise ModelError(f"{label}: {key} is not positive definite (smallest eigenvalue {low:.3g}, largest "
                          f"{float(eig.max()):.3g}; needs > {DEFINITENESS_TOLERANCE:g} of the largest)")
     if not strict and low < -DEFINITENESS_TOLERANCE * top:
-        raise ModelError(f"{label}: {key} is indefinite (smallest eigenvalue {low:.3g}, largest "
+        part = " (its symmetric part)" if key == "C" else ""
+        raise ModelError(f"{label}: {key}{part} is indefinite (smallest eigenvalue {low:.3g}, largest "
                          f"{float(eig.max()):.3g}; needs >= -{DEFINITENESS_TOLERANCE:g} of the largest)")
 
 
@@ -375,7 +379,8 @@ class MatricesSpec:
     Parameters
     ----------
     mass, stiffness, damping : ndarray, shape (n_dof, n_dof)
-        Symmetric ``M`` (positive definite), ``K``, ``C`` (positive semi-definite).
+        Symmetric ``M`` (positive definite) and ``K`` (positive semi-definite); ``C``,
+        whose symmetric part is positive semi-definite (a skew part is gyroscopic).
     influence : ndarray, shape (n_dof, n_inputs)
         ``B``.
     damping_form : DampingForm
@@ -489,8 +494,10 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     zeta = rayleigh = None
     if "C" in mats:
         form = DampingForm.MATRIX
-        damping = _symmetric(mats["C"], key="C", label=label)
-        _definite(damping, key="C", label=label, strict=False)
+        # C as given: its skew part, if any, is gyroscopic (it does no work, v^T C v is
+        # v^T sym(C) v); only its symmetric part, the dissipation, must be semi-definite.
+        damping = mats["C"]
+        _definite(symmetrize(damping), key="C", label=label, strict=False)
     elif zeta_cfg is not None:
         form = DampingForm.MODAL
         values = np.atleast_1d(np.asarray(float_list(np.atleast_1d(zeta_cfg), label="system.zeta")))
@@ -626,7 +633,7 @@ def run_matrices(spec: MatricesSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray
     elif spec.damping_form == DampingForm.RAYLEIGH:
         damping = np.diag(spec.rayleigh[0] + spec.rayleigh[1] * spec.omega_sq[:r])
     else:
-        damping = symmetrize(phi.T @ spec.damping @ phi)
+        damping = phi.T @ spec.damping @ phi
     return np.eye(r), np.diag(spec.omega_sq[:r]), damping, phi.T @ spec.influence, np.eye(r)
 
 
