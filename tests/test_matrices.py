@@ -473,13 +473,18 @@ def test_the_bpe_open_loop_from_its_matrices_gives_the_bpes_totals(tmp_path):
     structure = study.parts.context.structure
     n = structure.mass.shape[0]
     assert np.abs(structure.damping - structure.damping.T).max() > 0  # the case this covers
+    # With its patches' coupling and capacitances, shorted (the default connection).
     scipy.io.savemat(tmp_path / "bpe.mat", {"M": structure.mass, "K": structure.stiffness, "C": structure.damping,
-                                            "B": np.zeros((n, 0))})
+                                            "B": np.zeros((n, 0)), "Theta": structure.coupling,
+                                            "Cp": np.diag(structure.capacitance),
+                                            "patch_names": np.array(["pair1", "pair2"], dtype=object)})
     got = run_study(["system=matrices", f"system.file={tmp_path / 'bpe.mat'}", "controller=none", *grid,
                      "ic.mode=null", f"ic.x0={_list(study.x0)}"])
     assert np.array_equal(got.result.study.model.a, study.model.a) or \
         np.abs(got.result.study.model.a - study.model.a).max() <= 1e-12 * np.abs(study.model.a).max()
     _assert_same_roles(got, want, scale=want.result.ledger.initial_energy_J)
+    assert got.runs["patch_names"][0].tolist() == ["pair1", "pair2"]
+    assert got.runs["patch_connections"][0].tolist() == ["shorted", "shorted"]
     a, b = got.totals.set_index("primitive"), want.totals.set_index("primitive")
     for mine, theirs in (("kinetic_energy", "beam_kinetic"), ("strain_energy", "beam_potential"),
                          ("damping", "beam_damping")):
