@@ -145,7 +145,10 @@ def test_names_from_the_file_or_the_config_name_states_inputs_and_sources(tmp_pa
              input_names=np.array(["low", "high"]))
     scipy.io.savemat(tmp_path / "named.mat", {**mats, "dof_names": np.array(["base", "mid", "top"], dtype=object),
                                               "input_names": np.array(["low", "high"], dtype=object)})
-    for path in (tmp_path / "named.npz", tmp_path / "named.mat"):
+    # A MATLAB char matrix (names padded to one length) as well as cells.
+    scipy.io.savemat(tmp_path / "chars.mat", {**mats, "dof_names": np.array(["base", "mid", "top"]),
+                                              "input_names": np.array(["low", "high"])})
+    for path in (tmp_path / "named.npz", tmp_path / "named.mat", tmp_path / "chars.mat"):
         model = _matrices(path, "controller.r=2.0").result.study.model
         assert model.state_names == ("position_base_m", "position_mid_m", "position_top_m",
                                      "velocity_base_m_per_s", "velocity_mid_m_per_s", "velocity_top_m_per_s")

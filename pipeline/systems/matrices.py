@@ -176,12 +176,10 @@ def _source(file: Any) -> tuple[str, dict[str, Path]]:
 
 
 def _names(value: Any) -> list[str]:
-    """Text entries of an array read from a file (numpy text, a MATLAB cell or char array)."""
+    """Text entries of an array read from a file: numpy text, or a MATLAB char array
+    (rows, which ``loadmat`` gives as strings) or cell array (objects holding strings)."""
     arr = np.asarray(value)
     if arr.dtype.kind in "US":
-        if arr.ndim == 2 and arr.dtype.itemsize and arr.shape[0] > 1 and arr.dtype.kind == "U" \
-                and all(len(s) <= 1 for s in arr.ravel()):
-            return ["".join(row).strip() for row in arr]  # a MATLAB char matrix, one row per name
         return [str(s).strip() for s in arr.ravel()]
     return [str(np.asarray(item).ravel()[0]).strip() if np.asarray(item).size else "" for item in arr.ravel()]
 
