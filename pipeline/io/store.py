@@ -767,7 +767,9 @@ class Store:
             # Another writer added the same columns a moment ago: the caller reloads.
             if "already exists" not in str(exc).lower():
                 raise
-        log.info("table %s of %s gained column(s) %s", table, self.root, ", ".join(missing))
+        # Debug, not info: the runs table gains a column for every configuration key the
+        # first time the store sees it (some 30 at a new store's first run), routinely.
+        log.debug("table %s of %s gained column(s) %s", table, self.root, ", ".join(missing))
         return True
 
     def check_columns(self, table: str, dt=None) -> None:
