@@ -20,7 +20,7 @@ PY = sys.executable
 #: What a single run prints first (pipeline.cli.app.format_summary).
 RUN_LINE = re.compile(r"^run (\S+)  system=", re.M)
 #: What each job of a multirun prints.
-JOB_LINE = re.compile(r"^job (\d+): run (\S+) status=(\S+)", re.M)
+JOB_LINE = re.compile(r"^job (\d+)\b[^\n]*?: run (\S+) status=(\S+)", re.M)
 #: The summary line at the end of a multirun.
 SWEEP_LINE = re.compile(r"^sweep (\S+): (\d+) runs in ", re.M)
 #: The summary line of a batch.

@@ -91,7 +91,7 @@ def test_help_marks_every_sweep_and_only_sweeps(capsys):
     (["system.beam.lenght=0.3"], "error: unknown key system.beam.lenght (did you mean system.beam.length? "),
     (["sytem=smd"], "error: unknown config group or key sytem (did you mean system"),
     (["system=smdd"], "error: unknown option 'smdd' for config group 'system' (did you mean smd? "
-                      "available: bpe, chain, smd)"),
+                      f"available: {', '.join(sorted(p.stem for p in (CONF_DIR / 'system').glob('*.yaml')))})"),
     (["experiment=fig4_l"], "error: unknown option 'fig4_l' for config group 'experiment' (did you mean "),
     (["-m", "system=smd", "controller=dlqr,plac"], "(did you mean place? available: "),
 ])
@@ -131,7 +131,8 @@ def test_completion_through_python_m_pipeline_offers_no_internal_schema():
     if not os.path.isfile(os.path.join(folder, "python")):
         pytest.skip("no `python` beside this interpreter")
     env = {**os.environ, "PATH": f"{folder}{os.pathsep}{os.environ['PATH']}", "PYTHONPATH": str(ROOT)}
-    assert _complete("python -m pipeline system=", env) == ["system=bpe", "system=chain", "system=smd"]
+    assert _complete("python -m pipeline system=", env) == sorted(
+        f"system={p.stem}" for p in (CONF_DIR / "system").glob("*.yaml"))
     assert _complete("python -m pipeline controller=", env) == sorted(
         f"controller={p.stem}" for p in (CONF_DIR / "controller").glob("*.yaml"))
     assert "system.zeta=" in _complete("python -m pipeline system=smd system.ze", env)
