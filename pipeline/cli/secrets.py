@@ -14,8 +14,9 @@ provider's secret through), written and printed as ``<redacted>``.
 :class:`RedactSecrets`, a Hydra callback (``conf/config.yaml``, ``hydra.callbacks``),
 does it:
 
-- each job rewrites its ``.hydra/*.yaml`` files when it starts (Hydra writes them just
-  before ``on_job_start``, in the same process), and a multirun's ``multirun.yaml``;
+- Hydra's writer of a job's ``.hydra/*.yaml`` files is wrapped to write them redacted
+  (:func:`install_save_redaction`), and each job rewrites them again when it starts, as
+  a second line of defence, with a multirun's ``multirun.yaml``;
 - the multirun's own process rewrites ``multirun.yaml`` when its launcher starts (the
   sweeper writes it just before) and again when the multirun ends;
 - Hydra's log records (the launchers' ``#0 : ...`` echo of each job's overrides) are
@@ -218,6 +219,33 @@ def _scrub_pending() -> None:
             redact_yaml_file(path, values)
 
 
+# --------------------------------------------------------------------- Hydra's job files
+def install_save_redaction() -> None:
+    """Hydra's writer of a job's ``.hydra/*.yaml`` files (``hydra.core.utils._save_config``,
+    which ``run_job`` calls before any callback of the job) wrapped so that it writes them
+    redacted: a secret never reaches those files, not even until the job's start rewrites
+    them. Once per process (the callback installs it where it is made or unpickled: the
+    multirun's process and each launcher worker)."""
+    import hydra.core.utils as hydra_utils
+
+    if getattr(hydra_utils._save_config, "redacts_secrets", False):
+        return
+    original = hydra_utils._save_config
+
+    def save_config(cfg: Any, filename: str, output_dir: Path) -> None:
+        from omegaconf import DictConfig, OmegaConf
+
+        # config.yaml comes first: its secrets are searched for in hydra.yaml and
+        # overrides.yaml after it (the override list's form of them).
+        if isinstance(cfg, DictConfig):
+            _LOG_VALUES.update(config_secret_values(cfg))
+        redacted = redact_node(OmegaConf.to_container(cfg, resolve=False), _LOG_VALUES)
+        original(OmegaConf.create(redacted), filename, output_dir)
+
+    save_config.redacts_secrets = True
+    hydra_utils._save_config = save_config
+
+
 # --------------------------------------------------------------------- the callback
 def _multirun(config: Any) -> bool:
     from omegaconf import OmegaConf
@@ -232,6 +260,15 @@ def _multirun_file(config: Any) -> Path:
 class RedactSecrets(Callback):
     """Hydra callback: no storage option in Hydra's files or console lines (the module's
     docstring says how)."""
+
+    def __init__(self) -> None:
+        install_save_redaction()
+
+    def __reduce__(self) -> tuple:
+        # A launcher's worker gets the callback pickled with the job and writes the job's
+        # files there: unpickling makes the callback anew, so the writer is wrapped there
+        # too (a stateless object's default unpickling would call no method of it).
+        return (type(self), ())
 
     def on_run_start(self, config: Any, **kwargs: Any) -> None:
         install_log_redaction(config_secret_values(config))
@@ -262,4 +299,4 @@ class RedactSecrets(Callback):
 
 
 __all__ = ["RedactSecrets", "redact_text", "redact_node", "redact_yaml_file", "secret_named", "secret_values",
-           "install_log_redaction"]
+           "install_log_redaction", "install_save_redaction"]

@@ -88,6 +88,33 @@ def test_the_redaction_rule():
         ["AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN", "AZURE_STORAGE_ACCOUNT_KEY"]
 
 
+def test_hydra_writes_a_jobs_files_redacted_from_the_start(tmp_path, monkeypatch):
+    """The job's ``.hydra`` files are written redacted by Hydra's own writer, so a secret
+    is on disk at no moment (not only after the job's start rewrites them); a callback
+    unpickled in a launcher's worker wraps the writer there too."""
+    import pickle
+
+    import hydra.core.utils as hydra_utils
+    from omegaconf import OmegaConf
+
+    from pipeline.cli.secrets import RedactSecrets
+
+    pickled = pickle.dumps(RedactSecrets())
+    written = []
+    monkeypatch.setattr(hydra_utils, "_save_config",
+                        lambda cfg, filename, output_dir: written.append((filename, OmegaConf.to_yaml(cfg))))
+    pickle.loads(pickled)  # as in a launcher's worker, then the job writes its files
+    task = OmegaConf.create({"store": {"root": "s3://b/s", "storage_options": {"AWS_SECRET_ACCESS_KEY": CLI_SECRET}}})
+    hydra_utils._save_config(task, "config.yaml", tmp_path)
+    overrides = OmegaConf.create([f"+store.storage_options.AWS_SECRET_ACCESS_KEY={CLI_SECRET}", "system=smd"])
+    hydra_utils._save_config(overrides, "overrides.yaml", tmp_path)
+    hydra_utils._save_config(OmegaConf.create({"hydra": {"job": {"override_dirname": f"x={CLI_SECRET}"}}}),
+                             "hydra.yaml", tmp_path)
+    assert [name for name, _ in written] == ["config.yaml", "overrides.yaml", "hydra.yaml"]
+    assert not [name for name, text in written if CLI_SECRET in text], written
+    assert "s3://b/s" in written[0][1] and "system=smd" in written[1][1]
+
+
 def test_a_run_writes_and_prints_no_secret(tmp_path):
     store = tmp_path / "store"
     proc = run_cli(["system=smd", "sim.samples=51", f"store.root={store}",
