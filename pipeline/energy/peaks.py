@@ -633,12 +633,6 @@ def modal_path(*, integrator: IntervalIntegrator, trajectory: Trajectory) -> Mod
     return ModalPath(integrator=integrator, trajectory=trajectory) if integrator.modal is not None else None
 
 
-def channel_peaks(*, loop_energy, trajectory: Trajectory, ledger, path: ModalPath | None = None) -> np.ndarray:
-    """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W], shape (P,)
-    (the values of :func:`channel_peak_points`)."""
-    return channel_peak_points(loop_energy=loop_energy, trajectory=trajectory, ledger=ledger, path=path)[0]
-
-
 def channel_peak_points(*, loop_energy, trajectory: Trajectory, ledger,
                         path: ModalPath | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Every ledger channel's exact peak ``max |P(t)|`` over the horizon [W] and when it
