@@ -17,19 +17,25 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
-@register_run_figure("shares")
-def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
-    """Energy shares and balance of one run (:func:`analysis.plots.plot_energy_shares`)."""
+def _the_run(root: Path, run_id: str):
+    """The runs row of ``run_id`` and the name its figures give it (its experiment, else
+    its system); MissingRunError when the store has no such completed run."""
     runs = load_runs(root, run_ids=[run_id])
     if runs.empty:
         raise MissingRunError(f"no completed run {run_id} in {root}")
     run = runs.iloc[0]
+    return run, (run["experiment"] if isinstance(run.get("experiment"), str) else run["system"])
+
+
+@register_run_figure("shares")
+def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
+    """Energy shares and balance of one run (:func:`analysis.plots.plot_energy_shares`)."""
+    run, name = _the_run(root, run_id)
     totals = load_totals(root, run_ids=[run_id])
     shares = energy_shares(totals, measure="horizon")
     transient = energy_shares(totals, measure="transient")
     # Aggregates without a whole-transient total (NaN) just get no marker.
     has_transient = bool(np.isfinite(transient["share"].astype(float)).any())
-    name = run["experiment"] if isinstance(run.get("experiment"), str) else run["system"]
     return plots.plot_energy_shares(
         shares=shares, budget=energy_budget(shares), transient=transient if has_transient else None,
         initial_energy=float(run["initial_energy_J"]),
@@ -41,11 +47,7 @@ def draw_run_shares(*, root: Path, run_id: str) -> "Figure":
 @register_run_figure("panels")
 def draw_run_panels(*, root: Path, run_id: str) -> "Figure":
     """Power and energy of every primitive of one run (:func:`analysis.plots.plot_primitive_panels`)."""
-    runs = load_runs(root, run_ids=[run_id])
-    if runs.empty:
-        raise MissingRunError(f"no completed run {run_id} in {root}")
-    run = runs.iloc[0]
+    run, name = _the_run(root, run_id)
     ledger = load_ledger(root, run_ids=[run_id])
-    name = run["experiment"] if isinstance(run.get("experiment"), str) else run["system"]
     return plots.plot_primitive_panels(ledger=ledger, title=f"Power and energy of every primitive: {name}",
                                        caption=describe_run(run))
