@@ -34,6 +34,7 @@ import argparse
 import difflib
 import json
 import math
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -687,7 +688,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_DAMAGED
     out, code = out if isinstance(out, tuple) else (out, 0)
-    print(out)
+    try:
+        print(out, flush=True)
+    except BrokenPipeError:
+        # The reader stopped early (``list | head``): what it took was what it wanted. Point
+        # stdout at devnull so the interpreter's final flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return code
 
 

@@ -216,3 +216,28 @@ def test_a_bad_diff_is_one_line(store, capsys, args, words):
 def test_diff_of_two_runs_still_compares_them_side_by_side(store, capsys):
     code, out, _ = _cli(store, capsys, "diff", "20261225T060000-000000000000", "20261225T060000-000000000002")
     assert code == 0 and "controller.r" in out.split("config keys that differ", 1)[1]
+
+
+def test_a_reader_that_stops_early_gets_no_traceback(store, monkeypatch):
+    """``python -m pipeline.store list | head -1``: the pipe closes under the print."""
+    import os
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+
+    class ClosedPipe:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def fileno(self):
+            return write_end
+
+    monkeypatch.setattr(sys, "stdout", ClosedPipe())
+    try:
+        assert main(["list", "--store", str(store.root)]) == 0
+    finally:
+        os.close(write_end)
