@@ -30,6 +30,40 @@ class ControllerError(ValueError):
 
 
 @dataclass(frozen=True)
+class ControllerDynamics:
+    """A dynamic controller's own states, over the plant state (the measurement folded in).
+
+    The controller's state ``x_c`` (``n_c`` entries, zero at ``t = 0``) evolves as
+    ``x_c' = A_c x_c + B_c x`` (continuous) or ``x_c[k+1] = A_c x_c[k] + B_c x_k``
+    (sampled, at the loop's sample instants), and the plant input is
+    ``u = C_c x_c - K x`` with ``K`` the law's :attr:`FeedbackLaw.gain`. A controller
+    acting on measured signals ``y = C_y x + D_y u`` is brought to this form by
+    :func:`pipeline.control.output_feedback.fold_measurement`. Its states store no
+    physical energy: no primitive reads them.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n_c, n_c)
+        ``A_c`` [1/s] (continuous) or [-] (sampled).
+    b : ndarray, shape (n_c, n)
+        ``B_c`` over the plant state.
+    c : ndarray, shape (m, n_c)
+        ``C_c`` [input units per controller-state unit].
+    state_names : tuple of str, length n_c
+        Names of the controller's states (the states table's channels).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    state_names: tuple[str, ...]
+
+    @property
+    def n_states(self) -> int:
+        return self.a.shape[0]
+
+
+@dataclass(frozen=True)
 class FeedbackLaw:
     """``u = -K x``, sampled with a zero-order hold or continuous.
 
@@ -45,6 +79,9 @@ class FeedbackLaw:
         Symmetric saturation of every held input [N]; only for sampled loops.
     info : dict
         Design facts worth storing (weights, requested poles, closed-loop poles).
+    dynamics : ControllerDynamics or None
+        The controller's own states, for a dynamic controller (``u = C_c x_c - K x``);
+        None for a static state feedback ``u = -K x``.
     """
 
     design: str
@@ -52,6 +89,7 @@ class FeedbackLaw:
     sampled: bool
     force_limit: float | None = None
     info: dict = field(default_factory=dict)
+    dynamics: ControllerDynamics | None = None
 
 
 @dataclass(frozen=True)
@@ -105,11 +143,14 @@ class DesignOutcome:
     info : dict
         Design facts for ``design_json`` (the closed-loop poles are added by
         :func:`pipeline.control.designs.design_controller`).
+    dynamics : ControllerDynamics or None
+        A dynamic controller's states (``u = C_c x_c - K x``); None: static feedback.
     """
 
     gain: np.ndarray
     sampled: bool
     info: dict = field(default_factory=dict)
+    dynamics: ControllerDynamics | None = None
 
 
 def discretize_zoh(*, a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -229,10 +270,73 @@ def riccati_gain(*, a, b, q, r, discrete: bool) -> np.ndarray:
         ) from None
 
 
+#: A mode counts as not reached by ``(A, B)`` when the smallest singular value of
+#: ``[A - lambda I, B]`` is below this times ``max(1, |A|, |B|)`` [-] (the PBH test).
+PBH_RTOL = 1e-9
+
+
+def unstabilisable_mode(*, a: np.ndarray, b: np.ndarray, discrete: bool) -> complex | None:
+    """A mode of ``(a, b)`` that does not decay and that ``b`` cannot move (PBH test:
+    ``[A - lambda I, B]`` loses rank), or None when the pair is stabilisable.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+    b : ndarray, shape (n, m)
+    discrete : bool
+        ``a`` is a one-period map (a mode decays when ``|lambda| < 1``), else a generator
+        (when ``Re lambda < 0``).
+
+    Returns
+    -------
+    complex or None
+        The eigenvalue of ``a`` (the z-plane one when ``discrete``).
+    """
+    n = a.shape[0]
+    scale = max(1.0, float(np.abs(a).max(initial=0.0)), float(np.abs(b).max(initial=0.0)))
+    for lam in np.linalg.eigvals(a):
+        decays = abs(lam) < 1.0 - 1e-12 if discrete else lam.real < -1e-12 * max(1.0, abs(lam))
+        if decays:
+            continue
+        pencil = np.hstack([a - lam * np.eye(n), b.astype(complex)])
+        smallest = np.linalg.svd(pencil, compute_uv=False)[-1] if n else 1.0
+        if smallest <= PBH_RTOL * scale:
+            return complex(lam)
+    return None
+
+
+def mode_text(lam: complex, *, discrete: bool, period: float) -> str:
+    """A mode in words: ``s = -0.1 +/- 1.4j 1/s`` (a z-plane eigenvalue mapped by ``log(z) / T``)."""
+    s = np.log(complex(lam)) / period if discrete and lam != 0 else complex(lam)
+    return f"s = {s.real:.6g} {'+/-' if s.imag else '+'} {abs(s.imag):.6g}j 1/s"
+
+
+def require_stabilisable(*, a: np.ndarray, b: np.ndarray, discrete: bool, period: float, what: str) -> None:
+    """ControllerError (one line) when ``(a, b)`` is not stabilisable; ``what`` says
+    from what (``"the plant from its inputs"``)."""
+    lam = unstabilisable_mode(a=a, b=b, discrete=discrete)
+    if lam is not None:
+        raise ControllerError(f"{what}: the mode at {mode_text(lam, discrete=discrete, period=period)} does not "
+                              "decay and cannot be reached (not stabilisable)")
+
+
 def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, sampled: bool) -> DesignOutcome:
     """LQR with state weight ``qmat`` and ``R = r I_m``: on the ZOH plant when sampled
     (the ``dlqr``, ``lqr`` and ``energy_lqr`` designs)."""
     rmat = input_weight(r=r, m=problem.n_inputs)
+    try:
+        return _linear_quadratic(problem, qmat=qmat, r=r, rmat=rmat, sampled=sampled)
+    except ControllerError:
+        # Name an uncontrollable mode when that is why (checked only on failure: a
+        # successful design pays nothing).
+        a, b = (problem.phi, problem.gamma) if sampled else (problem.model.a, problem.model.b)
+        require_stabilisable(a=a, b=b, discrete=sampled, period=problem.period,
+                             what=f"LQR on system {problem.model.name!r} from its inputs")
+        raise
+
+
+def _linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, rmat: np.ndarray,
+                      sampled: bool) -> DesignOutcome:
     if sampled:
         gain = riccati_gain(a=problem.phi, b=problem.gamma, q=qmat, r=rmat, discrete=True)
         closed_radius = float(np.max(np.abs(np.linalg.eigvals(problem.phi - problem.gamma @ gain))))
@@ -250,6 +354,26 @@ def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, samp
         )
     return DesignOutcome(gain=gain, sampled=sampled,
                          info={"q_diag": np.diag(qmat).tolist(), "r": float(r)})
+
+
+def closed_loop_matrix(*, model: PlantModel, phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray,
+                       sampled: bool, dynamics: ControllerDynamics | None = None) -> np.ndarray:
+    """The closed loop's matrix: ``A - B K`` (continuous) or the one-period map
+    ``Phi - Gamma K`` (sampled), augmented by a dynamic controller's states.
+
+    With controller dynamics the state is ``[x; x_c]``: ``[[A - B K, B C_c], [B_c, A_c]]``
+    (continuous) or ``[[Phi - Gamma K, Gamma C_c], [B_c, A_c]]`` (sampled: ``x_c[k]`` is
+    the controller's state used at sample ``k``).
+
+    Returns
+    -------
+    ndarray, shape (n + n_c, n + n_c)
+    """
+    a, b = (phi, gamma) if sampled else (model.a, model.b)
+    closed = a - b @ gain
+    if dynamics is None:
+        return closed
+    return np.block([[closed, b @ dynamics.c], [dynamics.b, dynamics.a]])
 
 
 def closed_loop_info(*, closed: np.ndarray, sampled: bool, period: float) -> dict:

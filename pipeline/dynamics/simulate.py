@@ -96,12 +96,11 @@ def propagate_linear(*, step: np.ndarray, z0: np.ndarray, samples: int) -> np.nd
 
 def _propagate_saturating(*, loop: "Loop", z0: np.ndarray, samples: int) -> np.ndarray:
     """One sample at a time: the saturated reset is not linear."""
-    n = loop.model.n_states
     phi = loop.transition
     z = np.empty((samples, z0.size))
     z[0] = z0
     for k in range(samples - 1):
-        z[k + 1] = loop.reset((phi @ z[k])[:n])
+        z[k + 1] = loop.reset_from(phi @ z[k])
         if not np.abs(z[k + 1]).max() < OVERFLOW_LIMIT:
             z[k + 2:] = np.inf
             break
@@ -145,7 +144,7 @@ def simulate_loop(*, loop: Loop, x0: np.ndarray, samples: int) -> Trajectory:
     z = z[: last + 1]
     saturated = 0
     if loop.sampled and loop.law.force_limit is not None:
-        unsat = -(z[:, :n] @ loop.law.gain.T)
+        unsat = loop.unsaturated_inputs(z)
         saturated = int(np.sum(np.any(np.abs(unsat) > loop.law.force_limit, axis=1)))
     if overflowed:
         log.warning("response overflowed after %d of %d samples; the run is cut short", last + 1, samples)

@@ -381,7 +381,10 @@ def compute_allocation(*, loop_energy: LoopEnergy) -> EnergyAllocation:
     n = model.n_states
     lmap = loop.signal_map
     powers = loop_energy.powers
-    if loop.sampled:
+    if loop.dynamics is not None:
+        matrices, loop_matrices, residuals = _dynamic_allocation(loop_energy)
+        reset = loop.initial_map
+    elif loop.sampled:
         reset = np.vstack([np.eye(n), -loop.law.gain])
         gramians = loop_energy.integrator.gramians(powers)
         plant_step = (loop.transition @ reset)[:n]
@@ -396,7 +399,8 @@ def compute_allocation(*, loop_energy: LoopEnergy) -> EnergyAllocation:
         reset = np.eye(n)
         matrices, residuals = loop_energy.integrator.lyapunov_solutions(powers)
         loop_matrices = matrices
-    # Signals at t = 0+ from the plant state: [x; -K x] in both kinds of loop.
+    # Signals at t = 0+ from the plant state: [x; -K x] in every kind of loop (a
+    # controller's states start at zero).
     signal0 = lmap @ reset
     storage = [p.storage for p in model.primitives if p.kind is Kind.STORAGE]
     stored = symmetrize(0.5 * sum((signal0.T @ s @ signal0 for s in storage), np.zeros((n, n))))
@@ -415,6 +419,33 @@ def compute_allocation(*, loop_energy: LoopEnergy) -> EnergyAllocation:
     log.debug("allocation of %s: %d primitives, backward error <= %.2e",
               model.name, len(matrices), float(residuals.max(initial=0.0)))
     return allocation
+
+
+def _dynamic_allocation(loop_energy: LoopEnergy) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """``W_p`` of a loop with a dynamic controller: in the plant state (the controller
+    starting at zero) and in loop coordinates, and the solves' backward errors.
+
+    Continuous: the Lyapunov solutions over ``z = [x; x_c]``, restricted to ``x``.
+    Sampled: the post-reset state is ``J r`` with ``r`` the carried coordinates
+    (``x`` and ``x_c``, :attr:`pipeline.dynamics.loop.Loop.carried`), so the sum over
+    intervals is the discrete Lyapunov equation of ``r_{k+1} = [Phi J_r]_r r_k`` with the
+    Gramians ``J_r^T G_p J_r``, as for a static law with ``r = x``.
+    """
+    loop = loop_energy.loop
+    n = loop.model.n_states
+    powers = loop_energy.powers
+    if not loop.sampled:
+        solutions, residuals = loop_energy.integrator.lyapunov_solutions(powers)
+        return [symmetrize(w[:n, :n]) for w in solutions], list(solutions), residuals
+    keep = loop.carried
+    reset = loop.reset_matrix[:, keep]
+    gramians = loop_energy.integrator.gramians(powers)
+    step = (loop.transition @ reset)[keep]
+    carried, residuals = solve_discrete_energy(step=step, gramians=[symmetrize(reset.T @ g @ reset) for g in gramians])
+    # From any loop state z: its first interval, then the carried state it reaches.
+    to_carried = loop.transition[keep]
+    loop_matrices = [symmetrize(g + to_carried.T @ w @ to_carried) for g, w in zip(gramians, carried)]
+    return [symmetrize(w[:n, :n]) for w in carried], loop_matrices, residuals
 
 
 # --------------------------------------------------------------------------- extremes

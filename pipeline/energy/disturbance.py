@@ -269,7 +269,13 @@ def _loop_terms(*, loop: Loop, inputs: DisturbanceInputs) -> _LoopTerms:
     if inputs.matrix.shape != (n, d) or inputs.velocity.shape != (d, n):
         raise DisturbanceError(f"disturbance inputs of shape {inputs.matrix.shape} / {inputs.velocity.shape} "
                                f"do not fit a plant of {n} states")
-    if loop.sampled:
+    if loop.dynamics is not None:
+        # z = [x; u; x_c] or [x; x_c]: the forces enter x only (a controller measures
+        # the plant's state, not the forces).
+        nz = loop.n_loop_states
+        g, c = np.zeros((nz, d)), np.zeros((d, nz))
+        g[:n], c[:, :n] = inputs.matrix, inputs.velocity
+    elif loop.sampled:
         # z = [x; u]: the noise enters x only, the held input does not move.
         g = np.vstack([inputs.matrix, np.zeros((m, d))])
         c = np.hstack([inputs.velocity, np.zeros((d, m))])

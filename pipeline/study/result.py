@@ -456,12 +456,23 @@ def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResu
         peak_power_W=peaks, peak_input=peak_input,
         run_fields=extras.run_fields if extras else {},
         stage_tables=extras.tables if extras else {},
-        extra_states=extras.extra_states if extras else {},
+        extra_states={**(extras.extra_states if extras else {}), **_controller_channels(study, trajectory)},
         allocation=allocation,
         supply=supply,
         disturbance=disturbance,
         conditions=report.met(),
     )
+
+
+def _controller_channels(study: Study, trajectory: Trajectory) -> dict[str, np.ndarray]:
+    """A dynamic controller's states at the samples, by name (the states table's
+    channels beside the plant's; none for a static law). A sampled controller's state
+    is the one it holds after each sample (used at the next)."""
+    loop = study.loop
+    if loop.dynamics is None:
+        return {}
+    values = loop.controller_states(trajectory.z)
+    return {name: values[:, i] for i, name in enumerate(loop.dynamics.state_names)}
 
 
 def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, peaks: np.ndarray | None,

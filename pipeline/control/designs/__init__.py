@@ -35,6 +35,7 @@ from pipeline.control.base import (
     DesignProblem,
     FeedbackLaw,
     closed_loop_info,
+    closed_loop_matrix,
     discretize_zoh,
 )
 from pipeline.core.primitives import PlantModel
@@ -184,7 +185,8 @@ def design_controller(
     Returns
     -------
     FeedbackLaw
-        Gain of shape (m, n); ``info`` holds the design's facts and the closed-loop poles.
+        Gain of shape (m, n); ``info`` holds the design's facts and the closed-loop poles
+        (of the augmented loop ``[x; x_c]`` for a dynamic controller).
 
     Raises
     ------
@@ -204,7 +206,8 @@ def design_controller(
     if force_limit is not None and not outcome.sampled:
         raise ControllerError("controller.force_limit needs a sampled (ZOH) loop")
     gain = outcome.gain
-    closed = (phi - gamma @ gain) if outcome.sampled else (model.a - model.b @ gain)
+    closed = closed_loop_matrix(model=model, phi=phi, gamma=gamma, gain=gain, sampled=outcome.sampled,
+                                dynamics=outcome.dynamics)
     info = {**outcome.info, **closed_loop_info(closed=closed, sampled=outcome.sampled, period=period)}
     return FeedbackLaw(design=design, gain=np.asarray(gain, float), sampled=outcome.sampled,
-                       force_limit=force_limit, info=info)
+                       force_limit=force_limit, info=info, dynamics=outcome.dynamics)
