@@ -324,19 +324,11 @@ def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, samp
     """LQR with state weight ``qmat`` and ``R = r I_m``: on the ZOH plant when sampled
     (the ``dlqr``, ``lqr`` and ``energy_lqr`` designs)."""
     rmat = input_weight(r=r, m=problem.n_inputs)
-    try:
-        return _linear_quadratic(problem, qmat=qmat, r=r, rmat=rmat, sampled=sampled)
-    except ControllerError:
-        # Name an uncontrollable mode when that is why (checked only on failure: a
-        # successful design pays nothing).
-        a, b = (problem.phi, problem.gamma) if sampled else (problem.model.a, problem.model.b)
-        require_stabilisable(a=a, b=b, discrete=sampled, period=problem.period,
-                             what=f"LQR on system {problem.model.name!r} from its inputs")
-        raise
-
-
-def _linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, rmat: np.ndarray,
-                      sampled: bool) -> DesignOutcome:
+    # An undamped mode the inputs cannot reach has no stabilising Riccati solution, yet a
+    # solver can return one whose closed loop is marginal to rounding: name the mode.
+    a, b = (problem.phi, problem.gamma) if sampled else (problem.model.a, problem.model.b)
+    require_stabilisable(a=a, b=b, discrete=sampled, period=problem.period,
+                         what=f"LQR on system {problem.model.name!r} from its inputs")
     if sampled:
         gain = riccati_gain(a=problem.phi, b=problem.gamma, q=qmat, r=rmat, discrete=True)
         closed_radius = float(np.max(np.abs(np.linalg.eigvals(problem.phi - problem.gamma @ gain))))

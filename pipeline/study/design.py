@@ -149,12 +149,21 @@ def set_parameter(plain: Mapping, key: str, value: float) -> dict:
     if leaf not in node:
         raise DesignError(f"design parameter {key!r} is not a key of the configuration")
     if index is None:
+        if isinstance(node[leaf], (str, bool, Mapping)):
+            raise DesignError(f"design parameter {key!r} is not a number ({node[leaf]!r}): a design study "
+                              "varies numbers")
         node[leaf] = float(value)
         return out
     values = node[leaf]
     if not isinstance(values, (list, tuple)) or index >= len(values):
         raise DesignError(f"design parameter {key!r}: {dotted} must be a list with an item {index} "
                           f"(give it in full, e.g. {dotted}=[1.0,1.0]), got {values!r}")
+    if isinstance(values[index], (list, tuple, Mapping, str)):
+        # A matrix's row (controller.d[0] of controller=statespace): one number per key.
+        raise DesignError(f"design parameter {key!r} is not a number ({values[index]!r}): a design study varies "
+                          f"one number per key, not a row of a matrix (a statespace controller's matrices are "
+                          f"not searched; an lqg design's controller.r, controller.q[i] and noise "
+                          f"intensities are)")
     values = list(values)
     values[index] = float(value)
     node[leaf] = values

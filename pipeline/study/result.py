@@ -412,6 +412,10 @@ def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResu
             # An undamped mode: bounded, but no finite whole-transient energies either.
             report.add(Status.UNSTABLE, f"the loop is marginal, not asymptotically stable: its energy does not "
                                         f"decay ({stability.describe()})")
+    if study.law.info.get("controller_stable") is False:
+        # Not a condition of the run (the loop may well be stable): worth saying.
+        report.note("the controller is unstable on its own (a pole of its A outside the stable region; "
+                    "design_json's controller_poles)")
     if extras is not None:
         # A rating is judged on the exact peaks, whatever the balance residual says.
         for line in extras.rating_notes:
