@@ -48,12 +48,17 @@ def _matrices_file() -> str:
 SYSTEM_NEEDS = {"matrices": lambda: [f"system.file={_matrices_file()}", "system.zeta=0.05"]}
 
 
+#: What a controller needs beside its option to build (statespace: its matrices; the
+#: SMD's default loop samples every 8 ms).
+CONTROLLER_NEEDS = {"statespace": ["controller.d=[[-1.0,-1.0]]", "controller.dt=0.008"]}
+
+
 def system_for(group: str, option: str) -> list[str]:
     """Options that only fit one system say so by their name (smd_*, bpe_*, chain_*)."""
     from pipeline.systems import registry
 
     if group == "controller" and option not in ("auto", "none"):
-        return ["system=smd"]
+        return ["system=smd", *CONTROLLER_NEEDS.get(option, [])]
     for system in registry():
         if option == system or option.startswith(f"{system}_"):
             needs = SYSTEM_NEEDS.get(system, list)()
