@@ -360,3 +360,159 @@ def test_a_design_study_over_a_statespace_matrix_row_is_refused_in_one_line():
                                           r"matrix") as info:
         run_design_study(plain=cfg, sweep_id="s", execute=run)
     assert "\n" not in str(info.value)
+
+
+# --------------------------------------------------------------------------- other sizes
+def _structure(seed: int) -> dict[str, np.ndarray]:
+    """Four DOFs, two force inputs, a full damping matrix: M, C, K positive definite."""
+    rng = np.random.default_rng(seed)
+    n = 4
+    root = rng.normal(size=(n, n))
+    stiffness = root @ root.T + n * np.eye(n)
+    mass = np.diag(rng.uniform(0.5, 2.0, n))
+    damp_root = rng.normal(size=(n, n)) * 0.1
+    return {"M": mass, "K": stiffness, "C": damp_root @ damp_root.T + 0.05 * np.eye(n),
+            "B": rng.normal(size=(n, 2))}
+
+
+def _random_controller(seed: int, *, p: int, m: int, nc: int, period: float | None) -> dict:
+    rng = np.random.default_rng(100 + seed)
+    a = -3.0 * np.eye(nc) + 0.5 * rng.normal(size=(nc, nc))
+    b, c, d = rng.normal(size=(nc, p)), 0.5 * rng.normal(size=(m, nc)), -0.3 * rng.normal(size=(m, p))
+    if period is None:
+        return {"a": a, "b": b, "c": c, "d": d}
+    ad, bd = discretize_zoh(a=a, b=b, period=period)
+    return {"a": ad, "b": bd, "c": c, "d": d, "dt": period}
+
+
+def _reference(*, mats, ctl, rows, x0, horizon, samples, force_limit=None) -> dict[str, np.ndarray]:
+    """The structure under ``ctl`` from the matrices alone, by DOP853: the dampers'
+    energy ``int v^T C v``, each force's ``int u_j B_j^T v`` and the stored energy at the end."""
+    mass, damping, stiffness, forces = mats["M"], mats["C"], mats["K"], mats["B"]
+    n = mass.shape[0]
+    m = forces.shape[1]
+    m_inv = np.linalg.inv(mass)
+    a, b, c, d = (np.asarray(ctl[k], float) for k in ("a", "b", "c", "d"))
+    nc = a.shape[0]
+    tol = dict(method="DOP853", rtol=1e-12, atol=1e-15)
+
+    def plant(x, v, u):
+        return v, m_inv @ (forces @ u - damping @ v - stiffness @ x)
+
+    if "dt" not in ctl:
+        def rhs(t, z):
+            x, v, xc = z[:n], z[n:2 * n], z[2 * n:2 * n + nc]
+            y = rows @ np.concatenate([x, v])
+            u = c @ xc + d @ y
+            dx, dv = plant(x, v, u)
+            return np.concatenate([dx, dv, a @ xc + b @ y, [v @ damping @ v], u * (forces.T @ v)])
+
+        start = np.concatenate([x0, np.zeros(nc + 1 + m)])
+        end = scipy.integrate.solve_ivp(rhs, (0.0, horizon), start, **tol).y[:, -1]
+        x, v = end[:n], end[n:2 * n]
+        e_damp, e_force = end[2 * n + nc], end[2 * n + nc + 1:]
+    else:
+        x, v, xc = x0[:n].copy(), x0[n:].copy(), np.zeros(nc)
+        e_damp, e_force = 0.0, np.zeros(m)
+        for _ in range(samples - 1):
+            y = rows @ np.concatenate([x, v])
+            u = c @ xc + d @ y
+            if force_limit is not None:
+                u = np.clip(u, -force_limit, force_limit)
+            xc = a @ xc + b @ y
+
+            def rhs(t, z, u=u):
+                x, v = z[:n], z[n:2 * n]
+                dx, dv = plant(x, v, u)
+                return np.concatenate([dx, dv, [v @ damping @ v], u * (forces.T @ v)])
+
+            end = scipy.integrate.solve_ivp(rhs, (0.0, ctl["dt"]), np.concatenate([x, v, np.zeros(1 + m)]),
+                                            **tol).y[:, -1]
+            x, v = end[:n], end[n:2 * n]
+            e_damp += end[2 * n]
+            e_force += end[2 * n + 1:]
+    stored = 0.5 * (v @ mass @ v + x @ stiffness @ x)
+    w0 = 0.5 * (x0[n:] @ mass @ x0[n:] + x0[:n] @ stiffness @ x0[:n])
+    return {"damping": e_damp, "forces": e_force, "stored": stored, "w0": w0}
+
+
+OUTPUTS = ["position_1_m", "velocity_3_m_per_s", "position_4_m"]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("sampled", [False, True], ids=["continuous", "sampled"])
+def test_a_random_mimo_dynamic_controller_on_a_structure_from_its_matrices(seed, sampled, tmp_path):
+    mats = _structure(seed)
+    path = tmp_path / "model.npz"
+    np.savez(path, **mats)
+    horizon, samples = 2.0, 201
+    period = horizon / (samples - 1)
+    ctl = _random_controller(seed, p=len(OUTPUTS), m=2, nc=3, period=period if sampled else None)
+    x0 = np.random.default_rng(7 + seed).normal(size=8) * 0.1
+    cfg = {
+        "system": {"name": "matrices", "file": str(path), "zeta": None, "rayleigh": None, "n_modes": None,
+                   "dof_names": None, "input_names": None, "patch_names": None, "patches": None},
+        "controller": {"design": "statespace", "outputs": OUTPUTS, "force_limit": None,
+                       **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in ctl.items()}},
+        "ic": {"name": "test", "mode": None, "amplitude": None, "x0": x0.tolist()},
+        "sim": {"horizon": horizon, "samples": samples},
+        "store": {"root": "outputs/store"},
+        "recording": {"enabled": False},
+        "experiment": None, "sweep_id": None,
+    }
+    result = run(cfg)
+    led = result.ledger
+    assert led.max_relative_residual < BALANCE_TOLERANCE
+    assert result.study.loop.n_loop_states == 8 + 3 + (2 if sampled else 0)
+    rows = np.zeros((3, 8))
+    rows[0, 0], rows[1, 4 + 2], rows[2, 3] = 1.0, 1.0, 1.0
+    ref = _reference(mats=mats, ctl=ctl, rows=rows, x0=x0, horizon=horizon, samples=samples)
+    scale = 1e-9 * ref["w0"]
+    assert led.energy_J[-1, led.index("damping")] == pytest.approx(ref["damping"], abs=scale)
+    got_forces = [led.energy_J[-1, led.index(f"force_{j}")] for j in (1, 2)]
+    np.testing.assert_allclose(got_forces, ref["forces"], rtol=0, atol=scale)
+    assert led.stored_J[-1].sum() == pytest.approx(ref["stored"], abs=scale)
+
+
+def test_a_saturating_sampled_dynamic_controller_against_the_reference(tmp_path):
+    mats = _structure(0)
+    path = tmp_path / "model.npz"
+    np.savez(path, **mats)
+    horizon, samples, limit = 2.0, 201, 0.05
+    period = horizon / (samples - 1)
+    ctl = _random_controller(0, p=len(OUTPUTS), m=2, nc=3, period=period)
+    x0 = np.full(8, 0.2)
+    cfg = {
+        "system": {"name": "matrices", "file": str(path), "zeta": None, "rayleigh": None, "n_modes": None,
+                   "dof_names": None, "input_names": None, "patch_names": None, "patches": None},
+        "controller": {"design": "statespace", "outputs": OUTPUTS, "force_limit": limit,
+                       **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in ctl.items()}},
+        "ic": {"name": "test", "mode": None, "amplitude": None, "x0": x0.tolist()},
+        "sim": {"horizon": horizon, "samples": samples},
+        "store": {"root": "outputs/store"},
+        "recording": {"enabled": False},
+        "experiment": None, "sweep_id": None,
+    }
+    result = run(cfg)
+    assert result.trajectory.saturated_samples > 0
+    assert np.abs(result.inputs).max() <= limit * (1 + 1e-15)
+    rows = np.zeros((3, 8))
+    rows[0, 0], rows[1, 4 + 2], rows[2, 3] = 1.0, 1.0, 1.0
+    ref = _reference(mats=mats, ctl=ctl, rows=rows, x0=x0, horizon=horizon, samples=samples, force_limit=limit)
+    led = result.ledger
+    assert led.max_relative_residual < BALANCE_TOLERANCE
+    scale = 1e-9 * ref["w0"]
+    np.testing.assert_allclose([led.energy_J[-1, led.index(f"force_{j}")] for j in (1, 2)], ref["forces"],
+                               rtol=0, atol=scale)
+    assert led.stored_J[-1].sum() == pytest.approx(ref["stored"], abs=scale)
+
+
+def test_lqg_under_a_harmonic_force_balances_its_mean_powers():
+    cfg = smd("lqg", outputs=["position_m"], process_noise=1.0, sensor_noise=1e-3)
+    for frequency in (0.05, 0.16, 3.0):
+        cfg["disturbance"] = {"kind": "harmonic", "inputs": ["mass"], "amplitude_N": 0.5, "frequency_Hz": frequency}
+        result = run(cfg)
+        assert result.status == "ok", result.status_detail
+        assert result.disturbance.max_residual_of_scale < 1e-9
+        row = result.disturbance.rows[0]
+        assert row.injected_W > 0 and row.dissipated_W > 0
