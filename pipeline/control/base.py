@@ -325,9 +325,10 @@ def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, samp
     (the ``dlqr``, ``lqr`` and ``energy_lqr`` designs)."""
     rmat = input_weight(r=r, m=problem.n_inputs)
     # An undamped mode the inputs cannot reach has no stabilising Riccati solution, yet a
-    # solver can return one whose closed loop is marginal to rounding: name the mode.
-    a, b = (problem.phi, problem.gamma) if sampled else (problem.model.a, problem.model.b)
-    require_stabilisable(a=a, b=b, discrete=sampled, period=problem.period,
+    # solver can return one whose closed loop is marginal to rounding: name the mode. The
+    # plant's own pair decides (sampling keeps a mode reachable but at pathological periods,
+    # which the Riccati equation then refuses).
+    require_stabilisable(a=problem.model.a, b=problem.model.b, discrete=False, period=problem.period,
                          what=f"LQR on system {problem.model.name!r} from its inputs")
     if sampled:
         gain = riccati_gain(a=problem.phi, b=problem.gamma, q=qmat, r=rmat, discrete=True)

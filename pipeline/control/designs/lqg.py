@@ -111,9 +111,11 @@ def lqg_controller(problem: DesignProblem) -> tuple[LinearController, Measuremen
     w = intensities(settings.process_noise, key="process_noise", count=problem.n_inputs, what="input")
     v = intensities(settings.sensor_noise, key="sensor_noise", count=measured.n_outputs, what="measured signal")
     a, b = (problem.phi, problem.gamma) if sampled else (model.a, model.b)
-    require_stabilisable(a=a, b=b, discrete=sampled, period=problem.period,
+    # On the plant's own pairs, as the LQR designs check (sampling keeps a mode reachable
+    # and visible but at pathological periods, which the Riccati equations then refuse).
+    require_stabilisable(a=model.a, b=model.b, discrete=False, period=problem.period,
                          what=f"controller 'lqg' (LQR) on system {model.name!r} from its inputs")
-    require_stabilisable(a=a.T, b=measured.c.T, discrete=sampled, period=problem.period,
+    require_stabilisable(a=model.a.T, b=measured.c.T, discrete=False, period=problem.period,
                          what=f"controller 'lqg' (Kalman filter): system {model.name!r} is not detectable from "
                               f"controller.outputs ({', '.join(measured.names)})")
     regulator = linear_quadratic(problem, qmat=state_weight(q=settings.q, n=problem.n_states), r=settings.r,
