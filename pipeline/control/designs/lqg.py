@@ -148,7 +148,7 @@ def design_lqg(problem: DesignProblem) -> DesignOutcome:
     """LQR on a Kalman filter's estimate, sampled unless ``discrete`` is False."""
     controller, measured, info = lqg_controller(problem)
     names = [f"estimate_{name}" for name in problem.model.state_names]
-    return controller_outcome(model=problem.model, period=problem.period, controller=controller, measured=measured,
+    return controller_outcome(period=problem.period, controller=controller, measured=measured,
                               force_limit=problem.force_limit, state_names=names, info=info, design="lqg")
 
 

@@ -133,7 +133,7 @@ def _matrices(settings: StatespaceSettings) -> tuple[dict[str, Any], str | None]
     return inline, None
 
 
-def controller_outcome(*, model: PlantModel, period: float, controller: LinearController, measured: Measurement,
+def controller_outcome(*, period: float, controller: LinearController, measured: Measurement,
                        force_limit: float | None = None, state_names: Sequence[str] | None = None,
                        info: dict | None = None, design: str = "statespace") -> DesignOutcome:
     """The design outcome of a checked controller acting on ``measured``: the loop
@@ -181,7 +181,7 @@ def design_statespace(problem: DesignProblem) -> DesignOutcome:
     controller = linear_controller(a=arrays["A"], b=arrays["B"], c=arrays["C"], d=arrays["D"], dt=arrays["dt"],
                                    n_outputs=measured.n_outputs, n_inputs=problem.n_inputs,
                                    where=f"controller.file {where}: " if where else "controller.")
-    return controller_outcome(model=problem.model, period=problem.period, controller=controller, measured=measured,
+    return controller_outcome(period=problem.period, controller=controller, measured=measured,
                               force_limit=problem.force_limit, info={"file": where})
 
 
