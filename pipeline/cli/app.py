@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import sys
+import textwrap
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
@@ -333,7 +334,10 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
     ]
     groups = [g for g in group_names(dirs) if Path(g).name not in ("experiment", "hydra")]
     for group in groups:
-        lines.append(f"  {group}: {', '.join(available_options(group, dirs))}")
+        # Wrapped at 120 columns, continuation lines indented under the first option.
+        lines += textwrap.wrap(f"{group}: {', '.join(available_options(group, dirs))}", width=118,
+                               initial_indent="  ", subsequent_indent=" " * (len(group) + 4),
+                               break_long_words=False, break_on_hyphens=False)
     lines += ["", "Named experiments (experiment=NAME; those marked [sweep, -m] are multiruns: add -m):"]
     for name, path in option_files("experiment", dirs).items():
         label = sweep_label(path)
