@@ -54,6 +54,9 @@ def system_for(group: str, option: str) -> list[str]:
 
     if group == "controller" and option not in ("auto", "none"):
         return ["system=smd"]
+    if group in ("ic", "sim") and option in group_options("system"):
+        # A system option's own ic and sim (ic: ${system}), e.g. a netlist's ic names its elements.
+        return [f"system={option}", *SYSTEM_NEEDS.get(option, list)()]
     for system in registry():
         if option == system or option.startswith(f"{system}_"):
             needs = SYSTEM_NEEDS.get(system, list)()
@@ -294,7 +297,9 @@ def test_help_lists_the_projects_groups_and_experiments_not_internal_schemas(cap
     text = capsys.readouterr().out
     from pipeline.control.designs import registry
 
-    assert "system: bpe, chain, matrices, smd" in text
+    # Every system option, in order, whatever the wrapping of a long group line.
+    flat = " ".join(text.split())
+    assert f"system: {', '.join(group_options('system'))} " in flat
     # Every registered design (and auto, the system's choice), whoever added it.
     assert f"controller: {', '.join(sorted(['auto', *registry()]))}" in text
     assert "_schema" not in text
