@@ -133,7 +133,9 @@ class NetworkSystemConfig:
     """A lumped network from its netlist (module :mod:`pipeline.systems.network`)."""
 
     name: str = "network"
-    elements: dict[str, ElementConfig] = MISSING  # {name: {kind, nodes, value, ...}}, in netlist order
+    # {name: {kind, nodes, value, ...}} in netlist order; each entry as ElementConfig (checked by
+    # netlist_from_config: a dict of a dataclass would refuse a new element given on the command line)
+    elements: Any = MISSING
 
 
 @dataclass
@@ -141,7 +143,7 @@ class NetworkInitialConfig:
     """Initial state of a network: ``initial`` (by storage) or ``x0`` (the whole state)."""
 
     name: str = MISSING
-    initial: Optional[dict[str, float]] = None  # {storage: value}: velocity m/s, displacement m, voltage V, current A
+    initial: Any = None  # {storage: value}: velocity m/s, displacement m, voltage V, current A
     x0: Optional[list[float]] = None  # the whole state, in the model's state order
 
 
@@ -635,9 +637,9 @@ def assemble(netlist: Netlist) -> Network:
         for law in laws:
             equation(law, element=el.name)
 
-    h = np.array(rows_h).reshape(-1, n_w)
-    k = np.array(rows_k).reshape(-1, n_xi)
-    lu = np.array(rows_l).reshape(-1, n_u)
+    h = np.array(rows_h).reshape(len(rows_h), n_w)
+    k = np.array(rows_k).reshape(len(rows_k), n_xi)
+    lu = np.array(rows_l).reshape(len(rows_l), n_u)
     r_scale, c_scale = _equilibrate(h)
     hs = h * r_scale[:, None] * c_scale[None, :]
     rank, left, _ = _null_rank(hs)
@@ -653,6 +655,10 @@ def assemble(netlist: Netlist) -> Network:
                                      elements=elements)
         keep = np.abs(nk).max(axis=1) > 1e-9 * scale
         constraints = nk[keep]
+        # The exact constraints have entries of the elements' own size; what the SVD
+        # leaves on the other storages is rounding, and would tie them spuriously.
+        big = np.abs(constraints).max(axis=1, initial=0.0)[:, None]
+        constraints = np.where(np.abs(constraints) > 1e-12 * big, constraints, 0.0)
     dae = constraints
     constraints = np.vstack([dae, _inductive_loops(storages, branches)])
 
@@ -773,14 +779,14 @@ def _reduce(constraints: np.ndarray, n_xi: int) -> tuple[list[int], np.ndarray]:
     rows, _ = _equilibrate(constraints)
     scaled = constraints * rows[:, None]
     rank = _null_rank(scaled)[0]
+    top = float(scipy.linalg.svdvals(scaled)[0])
     dependent: list[int] = []
     for i in reversed(range(n_xi)):
         if len(dependent) == rank:
             break
         trial = dependent + [i]
-        block = scaled[:, trial]
-        top = float(np.abs(block).max())
-        if top > 0 and _null_rank(block / top)[0] == len(trial):
+        values = scipy.linalg.svdvals(scaled[:, trial])
+        if int(np.sum(values > RANK_TOLERANCE * top)) == len(trial):
             dependent = trial
     independent = [i for i in range(n_xi) if i not in dependent]
     transform = np.zeros((n_xi, len(independent)))
