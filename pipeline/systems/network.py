@@ -226,16 +226,16 @@ def _label(name: str) -> str:
     return f"system.elements.{name}"
 
 
-def _positive(value: Any, *, label: str, what: str, unit: str, nonzero: bool = False) -> float:
+def _positive(value: Any, *, label: str, what: str, unit: str, key: str = "value", nonzero: bool = False) -> float:
     if value is None:
-        raise ModelError(f"{label}: give value, the {what} [{unit}]")
+        raise ModelError(f"{label}: give {key}, the {what} [{unit}]")
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ModelError(f"{label}.value must be a finite number (the {what} [{unit}]), got {value!r}")
+        raise ModelError(f"{label}.{key} must be a finite number (the {what} [{unit}]), got {value!r}")
     value = float(value)
     if nonzero and value == 0.0:
-        raise ModelError(f"{label}.value must be non-zero (the {what} [{unit}]), got 0.0")
+        raise ModelError(f"{label}.{key} must be non-zero (the {what} [{unit}]), got 0.0")
     if not nonzero and value <= 0.0:
-        raise ModelError(f"{label}.value must be positive (the {what} [{unit}]), got {value}")
+        raise ModelError(f"{label}.{key} must be positive (the {what} [{unit}]), got {value}")
     return value
 
 
@@ -299,10 +299,10 @@ def netlist_from_config(sys_cfg: Mapping[str, Any]) -> Netlist:
             used.add("value")
         capacitance = stiffness = None
         if kind == "piezo":
-            capacitance = _positive(item.get("capacitance"), label=f"{label}.capacitance",
+            capacitance = _positive(item.get("capacitance"), label=label, key="capacitance",
                                     what="blocked capacitance", unit="F")
             if item.get("stiffness") is not None:
-                stiffness = _positive(item.get("stiffness"), label=f"{label}.stiffness",
+                stiffness = _positive(item.get("stiffness"), label=label, key="stiffness",
                                       what="short-circuit stiffness", unit="N/m")
             used |= {"capacitance", "stiffness"}
         extra = [key for key, val in item.items() if val is not None and key not in used]
@@ -802,7 +802,9 @@ def _refuse_input_constraint(*, nk, nl, storages, sources, branches, elements) -
     ties_states = combo @ nk
     ties_inputs = combo @ nl
     src = _names_of(ties_inputs, [branches[b].label for b in sources])
-    sto = _names_of(ties_states, [st.name for st in storages])
+    # Against the inputs' scale: a pure loop of sources leaves rounding on the states.
+    sto = [st.name for st, value in zip(storages, ties_states)
+           if abs(value) > 1e-9 * float(np.abs(ties_inputs).max())]
     kinds = {KINDS[elements[branches[b].element].kind].role for b in sources if branches[b].label in src}
     shape = "loop" if kinds == {Role.ACROSS_SOURCE} else ("cut-set" if kinds == {Role.THROUGH_SOURCE}
                                                           else "loop or cut-set")
