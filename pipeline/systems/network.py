@@ -80,6 +80,9 @@ primitive (a mass' or inerter's velocity [m/s], a spring's displacement [m], a
 capacitor's voltage [V], an inductor's current [A]), unnamed ones at the smallest
 state the named ones allow (0 unless tied to a named one); or ``x0``, the whole state.
 
+Disturbances (:meth:`NetworkSystem.disturbance_inputs`): a force on each mechanical node
+by its name, where it is well posed and the node's velocity reads the state alone.
+
 Bad input is one line (:class:`~pipeline.core.primitives.ModelError`): an unknown kind,
 a missing, non-finite or non-positive value, wrong nodes, a floating node (one terminal
 only), a node joining mechanical and electrical terminals, an undetermined quantity, a
@@ -99,6 +102,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.energy.disturbance import DisturbanceInputs
 from pipeline.systems.base import FieldType, RunField, SystemParts, float_list, recorded_ic_name
 
 GROUND = "ground"
@@ -423,6 +427,13 @@ class Network:
         ``x' = A x + B u``.
     sources : list of int
         Branch index of each input, in input order.
+    input_names : tuple of str
+    disturbance_nodes : tuple of str
+        The mechanical nodes an external force can be put on (:meth:`NetworkSystem.disturbance_inputs`).
+    disturbance_matrix : ndarray, shape (n, d)
+        ``E``: the state's rate per newton on each of those nodes.
+    disturbance_velocity : ndarray, shape (d, n)
+        Each node's velocity over the state [m/s].
     """
 
     netlist: Netlist
@@ -436,6 +447,9 @@ class Network:
     b: np.ndarray
     sources: list
     input_names: tuple
+    disturbance_nodes: tuple = ()
+    disturbance_matrix: np.ndarray | None = None
+    disturbance_velocity: np.ndarray | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -699,9 +713,34 @@ def assemble(netlist: Netlist) -> Network:
         kind = elements[branches[b_index].element].kind
         word, unit = _SOURCE_INPUTS[kind]
         names.append(f"{word}_{branches[b_index].label}_{unit}")
+
+    # Disturbances: an external force into each mechanical node, as a force source from
+    # ground would push it (KCL's right side), where that is well posed (no constraint
+    # ties it: not at a massless node held by springs alone) and the node's velocity
+    # reads the state only (the power is then w v = w C_w x).
+    mech = [node for node in nodes if _node_domain(node, branches) == MECHANICAL and node in col_phi]
+    offered, matrix, velocity = [], [], []
+    if mech:
+        kcl = {node: n_br + nodes.index(node) for node in mech}
+        posed = [node for node in mech if np.abs(left[:, kcl[node]]).max(initial=0.0) <= 1e-9]
+        if posed:
+            rhs_d = np.zeros((stacked.shape[0], len(posed)))
+            for j, node in enumerate(posed):
+                rhs_d[kcl[node], j] = 1.0
+            w_d = _solve(scaled, rhs_d * r_scale[:, None]) * c_scale[:, None]
+            rates_d = (ymat @ w_d) / rate[:, None]
+            for j, node in enumerate(posed):
+                row, feed = w[col_phi[node]], np.r_[w[col_phi[node], n_x:], w_d[col_phi[node]]]
+                if np.abs(feed).max(initial=0.0) > 1e-12 * max(float(np.abs(row[:n_x]).max(initial=0.0)), 1e-300):
+                    continue
+                offered.append(node)
+                matrix.append(rates_d[independent, j])
+                velocity.append(row[:n_x])
     return Network(netlist=netlist, branches=branches, storages=storages, independent=independent,
                    transform=transform, across=across, through=through, a=a, b=b, sources=sources,
-                   input_names=tuple(names))
+                   input_names=tuple(names), disturbance_nodes=tuple(offered),
+                   disturbance_matrix=np.array(matrix).reshape(len(offered), n_x).T,
+                   disturbance_velocity=np.array(velocity).reshape(len(offered), n_x))
 
 
 def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -977,6 +1016,14 @@ class NetworkSystem:
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """A network adds nothing to the generic ledger."""
         return None
+
+    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+        """An external force [N] on each mechanical node whose velocity reads the state
+        alone (a node with a mass, or tied to one), named by the node (``floor2``): as
+        a force source from ground would push it."""
+        network: Network = parts.context
+        return DisturbanceInputs(names=network.disturbance_nodes, matrix=network.disturbance_matrix,
+                                 velocity=network.disturbance_velocity)
 
 
 SYSTEM = NetworkSystem()

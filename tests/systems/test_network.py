@@ -361,3 +361,36 @@ def test_every_example_runs_and_balances(option):
     assert e0 > 0 and out.runs["residual_max_J"][0] <= 1e-11 * e0
     kinds = set(out.totals["kind"])
     assert {"storage", "dissipator", "source"} <= kinds
+
+
+# --------------------------------------------------------------------- disturbances
+def test_white_noise_on_the_chain_netlists_nodes_gives_the_chains_mean_powers():
+    common = ["controller=none", "disturbance=white_noise", "disturbance.s0_N2_s_per_rad=0.002"]
+    got = run_study(["system=network_chain", "disturbance.inputs=[n1,n3]", *common])
+    want = run_study(["system=chain", "ic=chain_mass", "disturbance.inputs=[mass_1,mass_3]", *common])
+
+    def mean_powers(out, names) -> dict:
+        cols = out.result.mean_power_columns(run_id="")
+        primitive = cols["primitive"]  # a categorical column: codes into levels
+        return {names.get(primitive.levels[code], primitive.levels[code]): float(v)
+                for code, v in zip(primitive.codes, cols["mean_power_W"])}
+
+    a, b = mean_powers(got, _chain_names(3)), mean_powers(want, {})
+    assert sorted(a) == sorted(b)
+    scale = max(abs(v) for v in b.values())
+    assert scale > 0 and all(abs(a[p] - b[p]) <= 1e-12 * scale for p in b)
+
+
+def test_disturbances_are_offered_where_a_force_is_well_posed():
+    elements = {
+        "m": {"kind": "mass", "nodes": ["a"], "value": 1.0},
+        "k1": {"kind": "spring", "nodes": ["a", "b"], "value": 3.0},  # b: massless, springs only
+        "k2": {"kind": "spring", "nodes": ["b", "ground"], "value": 6.0},
+        "kc": {"kind": "spring", "nodes": ["a", "c"], "value": 1.0},  # c: massless, its damper
+        "c": {"kind": "damper", "nodes": ["c", "ground"], "value": 0.1},  # gives it a velocity u / c
+    }
+    network, model = _model(elements)
+    assert network.disturbance_nodes == ("a",)
+    # A force on the mass: E = [0, ..., 1/m] on its velocity, C_w its velocity.
+    np.testing.assert_allclose(network.disturbance_matrix[:, 0], [0.0, 0.0, 1.0], atol=1e-15)
+    np.testing.assert_allclose(network.disturbance_velocity[0], [0.0, 0.0, 1.0], atol=1e-15)
