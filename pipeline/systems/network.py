@@ -658,21 +658,18 @@ def assemble(netlist: Netlist) -> Network:
     hs = h * r_scale[:, None] * c_scale[None, :]
     rank, left, _ = _null_rank(hs)
 
-    # Constraints: left null vectors nu (nu^T H = 0) give nu^T (K xi + L u) = 0.
-    nu = left * r_scale[None, :]
-    nk, nl = nu @ k, nu @ lu
-    constraints = np.zeros((0, n_xi))
-    if nu.shape[0]:
-        scale = max(float(np.abs(nk).max(initial=0.0)), float(np.abs(nl).max(initial=0.0)), 1e-300)
-        if np.abs(nl).max(initial=0.0) > 1e-9 * scale:
-            _refuse_input_constraint(nk=nk, nl=nl, storages=storages, sources=sources, branches=branches,
-                                     elements=elements)
-        keep = np.abs(nk).max(axis=1) > 1e-9 * scale
-        constraints = nk[keep]
-        # The exact constraints have entries of the elements' own size; what the SVD
-        # leaves on the other storages is rounding, and would tie them spuriously.
-        big = np.abs(constraints).max(axis=1, initial=0.0)[:, None]
-        constraints = np.where(np.abs(constraints) > 1e-12 * big, constraints, 0.0)
+    # Constraints: left null vectors nu (nu^T H = 0) give nu^T (K xi + L u) = 0. Each
+    # entry is judged against its own column (nu has unit norm over the equilibrated
+    # rows): a redundancy, such as the KCL rows of a part that does not reach ground,
+    # leaves rounding only; a real constraint ties a storage or input at its own size.
+    nk = left @ (k * r_scale[:, None])
+    nl = left @ (lu * r_scale[:, None])
+    nk = np.where(np.abs(nk) > 1e-9 * _column_scale(k * r_scale[:, None]), nk, 0.0)
+    nl = np.where(np.abs(nl) > 1e-9 * _column_scale(lu * r_scale[:, None]), nl, 0.0)
+    if np.any(nl):
+        _refuse_input_constraint(nk=nk, nl=nl, storages=storages, sources=sources, branches=branches,
+                                 elements=elements)
+    constraints = nk[np.any(nk, axis=1)]
     dae = constraints
     constraints = np.vstack([dae, _inductive_loops(storages, branches)])
 
@@ -741,6 +738,12 @@ def assemble(netlist: Netlist) -> Network:
                    input_names=tuple(names), disturbance_nodes=tuple(offered),
                    disturbance_matrix=np.array(matrix).reshape(len(offered), n_x).T,
                    disturbance_velocity=np.array(velocity).reshape(len(offered), n_x))
+
+
+def _column_scale(matrix: np.ndarray) -> np.ndarray:
+    """Each column's largest magnitude (1 for a zero column), shape (1, n)."""
+    big = np.abs(matrix).max(axis=0, initial=0.0)
+    return np.where(big > 0, big, 1.0)[None, :]
 
 
 def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -841,9 +844,8 @@ def _refuse_input_constraint(*, nk, nl, storages, sources, branches, elements) -
     ties_states = combo @ nk
     ties_inputs = combo @ nl
     src = _names_of(ties_inputs, [branches[b].label for b in sources])
-    # Against the inputs' scale: a pure loop of sources leaves rounding on the states.
     sto = [st.name for st, value in zip(storages, ties_states)
-           if abs(value) > 1e-9 * float(np.abs(ties_inputs).max())]
+           if abs(value) > 1e-9 * float(np.abs(ties_states).max(initial=0.0))]
     kinds = {KINDS[elements[branches[b].element].kind].role for b in sources if branches[b].label in src}
     shape = "loop" if kinds == {Role.ACROSS_SOURCE} else ("cut-set" if kinds == {Role.THROUGH_SOURCE}
                                                           else "loop or cut-set")

@@ -394,3 +394,26 @@ def test_disturbances_are_offered_where_a_force_is_well_posed():
     # A force on the mass: E = [0, ..., 1/m] on its velocity, C_w its velocity.
     np.testing.assert_allclose(network.disturbance_matrix[:, 0], [0.0, 0.0, 1.0], atol=1e-15)
     np.testing.assert_allclose(network.disturbance_velocity[0], [0.0, 0.0, 1.0], atol=1e-15)
+
+
+def test_a_transformers_isolated_secondary_and_a_shorted_voice_coil_match_their_laws():
+    """Parts that do not reach ground take a reference node of their own."""
+    n, r, c, ind = 3.0, 1.0, 1e-3, 1e-2
+    _, model = _model({
+        "vs": {"kind": "voltage", "nodes": ["p", "ground"]},
+        "R": {"kind": "resistor", "nodes": ["p", "q"], "value": r},
+        "T": {"kind": "transformer", "primary": ["q", "ground"], "secondary": ["s1", "s2"], "value": n},
+        "C": {"kind": "capacitor", "nodes": ["s1", "s2"], "value": c},
+        "L": {"kind": "inductor", "nodes": ["s1", "s2"], "value": ind},
+    })
+    # C v' = n (vs - n v) / R - i, L i' = v.
+    np.testing.assert_allclose(model.a, [[0, 1 / ind], [-1 / c, -n ** 2 / (r * c)]], rtol=1e-14)
+    np.testing.assert_allclose(model.b, [[0], [n / (r * c)]], rtol=1e-14)
+    _, model = _model({
+        "m": {"kind": "mass", "nodes": ["a"], "value": 1.0},
+        "k": {"kind": "spring", "nodes": ["a", "ground"], "value": 1.0},
+        "vc": {"kind": "voice_coil", "electrical": ["e1", "e2"], "mechanical": ["a", "ground"], "value": 2.0},
+        "R": {"kind": "resistor", "nodes": ["e1", "e2"], "value": 3.0},
+    })
+    # The coil shorted through R damps the mass by Bl^2 / R.
+    np.testing.assert_allclose(model.a, [[0, 1], [-1, -4.0 / 3.0]], rtol=1e-14)
