@@ -91,6 +91,7 @@ constraint on the inputs.
 
 from __future__ import annotations
 
+import enum
 import math
 import re
 from dataclasses import dataclass
@@ -154,8 +155,8 @@ class NetworkInitialConfig:
 IC_CHOICES = ("initial", "x0")
 
 
-class Role:
-    """What an element's branch does (the words of :data:`KINDS`)."""
+class Role(str, enum.Enum):
+    """What an element's branch does in the network's equations (:data:`KINDS`)."""
 
     CAPACITIVE = "capacitive"  # capacitor-like storage: e = xi, C xi' = f
     INDUCTIVE = "inductive"  # inductor-like storage: f = a xi, mu xi' = e
@@ -170,7 +171,7 @@ class KindInfo:
     """One element kind: its ports (config key, domain), role, parameter and its unit."""
 
     ports: tuple[tuple[str, str], ...]
-    role: str
+    role: Role
     parameter: str
     unit: str
     nonzero: bool = False  # the value may be negative (a ratio), only not zero
@@ -336,7 +337,7 @@ class Storage:
 
     branch: int
     name: str  # primitive name
-    role: str
+    role: Role
     coefficient: float  # energy 1/2 coefficient xi^2 [C, k or L]
     rate: float  # mu in mu xi' = y (C; spring 1; inductor L)
     through: float  # inductive: f = through xi (k; 1); unused for capacitive
@@ -576,10 +577,10 @@ def assemble(netlist: Netlist) -> Network:
     unknowns += [f"the {_WORDS[br.domain][0]} across {br.label}" for br in branches]
     unknowns += [f"the {_WORDS[br.domain][1]} through {br.label}" for br in branches]
 
-    rows_h, rows_k, rows_l, row_element = [], [], [], []
+    rows_h, rows_k, rows_l = [], [], []
 
-    def equation(h: dict[int, float], *, k: dict[int, float] | None = None, u: dict[int, float] | None = None,
-                 element: str = "") -> None:
+    def equation(h: dict[int, float], *, k: dict[int, float] | None = None,
+                 u: dict[int, float] | None = None) -> None:
         row = np.zeros(n_w)
         for col, val in h.items():
             row[col] += val
@@ -591,7 +592,6 @@ def assemble(netlist: Netlist) -> Network:
         rows_h.append(row)
         rows_k.append(rk)
         rows_l.append(ru)
-        row_element.append(element)
 
     # KVL per branch: e - phi_p + phi_n = 0.
     for b, br in enumerate(branches):
@@ -600,7 +600,7 @@ def assemble(netlist: Netlist) -> Network:
             h[col_phi[br.p]] = h.get(col_phi[br.p], 0.0) - 1.0
         if br.n in col_phi:
             h[col_phi[br.n]] = h.get(col_phi[br.n], 0.0) + 1.0
-        equation(h, element=br.label)
+        equation(h)
     # KCL at every node (the through variable leaves p, enters n).
     for node in nodes:
         h = {}
@@ -609,7 +609,7 @@ def assemble(netlist: Netlist) -> Network:
                 h[f_col(b)] = h.get(f_col(b), 0.0) + 1.0
             if br.n == node:
                 h[f_col(b)] = h.get(f_col(b), 0.0) - 1.0
-        equation(h, element="")
+        equation(h)
     # Element laws.
     storage_of = {s.branch: i for i, s in enumerate(storages)}
     source_of = {b: j for j, b in enumerate(sources)}
@@ -620,18 +620,18 @@ def assemble(netlist: Netlist) -> Network:
         if b in storage_of:
             st = storages[storage_of[b]]
             if st.role == Role.CAPACITIVE:
-                equation({e_col(b): 1.0}, k={storage_of[b]: 1.0}, element=br.label)
+                equation({e_col(b): 1.0}, k={storage_of[b]: 1.0})
             else:
-                equation({f_col(b): 1.0}, k={storage_of[b]: st.through}, element=br.label)
+                equation({f_col(b): 1.0}, k={storage_of[b]: st.through})
         elif role == Role.DISSIPATIVE:
             if el.kind == "damper":
-                equation({f_col(b): 1.0, e_col(b): -el.value}, element=br.label)
+                equation({f_col(b): 1.0, e_col(b): -el.value})
             else:
-                equation({e_col(b): 1.0, f_col(b): -el.value}, element=br.label)
+                equation({e_col(b): 1.0, f_col(b): -el.value})
         elif role == Role.THROUGH_SOURCE:
-            equation({f_col(b): 1.0}, u={source_of[b]: -1.0}, element=br.label)
+            equation({f_col(b): 1.0}, u={source_of[b]: -1.0})
         elif role == Role.ACROSS_SOURCE:
-            equation({e_col(b): 1.0}, u={source_of[b]: 1.0}, element=br.label)
+            equation({e_col(b): 1.0}, u={source_of[b]: 1.0})
     for el in netlist.elements:
         if KINDS[el.kind].role != Role.TWO_PORT:
             continue
@@ -649,7 +649,7 @@ def assemble(netlist: Netlist) -> Network:
         else:  # piezo coupling: f_el = Theta e_mech, f_mech = -Theta e_el
             laws = ({f_col(one): 1.0, e_col(two): -g}, {f_col(two): 1.0, e_col(one): g})
         for law in laws:
-            equation(law, element=el.name)
+            equation(law)
 
     h = np.array(rows_h).reshape(len(rows_h), n_w)
     k = np.array(rows_k).reshape(len(rows_k), n_xi)
