@@ -417,3 +417,32 @@ def test_a_transformers_isolated_secondary_and_a_shorted_voice_coil_match_their_
     })
     # The coil shorted through R damps the mass by Bl^2 / R.
     np.testing.assert_allclose(model.a, [[0, 1], [-1, -4.0 / 3.0]], rtol=1e-14)
+
+
+def test_velocity_and_current_sources_match_their_laws():
+    m, k, c = 2.0, 5.0, 0.4
+    _, model = _model({
+        "m": {"kind": "mass", "nodes": ["a"], "value": m},
+        "k": {"kind": "spring", "nodes": ["a", "g"], "value": k},
+        "c": {"kind": "damper", "nodes": ["a", "g"], "value": c},
+        "base": {"kind": "velocity", "nodes": ["g", "ground"]},
+    })
+    # Base excitation, x = x_a - x_g: x' = v - u, m v' = -k x - c (v - u).
+    assert model.input_names == ("velocity_base_m_per_s",)
+    np.testing.assert_allclose(model.a, [[0, 1], [-k / m, -c / m]], rtol=1e-14)
+    np.testing.assert_allclose(model.b, [[-1], [c / m]], rtol=1e-14)
+    # The spring and damper pull the base towards the mass with k x + c (v - u), so the
+    # source holding it to its velocity delivers -u (k x + c (v - u)).
+    source = model.primitive("base")
+    s = np.array([0.3, -0.2, 0.5])
+    assert s @ source.power @ s == pytest.approx(-0.5 * (k * 0.3 + c * (-0.2 - 0.5)), rel=1e-14)
+    _, model = _model({
+        "i": {"kind": "current", "nodes": ["p"]},
+        "C": {"kind": "capacitor", "nodes": ["p", "ground"], "value": 0.1},
+        "R": {"kind": "resistor", "nodes": ["p", "ground"], "value": 20.0},
+    })
+    # C v' = u - v / R, and the source gives u v.
+    np.testing.assert_allclose(model.a, [[-1 / (20.0 * 0.1)]], rtol=1e-14)
+    np.testing.assert_allclose(model.b, [[1 / 0.1]], rtol=1e-14)
+    s = np.array([3.0, 0.5])
+    assert s @ model.primitive("i").power @ s == pytest.approx(1.5, rel=1e-14)
