@@ -536,6 +536,9 @@ def assemble(netlist: Netlist) -> Network:
     """
     branches, _ = _branches(netlist)
     storages = _storages(netlist, branches)
+    if not storages:
+        raise ModelError("system.elements: the netlist stores no energy (give a mass, inerter, spring, capacitor, "
+                         "inductor or piezo): it has no state to simulate")
     elements = {el.name: el for el in netlist.elements}
     n_br = len(branches)
     sources = [i for i, br in enumerate(branches)

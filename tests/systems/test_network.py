@@ -446,3 +446,14 @@ def test_velocity_and_current_sources_match_their_laws():
     np.testing.assert_allclose(model.b, [[1 / 0.1]], rtol=1e-14)
     s = np.array([3.0, 0.5])
     assert s @ model.primitive("i").power @ s == pytest.approx(1.5, rel=1e-14)
+
+
+def test_a_massless_kelvin_voigt_node_is_first_order():
+    _, model = _model({
+        "k": {"kind": "spring", "nodes": ["a", "ground"], "value": 4.0},
+        "c": {"kind": "damper", "nodes": ["a", "ground"], "value": 2.0},
+        "f": {"kind": "force", "nodes": ["a"]},
+    })
+    # c x' + k x = u.
+    np.testing.assert_allclose(model.a, [[-2.0]], rtol=1e-15)
+    np.testing.assert_allclose(model.b, [[0.5]], rtol=1e-15)

@@ -41,6 +41,8 @@ BAD_NETLISTS = [
     (["system=network", "+system.elements.k.valeu=1"], "system.elements.k: a spring takes no valeu"),
     (["system=network", "+system.elements.t={kind:transformer,primary:[a,ground],value:2}"],
      "system.elements.t: a transformer needs secondary: [p, n]"),
+    (["system=network", "~system.elements.m", "~system.elements.k", "ic.initial=null", "ic.x0=[]"],
+     "the netlist stores no energy"),
     (["system=network", "+ic.initial.q=1"], "ic.initial: no storage 'q' in the netlist (storages: k, m)"),
     (["system=network", "ic.x0=[0.1,0]"], "ic: give exactly one of ic.initial"),
     (["system=network", "ic.initial=null", "ic.x0=[0.1]"], "ic.x0 must hold 2 values [displacement_k_m, "),
