@@ -1,4 +1,4 @@
-# RLC grid: 20 ms (3.2 periods, the energy down by e^-20), T = 50 us.
+# RLC grid: 20 ms (2.8 damped periods of 7.3 ms, the energy down by e^-20), T = 50 us.
 defaults:
   - sim_schema
   - _self_
