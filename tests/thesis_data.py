@@ -66,7 +66,10 @@ def config(*overrides: str) -> dict:
 
 def parts(*overrides: str) -> BPEParts:
     """Model, initial state, structure, circuit and patches of the run ``overrides`` name."""
-    return build_bpe_parts(config(*overrides))
+    from pipeline.study.spec import spec_from_config
+
+    spec = spec_from_config(config(*overrides))
+    return build_bpe_parts(system=spec.system_config, ic=spec.ic_config)
 
 
 def beam(*overrides: str) -> BeamSpec:

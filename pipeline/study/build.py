@@ -177,13 +177,13 @@ def _check_size(*, spec: StudySpec, samples: int, channels: int, signals: int, l
 def _check_size_hint(*, plugin, spec: StudySpec, samples: int, tables_held: int, recorded: bool | None) -> None:
     """The size guard on what the system says it will build, before it builds it.
 
-    A system may offer ``size_hint(cfg)``: a mapping with ``states``, ``inputs``,
-    ``channels`` and ``model_bytes`` (what assembling its model takes), from the
-    configuration alone; None when the configuration is not one it can size (its own
-    checks then name what is wrong).
+    A system may offer ``size_hint(*, system)``: a mapping with ``states``, ``inputs``,
+    ``channels`` and ``model_bytes`` (what assembling its model takes), from its typed
+    ``system`` block alone; None when the block is not one it can size (its own checks
+    then name what is wrong).
     """
     hint_of = getattr(plugin, "size_hint", None)
-    hint = hint_of(spec.config) if hint_of is not None else None
+    hint = hint_of(system=spec.system_config) if hint_of is not None else None
     if not hint:
         return
     states, inputs = int(hint.get("states", 0)), int(hint.get("inputs", 0))
@@ -245,7 +245,7 @@ def _checked_parts(spec: StudySpec, *, tables_held: int = 1,
         raise ModelError(exc.args[0]) from None
     _check_size_hint(plugin=plugin, spec=spec, samples=samples, tables_held=tables_held, recorded=recorded)
     try:
-        parts = plugin.build(spec.config)
+        parts = plugin.build(system=spec.system_config, ic=spec.ic_config)
     except MemoryError as exc:
         available = available_memory_bytes()
         raise ModelError(f"building the {system} model needs more memory than is available "
@@ -339,7 +339,7 @@ def _build_study(spec: StudySpec) -> Study:
         loop_energy.integrator
     except IntegratorError as exc:
         raise SimulationError(f"sim: {exc}") from None
-    disturbance = disturbance_spec(plain=spec.config, plugin=plugin, parts=parts, loop=loop)
+    disturbance = disturbance_spec(config=spec.disturbance_config, plugin=plugin, parts=parts, loop=loop)
     return Study(system=spec.system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0,
                  horizon=spec.sim.horizon_s, samples=spec.sim.samples, ic_name=ic_name, spec=spec, parts=parts,
                  disturbance=disturbance)

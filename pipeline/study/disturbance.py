@@ -1,7 +1,8 @@
 """A study's disturbance: the ``disturbance`` config group, checked, and its mean powers.
 
-:func:`disturbance_spec` turns ``cfg["disturbance"]`` into a :class:`DisturbanceSpec`
-(or None for ``kind: none``) and refuses, with one line, anything that cannot be
+:func:`disturbance_spec` turns the typed ``disturbance`` block
+(:class:`~pipeline.energy.disturbance.DisturbanceConfig`, :attr:`pipeline.study.spec.StudySpec.disturbance_config`)
+into a :class:`DisturbanceSpec` (or None for ``kind: none``) and refuses, with one line, anything that cannot be
 computed exactly: an unknown input, a negative spectral density, a harmonic without a
 frequency, a saturating controller. :func:`mean_powers` computes the stationary mean
 powers of a built study (:mod:`pipeline.energy.disturbance`). Nothing here writes.
@@ -11,14 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.loop import Loop
-from pipeline.energy.disturbance import (DisturbanceError, DisturbanceInputs, DisturbanceKind, ExtremeDirections,
-                                         FrequencySpacing, MeanPowers, NYQUIST_LOCK_RTOL,
+from pipeline.energy.disturbance import (DisturbanceConfig, DisturbanceError, DisturbanceInputs, DisturbanceKind,
+                                         ExtremeDirections, FrequencySpacing, MeanPowers, NYQUIST_LOCK_RTOL,
                                          extreme_disturbance_directions, frequency_grid, harmonic_mean_powers,
                                          white_noise_mean_powers)
 from pipeline.systems.base import SystemParts
@@ -77,15 +78,15 @@ def _number(value: Any, *, key: str) -> float:
     return float(value)
 
 
-def disturbance_spec(*, plain: Mapping[str, Any], plugin: Any, parts: SystemParts,
+def disturbance_spec(*, config: DisturbanceConfig, plugin: Any, parts: SystemParts,
                      loop: Loop) -> DisturbanceSpec | None:
-    """The study's disturbance from its configuration, checked; None for ``kind: none``.
+    """The study's disturbance from its typed block, checked; None for ``kind: none``.
 
     Parameters
     ----------
-    plain : mapping
-        The resolved configuration (``disturbance`` may be absent: a run recorded before
-        the group existed).
+    config : DisturbanceConfig
+        The ``disturbance`` block (its defaults when the configuration had none: a run
+        recorded before the group existed).
     plugin : System
     parts : SystemParts
     loop : Loop
@@ -95,20 +96,20 @@ def disturbance_spec(*, plain: Mapping[str, Any], plugin: Any, parts: SystemPart
     DisturbanceError
         One line naming the bad setting.
     """
-    cfg = plain.get("disturbance") or {}
+    cfg = config
     try:
-        kind = DisturbanceKind(cfg.get("kind", DisturbanceKind.NONE.value))
+        kind = DisturbanceKind(cfg.kind)
     except ValueError:
         raise DisturbanceError(f"disturbance.kind must be one of {', '.join(k.value for k in DisturbanceKind)}, "
-                               f"got {cfg.get('kind')!r}") from None
+                               f"got {cfg.kind!r}") from None
     if kind is DisturbanceKind.NONE:
         return None
-    system = plain["system"]["name"]
+    system = plugin.name
     offer = getattr(plugin, "disturbance_inputs", None)
     if offer is None:
         raise DisturbanceError(f"system {system!r} declares no disturbance inputs: use disturbance=none")
-    available = offer(cfg=plain, parts=parts)
-    names = list(cfg.get("inputs") or [])
+    available = offer(disturbance=cfg, parts=parts)
+    names = list(cfg.inputs or [])
     if not names:
         raise DisturbanceError(f"disturbance.inputs must name at least one input of system {system!r} "
                                f"(available: {', '.join(available.names)})")
@@ -125,10 +126,10 @@ def disturbance_spec(*, plain: Mapping[str, Any], plugin: Any, parts: SystemPart
     d = len(names)
     if kind is DisturbanceKind.WHITE_NOISE:
         return DisturbanceSpec(kind=kind, inputs=inputs, density=_density(cfg, d))
-    amplitude = _number(cfg.get("amplitude_N"), key="amplitude_N") if cfg.get("amplitude_N") is not None else None
+    amplitude = _number(cfg.amplitude_N, key="amplitude_N") if cfg.amplitude_N is not None else None
     if amplitude is None or amplitude <= 0:
         raise DisturbanceError(f"disturbance.amplitude_N must be a positive force amplitude [N], got "
-                               f"{cfg.get('amplitude_N')!r}")
+                               f"{cfg.amplitude_N!r}")
     frequencies = _frequencies(cfg)
     if loop.sampled:
         turns = 2.0 * frequencies * loop.period
@@ -140,8 +141,8 @@ def disturbance_spec(*, plain: Mapping[str, Any], plugin: Any, parts: SystemPart
     return DisturbanceSpec(kind=kind, inputs=inputs, amplitude=np.full(d, amplitude), frequencies_Hz=frequencies)
 
 
-def _density(cfg: Mapping[str, Any], d: int) -> np.ndarray:
-    s0, matrix = cfg.get("s0_N2_s_per_rad"), cfg.get("density_N2_s_per_rad")
+def _density(cfg: DisturbanceConfig, d: int) -> np.ndarray:
+    s0, matrix = cfg.s0_N2_s_per_rad, cfg.density_N2_s_per_rad
     if (s0 is None) == (matrix is None):
         raise DisturbanceError("white noise needs exactly one of disturbance.s0_N2_s_per_rad (each input's "
                                "two-sided spectral density [N^2 s/rad]) and disturbance.density_N2_s_per_rad")
@@ -171,10 +172,10 @@ def _density(cfg: Mapping[str, Any], d: int) -> np.ndarray:
     return 0.5 * (density + density.T)
 
 
-def _frequencies(cfg: Mapping[str, Any]) -> np.ndarray:
-    grid = cfg.get("grid") or {}
-    given = [grid.get(k) is not None for k in ("start_Hz", "stop_Hz", "count")]
-    single = cfg.get("frequency_Hz")
+def _frequencies(cfg: DisturbanceConfig) -> np.ndarray:
+    grid = cfg.grid
+    given = [getattr(grid, k) is not None for k in ("start_Hz", "stop_Hz", "count")]
+    single = cfg.frequency_Hz
     if single is None and not any(given):
         raise DisturbanceError("a harmonic disturbance needs disturbance.frequency_Hz or disturbance.grid "
                                "(start_Hz, stop_Hz, count)")
@@ -187,16 +188,16 @@ def _frequencies(cfg: Mapping[str, Any]) -> np.ndarray:
         return np.array([value])
     if not all(given):
         raise DisturbanceError("disturbance.grid needs all of start_Hz, stop_Hz and count")
-    count = grid["count"]
+    count = grid.count
     if isinstance(count, bool) or not isinstance(count, int):
         raise DisturbanceError(f"disturbance.grid.count must be an integer, got {count!r}")
     try:
-        spacing = FrequencySpacing(grid.get("spacing", FrequencySpacing.LOG.value))
+        spacing = FrequencySpacing(grid.spacing)
     except ValueError:
         raise DisturbanceError(f"disturbance.grid.spacing must be one of "
-                               f"{', '.join(s.value for s in FrequencySpacing)}, got {grid.get('spacing')!r}") from None
-    return frequency_grid(start_Hz=_number(grid["start_Hz"], key="grid.start_Hz"),
-                          stop_Hz=_number(grid["stop_Hz"], key="grid.stop_Hz"), count=count, spacing=spacing)
+                               f"{', '.join(s.value for s in FrequencySpacing)}, got {grid.spacing!r}") from None
+    return frequency_grid(start_Hz=_number(grid.start_Hz, key="grid.start_Hz"),
+                          stop_Hz=_number(grid.stop_Hz, key="grid.stop_Hz"), count=count, spacing=spacing)
 
 
 def mean_powers(*, spec: DisturbanceSpec, loop: Loop) -> DisturbanceResult:

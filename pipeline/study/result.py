@@ -446,7 +446,7 @@ def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResu
                                                                          ledger=ledger)
     if settling is None and ledger.initial_energy_J > 0:
         report.note("stored energy has not settled to 1 % within the horizon")
-    if (study.config.get("supply") or {}).get("enabled", False):
+    if study.supply is not None:
         clock.start(Stage.SUPPLY)
     supply = _supply_analysis(study=study, trajectory=trajectory, ledger=ledger, peaks=peaks, peak_times=peak_times)
     clock.stop()

@@ -5,14 +5,24 @@ build, execute and postprocess.
 mapping shaped like it) into a :class:`StudySpec`, refusing bad input with one line
 that names the key. Everything below reads the spec's typed parts: the time grid
 (:class:`SimSpec`), the controller (:class:`ControllerSpec`), the supply analysis
-(:class:`~pipeline.energy.supply.SupplySpec`). The resolved plain configuration rides
-along as :attr:`StudySpec.config`: what a system plug-in builds its model from and what
-the run records (its ``config_json`` and config columns). Nothing here writes.
+(:class:`~pipeline.energy.supply.SupplySpec`), the system's ``system`` and ``ic`` blocks
+as instances of its plug-in's ``config_schema`` and ``ic_schema`` (:func:`typed_block`),
+the ``disturbance`` block as a :class:`~pipeline.energy.disturbance.DisturbanceConfig`.
+The resolved plain configuration rides along as :attr:`StudySpec.config` for one use
+only: what the run records (its ``config_json``, config columns and run metadata).
+
+:func:`with_setting` derives a study from another with one key changed (a design
+study's candidate, a crossover's trial value): the typed piece the key belongs to is
+replaced along the key's path (:func:`dataclasses.replace`), and the record with it; no
+configuration is composed or validated again. Nothing here writes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
+import typing
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -20,8 +30,11 @@ import numpy as np
 
 from pipeline.control.base import ControllerError
 from pipeline.control.designs import SHARED_KEYS
+from pipeline.core.primitives import ModelError
 from pipeline.dynamics.simulate import SimulationError
-from pipeline.energy.supply import SupplySpec, supply_spec
+from pipeline.energy.disturbance import DisturbanceConfig, DisturbanceError
+from pipeline.energy.supply import SupplyConfig, SupplySpec, supply_spec
+from pipeline.systems import get_system
 
 
 @dataclass
@@ -93,9 +106,19 @@ class StudySpec:
     recording : bool
         A recording is written (``recording.enabled``).
     config : dict
-        The resolved plain configuration, read-only: what the system's plug-in builds
-        from (its ``system`` and ``ic`` blocks, the ``disturbance`` block its inputs
-        read) and what the run records.
+        The resolved plain configuration, read-only, kept for the record alone: the
+        run's ``config_json`` and config columns, and the run metadata the writer
+        reads from it (``experiment``, ``sweep_id``, ``store``, ``recording``). Nothing
+        computes from it: a study's numbers come from the typed parts.
+    system_config : object
+        The ``system`` block, an instance of the plug-in's ``config_schema``
+        (what :meth:`~pipeline.systems.base.System.build` builds the model from).
+    ic_config : object
+        The ``ic`` block, an instance of the plug-in's ``ic_schema``.
+    disturbance_config : DisturbanceConfig
+        The ``disturbance`` block (its defaults, ``kind: none``, when absent: a run
+        recorded before the group existed); checked against the model by
+        :func:`pipeline.study.disturbance.disturbance_spec`.
     """
 
     system: str
@@ -104,6 +127,9 @@ class StudySpec:
     supply: SupplySpec | None
     recording: bool
     config: Mapping[str, Any]
+    system_config: Any = None
+    ic_config: Any = None
+    disturbance_config: DisturbanceConfig = dataclasses.field(default_factory=DisturbanceConfig)
 
 
 def plain_config(cfg: Any) -> dict:
@@ -149,6 +175,66 @@ def controller_spec(ctl: Mapping[str, Any]) -> ControllerSpec:
     return ControllerSpec(design=ctl["design"], settings=settings, force_limit=ctl.get("force_limit"))
 
 
+def _unknown(values: Mapping, names: Any) -> list[str]:
+    return [str(key) for key in values if key not in names]
+
+
+def _typed_value(hint: Any, value: Any, *, where: str, error: type[Exception]) -> Any:
+    """``value`` typed by ``hint``: a mapping given for a dataclass (also inside a dict,
+    list or Optional) becomes its instance; any other value is kept as it is."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if dataclasses.is_dataclass(hint):
+        return typed_block(hint, value, where=where, error=error)
+    if value is None:
+        return None
+    if origin is typing.Union:
+        classes = [a for a in args if dataclasses.is_dataclass(a)]
+        return _typed_value(classes[0], value, where=where, error=error) if len(classes) == 1 else value
+    if origin is dict and len(args) == 2 and dataclasses.is_dataclass(args[1]) and isinstance(value, Mapping):
+        return {key: typed_block(args[1], item, where=f"{where}.{key}", error=error) for key, item in value.items()}
+    if origin is list and args and dataclasses.is_dataclass(args[0]) and isinstance(value, (list, tuple)):
+        return [typed_block(args[0], item, where=f"{where}[{i}]", error=error) for i, item in enumerate(value)]
+    return value
+
+
+def typed_block(schema: type, values: Any, *, where: str, error: type[Exception] = ModelError) -> Any:
+    """A configuration block as an instance of its schema (a dataclass).
+
+    The block's structure is checked here: a key the schema does not declare is refused,
+    and a block where a mapping belongs. A key the block lacks takes the schema's
+    default (``MISSING``, ``"???"``, as Hydra leaves it: the plug-in's own checks name
+    it). Values are kept as they are (Hydra has converted the CLI's; their meaning is
+    checked by what reads them), so a typed block builds the very model its plain
+    mapping built.
+
+    Parameters
+    ----------
+    schema : type
+        A dataclass (a system's ``config_schema`` or ``ic_schema``, ...); fields typed
+        by a dataclass, or a dict, list or Optional of one, are typed in turn.
+    values : mapping or instance of ``schema``
+        The block (an instance is returned as it is).
+    where : str
+        The block's dotted name for messages (``system``, ``system.beam``).
+    error : type
+        The exception raised (one line naming the key).
+    """
+    if isinstance(values, schema):
+        return values
+    if not isinstance(values, Mapping):
+        raise error(f"{where} must be a mapping of settings ({schema.__name__}), got {values!r}")
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    unknown = _unknown(values, fields)
+    if unknown:
+        raise error(f"{where}.{unknown[0]} is not a setting of {where} (settings: {', '.join(fields)})")
+    hints = typing.get_type_hints(schema)
+    # A null where a nested block belongs is that block's defaults (as a missing one).
+    given = [name for name in fields if name in values
+             and not (values[name] is None and dataclasses.is_dataclass(hints[name]))]
+    return schema(**{name: _typed_value(hints[name], values[name], where=f"{where}.{name}", error=error)
+                     for name in given})
+
+
 def spec_from_config(cfg: Any) -> StudySpec:
     """Validate a composed configuration once and type it.
 
@@ -160,13 +246,134 @@ def spec_from_config(cfg: Any) -> StudySpec:
 
     Raises
     ------
-    SimulationError, ControllerError, SupplyError
-        With one line that names what is wrong. What needs the system's model (its
-        parameters, the supply's channel names, the disturbance's inputs) is checked when
-        the study is built (:func:`pipeline.study.build.build_study`).
+    ModelError, SimulationError, ControllerError, SupplyError, DisturbanceError
+        With one line that names what is wrong: an unknown system, a key its schemas do
+        not declare, a bad time grid, controller or supply block. What needs the
+        system's model (its parameters, the supply's channel names, the disturbance's
+        inputs) is checked when the study is built (:func:`pipeline.study.build.build_study`).
     """
     plain = plain_config(cfg)
     sim = sim_spec(plain["sim"])
-    return StudySpec(system=plain["system"]["name"], sim=sim, controller=controller_spec(plain["controller"]),
+    name = plain["system"]["name"]
+    try:
+        plugin = get_system(name)
+    except KeyError as exc:
+        raise ModelError(exc.args[0]) from None
+    return StudySpec(system=name, sim=sim, controller=controller_spec(plain["controller"]),
                      supply=supply_spec(plain.get("supply")),
-                     recording=bool((plain.get("recording") or {}).get("enabled", False)), config=plain)
+                     recording=bool((plain.get("recording") or {}).get("enabled", False)), config=plain,
+                     system_config=typed_block(plugin.config_schema, plain["system"], where="system"),
+                     ic_config=ic_block(plugin, plain["ic"]),
+                     disturbance_config=typed_block(DisturbanceConfig, plain.get("disturbance") or {},
+                                                    where="disturbance", error=DisturbanceError))
+
+
+def ic_block(plugin: Any, ic: Any) -> Any:
+    """The ``ic`` block as an instance of the system's ``ic_schema``; an ``ic`` made for
+    another system (a key this one does not declare) is refused with one line
+    (SimulationError) that says so."""
+    if isinstance(ic, Mapping):
+        fields = [f.name for f in dataclasses.fields(plugin.ic_schema)]
+        unknown = _unknown(ic, fields)
+        if unknown:
+            raise SimulationError(f"ic {ic.get('name')!r} is not an initial condition of the {plugin.name} system: "
+                                  f"it sets ic.{unknown[0]}, not one of {', '.join(fields)}")
+    return typed_block(plugin.ic_schema, ic, where="ic", error=SimulationError)
+
+
+# --------------------------------------------------------------------- derived studies
+_INDEXED = re.compile(r"^(?P<key>[A-Za-z_][\w.]*)\[(?P<index>\d+)\]$")
+
+
+class SettingError(SimulationError):
+    """A key :func:`with_setting` cannot set (not a key of the study, or a list too short);
+    its message starts with the key, for the caller to say whose key it is."""
+
+
+def _replaced(node: Any, path: list[str], index: int | None, value: Any, *, key: str, create: bool = False) -> Any:
+    """``node`` with the item at ``path`` (then list item ``index``) set to ``value``:
+    a dataclass through :func:`dataclasses.replace`, a mapping as a copy; nothing shared
+    is changed. ``create``: a mapping key missing on the way (a record's) is added."""
+    if not path:
+        if index is None:
+            return value
+        if not isinstance(node, (list, tuple)) or index >= len(node):
+            dotted = key.split("[", 1)[0]
+            raise SettingError(f"{key!r}: {dotted} must be a list with an item {index} (give it in full, "
+                               f"e.g. {dotted}=[1.0,1.0]), got {node!r}")
+        items = list(node)
+        items[index] = value
+        return items
+    head, rest = path[0], path[1:]
+    if dataclasses.is_dataclass(node) and not isinstance(node, type):
+        if head not in {f.name for f in dataclasses.fields(node)}:
+            raise SettingError(f"{key!r} is not a key of the configuration")
+        return dataclasses.replace(node, **{head: _replaced(getattr(node, head), rest, index, value, key=key)})
+    if node is None and create:
+        node = {}
+    if not isinstance(node, Mapping) or (head not in node and not create):
+        raise SettingError(f"{key!r} is not a key of the configuration")
+    out = dict(node)
+    out[head] = _replaced(node.get(head), rest, index, value, key=key, create=create)
+    return out
+
+
+def _declares(schema: type, path: list[str]) -> bool:
+    """Whether the dataclass ``schema`` declares the dotted ``path`` (through nested schemas)."""
+    for i, part in enumerate(path):
+        hints = typing.get_type_hints(schema) if dataclasses.is_dataclass(schema) else {}
+        if part not in hints:
+            return False
+        schema = hints[part]
+        if i < len(path) - 1 and not dataclasses.is_dataclass(schema):
+            return False
+    return True
+
+
+def with_setting(spec: StudySpec, key: str, value: Any) -> StudySpec:
+    """The study ``spec`` with the dotted ``key`` (a list item as ``key[i]``) set to ``value``.
+
+    The typed piece the key belongs to is replaced along its path: ``system.*``,
+    ``ic.*`` and ``disturbance.*`` in the typed blocks, ``controller.*`` in the
+    controller's settings (``controller.force_limit`` itself); ``sim.*`` and
+    ``supply.*`` are checked again from their block (:func:`sim_spec`,
+    :func:`~pipeline.energy.supply.supply_spec`). The record (:attr:`StudySpec.config`)
+    gets the same value, so the run records what it ran. Any other key is the record's
+    alone (``sweep_id``, ``design.objective``).
+
+    Raises
+    ------
+    SettingError
+        The key is not one of the study's (or its list has no such item); the message
+        starts with the key.
+    SimulationError, SupplyError
+        The new ``sim`` or ``supply`` block is refused (one line naming the key).
+    """
+    match = _INDEXED.match(key)
+    dotted, index = (match["key"], int(match["index"])) if match else (key, None)
+    group, *path = dotted.split(".")
+    typed = group in ("system", "ic", "disturbance", "controller", "sim", "supply")
+    if typed and not path:
+        raise SettingError(f"{key!r} is not a key of the configuration")
+    changes: dict[str, Any] = {}
+    if group in ("system", "ic", "disturbance"):
+        attr = f"{group}_config"
+        changes[attr] = _replaced(getattr(spec, attr), path, index, value, key=key)
+    elif group == "controller" and path[0] in SHARED_KEYS:
+        if len(path) > 1 or index is not None:
+            raise SettingError(f"{key!r} is not a key of the configuration")
+        changes["controller"] = dataclasses.replace(spec.controller, **{path[0]: value})
+    elif group == "controller":
+        settings = _replaced(spec.controller.settings, path, index, value, key=key)
+        changes["controller"] = dataclasses.replace(spec.controller, settings=settings)
+    elif typed and not _declares(SimConfig if group == "sim" else SupplyConfig, path):
+        raise SettingError(f"{key!r} is not a key of the configuration")
+    # The record: a plain configuration may lack a key its schema declares (a default).
+    record = _replaced(spec.config, [group, *path], index, value, key=key, create=typed)
+    if group == "sim":
+        changes["sim"] = sim_spec(record["sim"])
+    elif group == "supply":
+        changes["supply"] = supply_spec(record["supply"])
+    elif group == "recording" and path == ["enabled"]:
+        changes["recording"] = bool(value)
+    return dataclasses.replace(spec, config=record, **changes)

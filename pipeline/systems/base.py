@@ -126,9 +126,11 @@ class System(Protocol):
     name : str
         The ``system`` option (``conf/system/<name>.yaml``).
     config_schema : type
-        Dataclass that types ``cfg["system"]`` (registered as ``<name>_schema``).
+        Dataclass that types the ``system`` block (registered as ``<name>_schema``); the
+        study makes one instance of it (:func:`pipeline.study.spec.typed_block`) and
+        hands it to :meth:`build`.
     ic_schema : type
-        Dataclass that types ``cfg["ic"]`` for this system (``<name>_ic_schema``).
+        Dataclass that types the ``ic`` block for this system (``<name>_ic_schema``).
     default_design : str
         The controller design ``controller=auto`` means for this system.
     run_fields : tuple of RunField
@@ -151,17 +153,19 @@ class System(Protocol):
     # pipeline.io.display); a primitive without one is drawn with a colour made from its
     # name and the name as its label.
     #
-    # Optional: ``size_hint(cfg) -> dict | None`` (``states``, ``inputs``, ``channels``,
-    # ``model_bytes``) lets the study refuse, before the build, a model that would not fit in
-    # memory (pipeline.study.build).
+    # Optional: ``size_hint(*, system) -> dict | None`` (``states``, ``inputs``, ``channels``,
+    # ``model_bytes``), from the typed ``system`` block alone, lets the study refuse, before
+    # the build, a model that would not fit in memory (pipeline.study.build).
     #
-    # Optional: ``disturbance_inputs(*, cfg, parts) -> DisturbanceInputs``
-    # (pipeline.energy.disturbance): every external force the system can be driven by,
-    # with its plant input matrix E (n, d) and its point's velocity rows (d, n). A system
-    # without it refuses a ``disturbance`` other than ``none`` with one line.
+    # Optional: ``disturbance_inputs(*, disturbance, parts) -> DisturbanceInputs``
+    # (pipeline.energy.disturbance; ``disturbance`` the typed DisturbanceConfig block, for a
+    # setting such as the BPE's ``position_m``): every external force the system can be
+    # driven by, with its plant input matrix E (n, d) and its point's velocity rows (d, n).
+    # A system without it refuses a ``disturbance`` other than ``none`` with one line.
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        """Model and initial state from a plain configuration (raises ModelError or
+    def build(self, *, system: Any, ic: Any) -> SystemParts:
+        """Model and initial state from the typed blocks: ``system`` an instance of
+        :attr:`config_schema`, ``ic`` of :attr:`ic_schema` (raises ModelError or
         SimulationError with one line naming the bad setting)."""
         ...
 

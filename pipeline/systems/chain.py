@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 import scipy.linalg
@@ -54,7 +54,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
-from pipeline.energy.disturbance import DisturbanceInputs
+from pipeline.energy.disturbance import DisturbanceConfig, DisturbanceInputs
 from pipeline.systems.base import FieldType, RunField, SystemParts, float_list, recorded_ic_name
 from pipeline.systems.smd import damping_coefficient
 
@@ -408,15 +408,15 @@ def natural_frequencies_hz(spec: ChainSpec) -> np.ndarray:
     return np.sqrt(omega_sq) / (2.0 * math.pi)
 
 
-def initial_state(*, spec: ChainSpec, ic: Mapping[str, Any]) -> np.ndarray:
+def initial_state(*, spec: ChainSpec, ic: ChainInitialConfig) -> np.ndarray:
     """The plant state ``[x_1 .. x_n, v_1 .. v_n]`` named by a chain initial condition.
 
     Parameters
     ----------
     spec : ChainSpec
-    ic : mapping
-        Shaped like :class:`ChainInitialConfig`: exactly one of ``mode`` (with
-        ``amplitude`` [m]), ``mass`` (with ``displacement`` [m]) and ``x0``.
+    ic : ChainInitialConfig
+        Exactly one of ``mode`` (with ``amplitude`` [m]), ``mass`` (with
+        ``displacement`` [m]) and ``x0``.
 
     Returns
     -------
@@ -426,34 +426,33 @@ def initial_state(*, spec: ChainSpec, ic: Mapping[str, Any]) -> np.ndarray:
     Raises
     ------
     SimulationError
-        With one line: not a chain initial condition, several or missing choices, a
-        mode or mass number out of range, a wrong ``x0`` length.
+        With one line: several or missing choices, a mode or mass number out of range,
+        a wrong ``x0`` length (an ``ic`` of another system is refused by its keys,
+        :func:`pipeline.study.spec.ic_block`).
     """
     n = spec.n_masses
-    given = [key for key in IC_CHOICES if ic.get(key) is not None]
+    given = [key for key in IC_CHOICES if getattr(ic, key) is not None]
     if not given:
-        if any(key in ic for key in ("mode", "mass")):
-            raise SimulationError("ic: give one of mode (with amplitude [m]), mass (with displacement [m]) and x0")
-        raise SimulationError(f"ic {ic.get('name')!r} is not a chain initial condition (use ic=chain_...)")
+        raise SimulationError("ic: give one of mode (with amplitude [m]), mass (with displacement [m]) and x0")
     if len(given) > 1:
         raise SimulationError(f"ic: give only one of mode, mass and x0 (got {' and '.join(given)}; "
                               f"set the others to null, e.g. ic.{given[0]}=null)")
     x0 = np.zeros(2 * n)
     choice = given[0]
     if choice == "x0":
-        x0 = float_list(ic["x0"], label="ic.x0")
+        x0 = float_list(ic.x0, label="ic.x0")
         if x0.shape != (2 * n,):
             raise SimulationError(f"ic.x0 must hold {2 * n} values [x_1..x_{n} m, v_1..v_{n} m/s], got {x0.size}")
         return x0
     number_key, size_key, unit_word = (("mode", "amplitude", "amplitude") if choice == "mode"
                                        else ("mass", "displacement", "displacement"))
     try:
-        number = _whole(ic[number_key], label=f"ic.{number_key}")
+        number = _whole(getattr(ic, number_key), label=f"ic.{number_key}")
     except ModelError as exc:
         raise SimulationError(str(exc)) from None
     if not 1 <= number <= n:
         raise SimulationError(f"ic.{number_key} must be between 1 and {n} (the chain has {n} masses), got {number}")
-    size = ic.get(size_key)
+    size = getattr(ic, size_key)
     if size is None or isinstance(size, bool) or not isinstance(size, (int, float)) or not math.isfinite(size):
         raise SimulationError(f"ic.{size_key} must be a finite {unit_word} [m] with ic.{number_key}, got {size}")
     if choice == "mode":
@@ -485,28 +484,26 @@ class ChainSystem:
     # No stage outputs: the generic ledger, totals, states and allocation say it all.
     stage_tables: dict = {}
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        sys_cfg = cfg["system"]
+    def build(self, *, system: ChainSystemConfig, ic: ChainInitialConfig) -> SystemParts:
         spec = chain_spec(
-            masses=sys_cfg["masses"],
-            stiffnesses=sys_cfg["stiffnesses"],
-            dampings=sys_cfg.get("dampings"),
-            zeta=sys_cfg.get("zeta"),
-            end_stiffness=sys_cfg.get("end_stiffness", 0.0),
-            end_damping=sys_cfg.get("end_damping", 0.0),
-            actuators=sys_cfg.get("actuators", (1,)),
+            masses=system.masses,
+            stiffnesses=system.stiffnesses,
+            dampings=system.dampings,
+            zeta=system.zeta,
+            end_stiffness=system.end_stiffness,
+            end_damping=system.end_damping,
+            actuators=system.actuators,
         )
-        ic = cfg["ic"]
         x0 = initial_state(spec=spec, ic=ic)
-        (choice,) = [key for key in IC_CHOICES if ic.get(key) is not None]  # one: initial_state checked
-        ic_name = recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
+        (choice,) = [key for key in IC_CHOICES if getattr(ic, key) is not None]  # one: initial_state checked
+        ic_name = recorded_ic_name(name=ic.name, choice=choice, option_choices=IC_OPTION_CHOICES)
         return SystemParts(model=chain_model(spec), x0=x0, ic_name=ic_name, context=spec)
 
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The chain adds nothing to the generic ledger."""
         return None
 
-    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+    def disturbance_inputs(self, *, disturbance: DisturbanceConfig, parts: SystemParts) -> DisturbanceInputs:
         """An external force on each mass, ``mass_<i>`` [N] (1-based): column ``i`` of
         ``E`` is ``1/m_i`` in mass ``i``'s velocity row, at that mass' velocity."""
         spec: ChainSpec = parts.context

@@ -80,7 +80,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
 from pipeline.dynamics.simulate import SimulationError
-from pipeline.energy.disturbance import DisturbanceInputs
+from pipeline.energy.disturbance import DisturbanceConfig, DisturbanceInputs
 from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts, float_list, recorded_ic_name
 
 #: Largest accepted ``max |A - A^T|`` of ``M`` and ``K``, relative to ``max |A|`` [-]
@@ -438,7 +438,7 @@ def _count(value: Any, *, label: str) -> int:
     return int(value)
 
 
-def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
+def matrices_spec(system: MatricesSystemConfig) -> MatricesSpec:
     """Read and validate the model ``system`` names (the module docstring).
 
     Raises
@@ -446,7 +446,7 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     ModelError
         With one line naming what is wrong.
     """
-    arrays, where = read_model_file(sys_cfg.get("file"))
+    arrays, where = read_model_file(system.file)
     label = f"system.file {where}"
     mats = {key: _dense(arrays[key], key=key, where=where)
             for key in ("M", "K", "B", "C", "Theta", "Cp") if key in arrays}
@@ -472,7 +472,7 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
             digest.update(key.encode())
             digest.update(np.ascontiguousarray(mats[key], dtype=float).tobytes())
 
-    zeta_cfg, rayleigh_cfg = sys_cfg.get("zeta"), sys_cfg.get("rayleigh")
+    zeta_cfg, rayleigh_cfg = system.zeta, system.rayleigh
     given = [name for name, present in (("C in the file", "C" in mats), ("system.zeta", zeta_cfg is not None),
                                         ("system.rayleigh", rayleigh_cfg is not None)) if present]
     if len(given) != 1:
@@ -482,7 +482,7 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
 
     omega_sq, modes = scipy.linalg.eigh(stiffness, mass)
     omega_sq = np.clip(omega_sq, 0.0, None)  # rounding of zero-frequency (rigid-body) modes
-    n_modes = sys_cfg.get("n_modes")
+    n_modes = system.n_modes
     if n_modes is not None:
         n_modes = _count(n_modes, label="system.n_modes")
         if not 1 <= n_modes <= n:
@@ -524,20 +524,20 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
         rayleigh = (float(pair[0]), float(pair[1]))
         damping = rayleigh[0] * mass + rayleigh[1] * stiffness
 
-    dof_names = _name_list(sys_cfg.get("dof_names"), from_file=arrays.get("dof_names"), count=n, key="dof_names")
-    input_names = _name_list(sys_cfg.get("input_names"), from_file=arrays.get("input_names"),
+    dof_names = _name_list(system.dof_names, from_file=arrays.get("dof_names"), count=n, key="dof_names")
+    input_names = _name_list(system.input_names, from_file=arrays.get("input_names"),
                              count=b.shape[1], key="input_names")
-    patches = _patches(mats, arrays=arrays, sys_cfg=sys_cfg, n=n, label=label)
+    patches = _patches(mats, arrays=arrays, system=system, n=n, label=label)
     return MatricesSpec(mass=mass, stiffness=stiffness, damping=damping, influence=b, damping_form=form,
                         zeta=zeta, rayleigh=rayleigh, omega_sq=omega_sq, modes=modes, n_modes=n_modes,
                         dof_names=dof_names, input_names=input_names, where=where, digest=digest.hexdigest(),
                         patches=patches)
 
 
-def _patches(mats: Mapping[str, np.ndarray], *, arrays: Mapping[str, Any], sys_cfg: Mapping[str, Any], n: int,
+def _patches(mats: Mapping[str, np.ndarray], *, arrays: Mapping[str, Any], system: MatricesSystemConfig, n: int,
              label: str) -> tuple[Patch, ...]:
     """The piezoelectric patches of the file's ``Theta`` and ``Cp`` and how each is connected."""
-    config = sys_cfg.get("patches") or {}
+    config = system.patches or {}
     if "Theta" not in mats and "Cp" not in mats:
         if config:
             raise ModelError(f"system.patches: {label} holds no Theta and Cp (the patches' coupling and capacitance)")
@@ -555,7 +555,7 @@ def _patches(mats: Mapping[str, np.ndarray], *, arrays: Mapping[str, Any], sys_c
         raise ModelError(f"{label}: Cp must hold one capacitance per column of Theta ({theta.shape[1]}), got {cp.size}")
     if np.any(cp <= 0):
         raise ModelError(f"{label}: every capacitance Cp must be positive [F], got {cp.tolist()}")
-    names = _name_list(sys_cfg.get("patch_names"), from_file=arrays.get("patch_names"), count=cp.size,
+    names = _name_list(system.patch_names, from_file=arrays.get("patch_names"), count=cp.size,
                        key="patch_names")
     if not isinstance(config, Mapping):
         raise ModelError(f"system.patches must map patch names to their connection, got {config!r}")
@@ -834,25 +834,26 @@ class InitialState:
     dropped_J: float
 
 
-def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
+def initial_state(*, spec: MatricesSpec, ic: MatricesInitialConfig) -> InitialState:
     """The initial state named by ``ic`` (``x0`` or ``mode`` with ``amplitude``).
 
     Raises
     ------
     SimulationError
-        With one line: not a matrices initial condition, several or no choices, a mode
-        out of range, a wrong ``x0`` length.
+        With one line: several or no choices, a mode out of range, a wrong ``x0``
+        length (an ``ic`` of another system is refused by its keys,
+        :func:`pipeline.study.spec.ic_block`).
     """
     n = spec.n_dof
     electrical = np.zeros(spec.electrical_states)
-    given = [key for key in IC_CHOICES if ic.get(key) is not None]
+    given = [key for key in IC_CHOICES if getattr(ic, key) is not None]
     if not given:
-        raise SimulationError(f"ic {ic.get('name')!r}: give ic.x0 (the whole state, {2 * n} values "
+        raise SimulationError(f"ic {ic.name!r}: give ic.x0 (the whole state, {2 * n} values "
                               f"[x m, v m/s]) or ic.mode with ic.amplitude [m] (ic=matrices)")
     if len(given) > 1:
         raise SimulationError("ic: give only one of mode and x0 (set the other to null, e.g. ic.mode=null)")
     if given[0] == "x0":
-        full = float_list(ic["x0"], label="ic.x0")
+        full = float_list(ic.x0, label="ic.x0")
         n_el = spec.electrical_states
         if full.size == 2 * n + n_el and n_el:
             full, electrical = full[:2 * n], full[2 * n:]
@@ -862,13 +863,13 @@ def initial_state(*, spec: MatricesSpec, ic: Mapping[str, Any]) -> InitialState:
                                   f"got {full.size}")
     else:
         try:
-            number = _count(ic["mode"], label="ic.mode")
+            number = _count(ic.mode, label="ic.mode")
         except ModelError as exc:
             raise SimulationError(str(exc)) from None
         if not 1 <= number <= spec.n_coordinates:
             raise SimulationError(f"ic.mode must be between 1 and {spec.n_coordinates} (the model's modes), "
                                   f"got {number}")
-        size = ic.get("amplitude")
+        size = ic.amplitude
         if size is None or isinstance(size, bool) or not isinstance(size, (int, float)) or not math.isfinite(size):
             raise SimulationError(f"ic.amplitude must be a finite displacement [m] with ic.mode, got {size}")
         shape = spec.modes[:, number - 1]
@@ -931,30 +932,28 @@ class MatricesSystem:
     )
     stage_tables: dict = {}
 
-    def size_hint(self, cfg: Mapping[str, Any]) -> dict | None:
+    def size_hint(self, *, system: MatricesSystemConfig) -> dict | None:
         """Sizes for the study's memory guard, from the file's headers (no array read):
         the dense DOF-sized matrices building takes and the run's states, inputs and
         channels; None when the file cannot be sized (the build then names why)."""
-        sys_cfg = cfg["system"]
-        shapes = _header_shapes(sys_cfg.get("file"))
+        shapes = _header_shapes(system.file)
         if not shapes or len(shapes["M"]) != 2 or len(shapes["B"]) not in (1, 2):
             return None
         n = shapes["M"][0]
         m_in = shapes["B"][1] if len(shapes["B"]) == 2 else 1
-        kept = sys_cfg.get("n_modes")
+        kept = system.n_modes
         r = kept if isinstance(kept, int) and not isinstance(kept, bool) and 1 <= kept <= n else n
-        channels = (3 * r + 3 if sys_cfg.get("zeta") is not None else 3) + m_in
+        channels = (3 * r + 3 if system.zeta is not None else 3) + m_in
         signal = 2 * r + m_in
         # Each channel's power (and energy) matrix over the signal vector.
         return {"states": 2 * r, "inputs": m_in, "channels": channels,
                 "model_bytes": 8 * (DOF_MATRICES * n * n + 2 * channels * signal * signal)}
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        spec = matrices_spec(cfg["system"])
-        ic = cfg["ic"]
+    def build(self, *, system: MatricesSystemConfig, ic: MatricesInitialConfig) -> SystemParts:
+        spec = matrices_spec(system)
         initial = initial_state(spec=spec, ic=ic)
-        (choice,) = [key for key in IC_CHOICES if ic.get(key) is not None]
-        ic_name = recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
+        (choice,) = [key for key in IC_CHOICES if getattr(ic, key) is not None]
+        ic_name = recorded_ic_name(name=ic.name, choice=choice, option_choices=IC_OPTION_CHOICES)
         return SystemParts(model=matrices_model(spec), x0=initial.x0, ic_name=ic_name,
                            context=MatricesContext(spec=spec, initial=initial))
 
@@ -971,7 +970,7 @@ class MatricesSystem:
                              run_fields={"dropped_initial_energy_J": initial.dropped_J,
                                          "dropped_initial_energy_fraction": fraction})
 
-    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+    def disturbance_inputs(self, *, disturbance: DisturbanceConfig, parts: SystemParts) -> DisturbanceInputs:
         """An external force on each DOF, ``dof_<name>`` [N]: column ``i`` of ``E`` is
         ``M^-1 e_i`` in the velocity rows (``Phi_r^T e_i`` with reduction), at that DOF's
         velocity."""

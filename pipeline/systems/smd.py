@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 import numpy as np
 from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive
 from pipeline.dynamics.simulate import SimulationError
-from pipeline.energy.disturbance import DisturbanceInputs
+from pipeline.energy.disturbance import DisturbanceConfig, DisturbanceInputs
 from pipeline.systems.base import FieldType, PrimitiveDisplay, RunField, SystemParts, float_list
 
 STATE_NAMES = ("position_m", "velocity_m_per_s")
@@ -199,25 +199,20 @@ class SMDSystem:
         "force": PrimitiveDisplay(label="control force", color="#d62728"),
     }
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        sys_cfg = cfg["system"]
-        model = build_smd(mass=sys_cfg["mass"], stiffness=sys_cfg["stiffness"],
-                          zeta=sys_cfg.get("zeta"), damping=sys_cfg.get("damping"))
-        ic = cfg["ic"]
-        if "x0" not in ic:
-            raise SimulationError(f"ic {ic.get('name')!r} is not an SMD initial condition (use ic=smd_...)")
-        x0 = float_list(ic["x0"], label="ic.x0")
+    def build(self, *, system: SMDSystemConfig, ic: SMDInitialConfig) -> SystemParts:
+        model = build_smd(mass=system.mass, stiffness=system.stiffness, zeta=system.zeta, damping=system.damping)
+        x0 = float_list(ic.x0, label="ic.x0")
         if x0.shape != (model.n_states,):
             raise SimulationError(
                 f"ic.x0 must hold {model.n_states} values [position_m, velocity_m_per_s], got {x0.size}"
             )
-        return SystemParts(model=model, x0=x0, ic_name=str(ic.get("name")))
+        return SystemParts(model=model, x0=x0, ic_name=str(ic.name))
 
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """The SMD adds nothing to the generic ledger."""
         return None
 
-    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+    def disturbance_inputs(self, *, disturbance: DisturbanceConfig, parts: SystemParts) -> DisturbanceInputs:
         """One external force on the mass, ``mass`` [N]: ``E = [0; 1/m]``, at the
         mass' velocity."""
         mass = parts.model.parameters["mass_kg"]

@@ -130,8 +130,8 @@ BAD_INPUTS = [
     (["system.stiffness_form=exact"], "stiffness_form must be one of"),
     (["system/opamp=ideal"], "unknown option 'ideal' for config group 'system/opamp'"),
     (["system.opamp.vcc=-15"], "vcc must be 'auto' or a positive voltage"),
-    (["ic=smd_fig4_1"], "is not a BPE initial condition"),
-    (["system=smd", "ic=bpe_beam2"], "is not an SMD initial condition"),
+    (["ic=smd_fig4_1"], "is not an initial condition of the bpe system"),
+    (["system=smd", "ic=bpe_beam2"], "is not an initial condition of the smd system"),
     (["controller=dlqr"], "needs an input"),
     # Too large for the machine (the test's machine has 16 GiB available): refused by the
     # size guard, in one line instead of a traceback.

@@ -83,11 +83,11 @@ def test_a_system_size_hint_is_checked_before_its_model_is_built(monkeypatch):
 
     smd = get_system("smd")
 
-    def never(cfg):
+    def never(*, system, ic):
         raise AssertionError("the model was built before the size guard")
 
-    monkeypatch.setattr(smd, "size_hint", lambda cfg: {"states": 2, "inputs": 1, "channels": 4,
-                                                       "model_bytes": 2**50}, raising=False)
+    monkeypatch.setattr(smd, "size_hint", lambda *, system: {"states": 2, "inputs": 1, "channels": 4,
+                                                             "model_bytes": 2**50}, raising=False)
     monkeypatch.setattr(smd, "build", never)
     with pytest.raises(BadInput, match=r"the run would need about 1 PiB of memory \(501 samples, smd model of 2 states"):
         validate(["system=smd"])

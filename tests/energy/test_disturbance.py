@@ -14,8 +14,8 @@ import scipy.linalg
 from pipeline.control.designs import design_controller
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.loop import build_loop
-from pipeline.energy.disturbance import (DisturbanceInputs, extreme_disturbance_directions, harmonic_mean_powers,
-                                         van_loan_integrals, white_noise_mean_powers)
+from pipeline.energy.disturbance import (DisturbanceConfig, DisturbanceInputs, extreme_disturbance_directions,
+                                         harmonic_mean_powers, van_loan_integrals, white_noise_mean_powers)
 from pipeline.systems.smd import build_smd
 from tests.conftest import snapshot
 
@@ -318,7 +318,7 @@ def test_extreme_noise_directions_bound_every_direction():
                       end_stiffness=0.0, end_damping=0.0, actuators=[1])
     model = chain_model(spec)
     parts = SystemParts(model=model, x0=np.zeros(6), ic_name="x", context=spec)
-    inputs = CHAIN.disturbance_inputs(cfg={}, parts=parts).select(["mass_2", "mass_3"])
+    inputs = CHAIN.disturbance_inputs(disturbance=DisturbanceConfig(), parts=parts).select(["mass_2", "mass_3"])
     law = design_controller(design="dlqr", model=model, period=0.01,
                             settings={"q": None, "r": 1.0, "poles": None, "discrete": True}, force_limit=None)
     loop = build_loop(model=model, law=law, period=0.01)

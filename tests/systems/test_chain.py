@@ -23,7 +23,7 @@ from pipeline.core.primitives import Kind, ModelError, check_conservation
 from pipeline.energy.allocation import extreme_initial_conditions
 from pipeline.study.build import build_study
 from pipeline.study.result import execute_study
-from pipeline.systems.chain import SYSTEM, build_chain, chain_spec, initial_state, mode_shapes
+from pipeline.systems.chain import SYSTEM, ChainInitialConfig, build_chain, chain_spec, initial_state, mode_shapes
 from pipeline.systems.smd import damping_coefficient
 from tests.conftest import run_cli, smd_config, snapshot
 
@@ -142,7 +142,7 @@ def test_mode_initial_condition_is_an_eigenvector_of_m_inverse_k(mode):
     spec = chain_spec(masses=[1.0, 2.0, 0.5, 1.5], stiffnesses=[2.0, 1.0, 1.5, 1.0], dampings=[0.1] * 4,
                       end_stiffness=0.7)
     amplitude = 0.05
-    x0 = initial_state(spec=spec, ic={"name": "m", "mode": mode, "amplitude": amplitude})
+    x0 = initial_state(spec=spec, ic=ChainInitialConfig(name="m", mode=mode, amplitude=amplitude))
     shape, velocity = x0[:4], x0[4:]
     assert np.all(velocity == 0.0)
     lead = np.argmax(np.abs(shape))
@@ -156,7 +156,7 @@ def test_mode_initial_condition_is_an_eigenvector_of_m_inverse_k(mode):
 
 def test_displaced_mass_initial_condition():
     spec = chain_spec(masses=[1.0, 1.0, 1.0], stiffnesses=[1.0, 1.0, 1.0], zeta=0.05)
-    x0 = initial_state(spec=spec, ic={"name": "d", "mass": 2, "displacement": -0.3})
+    x0 = initial_state(spec=spec, ic=ChainInitialConfig(name="d", mass=2, displacement=-0.3))
     np.testing.assert_array_equal(x0, [0.0, -0.3, 0.0, 0.0, 0.0, 0.0])
 
 
@@ -314,7 +314,7 @@ BAD_INPUTS = [
     (["system=chain", "ic=chain_mass", "ic.mass=0"], "ic.mass must be between 1 and 3"),
     (["system=chain", "ic=chain_mass", "ic.mode=1"], "give only one of mode, mass and x0"),
     (["system=chain", "ic=smd_fig4_1"], "ic.x0 must hold 6 values"),
-    (["system=chain", "ic=bpe"], "is not a chain initial condition"),
+    (["system=chain", "ic=bpe"], "is not an initial condition of the chain system"),
     (["system=chain", "controller=place", "controller.poles=[-1,-2]"], "controller.poles must hold 6 poles"),
     (["system=chain", "controller.r=0"], "controller.r must be positive definite"),
     (["system=chain", "controller=lqr", "controller.q=[1,1]"], "controller.q must have 6 diagonal entries"),

@@ -321,7 +321,7 @@ def test_the_command_line_runs_a_model_file_and_stores_it(tmp_path):
 # --------------------------------------------------------------------- sizes, disturbances
 @pytest.mark.parametrize("form", ["npz", "npz_compressed", "mat", "mtx"])
 def test_the_size_guard_reads_the_sizes_from_the_headers(form, tmp_path):
-    from pipeline.systems.matrices import SYSTEM
+    from pipeline.systems.matrices import SYSTEM, MatricesSystemConfig
 
     mats = _structure(n=5, inputs=2)
     if form.startswith("npz"):
@@ -335,11 +335,11 @@ def test_the_size_guard_reads_the_sizes_from_the_headers(form, tmp_path):
         path.mkdir()
         for key, value in mats.items():
             scipy.io.mmwrite(path / f"{key}.mtx", value)
-    hint = SYSTEM.size_hint({"system": {"file": str(path), "zeta": None, "n_modes": None}})
+    hint = SYSTEM.size_hint(system=MatricesSystemConfig(file=str(path), zeta=None, n_modes=None))
     assert (hint["states"], hint["inputs"], hint["channels"]) == (10, 2, 5)
-    hint = SYSTEM.size_hint({"system": {"file": str(path), "zeta": 0.1, "n_modes": 3}})
+    hint = SYSTEM.size_hint(system=MatricesSystemConfig(file=str(path), zeta=0.1, n_modes=3))
     assert (hint["states"], hint["inputs"], hint["channels"]) == (6, 2, 3 * 3 + 3 + 2)
-    assert SYSTEM.size_hint({"system": {"file": str(tmp_path / "none.npz")}}) is None
+    assert SYSTEM.size_hint(system=MatricesSystemConfig(file=str(tmp_path / "none.npz"))) is None
 
 
 def test_white_noise_on_a_dof_gives_the_chains_mean_powers(tmp_path):

@@ -1,6 +1,8 @@
 """The BPE study: configuration to model, and what a BPE run adds to the ledger.
 
-:func:`build_bpe_parts` turns ``cfg["system"]`` and ``cfg["ic"]`` into the closed
+:func:`build_bpe_parts` turns the typed ``system`` and ``ic`` blocks
+(:class:`~pipeline.systems.bpe.config.BPESystemConfig`,
+:class:`~pipeline.systems.bpe.config.BPEInitialConfig`) into the closed
 charge-amplifier loop (or the shorted open loop) and its initial state.
 :func:`postprocess_bpe` adds, on the same simulated run:
 
@@ -19,10 +21,11 @@ charge-amplifier loop (or the shorted open loop) and its initial state.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -37,6 +40,7 @@ from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.energy.peaks import last_time_at_or_above, modal_path, ModalPath, signal_peak
 from pipeline.energy.signals import ConstantSourcePower, LinearSignal, QuadraticSignal
 from pipeline.systems.base import PostProcessed, recorded_ic_name
+from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, assemble_piezostructure, cantilever_wavenumbers, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 from pipeline.systems.bpe import circuit as bpe_circuit
@@ -67,7 +71,10 @@ class BPEParts:
     settings: dict = field(default_factory=dict)
 
 
-def _spec(cls, values: Mapping, *, where: str):
+def _spec(cls, values: Any, *, where: str):
+    """``cls`` from a mapping or a typed config block (its fields by name)."""
+    if dataclasses.is_dataclass(values):
+        values = dataclasses.asdict(values)
     try:
         return cls(**dict(values))
     except ModelError as exc:
@@ -82,36 +89,35 @@ def _patch_index(name: str, names: list[str], *, key: str) -> int:
     return names.index(name)
 
 
-def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
-    """Model and initial state of the BPE study from a plain configuration.
+def build_bpe_parts(*, system: BPESystemConfig, ic: BPEInitialConfig) -> BPEParts:
+    """Model and initial state of the BPE study from its typed ``system`` and ``ic`` blocks.
 
     Raises
     ------
     ModelError
         One line naming the bad setting.
     """
-    sys_cfg = cfg["system"]
-    beam = _spec(BeamSpec, sys_cfg["beam"], where="system.beam")
-    names = list(sys_cfg["patches"])
-    if not names and sys_cfg["loop"] == "closed":
+    beam = _spec(BeamSpec, system.beam, where="system.beam")
+    names = list(system.patches)
+    if not names and system.loop == "closed":
         # The charge amplifier reads a sensor pair and drives an actuator pair.
         raise ModelError("system.patches is empty: the closed loop needs its sensor and actuator patches "
                          "(a bare beam is an open loop: add system.loop=open)")
-    patches = tuple(_spec(PatchSpec, sys_cfg["patches"][n], where=f"system.patches.{n}") for n in names)
-    mat_cfg = dict(sys_cfg["material"])
+    patches = tuple(_spec(PatchSpec, system.patches[n], where=f"system.patches.{n}") for n in names)
+    mat_cfg = dataclasses.asdict(system.material)
     voltage_limit = mat_cfg.pop("voltage_limit_per_thickness")
     if not voltage_limit > 0:
         raise ModelError(f"system.material.voltage_limit_per_thickness must be positive [V/m], got {voltage_limit}")
     material = _spec(PiezoMaterial, mat_cfg, where="system.material")
-    if sys_cfg["stiffness_form"] not in STIFFNESS_FORMS:
-        raise ModelError(f"system.stiffness_form must be one of {', '.join(STIFFNESS_FORMS)}, got {sys_cfg['stiffness_form']!r}")
-    n_modes = sys_cfg["n_modes"]
+    if system.stiffness_form not in STIFFNESS_FORMS:
+        raise ModelError(f"system.stiffness_form must be one of {', '.join(STIFFNESS_FORMS)}, got {system.stiffness_form!r}")
+    n_modes = system.n_modes
     if not isinstance(n_modes, int) or n_modes < 1:
         raise ModelError(f"system.n_modes must be at least 1, got {n_modes}")
-    zeta = sys_cfg["zeta"]
+    zeta = system.zeta
     if not (math.isfinite(zeta) and zeta >= 0):
         raise ModelError(f"system.zeta must be a non-negative damping ratio, got {zeta}")
-    opamp = sys_cfg["opamp"]
+    opamp = dataclasses.asdict(system.opamp)
     if opamp["model"] not in OPAMP_MODELS:
         raise ModelError(f"system.opamp.model must be one of {', '.join(OPAMP_MODELS)}, got {opamp['model']!r}")
     vcc = opamp["vcc"]
@@ -123,27 +129,27 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
         raise ModelError(f"system.opamp.power_rating must be positive [W], got {opamp['power_rating']}")
     structure = assemble_piezostructure(
         beam=beam, patches=patches, material=material, n_modes=n_modes,
-        stiffness_form=sys_cfg["stiffness_form"], zeta=zeta, quadrature_points=sys_cfg["quadrature_points"],
+        stiffness_form=system.stiffness_form, zeta=zeta, quadrature_points=system.quadrature_points,
     )
     params = bpe_circuit.structure_parameters(beam=beam, patches=patches, material=material, structure=structure)
-    loop_kind = sys_cfg["loop"]
-    ccfg = sys_cfg["circuit"]
+    loop_kind = system.loop
+    ccfg = system.circuit
     sensor = actuator = None  # a bare beam (open loop, no patches) has neither
     if names:
-        sensor = _patch_index(ccfg["sensor"], names, key="system.circuit.sensor")
-        actuator = _patch_index(ccfg["actuator"], names, key="system.circuit.actuator")
+        sensor = _patch_index(ccfg.sensor, names, key="system.circuit.sensor")
+        actuator = _patch_index(ccfg.actuator, names, key="system.circuit.actuator")
         if sensor == actuator:
             raise ModelError("system.circuit.sensor and system.circuit.actuator must be different patches")
     if loop_kind == "closed":
         circuit = _spec(
             bpe_circuit.CircuitSpec,
             {
-                "k": ccfg["k"], "r_i": ccfg["r_i"], "r_o": ccfg["r_o"], "c_f": ccfg["c_f"],
-                "r_f": ccfg["r_f"], "n_ratio": ccfg["n_ratio"],
+                "k": ccfg.k, "r_i": ccfg.r_i, "r_o": ccfg.r_o, "c_f": ccfg.c_f,
+                "r_f": ccfg.r_f, "n_ratio": ccfg.n_ratio,
                 "sensor": sensor,
                 "actuator": actuator,
                 "open_patches": tuple(_patch_index(p, names, key="system.circuit.open_patches")
-                                      for p in ccfg["open_patches"]),
+                                      for p in ccfg.open_patches),
             },
             where="system.circuit",
         )
@@ -158,11 +164,11 @@ def build_bpe_parts(cfg: Mapping[str, Any]) -> BPEParts:
     params["patch_names"] = list(names)
     model = PlantModel(name="bpe", a=model.a, b=model.b, state_names=model.state_names,
                        input_names=model.input_names, primitives=model.primitives, parameters=params)
-    x0, ic_name = _initial_state(cfg["ic"], model=model, structure=structure)
+    x0, ic_name = _initial_state(ic, model=model, structure=structure)
     return BPEParts(model=model, x0=x0, ic_name=ic_name, structure=structure, circuit=circuit,
                     patch_names=tuple(names), patches=patches, sensor=sensor, actuator=actuator,
                     settings={"voltage_limit_per_thickness": float(voltage_limit), "opamp": dict(opamp),
-                              "stages": dict(sys_cfg["stages"])})
+                              "stages": dataclasses.asdict(system.stages)})
 
 
 def bpe_disturbance_inputs(*, parts: BPEParts, position_m: float | None) -> DisturbanceInputs:
@@ -208,16 +214,15 @@ def bpe_disturbance_inputs(*, parts: BPEParts, position_m: float | None) -> Dist
     return DisturbanceInputs(names=tuple(names), matrix=matrix, velocity=velocity)
 
 
-def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:
-    """What a BPE run will hold, from the configuration alone, for the study's size guard
+def bpe_size_hint(system: BPESystemConfig) -> dict | None:
+    """What a BPE run will hold, from the ``system`` block alone, for the study's size guard
     (before the model's n_modes-sized matrices are assembled); None when ``n_modes`` is not
     a count (the build then names what is wrong)."""
-    sys_cfg = cfg["system"]
-    n = sys_cfg.get("n_modes")
+    n = system.n_modes
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         return None
-    patches = len(sys_cfg.get("patches") or {})
-    points = sys_cfg.get("quadrature_points") or max(64, 4 * n)
+    patches = len(system.patches or {})
+    points = system.quadrature_points or max(64, 4 * n)
     # Mode shapes at the quadrature points of every segment, and the n x n model matrices.
     return {"states": 2 * n + patches, "inputs": 0, "channels": 0,
             "model_bytes": 8 * (8 * points * n + 12 * n * n)}
@@ -229,13 +234,11 @@ def bpe_size_hint(cfg: Mapping[str, Any]) -> dict | None:
 IC_OPTION_CHOICES = {"bpe_section4_2": "tip_displacement", "bpe_beam2": "modal_displacement"}
 
 
-def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
-    if "modal_displacement" not in ic:
-        raise ModelError(f"ic {ic.get('name')!r} is not a BPE initial condition (use ic=bpe_...)")
+def _initial_state(ic: BPEInitialConfig, *, model: PlantModel, structure: Piezostructure) -> tuple[np.ndarray, str]:
     n = structure.n_modes
-    r = [float(v) for v in ic["modal_displacement"]]
-    rdot = [float(v) for v in ic["modal_velocity"]]
-    tip = ic.get("tip_displacement")
+    r = [float(v) for v in ic.modal_displacement]
+    rdot = [float(v) for v in ic.modal_velocity]
+    tip = ic.tip_displacement
     if tip is not None:
         if r:
             raise ModelError("ic: give tip_displacement or modal_displacement, not both")
@@ -249,7 +252,7 @@ def _initial_state(ic: Mapping, *, model: PlantModel, structure: Piezostructure)
         raise ModelError("ic: modal values must be finite")
     x0 = bpe_circuit.initial_state(n_states=model.n_states, n_modes=n, modal_displacement=r, modal_velocity=rdot)
     choice = "tip_displacement" if tip is not None else "modal_displacement"
-    return x0, recorded_ic_name(name=ic.get("name"), choice=choice, option_choices=IC_OPTION_CHOICES)
+    return x0, recorded_ic_name(name=ic.name, choice=choice, option_choices=IC_OPTION_CHOICES)
 
 
 # --------------------------------------------------------------------- post-processing

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
-
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.ledger import Ledger
 from pipeline.energy.loop_energy import LoopEnergy
 from pipeline.systems.base import FieldType, PostProcessed, PrimitiveDisplay, RunField, SystemParts
 from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
-from pipeline.energy.disturbance import DisturbanceInputs
+from pipeline.energy.disturbance import DisturbanceConfig, DisturbanceInputs
 from pipeline.systems.bpe.study import bpe_disturbance_inputs, bpe_size_hint, build_bpe_parts, postprocess_bpe
 
 F, I, T, B, FL, TL = (FieldType.FLOAT, FieldType.INT, FieldType.TEXT, FieldType.BOOL,
@@ -127,19 +125,18 @@ class BPESystem:
         ),
     }
 
-    def size_hint(self, cfg: Mapping[str, Any]) -> dict | None:
+    def size_hint(self, *, system: BPESystemConfig) -> dict | None:
         """Sizes for the study's memory guard (:func:`~pipeline.systems.bpe.study.bpe_size_hint`)."""
-        return bpe_size_hint(cfg)
+        return bpe_size_hint(system)
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        parts = build_bpe_parts(cfg)
+    def build(self, *, system: BPESystemConfig, ic: BPEInitialConfig) -> SystemParts:
+        parts = build_bpe_parts(system=system, ic=ic)
         return SystemParts(model=parts.model, x0=parts.x0, ic_name=parts.ic_name, context=parts)
 
-    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+    def disturbance_inputs(self, *, disturbance: DisturbanceConfig, parts: SystemParts) -> DisturbanceInputs:
         """Point forces on the beam: ``tip``, and ``point`` at ``disturbance.position_m``
         (:func:`~pipeline.systems.bpe.study.bpe_disturbance_inputs`)."""
-        position = (cfg.get("disturbance") or {}).get("position_m")
-        return bpe_disturbance_inputs(parts=parts.context, position_m=position)
+        return bpe_disturbance_inputs(parts=parts.context, position_m=disturbance.position_m)
 
     def postprocess(self, *, parts: SystemParts, loop_energy: LoopEnergy, trajectory: Trajectory,
                     ledger: Ledger) -> PostProcessed:
