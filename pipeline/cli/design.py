@@ -37,7 +37,8 @@ def validate_design(plain: dict) -> None:
     from pipeline.study.design import Evaluator
     from pipeline.study.spec import spec_from_config
 
-    spec = design_spec(plain)
+    study = spec_from_config(plain)
+    spec = design_spec(plain.get("design") or {}, study=study)
     known = {f.name: f.type for f in runs_schema()}
     for name in spec.constraints:
         if name not in known:
@@ -48,13 +49,13 @@ def validate_design(plain: dict) -> None:
         if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
             raise DesignError(f"design.constraints.{name}: the runs column {name} is not numeric (it holds "
                               f"{kind}), so it cannot take an upper bound")
-    evaluator = Evaluator(plain=plain, spec=spec, sweep_id="validate", execute=lambda cfg: None)
+    evaluator = Evaluator(study=study, spec=spec, sweep_id="validate", execute=lambda candidate: None)
     corners = [tuple(p.lower for p in spec.parameters), tuple(p.upper for p in spec.parameters)]
     if spec.reference is not None:
         corners.append(spec.reference)
     for values in corners:
         try:
-            build_study(spec_from_config(evaluator.config_of(values)))
+            build_study(evaluator.study_of(values))
         except InputError as exc:
             where = ", ".join(f"{p.key}={v:g}" for p, v in zip(spec.parameters, values))
             raise DesignError(f"design candidate ({where}): {exc}") from None
@@ -95,8 +96,10 @@ def run_design(plain: dict, *, overrides: Sequence[str]) -> dict[str, Any]:
 
     store = store_for_writing(plain["store"])
     design_id = plain.get("sweep_id") or "design-" + new_run_id()
-    outcome = run_design_study(plain=plain, sweep_id=design_id,
-                               execute=lambda cfg: execute_study(build_study(spec_from_config(cfg))))
+    # The study validated once; every candidate is derived from it (no spec per candidate).
+    study = spec_from_config(plain)
+    outcome = run_design_study(study=study, design=design_spec(plain.get("design") or {}, study=study),
+                               sweep_id=design_id, execute=lambda candidate: execute_study(build_study(candidate)))
     run_ids = [new_run_id() for _ in outcome.candidates]
     keys = [p.key for p in outcome.spec.parameters]
     points = [RunPoint(index=c.index, run_id=run_id, result=c.result, values=dict(zip(keys, c.values)))

@@ -9,7 +9,9 @@ of the source's net energy as a function of zeta.
 
 :func:`crossover_by_root` finds it by Brent's method on the exact energy, building and
 executing the study in-process for each trial value (:func:`compute_energy`; nothing is
-written). Its result, :class:`Crossover`, is also what the store's readers return for
+written). The configuration is validated once into a
+:class:`~pipeline.study.spec.StudySpec`; each trial is derived from it with the parameter
+replaced (:func:`pipeline.study.spec.with_setting`). Its result, :class:`Crossover`, is also what the store's readers return for
 the same question asked of a stored sweep (:func:`analysis.crossover.crossover_from_sweep`,
 which reaches the type through :mod:`pipeline.io.results`).
 
@@ -25,11 +27,13 @@ Which energy (``measure``, :data:`MEASURE_COLUMNS`):
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
+
+if TYPE_CHECKING:
+    from pipeline.study.spec import StudySpec
 
 log = logging.getLogger(__name__)
 
@@ -91,28 +95,16 @@ def _direction(first: float, second: float) -> str:
     return "rising" if second > first else "falling"
 
 
-def _plain_config(config: Any) -> dict:
-    """A fresh plain copy of ``config`` (a DictConfig resolved), safe to modify."""
-    from pipeline.study.spec import plain_config
+def _study_spec(config: Any) -> "StudySpec":
+    """``config`` validated once (a StudySpec is returned as it is)."""
+    from pipeline.study.spec import StudySpec, spec_from_config
 
-    return copy.deepcopy(plain_config(config))
-
-
-def _set_dotted(config: dict, key: str, value: float) -> None:
-    node = config
-    parts = key.split(".")
-    for part in parts[:-1]:
-        if part not in node or not isinstance(node[part], dict):
-            raise KeyError(f"config has no section {part!r} (from parameter {key!r})")
-        node = node[part]
-    if parts[-1] not in node:
-        raise KeyError(f"config has no key {key!r}")
-    node[parts[-1]] = value
+    return config if isinstance(config, StudySpec) else spec_from_config(config)
 
 
 def compute_energy(
     *,
-    config: Mapping[str, Any],
+    config: "StudySpec | Mapping[str, Any]",
     parameter: str,
     value: float,
     primitive: str,
@@ -122,8 +114,9 @@ def compute_energy(
 
     Parameters
     ----------
-    config : mapping or DictConfig
-        A full study configuration (what Hydra composes); not modified.
+    config : StudySpec, mapping or DictConfig
+        The study (:func:`pipeline.study.spec.spec_from_config`), or a full configuration
+        to make it from (what Hydra composes); not modified.
     parameter : str
         Dotted config key to set, e.g. ``system.zeta``.
     value : float
@@ -148,12 +141,11 @@ def compute_energy(
     # Crossover alone (through pipeline.io.results) and need not load the study builder.
     from pipeline.study.build import build_study
     from pipeline.study.result import execute_study
+    from pipeline.study.spec import with_setting
 
     if measure not in MEASURE_COLUMNS:
         raise ValueError(f"measure must be one of {sorted(MEASURE_COLUMNS)}, got {measure!r}")
-    plain = _plain_config(config)
-    _set_dotted(plain, parameter, float(value))
-    result = execute_study(build_study(plain))
+    result = execute_study(build_study(with_setting(_study_spec(config), parameter, float(value))))
     ledger = result.ledger
     if primitive not in ledger.names:
         raise ValueError(f"model has no primitive {primitive!r}; it has {', '.join(ledger.names)}")
@@ -170,7 +162,7 @@ def compute_energy(
 
 def crossover_by_root(
     *,
-    config: Mapping[str, Any],
+    config: "StudySpec | Mapping[str, Any]",
     parameter: str = "system.zeta",
     primitive: str = "force",
     measure: str = "horizon",
@@ -185,9 +177,9 @@ def crossover_by_root(
 
     Parameters
     ----------
-    config : mapping or DictConfig
-        Study configuration, e.g. the thesis' Fig. 4.3 settings: SMD, dlqr (Q = I,
-        R = 1), x0 = (0.1 m, 0 m/s), 4 s over 501 samples.
+    config : StudySpec, mapping or DictConfig
+        The study, or its configuration (validated once), e.g. the thesis' Fig. 4.3
+        settings: SMD, dlqr (Q = I, R = 1), x0 = (0.1 m, 0 m/s), 4 s over 501 samples.
     parameter : str
         Dotted config key, e.g. ``system.zeta`` [-].
     primitive : str
@@ -213,11 +205,12 @@ def crossover_by_root(
 
     lower, upper = (float(b) for b in bracket)
     calls = 0
+    study = _study_spec(config)
 
     def energy(x: float) -> float:
         nonlocal calls
         calls += 1
-        return compute_energy(config=config, parameter=parameter, value=x, primitive=primitive, measure=measure)
+        return compute_energy(config=study, parameter=parameter, value=x, primitive=primitive, measure=measure)
 
     v_lo, v_hi = energy(lower), energy(upper)
     if v_lo == 0.0 or v_hi == 0.0:

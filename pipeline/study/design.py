@@ -18,16 +18,18 @@ settling time are the run's exact figures (:mod:`pipeline.energy.gross_split`,
 With ``design.second_objective`` the study is a *trade-off front*: every point of a grid
 over the parameters, both objectives, and the Pareto-optimal candidates marked
 (:func:`pareto_mask`), with a reference design (the thesis') placed among them.
-Nothing here writes: :mod:`pipeline.cli.design` writes the candidates as runs of one
-sweep.
+Every candidate is derived from the study's typed spec (:func:`pipeline.study.spec.with_setting`:
+the searched keys replaced in the typed pieces they belong to, and in the record), so
+no configuration is composed or validated per candidate. Nothing here writes:
+:mod:`pipeline.cli.design` writes the candidates as runs of one sweep.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Optional, Sequence
 
@@ -37,6 +39,7 @@ from omegaconf import MISSING
 
 from pipeline.core.primitives import Kind
 from pipeline.dynamics.simulate import SimulationError
+from pipeline.study.spec import SettingError, StudySpec, with_setting
 from pipeline.study.status import Status
 
 
@@ -94,9 +97,6 @@ def _enum(kind: type[enum.Enum], value: Any, *, key: str) -> enum.Enum:
 
 
 # --------------------------------------------------------------------- parameters
-_INDEXED = re.compile(r"^(?P<key>[A-Za-z_][\w.]*)\[(?P<index>\d+)\]$")
-
-
 @dataclass(frozen=True)
 class Parameter:
     """One searched config key.
@@ -127,38 +127,12 @@ class Parameter:
         return self.to_search(self.lower), self.to_search(self.upper)
 
 
-def set_parameter(plain: Mapping, key: str, value: float) -> dict:
-    """A copy of ``plain`` with ``key`` (dotted, optionally ``name[i]``) set to ``value``.
-
-    Raises
-    ------
-    DesignError
-        When the key is not in the configuration (or the list is too short).
-    """
-    match = _INDEXED.match(key)
-    dotted, index = (match["key"], int(match["index"])) if match else (key, None)
-    out = dict(plain)
-    node = out
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        if not isinstance(node.get(part), Mapping):
-            raise DesignError(f"design parameter {key!r} is not a key of the configuration")
-        node[part] = dict(node[part])
-        node = node[part]
-    leaf = parts[-1]
-    if leaf not in node:
-        raise DesignError(f"design parameter {key!r} is not a key of the configuration")
-    if index is None:
-        node[leaf] = float(value)
-        return out
-    values = node[leaf]
-    if not isinstance(values, (list, tuple)) or index >= len(values):
-        raise DesignError(f"design parameter {key!r}: {dotted} must be a list with an item {index} "
-                          f"(give it in full, e.g. {dotted}=[1.0,1.0]), got {values!r}")
-    values = list(values)
-    values[index] = float(value)
-    node[leaf] = values
-    return out
+def _with_parameter(study: StudySpec, key: str, value: float) -> StudySpec:
+    """``study`` with the design parameter ``key`` set (DesignError: not a key of it)."""
+    try:
+        return with_setting(study, key, float(value))
+    except SettingError as exc:
+        raise DesignError(f"design parameter {exc}") from None
 
 
 @dataclass
@@ -216,15 +190,23 @@ class DesignSpec:
         return self.second_objective is not None
 
 
-def design_spec(plain: Mapping) -> DesignSpec:
-    """The :class:`DesignSpec` of a configuration's ``design`` block, validated.
+def design_spec(design: Mapping, *, study: StudySpec) -> DesignSpec:
+    """The :class:`DesignSpec` of a ``design`` config block, validated.
+
+    Parameters
+    ----------
+    design : mapping
+        The ``design`` block (shaped like :class:`DesignConfig`).
+    study : StudySpec
+        The study the candidates are derived from: every parameter must be one of its
+        keys.
 
     Raises
     ------
-    DesignError
+    DesignError, SupplyError
         One line naming the bad key.
     """
-    design = plain.get("design") or {}
+    design = design or {}
     objective = _enum(DesignObjective, design.get("objective"), key="design.objective")
     second = design.get("second_objective")
     second = None if second is None else _enum(DesignObjective, second, key="design.second_objective")
@@ -242,7 +224,7 @@ def design_spec(plain: Mapping) -> DesignSpec:
         log_scale = bool(spec.get("log", False))
         if log_scale and lower <= 0:
             raise DesignError(f"design.parameters[{i}] ({key}) is searched on a log scale: its bounds must be > 0")
-        set_parameter(plain, key, float(lower))  # the key must exist
+        _with_parameter(study, key, float(lower))  # the key must exist
         params.append(Parameter(key=key, lower=float(lower), upper=float(upper), log=log_scale))
     if not params:
         raise DesignError("design.parameters must name at least one config key to search")
@@ -250,9 +232,7 @@ def design_spec(plain: Mapping) -> DesignSpec:
         raise DesignError(f"design.method=bounded searches one parameter, got {len(params)} "
                           f"(use differential_evolution, minimize or grid)")
     if objective is DesignObjective.BUFFERED_EXTERNAL_ENERGY or second is DesignObjective.BUFFERED_EXTERNAL_ENERGY:
-        from pipeline.energy.supply import buffer_from_config
-
-        buffer_from_config(plain.get("supply") or {})
+        with_setting(study, "supply.enabled", True)  # its buffer, checked (SupplyError)
     grid_points = design.get("grid_points", 41)
     max_evaluations = design.get("max_evaluations", 200)
     for name, value in (("grid_points", grid_points), ("max_evaluations", max_evaluations)):
@@ -422,36 +402,42 @@ class Evaluator:
 
     Parameters
     ----------
-    plain : dict
-        The resolved configuration (its ``design`` block validated as ``spec``).
+    study : StudySpec
+        The study the candidates are derived from (its ``design`` block validated as
+        ``spec``).
     spec : DesignSpec
     sweep_id : str
         Every candidate run's ``sweep_id``.
     execute : callable
-        ``execute(cfg) -> StudyResult`` (build and execute one study).
+        ``execute(study) -> StudyResult`` (build and execute one candidate's StudySpec).
     """
 
-    def __init__(self, *, plain: Mapping, spec: DesignSpec, sweep_id: str, execute: Callable[[dict], Any]):
-        self.plain, self.spec, self.sweep_id, self.execute = plain, spec, sweep_id, execute
+    def __init__(self, *, study: StudySpec, spec: DesignSpec, sweep_id: str,
+                 execute: Callable[[StudySpec], Any]):
+        self.spec, self.sweep_id, self.execute = spec, sweep_id, execute
+        if DesignObjective.BUFFERED_EXTERNAL_ENERGY in (spec.objective, spec.second_objective):
+            study = with_setting(study, "supply.enabled", True)
+        # What every candidate records beside its values: its sweep, and that it is a
+        # plain run, not another design study.
+        record = dict(study.config)
+        record["sweep_id"] = sweep_id
+        record["design"] = {**(record.get("design") or {}), "objective": None}
+        self.study = dataclasses.replace(study, config=record)
         self.candidates: list[Candidate] = []
         self._seen: dict[tuple[float, ...], Candidate] = {}
 
-    def config_of(self, values: Sequence[float]) -> dict:
-        cfg = dict(self.plain)
+    def study_of(self, values: Sequence[float]) -> StudySpec:
+        """The candidate with the parameters at ``values`` [their keys' units]."""
+        study = self.study
         for param, value in zip(self.spec.parameters, values):
-            cfg = set_parameter(cfg, param.key, value)
-        cfg["sweep_id"] = self.sweep_id
-        # A candidate is a plain run, not another design study.
-        cfg["design"] = {**(cfg.get("design") or {}), "objective": None}
-        if DesignObjective.BUFFERED_EXTERNAL_ENERGY in (self.spec.objective, self.spec.second_objective):
-            cfg["supply"] = {**(cfg.get("supply") or {}), "enabled": True}
-        return cfg
+            study = _with_parameter(study, param.key, value)
+        return study
 
     def evaluate(self, values: Sequence[float], *, reference: bool = False) -> Candidate:
         key = tuple(float(v) for v in values)
         if key in self._seen and not reference:
             return self._seen[key]
-        result = self.execute(self.config_of(key))
+        result = self.execute(self.study_of(key))
         spec = self.spec
         candidate = Candidate(
             index=len(self.candidates), values=key, result=result,
@@ -554,19 +540,22 @@ class DesignOutcome:
     pareto: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def run_design_study(*, plain: Mapping, sweep_id: str, execute: Callable[[dict], Any]) -> DesignOutcome:
+def run_design_study(*, study: StudySpec, design: DesignSpec, sweep_id: str,
+                     execute: Callable[[StudySpec], Any]) -> DesignOutcome:
     """Search (or map the front of) a design study.
 
     Parameters
     ----------
-    plain : mapping
-        The resolved configuration with ``design.objective`` set.
+    study : StudySpec
+        The study the candidates are derived from.
+    design : DesignSpec
+        Its ``design`` block (:func:`design_spec`).
     sweep_id : str
     execute : callable
-        ``execute(cfg) -> StudyResult``.
+        ``execute(study) -> StudyResult``, for each candidate's StudySpec.
     """
-    spec = design_spec(plain)
-    evaluator = Evaluator(plain=plain, spec=spec, sweep_id=sweep_id, execute=execute)
+    spec = design
+    evaluator = Evaluator(study=study, spec=spec, sweep_id=sweep_id, execute=execute)
     if spec.front:
         for values in _grid(spec):
             evaluator.evaluate(values)

@@ -12,13 +12,20 @@ import pytest
 from analysis.loaders import load_design, load_runs
 from pipeline.cli.app import main
 from pipeline.study.build import build_study
-from pipeline.study.design import DesignObjective, objective_value, pareto_mask, run_design_study
+from pipeline.study.design import DesignObjective, design_spec, objective_value, pareto_mask, run_design_study
 from pipeline.study.result import execute_study
+from pipeline.study.spec import spec_from_config
 from tests.conftest import smd_config, snapshot
 
 
 def _execute(cfg):
     return execute_study(build_study(cfg))
+
+
+def _design_study(cfg, *, sweep_id):
+    study = spec_from_config(cfg)
+    return run_design_study(study=study, design=design_spec(cfg["design"], study=study), sweep_id=sweep_id,
+                            execute=_execute)
 
 
 def _design_config(**design):
@@ -32,8 +39,8 @@ def _design_config(**design):
 def test_the_bounded_search_finds_the_grid_minimum_of_one_free_weight():
     # External energy falls with R, the settling time rises: the optimum is the largest R
     # that settles within 3 s. A 61-point log grid brackets it to 10^(2/60) = 8 %.
-    grid = run_design_study(plain=_design_config(method="grid", grid_points=61), sweep_id="g", execute=_execute)
-    found = run_design_study(plain=_design_config(xatol=1e-5), sweep_id="s", execute=_execute)
+    grid = _design_study(_design_config(method="grid", grid_points=61), sweep_id="g")
+    found = _design_study(_design_config(xatol=1e-5), sweep_id="s")
     best_grid, best = grid.optimum, found.optimum
     assert best is not None and best_grid is not None and best.feasible
     r_grid, r_opt = best_grid.values[0], best.values[0]
@@ -153,3 +160,51 @@ def test_a_front_marks_the_pareto_set_and_places_the_reference(tmp_path, capsys)
                            front["feasible"].to_numpy(bool))
     np.testing.assert_array_equal(front["pareto"].to_numpy(bool), expected)
     assert "on the front" in " ".join(t.get_text() for t in draw_front_smd_lqr(root=root).texts)
+
+
+def test_candidates_are_derived_from_the_typed_study_without_a_spec_per_candidate(monkeypatch):
+    from pipeline.study import build as build_module
+    from pipeline.study import spec as spec_module
+    from pipeline.study.design import Evaluator
+
+    def configuration():
+        return _design_config(objective="buffered_external_energy", method="grid",
+                              parameters=[{"key": "controller.r", "lower": 0.1, "upper": 10.0},
+                                          {"key": "system.zeta", "lower": 0.0, "upper": 1.0}])
+
+    cfg = configuration()
+    study = spec_from_config(cfg)
+    design = design_spec(cfg["design"], study=study)
+
+    def never(cfg):
+        raise AssertionError("a candidate was validated from a configuration again")
+
+    monkeypatch.setattr(spec_module, "spec_from_config", never)
+    monkeypatch.setattr(build_module, "spec_from_config", never)
+    evaluator = Evaluator(study=study, spec=design, sweep_id="sweep-x", execute=_execute)
+    candidate = evaluator.evaluate([2.0, 0.4])
+    derived = candidate.result.study.spec
+    assert derived.controller.settings["r"] == 2.0 and derived.system_config.zeta == 0.4
+    assert derived.supply is not None  # the buffered objective needs the supply analysis
+    # The record says what ran: the values, the sweep, a plain run (not another design study).
+    record = derived.config
+    assert (record["controller"]["r"], record["system"]["zeta"], record["sweep_id"]) == (2.0, 0.4, "sweep-x")
+    assert record["design"]["objective"] is None and record["supply"]["enabled"] is True
+    # The same study as the configuration edited by hand makes.
+    monkeypatch.undo()
+    edited = configuration()
+    edited["controller"]["r"], edited["system"]["zeta"], edited["sweep_id"] = 2.0, 0.4, "sweep-x"
+    edited["design"]["objective"], edited["supply"] = None, {"enabled": True}
+    by_hand = _execute(spec_from_config(edited))
+    assert np.array_equal(by_hand.ledger.energy_J, candidate.result.ledger.energy_J)
+    assert by_hand.runs_row(run_id="x", meta={})["config_json"] == candidate.result.runs_row(run_id="x",
+                                                                                            meta={})["config_json"]
+    assert study.controller.settings["r"] == 1.0 and study.config["sweep_id"] is None  # the base is untouched
+
+
+def test_a_parameter_the_study_lacks_is_refused():
+    from pipeline.study.design import DesignError
+
+    cfg = _design_config(parameters=[{"key": "controller.rr", "lower": 0.1, "upper": 1.0}])
+    with pytest.raises(DesignError, match=r"^design parameter 'controller.rr' is not a key of the configuration$"):
+        design_spec(cfg["design"], study=spec_from_config(cfg))
