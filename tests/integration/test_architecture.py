@@ -4,7 +4,10 @@ itself back through others. ``analysis`` reads the store: from ``pipeline`` it i
 only the store's public API (``pipeline.io``). The command line is a front end: nothing
 outside ``pipeline/cli/`` imports it but the ``python -m`` entry shims
 (:data:`ENTRY_SHIMS`). No module of ``pipeline`` or ``analysis`` uses another project
-module's private name (``from X import _name``, ``X._name``); tests may."""
+module's private name (``from X import _name``, ``X._name``); tests may. Below the
+configuration layer a configuration travels typed: no function takes one as a mapping
+but the spec's construction and the readers of a run's record (:data:`CONFIG_TAKERS`),
+and every system builds from its typed blocks."""
 
 from __future__ import annotations
 
@@ -270,3 +273,85 @@ def test_no_hydra_or_dictconfig_below_the_configuration_layer():
                 continue
             leaks.append(f"{module} imports {name} {', '.join(names)}".rstrip())
     assert not leaks, "Hydra or OmegaConf below the configuration layer:\n" + "\n".join(leaks)
+
+
+#: Below the configuration layer, the functions that take a configuration as a mapping:
+#: those that make the typed spec of it (its construction, and the entries that accept a
+#: configuration in place of a spec and make one), and the readers of a run's record
+#: (the plain configuration a run keeps for its ``config_json`` and config columns).
+CONFIG_TAKERS = {
+    "pipeline.study.spec": {"plain_config", "spec_from_config"},
+    "pipeline.study.build": {"_spec", "check_study", "build_study"},
+    "pipeline.study.crossover": {"_study_spec", "compute_energy", "crossover_by_root"},
+    "pipeline.study.result": {"recorded_config"},
+    "pipeline.io.tables": {"config_columns", "runs_table"},
+    "pipeline.io.writer": {"_write_chunks"},
+    "pipeline.io.store": {"store_for_writing"},
+}
+
+#: The names the project gives a configuration mapping.
+CONFIG_NAMES = {"cfg", "plain", "config", "configs", "sys_cfg"}
+
+
+def config_parameters(source: str) -> list[tuple[str, str]]:
+    """(function, parameter) for every parameter of ``source``'s functions that is named as
+    a configuration and not typed otherwise (no annotation, or one naming ``Mapping``,
+    ``dict`` or ``Any``)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        args = node.args
+        for arg in [*args.posonlyargs, *args.args, *args.kwonlyargs]:
+            if arg.arg not in CONFIG_NAMES:
+                continue
+            note = ast.unparse(arg.annotation) if arg.annotation is not None else ""
+            if not note or any(word in note for word in ("Mapping", "dict", "Any")):
+                found.append((node.name, arg.arg))
+    return found
+
+
+def test_no_configuration_dict_below_the_configuration_layer():
+    """Below ``pipeline.config`` a configuration travels typed (the StudySpec and its
+    blocks): no function takes one as a mapping but those of :data:`CONFIG_TAKERS`."""
+    leaks = []
+    for path in sorted((ROOT / "pipeline").rglob("*.py")):
+        module = _module_name(path)
+        if _layer(module) >= LAYERS.index("config"):
+            continue
+        allowed = CONFIG_TAKERS.get(module, set())
+        leaks += [f"{module}.{fn}({arg})" for fn, arg in config_parameters(path.read_text()) if fn not in allowed]
+    assert not leaks, "functions taking a configuration mapping below the configuration layer:\n" + "\n".join(leaks)
+
+
+@pytest.mark.parametrize(("source", "flagged"), [
+    ("def build(self, cfg): ...", [("build", "cfg")]),
+    ("def build(self, cfg: Mapping[str, Any]): ...", [("build", "cfg")]),
+    ("def f(*, plain: dict): ...", [("f", "plain")]),
+    ("def f(*, config: DisturbanceConfig, system: SMDSystemConfig): ...", []),
+    ("def f(*, spec: StudySpec, values: dict): ...", []),
+])
+def test_config_parameters_flags_what_it_should(source, flagged):
+    assert config_parameters(source) == flagged
+
+
+def _keywords(function) -> set[str]:
+    import inspect
+
+    params = inspect.signature(function).parameters.values()
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in params), function
+    return {p.name for p in params}
+
+
+def test_every_system_builds_from_its_typed_blocks():
+    """Every registered system's :meth:`~pipeline.systems.base.System.build` takes the
+    typed ``system`` and ``ic`` blocks, and its optional ``size_hint`` and
+    ``disturbance_inputs`` their typed blocks, all by keyword (no configuration dict)."""
+    from pipeline.systems import registry
+
+    for name, system in registry().items():
+        assert _keywords(system.build) == {"system", "ic"}, name
+        if hasattr(system, "size_hint"):
+            assert _keywords(system.size_hint) == {"system"}, name
+        if hasattr(system, "disturbance_inputs"):
+            assert _keywords(system.disturbance_inputs) == {"disturbance", "parts"}, name

@@ -96,3 +96,108 @@ def test_a_channel_the_model_lacks_is_refused_by_the_build():
     assert isinstance(spec, StudySpec)
     with pytest.raises(SupplyError, match="supply.channels: no channel 'opamp_rails' in the smd model"):
         build_study(spec)  # ... the build does
+
+
+# --------------------------------------------------------------------- typed blocks
+def test_the_spec_types_the_system_ic_and_disturbance_blocks():
+    from pipeline.energy.disturbance import DisturbanceConfig
+    from pipeline.systems.smd import SMDInitialConfig, SMDSystemConfig
+
+    cfg = smd_config(system__zeta=0.3)
+    cfg["disturbance"] = {"kind": "harmonic", "inputs": ["mass"], "amplitude_N": 2.0,
+                          "grid": {"start_Hz": 0.1, "stop_Hz": 1.0, "count": 3}}
+    spec = spec_from_config(cfg)
+    assert spec.system_config == SMDSystemConfig(mass=1.0, stiffness=1.0, zeta=0.3, damping=None)
+    assert spec.ic_config == SMDInitialConfig(name="smd_fig4_1", x0=[0.1, 0.0])
+    assert isinstance(spec.disturbance_config, DisturbanceConfig)
+    assert spec.disturbance_config.grid.count == 3 and spec.disturbance_config.grid.spacing == "log"
+    # Without the block (a run recorded before it existed): its defaults.
+    assert spec_from_config(smd_config()).disturbance_config == DisturbanceConfig()
+
+
+def test_nested_blocks_are_typed_by_their_own_schemas():
+    from pipeline.systems.bpe.config import BPESystemConfig, CircuitConfig, PatchConfig
+    from tests import thesis_data
+
+    spec = spec_from_config(thesis_data.config())
+    system = spec.system_config
+    assert isinstance(system, BPESystemConfig) and isinstance(system.circuit, CircuitConfig)
+    assert list(system.patches) == list(thesis_data.config()["system"]["patches"])
+    assert all(isinstance(p, PatchConfig) for p in system.patches.values())
+
+
+def test_an_undeclared_key_or_a_foreign_ic_is_refused_in_one_line():
+    from pipeline.core.primitives import ModelError
+    from pipeline.energy.disturbance import DisturbanceError
+
+    misspelt = smd_config()
+    misspelt["system"]["zetaa"] = 0.2
+    foreign = smd_config()
+    foreign["ic"] = {"name": "bpe_beam2", "modal_displacement": [0.01], "modal_velocity": []}
+    noisy = smd_config()
+    noisy["disturbance"] = {"kind": "white_noise", "grid": {"start": 1.0}}
+    cases = [(misspelt, ModelError, "system.zetaa is not a setting of system"),
+             (foreign, SimulationError, "ic 'bpe_beam2' is not an initial condition of the smd system: "
+                                        "it sets ic.modal_displacement"),
+             (noisy, DisturbanceError, "disturbance.grid.start is not a setting of disturbance.grid")]
+    for cfg, error, text in cases:
+        with pytest.raises(error) as info:
+            spec_from_config(cfg)
+        assert text in str(info.value) and "\n" not in str(info.value), str(info.value)
+
+
+def test_a_derived_study_is_the_one_its_edited_configuration_makes():
+    from pipeline.study.spec import with_setting
+
+    cfg = smd_config(controller__design="lqr", controller__q=[1.0, 1.0])
+    base = spec_from_config(cfg)
+    for key, path, value in [("system.zeta", ("system", "zeta"), 0.45), ("controller.r", ("controller", "r"), 3.0),
+                             ("controller.q[1]", ("controller", "q", 1), 5.0), ("ic.x0[0]", ("ic", "x0", 0), -0.2),
+                             ("sim.horizon", ("sim", "horizon"), 2.5)]:
+        derived = with_setting(base, key, value)
+        edited = smd_config(controller__design="lqr", controller__q=[1.0, 1.0])
+        node = edited
+        for part in path[:-1]:
+            node = node[part]
+        node[path[-1]] = value
+        composed = spec_from_config(edited)
+        assert derived.config == composed.config, key
+        for piece in ("system_config", "ic_config", "controller", "sim", "supply", "disturbance_config"):
+            assert getattr(derived, piece) == getattr(composed, piece), (key, piece)
+        a, b = execute_study(build_study(derived)), execute_study(build_study(composed))
+        assert np.array_equal(a.ledger.energy_J, b.ledger.energy_J), key
+        assert a.runs_row(run_id="x", meta={})["config_json"] == b.runs_row(run_id="x", meta={})["config_json"]
+    # The base is untouched (nothing shared was changed).
+    assert base.system_config.zeta == 0.15 and base.config["system"]["zeta"] == 0.15
+    assert base.controller.settings["q"] == [1.0, 1.0] and cfg["ic"]["x0"] == [0.1, 0.0]
+
+
+def test_a_derived_study_types_what_it_changes():
+    from pipeline.study.spec import with_setting
+    from tests import thesis_data
+
+    bpe = spec_from_config(thesis_data.config())
+    derived = with_setting(bpe, "system.circuit.n_ratio", -50.0)
+    assert derived.system_config.circuit.n_ratio == -50.0 and derived.config["system"]["circuit"]["n_ratio"] == -50.0
+    assert derived.system_config.beam is bpe.system_config.beam  # the rest is shared, read-only
+    assert bpe.system_config.circuit.n_ratio != -50.0
+    supplied = with_setting(spec_from_config(smd_config()), "supply.enabled", True)
+    assert isinstance(supplied.supply, SupplySpec) and supplied.config["supply"] == {"enabled": True}
+    noisy = with_setting(spec_from_config(smd_config()), "disturbance.s0_N2_s_per_rad", 0.5)
+    assert noisy.disturbance_config.s0_N2_s_per_rad == 0.5
+
+
+@pytest.mark.parametrize(("key", "text"), [
+    ("system.zetaa", "'system.zetaa' is not a key of the configuration"),
+    ("controller.q[1]", "'controller.q[1]': controller.q must be a list with an item 1"),
+    ("ic.x0[5]", "'ic.x0[5]': ic.x0 must be a list with an item 5"),
+    ("sim.horizn", "'sim.horizn' is not a key of the configuration"),
+    ("nowhere", "'nowhere' is not a key of the configuration"),
+    ("system", "'system' is not a key of the configuration"),
+])
+def test_a_key_the_study_lacks_is_refused(key, text):
+    from pipeline.study.spec import SettingError, with_setting
+
+    with pytest.raises(SettingError) as info:
+        with_setting(spec_from_config(smd_config()), key, 1.0)
+    assert str(info.value).startswith(text), str(info.value)
