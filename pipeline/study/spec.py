@@ -19,9 +19,13 @@ configuration is composed or validated again. Nothing here writes.
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
+import enum
+import functools
 import math
 import re
+import types
 import typing
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -175,26 +179,42 @@ def controller_spec(ctl: Mapping[str, Any]) -> ControllerSpec:
     return ControllerSpec(design=ctl["design"], settings=settings, force_limit=ctl.get("force_limit"))
 
 
-def _unknown(values: Mapping, names: Any) -> list[str]:
-    return [str(key) for key in values if key not in names]
+class _Nested(enum.Enum):
+    """How a field's value holds nested blocks (``_field_plan``)."""
+
+    NONE = "none"  # a plain value, kept as it is
+    BLOCK = "block"  # a dataclass (null: its defaults)
+    OPTIONAL_BLOCK = "optional_block"  # Optional of a dataclass (null stays null)
+    DICT = "dict"  # dict of str to a dataclass
+    LIST = "list"  # list of a dataclass
 
 
-def _typed_value(hint: Any, value: Any, *, where: str, error: type[Exception]) -> Any:
-    """``value`` typed by ``hint``: a mapping given for a dataclass (also inside a dict,
-    list or Optional) becomes its instance; any other value is kept as it is."""
+def _nested(hint: Any) -> tuple[_Nested, type | None]:
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if dataclasses.is_dataclass(hint):
-        return typed_block(hint, value, where=where, error=error)
-    if value is None:
-        return None
-    if origin is typing.Union:
+        return _Nested.BLOCK, hint
+    if origin is typing.Union or origin is types.UnionType:  # Optional[X], X | None
         classes = [a for a in args if dataclasses.is_dataclass(a)]
-        return _typed_value(classes[0], value, where=where, error=error) if len(classes) == 1 else value
-    if origin is dict and len(args) == 2 and dataclasses.is_dataclass(args[1]) and isinstance(value, Mapping):
-        return {key: typed_block(args[1], item, where=f"{where}.{key}", error=error) for key, item in value.items()}
-    if origin is list and args and dataclasses.is_dataclass(args[0]) and isinstance(value, (list, tuple)):
-        return [typed_block(args[0], item, where=f"{where}[{i}]", error=error) for i, item in enumerate(value)]
-    return value
+        if len(classes) == 1:
+            return _Nested.OPTIONAL_BLOCK, classes[0]
+    if origin is dict and len(args) == 2 and dataclasses.is_dataclass(args[1]):
+        return _Nested.DICT, args[1]
+    if origin is list and args and dataclasses.is_dataclass(args[0]):
+        return _Nested.LIST, args[0]
+    return _Nested.NONE, None
+
+
+@functools.cache
+def _field_plan(schema: type) -> dict[str, tuple[_Nested, type | None]]:
+    """A schema's fields by name, in declaration order, each with how its value holds
+    nested blocks and their schema (worked out once per schema: resolving annotations
+    costs far more than typing a block)."""
+    hints = typing.get_type_hints(schema)
+    return {f.name: _nested(hints[f.name]) for f in dataclasses.fields(schema)}
+
+
+def _unknown(values: Mapping, names: Any) -> list[str]:
+    return [str(key) for key in values if key not in names]
 
 
 def typed_block(schema: type, values: Any, *, where: str, error: type[Exception] = ModelError) -> Any:
@@ -203,9 +223,9 @@ def typed_block(schema: type, values: Any, *, where: str, error: type[Exception]
     The block's structure is checked here: a key the schema does not declare is refused,
     and a block where a mapping belongs. A key the block lacks takes the schema's
     default (``MISSING``, ``"???"``, as Hydra leaves it: the plug-in's own checks name
-    it). Values are kept as they are (Hydra has converted the CLI's; their meaning is
-    checked by what reads them), so a typed block builds the very model its plain
-    mapping built.
+    it), as does a null where a nested block belongs. Values are kept as they are (Hydra
+    has converted the CLI's; their meaning is checked by what reads them), so a typed
+    block builds the very model its plain mapping built.
 
     Parameters
     ----------
@@ -221,18 +241,31 @@ def typed_block(schema: type, values: Any, *, where: str, error: type[Exception]
     """
     if isinstance(values, schema):
         return values
-    if not isinstance(values, Mapping):
+    if not isinstance(values, collections.abc.Mapping):
         raise error(f"{where} must be a mapping of settings ({schema.__name__}), got {values!r}")
-    fields = {f.name: f for f in dataclasses.fields(schema)}
-    unknown = _unknown(values, fields)
-    if unknown:
-        raise error(f"{where}.{unknown[0]} is not a setting of {where} (settings: {', '.join(fields)})")
-    hints = typing.get_type_hints(schema)
-    # A null where a nested block belongs is that block's defaults (as a missing one).
-    given = [name for name in fields if name in values
-             and not (values[name] is None and dataclasses.is_dataclass(hints[name]))]
-    return schema(**{name: _typed_value(hints[name], values[name], where=f"{where}.{name}", error=error)
-                     for name in given})
+    plan = _field_plan(schema)
+    if not plan.keys() >= values.keys():
+        unknown = _unknown(values, plan)
+        raise error(f"{where}.{unknown[0]} is not a setting of {where} (settings: {', '.join(plan)})")
+    kwargs = {}
+    for name, value in values.items():
+        nested, inner = plan[name]
+        if nested is _Nested.NONE:
+            kwargs[name] = value
+        elif value is None:
+            if nested is not _Nested.BLOCK:  # a null block (not Optional) takes its defaults
+                kwargs[name] = None
+        elif nested is _Nested.BLOCK or nested is _Nested.OPTIONAL_BLOCK:
+            kwargs[name] = typed_block(inner, value, where=f"{where}.{name}", error=error)
+        elif nested is _Nested.DICT and isinstance(value, collections.abc.Mapping):
+            kwargs[name] = {key: typed_block(inner, item, where=f"{where}.{name}.{key}", error=error)
+                            for key, item in value.items()}
+        elif nested is _Nested.LIST and isinstance(value, (list, tuple)):
+            kwargs[name] = [typed_block(inner, item, where=f"{where}.{name}[{i}]", error=error)
+                            for i, item in enumerate(value)]
+        else:
+            kwargs[name] = value
+    return schema(**kwargs)
 
 
 def spec_from_config(cfg: Any) -> StudySpec:
@@ -272,8 +305,8 @@ def ic_block(plugin: Any, ic: Any) -> Any:
     """The ``ic`` block as an instance of the system's ``ic_schema``; an ``ic`` made for
     another system (a key this one does not declare) is refused with one line
     (SimulationError) that says so."""
-    if isinstance(ic, Mapping):
-        fields = [f.name for f in dataclasses.fields(plugin.ic_schema)]
+    if isinstance(ic, collections.abc.Mapping) and not _field_plan(plugin.ic_schema).keys() >= ic.keys():
+        fields = list(_field_plan(plugin.ic_schema))
         unknown = _unknown(ic, fields)
         if unknown:
             raise SimulationError(f"ic {ic.get('name')!r} is not an initial condition of the {plugin.name} system: "

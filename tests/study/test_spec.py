@@ -201,3 +201,30 @@ def test_a_key_the_study_lacks_is_refused(key, text):
     with pytest.raises(SettingError) as info:
         with_setting(spec_from_config(smd_config()), key, 1.0)
     assert str(info.value).startswith(text), str(info.value)
+
+
+@dataclasses.dataclass
+class _Leaf:
+    x: float = 1.0
+
+
+@dataclasses.dataclass
+class _Tree:
+    a: _Leaf | None = None
+    c: _Leaf = dataclasses.field(default_factory=_Leaf)
+    d: dict[str, _Leaf] = dataclasses.field(default_factory=dict)
+    e: list[_Leaf] = dataclasses.field(default_factory=list)
+    f: int = 3
+
+
+def test_typed_block_types_nested_blocks_and_keeps_values_as_given():
+    from pipeline.study.spec import typed_block
+
+    tree = typed_block(_Tree, {"a": {"x": 2}, "c": None, "d": {"k": {"x": 3}}, "e": [{"x": 4}]}, where="t")
+    assert tree == _Tree(a=_Leaf(x=2), c=_Leaf(), d={"k": _Leaf(x=3)}, e=[_Leaf(x=4)], f=3)
+    assert type(tree.a.x) is int  # not converted: the model is built from the values given
+    assert typed_block(_Tree, tree, where="t") is tree
+    with pytest.raises(SimulationError, match=r"^t\.e\[0\]\.y is not a setting of t\.e\[0\] \(settings: x\)$"):
+        typed_block(_Tree, {"e": [{"y": 4}]}, where="t", error=SimulationError)
+    with pytest.raises(SimulationError, match=r"^t\.c must be a mapping of settings \(_Leaf\), got 5$"):
+        typed_block(_Tree, {"c": 5}, where="t", error=SimulationError)
