@@ -268,15 +268,15 @@ def _port(nodes: Any, *, label: str, key: str, kind: str) -> tuple[str, str]:
     return names[0], names[1]
 
 
-def netlist_from_config(sys_cfg: Mapping[str, Any]) -> Netlist:
-    """The netlist of ``system`` (the one place the configuration is read).
+def netlist_from_config(system: NetworkSystemConfig) -> Netlist:
+    """The netlist of the typed ``system`` block (the one place its elements are read).
 
     Raises
     ------
     ModelError
         One line naming the element and what is wrong with it.
     """
-    elements_cfg = sys_cfg.get("elements")
+    elements_cfg = system.elements
     if not isinstance(elements_cfg, Mapping) or not elements_cfg:
         raise ModelError("system.elements must hold the netlist: {name: {kind: ..., nodes: [...], value: ...}}, "
                          f"got {elements_cfg!r}")
@@ -947,7 +947,7 @@ def network_model(network: Network) -> PlantModel:
 
 
 # --------------------------------------------------------------------- initial state
-def initial_state(*, network: Network, ic: Mapping[str, Any]) -> np.ndarray:
+def initial_state(*, network: Network, ic: NetworkInitialConfig) -> np.ndarray:
     """The initial state named by ``ic`` (``initial`` by storage, or ``x0``).
 
     Raises
@@ -957,17 +957,17 @@ def initial_state(*, network: Network, ic: Mapping[str, Any]) -> np.ndarray:
         values that break a constraint between dependent storages.
     """
     n_x = len(network.independent)
-    given = [key for key in IC_CHOICES if ic.get(key) is not None]
+    given = [key for key in IC_CHOICES if getattr(ic, key) is not None]
     if len(given) != 1:
         names = ", ".join(st.name for st in network.storages)
         raise SimulationError(f"ic: give exactly one of ic.initial ({{storage: value}}, storages: {names}) and "
                               f"ic.x0 ({n_x} values, {', '.join(network.state_names)})")
     if given[0] == "x0":
-        x0 = float_list(ic["x0"], label="ic.x0")
+        x0 = float_list(ic.x0, label="ic.x0")
         if x0.shape != (n_x,):
             raise SimulationError(f"ic.x0 must hold {n_x} values [{', '.join(network.state_names)}], got {x0.size}")
         return x0
-    values = ic["initial"]
+    values = ic.initial
     if not isinstance(values, Mapping):
         raise SimulationError(f"ic.initial must map storages to values, got {values!r}")
     index = {st.name: i for i, st in enumerate(network.storages)}
@@ -1010,19 +1010,18 @@ class NetworkSystem:
     )
     stage_tables: dict = {}
 
-    def build(self, cfg: Mapping[str, Any]) -> SystemParts:
-        network = assemble(netlist_from_config(cfg["system"]))
-        ic = cfg["ic"]
+    def build(self, *, system: NetworkSystemConfig, ic: NetworkInitialConfig) -> SystemParts:
+        network = assemble(netlist_from_config(system))
         x0 = initial_state(network=network, ic=ic)
-        (choice,) = [key for key in IC_CHOICES if ic.get(key) is not None]
-        ic_name = recorded_ic_name(name=ic.get("name"), choice=choice, option_choices={})
+        (choice,) = [key for key in IC_CHOICES if getattr(ic, key) is not None]
+        ic_name = recorded_ic_name(name=ic.name, choice=choice, option_choices={})
         return SystemParts(model=network_model(network), x0=x0, ic_name=ic_name, context=network)
 
     def postprocess(self, *, parts: SystemParts, loop_energy: Any, trajectory: Any, ledger: Any) -> None:
         """A network adds nothing to the generic ledger."""
         return None
 
-    def disturbance_inputs(self, *, cfg: Mapping[str, Any], parts: SystemParts) -> DisturbanceInputs:
+    def disturbance_inputs(self, *, disturbance: Any, parts: SystemParts) -> DisturbanceInputs:
         """An external force [N] on each mechanical node whose velocity reads the state
         alone (a node with a mass, or tied to one), named by the node (``floor2``): as
         a force source from ground would push it."""

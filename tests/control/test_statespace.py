@@ -335,14 +335,22 @@ def test_white_noise_mean_power_of_a_continuous_dynamic_loop_by_hand():
 
 
 # --------------------------------------------------------------------------- design studies
+def design_study(cfg, *, sweep_id):
+    from pipeline.study.design import design_spec, run_design_study
+    from pipeline.study.spec import spec_from_config
+
+    study = spec_from_config(cfg)
+    return run_design_study(study=study, design=design_spec(cfg["design"], study=study), sweep_id=sweep_id,
+                            execute=run)
+
+
 def test_a_design_study_searches_an_lqg_weight():
-    from pipeline.study.design import run_design_study
 
     cfg = smd("lqg", x0=(-1.0, -0.5), outputs=["position_m"], process_noise=1.0, sensor_noise=1e-3)
     cfg["design"] = {"objective": "external_energy", "method": "grid", "grid_points": 4,
                      "parameters": [{"key": "controller.r", "lower": 0.1, "upper": 10.0, "log": True}],
                      "constraints": {}}
-    outcome = run_design_study(plain=cfg, sweep_id="s", execute=run)
+    outcome = design_study(cfg, sweep_id="s")
     assert len(outcome.candidates) == 4
     values = [c.values[0] for c in outcome.candidates]
     np.testing.assert_allclose(values, np.logspace(-1, 1, 4), rtol=1e-12)
@@ -351,14 +359,14 @@ def test_a_design_study_searches_an_lqg_weight():
 
 
 def test_a_design_study_over_a_statespace_matrix_row_is_refused_in_one_line():
-    from pipeline.study.design import DesignError, run_design_study
+    from pipeline.study.design import DesignError
 
     cfg = smd("statespace", d=[[-1.0, -1.0]])
     cfg["design"] = {"objective": "external_energy", "method": "grid", "grid_points": 3,
                      "parameters": [{"key": "controller.d[0]", "lower": -2.0, "upper": -0.5}], "constraints": {}}
     with pytest.raises(DesignError, match=r"design parameter 'controller.d\[0\]' is not a number .*not a row of a "
                                           r"matrix") as info:
-        run_design_study(plain=cfg, sweep_id="s", execute=run)
+        design_study(cfg, sweep_id="s")
     assert "\n" not in str(info.value)
 
 

@@ -45,7 +45,7 @@ def _run_netlist(elements: dict, *, initial: dict | None = None, x0=None, overri
 
 
 def _model(elements: dict):
-    network = nw.assemble(nw.netlist_from_config({"elements": elements}))
+    network = nw.assemble(nw.netlist_from_config(nw.NetworkSystemConfig(elements=elements)))
     return network, nw.network_model(network)
 
 
@@ -345,10 +345,10 @@ def test_springs_in_series_at_a_massless_node_share_one_force():
     # k1 x1 = k2 x2, and the mass sees 3 * 6 / 9 = 2 N/m through the whole displacement.
     np.testing.assert_allclose(network.transform[:2, 0], [1.0, 0.5], rtol=1e-15)
     np.testing.assert_allclose(model.a, [[0, 1 / (1 + 3 / 6)], [-3.0 / 2.0, -0.05]], rtol=1e-14)
-    x0 = nw.initial_state(network=network, ic={"initial": {"k2": 0.05}})
+    x0 = nw.initial_state(network=network, ic=nw.NetworkInitialConfig(name="test", initial={"k2": 0.05}))
     np.testing.assert_allclose(x0, [0.1, 0.0], rtol=1e-15)
     with pytest.raises(Exception, match="break the constraints"):
-        nw.initial_state(network=network, ic={"initial": {"k1": 0.1, "k2": 0.1}})
+        nw.initial_state(network=network, ic=nw.NetworkInitialConfig(name="test", initial={"k1": 0.1, "k2": 0.1}))
 
 
 # --------------------------------------------------------------------- every example
