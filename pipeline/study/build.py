@@ -52,6 +52,14 @@ class Study:
     parts: SystemParts | None = None
     #: The stationary disturbance whose mean powers the run adds (None: ``disturbance=none``).
     disturbance: DisturbanceSpec | None = None
+    #: The system's plug-in when it is not a registered one (a model declared from Python,
+    #: :func:`pipeline.api.run_model`); None: the registry's ``system``.
+    plugin: Any = None
+
+    @property
+    def system_plugin(self) -> Any:
+        """The system's plug-in: :attr:`plugin`, else the registered system ``system``."""
+        return self.plugin if self.plugin is not None else get_system(self.system)
 
     @property
     def config(self) -> Mapping[str, Any]:
@@ -250,6 +258,14 @@ def _checked_parts(spec: StudySpec, *, tables_held: int = 1,
         available = available_memory_bytes()
         raise ModelError(f"building the {system} model needs more memory than is available "
                          f"({exc}; {_size_text(available) if available else 'unknown'} available)") from None
+    return plugin, _checked_model(spec, plugin=plugin, parts=parts, tables_held=tables_held, recorded=recorded)
+
+
+def _checked_model(spec: StudySpec, *, plugin: Any, parts: SystemParts, tables_held: int = 1,
+                   recorded: bool | None = None) -> SystemParts:
+    """The checks of a built model: the size guard on its channels, its conservation
+    identity, the inputs' sources dropped without a controller, the supply's channels."""
+    samples = spec.sim.samples
     model = parts.model
     loop_states = model.n_states + model.n_inputs
     held = f", the tables of {tables_held} points at once" if tables_held > 1 else ""
@@ -271,7 +287,7 @@ def _checked_parts(spec: StudySpec, *, tables_held: int = 1,
         model = model.with_inputs_at_zero()
         parts = replace(parts, model=model)
     _check_supply(spec, plugin=plugin, model=model)
-    return plugin, parts
+    return parts
 
 
 def _design(spec: StudySpec, *, plugin) -> Any:
@@ -327,11 +343,19 @@ def build_study(cfg: StudySpec | Any) -> Study:
 
 def _build_study(spec: StudySpec) -> Study:
     plugin, parts = _checked_parts(spec)
+    return _assemble(spec, plugin=plugin, parts=parts)
+
+
+def _assemble(spec: StudySpec, *, plugin: Any, parts: SystemParts, law: FeedbackLaw | None = None,
+              registered: bool = True) -> Study:
+    """The controller (designed unless ``law`` is given), the loop and its energy, and the
+    disturbance of a checked model."""
     model, x0, ic_name = parts.model, parts.x0, parts.ic_name
     period = spec.sim.period_s
     ctl = spec.controller
-    law = design_controller(design=_design(spec, plugin=plugin), model=model, period=period,
-                            settings=dict(ctl.settings), force_limit=ctl.force_limit)
+    if law is None:
+        law = design_controller(design=_design(spec, plugin=plugin), model=model, period=period,
+                                settings=dict(ctl.settings), force_limit=ctl.force_limit)
     loop = build_loop(model=model, law=law, period=period)
     loop_energy = LoopEnergy(loop)
     try:
@@ -342,4 +366,31 @@ def _build_study(spec: StudySpec) -> Study:
     disturbance = disturbance_spec(plain=spec.config, plugin=plugin, parts=parts, loop=loop)
     return Study(system=spec.system, model=model, law=law, loop=loop, loop_energy=loop_energy, x0=x0,
                  horizon=spec.sim.horizon_s, samples=spec.sim.samples, ic_name=ic_name, spec=spec, parts=parts,
-                 disturbance=disturbance)
+                 disturbance=disturbance, plugin=None if registered else plugin)
+
+
+def build_model_study(spec: StudySpec, *, plugin: Any, parts: SystemParts, law: FeedbackLaw | None = None) -> Study:
+    """A study of a model built outside the registry (:func:`pipeline.api.run_model`),
+    checked and assembled as :func:`build_study` checks and assembles a registered one.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The grid, the controller block (its ``design`` is designed on ``parts.model``
+        unless ``law`` is given) and the plain configuration the run records.
+    plugin : System
+        The model's plug-in (``postprocess``, ``run_fields``, ``display``); the study
+        keeps it (:attr:`Study.plugin`).
+    parts : SystemParts
+        The model and its initial state.
+    law : FeedbackLaw, optional
+        A ready law (a given gain); None: designed by ``spec.controller``.
+
+    Raises
+    ------
+    ModelError, ControllerError, SimulationError
+        With one line that names what is wrong.
+    """
+    with _warnings_held():
+        parts = _checked_model(spec, plugin=plugin, parts=parts)
+        return _assemble(spec, plugin=plugin, parts=parts, law=law, registered=False)

@@ -23,7 +23,6 @@ from pipeline.dynamics.simulate import Trajectory, simulate_loop
 from pipeline.energy.ledger import Ledger, compute_ledger, energy_settling_time, energy_settling_time_sampled
 from pipeline.energy.peaks import channel_peak_points, modal_path, signal_peak
 from pipeline.energy.signals import LinearSignal
-from pipeline.systems import get_system
 from pipeline.study.build import Study
 from pipeline.study.disturbance import DisturbanceResult, mean_powers
 from pipeline.study.status import Status, StatusReport
@@ -314,7 +313,7 @@ class StudyResult:
         }
         # A system's columns are the ones it declares (System.run_fields): a value it
         # reports without declaring it is a bug in that system, not something to drop.
-        declared = {f.name for f in get_system(study.system).run_fields}
+        declared = {f.name for f in study.system_plugin.run_fields}
         reported = {**params, **self.run_fields}
         undeclared = sorted(set(reported) - declared)
         if undeclared:
@@ -393,7 +392,7 @@ def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResu
         ledger = dataclasses.replace(ledger, total_J=allocation.split(study.x0[None, :])[0])
     report = StatusReport()
     clock.start(Stage.STAGE_TABLES)
-    extras = get_system(study.system).postprocess(parts=study.parts, loop_energy=study.loop_energy,
+    extras = study.system_plugin.postprocess(parts=study.parts, loop_energy=study.loop_energy,
                                                   trajectory=trajectory, ledger=ledger)
     if extras is not None:
         ledger = extras.ledger
@@ -474,7 +473,7 @@ def _supply_analysis(*, study: Study, trajectory: Trajectory, ledger: Ledger, pe
     from pipeline.energy.supply import analyse_supply, supply_channels
 
     channels = supply_channels(ledger=ledger, names=study.supply.channels,
-                               extra=getattr(get_system(study.system), "supply_channels", ()))
+                               extra=getattr(study.system_plugin, "supply_channels", ()))
     return analyse_supply(loop_energy=study.loop_energy, trajectory=trajectory, ledger=ledger,
                           buffer=study.supply.buffer, channels=channels, peaks_W=peaks,
                           peak_times_s=peak_times)
