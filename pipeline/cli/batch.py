@@ -35,13 +35,16 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
-def batch_values(batch: dict) -> np.ndarray:
-    """The points of a batch from ``batch.values`` or ``batch.linspace``, as floats.
+def batch_values(batch: dict) -> np.ndarray | list[float | str]:
+    """The points of a batch from ``batch.values`` or ``batch.linspace``: an array of
+    floats, or, when ``batch.values`` holds texts (model files), a list of the numbers as
+    floats and the texts as they are.
 
     Raises
     ------
     SimulationError
-        When neither or both are given, linspace is malformed, or a value is not a number.
+        When neither or both are given, linspace is malformed, or a value is neither a
+        number nor a text.
     """
     values, spaced = batch.get("values"), batch.get("linspace")
     if (values is None) == (spaced is None):
@@ -57,14 +60,16 @@ def batch_values(batch: dict) -> np.ndarray:
         return np.linspace(float(spaced[0]), float(spaced[1]), int(count))
     values = list(values)
     if not values:
-        raise SimulationError("batch.values must be a non-empty list of numbers")
+        raise SimulationError("batch.values must be a non-empty list of numbers (or texts, such as files)")
     for i, value in enumerate(values, start=1):
-        if not _is_number(value):
-            raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number")
-    return np.asarray(values, dtype=float)
+        if not (_is_number(value) or isinstance(value, str)):
+            raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number or a text")
+    if not any(isinstance(value, str) for value in values):
+        return np.asarray(values, dtype=float)
+    return [value if isinstance(value, str) else float(value) for value in values]
 
 
-def batch_points(plain: dict, *, kind: type | None = None) -> list[float | int]:
+def batch_points(plain: dict, *, kind: type | None = None) -> list[float | int | str]:
     """The points of a batch, each of the swept key's own type.
 
     Parameters
@@ -74,21 +79,30 @@ def batch_points(plain: dict, *, kind: type | None = None) -> list[float | int]:
     kind : type, optional
         ``int`` or ``float``, as the key's schema declares it
         (:func:`pipeline.config.schemas.declared_type`); by default the type of the key's
-        value in ``plain`` (a float unless it is an integer).
+        value in ``plain`` (a float unless it is an integer). A key declared neither
+        (``system.file``) also takes texts, each as it is.
 
     Raises
     ------
     SimulationError
-        Naming the first point that is not a finite number of that type.
+        Naming the first point that is not a finite number of that type (or a text,
+        where the key takes one).
     """
     key = plain["batch"]["parameter"]
+    current = _get_dotted(plain, key)
+    numeric = kind in (int, float) or _is_number(current)
     if kind is None:
-        current = _get_dotted(plain, key)
         kind = int if isinstance(current, int) and not isinstance(current, bool) else float
     values = batch_values(plain["batch"])
-    points: list[float | int] = []
+    points: list[float | int | str] = []
     for i, value in enumerate(values, start=1):
-        where = f"batch point {i} of {values.size} ({key}={value:g})"
+        if isinstance(value, str):
+            if numeric:
+                raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number "
+                                      f"({key} takes numbers)")
+            points.append(value)
+            continue
+        where = f"batch point {i} of {len(values)} ({key}={value:g})"
         if not math.isfinite(value):
             raise SimulationError(f"{where}: batch points must be finite numbers")
         if kind is int:
