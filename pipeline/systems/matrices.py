@@ -398,7 +398,7 @@ class MatricesSpec:
     patches : tuple of Patch
         The piezoelectric patches of ``Theta`` and ``Cp`` (empty without them).
     digest : str
-        SHA-256 of the model's arrays (M, K, B, C as read, float64 C order).
+        SHA-256 of the model's arrays as read (:func:`model_digest`).
     """
 
     mass: np.ndarray
@@ -431,6 +431,37 @@ class MatricesSpec:
         return self.n_dof if self.n_modes is None else self.n_modes
 
 
+def _column_form(arr: np.ndarray, *, n: int) -> np.ndarray:
+    """An n_dof x k matrix (``B``, ``Theta``) from a vector: numpy's 1-D array, or the
+    1 x n row MATLAB (and :func:`scipy.io.savemat` of a 1-D array) writes."""
+    if arr.ndim == 1 and arr.shape[0] == n:
+        return arr[:, None]
+    if arr.ndim == 2 and arr.shape == (1, n) and n > 1:
+        return arr.T
+    return arr
+
+
+def model_digest(mats: Mapping[str, np.ndarray], *, n: int) -> str:
+    """SHA-256 of a model's arrays as read, the runs column ``model_sha256``: for each of
+    ``M``, ``K``, ``B``, ``C``, ``Theta``, ``Cp`` the file holds, its name, its shape in
+    column form (``B`` and ``Theta`` n_dof x k, ``Cp`` a vector) and its float64 values
+    in C order. The same arrays give the same digest from ``.npz``, ``.mat`` or ``.mtx``
+    (dense or sparse, any numeric type, any memory order, a vector as a row or a column).
+    """
+    digest = hashlib.sha256()
+    for key in ("M", "K", "B", "C", "Theta", "Cp"):
+        if key not in mats:
+            continue
+        arr = np.asarray(mats[key], dtype=float)
+        if key in ("B", "Theta"):
+            arr = _column_form(arr, n=n)
+        elif key == "Cp":
+            arr = arr.ravel()
+        digest.update(f"{key}{arr.shape}".encode())
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    return digest.hexdigest()
+
+
 def _count(value: Any, *, label: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) and not (
             isinstance(value, float) and value.is_integer()):
@@ -457,20 +488,14 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     for key in ("K", "C"):
         if key in mats and mats[key].shape != (n, n):
             raise ModelError(f"{label}: {key} has shape {mats[key].shape}, M has {(n, n)}; both must be n_dof x n_dof")
-    b = mats["B"]
-    if b.ndim == 1 and b.shape[0] == n:
-        b = b[:, None]
+    b = _column_form(mats["B"], n=n)
     if b.ndim != 2 or b.shape[0] != n:
         raise ModelError(f"{label}: B must be n_dof x n_inputs ({n} rows, one per DOF of M), got shape {b.shape}")
     mass = _symmetric(m_raw, key="M", label=label)
     stiffness = _symmetric(mats["K"], key="K", label=label)
     _definite(mass, key="M", label=label, strict=True)
     _definite(stiffness, key="K", label=label, strict=False)
-    digest = hashlib.sha256()
-    for key in ("M", "K", "B", "C", "Theta", "Cp"):
-        if key in mats:
-            digest.update(key.encode())
-            digest.update(np.ascontiguousarray(mats[key], dtype=float).tobytes())
+    digest = model_digest(mats, n=n)
 
     zeta_cfg, rayleigh_cfg = sys_cfg.get("zeta"), sys_cfg.get("rayleigh")
     given = [name for name, present in (("C in the file", "C" in mats), ("system.zeta", zeta_cfg is not None),
@@ -530,7 +555,7 @@ def matrices_spec(sys_cfg: Mapping[str, Any]) -> MatricesSpec:
     patches = _patches(mats, arrays=arrays, sys_cfg=sys_cfg, n=n, label=label)
     return MatricesSpec(mass=mass, stiffness=stiffness, damping=damping, influence=b, damping_form=form,
                         zeta=zeta, rayleigh=rayleigh, omega_sq=omega_sq, modes=modes, n_modes=n_modes,
-                        dof_names=dof_names, input_names=input_names, where=where, digest=digest.hexdigest(),
+                        dof_names=dof_names, input_names=input_names, where=where, digest=digest,
                         patches=patches)
 
 
@@ -545,9 +570,7 @@ def _patches(mats: Mapping[str, np.ndarray], *, arrays: Mapping[str, Any], sys_c
     if "Theta" not in mats or "Cp" not in mats:
         raise ModelError(f"{label}: give both Theta (n_dof x n_patches) [N/V] and Cp (n_patches) [F], "
                          f"got only {'Theta' if 'Theta' in mats else 'Cp'}")
-    theta = mats["Theta"]
-    if theta.ndim == 1 and theta.shape[0] == n:
-        theta = theta[:, None]
+    theta = _column_form(mats["Theta"], n=n)
     if theta.ndim != 2 or theta.shape[0] != n:
         raise ModelError(f"{label}: Theta must be n_dof x n_patches ({n} rows), got shape {theta.shape}")
     cp = mats["Cp"].ravel()
@@ -910,7 +933,8 @@ class MatricesSystem:
     default_design = "dlqr"
     run_fields = (
         RunField("model_file", FieldType.TEXT, "the model file (or .mtx files) read"),
-        RunField("model_sha256", FieldType.TEXT, "SHA-256 of the model's arrays M, K, B, C as read"),
+        RunField("model_sha256", FieldType.TEXT, "SHA-256 of the model's arrays as read (M, K, B, C, Theta, Cp; "
+                 "the same from .npz, .mat and .mtx)"),
         RunField("n_dof", FieldType.INT, "degrees of freedom of the model file"),
         RunField("n_inputs", FieldType.INT, "inputs: the columns of B"),
         RunField("n_modes_retained", FieldType.INT, "modes kept by the modal reduction (null: none)"),
