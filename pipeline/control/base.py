@@ -229,10 +229,66 @@ def riccati_gain(*, a, b, q, r, discrete: bool) -> np.ndarray:
         ) from None
 
 
+#: A mode is taken as not decaying when its pole's real part is at least minus this
+#: times the largest pole's magnitude, and as reached by no input when the smallest
+#: singular value of ``[A - s I, B]`` is below this times the norm of ``[A, B]`` [-].
+STABILISABILITY_TOLERANCE = 1e-9
+
+
+def unstabilisable_modes(*, a: np.ndarray, b: np.ndarray) -> list[complex]:
+    """The poles of ``x' = A x + B u`` that do not decay and that no input reaches (the
+    Popov-Belevitch-Hautus test at each pole with ``Re s >= 0``, within
+    :data:`STABILISABILITY_TOLERANCE`); one of each conjugate pair. Empty: the pair is
+    stabilisable, and LQR (continuous, or on its zero-order hold) is defined.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+    b : ndarray, shape (n, m)
+
+    Returns
+    -------
+    list of complex
+        The poles [1/s].
+    """
+    poles = np.linalg.eigvals(a)
+    scale = max(float(np.abs(poles).max()), 1.0) if poles.size else 1.0
+    pair = np.hstack([a, b])
+    norm = float(np.linalg.norm(pair, 2)) or 1.0
+    out: list[complex] = []
+    for pole in poles:
+        if pole.real < -STABILISABILITY_TOLERANCE * scale or pole.imag < 0:
+            continue
+        test = np.hstack([a - pole * np.eye(a.shape[0]), b])
+        if np.linalg.svd(test, compute_uv=False)[-1] <= STABILISABILITY_TOLERANCE * norm:
+            out.append(complex(pole))
+    return out
+
+
+def _describe_pole(pole: complex) -> str:
+    if abs(pole.imag) > 0:
+        return f"s = {pole.real:.4g} \u00b1 {abs(pole.imag):.4g}j rad/s ({abs(pole.imag) / (2 * np.pi):.4g} Hz)"
+    return f"s = {pole.real:.4g} 1/s"
+
+
 def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, sampled: bool) -> DesignOutcome:
     """LQR with state weight ``qmat`` and ``R = r I_m``: on the ZOH plant when sampled
-    (the ``dlqr``, ``lqr`` and ``energy_lqr`` designs)."""
+    (the ``dlqr``, ``lqr`` and ``energy_lqr`` designs).
+
+    Raises
+    ------
+    ControllerError
+        A pair that is not stabilisable (naming the modes no input reaches), or a
+        Riccati equation without a stabilising solution.
+    """
     rmat = input_weight(r=r, m=problem.n_inputs)
+    stuck = unstabilisable_modes(a=problem.model.a, b=problem.model.b)
+    if stuck:
+        modes = "; ".join(_describe_pole(p) for p in stuck)
+        which = "the mode at" if len(stuck) == 1 else "the modes at"
+        raise ControllerError(
+            f"LQR needs a stabilisable plant: {which} {modes} does not decay and no input reaches it "
+            f"(an uncontrollable pair (A, B)); damp it, or place an actuator that moves it")
     if sampled:
         gain = riccati_gain(a=problem.phi, b=problem.gamma, q=qmat, r=rmat, discrete=True)
         closed_radius = float(np.max(np.abs(np.linalg.eigvals(problem.phi - problem.gamma @ gain))))

@@ -223,3 +223,45 @@ def test_patches_without_theta_in_the_file_are_refused(tmp_path, capsys):
     err = _refused([_file(tmp_path, **_good()), "system.zeta=0.1", "system.patches={1:{connection:open}}"],
                    tmp_path=tmp_path, capsys=capsys)
     assert "holds no Theta and Cp" in err, err
+
+
+@pytest.mark.parametrize("key", ["M", "C", "Theta", "Cp"])
+def test_nan_in_any_array_is_named(key, tmp_path, capsys):
+    mats = {**_piezo(), "C": 0.1 * np.eye(2)}
+    mats[key] = mats[key].astype(float).copy()
+    mats[key].flat[0] = np.nan
+    err = _refused([_file(tmp_path, **mats)], tmp_path=tmp_path, capsys=capsys)
+    assert f"{key} holds 1 NaN or infinite entries" in err, err
+
+
+def test_a_model_too_large_for_memory_in_an_npz_is_refused_before_it_is_read(tmp_path, capsys):
+    """An .npz whose array headers declare a 300000-DOF model (and hold no data): the size
+    guard reads the headers only."""
+    import zipfile
+
+    n = 300_000
+    path = tmp_path / "big.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        for key, shape in (("M", (n, n)), ("K", (n, n)), ("B", (n, 1))):
+            with archive.open(f"{key}.npy", "w") as fh:
+                np.lib.format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False, "shape": shape})
+    err = _refused([f"system.file={path}", "system.zeta=0.1"], tmp_path=tmp_path, capsys=capsys)
+    assert "memory" in err and "matrices model of 600000 states" in err, err
+
+
+@pytest.mark.parametrize("design", ["lqr", "dlqr", "energy_lqr"])
+def test_an_uncontrollable_undamped_mode_is_refused_for_lqr_naming_it(design, tmp_path, capsys):
+    """Two uncoupled DOFs (1 and 2 rad/s), undamped, the force on the first only: the
+    second mode does not decay and no input reaches it."""
+    mats = {"M": np.eye(2), "K": np.diag([1.0, 4.0]), "B": np.array([[1.0], [0.0]])}
+    err = _refused([_file(tmp_path, **mats), "system.zeta=0", f"controller={design}"], tmp_path=tmp_path,
+                   capsys=capsys)
+    assert "LQR needs a stabilisable plant" in err and "0.3183 Hz" in err and "uncontrollable" in err, err
+
+
+def test_an_uncontrollable_but_damped_mode_runs_under_lqr(tmp_path):
+    """Stabilisable: LQR is defined, the unreached mode decays on its own damping."""
+    mats = {"M": np.eye(2), "K": np.diag([1.0, 4.0]), "B": np.array([[1.0], [0.0]])}
+    main(["system=matrices", _file(tmp_path, **mats), "system.zeta=0.05", "controller=lqr", "sim.horizon=1",
+          "sim.samples=101", f"store.root={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'hydra'}"])
+    assert snapshot(tmp_path / "store")
