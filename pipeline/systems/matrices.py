@@ -81,7 +81,8 @@ from omegaconf import MISSING
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
 from pipeline.dynamics.simulate import SimulationError
 from pipeline.energy.disturbance import DisturbanceInputs
-from pipeline.systems.base import FieldType, PostProcessed, RunField, SystemParts, float_list, recorded_ic_name
+from pipeline.systems.base import (FieldType, PostProcessed, PrimitiveDisplay, RunField, SystemParts, float_list,
+                                   recorded_ic_name)
 
 #: Largest accepted ``max |A - A^T|`` of ``M`` and ``K``, relative to ``max |A|`` [-]
 #: (text exports of finite-element codes round at 1e-16 to 1e-12).
@@ -954,6 +955,14 @@ class MatricesSystem:
                  "the same, as a fraction of the initial state's energy [-]"),
     )
     stage_tables: dict = {}
+    #: Legend labels and colours of the whole-model terms, in the colours of the SMD's
+    #: mass, spring and damper; per-mode terms, forces and patches are drawn under their
+    #: names in colours made from them (analysis.plots.style).
+    display = {
+        "kinetic_energy": PrimitiveDisplay(label="kinetic energy (M)", color="#9467bd"),
+        "strain_energy": PrimitiveDisplay(label="strain energy (K)", color="#2ca02c"),
+        "damping": PrimitiveDisplay(label="damping (C)", color="#1f77b4"),
+    }
 
     def size_hint(self, cfg: Mapping[str, Any]) -> dict | None:
         """Sizes for the study's memory guard, from the file's headers (no array read):
