@@ -243,6 +243,45 @@ def read_model_file(file: Any) -> tuple[dict[str, Any], str]:
     return arrays, where
 
 
+def write_model_file(path: str | os.PathLike, arrays: Mapping[str, Any]) -> Path:
+    """Write a model's arrays as ``system.file`` reads them: ``.npz`` (numpy) or ``.mat``
+    (MATLAB 5, :func:`scipy.io.savemat`; names as cells).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Ending in ``.npz`` or ``.mat``.
+    arrays : mapping
+        ``M``, ``K``, ``B`` and any of ``C``, ``Theta``, ``Cp`` (arrays), ``dof_names``,
+        ``input_names``, ``patch_names`` (lists of text).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ModelError
+        Another suffix, or ``M``, ``K`` or ``B`` missing.
+    """
+    path = Path(path)
+    missing = [key for key in REQUIRED_ARRAYS if key not in arrays]
+    if missing:
+        raise ModelError(f"write_model_file: no {' or '.join(missing)} among the arrays ({', '.join(arrays)})")
+    names = {"dof_names", "input_names", "patch_names"}
+    if path.suffix.lower() == ".npz":
+        np.savez(path, **{key: (np.array([str(v) for v in value]) if key in names else np.asarray(value))
+                          for key, value in arrays.items()})
+    elif path.suffix.lower() == ".mat":
+        import scipy.io
+
+        scipy.io.savemat(path, {key: (np.array([str(v) for v in value], dtype=object) if key in names
+                                      else np.asarray(value)) for key, value in arrays.items()})
+    else:
+        raise ModelError(f"write_model_file: {path} must end in .npz or .mat")
+    return path
+
+
 def _header_shapes(file: Any) -> dict[str, tuple[int, ...]] | None:
     """The shapes of ``M`` and ``B`` from the file's headers, without reading the arrays
     (for the size guard); None when they cannot be told (the build then says why)."""

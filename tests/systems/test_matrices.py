@@ -467,27 +467,29 @@ def test_patches_in_modal_coordinates_give_what_the_physical_model_gives(tmp_pat
 
 
 # --------------------------------------------------------------------- the BPE's beam
-def test_the_bpe_open_loop_from_its_matrices_gives_the_bpes_totals(tmp_path):
+@pytest.mark.parametrize("suffix", [".mat", ".npz"])
+def test_the_bpe_open_loop_from_its_matrices_gives_the_bpes_totals(suffix, tmp_path):
     """The BPE with its electrodes shorted (``system.loop=open``) is its modal M, K and C
-    (C not symmetric: BEAM1.M's; its skew part does no work) with no inputs."""
+    (C not symmetric: BEAM1.M's; its skew part does no work), its patches' Theta and Cp
+    (shorted, the default connection) and no inputs, exported by
+    :func:`pipeline.systems.bpe.export.bpe_model_arrays`."""
+    from pipeline.api import compose_config
+    from pipeline.systems.bpe.export import bpe_model_arrays
+    from pipeline.systems.matrices import write_model_file
+
     grid = ["sim.horizon=0.5", "sim.samples=501"]
     want = run_study(["system=bpe", "system.loop=open", *grid])
     study = want.result.study
-    structure = study.parts.context.structure
-    n = structure.mass.shape[0]
-    assert np.abs(structure.damping - structure.damping.T).max() > 0  # the case this covers
-    # With its patches' coupling and capacitances, shorted (the default connection).
-    scipy.io.savemat(tmp_path / "bpe.mat", {"M": structure.mass, "K": structure.stiffness, "C": structure.damping,
-                                            "B": np.zeros((n, 0)), "Theta": structure.coupling,
-                                            "Cp": np.diag(structure.capacitance),
-                                            "patch_names": np.array(["pair1", "pair2"], dtype=object)})
-    got = run_study(["system=matrices", f"system.file={tmp_path / 'bpe.mat'}", "controller=none", *grid,
+    arrays = bpe_model_arrays(compose_config(["system=bpe", "system.loop=open"]))
+    assert np.abs(arrays["C"] - arrays["C"].T).max() > 0  # the case this covers
+    path = write_model_file(tmp_path / f"bpe{suffix}", arrays)
+    got = run_study(["system=matrices", f"system.file={path}", "controller=none", *grid,
                      "ic.mode=null", f"ic.x0={_list(study.x0)}"])
     assert np.array_equal(got.result.study.model.a, study.model.a) or \
         np.abs(got.result.study.model.a - study.model.a).max() <= 1e-12 * np.abs(study.model.a).max()
     _assert_same_roles(got, want, scale=want.result.ledger.initial_energy_J)
-    assert got.runs["patch_names"][0].tolist() == ["pair1", "pair2"]
-    assert got.runs["patch_connections"][0].tolist() == ["shorted", "shorted"]
+    assert got.runs["patch_names"][0].tolist() == list(study.parts.context.patch_names)
+    assert got.runs["patch_connections"][0].tolist() == ["shorted"] * len(study.parts.context.patch_names)
     a, b = got.totals.set_index("primitive"), want.totals.set_index("primitive")
     for mine, theirs in (("kinetic_energy", "beam_kinetic"), ("strain_energy", "beam_potential"),
                          ("damping", "beam_damping")):

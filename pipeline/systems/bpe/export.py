@@ -1,0 +1,54 @@
+"""The BPE's structure as a model file for ``system=matrices``: its Rayleigh-Ritz ``M``,
+``K``, ``C`` and its patches' ``Theta`` and ``Cp`` (docs "Analyse your own structure",
+"The BPE as matrices").
+
+>>> from pipeline.api import compose_config
+>>> from pipeline.systems.bpe.export import bpe_model_arrays
+>>> from pipeline.systems.matrices import write_model_file
+>>> cfg = compose_config(["system=bpe", "system.loop=open"])
+>>> write_model_file("bpe.mat", bpe_model_arrays(cfg))
+
+The file read by ``system=matrices`` (no inputs, every patch shorted: the default
+connection) is the BPE's open loop, ``system=bpe system.loop=open``: the same state
+matrix, and the same totals from the same initial state (tests/systems/test_matrices.py).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from pipeline.systems.bpe.study import build_bpe_parts
+
+
+def bpe_model_arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The arrays of the BPE structure a configuration builds.
+
+    Parameters
+    ----------
+    cfg : mapping or DictConfig
+        A composed configuration of ``system=bpe`` (its ``system`` and ``ic`` blocks).
+
+    Returns
+    -------
+    dict
+        ``M`` [kg], ``K`` [N/m], ``C`` [N s/m] (BEAM1.M's, not symmetric: its skew part
+        does no work), each n_modes x n_modes in the Ritz coordinates; ``B`` (n_modes x 0:
+        no force inputs); ``Theta`` (n_modes x n_patches) [N/V]; ``Cp`` (n_patches) [F];
+        ``patch_names``.
+
+    Raises
+    ------
+    ModelError
+        A configuration the BPE refuses (one line).
+    """
+    from omegaconf import DictConfig, OmegaConf
+
+    plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+    parts = build_bpe_parts(plain)
+    structure = parts.structure
+    n = structure.n_modes
+    return {"M": structure.mass, "K": structure.stiffness, "C": structure.damping, "B": np.zeros((n, 0)),
+            "Theta": structure.coupling, "Cp": np.diag(structure.capacitance).copy(),
+            "patch_names": np.array(parts.patch_names)}
