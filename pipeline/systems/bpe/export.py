@@ -27,8 +27,9 @@ def bpe_model_arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
 
     Parameters
     ----------
-    cfg : mapping or DictConfig
-        A composed configuration of ``system=bpe`` (its ``system`` and ``ic`` blocks).
+    cfg : mapping
+        A composed configuration of ``system=bpe`` (its ``system`` and ``ic`` blocks;
+        :func:`pipeline.api.compose_config` gives one).
 
     Returns
     -------
@@ -43,10 +44,7 @@ def bpe_model_arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
     ModelError
         A configuration the BPE refuses (one line).
     """
-    from omegaconf import DictConfig, OmegaConf
-
-    plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
-    parts = build_bpe_parts(plain)
+    parts = build_bpe_parts(cfg)
     structure = parts.structure
     n = structure.n_modes
     return {"M": structure.mass, "K": structure.stiffness, "C": structure.damping, "B": np.zeros((n, 0)),
