@@ -458,7 +458,27 @@ def run_model(plant: Any, components: Sequence[Any], *, x0: Any, time: Any, cont
     except (*InputError, DeclarationError, ModelError) as exc:
         raise ValueError(str(exc)) from None
     result = execute_study(study)
+    if model.n_inputs > signals.m and result.peak_input is not None:
+        result = _plant_input_peak(result, n_inputs=signals.m)
     return _unstored(result, overrides=[])
+
+
+def _plant_input_peak(result: StudyResult, *, n_inputs: int) -> StudyResult:
+    """The result with ``peak_input`` over the plant's inputs only: a sampled dynamic
+    controller's held rates (:func:`pipeline.systems.declared.with_controller`) are
+    inputs of the loop, not of the plant."""
+    import dataclasses
+
+    from pipeline.energy.peaks import modal_path, signal_peak
+    from pipeline.energy.signals import LinearSignal
+
+    study = result.study
+    integrator = study.loop_energy.integrator
+    path = modal_path(integrator=integrator, trajectory=result.trajectory)
+    rows = study.loop.signal_map[study.model.n_states:study.model.n_states + n_inputs]
+    peak = max(signal_peak(integrator=integrator, trajectory=result.trajectory, signal=LinearSignal(row),
+                           resets=study.loop.sampled, path=path).value for row in rows)
+    return dataclasses.replace(result, peak_input=peak)
 
 
 def _unstored(result: StudyResult, *, overrides: Sequence[str]) -> StudyOutput:

@@ -187,13 +187,16 @@ def test_a_sampled_dynamic_controller_gives_the_independent_simulation():
     # Independently: step the plant's ZOH pair and the controller's difference equation.
     phi, gamma = (lambda e: (e[:2, :2], e[:2, 2:]))(scipy.linalg.expm(
         np.block([[plant.A, plant.B], [np.zeros((1, 3))]]) * period))
-    x, xc, xs = np.array([0.1, 0.0]), xc0.copy(), []
+    x, xc, xs, us = np.array([0.1, 0.0]), xc0.copy(), [], []
     for _ in TIME:
         xs.append(x)
         y = x[:1]
         u = ctl.C @ xc + ctl.D @ y
+        us.append(u)
         x, xc = phi @ x + gamma @ u, ctl.A @ xc + ctl.B @ y
     assert np.abs(out.result.trajectory.z[:, :2] - np.array(xs)).max() <= 1e-11
+    # The held force's peak is the largest |u[k]| (the controller's held rates are no plant input).
+    assert out.runs.at[0, "peak_input"] == pytest.approx(np.abs(us[:-1]).max(), rel=1e-9)
     assert out.status == "ok" and out.result.ledger.max_relative_residual <= 1e-9
     # Power balance over the plant only: the stored energy's fall is what the damper took
     # less what the force gave.
