@@ -158,12 +158,18 @@ class StudyOutput:
         display = dict(getattr(self.result.study.system_plugin, "display", None) or {})
         fig = Figure(figsize=figsize, layout="constrained")
         power_ax, energy_ax = fig.subplots(2, 1, sharex=True)
+        from matplotlib.colors import to_hex
+
         shown = [i for i, p in enumerate(led.primitives) if p.kind in (Kind.STORAGE, Kind.DISSIPATOR, Kind.SOURCE)]
-        for k, i in enumerate(shown):
+        # The cycle's colours, less those the declared components take.
+        taken = {to_hex(d.color) for d in display.values() if d.color}
+        cycle = [c for c in (to_hex(f"C{j}") for j in range(10)) if c not in taken] or ["#7f7f7f"]
+        free = iter(cycle * (len(shown) // len(cycle) + 1))
+        for i in shown:
             prim = led.primitives[i]
             look = display.get(prim.name)
             label = f"{look.label if look else prim.name} ({prim.kind.value})"
-            color = (look.color if look and look.color else None) or f"C{k % 10}"
+            color = look.color if look and look.color else next(free)
             power_ax.plot(led.time_s, led.power_W[:, i], color=color, label=label)
             energy_ax.plot(led.time_s, led.energy_J[:, i], color=color, label=label)
         power_ax.set_ylabel("power [W]")

@@ -13,6 +13,7 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
+from matplotlib.colors import to_hex
 
 from pipeline.api import Dissipator, Source, Storage, run_model, run_study
 
@@ -247,11 +248,13 @@ def test_a_storage_from_its_port_is_the_energy_form():
 def test_plot_draws_every_primitive_with_the_declared_colours():
     plant, components = _smd_plant()
     components[2] = Dissipator("damper", effort="f_c", flow="v", label="viscous damper", color="#123456")
+    components[3] = Source("force", effort="F", flow="v", color="C3")  # the cycle's 4th: the spring's otherwise
     out = run_model(plant, components, controller="lqr", x0=[0.1, 0.0], time=TIME)
     fig = out.plot()
     power_ax, energy_ax = fig.axes
     labels = [line.get_label() for line in power_ax.get_lines()]
     assert labels == ["mass (storage)", "spring (storage)", "viscous damper (dissipator)", "force (source)"]
-    assert power_ax.get_lines()[2].get_color() == "#123456"
+    colors = [line.get_color() for line in power_ax.get_lines()]
+    assert colors[2] == "#123456" and colors[3] == "C3" and len(set(map(to_hex, colors))) == 4
     damper = energy_ax.get_lines()[2].get_ydata()
     assert damper[-1] == pytest.approx(out.totals.set_index("primitive").loc["damper", "energy_end_J"])
