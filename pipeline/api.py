@@ -411,12 +411,18 @@ def run_model(plant: Any, components: Sequence[Any], *, x0: Any, time: Any, cont
         start = _vector(x0, size=model.n_states, what="x0")
         law, design, design_settings = None, "none", {}
         config_controller: dict[str, Any] = {"design": "none"}
+        is_statespace = controller is not None and all(hasattr(controller, key) for key in ("A", "B", "C", "D"))
+        if not is_statespace and (measured is not None or controller_x0 is not None):
+            raise DeclarationError("measured and controller_x0 belong to a StateSpace controller")
+        if sampled and (is_statespace or controller is None or isinstance(controller, str)):
+            raise DeclarationError("sampled=True belongs to a gain K (a design says whether it samples; a "
+                                   "StateSpace controller by its dt)")
         if isinstance(controller, str):
             design, design_settings = controller, dict(settings or {})
             config_controller = {"design": design, **design_settings, "force_limit": force_limit}
         elif controller is not None and settings:
             raise DeclarationError("settings belong to a design's name (controller='dlqr', settings={...})")
-        elif controller is not None and all(hasattr(controller, key) for key in ("A", "B", "C", "D")):
+        elif is_statespace:
             ctl = _controller_model(controller, signals=signals, measured=measured, period=sim.period_s)
             if force_limit is not None:
                 raise DeclarationError("force_limit: not with a StateSpace controller (saturate in its model)")

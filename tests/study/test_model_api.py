@@ -225,6 +225,9 @@ def test_a_sampled_dynamic_controller_gives_the_independent_simulation():
     (dict(controller=control.ss([], [], [], [[-1.0, -1.0]], dt=0.5), measured=["x", "v"]), "not the time grid's 0.01 s"),
     (dict(controller=control.ss([], [], [], [[-1.0, -1.0]])), "must map the 3 measured signals"),
     (dict(controller="dlqr", settings={"rr": 1.0}), "unknown controller setting 'rr'"),
+    (dict(controller="lqr", sampled=True), "sampled=True belongs to a gain K"),
+    (dict(controller="lqr", measured=["x"]), "belong to a StateSpace controller"),
+    (dict(controller=np.ones((1, 2)), settings={"r": 1.0}), "settings belong to a design's name"),
 ])
 def test_bad_declarations_are_one_line(change, words):
     plant, components = _smd_plant()
@@ -258,3 +261,45 @@ def test_plot_draws_every_primitive_with_the_declared_colours():
     assert colors[2] == "#123456" and colors[3] == "C3" and len(set(map(to_hex, colors))) == 4
     damper = energy_ax.get_lines()[2].get_ydata()
     assert damper[-1] == pytest.approx(out.totals.set_index("primitive").loc["damper", "energy_end_J"])
+
+
+def test_a_general_structure_gives_what_system_matrices_gives_from_its_file(tmp_path):
+    """A full (not diagonal) M, K and C, two inputs, declared as whole-model energies
+    (matrices over the states) and ports on outputs: the API and the command line's
+    system=matrices give the same totals per role."""
+    rng = np.random.default_rng(8)
+    n, m = 4, 2
+    g = rng.normal(size=(n, n))
+    mass = g @ g.T + n * np.eye(n)
+    h = rng.normal(size=(n, n))
+    stiffness = 5.0 * (h @ h.T + np.eye(n))
+    damping = 0.02 * stiffness + 0.05 * mass
+    influence = rng.normal(size=(n, m))
+    np.savez(tmp_path / "model.npz", M=mass, K=stiffness, C=damping, B=influence)
+    minv = np.linalg.inv(mass)
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ stiffness, -minv @ damping]])
+    b = np.vstack([np.zeros((n, m)), minv @ influence])
+    zero = np.zeros((n, n))
+    # Outputs: the damping forces C v and the actuators' work-conjugate velocities B^T v.
+    outputs = np.vstack([np.hstack([zero, damping]), np.hstack([np.zeros((m, n)), influence.T])])
+    states = [f"x{i}" for i in range(n)] + [f"v{i}" for i in range(n)]
+    plant = control.ss(a, b, outputs, np.zeros((n + m, m)), states=states, inputs=["u0", "u1"],
+                       outputs=[f"f{i}" for i in range(n)] + ["w0", "w1"])
+    # The damping's power v^T C v as a sum of ports: the force (C v)_i on the velocity v_i.
+    components = [Storage("kinetic_energy", energy=np.block([[zero, zero], [zero, mass]])),
+                  Storage("strain_energy", energy=np.block([[stiffness, zero], [zero, zero]])),
+                  *(Dissipator(f"damping_{i}", effort=f"f{i}", flow=f"v{i}") for i in range(n))]
+    components += [Source(f"force_{j + 1}", effort=f"u{j}", flow=f"w{j}") for j in range(m)]
+    x0 = rng.uniform(-0.1, 0.1, size=2 * n)
+    got = run_model(plant, components, controller="dlqr", x0=x0, time=TIME)
+    want = run_study(["system=matrices", f"system.file={tmp_path / 'model.npz'}", "controller=dlqr",
+                      "sim.horizon=4", "sim.samples=401", "ic.mode=null",
+                      f"ic.x0=[{','.join(repr(float(v)) for v in x0)}]"])
+    scale = want.result.ledger.initial_energy_J
+    a_tot, b_tot = got.totals, want.totals
+    for kind in ("storage", "dissipator", "source"):
+        for column in ("energy_end_J", "energy_total_J"):
+            x = a_tot.loc[a_tot["kind"] == kind, column].sum()
+            y = b_tot.loc[b_tot["kind"] == kind, column].sum()
+            assert abs(x - y) <= TOLERANCE * scale, (kind, column, x, y)
+    assert got.status == want.status == "ok"
