@@ -63,7 +63,8 @@ def batch_values(batch: dict) -> np.ndarray | list[float | str]:
         raise SimulationError("batch.values must be a non-empty list of numbers (or texts, such as files)")
     for i, value in enumerate(values, start=1):
         if not (_is_number(value) or isinstance(value, str)):
-            raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number or a text")
+            # (a text is the other kind of point, for a key that takes one: batch_points)
+            raise SimulationError(f"batch.values point {i} of {len(values)} is {value!r}, not a number")
     if not any(isinstance(value, str) for value in values):
         return np.asarray(values, dtype=float)
     return [value if isinstance(value, str) else float(value) for value in values]
