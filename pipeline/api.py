@@ -8,7 +8,7 @@ Or a model of one's own, a python-control ``StateSpace`` and which of its signal
 effort and flow of which component (:func:`run_model`; docs "Analyse your own
 structure", "From Python"):
 
->>> import control
+>>> import control, numpy as np
 >>> from pipeline.api import Dissipator, Source, Storage, run_model
 >>> plant = control.ss([[0, 1], [-1, -0.2]], [[0], [1]], [[0, 0.2]], [[0]],
 ...                    states=["x", "v"], inputs=["F"], outputs=["damper_force"])
@@ -395,68 +395,21 @@ def run_model(plant: Any, components: Sequence[Any], *, x0: Any, time: Any, cont
     ValueError
         Bad input, one line naming what is wrong.
     """
-    from pipeline.control.base import FeedbackLaw, closed_loop_info, discretize_zoh
     from pipeline.core.primitives import ModelError
     from pipeline.study.build import InputError, build_model_study
     from pipeline.study.result import execute_study
     from pipeline.study.spec import ControllerSpec, StudySpec
     from pipeline.systems.base import SystemParts
-    from pipeline.systems.declared import (DeclarationError, DeclaredSystem, declared_model, displays,
-                                           with_controller)
+    from pipeline.systems.declared import DeclarationError, DeclaredSystem, declared_model, displays
 
     try:
         signals = _plant_of(plant)
         sim = _grid(time)
         model = declared_model(signals=signals, components=components, name=name)
         start = _vector(x0, size=model.n_states, what="x0")
-        law, design, design_settings = None, "none", {}
-        config_controller: dict[str, Any] = {"design": "none"}
-        is_statespace = controller is not None and all(hasattr(controller, key) for key in ("A", "B", "C", "D"))
-        if not is_statespace and (measured is not None or controller_x0 is not None):
-            raise DeclarationError("measured and controller_x0 belong to a StateSpace controller")
-        if sampled and (is_statespace or controller is None or isinstance(controller, str)):
-            raise DeclarationError("sampled=True belongs to a gain K (a design says whether it samples; a "
-                                   "StateSpace controller by its dt)")
-        if isinstance(controller, str):
-            design, design_settings = controller, dict(settings or {})
-            config_controller = {"design": design, **design_settings, "force_limit": force_limit}
-        elif controller is not None and settings:
-            raise DeclarationError("settings belong to a design's name (controller='dlqr', settings={...})")
-        elif is_statespace:
-            ctl = _controller_model(controller, signals=signals, measured=measured, period=sim.period_s)
-            if force_limit is not None:
-                raise DeclarationError("force_limit: not with a StateSpace controller (saturate in its model)")
-            if ctl.n_states:
-                model, gain = with_controller(model, controller=ctl, period=sim.period_s)
-                xc0 = np.zeros(ctl.n_states) if controller_x0 is None else _vector(
-                    controller_x0, size=ctl.n_states, what="controller_x0")
-                start = np.concatenate([start, xc0])
-            else:
-                gain = -np.linalg.solve(np.eye(signals.m) - ctl.d @ ctl.measured[:, signals.n:],
-                                        ctl.d @ ctl.measured[:, :signals.n])
-            design = "statespace"
-            law = FeedbackLaw(design=design, gain=gain, sampled=ctl.sampled, info={"controller_states": ctl.n_states})
-            config_controller = {"design": design, "controller_states": ctl.n_states, "sampled": ctl.sampled}
-        elif controller is not None:
-            try:
-                gain = np.asarray(controller, dtype=float)
-            except (TypeError, ValueError):
-                raise DeclarationError(f"controller: a design's name, a gain K (m x n) or a control.StateSpace, "
-                                       f"got {type(controller).__name__}") from None
-            if gain.shape != (model.n_inputs, model.n_states) or not np.all(np.isfinite(gain)):
-                raise DeclarationError(f"controller: a gain K must be {model.n_inputs} x {model.n_states} finite "
-                                       f"numbers (u = -K x), got shape {gain.shape}")
-            if force_limit is not None and not (sampled and force_limit > 0):
-                raise DeclarationError("force_limit: a positive limit, with a sampled gain (sampled=True)")
-            design = "gain"
-            law = FeedbackLaw(design=design, gain=gain, sampled=bool(sampled), force_limit=force_limit)
-            config_controller = {"design": design, "sampled": bool(sampled), "force_limit": force_limit}
-        if law is not None:
-            phi, gamma = discretize_zoh(a=model.a, b=model.b, period=sim.period_s)
-            closed = phi - gamma @ law.gain if law.sampled else model.a - model.b @ law.gain
-            law = FeedbackLaw(design=law.design, gain=law.gain, sampled=law.sampled, force_limit=law.force_limit,
-                              info={**law.info, **closed_loop_info(closed=closed, sampled=law.sampled,
-                                                                   period=sim.period_s)})
+        model, start, law, design, design_settings, config_controller = _controller_law(
+            controller, model=model, signals=signals, start=start, period=sim.period_s, settings=settings,
+            sampled=sampled, measured=measured, controller_x0=controller_x0, force_limit=force_limit)
         config = {"system": {"name": name, "n_states": model.n_states, "n_inputs": model.n_inputs},
                   "controller": config_controller,
                   "ic": {"name": "x0", "x0": start.tolist()},
@@ -473,6 +426,66 @@ def run_model(plant: Any, components: Sequence[Any], *, x0: Any, time: Any, cont
     if model.n_inputs > signals.m and result.peak_input is not None:
         result = _plant_input_peak(result, n_inputs=signals.m)
     return _unstored(result, overrides=[])
+
+
+def _controller_law(controller: Any, *, model: Any, signals: Any, start: np.ndarray, period: float,
+                    settings: Mapping[str, Any] | None, sampled: bool, measured: Any, controller_x0: Any,
+                    force_limit: float | None):
+    """What :func:`run_model`'s ``controller`` makes: the model (with a dynamic
+    controller's states appended), the initial state, the law (None: designed by name),
+    the design's name and settings, and the ``controller`` block the run records."""
+    from pipeline.control.base import FeedbackLaw, closed_loop_info, discretize_zoh
+    from pipeline.systems.declared import DeclarationError, with_controller
+
+    law, design, design_settings = None, "none", {}
+    config_controller: dict[str, Any] = {"design": "none"}
+    is_statespace = controller is not None and all(hasattr(controller, key) for key in ("A", "B", "C", "D"))
+    if not is_statespace and (measured is not None or controller_x0 is not None):
+        raise DeclarationError("measured and controller_x0 belong to a StateSpace controller")
+    if sampled and (is_statespace or controller is None or isinstance(controller, str)):
+        raise DeclarationError("sampled=True belongs to a gain K (a design says whether it samples; a "
+                               "StateSpace controller by its dt)")
+    if isinstance(controller, str):
+        design, design_settings = controller, dict(settings or {})
+        config_controller = {"design": design, **design_settings, "force_limit": force_limit}
+    elif controller is not None and settings:
+        raise DeclarationError("settings belong to a design's name (controller='dlqr', settings={...})")
+    elif is_statespace:
+        ctl = _controller_model(controller, signals=signals, measured=measured, period=period)
+        if force_limit is not None:
+            raise DeclarationError("force_limit: not with a StateSpace controller (saturate in its model)")
+        if ctl.n_states:
+            model, gain = with_controller(model, controller=ctl, period=period)
+            xc0 = np.zeros(ctl.n_states) if controller_x0 is None else _vector(
+                controller_x0, size=ctl.n_states, what="controller_x0")
+            start = np.concatenate([start, xc0])
+        else:
+            gain = -np.linalg.solve(np.eye(signals.m) - ctl.d @ ctl.measured[:, signals.n:],
+                                    ctl.d @ ctl.measured[:, :signals.n])
+        design = "statespace"
+        law = FeedbackLaw(design=design, gain=gain, sampled=ctl.sampled, info={"controller_states": ctl.n_states})
+        config_controller = {"design": design, "controller_states": ctl.n_states, "sampled": ctl.sampled}
+    elif controller is not None:
+        try:
+            gain = np.asarray(controller, dtype=float)
+        except (TypeError, ValueError):
+            raise DeclarationError(f"controller: a design's name, a gain K (m x n) or a control.StateSpace, "
+                                   f"got {type(controller).__name__}") from None
+        if gain.shape != (model.n_inputs, model.n_states) or not np.all(np.isfinite(gain)):
+            raise DeclarationError(f"controller: a gain K must be {model.n_inputs} x {model.n_states} finite "
+                                   f"numbers (u = -K x), got shape {gain.shape}")
+        if force_limit is not None and not (sampled and force_limit > 0):
+            raise DeclarationError("force_limit: a positive limit, with a sampled gain (sampled=True)")
+        design = "gain"
+        law = FeedbackLaw(design=design, gain=gain, sampled=bool(sampled), force_limit=force_limit)
+        config_controller = {"design": design, "sampled": bool(sampled), "force_limit": force_limit}
+    if law is not None:
+        phi, gamma = discretize_zoh(a=model.a, b=model.b, period=period)
+        closed = phi - gamma @ law.gain if law.sampled else model.a - model.b @ law.gain
+        law = FeedbackLaw(design=law.design, gain=law.gain, sampled=law.sampled, force_limit=law.force_limit,
+                          info={**law.info, **closed_loop_info(closed=closed, sampled=law.sampled,
+                                                               period=period)})
+    return model, start, law, design, design_settings, config_controller
 
 
 def _plant_input_peak(result: StudyResult, *, n_inputs: int) -> StudyResult:

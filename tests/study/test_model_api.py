@@ -303,3 +303,10 @@ def test_a_general_structure_gives_what_system_matrices_gives_from_its_file(tmp_
             y = b_tot.loc[b_tot["kind"] == kind, column].sum()
             assert abs(x - y) <= TOLERANCE * scale, (kind, column, x, y)
     assert got.status == want.status == "ok"
+
+
+def test_an_unstable_gain_runs_and_says_so():
+    plant, components = _smd_plant()
+    out = run_model(plant, components, controller=np.array([[-3.0, -1.0]]), x0=[0.1, 0.0], time=TIME)
+    assert out.status == "unstable" and "energy grows" in out.status_detail
+    assert out.allocation is None and np.isnan(out.totals["energy_total_J"]).all()
