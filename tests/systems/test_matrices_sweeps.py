@@ -69,6 +69,7 @@ def test_a_batch_refuses_a_text_for_a_numeric_key_and_a_bad_file_before_any_work
     assert not store.exists()
 
 
+@pytest.mark.slow  # a Hydra multirun in a subprocess: about 13 s on 2 cores
 def test_a_multirun_over_model_files(tmp_path):
     files = _write_three(tmp_path)[::2]
     store = tmp_path / "store"
