@@ -308,7 +308,8 @@ def unstabilisable_mode(*, a: np.ndarray, b: np.ndarray, discrete: bool) -> comp
 def mode_text(lam: complex, *, discrete: bool, period: float) -> str:
     """A mode in words: ``s = -0.1 +/- 1.4j 1/s`` (a z-plane eigenvalue mapped by ``log(z) / T``)."""
     s = np.log(complex(lam)) / period if discrete and lam != 0 else complex(lam)
-    return f"s = {s.real:.6g} {'+/-' if s.imag else '+'} {abs(s.imag):.6g}j 1/s"
+    text = f"s = {s.real:.6g} {'+/-' if s.imag else '+'} {abs(s.imag):.6g}j 1/s"
+    return f"{text} ({abs(s.imag) / (2 * np.pi):.4g} Hz)" if s.imag else text
 
 
 def require_stabilisable(*, a: np.ndarray, b: np.ndarray, discrete: bool, period: float, what: str) -> None:
@@ -317,7 +318,8 @@ def require_stabilisable(*, a: np.ndarray, b: np.ndarray, discrete: bool, period
     lam = unstabilisable_mode(a=a, b=b, discrete=discrete)
     if lam is not None:
         raise ControllerError(f"{what}: the mode at {mode_text(lam, discrete=discrete, period=period)} does not "
-                              "decay and cannot be reached (not stabilisable)")
+                              "decay and no input reaches it (not stabilisable: an uncontrollable pair); damp it, "
+                              "or place an actuator that moves it")
 
 
 def linear_quadratic(problem: DesignProblem, *, qmat: np.ndarray, r: float, sampled: bool) -> DesignOutcome:
