@@ -596,7 +596,7 @@ class DeclaredSystem:
     run_fields: ClassVar[tuple] = ()
     stage_tables: ClassVar[dict] = {}
 
-    def build(self, cfg: Mapping[str, Any]):
+    def build(self, *, system: Any, ic: Any):
         raise ModelError(f"system {self.name!r} is a model declared from Python (pipeline.api.run_model); "
                          "it is not built from a configuration")
 

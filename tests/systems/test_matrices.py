@@ -474,13 +474,15 @@ def test_the_bpe_open_loop_from_its_matrices_gives_the_bpes_totals(suffix, tmp_p
     (shorted, the default connection) and no inputs, exported by
     :func:`pipeline.systems.bpe.export.bpe_model_arrays`."""
     from pipeline.api import compose_config
+    from pipeline.study.spec import spec_from_config
     from pipeline.systems.bpe.export import bpe_model_arrays
     from pipeline.systems.matrices import write_model_file
 
     grid = ["sim.horizon=0.5", "sim.samples=501"]
     want = run_study(["system=bpe", "system.loop=open", *grid])
     study = want.result.study
-    arrays = bpe_model_arrays(compose_config(["system=bpe", "system.loop=open"]))
+    spec = spec_from_config(compose_config(["system=bpe", "system.loop=open"]))
+    arrays = bpe_model_arrays(system=spec.system_config, ic=spec.ic_config)
     assert np.abs(arrays["C"] - arrays["C"].T).max() > 0  # the case this covers
     path = write_model_file(tmp_path / f"bpe{suffix}", arrays)
     got = run_study(["system=matrices", f"system.file={path}", "controller=none", *grid,

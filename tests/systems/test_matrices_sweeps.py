@@ -13,7 +13,7 @@ import scipy.sparse
 from analysis.loaders import load_runs, load_totals
 from pipeline.api import run_study
 from pipeline.cli.app import main
-from pipeline.systems.matrices import matrices_spec
+from pipeline.systems.matrices import MatricesSystemConfig, matrices_spec
 from tests.conftest import run_cli
 from tests.systems.test_matrices import CHAINS, GRID, _chain_matrices, _chain_overrides
 
@@ -97,15 +97,15 @@ def test_the_hash_is_the_arrays_whatever_the_file_form(tmp_path):
         scipy.io.mmwrite(folder / f"{key}.mtx", scipy.sparse.coo_matrix(value) if value.ndim == 2
                          else value[:, None])
     forms["mtx"] = folder
-    digests = {name: matrices_spec({"file": str(path)}).digest for name, path in forms.items()}
+    digests = {name: matrices_spec(MatricesSystemConfig(file=str(path))).digest for name, path in forms.items()}
     assert len(set(digests.values())) == 1, digests
     # One entry changed, or the same values in another shape: another hash.
     changed = {**mats, "K": mats["K"] + 1e-9 * np.eye(5)}
     np.savez(tmp_path / "d.npz", **changed)
     two_inputs = {**mats, "B": np.column_stack([mats["B"], np.zeros(5)])}
     np.savez(tmp_path / "e.npz", **two_inputs)
-    assert matrices_spec({"file": str(tmp_path / "d.npz")}).digest != digests["npz"]
-    assert matrices_spec({"file": str(tmp_path / "e.npz")}).digest != digests["npz"]
+    assert matrices_spec(MatricesSystemConfig(file=str(tmp_path / "d.npz"))).digest != digests["npz"]
+    assert matrices_spec(MatricesSystemConfig(file=str(tmp_path / "e.npz"))).digest != digests["npz"]
 
 
 def test_white_noise_on_a_named_dof_gives_the_chains_mean_powers(tmp_path):

@@ -3,10 +3,11 @@
 "The BPE as matrices").
 
 >>> from pipeline.api import compose_config
+>>> from pipeline.study.spec import spec_from_config
 >>> from pipeline.systems.bpe.export import bpe_model_arrays
 >>> from pipeline.systems.matrices import write_model_file
->>> cfg = compose_config(["system=bpe", "system.loop=open"])
->>> write_model_file("bpe.mat", bpe_model_arrays(cfg))
+>>> spec = spec_from_config(compose_config(["system=bpe", "system.loop=open"]))
+>>> write_model_file("bpe.mat", bpe_model_arrays(system=spec.system_config, ic=spec.ic_config))
 
 The file read by ``system=matrices`` (no inputs, every patch shorted: the default
 connection) is the BPE's open loop, ``system=bpe system.loop=open``: the same state
@@ -15,21 +16,22 @@ matrix, and the same totals from the same initial state (tests/systems/test_matr
 
 from __future__ import annotations
 
-from typing import Any, Mapping
-
 import numpy as np
 
+from pipeline.systems.bpe.config import BPEInitialConfig, BPESystemConfig
 from pipeline.systems.bpe.study import build_bpe_parts
 
 
-def bpe_model_arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The arrays of the BPE structure a configuration builds.
+def bpe_model_arrays(*, system: BPESystemConfig, ic: BPEInitialConfig) -> dict[str, np.ndarray]:
+    """The arrays of the BPE structure its typed blocks build.
 
     Parameters
     ----------
-    cfg : mapping
-        A composed configuration of ``system=bpe`` (its ``system`` and ``ic`` blocks;
-        :func:`pipeline.api.compose_config` gives one).
+    system : BPESystemConfig
+    ic : BPEInitialConfig
+        The ``system`` and ``ic`` blocks of a ``system=bpe`` study
+        (:attr:`~pipeline.study.spec.StudySpec.system_config` and ``ic_config`` of
+        :func:`~pipeline.study.spec.spec_from_config` of a composed configuration).
 
     Returns
     -------
@@ -44,7 +46,7 @@ def bpe_model_arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
     ModelError
         A configuration the BPE refuses (one line).
     """
-    parts = build_bpe_parts(cfg)
+    parts = build_bpe_parts(system=system, ic=ic)
     structure = parts.structure
     n = structure.n_modes
     return {"M": structure.mass, "K": structure.stiffness, "C": structure.damping, "B": np.zeros((n, 0)),
