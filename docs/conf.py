@@ -17,6 +17,7 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
     "confref_sphinx",
+    "gallery_sphinx",
 ]
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}

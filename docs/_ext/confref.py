@@ -115,7 +115,8 @@ def experiments_sections_markdown(dirs: Sequence[Path] = (CONF_DIR,)) -> str:
     for name, path in option_files("experiment", dirs).items():
         params = swept_params(path)
         kind = " (sweep)" if params else ""
-        out += [f"### `{name}`{kind}", ""]
+        # The label is what other pages (the gallery) link to: {ref}`study-NAME`.
+        out += [f"(study-{name})=", f"### `{name}`{kind}", ""]
         out += [" ".join(line for line in opening_comment(path) if line), ""]
         out += ["```sh", _command(name, path, prefix), "```", ""]
         if params:
