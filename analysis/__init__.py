@@ -1,4 +1,4 @@
-"""Loaders and plots over the results store (see the README).
+"""Loaders and plots over the results store (see docs/store.md).
 
 Modules, one concept each (importing this package loads none of them; the names
 below are also reachable as ``analysis.<name>``, imported on first use):
@@ -27,7 +27,7 @@ below are also reachable as ``analysis.<name>``, imported on first use):
   by family beside it), and the command ``python -m analysis.figures [--store
   outputs/store] [--out outputs/figures]`` (``cli``).
 
-Sign convention, units and column names are the README's "Conventions".
+Sign convention, units and column names are "Conventions" in docs/concepts.md.
 """
 
 from importlib import import_module as _import_module

@@ -3,7 +3,7 @@
 
 In the SMD under dlqr (Q = I, R = 1), the force source absorbs net energy at low
 damping ratio and adds net energy at high damping ratio (the thesis: about zeta = 0.7).
-With the README's sign convention (positive out of a source) that point is the zero
+With the sign convention of docs/concepts.md (positive out of a source) that point is the zero
 of the source's net energy as a function of zeta.
 
 :func:`crossover_from_sweep` interpolates linearly between the two sweep points that

@@ -1,7 +1,7 @@
 """Reshape store tables into the frames plots and comparisons want.
 
 All functions take the long frames of :mod:`analysis.loaders` and return new frames;
-none reads files. Signs follow the README's "Conventions": power and energy are
+none reads files. Signs follow "Conventions" in docs/concepts.md: power and energy are
 positive into storage, dissipators and couplings and positive out of sources, so a
 source's negative energy is energy it absorbed.
 """
@@ -138,7 +138,7 @@ def energy_shares(totals: pd.DataFrame, *, measure: str = "horizon") -> pd.DataF
     -------
     pandas.DataFrame
         Columns ``run_id``, ``primitive``, ``kind``, ``domain``, ``energy_J`` [J] and
-        ``share`` [-] (``energy_J / W(0)``, signed as in the README: for a source,
+        ``share`` [-] (``energy_J / W(0)``, signed as in docs/concepts.md: for a source,
         negative is energy absorbed; for storage, ``(W(t) - W(0)) / W(0)``).
     """
     if measure not in MEASURES:
@@ -153,7 +153,7 @@ def energy_shares(totals: pd.DataFrame, *, measure: str = "horizon") -> pd.DataF
 def energy_budget(shares: pd.DataFrame) -> pd.DataFrame:
     """Where the initial energy went: both sides of the balance, as shares.
 
-    From ``W(0) + E_supplied = W(t) + E_dissipated + E_absorbed`` (the README's
+    From ``W(0) + E_supplied = W(t) + E_dissipated + E_absorbed`` (docs/concepts.md's
     balance with each source's net energy put on the side its sign says), in units of
     ``W(0)``. Couplings and aggregates do not enter.
 

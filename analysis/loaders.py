@@ -1,6 +1,6 @@
 """Read the results store into pandas frames, filtering inside pyarrow.
 
-The store (:mod:`pipeline.io.store`, the README's "What a run writes") is a set of Delta
+The store (:mod:`pipeline.io.store`, "What a run writes" in docs/quickstart.md) is a set of Delta
 Lake tables under one root (a folder or an ``s3://`` URI). Every loader reads a table
 through its transaction log, so what a loader sees is one committed version: never a
 file of a run still being written, of a killed run, or one that compaction replaced,
@@ -256,8 +256,8 @@ def load_ledger(
         One row per run, primitive and sample (N samples x P primitives per run):
         ``run_id``, ``sample``, ``time_s`` [s], ``primitive``, ``kind``, ``domain``
         (categorical), ``power_W`` [W], ``energy_J`` [J], ``energy_simpson_J`` [J],
-        ``stored_J`` [J] (NaN except for storage primitives). Signs as in the
-        README's "Conventions".
+        ``stored_J`` [J] (NaN except for storage primitives). Signs as in
+        "Conventions" in docs/concepts.md.
     """
     return _load_run_table(root, table="ledger", run_ids=run_ids,
                            selector=("primitive", primitives), filters=filters, columns=columns,
@@ -330,7 +330,7 @@ def load_mean_power(
     -------
     pandas.DataFrame
         One row per run, frequency and primitive: ``frequency_Hz`` [Hz] (NaN for white
-        noise), ``primitive``, ``kind``, ``domain``, ``mean_power_W`` [W] (README
+        noise), ``primitive``, ``kind``, ``domain``, ``mean_power_W`` [W] (docs/concepts.md
         "Conventions": positive into storage, dissipators and couplings, out of sources),
         ``share_of_injected`` [-] and the disturbance's ``injected_power_W`` [W].
     """
@@ -480,7 +480,7 @@ __all__ = [
 def load_supply(root: Root, *, run_ids: Iterable[str] | None = None, primitives: str | Iterable[str] | None = None,
                 storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
     """The supply analysis of runs made with ``supply.enabled`` (the ``supply`` table;
-    README "Supply analysis"): one row per run and analysed source.
+    docs/studies.md "Supply analysis"): one row per run and analysed source.
 
     Returns
     -------
@@ -512,7 +512,7 @@ def load_supply_trace(root: Root, *, run_ids: Iterable[str] | None = None,
 
 def load_design(root: Root, *, design_id: str | None = None,
                 storage_options: Mapping[str, str] | None = None) -> pd.DataFrame:
-    """Candidates of design studies (the ``design`` table; README "Energy-aware design"):
+    """Candidates of design studies (the ``design`` table; docs/studies.md "Energy-aware design"):
     ``design_id``, ``candidate``, ``parameters`` / ``values`` (the searched keys and
     their values), ``objective``, ``objective_value`` [its unit], ``violation`` [-],
     ``feasible``, ``optimum`` (the study's answer), ``reference``."""

@@ -12,7 +12,7 @@ One subpackage per layer, imports pointing only down (``tests/integration/test_a
 - :mod:`pipeline.config`: the configuration's folders, typed schemas and composition;
 - :mod:`pipeline.cli`: the app, batches, reruns.
 
-See the README's "Conventions" section for signs, units, state order and the store.
+See "Conventions" in docs/concepts.md for signs, units, state order and the store.
 
 ``pipeline.__version__`` is the installed distribution's version (``energyflow``, from
 its metadata: ``pyproject.toml`` is the one place it is written), looked up on first use.

@@ -7,7 +7,7 @@
 The overrides are the command line's (``python -m pipeline`` takes the same ones), so a
 notebook and a sweep describe a study in one language. With ``store=`` the run is also
 written to a store, exactly as the command line writes it (:mod:`pipeline.io.writer`);
-without, nothing is written. Frames follow the store's schema (README, "Conventions").
+without, nothing is written. Frames follow the store's schema (docs/concepts.md "Conventions").
 The configuration is composed as the command line composes it
 (:mod:`pipeline.config.composition`); nothing here imports the command line.
 """
@@ -48,7 +48,7 @@ class StudyOutput:
     @property
     def status(self) -> str:
         """The most severe condition the run met: ``overflow``, ``unstable``,
-        ``rating_exceeded``, ``inexact`` (in that order), or ``ok`` (README "Conventions",
+        ``rating_exceeded``, ``inexact`` (in that order), or ``ok`` (docs/concepts.md "Conventions",
         "Status"); :attr:`status_detail` lists every one."""
         return self.result.status
 

@@ -181,7 +181,7 @@ def draw_zeta_sweep_noise(*, root: Path) -> "Figure":
                f"S0 = {s0} N^2 s/rad over angular frequency (autocorrelation 2 pi S0 delta(tau)) \u00b7 "
                f"{first['controller']} between samples of {first['period_s']:g} s, the noise acting throughout \u00b7 "
                f"exact stationary means (Lyapunov / Van Loan), worst balance residual {worst:.1e} of the injected "
-               f"power \u00b7 sign of the source: positive out of it (README)")
+               f"power \u00b7 sign of the source: positive out of it (docs, Concepts)")
     return plots.plot_mean_power_sweep(frame=members, parameter="zeta",
                                        title=f"SMD under white noise: where the mean power goes "
                                              f"({len(members)} damping ratios)", caption=caption)

@@ -23,7 +23,7 @@ def _has_supply(run: pd.Series) -> bool:
 
 def _draw_supply(*, root: Path, experiments: Sequence[str], primitive: str | None, what: str,
                  predicate: Callable[[pd.Series], bool] | None = None, hint: str) -> "Figure":
-    """A run's source with its buffer (README "Supply analysis"): the latest run of
+    """A run's source with its buffer (docs/studies.md "Supply analysis"): the latest run of
     ``experiments`` made with ``supply.enabled``."""
     # Only a run of these experiments made with the analysis (pick_run's predicate is a
     # fallback to any run, which would draw another experiment's run).

@@ -5,7 +5,7 @@ display; saving to PNG renders with Agg) from frames of :mod:`analysis.loaders` 
 :mod:`analysis.frames`, and knows nothing about the store or the thesis' figure
 numbers (that is :mod:`analysis.figures`). Values are plotted in SI units with a
 decimal prefix chosen per axis (J, mJ, uJ, ...), and the unit is in every axis label.
-Signs follow the README's "Conventions" (positive out of sources, into everything
+Signs follow "Conventions" in docs/concepts.md (positive out of sources, into everything
 else).
 
 One module per family, one style for all:

@@ -407,7 +407,7 @@ def _share_bars(ax_bar, *, data: pd.DataFrame, order: Sequence[str], transient: 
                           "logarithmic beyond)")
     else:
         ax_bar.set_xlabel("energy over the horizon as a share of W(0) [%]")
-    ax_bar.set_title("per primitive (signs: README conventions)", loc="left")
+    ax_bar.set_title("per primitive (signs: docs, Concepts)", loc="left")
     ax_bar.grid(axis="y", visible=False)
     return handles, symlog
 

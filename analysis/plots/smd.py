@@ -77,7 +77,7 @@ def plot_mean_power_sweep(*, frame: pd.DataFrame, parameter: str, title: str, ca
     ----------
     frame : pandas.DataFrame
         One row per sweep point, sorted by ``parameter``: ``injected_power_W``,
-        ``dissipated_mean_power_W``, ``source_mean_power_W`` [W] (README sign: positive
+        ``dissipated_mean_power_W``, ``source_mean_power_W`` [W] (docs/concepts.md's sign: positive
         out of a source).
     parameter : str
         The x column (``zeta``).

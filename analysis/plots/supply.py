@@ -1,4 +1,4 @@
-"""Figure of a source with a buffer beside it (README "Supply analysis")."""
+"""Figure of a source with a buffer beside it (docs/studies.md "Supply analysis")."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from analysis.plots.style import choose_scale, finish_figure, format_quantity, s
 
 def plot_supply(*, trace: pd.DataFrame, summary: Mapping, title: str, caption: str | None = None) -> Figure:
     """A source with a buffer beside it: its power, the buffer's state of charge, the
-    external supply (README "Supply analysis").
+    external supply (docs/studies.md "Supply analysis").
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 # A structure of your own from its matrices, M x'' + C x' + K x = B u (pipeline/systems/matrices.py;
-# README "Your own structure from matrices"). Give system.file: an .npz or .mat file holding
+# docs/own-structure.md "Your own structure from matrices"). Give system.file: an .npz or .mat file holding
 # M, K, B (and optionally C, dof_names, input_names), a folder of M.mtx, K.mtx, B.mtx (C.mtx),
 # or {M: m.mtx, K: k.mtx, B: b.mtx}. Damping: exactly one of the file's C, zeta, rayleigh.
 defaults:

@@ -340,7 +340,7 @@ def format_help(dirs: tuple[Path, ...] = (CONF_DIR,)) -> str:
         lines.append(f"  {name:<18} {label + ' ' if label else ''}{_first_comment(path, width=96 - len(label))}")
     if len(dirs) > 1:
         lines += ["", f"With the configs of {', '.join(str(d) for d in dirs[1:])} beside the package's."]
-    lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); README.md has the rest.",
+    lines += ["", "Any key can be set (system.zeta=0.5) or shown (--cfg job); the documentation (docs/) has the rest.",
               "Other commands: python -m pipeline.rerun RUN_ID, python -m analysis.figures, and",
               "python -m pipeline.store {list,show,diff,delete,compact,vacuum,migrate} (the run catalog)."]
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Design studies and trade-off fronts from the command line (README "Energy-aware design").
+"""Design studies and trade-off fronts from the command line (docs/studies.md "Energy-aware design").
 
 ``python -m pipeline +experiment=design_smd_lqr`` searches the parameters the
 ``design`` block names (:mod:`pipeline.study.design`) and writes every evaluated

@@ -5,8 +5,8 @@ A run's states at the samples are one transition matrix ``Phi = exp(F T)`` appli
 over and over (:mod:`pipeline.dynamics.simulate`), so its rounding compounds. Two things
 keep it small: a diagonal balancing of ``F`` by powers of two (:func:`balance_generator`,
 an exact similarity that evens out a stiff loop's scales), and a Taylor series with
-squaring in extended precision (:func:`expm_extended`). See the README's "How the
-ledger is exact".
+squaring in extended precision (:func:`expm_extended`). See "How the ledger is
+exact" in docs/concepts.md.
 """
 
 from __future__ import annotations

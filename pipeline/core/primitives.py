@@ -1,8 +1,8 @@
 """Energy primitives: the components of a model and the ports they expose.
 
 Every model in the project is linear, and every port's power is a quadratic form of the
-plant's *signal vector* ``s = [x; u]`` (states then inputs, see the README's
-"Conventions" section). A primitive therefore declares
+plant's *signal vector* ``s = [x; u]`` (states then inputs, see "Conventions" in
+docs/concepts.md). A primitive therefore declares
 
 - its role (``kind``): ``storage`` (capacitor, inertia), ``dissipator`` (resistor,
   damper), ``source`` (effort or flow source), ``coupling`` (a multiport that converts

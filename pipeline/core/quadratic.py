@@ -1,7 +1,7 @@
 """Quadratic forms ``z^T M z`` of many states at once.
 
 A port's power, an interval's energy and a stored energy are each ``z^T M z`` of the
-loop state (README "How the ledger is exact"): :func:`quadratic_forms` evaluates every
+loop state (docs/concepts.md "How the ledger is exact"): :func:`quadratic_forms` evaluates every
 sample of a run against every channel's matrix in one matrix product.
 """
 

@@ -31,7 +31,7 @@ matrices reach 5e5 J per J (a voltage mismatch at the op-amp input, undone withi
 nanoseconds), are exact to the rounding of their entries (2e-11 J per J). Where
 ``longdouble`` is plain float64 the refinement still helps (about 1e-13 J per J).
 
-Sign convention and kinds: the README's "Conventions" (power positive into storage,
+Sign convention and kinds: "Conventions" in docs/concepts.md (power positive into storage,
 dissipators and couplings, positive out of sources). For a storage primitive
 ``W_p = -E_p`` (it ends empty); the balance reads
 ``sum(W, dissipators) - sum(W, sources) = E``.
@@ -114,7 +114,7 @@ class EnergyAllocation:
     matrices : ndarray, shape (P, n, n)
         Symmetric ``W_p`` in plant-state coordinates: primitive ``p`` takes
         ``x0^T W_p x0`` [J] over the whole transient from the plant state ``x0`` (state
-        order and units: ``state_names``; sign convention: README "Conventions").
+        order and units: ``state_names``; sign convention: docs/concepts.md "Conventions").
         Entry units are J per product of the two states' units.
     loop_matrices : ndarray, shape (P, nz, nz)
         The same in loop coordinates: ``z0^T W_p z0`` [J] from any loop state ``z0``
@@ -194,7 +194,7 @@ class EnergyAllocation:
         Returns
         -------
         ndarray, shape (K, P) or (P,)
-            ``x0^T W_p x0`` [J] (sign convention of the README).
+            ``x0^T W_p x0`` [J] (sign convention of docs/concepts.md).
         """
         x0s, single = self._as_states(x0s)
         iu, ju, weights = self._pair_weights()

@@ -8,7 +8,7 @@ iteration on the exact signal (eigendecomposition) locates it. What depends only
 the loop and the signals is :class:`CrossingSetup` (:func:`crossing_setup`; a loop's
 :class:`pipeline.energy.loop_energy.LoopEnergy` keeps its ledger's). :class:`SubGrid`
 holds a run's states at those sub-steps for the general route of
-:mod:`pipeline.energy.gross_split`. README "How the ledger is exact" says where a fixed
+:mod:`pipeline.energy.gross_split`. docs/concepts.md "How the ledger is exact" says where a fixed
 sub-step can still miss a pair of crossings.
 """
 

@@ -50,7 +50,7 @@ power, ``E[p_w] = 1/2 trace(C G W)``.
   multiple of the Nyquist frequency ``1/(2T)`` keeps its phase to the samples, and its
   mean power depends on that phase): such a frequency is refused.
 
-Balance (README "Conventions": power positive into storage and dissipators, positive
+Balance (docs/concepts.md "Conventions": power positive into storage and dissipators, positive
 out of sources): in steady state every storage element's mean power is zero, so the
 injected mean power equals the dissipated mean power minus the sources' mean supply.
 :attr:`MeanPowers.residual_W` is ``injected - (dissipated - supplied)``; it tests the
@@ -114,7 +114,7 @@ class FrequencyGridConfig:
 @dataclass
 class DisturbanceConfig:
     """The ``disturbance`` config block (the schema the CLI registers): what drives the
-    structure besides its initial condition (README "Disturbances: mean power"; checked
+    structure besides its initial condition (docs/studies.md "Disturbances: mean power"; checked
     by :func:`pipeline.study.disturbance.disturbance_spec`).
 
     ``kind``: ``none`` (the initial-condition study alone), ``white_noise`` or
@@ -177,7 +177,7 @@ class MeanPowers:
         Primitive names (model order).
     kinds : tuple of Kind, length P
     power_W : ndarray, shape (P,)
-        Mean power of each primitive [W] (sign convention of the README: positive into
+        Mean power of each primitive [W] (sign convention of docs/concepts.md: positive into
         storage, dissipators, couplings; positive out of sources). Storage elements'
         are zero up to rounding in steady state.
     injected_W : float
@@ -224,7 +224,7 @@ class MeanPowers:
 
     @property
     def balance_scale_W(self) -> float:
-        """The magnitude of the terms whose sum is the balance [W] (README "Conventions",
+        """The magnitude of the terms whose sum is the balance [W] (docs/concepts.md "Conventions",
         "Status"): ``|injected|`` plus every dissipator's and source's ``|mean power|``.
         A source can supply far more than is injected (the BPE op-amp feeds its output
         resistor); its rounding is relative to what it supplies."""
@@ -586,7 +586,7 @@ def extreme_disturbance_directions(*, loop: Loop, inputs: DisturbanceInputs,
         forces at distinct points).
     primitive : str or Kind
         A primitive's name, or a kind: the sum of that kind's primitives (``Kind.SOURCE``:
-        every source's mean supply, the README's sign).
+        every source's mean supply, the sign of docs/concepts.md).
 
     Returns
     -------

@@ -9,7 +9,7 @@ positive and one negative eigenvalue (:func:`sign_factors`); a semidefinite ``Q`
 changes sign; anything else, or a loop without a usable eigendecomposition, is split on
 the power itself, sub-step by sub-step (:func:`gross_energies`, :func:`split_by_sign`).
 :func:`split_quadratic` sends each channel its way; :class:`SplitPlan` is what it decides
-per loop. README "How the ledger is exact" says why each route is exact and where a
+per loop. docs/concepts.md "How the ledger is exact" says why each route is exact and where a
 fixed sub-step can still miss a pair of crossings.
 """
 

@@ -7,7 +7,7 @@ energy through a port over an interval of length ``t`` that starts at ``z_k`` is
     E_k = z_k^T G z_k,   G = integral_0^t exp(F^T s) Q_z exp(F s) ds,
 
 and :class:`IntervalIntegrator` computes ``G`` for any ``Q_z`` by one of three exact routes,
-chosen per loop (README "How the ledger is exact"): the Lyapunov equation
+chosen per loop (docs/concepts.md "How the ledger is exact"): the Lyapunov equation
 ``F^T X + X F = -Q_z`` (``G = X - Phi^T X Phi``), Van Loan's block exponential of
 ``[[-F^T, Q_z], [0, F]]``, or the eigendecomposition of ``F``
 (:class:`ModalDecomposition`). No quadrature is involved.
@@ -38,7 +38,7 @@ def _lyapunov_separation(eigenvalues: np.ndarray) -> float:
 
 def _choose_method(*, eig: np.ndarray, period: float, has_modal: bool) -> str:
     """The exact route to the interval Gramians of a loop with eigenvalues ``eig`` [1/s]
-    at the sample ``period`` [s] (README "How the ledger is exact")."""
+    at the sample ``period`` [s] (docs/concepts.md "How the ledger is exact")."""
     separation = _lyapunov_separation(eig)
     # Van Loan's block exponential holds exp(+|Re l| T) beside exp(-|Re l| T): its
     # rounding grows like exp(2 |Re l| T) eps, so it is used only up to |Re l| T = 5

@@ -8,7 +8,7 @@ No quadrature is involved, so the balance closes to rounding at any sample count
 thesis' Simpson's rule is evaluated beside it for comparison. Gross energies (supplied
 and absorbed separately) come from :mod:`pipeline.energy.gross_split`. What depends on
 the loop alone is computed once per loop by :class:`pipeline.energy.loop_energy.LoopEnergy`.
-README "How the ledger is exact" and "Conventions".
+docs/concepts.md "How the ledger is exact" and "Conventions".
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class Ledger:
     time_s : ndarray, shape (N,)
     primitives : tuple of Primitive
     power_W : ndarray, shape (N, P)
-        Power of each primitive at each sample (sign convention of the README) [W].
+        Power of each primitive at each sample (sign convention of docs/concepts.md) [W].
     energy_J : ndarray, shape (N, P)
         Exact energy into each primitive (out of each source) since ``t = 0`` [J].
     stored_J : ndarray, shape (N, S)
@@ -130,7 +130,7 @@ class Ledger:
 
     @property
     def balance_scale_J(self) -> float:
-        """The magnitude of the terms whose sum is the balance [J] (README "Conventions",
+        """The magnitude of the terms whose sum is the balance [J] (docs/concepts.md "Conventions",
         "Status"): ``W(0) + max_t W(t)`` (the stored energies, computed as quadratic
         forms) plus, for every dissipator and source, its gross energy ``supplied +
         absorbed`` (the integral of ``|P|``, of which its net energy is the signed sum).

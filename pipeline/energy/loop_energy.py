@@ -148,7 +148,7 @@ class LedgerPlan:
         Pair coefficients (:func:`pipeline.core.quadratic.pair_coefficients`) of every
         power, every interval Gramian and every stored-energy matrix, in that order.
     signs : ndarray, shape (P,)
-        Each primitive's sign in the balance (README "Conventions").
+        Each primitive's sign in the balance (docs/concepts.md "Conventions").
     nonstorage : ndarray of bool, shape (P,)
     integrated : ndarray of int, shape (I,)
         Channels whose energy is the running sum of interval Gramian forms; the others

@@ -25,7 +25,7 @@ where the signal comes close to its peak or threshold, not the fastest mode's su
 count over the whole run. A signal is evaluated through its own linear read-outs of the
 modes (a port's power as effort times flow, :func:`pipeline.energy.signals.power_signal`), not the whole state.
 
-README "How the ledger is exact" (peaks and settling times).
+docs/concepts.md "How the ledger is exact" (peaks and settling times).
 """
 
 from __future__ import annotations

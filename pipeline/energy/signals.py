@@ -4,7 +4,7 @@ peak and band searches of :mod:`pipeline.energy.peaks` evaluate them.
 A signal is read off the modes through a few linear rows ``y = R z`` of the state and
 combined (a port's power as effort times flow, :func:`power_signal`), and it bounds
 itself and its second derivative over an interval from the modes' amplitudes. State
-order and units: README "Conventions".
+order and units: docs/concepts.md "Conventions".
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ The thesis (section 5.2) recommends a capacitive device beside the controller's 
 to store the energy that flows *into* the source and give it back. This module answers
 that for any run, from the source's exact power history.
 
-Model (README "Supply analysis"). A source's power ``p(t)`` [W] is positive out of the
-source into the loop and negative when the source absorbs (README "Conventions").
+Model (docs/studies.md "Supply analysis"). A source's power ``p(t)`` [W] is positive out of the
+source into the loop and negative when the source absorbs (docs/concepts.md "Conventions").
 
 - Without a buffer the external supply provides ``p`` whenever ``p > 0``, and what the
   source absorbs (``p < 0``) is lost to it: external energy = gross supplied energy.
@@ -184,7 +184,7 @@ class BufferConfig:
 class SupplyConfig:
     """The ``supply`` config block (the schema the CLI registers): supply analysis of a
     run's sources, external energy with and without a buffer, the smallest buffer, the
-    peak external power (README "Supply analysis"). Off by default: a run without it
+    peak external power (docs/studies.md "Supply analysis"). Off by default: a run without it
     writes exactly what it wrote before."""
 
     enabled: bool = False
@@ -544,7 +544,7 @@ def external_peak(*, history: PowerHistory, start_level_J: np.ndarray, discharge
 # --------------------------------------------------------------------- one channel, one run
 @dataclass(frozen=True, eq=False)
 class SupplyResult:
-    """The supply analysis of one source over one run (README "Supply analysis").
+    """The supply analysis of one source over one run (docs/studies.md "Supply analysis").
 
     Energies [J], powers [W]; traces at the samples, shape (N,) each.
     """

@@ -61,7 +61,7 @@ class RecordingConfig:
     spawn: bool = False  # start a rerun viewer and stream to it live (never unless asked)
     # A rerun gRPC URL to stream to live as well, e.g. rerun+http://127.0.0.1:9876/proxy
     connect: Optional[str] = None
-    sweep_samples: int = 128  # instants per series and point in a sweep's recording (size: README)
+    sweep_samples: int = 128  # instants per series and point in a sweep's recording (size: docs/store.md)
     application_id: str = "energyflow"
 
 
@@ -306,7 +306,7 @@ def run_text(result, *, run_id: str) -> str:
                  else "- | -")
         lines.append(f"| {prim.name} | {prim.kind.value} | {end:.6g} | {share} | {gross} |")
     lines += ["", "Signs: power is positive into resistors, capacitors and inertias, positive out of sources "
-              "(README, Conventions).", "", "## Configuration", "", "```json",
+              "(docs/concepts.md, Conventions).", "", "## Configuration", "", "```json",
               json.dumps(recorded_config(result.study.config), indent=1, sort_keys=True, default=str), "```"]
     return "\n".join(lines)
 

@@ -1,4 +1,4 @@
-"""The store's tables and their pinned schemas (see the README's "Conventions" section).
+"""The store's tables and their pinned schemas (see "Conventions" in docs/concepts.md).
 
 Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table each::
 
@@ -11,7 +11,7 @@ Layout under ``root`` (a folder or an object-storage URI), one Delta Lake table 
     allocation/            whole-transient energy matrices W_p (stable runs)
     supply/                one row per analysed source: external energy with and
                            without a buffer, smallest buffer, peak external power
-                           (runs with supply.enabled; README "Supply analysis")
+                           (runs with supply.enabled; docs/studies.md "Supply analysis")
     supply_trace/          one row per analysed source and sample: the buffer's state
                            of charge and the external supply's power
     design/                one row per candidate of a design search (its run, the
@@ -90,7 +90,7 @@ RUN_HEAD_FIELDS = [
         ("initial_energy_J", pa.float64()),
         ("residual_max_J", pa.float64()),
         ("residual_max_rel", pa.float64()),
-        # What the status judges (README "Conventions", "Status"): the magnitude of the
+        # What the status judges (docs/concepts.md "Conventions", "Status"): the magnitude of the
         # balance's terms [J], and max |residual| over it [-].
         ("balance_scale_J", pa.float64()),
         ("residual_max_of_scale", pa.float64()),

@@ -1,7 +1,7 @@
 """The results store: one Delta Lake table per store table under one root.
 
-The tables and their pinned schemas are :mod:`pipeline.io.schema`'s (and the README's
-"Conventions" section). A table's transaction log (``<table>/_delta_log``) defines what
+The tables and their pinned schemas are :mod:`pipeline.io.schema`'s (and "The store's schema"
+in docs/concepts.md). A table's transaction log (``<table>/_delta_log``) defines what
 the table holds: a file the log does not reference (a killed writer's, a stray or broken
 file) is never read, and :meth:`Store.vacuum` removes it.
 

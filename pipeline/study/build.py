@@ -117,7 +117,7 @@ def estimate_run_bytes(*, samples: int, stride: int, channels: int, signals: int
                        recording: bool = False, tables_held: int = 1, model_bytes: int = 0) -> int:
     """A run's peak memory, estimated from its sizes before anything is built [bytes].
 
-    The rule (README "Bad input and troubled runs"): 8 bytes for each of
+    The rule (docs/concepts.md "Bad input and troubled runs"): 8 bytes for each of
     ``channels + signals`` values per sample, :data:`VALUES_PER_SAMPLE` of them at every
     sample, :data:`VALUES_PER_KEPT_SAMPLE` at every kept sample (``tables_held`` times
     for a batch, which holds several points' tables) and :data:`VALUES_PER_RECORDED_SAMPLE`

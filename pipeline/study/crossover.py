@@ -4,7 +4,7 @@ In the SMD under dlqr (Q = I, R = 1), the force source absorbs net energy at low
 damping ratio and adds net energy at high damping ratio: "there is a point
 (zeta ~ 0.7) where the force begins to add energy to the system because the control
 design requires a response that is faster than possible with the inherent damping".
-With the README's sign convention (positive out of a source) that point is the zero
+With the sign convention of docs/concepts.md (positive out of a source) that point is the zero
 of the source's net energy as a function of zeta.
 
 :func:`crossover_by_root` finds it by Brent's method on the exact energy, building and
@@ -136,7 +136,7 @@ def compute_energy(
     Returns
     -------
     float
-        The primitive's energy [J] (README sign convention).
+        The primitive's energy [J] (sign convention of docs/concepts.md).
 
     Raises
     ------

@@ -1,6 +1,6 @@
 """Energy-aware controller design: search a controller's parameters for an energy objective.
 
-A *design study* (``design.objective`` set; README "Energy-aware design") varies config
+A *design study* (``design.objective`` set; docs/studies.md "Energy-aware design") varies config
 keys (``controller.r``, ``controller.q[1]``, ``controller.poles[0]``,
 ``system.circuit.n_ratio``, ``system.circuit.r_f``, ...) within bounds, evaluates each
 candidate as a full run (:func:`pipeline.study.result.execute_study`: the same exact
@@ -175,8 +175,8 @@ class DesignParameter:
 @dataclass
 class DesignConfig:
     """The ``design`` config block (the schema the CLI registers; checked into a
-    :class:`DesignSpec` by :func:`design_spec`): an energy-aware design study or trade-off front (README "Energy-aware design");
-    off while ``objective`` is null."""
+    :class:`DesignSpec` by :func:`design_spec`): an energy-aware design study or trade-off front
+    (docs/studies.md "Energy-aware design"); off while ``objective`` is null."""
 
     # external_energy | buffered_external_energy | peak_source_power |
     # worst_absorbed_share | settling_time (DesignObjective)

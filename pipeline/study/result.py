@@ -36,7 +36,7 @@ log = logging.getLogger(__name__)
 #: Largest accepted balance residual of an exact run, relative to the balance's scale
 #: (the magnitude of its terms: :attr:`Ledger.balance_scale_J`, and
 #: :attr:`~pipeline.energy.disturbance.MeanPowers.balance_scale_W` for the mean powers);
-#: above it the run is ``inexact`` (README "Conventions", "Status").
+#: above it the run is ``inexact`` (docs/concepts.md "Conventions", "Status").
 RESIDUAL_TOLERANCE = 1e-9
 
 
@@ -71,8 +71,8 @@ REDACTED = "<redacted>"
 def recorded_overrides(overrides: Sequence[str]) -> list[str]:
     """Command-line overrides as a run records them: the value of any override of
     ``store.storage_options`` (or of a whole ``store={...}`` that holds them) replaced
-    by ``<redacted>``: every storage option can be a credential (README, "Object
-    storage")."""
+    by ``<redacted>``: every storage option can be a credential (docs/store.md,
+    "Object storage")."""
     out = []
     for override in overrides:
         key, sep, value = override.partition("=")
@@ -399,7 +399,7 @@ def execute_study(study: Study, *, clock: StageClock | None = None) -> StudyResu
         ledger = extras.ledger
     # Every condition the run meets goes into the report; the status is the most severe
     # of them by the documented order (pipeline.study.status), and status_detail lists
-    # them all (README "Conventions", "Status").
+    # them all (docs/concepts.md "Conventions", "Status").
     if trajectory.overflowed:
         report.add(Status.OVERFLOW,
                    f"the response overflowed at t = {trajectory.time_s[-1]:.6g} s: the run is cut short there "

@@ -2,7 +2,7 @@
 
 A run that completes can meet several conditions at once (an unstable loop whose response
 overflowed, an exceeded rating on a run whose balance is inexact). :class:`Status` names
-them in a fixed order of severity (README "Conventions", "Status"); the runs row's
+them in a fixed order of severity (docs/concepts.md "Conventions", "Status"); the runs row's
 ``status`` is the most severe condition met (:meth:`StatusReport.status`), and its
 ``status_detail`` lists every condition, most severe first, each line prefixed by its
 status word (``rating_exceeded: ...; inexact: ...``), then the run's other notes, each

@@ -3,7 +3,7 @@
 A system is one physical model offered as a plug-in: the study layer builds it from its
 configuration, the store derives the runs table's columns from its :attr:`System.run_fields`,
 and nothing else in the package knows its name. See :mod:`pipeline.systems` for the
-registry and the README's "Adding a system" for a walk through the chain system's files.
+registry and "Adding a system" in docs/own-structure.md for a walk through the chain system's files.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class RunField:
         Column name, with its SI unit as a suffix (``mass_kg``, ``r_f_ohm``).
     type : FieldType
     description : str
-        One line for the README and ``--help``.
+        One line for the documentation and ``--help``.
     """
 
     name: str
@@ -185,7 +185,7 @@ def float_list(values: Any, *, label: str) -> np.ndarray:
 
 def recorded_ic_name(*, name: Any, choice: str, option_choices: Mapping[str, str]) -> str:
     """The ``ic`` a run records: the option's name, unless the state came from another
-    choice than the one that option makes (README "Configuration", ``ic``).
+    choice than the one that option makes (docs/quickstart.md "What a study is", ``ic``).
 
     An option such as ``chain_mode`` names a kind of initial state; a run of it given
     ``ic.x0`` (and ``ic.mode=null``) was not started in a mode, and recording

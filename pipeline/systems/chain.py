@@ -21,7 +21,7 @@ Topology (the parametrisation of ``conf/system/chain.yaml``)::
 So ``M x'' + C x' + K x = B_f u`` with ``M = diag(m)`` and the tridiagonal ``K`` and
 ``C`` of the elements. States ``[x_1 .. x_n, v_1 .. v_n]`` (``position_<i>_m``,
 ``velocity_<i>_m_per_s``), inputs ``force_<a>_N`` for each actuated mass ``a``.
-Primitives (README "Conventions"): ``mass_<i>`` (storage, 1/2 m_i v_i^2),
+Primitives (docs/concepts.md "Conventions"): ``mass_<i>`` (storage, 1/2 m_i v_i^2),
 ``spring_<i>`` (storage, 1/2 k_i (x_i - x_{i-1})^2 with x_0 = 0 the ground),
 ``damper_<i>`` (dissipator, c_i (v_i - v_{i-1})^2), ``spring_end`` and ``damper_end``
 when present, and ``force_<a>`` (source, F_a v_a out of the source), in this order.

@@ -1,6 +1,6 @@
 """A structure of your own, from its matrices: ``M x'' + C x' + K x = B u``.
 
-The model (README "Your own structure from matrices"):
+The model (docs/own-structure.md "Your own structure from matrices"):
 
 - ``system.file``: a ``.npz`` (numpy) or ``.mat`` (MATLAB, read by
   :func:`scipy.io.loadmat`) file holding the arrays ``M`` (mass, n_dof x n_dof), ``K``

@@ -2,7 +2,7 @@
 
 ``m x'' + c x' + k x = F`` with states ``[x, x']`` and the control force ``F`` as the
 only input. Its primitives are the mass (inertia), the spring (capacitor), the damper
-(resistor) and the force (effort source); see the README's "Conventions" section.
+(resistor) and the force (effort source); see "Conventions" in docs/concepts.md.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 For random SMD plants under every controller design, and random closed BPE loops, each
 run must
 
-- close its energy balance (README "Conventions") to 1e-9 of the initial energy;
+- close its energy balance (docs/concepts.md "Conventions") to 1e-9 of the initial energy;
 - book a storage primitive's energy as its stored-energy change, W(t) - W(0);
 - give dissipators non-negative power and non-decreasing energy, and storage
   non-negative stored energy;
@@ -46,7 +46,7 @@ PROPERTY_SETTINGS = dict(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
 
-#: Largest accepted balance residual, relative to the initial energy (README).
+#: Largest accepted balance residual, relative to the initial energy (docs/concepts.md).
 BALANCE_TOLERANCE = 1e-9
 #: BPE loops near their stability limit pass 1e4-1e5 times the initial energy through
 #: the op-amp source; rounding then scales with that circulation, so the BPE balance is
@@ -158,7 +158,7 @@ def assert_balance_closes(ledger, *, circulation_rounding: float = 0.0) -> None:
 
 
 def assert_storage_energy_is_stored_change(ledger) -> None:
-    """A storage primitive's energy_J is W(t) - W(0) (README "Conventions")."""
+    """A storage primitive's energy_J is W(t) - W(0) (docs/concepts.md "Conventions")."""
     w0 = ledger.initial_energy_J
     storage = [i for i, p in enumerate(ledger.primitives) if p.kind is Kind.STORAGE]
     assert len(storage) == len(ledger.storage_names) == ledger.stored_J.shape[1]

@@ -1,4 +1,4 @@
-"""The status rule (issue 25, item 9; README "Conventions", "Status").
+"""The status rule (issue 25, item 9; docs/concepts.md "Conventions", "Status").
 
 A balance residual is judged against the magnitude of the terms whose sum is the balance
 (the stored energies and the gross energy through every dissipator and source), not the

@@ -69,7 +69,7 @@ STIFFNESS_FORMS = ("thesis", "rayleigh_ritz")
 
 class BendingModulus(str, enum.Enum):
     """The modulus ``Cshat`` the beam bends with [Pa] (``system.beam.bending_modulus``;
-    README "Reading the thesis").
+    docs/thesis.md "Reading the thesis").
 
     BEAM1.M contracts the isotropic 3-D stiffness ``Cs`` with the strain shape ``[-1, vs,
     0, 0, 0, 0]``: the width contracts by Poisson's ratio as under a uniaxial stress, but
