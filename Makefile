@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test test-fast lint docs bench figures dist clean-outputs venv constraints
+.PHONY: run test test-fast lint docs bench figures notebook dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -60,6 +60,8 @@ lint: $(LINT_STAMP)
 # The documentation site (Sphinx, MyST pages, numpydoc docstrings, furo) in outputs/docs,
 # every warning an error; the docs extra on top of the runtime install (autodoc imports
 # the modules). The CLI reference is generated from conf/ at build time (docs/_ext); the
+# gallery's figures too (docs/_ext/gallery.py: the studies run into a temporary store on two
+# processes, a few minutes; drawn again only when pipeline/, analysis/ or conf/ changed); the
 # API pages' stubs are made afresh each time (a module no longer listed leaves none behind).
 DOCS_STAMP := $(VENV)/.installed-docs
 
@@ -77,6 +79,18 @@ bench: $(TEST_STAMP)
 # The thesis' figures from the runs in the store (make the runs first: see the README).
 figures: $(RUN_STAMP)
 	$(BIN)/python -m analysis.figures --store $(STORE) --out outputs/figures
+
+# JupyterLab on the notebooks (the notebook extra on top of the runtime install), opened in
+# analysis/notebooks; they read the store of ENERGYFLOW_STORE (default outputs/store, from the
+# checkout). NOTEBOOK_ARGS passes options to JupyterLab (--no-browser --port=8899 ...).
+NOTEBOOK_STAMP := $(VENV)/.installed-notebook
+
+$(NOTEBOOK_STAMP): pyproject.toml $(RUN_STAMP)
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[notebook]'
+	touch $(NOTEBOOK_STAMP)
+
+notebook: $(NOTEBOOK_STAMP)
+	ENERGYFLOW_STORE=$${ENERGYFLOW_STORE:-$(abspath $(STORE))} $(BIN)/python -m jupyterlab --notebook-dir=analysis/notebooks $(NOTEBOOK_ARGS)
 
 # The sdist and the wheel in dist/ (python -m build, in an isolated build environment as
 # the PyPA recommends), checked by twine; build and twine come from the dist extra.
