@@ -15,7 +15,7 @@ from analysis.loaders import load_ledger, load_runs, load_states, load_totals
 from pipeline.cli.app import CONF_DIR, BadInput, main, validate
 from pipeline.io.schema import SCHEMA_VERSION
 from pipeline.io.store import Store
-from tests.conftest import ROOT, run_cli, snapshot
+from tests.conftest import run_cli, snapshot
 
 GROUPS = ("system", "controller", "ic", "sim", "store", "recording")
 
@@ -85,8 +85,12 @@ def test_every_experiment_composes_builds_and_is_documented(experiment):
     text = path.read_text()
     assert text.startswith("# @package _global_")
     assert f"experiment: {experiment}" in text
-    readme = (ROOT / "README.md").read_text()
-    assert f"experiment={experiment}" in readme
+    # Documented: the experiment's section of docs/studies.md is generated from the comment
+    # its config opens with (docs/_ext/confref.py), so that comment says what it shows.
+    lines = text.splitlines()[1:]
+    opening = [line.lstrip("#").strip() for line in lines[:next((i for i, line in enumerate(lines)
+                                                                  if not line.startswith("#")), len(lines))]]
+    assert len(" ".join(opening)) > 40, f"conf/experiment/{experiment}.yaml opens with no comment for the docs"
 
 
 BAD_INPUTS = [
