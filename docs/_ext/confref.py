@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
@@ -107,10 +107,14 @@ def experiments_table_markdown(dirs: Sequence[Path] = (CONF_DIR,)) -> str:
     return "\n".join(out) + "\n"
 
 
-def experiments_sections_markdown(dirs: Sequence[Path] = (CONF_DIR,)) -> str:
+def experiments_sections_markdown(dirs: Sequence[Path] = (CONF_DIR,),
+                                  figures: Mapping[str, Sequence[tuple[str, str]]] | None = None) -> str:
     """A section per named experiment: its whole opening comment (what it shows and the
-    question it answers), its command, and for a sweep the swept keys and values."""
+    question it answers), its command, for a sweep the swept keys and values, and the
+    figures drawn from its runs: ``figures`` maps an experiment to (image path relative
+    to the including page, caption) pairs (the gallery's, :func:`gallery.study_figures`)."""
     prefix = experiment_prefix(dirs)
+    figures = figures or {}
     out: list[str] = []
     for name, path in option_files("experiment", dirs).items():
         params = swept_params(path)
@@ -124,17 +128,21 @@ def experiments_sections_markdown(dirs: Sequence[Path] = (CONF_DIR,)) -> str:
             out += [f"- `{key}`: `{_values(value)}`" for key, value in params.items()]
             out.append("")
         out += [f"Config: `conf/experiment/{path.name}`.", ""]
+        for image, caption in figures.get(name, ()):
+            out += [f"```{{figure}} {image}", ":width: 100%", "", caption, "```", ""]
     return "\n".join(out)
 
 
-def write_reference(out_dir: Path, dirs: Sequence[Path] = (CONF_DIR,)) -> list[Path]:
-    """Write the generated pages' parts to ``out_dir``; a file whose text is unchanged is
-    left alone (Sphinx then keeps the pages that include it)."""
+def write_reference(out_dir: Path, dirs: Sequence[Path] = (CONF_DIR,),
+                    figures: Mapping[str, Sequence[tuple[str, str]]] | None = None) -> list[Path]:
+    """Write the generated pages' parts to ``out_dir`` (``figures``: as for
+    :func:`experiments_sections_markdown`); a file whose text is unchanged is left alone
+    (Sphinx then keeps the pages that include it)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     parts = {
         "config-groups.md": config_groups_markdown(dirs),
         "experiments-table.md": experiments_table_markdown(dirs),
-        "experiments.md": experiments_sections_markdown(dirs),
+        "experiments.md": experiments_sections_markdown(dirs, figures),
     }
     written = []
     for name, text in parts.items():

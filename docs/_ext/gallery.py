@@ -329,6 +329,17 @@ def page_markdown(figures: Sequence[str]) -> str:
     return "\n".join(out)
 
 
+def study_figures(out_dir: Path) -> dict[str, list[tuple[str, str]]]:
+    """Experiment -> its figures drawn in ``out_dir/gallery`` (image path relative to a
+    page in ``docs/``, caption: the question and a link to the gallery's entry)."""
+    figures: dict[str, list[tuple[str, str]]] = {}
+    for entry in entries():
+        if entry.experiment and (out_dir / FIGURE_DIR / f"{entry.name}.png").is_file():
+            caption = f"`{entry.name}`: {entry.question} ({{ref}}`in the gallery <gallery-{entry.name}>`)"
+            figures.setdefault(entry.experiment, []).append((f"_generated/{FIGURE_DIR}/{entry.name}.png", caption))
+    return figures
+
+
 def fingerprint() -> str:
     """A hash of what the figures depend on: the code, ``conf/`` and this file."""
     digest = hashlib.sha256()

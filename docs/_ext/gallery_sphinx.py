@@ -15,5 +15,6 @@ def _write(app) -> None:
 
 
 def setup(app):
-    app.connect("builder-inited", _write)
+    # Before the CLI reference (priority 500), whose study sections show these figures.
+    app.connect("builder-inited", _write, priority=400)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -67,3 +67,23 @@ def test_the_page_shows_each_drawn_figure_with_its_question(gallery):
     for stem in stems:
         assert f"_generated/{gallery.FIGURE_DIR}/{stem}.png" in text
     assert "{include} _generated/gallery.md" in (DOCS / "gallery.md").read_text()
+
+
+def test_each_study_section_shows_its_figures(gallery, tmp_path):
+    """The studies page's section of an experiment shows the figures drawn from its runs
+    (those the gallery drew, found in its folder), with their questions."""
+    spec = importlib.util.spec_from_file_location("confref", DOCS / "_ext" / "confref.py")
+    confref = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("confref", confref)
+    spec.loader.exec_module(confref)
+    drawn = tmp_path / gallery.FIGURE_DIR
+    drawn.mkdir()
+    (drawn / "fig4_3.png").write_bytes(b"png")
+    figures = gallery.study_figures(tmp_path)
+    assert list(figures) == ["zeta_sweep"]
+    text = confref.experiments_sections_markdown(figures=figures)
+    section = text[text.index("(study-zeta_sweep)="):]
+    section = section[: section.index("(study-", 1)] if "(study-" in section[1:] else section
+    question = next(e.question for e in gallery.entries() if e.name == "fig4_3")
+    assert f"```{{figure}} _generated/{gallery.FIGURE_DIR}/fig4_3.png" in section and question in section
+    assert text.count("{figure}") == 1
