@@ -61,7 +61,7 @@ def run_case(name: str, store_root: Path) -> None:
         raise RuntimeError(f"case {name} failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
 
 
-def _read_table(root: Path, table: str) -> pa.Table | None:
+def read_table(root: Path, table: str) -> pa.Table | None:
     """A table's rows through its Delta log (each run's rows in the order they were
     written); None for a table with no rows."""
     from pipeline.io.store import Store
@@ -70,7 +70,7 @@ def _read_table(root: Path, table: str) -> pa.Table | None:
     return data if data.num_rows else None
 
 
-def _numeric_columns(table: pa.Table) -> dict[str, np.ndarray]:
+def numeric_columns(table: pa.Table) -> dict[str, np.ndarray]:
     out = {}
     for name in table.column_names:
         col = table.column(name)
@@ -94,27 +94,33 @@ def _numeric_columns(table: pa.Table) -> dict[str, np.ndarray]:
     return out
 
 
+def run_order(runs: pa.Table) -> list[str]:
+    """The run ids of a runs table in creation order: by their job number in a batch
+    (``job_num``), the only run otherwise."""
+    order_key = runs.column("job_num").fill_null(0).to_pylist()
+    return [rid for _, rid in sorted(zip(order_key, runs.column("run_id").to_pylist()))]
+
+
 def fingerprint(root: Path) -> dict[str, dict[str, dict]]:
     """{table: {column: {"digest": hex, "n": rows, "sample": list}}} over a store's runs.
 
     Runs are ordered by their creation order in a batch (job_num) or their only row;
     each table's rows follow that run order, and the file's own row order within a run.
     """
-    runs = _read_table(root, "runs")
+    runs = read_table(root, "runs")
     if runs is None:
         raise RuntimeError(f"no runs under {root}")
-    order_key = runs.column("job_num").fill_null(0).to_pylist()
-    run_ids = [rid for _, rid in sorted(zip(order_key, runs.column("run_id").to_pylist()))]
+    run_ids = run_order(runs)
     result: dict[str, dict[str, dict]] = {}
     for table in ("runs", "ledger", "totals", "states", "allocation", "root_locus", "frequency_response"):
-        data = _read_table(root, table)
+        data = read_table(root, table)
         if data is None:
             continue
         ids = [str(v) for v in data.column("run_id").to_pylist()]
         rows = np.concatenate([np.flatnonzero(np.array(ids) == rid) for rid in run_ids]) if ids else []
         data = data.take(pa.array(rows, pa.int64()))
         cols = {}
-        for name, values in _numeric_columns(data).items():
+        for name, values in numeric_columns(data).items():
             if name in VOLATILE:
                 continue
             step = max(1, values.size // SAMPLES_PER_COLUMN)
