@@ -301,6 +301,38 @@ def solve_continuous_kronecker(*, generator: np.ndarray, powers: list[np.ndarray
     return [(symmetrize(wi / outer), float(err)) for wi, err in zip(w, errors)]
 
 
+def discrete_lyapunov_solver(a: np.ndarray):
+    """``solve(q)``: the ``x`` with ``a x a^T - x + q = 0`` for any right-hand side, by the
+    steps of :func:`scipy.linalg.solve_discrete_lyapunov` (its bilinear method, for a real
+    ``a`` of ten rows or more), so the same floats, with the bilinear transform and
+    its Schur decomposition done once for every right-hand side instead of once per
+    solve (a 50-DOF structure under dlqr solves some 600 of these on one 104-state
+    step: 12.8 s, of which 8.8 s the Schur decompositions).
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+        Real, spectral radius below one.
+
+    Returns
+    -------
+    callable
+        ``(n, n) -> (n, n)``.
+    """
+    eye = np.eye(a.shape[0])
+    ah = a.T
+    ahi_inv = np.linalg.inv(ah + eye)
+    b = np.dot(ah - eye, ahi_inv)
+    a_inv = np.linalg.inv(a + eye)
+    schur = scipy.linalg.schur(b.T, output="real")
+
+    def solve(q: np.ndarray) -> np.ndarray:
+        c = 2 * np.dot(np.dot(a_inv, q), ahi_inv)
+        return _solve_with_schur(schur, c)
+
+    return solve
+
+
 def solve_discrete_energy(
     *, step: np.ndarray, gramians: list[np.ndarray]
 ) -> tuple[list[np.ndarray], np.ndarray]:
@@ -331,9 +363,7 @@ def solve_discrete_energy(
         return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
     ab = balanced.astype(np.longdouble)
     anorm = float(np.abs(balanced).max())
-
-    def solve(rhs: np.ndarray) -> np.ndarray:
-        return scipy.linalg.solve_discrete_lyapunov(balanced.T, rhs)
+    solve = discrete_lyapunov_solver(balanced.T)
 
     out, errors = [], []
     for gram in gramians:

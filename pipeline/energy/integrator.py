@@ -63,6 +63,11 @@ def _choose_method(*, eig: np.ndarray, period: float, has_modal: bool) -> str:
     )
 
 
+#: Largest block exponential of Van Loan's route [states]: more power matrices than fit
+#: (beside the loop's own block) are integrated in groups that do.
+VAN_LOAN_MAX_BLOCK_STATES = 512
+
+
 class IntervalIntegrator:
     """Exact integrals of quadratic forms of ``z(t) = exp(F t) z0`` over ``[0, t]``.
 
@@ -215,9 +220,17 @@ class IntervalIntegrator:
         exp(F s) ds`` in its first block row (the lower part is block diagonal, so the
         columns do not mix); times ``exp(F t)^T`` that is each Gramian. float64
         suffices: a Gramian's rounding does not compound over the run the way the
-        transition matrix's does.
+        transition matrix's does. Groups of power matrices each in their own exponential
+        when they do not fit in :data:`VAN_LOAN_MAX_BLOCK_STATES`.
         """
         nz, n_p = self.generator.shape[0], len(powers)
+        per_block = max(1, VAN_LOAN_MAX_BLOCK_STATES // nz - 1)
+        if n_p > per_block:
+            # The exponential's cost grows with the cube of its size: a large loop with
+            # many primitives (a 100-mode structure under modal damping has some 300)
+            # would need (nz (P + 1))^2 floats in one block (28 GiB there).
+            return [g for start in range(0, n_p, per_block)
+                    for g in self._van_loan_blocks(powers[start:start + per_block], t=t)]
         outer = self.scale[:, None] * self.scale[None, :]
         block = np.zeros((nz * (n_p + 1), nz * (n_p + 1)))
         block[:nz, :nz] = -self.balanced.T

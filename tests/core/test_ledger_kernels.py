@@ -211,3 +211,40 @@ def test_close_double_crossings_on_a_coarse_grid_are_found():
     assert led.gross_supplied_J[i] == pytest.approx(dense, rel=1e-7)
     signs = np.sign(p)[p != 0]  # p(0) = 0 here: the start is no sign change
     assert led.sign_changes[i] == np.count_nonzero(signs[1:] != signs[:-1])
+
+
+@pytest.mark.parametrize("n", [10, 13, 60])
+def test_one_discrete_lyapunov_solver_gives_scipys_floats_for_every_right_hand_side(n):
+    # The bilinear transform and its Schur form made once (issue 28) must not move a bit
+    # from scipy's own solve of each equation.
+    from pipeline.core.lyapunov import discrete_lyapunov_solver
+
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((n, n))
+    a *= 0.95 / np.max(np.abs(np.linalg.eigvals(a)))
+    solve = discrete_lyapunov_solver(a)
+    for _ in range(3):
+        q = rng.standard_normal((n, n))
+        q = q + q.T
+        x = solve(q)
+        assert np.array_equal(x, scipy.linalg.solve_discrete_lyapunov(a, q))
+        assert np.abs(a @ x @ a.T - x + q).max() < 1e-10 * np.abs(x).max()
+
+
+def test_van_loan_gramians_in_groups_equal_one_block(monkeypatch):
+    # Many power matrices are integrated in groups that fit the block limit (a 100-DOF
+    # structure under modal damping needed 28 GiB in one block): the same Gramians.
+    from pipeline.energy import integrator as integ
+
+    rng = np.random.default_rng(5)
+    nz = 6
+    f = rng.standard_normal((nz, nz)) - 3.0 * np.eye(nz)
+    f[:, -1] = 0.0  # a held input: singular Lyapunov operator, Van Loan's route
+    powers = [(lambda m: m + m.T)(rng.standard_normal((nz, nz))) for _ in range(7)]
+    one = integ.IntervalIntegrator.for_loop(generator=f, period=0.01)
+    assert one.method == "van_loan"
+    whole = one.gramians(powers, t=0.01)
+    monkeypatch.setattr(integ, "VAN_LOAN_MAX_BLOCK_STATES", 3 * nz)
+    grouped = integ.IntervalIntegrator.for_loop(generator=f, period=0.01).gramians(powers, t=0.01)
+    for g, h in zip(whole, grouped):
+        np.testing.assert_allclose(h, g, rtol=0, atol=1e-13 * np.abs(g).max())
