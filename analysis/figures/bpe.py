@@ -219,8 +219,9 @@ THESIS_MODEL = {"n_modes": 4, "stiffness_form": "thesis", "zeta": 0.01}
 MODEL_NEUTRAL_OVERRIDES = ("system.circuit.n_ratio", "system/opamp", "system.opamp.", "system.stages.")
 
 
-#: The command whose run the model figures read (the default study is the thesis' loop).
-MODEL_FIGURES_COMMAND = "python -m pipeline"
+#: The command whose run the model figures read: the default study (the thesis' loop) with
+#: its root locus (off in other runs).
+MODEL_FIGURES_COMMAND = "python -m pipeline experiment=fig4_7"
 
 
 def keeps_thesis_model(run: pd.Series) -> bool:
@@ -242,13 +243,16 @@ def keeps_thesis_model(run: pd.Series) -> bool:
     return True
 
 
-def _model_run(root: Path, *, closed: bool) -> pd.Series:
-    """The latest BPE run with the thesis' model (closed loop only, when ``closed``)."""
+def _model_run(root: Path, *, closed: bool, locus: bool = False) -> pd.Series:
+    """The latest BPE run with the thesis' model (closed loop only, when ``closed``; with
+    its root-locus stage on, when ``locus``)."""
     runs = load_runs(root, system="bpe")
     row = select_latest_run(
-        runs, predicate=lambda r: keeps_thesis_model(r) and (not closed or is_bpe_loop(r, loop="closed")))
+        runs, predicate=lambda r: keeps_thesis_model(r) and (not closed or is_bpe_loop(r, loop="closed"))
+        and (not locus or r.get("system.stages.root_locus") is True))
     if row is None:
-        loop = "a closed-loop BPE run" if closed else "a BPE run"
+        loop = ("a closed-loop BPE run with its root locus" if locus else "a closed-loop BPE run") if closed \
+            else "a BPE run"
         raise MissingRunError(f"run `{MODEL_FIGURES_COMMAND}` first ({loop} with the thesis' model: "
                               f"{', '.join(f'{k} = {v}' for k, v in THESIS_MODEL.items())}, not in a sweep)")
     return row
@@ -262,7 +266,7 @@ def _stage_table(frame: pd.DataFrame, *, run: pd.Series, table: str) -> pd.DataF
 
 
 def _draw_root_locus(*, root: Path, sign: float, figure: str, thesis_range: str) -> "Figure":
-    run = _model_run(root, closed=True)
+    run = _model_run(root, closed=True, locus=True)
     run_id = run["run_id"]
     locus = _stage_table(load_root_locus(root, run_ids=[run_id]), run=run, table="root_locus")
     open_loop = _stage_table(load_open_loop_poles(root, run_ids=[run_id]), run=run, table="open_loop_poles")

@@ -17,3 +17,6 @@ hydra:
   sweeper:
     params:
       system.circuit.n_ratio: -240.0,-200.0,-150.0,-100.0,-60.0,-30.0,-15.0,-5.0,-2.0,2.0,5.0,10.0,20.0,24.0
+system:
+  stages:
+    root_locus: true  # the figure checks its stability limits against the stored locus

@@ -75,10 +75,12 @@ def test_model_figures_read_the_latest_thesis_run(analysis_store):  # noqa: F811
     root, ids = analysis_store
     figure = draw_fig4_7(root=root)
     caption = "".join(t.get_text() for t in figure.texts)
-    # fig4_15 is the newest closed-loop run with the thesis' model (its op-amp model does not enter).
-    assert ids["fig4_15"].replace("-", "") in caption.replace("\n", "").replace("-", "")
+    # fig4_10 is the newest closed-loop run with the thesis' model and its root locus
+    # (fig4_15, newer, has none; its op-amp model would not enter).
+    assert ids["fig4_10"].replace("-", "") in caption.replace("\n", "").replace("-", "")
     assert "N = 1 .. 30" in caption and "1 .. 40" in caption
     shapes = draw_figB_1(root=root)
+    assert ids["fig4_15"].replace("-", "") in " ".join(t.get_text() for t in shapes.texts).replace("\n", "").replace("-", "")
     assert len(shapes.axes[0].get_lines()) == 4 + 1  # four modes and the zero line
 
 
@@ -86,7 +88,7 @@ def test_model_figures_without_a_bpe_run_say_what_to_run(tmp_path):
     root = tmp_path / "store"
     smd_run(root, experiment="fig4_1")
     for draw in (draw_fig4_7, draw_figB_1):
-        with pytest.raises(MissingRunError, match=re.escape("run `python -m pipeline` first")):
+        with pytest.raises(MissingRunError, match=re.escape("run `python -m pipeline experiment=fig4_7` first")):
             draw(root=root)
 
 

@@ -36,7 +36,7 @@ def smd_run(root: Path, *, experiment: str | None = None, sweep_id: str | None =
     return run_quietly(cfg)
 
 
-def bpe_run(root: Path, *, experiment: str, samples: int = 2001) -> str:
+def bpe_run(root: Path, *, experiment: str, samples: int = 2001, extra: tuple[str, ...] = ()) -> str:
     """One BPE run of a named experiment (``conf/experiment/<name>.yaml``), composed by Hydra.
 
     ``samples`` thins BEAM2.M's 6001-sample grid to keep the tests fast; the ledger
@@ -48,7 +48,7 @@ def bpe_run(root: Path, *, experiment: str, samples: int = 2001) -> str:
     from pipeline.config.schemas import register_configs
 
     register_configs()
-    overrides = [f"experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off"]
+    overrides = [f"experiment={experiment}", f"sim.samples={samples}", f"store.root={root}", "recording=off", *extra]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="analysis_tests"):
         cfg = compose(config_name=CONFIG_NAME, overrides=overrides)
     return run_quietly(cfg)
@@ -58,7 +58,7 @@ def build_analysis_store(root: Path, *, bpe: bool) -> dict:
     """The thesis' SMD runs, a Fig. 4.3 zeta sweep, and optionally three BPE runs.
 
     The BPE runs: open loop (``fig4_5``), closed loop with the variable-source op-amp
-    (``fig4_10``) and with the constant-source one (``fig4_15``).
+    (``fig4_10``, with its root locus) and with the constant-source one (``fig4_15``).
     """
     ids = {
         "fig4_1": smd_run(root, experiment="fig4_1"),
@@ -68,7 +68,9 @@ def build_analysis_store(root: Path, *, bpe: bool) -> dict:
     ids["sweep"] = [smd_run(root, sweep_id=SWEEP_ID, system__zeta=z) for z in ZETAS]
     if bpe:
         for name in ("fig4_5", "fig4_10", "fig4_15"):
-            ids[name] = bpe_run(root, experiment=name)
+            # fig4_10 with its root locus (the stage of experiment=fig4_7), the newer fig4_15 without.
+            locus = ("system.stages.root_locus=true",) if name == "fig4_10" else ()
+            ids[name] = bpe_run(root, experiment=name, extra=locus)
     return ids
 
 

@@ -234,7 +234,7 @@ def write_large_model(path: Path, *, n_dof: int = 100) -> Path:
     middle and the free end), written as ``.npz``; damping comes from ``system.zeta``."""
     rng = np.random.default_rng(28)
     m = 1.0 + 0.5 * rng.random(n_dof)
-    k = 1.0e4 * (1.0 + 0.5 * rng.random(n_dof))
+    k = 100.0 * (1.0 + 0.5 * rng.random(n_dof))
     stiffness = np.diag(k + np.append(k[1:], 0.0)) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
     b = np.zeros((n_dof, 2))
     b[n_dof // 2, 0] = 1.0

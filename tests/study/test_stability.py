@@ -38,7 +38,7 @@ def _bpe_run(root, n_ratio: float) -> dict:
     """One short BPE run at ``n_ratio`` into its own store; its tables as frames (the
     allocation None when the run wrote none)."""
     run(compose_cfg(f"system.circuit.n_ratio={n_ratio}", f"store.root={root}", "recording=off",
-                    "sim.samples=401", "sim.horizon=1.0"))
+                    "sim.samples=401", "sim.horizon=1.0", "system.stages.root_locus=true"))
     allocation = load_allocation(root)
     return {"runs": load_runs(root), "totals": load_totals(root), "root_locus": load_root_locus(root),
             "allocation": None if allocation.empty else allocation}
