@@ -36,6 +36,7 @@ import logging
 import numpy as np
 import scipy.linalg
 
+from pipeline.core.exact_product import extended_matmul, slice_bits, split
 from pipeline.core.expm import balance_generator
 from pipeline.core.primitives import symmetrize
 
@@ -47,7 +48,7 @@ MAX_REFINEMENT_STEPS = 4
 
 
 # --------------------------------------------------------------------------- solvers
-def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
+def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Solve a linear matrix equation and refine it with an extended-precision residual.
 
     Parameters
@@ -63,17 +64,24 @@ def _refine_lyapunov(*, solve, residual_of, rhs: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (n, n)
-        Symmetric solution.
+    solution : ndarray, shape (n, n)
+        Symmetric.
+    residual : ndarray, shape (n, n)
+        ``residual_of(solution)``. Refinement stops once a correction is below 4 ulps
+        of the solution; that last correction is not applied, so the residual already
+        evaluated is the solution's own (as :func:`_solve_kronecker_batch`; one
+        extended-precision residual fewer per solve: 45 -> 30 of them on a 128-mode
+        BPE loop, 4.0 s -> 2.7 s).
     """
     w = symmetrize(solve(rhs))
     eps = np.finfo(float).eps
     for _ in range(MAX_REFINEMENT_STEPS):
-        correction = symmetrize(solve(residual_of(w)))
-        w = w + correction
+        residual = residual_of(w)
+        correction = symmetrize(solve(residual))
         if np.abs(correction).max() <= 4 * eps * np.abs(w).max():
-            break
-    return w
+            return w, residual
+        w = w + correction
+    return w, residual_of(w)
 
 
 def _solve_kronecker_batch(*, operator: np.ndarray, residual_of, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,24 +241,24 @@ def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
     """
     balanced, outer = _balanced_problem(generator, balancing)
     schur = _transposed_schur(balanced) if schur is None else schur
-    fbt = np.ascontiguousarray(balanced.T).astype(np.longdouble)
+    fbt = split(np.ascontiguousarray(balanced.T), axis=1, bits=slice_bits(balanced.shape[0]))
     fnorm = float(np.abs(balanced).max())
     qb = power * outer
     qb_long = qb.astype(np.longdouble)
 
     def residual_of(w: np.ndarray) -> np.ndarray:
-        # W is symmetric (the refinement keeps it so), so W Fb = (Fb^T W)^T to the bit
-        # (the same products summed in the same order): one extended-precision product
-        # instead of two, half of this solver's time on a 258-state loop.
-        product = fbt @ w.astype(np.longdouble)
+        # W is symmetric (the refinement keeps it so), so W Fb = (Fb^T W)^T: one
+        # extended-precision product instead of two, and that one from float64 BLAS
+        # (pipeline.core.exact_product: 90 ms -> about 15 ms on a 258-state loop).
+        product = extended_matmul(fbt, w)
         return np.asarray(product + product.T + qb_long, dtype=float)
 
     def solve(rhs: np.ndarray) -> np.ndarray:
         return _solve_with_schur(schur, rhs)
 
-    wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
+    wb, residual = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=qb)
     size = 2.0 * fnorm * float(np.abs(wb).max()) + float(np.abs(qb).max())
-    error = float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0
+    error = float(np.abs(residual).max()) / size if size > 0 else 0.0
     return symmetrize(wb / outer), error
 
 
@@ -361,9 +369,11 @@ def solve_discrete_energy(
     outer = np.outer(scale, scale)
     if balanced.shape[0] <= SMALL_LOOP_STATES:
         return _solve_discrete_small(balanced=balanced, outer=outer, gramians=gramians)
-    ab = balanced.astype(np.longdouble)
     anorm = float(np.abs(balanced).max())
     solve = discrete_lyapunov_solver(balanced.T)
+    bits = slice_bits(balanced.shape[0])
+    abt = split(np.ascontiguousarray(balanced.T), axis=1, bits=bits)
+    ab = split(balanced, axis=0, bits=bits)
 
     out, errors = [], []
     for gram in gramians:
@@ -371,12 +381,18 @@ def solve_discrete_energy(
         gb_long = gb.astype(np.longdouble)
 
         def residual_of(w: np.ndarray, gb_long=gb_long) -> np.ndarray:
-            wl = w.astype(np.longdouble)
-            return np.asarray(ab.T @ wl @ ab - wl + gb_long, dtype=float)
+            # A^T W A from float64 BLAS (pipeline.core.exact_product; longdouble
+            # products were 50 ms of 104 states, most of a 50-DOF dlqr run): A^T W
+            # to extended precision, carried as two float64 parts, each times A.
+            left = extended_matmul(abt, w)
+            high = np.asarray(left, dtype=float)
+            low = np.asarray(left - high, dtype=float)
+            product = extended_matmul(high, ab) + (low @ balanced).astype(np.longdouble)
+            return np.asarray(product - w.astype(np.longdouble) + gb_long, dtype=float)
 
-        wb = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=gb)
+        wb, residual = _refine_lyapunov(solve=solve, residual_of=residual_of, rhs=gb)
         size = (1.0 + anorm**2) * float(np.abs(wb).max()) + float(np.abs(gb).max())
-        errors.append(float(np.abs(residual_of(wb)).max()) / size if size > 0 else 0.0)
+        errors.append(float(np.abs(residual).max()) / size if size > 0 else 0.0)
         out.append(symmetrize(wb / outer))
     return out, np.array(errors)
 

@@ -60,8 +60,8 @@ GOLDEN = Path(__file__).resolve().parent / "fingerprint"
 #: Larger studies than the golden cases, for before/after comparisons of performance work.
 #: ``matrices_100`` reads a model file that :func:`write_large_model` writes.
 LARGE_CASES: dict[str, list[str]] = {
-    "bpe_32_modes": ["system.n_modes=32"],
-    "bpe_64_modes": ["system.n_modes=64"],
+    "bpe_32_modes": ["system.n_modes=32", "system.stages.root_locus=true"],
+    "bpe_64_modes": ["system.n_modes=64", "system.stages.root_locus=true"],
     "matrices_100": ["system=matrices", "system.file={model}", "system.zeta=0.02", "controller=dlqr",
                      "ic=matrices", "ic.mode=1", "ic.amplitude=0.01", "sim.horizon=2", "sim.samples=2001"],
 }
@@ -193,7 +193,9 @@ def run_columns(root: Path) -> list[dict[str, dict[str, np.ndarray]]]:
         ids = np.array([str(v) for v in data.column("run_id").to_pylist()])
         for k, rid in enumerate(order):
             rows = data.take(pa.array(np.flatnonzero(ids == rid), pa.int64()))
-            out[k][table] = {name: values for name, values in numeric_columns(rows).items() if name not in VOLATILE}
+            # A volatile column's lengths (overrides[len]) are as volatile as its values.
+            out[k][table] = {name: values for name, values in numeric_columns(rows).items()
+                             if name.removesuffix("[len]") not in VOLATILE}
     return out
 
 

@@ -1,0 +1,107 @@
+"""Matrix products to more than double precision, from double-precision BLAS.
+
+The Lyapunov refinement (:mod:`pipeline.core.lyapunov`) needs residuals such as
+``Fb^T W + W Fb + Q`` whose terms cancel to rounding: evaluated in float64 they are all
+rounding. ``numpy.longdouble`` products (64-bit mantissa) were the extended precision
+there, but numpy has no BLAS for them: a 258-state product took 90 ms, against 2 ms in
+float64.
+
+:func:`extended_matmul` splits each factor into slices whose entries are short integers
+times a power of two per row (of ``a``) or column (of ``b``) (Ozaki, Ogita, Oishi and
+Rump 2012): a slice of ``a`` times a slice of ``b`` then sums integers below ``2^53``,
+which float64 holds exactly whatever the order of summation, so every slice product
+BLAS returns is exact. Their sum, taken in ``longdouble``, is the product to about
+``2^-64`` of its terms' size, and the slices' truncation leaves at most ``k 2^-(S beta)``
+of each row's and column's largest entries (``beta`` bits per slice, ``S`` slices,
+``k`` the inner dimension; ``beta = 22`` and ``S = 4`` at 258 states: ``2^-80``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Slices of each factor: four of ``beta`` >= 20 bits hold a float64's 53 and more (the
+#: entries below a row's largest keep ``4 beta`` bits below that largest).
+SLICES = 4
+
+
+def slice_bits(inner: int) -> int:
+    """Bits per slice for an inner dimension ``inner``: ``2 beta + log2(inner) <= 53``."""
+    return (53 - math.ceil(math.log2(max(inner, 2)))) // 2
+
+
+@dataclass(frozen=True)
+class Slices:
+    """A factor split for :func:`extended_matmul`: ``parts`` (each the factor's shape)
+    sum exactly to the factor up to ``2^-(len(parts) beta)`` of its rows' (``axis=1``)
+    or columns' (``axis=0``) largest entries."""
+
+    parts: tuple[np.ndarray, ...]
+    bits: int
+
+
+def split(matrix: np.ndarray, *, axis: int, bits: int, slices: int = SLICES) -> Slices:
+    """Slices of ``matrix`` scaled per row (``axis=1``: the left factor) or per column
+    (``axis=0``: the right factor), ``bits`` bits each.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (m, k) or (k, n)
+        float64, finite.
+    axis : int
+        1 to scale each row by its largest entry, 0 each column.
+    bits : int
+        :func:`slice_bits` of the product's inner dimension.
+    slices : int
+
+    Returns
+    -------
+    Slices
+    """
+    big = np.max(np.abs(matrix), axis=axis, keepdims=True)
+    # A power of two at or above each row's (column's) largest entry: scaling by it is exact.
+    exponent = np.frexp(np.where(big > 0, big, 1.0))[1]
+    rest = matrix
+    parts = []
+    for s in range(1, slices + 1):
+        unit = np.ldexp(1.0, exponent - s * bits)
+        part = np.round(rest / unit) * unit  # short integers times unit, exactly
+        parts.append(part)
+        rest = rest - part  # exact: the bits below unit
+    return Slices(parts=tuple(parts), bits=bits)
+
+
+def extended_matmul(a: np.ndarray | Slices, b: np.ndarray | Slices) -> np.ndarray:
+    """``a @ b`` in ``longdouble``, to about ``2^-64`` of its terms (module docstring).
+
+    Parameters
+    ----------
+    a : ndarray, shape (m, k), or its :func:`split` (``axis=1``)
+    b : ndarray, shape (k, n), or its :func:`split` (``axis=0``)
+        float64, finite; a factor used many times can be split once.
+
+    Returns
+    -------
+    ndarray, shape (m, n), dtype longdouble
+    """
+    inner = (a.parts[0] if isinstance(a, Slices) else a).shape[1]
+    bits = slice_bits(inner)
+    sa = a if isinstance(a, Slices) else split(a, axis=1, bits=bits)
+    sb = b if isinstance(b, Slices) else split(b, axis=0, bits=bits)
+    if sa.bits != bits or sb.bits != bits:
+        raise ValueError(f"slices of {sa.bits} and {sb.bits} bits for an inner dimension of {inner} "
+                         f"(which needs {bits})")
+    n_slices = max(len(sa.parts), len(sb.parts))
+    total = None
+    # Slice pairs whose scale is below the slices' own truncation are left out (those
+    # with s + t > S + 1): 10 of 16 products at S = 4.
+    for s, part_a in enumerate(sa.parts):
+        for t, part_b in enumerate(sb.parts):
+            if s + t > n_slices - 1:
+                continue
+            term = (part_a @ part_b).astype(np.longdouble)
+            total = term if total is None else total + term
+    return total
