@@ -3,18 +3,19 @@
 A refactor keeps every number bit for bit (``tests/integration/test_golden_stores.py``,
 the default). Performance work may move the last bits, within the issue's tolerances:
 
-- every **energy** (a column in joules, ``*_J``, and the allocation's ``value``) within
-  :data:`ENERGY_TOLERANCE` of the run's gross energy flow, its ``balance_scale_J`` (the
-  magnitude of the terms whose sum is the balance: the stored energies plus every
-  dissipator's and source's gross energy);
+- every **energy** (a column in joules, ``*_J``) within :data:`ENERGY_TOLERANCE` of the
+  run's gross energy flow, its ``balance_scale_J`` (the magnitude of the terms whose sum
+  is the balance: the stored energies plus every dissipator's and source's gross
+  energy);
 - every **peak, time and other scalar** of the runs table within
   :data:`RELATIVE_TOLERANCE` relative, value by value;
-- every **series** of the other tables (powers, states, poles, magnitudes) within
+- every **series** of the other tables (powers, states, poles, magnitudes, the
+  allocation's matrix entries, in joules per squared state unit) within
   :data:`RELATIVE_TOLERANCE` of the largest magnitude of that column in the run (a
   sample near a zero crossing has no relative precision of its own);
-- the balance residuals relative to that scale (``residual_max_rel``,
-  ``mean_power_residual_rel``: round-off figures) within :data:`ENERGY_TOLERANCE`
-  absolute, as the energies they are fractions of;
+- the balance residuals relative to a scale (:data:`RESIDUAL_COLUMNS`: round-off
+  figures) within :data:`ENERGY_TOLERANCE` absolute, as the energies they are
+  fractions of;
 - integers, lengths and labels exactly, and a null (NaN) where there was one.
 
 Two ways to compare::
@@ -64,13 +65,20 @@ LARGE_CASES: dict[str, list[str]] = {
     "bpe_64_modes": ["system.n_modes=64", "system.stages.root_locus=true"],
     "matrices_100": ["system=matrices", "system.file={model}", "system.zeta=0.02", "controller=dlqr",
                      "ic=matrices", "ic.mode=1", "ic.amplitude=0.01", "sim.horizon=2", "sim.samples=2001"],
+    # Its lowest 20 modes (42 states): small enough for the code before issue 28, whose
+    # Van Loan block for the 100 modes' 300 primitives needed 28.5 GiB.
+    "matrices_100_20_modes": ["system=matrices", "system.file={model}", "system.n_modes=20", "system.zeta=0.02",
+                              "controller=dlqr", "ic=matrices", "ic.mode=1", "ic.amplitude=0.01", "sim.horizon=2",
+                              "sim.samples=2001"],
 }
 
 #: What a column is compared as (see the module docstring).
 EXACT, ENERGY, SCALAR, SERIES, RESIDUAL = "exact", "energy", "scalar", "series", "residual"
 
-#: The runs table's dimensionless balance residuals.
-RESIDUAL_COLUMNS = ("residual_max_rel", "mean_power_residual_rel")
+#: The runs table's dimensionless balance residuals (round-off, as fractions of the
+#: initial energy, the balance's scale or the injected power).
+RESIDUAL_COLUMNS = ("residual_max_rel", "residual_max_of_scale", "mean_power_residual_rel",
+                    "mean_power_residual_of_scale")
 
 
 def column_kind(table: str, name: str, values: np.ndarray) -> str:
@@ -79,7 +87,7 @@ def column_kind(table: str, name: str, values: np.ndarray) -> str:
         return EXACT
     if name in RESIDUAL_COLUMNS:
         return RESIDUAL
-    if name.endswith("_J") or (table == "allocation" and name == "value"):
+    if name.endswith("_J"):
         return ENERGY
     return SCALAR if table == "runs" else SERIES
 

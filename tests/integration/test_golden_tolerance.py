@@ -15,7 +15,7 @@ SCALE_J = 2.0  # the run's gross energy flow [J]
 def test_columns_are_compared_by_their_kind():
     floats, ints = np.zeros(3), np.zeros(3, dtype=np.int64)
     assert column_kind("ledger", "energy_J", floats) == ENERGY
-    assert column_kind("allocation", "value", floats) == ENERGY
+    assert column_kind("allocation", "value", floats) == SERIES  # J per squared state unit
     assert column_kind("runs", "opamp_peak_power_W", floats) == SCALAR
     assert column_kind("ledger", "power_W", floats) == SERIES
     assert column_kind("ledger", "sample", ints) == EXACT
