@@ -4,12 +4,13 @@ labelled as this machine's. Nothing here asserts a wall time.
 
 1. ``-m +experiment=zeta_sweep`` (31 runs, joblib, every core) against the same 31
    points as one batch process: the ratio of wall times (goal <= 3).
-2. A BPE batch over the turns ratio N, every stage on (root locus, stability limits,
-   Bode, both op-amp models, tables written), as one CLI process: time per point from a
+2. A BPE batch over the turns ratio N, every stage a run reports on (stability limits,
+   Bode, both op-amp models, tables written; the root locus is the figures' study's,
+   ``experiment=fig4_7``, since issue 28), as one CLI process: time per point from a
    40-point and a 1-point batch, against python-control's ``initial_response`` for the
    states alone on the same loop and time grid (goal <= 3 per point).
 3. One BPE run of 4 to ``BENCH_MAX_MODES`` modes (default 128, the goal's size) with
-   every channel and stage table, 6001 samples, through the Python entry point
+   every channel and the stage tables a run writes by default, 6001 samples, through the Python entry point
    (``build_study`` + ``execute_study`` + the tables), against ``initial_response`` on
    the same number of states (goal <= 10 at 128 modes), and the exponent of the run's
    cost in the state count, fitted over 8 to 128 modes (goal <= 3).
