@@ -95,7 +95,7 @@ def test_sweep_against_batch(tmp_path):
 
 
 def test_bpe_batch_per_point(tmp_path):
-    """Goal 2: a BPE batch over N, every stage on, within 3 x initial_response per point."""
+    """Goal 2: a BPE batch over N, every stage a run reports on, within 3 x initial_response per point."""
     study = ["system=bpe", "controller=none", "ic=bpe_section4_2", "recording=off", "batch.progress=false",
              "batch.parameter=system.circuit.n_ratio"]
     points = 40
@@ -110,7 +110,7 @@ def test_bpe_batch_per_point(tmp_path):
                          "many": lambda: run(f"batch.linspace=[-240,-2,{points}]")}, rounds=2)
     per_point = (best["many"] - best["one"]) / (points - 1)
     t_ct, n = _initial_response_time(overrides=["system=bpe", "controller=none", "ic=bpe_section4_2"])
-    print(f"\n[goal 2, {CORES} cores] BPE batch over N ({points} points, every stage on): "
+    print(f"\n[goal 2, {CORES} cores] BPE batch over N ({points} points, every stage a run reports on): "
           f"{per_point * 1e3:.1f} ms per point; python-control initial_response on the same {n}-state loop "
           f"{t_ct * 1e3:.1f} ms (this machine's): ratio {per_point / t_ct:.2f} (goal <= 3)")
 
@@ -131,7 +131,7 @@ def test_large_models():
         cfg = compose_config(overrides)
 
         def user_path():
-            # The Python entry point with every stage on, from a cold loop, tables built.
+            # The Python entry point with the stages a run writes by default, from a cold loop, tables built.
             result = execute_study(build_study(cfg))
             return result_tables(result, run_id="bench", meta={})
 
