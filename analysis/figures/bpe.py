@@ -221,7 +221,7 @@ MODEL_NEUTRAL_OVERRIDES = ("system.circuit.n_ratio", "system/opamp", "system.opa
 
 #: The command whose run the model figures read: the default study (the thesis' loop) with
 #: its root locus (off in other runs).
-MODEL_FIGURES_COMMAND = "python -m pipeline experiment=fig4_7"
+MODEL_FIGURES_COMMAND = "python -m pipeline system.stages.root_locus=true"
 
 
 def keeps_thesis_model(run: pd.Series) -> bool:

@@ -88,7 +88,7 @@ def test_model_figures_without_a_bpe_run_say_what_to_run(tmp_path):
     root = tmp_path / "store"
     smd_run(root, experiment="fig4_1")
     for draw in (draw_fig4_7, draw_figB_1):
-        with pytest.raises(MissingRunError, match=re.escape("run `python -m pipeline experiment=fig4_7` first")):
+        with pytest.raises(MissingRunError, match=re.escape("run `python -m pipeline system.stages.root_locus=true` first")):
             draw(root=root)
 
 

@@ -68,7 +68,7 @@ def build_analysis_store(root: Path, *, bpe: bool) -> dict:
     ids["sweep"] = [smd_run(root, sweep_id=SWEEP_ID, system__zeta=z) for z in ZETAS]
     if bpe:
         for name in ("fig4_5", "fig4_10", "fig4_15"):
-            # fig4_10 with its root locus (the stage of experiment=fig4_7), the newer fig4_15 without.
+            # fig4_10 with its root locus (system.stages.root_locus=true), the newer fig4_15 without.
             locus = ("system.stages.root_locus=true",) if name == "fig4_10" else ()
             ids[name] = bpe_run(root, experiment=name, extra=locus)
     return ids

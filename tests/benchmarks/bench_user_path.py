@@ -6,7 +6,7 @@ labelled as this machine's. Nothing here asserts a wall time.
    points as one batch process: the ratio of wall times (goal <= 3).
 2. A BPE batch over the turns ratio N, every stage a run reports on (stability limits,
    Bode, both op-amp models, tables written; the root locus is the figures' study's,
-   ``experiment=fig4_7``, since issue 28), as one CLI process: time per point from a
+   ``system.stages.root_locus=true``, since issue 28), as one CLI process: time per point from a
    40-point and a 1-point batch, against python-control's ``initial_response`` for the
    states alone on the same loop and time grid (goal <= 3 per point).
 3. One BPE run of 4 to ``BENCH_MAX_MODES`` modes (default 128, the goal's size) with

@@ -34,8 +34,8 @@ ROOT = Path(__file__).resolve().parents[2]
 #: name -> CLI overrides. The 10-point batch writes ten runs of one sweep.
 CASES: dict[str, list[str]] = {
     "bpe_default": [],
-    # The default study with its root locus (Figs. 4.7/4.8): the stage of no other run.
-    "fig4_7": ["+experiment=fig4_7"],
+    # The default study with its root locus (Figs. 4.7/4.8), a stage off in other runs.
+    "bpe_root_locus": ["system.stages.root_locus=true"],
     "fig4_1": ["+experiment=fig4_1"],
     "fig4_4": ["+experiment=fig4_4"],
     "fig4_5": ["+experiment=fig4_5"],

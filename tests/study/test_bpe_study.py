@@ -149,7 +149,8 @@ def assert_no_nan_or_inf(root):
 
 
 def test_stage_tables_and_stability_limits(tmp_path):
-    out = run(compose_cfg(f"store.root={tmp_path}", "recording=off", "sim.samples=601", "experiment=fig4_7"))
+    out = run(compose_cfg(f"store.root={tmp_path}", "recording=off", "sim.samples=601",
+                          "system.stages.root_locus=true"))
     assert_no_nan_or_inf(tmp_path)
     runs = load_runs(tmp_path)
     row = runs.iloc[0]

@@ -86,7 +86,7 @@ class BPEStagesConfig:
 
     # The closed-loop poles over root_locus_points turns ratios: 292 eigenvalue problems
     # of the loop's size, a third of a 128-mode run. Off unless a study draws it
-    # (experiment=fig4_7 for Figs. 4.7/4.8, n_sweep).
+    # (Figs. 4.7/4.8 read a run with system.stages.root_locus=true; n_sweep turns it on).
     root_locus: bool = False
     root_locus_n: list[float] = field(default_factory=lambda: [-260.0, 30.0])  # N range [-]
     root_locus_points: int = 291
