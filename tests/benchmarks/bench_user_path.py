@@ -4,12 +4,13 @@ labelled as this machine's. Nothing here asserts a wall time.
 
 1. ``-m +experiment=zeta_sweep`` (31 runs, joblib, every core) against the same 31
    points as one batch process: the ratio of wall times (goal <= 3).
-2. A BPE batch over the turns ratio N, every stage on (root locus, stability limits,
-   Bode, both op-amp models, tables written), as one CLI process: time per point from a
+2. A BPE batch over the turns ratio N, every stage a run reports on (stability limits,
+   Bode, both op-amp models, tables written; the root locus is the figures' study's,
+   ``system.stages.root_locus=true``, since issue 28), as one CLI process: time per point from a
    40-point and a 1-point batch, against python-control's ``initial_response`` for the
    states alone on the same loop and time grid (goal <= 3 per point).
 3. One BPE run of 4 to ``BENCH_MAX_MODES`` modes (default 128, the goal's size) with
-   every channel and stage table, 6001 samples, through the Python entry point
+   every channel and the stage tables a run writes by default, 6001 samples, through the Python entry point
    (``build_study`` + ``execute_study`` + the tables), against ``initial_response`` on
    the same number of states (goal <= 10 at 128 modes), and the exponent of the run's
    cost in the state count, fitted over 8 to 128 modes (goal <= 3).
@@ -94,7 +95,7 @@ def test_sweep_against_batch(tmp_path):
 
 
 def test_bpe_batch_per_point(tmp_path):
-    """Goal 2: a BPE batch over N, every stage on, within 3 x initial_response per point."""
+    """Goal 2: a BPE batch over N, every stage a run reports on, within 3 x initial_response per point."""
     study = ["system=bpe", "controller=none", "ic=bpe_section4_2", "recording=off", "batch.progress=false",
              "batch.parameter=system.circuit.n_ratio"]
     points = 40
@@ -109,7 +110,7 @@ def test_bpe_batch_per_point(tmp_path):
                          "many": lambda: run(f"batch.linspace=[-240,-2,{points}]")}, rounds=2)
     per_point = (best["many"] - best["one"]) / (points - 1)
     t_ct, n = _initial_response_time(overrides=["system=bpe", "controller=none", "ic=bpe_section4_2"])
-    print(f"\n[goal 2, {CORES} cores] BPE batch over N ({points} points, every stage on): "
+    print(f"\n[goal 2, {CORES} cores] BPE batch over N ({points} points, every stage a run reports on): "
           f"{per_point * 1e3:.1f} ms per point; python-control initial_response on the same {n}-state loop "
           f"{t_ct * 1e3:.1f} ms (this machine's): ratio {per_point / t_ct:.2f} (goal <= 3)")
 
@@ -130,7 +131,7 @@ def test_large_models():
         cfg = compose_config(overrides)
 
         def user_path():
-            # The Python entry point with every stage on, from a cold loop, tables built.
+            # The Python entry point with the stages a run writes by default, from a cold loop, tables built.
             result = execute_study(build_study(cfg))
             return result_tables(result, run_id="bench", meta={})
 
