@@ -110,6 +110,7 @@ clean-outputs:
 
 # After a deliberate upgrade of .venv: pin what is installed now (then remake the golden
 # fingerprints, python -m tests.golden.cases tests/golden/fingerprint, in the same commit).
-constraints: $(TEST_STAMP)
+# Every extra is installed first, so that no extra's pins are dropped by the freeze.
+constraints: $(TEST_STAMP) $(LINT_STAMP) $(DOCS_STAMP) $(NOTEBOOK_STAMP) $(DIST_STAMP)
 	{ sed -n '1,3p' $(CONSTRAINTS); $(BIN)/python -m pip freeze --exclude-editable; } > $(CONSTRAINTS).new
 	mv $(CONSTRAINTS).new $(CONSTRAINTS)
