@@ -189,8 +189,13 @@ def _run_batch(cfg: Any) -> dict[str, Any]:
         raise WriteFailed(f"the batch could not be written to {root}: {one_line(exc)} "
                           f"(nothing of it was kept)") from exc
     tally = ", ".join(f"{n} {s}" for s, n in sorted(out["statuses"].items()))
-    print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally}) "
-          f"in {out['store']}\n"
+    chunk = ""
+    if "chunk" in out:
+        from pipeline.cli.chunks import chunk_text
+
+        chunk = chunk_text(out) + "\n"
+    print(f"batch {out['batch_id']}: {out['points']} points of {plain['batch']['parameter']} ({tally or 'none'}) "
+          f"in {out['store']}\n{chunk}"
           f"  load them: analysis.load_runs('{out['store']}', filters=[('batch_id', '==', '{out['batch_id']}')])")
     return out
 

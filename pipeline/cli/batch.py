@@ -140,26 +140,33 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
     from pipeline.study.build import InputError, build_study, check_study
     from pipeline.study.spec import spec_from_config
 
+    from pipeline.cli.chunks import chunk_range
+
     points = batch_points(plain, kind=kind)
     key = plain["batch"]["parameter"]
     held = min(len(points), 2 * CHUNK_POINTS)
+    # A chunk checks its own points: a sweep of K chunks checks each point once.
+    part = chunk_range(plain["batch"], points=len(points))
     # Each check builds the point's model from the plain configuration, as the batch
     # itself does: no compose per point.
-    for index, value in enumerate(points):
+    for index in part:
+        value = points[index]
         cfg = set_dotted(plain, key, value)
         try:
             spec = spec_from_config(cfg)
             check_study(spec, tables_held=held, recorded=False)
-            if index in (0, len(points) - 1):
+            if index in (part[0], part[-1]):
                 build_study(spec)
         except InputError as exc:
             raise SimulationError(f"batch point {index + 1} of {len(points)} ({key}={value}): {exc}") from None
 
 
-def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> Iterator["RunPoint"]:
-    """Evaluate every point of the batch (a generator, so progress can be shown). Each
-    point's ``sweep_id`` is the multirun's when the batch is a job of one, else the
-    batch's own id; its ``values`` are ``{batch.parameter: value}``."""
+def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None,
+                  indices: Sequence[int] | None = None) -> Iterator["RunPoint"]:
+    """Evaluate every point of the batch (a generator, so progress can be shown), or
+    those of ``indices`` (a chunk's, :mod:`pipeline.cli.chunks`), each with its index in
+    the whole batch. Each point's ``sweep_id`` is the multirun's when the batch is a job
+    of one, else the batch's own id; its ``values`` are ``{batch.parameter: value}``."""
     from pipeline.io.store import new_run_id
     from pipeline.io.writer import RunPoint
     from pipeline.study.build import build_study
@@ -167,7 +174,9 @@ def iterate_batch(plain: dict, *, batch_id: str, kind: type | None = None) -> It
     from pipeline.study.spec import spec_from_config
 
     key = plain["batch"]["parameter"]
-    for index, value in enumerate(batch_points(plain, kind=kind)):
+    points = batch_points(plain, kind=kind)
+    for index in (range(len(points)) if indices is None else indices):
+        value = points[index]
         cfg = set_dotted(plain, key, value)
         cfg["sweep_id"] = plain.get("sweep_id") or batch_id
         result = execute_study(build_study(spec_from_config(cfg)))
@@ -190,22 +199,41 @@ def run_batch(plain: dict, *, overrides: Sequence[str], kind: type | None = None
     Returns
     -------
     dict
-        ``batch_id``, ``points``, ``statuses`` (count per status), ``store``.
+        ``batch_id``, ``points`` (computed and written), ``statuses`` (count per
+        status), ``store``, ``sweep_id``; for a chunk (``batch.chunk``,
+        :mod:`pipeline.cli.chunks`) also ``chunk``, ``chunks``, ``first`` and ``last``
+        (its points' indices in the batch, ``last`` excluded) and ``skipped`` (its
+        points the sweep held already, not computed again).
     """
+    from pipeline.cli.chunks import chunk_range, is_chunked, written_points
     from pipeline.io.store import new_run_id, store_for_writing
     from pipeline.io.writer import write_results
 
     store = store_for_writing(plain["store"])
     batch_id = "batch-" + new_run_id()
+    sweep_id = plain.get("sweep_id") or batch_id
     points = batch_points(plain, kind=kind)
     parameter = plain["batch"]["parameter"]
-    iterator = iterate_batch(plain, batch_id=batch_id, kind=kind)
-    if plain["batch"].get("progress", True):
-        from pipeline.cli.progress import batch_progress
+    part = chunk_range(plain["batch"], points=len(points))
+    todo: Sequence[int] = part
+    chunked = {}
+    if is_chunked(plain["batch"]):
+        # A point is its sweep and its index: those written already (by this chunk's
+        # earlier attempt, or before the sweep was interrupted) are not computed again.
+        done = written_points(store, sweep_id=sweep_id, parameter=parameter,
+                              wanted={index: points[index] for index in part})
+        todo = [index for index in part if index not in done]
+        chunked = {"chunk": plain["batch"]["chunk"], "chunks": plain["batch"].get("chunks") or 1,
+                   "first": part.start, "last": part.stop, "skipped": len(done)}
+    statuses: dict[str, int] = {}
+    if todo:
+        iterator = iterate_batch(plain, batch_id=batch_id, kind=kind, indices=todo)
+        if plain["batch"].get("progress", True):
+            from pipeline.cli.progress import batch_progress
 
-        iterator = batch_progress(iterator, total=len(points), desc=f"batch {parameter}")
-    statuses = write_results(iterator, store=store, group_id=batch_id, overrides=overrides,
-                             recording=plain.get("recording", {}), parameters=[parameter])
-    log.info("batch %s: %d points written to %s", batch_id, len(points), store.root)
-    return {"batch_id": batch_id, "points": len(points), "statuses": statuses, "store": str(store.root),
-            "sweep_id": plain.get("sweep_id") or batch_id}
+            iterator = batch_progress(iterator, total=len(todo), desc=f"batch {parameter}")
+        statuses = write_results(iterator, store=store, group_id=batch_id, overrides=overrides,
+                                 recording=plain.get("recording", {}), parameters=[parameter])
+    log.info("batch %s: %d points written to %s", batch_id, len(todo), store.root)
+    return {"batch_id": batch_id, "points": len(todo), "statuses": statuses, "store": str(store.root),
+            "sweep_id": sweep_id, **chunked}

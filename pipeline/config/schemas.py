@@ -42,6 +42,11 @@ class BatchConfig:
     values: Optional[list[Any]] = None
     linspace: Optional[list[float]] = None  # [start, stop, count], ends included
     progress: bool = True  # progress on stderr: a bar on a terminal, else a line every few seconds
+    # A sweep too large for one process, as parts of one batch (pipeline.cli.chunks): the
+    # points split into `chunks` contiguous parts, this job computing part `chunk` (0 to
+    # chunks - 1) of its sweep, only those of its points the sweep does not hold yet.
+    chunks: int = 1  # [-], >= 1
+    chunk: Optional[int] = None  # [-], 0 to chunks - 1; None: the whole batch, as before
 
 
 @dataclass
