@@ -12,6 +12,11 @@ last). Every point's ``batch_id`` is the batch's id;
 its ``sweep_id`` is the batch's id too, or the multirun's when the batch is one job of a
 multirun (whose summary then counts every point); ``job_num`` is the point's index. With
 recordings on, the batch has one recording, a subtree per point.
+
+A batch can be one chunk of a sweep too large for one process (``batch.chunks=K
+batch.chunk=i``, one job per chunk on any launcher): it then computes the ``i``-th of
+``K`` parts of the points, only those its sweep does not hold yet, each with its index
+in the whole batch as ``job_num`` (:mod:`pipeline.cli.chunks`; docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -136,11 +141,10 @@ def validate_batch(plain: dict, *, kind: type | None = None) -> None:
     ModelError, ControllerError, SimulationError
         One line naming the first bad point.
     """
+    from pipeline.cli.chunks import chunk_range
     from pipeline.io.writer import CHUNK_POINTS
     from pipeline.study.build import InputError, build_study, check_study
     from pipeline.study.spec import spec_from_config
-
-    from pipeline.cli.chunks import chunk_range
 
     points = batch_points(plain, kind=kind)
     key = plain["batch"]["parameter"]
