@@ -179,7 +179,9 @@ def ray_cluster(s3, tmp_path):  # noqa: F811  (s3: the fixture imported above)
 
 
 def sweep_args(cluster: Cluster, *, root: str, sweep_dir: Path) -> list[str]:
-    return ["-m", "system=smd", "sim.samples=51", "recording=off", "batch.parameter=system.zeta",
+    # Undamped by control (controller=none): the test is of the chunks, not of a design,
+    # and each point costs a third less.
+    return ["-m", "system=smd", "controller=none", "sim.samples=51", "recording=off", "batch.parameter=system.zeta",
             f"batch.linspace=[0.01,1.5,{POINTS}]", "batch.progress=false", f"batch.chunks={CHUNKS}",
             f"batch.chunk=range({CHUNKS})", "sweep_id=cluster-sweep", f"store.root={root}",
             f"hydra.sweep.dir={sweep_dir}", "hydra/launcher=ray",
@@ -224,15 +226,16 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_and_resumes_only_its_missin
     worker.kill()
     worker.name = "killed-worker"
     killed_at = time.monotonic() - started
-    assert first.wait(timeout=600) != 0, "the sweep lost a node's chunk and did not say so"
+    # A new machine in the lost one's place: the sweep's other chunks go on on two nodes.
+    cluster.add_worker("replacement", WORKER_IPS[1])
+    assert first.wait(timeout=900) != 0, "the sweep lost a node's chunk and did not say so"
     before = load_runs(root, sweep_id="cluster-sweep", storage_options=options)
     assert 0 < len(before) < POINTS and before["job_num"].is_unique and before["run_id"].is_unique
     # A chunk's points are committed together: every chunk is whole or absent.
     per_chunk = before.groupby(before["job_num"] * CHUNKS // POINTS).size()
     assert set(per_chunk) == {POINTS // CHUNKS}, per_chunk
 
-    # The sweep resumed on the cluster (a new machine in the lost one's place).
-    cluster.add_worker("replacement", WORKER_IPS[1])
+    # The sweep resumed on the cluster.
     assert cluster.wait_for(2) == [HEAD_IP, WORKER_IPS[1]]
     second = start("pipeline", sweep_args(cluster, root=root, sweep_dir=tmp_path / "sweep-2"), cwd=tmp_path,
                    logs=logs, env=cluster.env)
@@ -249,5 +252,6 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_and_resumes_only_its_missin
     assert set(runs.loc[~kept, "job_num"]) == set(range(POINTS)) - set(before["job_num"])
     assert (runs.loc[~kept, "created_utc"].min() > before["created_utc"].max())
     elapsed = time.monotonic() - started
-    print(f"\ncluster sweep: {POINTS} points, {len(before)} before the kill at {killed_at:.0f} s, "
+    print(f"\ncluster sweep: {POINTS} points, {len(before)} written by the interrupted sweep (its worker "
+          f"node killed at {killed_at:.0f} s), "
           f"{POINTS - len(before)} resumed; {elapsed:.0f} s in all", file=sys.stderr)
