@@ -16,7 +16,8 @@ does it:
 
 - Hydra's writer of a job's ``.hydra/*.yaml`` files is wrapped to write them redacted
   (:func:`install_save_redaction`), and each job rewrites them again when it starts, as
-  a second line of defence, with a multirun's ``multirun.yaml``;
+  a second line of defence, with a multirun's ``multirun.yaml`` (a job file the wrapped
+  writer wrote, unchanged since, is redacted already and not read back);
 - the multirun's own process rewrites ``multirun.yaml`` when its launcher starts (the
   sweeper writes it just before) and again when the multirun ends;
 - Hydra's log records (the launchers' ``#0 : ...`` echo of each job's overrides) are
@@ -220,6 +221,27 @@ def _scrub_pending() -> None:
 
 
 # --------------------------------------------------------------------- Hydra's job files
+#: The files this process' wrapped writer wrote redacted, with their size and
+#: modification time then: a job's start need not parse them back (the three files'
+#: YAML parse was 0.1 to 0.17 s of every run and multirun job).
+_WRITTEN_REDACTED: dict[Path, tuple[int, int]] = {}
+
+
+def _stamp(path: Path) -> tuple[int, int] | None:
+    try:
+        info = path.stat()
+    except OSError:
+        return None
+    return info.st_size, info.st_mtime_ns
+
+
+def written_redacted(path: Path) -> bool:
+    """Whether ``path`` is a file the wrapped writer wrote redacted in this process and
+    nothing changed since (same size and modification time)."""
+    path = Path(path).absolute()
+    return path in _WRITTEN_REDACTED and _stamp(path) == _WRITTEN_REDACTED[path]
+
+
 def install_save_redaction() -> None:
     """Hydra's writer of a job's ``.hydra/*.yaml`` files (``hydra.core.utils._save_config``,
     which ``run_job`` calls before any callback of the job) wrapped so that it writes them
@@ -241,6 +263,10 @@ def install_save_redaction() -> None:
             _LOG_VALUES.update(config_secret_values(cfg))
         redacted = redact_node(OmegaConf.to_container(cfg, resolve=False), _LOG_VALUES)
         original(OmegaConf.create(redacted), filename, output_dir)
+        path = (Path(output_dir) / filename).absolute()
+        stamp = _stamp(path)
+        if stamp is not None:
+            _WRITTEN_REDACTED[path] = stamp
 
     save_config.redacts_secrets = True
     hydra_utils._save_config = save_config
@@ -284,7 +310,8 @@ class RedactSecrets(Callback):
         if config.hydra.output_subdir is not None:
             folder = Path(str(config.hydra.runtime.output_dir)) / str(config.hydra.output_subdir)
             for name in JOB_FILES:
-                redact_yaml_file(folder / name, values)
+                if not written_redacted(folder / name):
+                    redact_yaml_file(folder / name, values)
         if _multirun(config):
             redact_yaml_file(_multirun_file(config), values)
 
@@ -299,4 +326,4 @@ class RedactSecrets(Callback):
 
 
 __all__ = ["RedactSecrets", "redact_text", "redact_node", "redact_yaml_file", "secret_named", "secret_values",
-           "install_log_redaction", "install_save_redaction"]
+           "install_log_redaction", "install_save_redaction", "written_redacted"]

@@ -115,6 +115,39 @@ def test_hydra_writes_a_jobs_files_redacted_from_the_start(tmp_path, monkeypatch
     assert "s3://b/s" in written[0][1] and "system=smd" in written[1][1]
 
 
+def test_a_jobs_start_reads_back_only_the_files_changed_since_the_wrapped_writer(tmp_path, monkeypatch):
+    """A job file the wrapped writer wrote is redacted already: the job's start does not
+    parse it again (a tenth of a second a job); one changed since is rewritten."""
+    import hydra.core.utils as hydra_utils
+    from omegaconf import OmegaConf
+
+    from pipeline.cli.secrets import RedactSecrets, written_redacted
+
+    monkeypatch.setattr(hydra_utils, "_save_config", hydra_utils._save_config)  # restored after the test
+    callback = RedactSecrets()  # wraps Hydra's writer
+    store = {"root": "s3://b/s", "storage_options": {"AWS_SECRET_ACCESS_KEY": CLI_SECRET}}
+    folder = tmp_path / ".hydra"
+    hydra_utils._save_config(OmegaConf.create({"store": store}), "config.yaml", folder)
+    hydra_utils._save_config(OmegaConf.create(["system.zeta=0.5"]), "overrides.yaml", folder)
+    kept, changed = folder / "overrides.yaml", folder / "config.yaml"
+    assert written_redacted(kept) and written_redacted(changed)
+    assert CLI_SECRET not in changed.read_text()
+    changed.write_text(changed.read_text() + f"note: {CLI_SECRET} and more\n")
+    assert not written_redacted(changed) and written_redacted(kept)
+    import pipeline.cli.secrets as secrets
+
+    read_back = []
+    rewrite = secrets.redact_yaml_file
+    monkeypatch.setattr(secrets, "redact_yaml_file", lambda path, values=(): (read_back.append(Path(path).name),
+                                                                              rewrite(path, values)))
+    config = OmegaConf.create({"store": store, "hydra": {"output_subdir": ".hydra", "mode": "RUN",
+                                                         "runtime": {"output_dir": str(tmp_path)}}})
+    callback.on_job_start(config)
+    assert CLI_SECRET not in changed.read_text()
+    assert read_back == ["config.yaml", "hydra.yaml"], read_back  # hydra.yaml: not written by it here
+    assert kept.read_text() == "- system.zeta=0.5\n"
+
+
 def test_a_run_writes_and_prints_no_secret(tmp_path):
     store = tmp_path / "store"
     proc = run_cli(["system=smd", "sim.samples=51", f"store.root={store}",
