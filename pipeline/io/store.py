@@ -383,6 +383,9 @@ class _DataFile:
         self.path = f"{table}/{self.name}"
         self.stats = _Stats(schema)
         self._store = store
+        if not store.remote:
+            # The table's folder: its table is created when its first file is committed.
+            store.filesystem.create_dir(table, recursive=True)
         self._stream = store.filesystem.open_output_stream(self.path)
         self._writer = pq.ParquetWriter(self._stream, schema, **_writer_options(schema))
 
@@ -728,22 +731,38 @@ class Store:
         self._version_checked = found == SCHEMA_VERSION
 
     def ensure(self) -> None:
-        """Create every table that is not there yet (each with its pinned schema)."""
-        deltalake = deltalake_module()
+        """Create every table that is not there yet (each with its pinned schema). A
+        writer does not need it: each table is created when first written
+        (:meth:`commit`)."""
         self.check_version()
         for name in table_names():
-            if self._exists(name):
-                continue
-            description = DESCRIPTION.format(table=name, version=SCHEMA_VERSION)
-            try:
-                deltalake.DeltaTable.create(self.table_uri(name), schema=delta_schema(name), mode="ignore",
-                                            description=description,
-                                            configuration={"delta.checkpointInterval": str(CHECKPOINT_INTERVAL)},
-                                            storage_options=self.storage_options or None)
-            except deltalake.exceptions.DeltaError:
-                # Another process created it at the same moment: take theirs.
-                if self.delta_table(name) is None:
-                    raise
+            if not self._exists(name):
+                self.create_table(name)
+
+    def create_table(self, name: str) -> None:
+        """Create table ``name`` with its pinned schema, its description (the schema
+        version) and its checkpoint interval; one another process created at the same
+        moment is taken as it is."""
+        deltalake = deltalake_module()
+        description = DESCRIPTION.format(table=name, version=SCHEMA_VERSION)
+        try:
+            deltalake.DeltaTable.create(self.table_uri(name), schema=delta_schema(name), mode="ignore",
+                                        description=description,
+                                        configuration={"delta.checkpointInterval": str(CHECKPOINT_INTERVAL)},
+                                        storage_options=self.storage_options or None)
+        except deltalake.exceptions.DeltaError:
+            # Another process created it at the same moment: take theirs.
+            if self.delta_table(name) is None:
+                raise
+
+    def _created(self, table: str):
+        """The table's current version (:meth:`_current`), the table created first when
+        it has not been written yet."""
+        dt = self._current(table)
+        if dt is None:
+            self.create_table(table)
+            dt = self._current(table)
+        return dt
 
     def _grow(self, table: str, dt, *, add_columns: Iterable[pa.Field] = ()) -> bool:
         """Add to a table's Delta schema the pinned columns it lacks (a table written
@@ -799,10 +818,11 @@ class Store:
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
             try:
-                dt = loaded if attempt == 0 and loaded is not None else self._current(table)
+                # A table is created when first written: a store's first run creates the
+                # tables it writes, not every table (some 10 ms each).
+                dt = loaded if attempt == 0 and loaded is not None else self._created(table)
                 if dt is None:  # another process is creating it this moment
                     time.sleep(0.05)
-                    self.ensure()
                     continue
                 if self._grow(table, dt, add_columns=add_columns):
                     dt = self._current(table)
@@ -845,7 +865,7 @@ class Store:
         """A writer for one run (or batch) whose tables arrive piece by piece
         (StoreError for an id not of the store's form, :func:`check_store_id`)."""
         check_store_id(run_id)
-        self.ensure()
+        self.check_version()
         return RunWriter(store=self, run_id=run_id)
 
     # ----------------------------------------------------------------- reading
@@ -1639,9 +1659,11 @@ class RunWriter:
             _check_ids(runs)
             actions = {name: data.close() for name, data in self._files.items()}
             # The tables' commits are independent and wait mostly on the file system and
-            # on delta-rs, outside the GIL: side by side (the runs rows still come last).
-            with ThreadPoolExecutor(max_workers=max(1, len(actions)), thread_name_prefix="commit") as pool:
+            # on delta-rs, outside the GIL: side by side (the runs rows still come last),
+            # and so is the runs table's creation at a store's first write.
+            with ThreadPoolExecutor(max_workers=len(actions) + 1, thread_name_prefix="commit") as pool:
                 pending = {name: pool.submit(self.store.commit, name, [action]) for name, action in actions.items()}
+                runs_table = pool.submit(self.store._created, "runs")
             failure = None
             for name, future in pending.items():
                 if future.exception() is None:
@@ -1651,7 +1673,9 @@ class RunWriter:
                     failure = future.exception()
             if failure is not None:
                 raise failure
-            loaded = self.store._current("runs")
+            loaded = runs_table.result()
+            if loaded is None:  # another process is creating it this moment
+                loaded = self.store._created("runs")
             runs, added = _reconcile_runs(loaded, runs)
             runs_file = _DataFile(store=self.store, table="runs", schema=runs.schema)
             runs_file.write(runs)

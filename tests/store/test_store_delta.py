@@ -157,7 +157,8 @@ def test_broken_and_stray_files_are_never_read_and_vacuum_removes_them(base, tmp
     scans_before = _scans(root)
     assert all(n > 0 for n in loaders_before.values()), loaders_before
     tables = table_folders(root)
-    assert tables == sorted(table_names()), tables  # every table, created on the first write
+    # A table is created when first written: those the base store's runs wrote.
+    assert set(tables) <= set(table_names()) and {"runs", "ledger", "totals", "states"} <= set(tables), tables
     placed: dict[str, list[str]] = {}
     rng = random.Random(7)
     for table in tables:
@@ -546,3 +547,29 @@ def test_tables_are_checkpointed_every_ten_versions(tmp_path):
         assert checkpoints and dt.version() - checkpoints[-1] < CHECKPOINT_INTERVAL, (table, checkpoints)
         rows = Store(tmp_path / "store").scan(table, columns=["run_id"]).column("run_id").cast(pa.string())
         assert set(rows.to_pylist()) == set(ids)
+
+
+def test_a_table_is_created_when_first_written(tmp_path):
+    """A store's first run creates the tables it writes, not every table; each carries
+    the store's description (its schema version) and checkpoint interval."""
+    import contextlib
+    import io
+
+    import deltalake
+
+    from pipeline.cli.app import run
+    from pipeline.io.schema import SCHEMA_VERSION, table_names
+    from pipeline.io.store import CHECKPOINT_INTERVAL, Store
+    from tests.conftest import smd_config
+
+    root = tmp_path / "store"
+    with contextlib.redirect_stdout(io.StringIO()):
+        run(smd_config(store__root=str(root)))
+    created = set(table_folders(root))
+    assert {"runs", "ledger", "totals", "states"} <= created < set(table_names()), created
+    assert not {"design", "front", "mean_power"} & created, created
+    for table in created:
+        metadata = deltalake.DeltaTable(str(root / table)).metadata()
+        assert metadata.description.endswith(f"schema version {SCHEMA_VERSION}"), (table, metadata.description)
+        assert metadata.configuration["delta.checkpointInterval"] == str(CHECKPOINT_INTERVAL), table
+    assert Store(root).scan("runs").num_rows == 1

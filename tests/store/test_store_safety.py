@@ -228,6 +228,7 @@ def test_maintenance_follows_no_symlink_in_any_table_folder_or_recordings(made, 
 
     work = _copy(made, tmp_path / "store")
     root = Path(work.root)
+    Store(root).ensure()  # every table's folder: a run creates only the tables it writes
     outside = _outside(tmp_path / "outside")
     before = snapshot(outside)
     planted = _plant_links(root, outside, within=within)

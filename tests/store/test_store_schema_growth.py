@@ -201,14 +201,15 @@ def test_a_column_of_a_conflicting_type_is_refused_with_one_line(tmp_path):
 
 def test_a_study_run_into_an_older_store_grows_the_tables_it_writes(tmp_path):
     """The same through a whole run (pipeline.cli.app.run, as ``python -m pipeline``
-    does), into a store whose every table lacks one pinned column."""
+    does), into a store whose every table (those its first run created) lacks one pinned
+    column."""
     from pipeline.cli.app import run
     from tests.conftest import smd_config
 
     root = tmp_path / "store"
     first = run(smd_config(store__root=str(root)))["run_id"]
     # A runs column an SMD run sets (the middle one is a BPE figure, null here).
-    dropped = {table: _dropped(table) for table in table_names()} | {"runs": "initial_energy_J"}
+    dropped = {table: _dropped(table) for table in Store(root).existing_tables()} | {"runs": "initial_energy_J"}
     for table, column in dropped.items():
         _make_older(root, table, drop=column)
     second = run(smd_config(store__root=str(root)))["run_id"]
