@@ -20,10 +20,9 @@ from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 import numpy as np
-import scipy.optimize
 
 from pipeline.core.quadratic import quadratic_form, quadratic_forms
-from pipeline.core.roots import bracketed_roots
+from pipeline.core.roots import bracketed_roots, brentq
 from pipeline.dynamics.simulate import Trajectory
 from pipeline.energy.crossings import (DIRECTION_RTOL, CrossingSetup, SignalCrossings, SubGrid, crossing_setup,
                                        find_crossings)
@@ -54,7 +53,7 @@ def _integrals_to_crossings(*, integrator: IntervalIntegrator, starts: np.ndarra
         return modal_integral(starts, t_star)
     out = np.empty(starts.shape[0])
     for c, zk in enumerate(starts):
-        t_star = scipy.optimize.brentq(lambda t, zk=zk: float(value(integrator.state_at(zk, t))),
+        t_star = brentq(lambda t, zk=zk: float(value(integrator.state_at(zk, t))),
                                        0.0, h, xtol=1e-14 * h)
         out[c] = float(integral(zk[None, :], t_star)[0])
     return out
@@ -201,7 +200,7 @@ def gross_energies(
                 first[ks, js, ps] = np.real(np.einsum("ki,kij,kj->k", w, qsel * weights, w))
             else:
                 for c, (zk, p) in enumerate(zip(starts, ps)):
-                    t_star = scipy.optimize.brentq(
+                    t_star = brentq(
                         lambda t, zk=zk, p=p: float(quadratic_form(integrator.state_at(zk, t), powers[p])),
                         0.0, grid.h, xtol=1e-14 * grid.h)
                     (g_first,) = integrator.gramians([powers[p]], t=t_star)

@@ -54,9 +54,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import brentq
 
 from pipeline.core.primitives import ModelError
+from pipeline.core.roots import brentq
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial, compute_effective_constants, compute_section_properties
 
 

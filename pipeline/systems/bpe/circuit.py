@@ -65,10 +65,10 @@ from typing import Sequence
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import brentq
 
 from pipeline.core.eigen import stack_eigvals
 from pipeline.core.primitives import Kind, ModelError, PlantModel, Primitive, symmetrize
+from pipeline.core.roots import brentq
 from pipeline.systems.bpe.beam import BeamSpec, Piezostructure, mode_shapes
 from pipeline.systems.bpe.piezo import PatchSpec, PiezoMaterial
 
