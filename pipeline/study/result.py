@@ -10,6 +10,7 @@ Nothing here touches the file system.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 from dataclasses import dataclass, field
@@ -265,6 +266,13 @@ class StudyResult:
 
     def runs_row(self, *, run_id: str, meta: Mapping[str, Any]) -> dict[str, Any]:
         """The run's row of the runs table (``meta``: created_utc, overrides, ...)."""
+        return {"run_id": run_id, **self._figures_row, **meta}
+
+    @functools.cached_property
+    def _figures_row(self) -> dict[str, Any]:
+        """The runs row's fields that the result alone gives (all but ``run_id`` and the
+        writer's ``meta``), made once: a design study reads its constraints from them
+        and then writes the row (two JSON dumps of the configuration each time)."""
         study, led = self.study, self.ledger
         params = study.model.parameters
         inputs = self.inputs
@@ -276,7 +284,6 @@ class StudyResult:
         # Null for an overflowed run, like residual_max_rel.
         scale_or_null = scale if np.isfinite(scale) and np.all(np.isfinite(led.residual_J)) else None
         row = {
-            "run_id": run_id,
             "system": study.system,
             "controller": study.law.design,
             "status": Status(self.status).value,
@@ -321,7 +328,6 @@ class StudyResult:
             raise KeyError(f"system {study.system!r} reports runs columns it does not declare in "
                            f"run_fields: {', '.join(undeclared)}")
         row.update(reported)
-        row.update(meta)
         return row
 
     def to_columns(self, *, run_id: str) -> dict[str, dict]:
