@@ -4,7 +4,8 @@
 ``design`` block names (:mod:`pipeline.study.design`) and writes every evaluated
 candidate as a run of one sweep (``sweep_id`` and ``batch_id``: the design's id,
 ``job_num``: the candidate's index), in one commit per table as a batch does
-(:func:`pipeline.io.writer.write_results`), with the ``design`` table (a search: one
+(:class:`pipeline.io.writer.GroupWriter`: each candidate's run is handed to it as it is
+evaluated, so the study holds its candidates' figures, not their results), with the ``design`` table (a search: one
 row per candidate, the optimum marked ``optimum``) or the ``front`` table (a front: both
 objectives, the Pareto-optimal candidates marked ``pareto``, the reference design
 ``reference``). No recordings are written for a design study.
@@ -87,7 +88,7 @@ def run_design(plain: dict, *, overrides: Sequence[str]) -> dict[str, Any]:
         ``pareto`` (how many candidates are Pareto-optimal).
     """
     from pipeline.io.store import new_run_id, store_for_writing
-    from pipeline.io.writer import RunPoint, write_results
+    from pipeline.io.writer import GroupWriter, RunPoint
     from pipeline.study.build import build_study
     from pipeline.study.design import design_columns, front_columns, run_design_study
     from pipeline.study.result import execute_study
@@ -95,30 +96,42 @@ def run_design(plain: dict, *, overrides: Sequence[str]) -> dict[str, Any]:
 
     store = store_for_writing(plain["store"])
     design_id = plain.get("sweep_id") or "design-" + new_run_id()
-    outcome = run_design_study(plain=plain, sweep_id=design_id,
-                               execute=lambda cfg: execute_study(build_study(spec_from_config(cfg))))
-    run_ids = [new_run_id() for _ in outcome.candidates]
-    keys = [p.key for p in outcome.spec.parameters]
-    points = [RunPoint(index=c.index, run_id=run_id, result=c.result, values=dict(zip(keys, c.values)))
-              for c, run_id in zip(outcome.candidates, run_ids)]
-    if outcome.spec.front:
-        tables = {"front": _table(front_columns(outcome, run_ids=run_ids, front_id=design_id), "front")}
-    else:
-        tables = {"design": _table(design_columns(outcome, run_ids=run_ids, design_id=design_id), "design")}
-    statuses = write_results(points, store=store, group_id=design_id, overrides=overrides, tables=tables)
+    spec = design_spec(plain)
+    keys = [p.key for p in spec.parameters]
+    run_ids: list[str] = []
+    violated: dict[int, list[str]] = {}
+    with GroupWriter(store=store, group_id=design_id, overrides=overrides) as group:
+
+        def write(candidate) -> None:
+            # Each candidate's run is handed to the writer as it is evaluated, as a
+            # batch's points are, and its result is not kept: a study of 10,000
+            # candidates held 2 GB of results before its first write.
+            run_ids.append(new_run_id())
+            group.add(RunPoint(index=candidate.index, run_id=run_ids[-1], result=candidate.result,
+                               values=dict(zip(keys, candidate.values))))
+            if candidate.reference:
+                violated[candidate.index] = violated_constraints(candidate.result, constraints=spec.constraints,
+                                                                 rating=spec.rating)
+
+        outcome = run_design_study(plain=plain, sweep_id=design_id,
+                                   execute=lambda cfg: execute_study(build_study(spec_from_config(cfg))),
+                                   on_result=write)
+        if outcome.spec.front:
+            tables = {"front": _table(front_columns(outcome, run_ids=run_ids, front_id=design_id), "front")}
+        else:
+            tables = {"design": _table(design_columns(outcome, run_ids=run_ids, design_id=design_id), "design")}
+        statuses = group.commit(tables=tables)
     optimum = None
     if outcome.optimum is not None:
         optimum = {"run_id": run_ids[outcome.optimum.index], "values": list(outcome.optimum.values),
                    "objective": outcome.optimum.objective}
-    log.info("design %s: %d candidates written to %s", design_id, len(points), store.root)
-    return {"design_id": design_id, "candidates": len(points), "statuses": statuses, "store": str(store.root),
+    log.info("design %s: %d candidates written to %s", design_id, len(run_ids), store.root)
+    return {"design_id": design_id, "candidates": len(run_ids), "statuses": statuses, "store": str(store.root),
             "optimum": optimum, "pareto": int(outcome.pareto.sum()), "front": outcome.spec.front,
             "parameters": keys, "objective": outcome.spec.objective.value,
             "reference": next(({"run_id": run_ids[c.index], "objective": c.objective, "second": c.second,
                                 "pareto": bool(outcome.pareto[c.index]) if outcome.spec.front else None,
-                                "feasible": c.feasible,
-                                "violated": violated_constraints(c.result, constraints=outcome.spec.constraints,
-                                                                 rating=outcome.spec.rating)}
+                                "feasible": c.feasible, "violated": violated[c.index]}
                                for c in outcome.candidates if c.reference), None)}
 
 

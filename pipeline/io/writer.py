@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     import pyarrow as pa
 
     from pipeline.io.recording import SweepRecording
-    from pipeline.io.store import RunWriter, Store
+    from pipeline.io.store import Store
     from pipeline.study.result import StudyResult
 
 log = logging.getLogger(__name__)
@@ -212,7 +212,8 @@ def write_results(points: Iterable[RunPoint], *, store: "Store", group_id: str, 
 
     ``points`` may be a generator that evaluates each run as it is asked for: the tables
     are written in row groups of :data:`CHUNK_POINTS` runs by a background thread while
-    the next runs are computed, so memory stays bounded however long the group.
+    the next runs are computed, so memory stays bounded however long the group
+    (:class:`GroupWriter`, which a caller that evaluates runs as callbacks uses itself).
 
     Parameters
     ----------
@@ -243,37 +244,143 @@ def write_results(points: Iterable[RunPoint], *, store: "Store", group_id: str, 
     OSError
         Nothing of the group was kept (an error of ``points`` too).
     """
-    from pipeline.io.tables import runs_table
+    with GroupWriter(store=store, group_id=group_id, overrides=overrides, recording=recording,
+                     parameters=parameters) as group:
+        for point in points:
+            group.add(point)
+        return group.commit(tables=tables)
 
-    sweep = _open_recording(recording, store=store, group_id=group_id, parameters=parameters)
-    recording_path = store.recording_location(group_id) if sweep is not None else None
-    rows: list[dict] = []
-    configs: list[dict] = []
-    statuses: dict[str, int] = {}
-    writer = store.open_run(run_id=group_id)
-    # The cyclic garbage collector rescans the growing list of runs rows and the chunk's
-    # tables over and over (0.5 ms a point at 1,000 points); nothing here makes reference
-    # cycles, so it is paused for the loop and reference counting frees each run's result.
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        _write_chunks(points, writer=writer, group_id=group_id, overrides=overrides, recording_path=recording_path,
-                      rows=rows, configs=configs, statuses=statuses, sweep=sweep)
-        if sweep is not None:
-            _finish_recording(sweep, store=store, group_id=group_id, rows=rows)
-        for name, table in (tables or {}).items():
-            writer.append(name, table)
-        writer.commit(runs=runs_table(rows, configs=configs))
-    except BaseException:
-        writer.abort()
-        if sweep is not None:
-            sweep.abandon()
-            store.remove_file(f"recordings/{group_id}.rrd")
-        raise
-    finally:
-        if gc_was_enabled:
+
+class GroupWriter:
+    """A group of runs (a batch, a design study) written as each run is handed over
+    (:meth:`add`), committed together (:meth:`commit`): what :func:`write_results` does
+    for an iterable, for a caller whose runs arrive as callbacks (a design study's
+    optimiser). Each run's tables are converted as it is added and written in row groups
+    of :data:`CHUNK_POINTS` runs by one background thread, so the caller need not keep
+    the runs' results. Used as a context manager: leaving it by an error, or without a
+    commit, deletes every file written (nothing of the group is kept).
+
+    Parameters
+    ----------
+    store, group_id, overrides, recording, parameters
+        As :func:`write_results` takes them.
+    """
+
+    def __init__(self, *, store: "Store", group_id: str, overrides: Sequence[str],
+                 recording: Mapping[str, Any] | None = None, parameters: Sequence[str] = ()):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from pipeline.io.schema import runs_schema
+
+        self._store, self._group_id, self._overrides = store, group_id, list(overrides)
+        self._sweep = _open_recording(recording, store=store, group_id=group_id, parameters=parameters)
+        self._recording_path = store.recording_location(group_id) if self._sweep is not None else None
+        self._names = runs_schema().names
+        self._rows: list[dict] = []
+        self._configs: list[dict] = []
+        #: How many runs ended in each status.
+        self.statuses: dict[str, int] = {}
+        self._chunk: dict[str, list] = {}
+        self._pending = None
+        self._done = False
+        self._writer = store.open_run(run_id=group_id)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer")
+        # The cyclic garbage collector rescans the growing list of runs rows and the
+        # chunk's tables over and over (0.5 ms a point at 1,000 points); nothing here
+        # makes reference cycles, so it is paused while the group is written and
+        # reference counting frees each run's result.
+        self._gc_was_enabled = gc.isenabled()
+        gc.disable()
+
+    def __enter__(self) -> "GroupWriter":
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if not self._done:
+            self.abort()
+
+    def add(self, point: RunPoint) -> None:
+        """The run's runs row and configuration (kept for the commit) and tables (written
+        with the next chunk); the point's result is not kept."""
+        from pipeline.io.recording import point_from_result, point_label
+
+        result = point.result
+        meta = run_metadata(result, created_utc=datetime.now(timezone.utc), overrides=self._overrides,
+                            job_num=point.index, batch_id=self._group_id, recording_path=self._recording_path)
+        # Runs rows are gathered as dicts and made one table at the end: one arrow
+        # conversion for the group instead of one per run.
+        row = result.runs_row(run_id=point.run_id, meta=meta)
+        self._rows.append({name: row.get(name) for name in self._names})
+        self._configs.append(result.study.config)
+        parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
+        for name, part in parts.items():
+            self._chunk.setdefault(name, []).append(part)
+        self.statuses[str(result.status)] = self.statuses.get(str(result.status), 0) + 1
+        if self._sweep is not None:
+            self._sweep.add(point_from_result(result, run_id=point.run_id, values=dict(point.values),
+                                              label=point_label(point.values, index=point.index)))
+        if len(self._rows) % CHUNK_POINTS == 0:
+            if self._pending is not None:
+                self._pending.result()  # at most one chunk in flight; re-raises its error
+            self._pending = self._pool.submit(self._write, self._tables_of(self._chunk))
+            self._chunk = {}
+
+    def _tables_of(self, chunk: dict[str, list]) -> dict[str, "pa.Table"]:
+        # The runs' columns are joined, then converted once per chunk (a table per run
+        # cost a fifth of the run's time). In this thread: the many small steps would
+        # each wait for the GIL in the writer's.
+        from pipeline.core.columns import concat_columns
+        from pipeline.io.schema import table_schema
+        from pipeline.io.tables import build_table
+
+        return {name: build_table(concat_columns(parts), table_schema(name)) for name, parts in chunk.items()}
+
+    def _write(self, tables: dict[str, "pa.Table"]) -> None:
+        for name, table in tables.items():
+            self._writer.append(name, table)
+
+    def commit(self, *, tables: Mapping[str, "pa.Table"] | None = None) -> dict[str, int]:
+        """Write what is left, close the recording, then commit every table, ``tables``
+        (``design``, ``front``) among them, and the runs rows last; how many runs ended in
+        each status."""
+        from pipeline.io.tables import runs_table
+
+        try:
+            if self._pending is not None:
+                self._pending.result()
+                self._pending = None
+            self._pool.shutdown()
+            if self._chunk:
+                self._write(self._tables_of(self._chunk))
+                self._chunk = {}
+            if self._sweep is not None:
+                _finish_recording(self._sweep, store=self._store, group_id=self._group_id, rows=self._rows)
+            for name, table in (tables or {}).items():
+                self._writer.append(name, table)
+            self._writer.commit(runs=runs_table(self._rows, configs=self._configs))
+        except BaseException:
+            self.abort()
+            raise
+        self._done = True
+        self._resume_gc()
+        return self.statuses
+
+    def abort(self) -> None:
+        """Delete every file of the group (and its recording); nothing of it is kept."""
+        self._done = True
+        try:
+            self._pool.shutdown(wait=True)
+            self._writer.abort()
+            if self._sweep is not None:
+                self._sweep.abandon()
+                self._store.remove_file(f"recordings/{self._group_id}.rrd")
+        finally:
+            self._resume_gc()
+
+    def _resume_gc(self) -> None:
+        if self._gc_was_enabled:
             gc.enable()
-    return statuses
+            self._gc_was_enabled = False
 
 
 def _open_recording(rec_cfg: Mapping[str, Any] | None, *, store: "Store", group_id: str,
@@ -304,58 +411,4 @@ def _finish_recording(sweep: "SweepRecording", *, store: "Store", group_id: str,
             row["status_detail"] = with_note(row.get("status_detail") or "", f"recording failed: {exc}")
 
 
-def _write_chunks(points: Iterable[RunPoint], *, writer: "RunWriter", group_id: str, overrides: Sequence[str],
-                  recording_path: str | None, rows: list[dict], configs: list[dict], statuses: dict[str, int],
-                  sweep: "SweepRecording | None") -> None:
-    """Each run's runs row and configuration (appended to ``rows`` and ``configs``) and
-    tables (written by ``writer`` in chunks of :data:`CHUNK_POINTS` runs, from one
-    background thread)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from pipeline.core.columns import concat_columns
-    from pipeline.io.recording import point_from_result, point_label
-    from pipeline.io.schema import runs_schema, table_schema
-    from pipeline.io.tables import build_table
-
-    def tables_of(chunk: dict[str, list]) -> dict[str, "pa.Table"]:
-        # The runs' columns are joined, then converted once per chunk (a table per run
-        # cost a fifth of the run's time). In this thread: the many small steps would
-        # each wait for the GIL in the writer's.
-        return {name: build_table(concat_columns(parts), table_schema(name)) for name, parts in chunk.items()}
-
-    def write(tables: dict[str, "pa.Table"]) -> None:
-        for name, table in tables.items():
-            writer.append(name, table)
-
-    names = runs_schema().names
-    pending = None
-    chunk: dict[str, list] = {}
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="batch-writer") as pool:
-        for n, point in enumerate(points, start=1):
-            result = point.result
-            meta = run_metadata(result, created_utc=datetime.now(timezone.utc), overrides=overrides,
-                                job_num=point.index, batch_id=group_id, recording_path=recording_path)
-            # Runs rows are gathered as dicts and made one table at the end: one arrow
-            # conversion for the group instead of one per run.
-            row = result.runs_row(run_id=point.run_id, meta=meta)
-            rows.append({name: row.get(name) for name in names})
-            configs.append(result.study.config)
-            parts = result.to_columns(run_id=point.run_id) | result.stage_columns(run_id=point.run_id)
-            for name, part in parts.items():
-                chunk.setdefault(name, []).append(part)
-            statuses[str(result.status)] = statuses.get(str(result.status), 0) + 1
-            if sweep is not None:
-                sweep.add(point_from_result(result, run_id=point.run_id, values=dict(point.values),
-                                            label=point_label(point.values, index=point.index)))
-            if n % CHUNK_POINTS == 0:
-                if pending is not None:
-                    pending.result()  # at most one chunk in flight; re-raises its error
-                pending = pool.submit(write, tables_of(chunk))
-                chunk = {}
-        if pending is not None:
-            pending.result()
-        if chunk:
-            write(tables_of(chunk))
-
-
-__all__ = ["CHUNK_POINTS", "RunPoint", "WrittenRun", "run_metadata", "write_result", "write_results"]
+__all__ = ["CHUNK_POINTS", "GroupWriter", "RunPoint", "WrittenRun", "run_metadata", "write_result", "write_results"]

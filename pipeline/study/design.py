@@ -28,7 +28,7 @@ import enum
 import logging
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
@@ -287,7 +287,8 @@ class Candidate:
         Evaluation order (0-based).
     values : tuple of float
         The parameters' values [their keys' units].
-    result : StudyResult
+    result : StudyResult or None
+        None once handed to the evaluator's ``on_result`` (:class:`Evaluator`).
     objective : float
         [:data:`OBJECTIVE_UNITS`]; ``inf`` when undefined (an unstable loop).
     second : float or None
@@ -429,10 +430,17 @@ class Evaluator:
         Every candidate run's ``sweep_id``.
     execute : callable
         ``execute(cfg) -> StudyResult`` (build and execute one study).
+    on_result : callable, optional
+        ``on_result(candidate)``, called with each new candidate and its result as soon as
+        it is evaluated (the CLI writes its run then); the evaluator then keeps the
+        candidate without its result (``result`` None), so that a study of many
+        candidates holds only their figures. Without it, every candidate keeps its result.
     """
 
-    def __init__(self, *, plain: Mapping, spec: DesignSpec, sweep_id: str, execute: Callable[[dict], Any]):
+    def __init__(self, *, plain: Mapping, spec: DesignSpec, sweep_id: str, execute: Callable[[dict], Any],
+                 on_result: Callable[[Candidate], None] | None = None):
         self.plain, self.spec, self.sweep_id, self.execute = plain, spec, sweep_id, execute
+        self.on_result = on_result
         self.candidates: list[Candidate] = []
         self._seen: dict[tuple[float, ...], Candidate] = {}
 
@@ -460,6 +468,9 @@ class Evaluator:
             violation=violation_of(result, constraints=spec.constraints, rating=spec.rating),
             reference=reference,
         )
+        if self.on_result is not None:
+            self.on_result(candidate)
+            candidate = replace(candidate, result=None)
         self.candidates.append(candidate)
         self._seen.setdefault(key, candidate)
         return candidate
@@ -554,7 +565,8 @@ class DesignOutcome:
     pareto: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def run_design_study(*, plain: Mapping, sweep_id: str, execute: Callable[[dict], Any]) -> DesignOutcome:
+def run_design_study(*, plain: Mapping, sweep_id: str, execute: Callable[[dict], Any],
+                     on_result: Callable[[Candidate], None] | None = None) -> DesignOutcome:
     """Search (or map the front of) a design study.
 
     Parameters
@@ -564,9 +576,12 @@ def run_design_study(*, plain: Mapping, sweep_id: str, execute: Callable[[dict],
     sweep_id : str
     execute : callable
         ``execute(cfg) -> StudyResult``.
+    on_result : callable, optional
+        Each new candidate with its result, as it is evaluated (:class:`Evaluator`); the
+        outcome's candidates then hold no results.
     """
     spec = design_spec(plain)
-    evaluator = Evaluator(plain=plain, spec=spec, sweep_id=sweep_id, execute=execute)
+    evaluator = Evaluator(plain=plain, spec=spec, sweep_id=sweep_id, execute=execute, on_result=on_result)
     if spec.front:
         for values in _grid(spec):
             evaluator.evaluate(values)

@@ -49,6 +49,23 @@ def test_the_bounded_search_finds_the_grid_minimum_of_one_free_weight():
     assert best.result.settling_time_s <= 3.0
 
 
+def test_a_candidate_handed_over_as_evaluated_is_kept_without_its_result():
+    """With ``on_result`` (the CLI writes each run then), every new candidate is handed
+    over once, with its result, in evaluation order; the outcome keeps the same figures
+    without the results, so a study of many candidates holds only figures."""
+    handed = []
+    streamed = run_design_study(plain=_design_config(method="grid", grid_points=5, reference=[1.0]), sweep_id="g",
+                                execute=_execute, on_result=handed.append)
+    kept = run_design_study(plain=_design_config(method="grid", grid_points=5, reference=[1.0]), sweep_id="g",
+                            execute=_execute)
+    assert [c.index for c in handed] == list(range(6)) and all(c.result is not None for c in handed)
+    assert all(c.result is None for c in streamed.candidates)
+    for a, b, c in zip(handed, streamed.candidates, kept.candidates):
+        assert (a.values, a.objective, a.violation, a.reference) == (b.values, b.objective, b.violation, b.reference)
+        assert (b.values, b.objective, b.violation, b.reference) == (c.values, c.objective, c.violation, c.reference)
+    assert streamed.optimum.index == kept.optimum.index and streamed.candidates[-1].reference
+
+
 def test_the_worst_absorbed_share_is_the_closed_form_extreme_over_every_unit_energy_state():
     result = _execute(smd_config())
     worst = objective_value(result, DesignObjective.WORST_ABSORBED_SHARE)
