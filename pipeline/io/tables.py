@@ -27,6 +27,7 @@ import pyarrow.compute as pc
 from pipeline.core.columns import Categorical, Nullable
 from pipeline.core.primitives import Kind
 from pipeline.energy.allocation import EnergyAllocation, allocation_from_frame
+from pipeline.io.arrow import from_numpy, from_values
 from pipeline.io.schema import runs_schema, table_schema
 from pipeline.study.result import StudyResult, recorded_config
 
@@ -56,14 +57,14 @@ def finite_or_null(array: pa.Array | pa.ChunkedArray) -> pa.Array | pa.ChunkedAr
         finite = pc.is_finite(array)  # null where the value is null already
         if pc.all(finite).as_py() is not False:
             return array
-        return pc.if_else(finite, array, pa.scalar(None, kind))
+        return pc.if_else(finite, array, pa.nulls(1, kind)[0])
     if _is_list(kind) and pa.types.is_floating(kind.value_type):
         if pc.all(pc.is_finite(pc.list_flatten(array))).as_py() is not False:
             return array
         # Lists are the runs table's few short columns: rebuild them from Python values.
         rows = array.to_pylist()
         clean = [None if row is None else [v if v is None or np.isfinite(v) else None for v in row] for row in rows]
-        return pa.array(clean, type=kind)
+        return from_values(clean, kind)
     return array
 
 
@@ -78,11 +79,11 @@ def _finite_table(table: pa.Table) -> pa.Table:
 
 def _to_arrow(column, field: pa.Field) -> pa.Array:
     if isinstance(column, Categorical):
-        array = pa.DictionaryArray.from_arrays(column.codes.astype(np.int32, copy=False),
-                                               pa.array(list(column.levels), pa.string()))
+        array = pa.DictionaryArray.from_arrays(from_numpy(column.codes.astype(np.int32, copy=False), pa.int32()),
+                                               from_values(list(column.levels), pa.string()))
         return array if pa.types.is_dictionary(field.type) else array.dictionary_decode().cast(field.type)
     values = column.values if isinstance(column, Nullable) else np.asarray(column)
-    return finite_or_null(pa.array(values, type=field.type))
+    return finite_or_null(from_numpy(values, field.type))
 
 
 def build_table(columns: dict, schema: pa.Schema) -> pa.Table:
@@ -145,12 +146,12 @@ def config_array(values: Sequence[Any]) -> pa.Array | None:
             return None
         typ = _scalar_type(items)
         if typ is not None and all(item is not None for item in items):
-            return finite_or_null(pa.array([None if v is None else list(v) for v in values], pa.list_(typ)))
+            return finite_or_null(from_values([None if v is None else list(v) for v in values], pa.list_(typ)))
     else:
         typ = _scalar_type(present)
         if typ is not None:
-            return finite_or_null(pa.array(list(values), typ))
-    return pa.array([None if v is None else json.dumps(v, sort_keys=True) for v in values], pa.string())
+            return finite_or_null(from_values(list(values), typ))
+    return from_values([None if v is None else json.dumps(v, sort_keys=True) for v in values], pa.string())
 
 
 def runs_table(rows: list[Mapping[str, Any]], *, configs: Sequence[Mapping[str, Any]] | None = None) -> pa.Table:
@@ -158,11 +159,12 @@ def runs_table(rows: list[Mapping[str, Any]], *, configs: Sequence[Mapping[str, 
     then, with ``configs`` (one resolved configuration per row), a column per config key
     (:func:`config_columns`, sorted by name).
 
-    Built column by column: ``Table.from_pylist`` imports pandas (a fifth of a second
-    of a run's start-up) to look for pandas objects among the values.
+    Built column by column from the values (:func:`pipeline.io.arrow.from_values`):
+    ``Table.from_pylist`` and ``pa.array`` import pandas (a fifth of a second of a run's
+    start-up) to look for pandas objects among the values.
     """
     schema = runs_schema()
-    arrays = [finite_or_null(pa.array([row.get(f.name) for row in rows], type=f.type)) for f in schema]
+    arrays = [finite_or_null(from_values([row.get(f.name) for row in rows], f.type)) for f in schema]
     fields = list(schema)
     if configs is not None:
         flat = [config_columns(config) for config in configs]
@@ -174,29 +176,35 @@ def runs_table(rows: list[Mapping[str, Any]], *, configs: Sequence[Mapping[str, 
     return pa.Table.from_arrays(arrays, schema=pa.schema(fields))
 
 
+def _table(columns: dict[str, pa.Array]) -> pa.Table:
+    """A table of arrow arrays by name (``pa.table`` of a dict would look for pandas)."""
+    return pa.Table.from_arrays(list(columns.values()), names=list(columns))
+
+
 def ledger_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
     """The ledger table one primitive at a time (bounded memory for long runs)."""
     led = result.ledger
     idx = result.kept_samples
     storage = {p.name: j for j, p in enumerate(p for p in led.primitives if p.kind is Kind.STORAGE)}
-    zeros = np.zeros(idx.size, np.int32)
+    zeros = from_numpy(np.zeros(idx.size, np.int32), pa.int32())
 
     def label(value: str) -> pa.DictionaryArray:
-        return pa.DictionaryArray.from_arrays(zeros, pa.array([value]))
+        return pa.DictionaryArray.from_arrays(zeros, from_values([value], pa.string()))
 
+    sample, time_s = from_numpy(idx.astype(np.int64), pa.int64()), from_numpy(led.time_s[idx], pa.float64())
     for i, prim in enumerate(led.primitives):
-        stored = (led.stored_J[idx, storage[prim.name]] if prim.name in storage
+        stored = (from_numpy(led.stored_J[idx, storage[prim.name]], pa.float64()) if prim.name in storage
                   else pa.nulls(idx.size, pa.float64()))
-        yield _finite_table(pa.table({
+        yield _finite_table(_table({
             "run_id": label(run_id),
-            "sample": idx.astype(np.int64),
-            "time_s": led.time_s[idx],
+            "sample": sample,
+            "time_s": time_s,
             "primitive": label(prim.name),
             "kind": label(prim.kind.value),
             "domain": label(prim.domain),
-            "power_W": led.power_W[idx, i],
-            "energy_J": led.energy_J[idx, i],
-            "energy_simpson_J": led.energy_simpson_J[idx, i],
+            "power_W": from_numpy(led.power_W[idx, i], pa.float64()),
+            "energy_J": from_numpy(led.energy_J[idx, i], pa.float64()),
+            "energy_simpson_J": from_numpy(led.energy_simpson_J[idx, i], pa.float64()),
             "stored_J": stored,
         }))
 
@@ -208,14 +216,16 @@ def states_batches(result: StudyResult, *, run_id: str) -> Iterator[pa.Table]:
     s = result.trajectory.z[idx] @ result.study.loop.signal_map.T
     channels = {name: s[:, i] for i, name in enumerate((*model.state_names, *model.input_names))}
     channels.update({name: values[idx] for name, values in result.extra_states.items()})
-    zeros = np.zeros(idx.size, np.int32)
+    zeros = from_numpy(np.zeros(idx.size, np.int32), pa.int32())
+    sample = from_numpy(idx.astype(np.int64), pa.int64())
+    time_s = from_numpy(result.trajectory.time_s[idx], pa.float64())
     for name, values in channels.items():
-        yield _finite_table(pa.table({
-            "run_id": pa.DictionaryArray.from_arrays(zeros, pa.array([run_id])),
-            "sample": idx.astype(np.int64),
-            "time_s": result.trajectory.time_s[idx],
-            "channel": pa.DictionaryArray.from_arrays(zeros, pa.array([name])),
-            "value": values,
+        yield _finite_table(_table({
+            "run_id": pa.DictionaryArray.from_arrays(zeros, from_values([run_id], pa.string())),
+            "sample": sample,
+            "time_s": time_s,
+            "channel": pa.DictionaryArray.from_arrays(zeros, from_values([name], pa.string())),
+            "value": from_numpy(values, pa.float64()),
         }))
 
 
