@@ -22,13 +22,20 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
 from tests.benchmarks.timing import best_of
 
-ENV = {**os.environ, "OMP_NUM_THREADS": "1", "RERUN": "off"}
+# Bytecode as an installed package has it (pip compiles it at install): with
+# PYTHONDONTWRITEBYTECODE set, as some shells and images set it, every process compiled
+# the pipeline's modules again (0.3 to 0.5 s of a run) while the baseline's imports came
+# compiled from site-packages. The cache goes to a folder of its own, not the checkout;
+# each goal's first process fills it.
+ENV = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "OMP_NUM_THREADS": "1",
+       "RERUN": "off", "PYTHONPYCACHEPREFIX": os.path.join(tempfile.gettempdir(), "energyflow-bench-pycache")}
 CORES = os.cpu_count()
 
 
@@ -87,6 +94,7 @@ def test_sweep_against_batch(tmp_path):
         return _cli([*common, "batch.parameter=system.zeta", "batch.linspace=[0,1.5,31]", "batch.progress=false",
                      f"store.root={tmp_path / f'b{i}'}", f"hydra.run.dir={tmp_path / f'h{i}'}"], tmp_path)
 
+    batch()  # the bytecode cache filled (ENV)
     best = _alternating({"multirun": multirun, "batch": batch}, rounds=2)
     print(f"\n[goal 1, {CORES} cores] zeta_sweep multirun (31 runs, joblib) {best['multirun']:.2f} s, "
           f"the same 31 points as one batch {best['batch']:.2f} s (this machine's wall times): "
@@ -156,6 +164,7 @@ def test_default_run_against_imports(tmp_path):
         i = next(counter)
         return _cli([f"store.root={tmp_path / f's{i}'}", f"hydra.run.dir={tmp_path / f'h{i}'}"], tmp_path)
 
+    default_run()  # the bytecode cache filled (ENV)
     best = _alternating({"run": default_run,
                          "imports": lambda: _wall([sys.executable, "-c", imports], tmp_path)}, rounds=3)
     print(f"\n[goal 4, {CORES} cores] default run {best['run']:.2f} s, a process importing what it needs "
