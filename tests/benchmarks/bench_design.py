@@ -5,11 +5,12 @@ side by side in this process. Nothing here asserts a wall time.
 
 The study is ``experiment=design_smd_lqr`` (the dlqr weight R of the SMD, Q = I, zeta =
 0.15, Fig. 4.4's initial state: the least external energy whose 1 % settling time is at
-most 3 s) searched on a grid (``design.method=grid``, ``design.grid_points=N``) plus its
-reference design: every candidate a full run, written as a run of one sweep. The batch
-it is compared with sweeps the same key over the same range, the same number of points
-(``batch.parameter=controller.r``). Each cost per point is taken from an N-point and a
-2-point process (start-up and the first composition taken off).
+most 3 s) searched on a grid (``design.method=grid``, ``design.grid_points=N``) of R
+from 0.01 to 100, evenly spaced, plus its reference design: every candidate a full run,
+written as a run of one sweep. The batch it is compared with evaluates the same N values
+of R (``batch.parameter=controller.r``, ``batch.linspace=[0.01,100,N]``: the grid's
+points). Each cost per point is taken from an N-point and a 2-point process (start-up
+and the first composition taken off).
 """
 
 from __future__ import annotations
@@ -38,10 +39,11 @@ def test_design_study_of_many_candidates(tmp_path):
     def design(points: int) -> float:
         i = next(counter)
         return _cli(["experiment=design_smd_lqr", "design.method=grid", f"design.grid_points={points}",
+                     "design.parameters=[{key: controller.r, lower: 0.01, upper: 100.0}]",
                      f"store.root={tmp_path / f'd{i}'}", f"hydra.run.dir={tmp_path / f'h{i}'}"], tmp_path)
 
     def batch(points: int) -> float:
-        # The same study as a batch over the same range of R (log-spaced in the design).
+        # The same runs as a batch: the grid's values of R.
         i = next(counter)
         return _cli(["system=smd", "controller=dlqr", "ic=smd_fig4_4", "sim=smd", "system.zeta=0.15",
                      "recording=off", "batch.parameter=controller.r", f"batch.linspace=[0.01,100,{points}]",
