@@ -383,9 +383,11 @@ class _DataFile:
         self.path = f"{table}/{self.name}"
         self.stats = _Stats(schema)
         self._store = store
-        if not store.remote:
-            # The table's folder: its table is created when its first file is committed.
-            store.filesystem.create_dir(table, recursive=True)
+        if not store._exists(table):
+            # A table is created when its first file is written, not before (a store's
+            # first run creates the tables it writes), and not after: a file of a writer
+            # killed before its commit is in a table, where vacuum finds it.
+            store.create_table(table)
         self._stream = store.filesystem.open_output_stream(self.path)
         self._writer = pq.ParquetWriter(self._stream, schema, **_writer_options(schema))
 
@@ -818,8 +820,8 @@ class Store:
         add_columns = list(add_columns)
         for attempt in range(COMMIT_ATTEMPTS):
             try:
-                # A table is created when first written: a store's first run creates the
-                # tables it writes, not every table (some 10 ms each).
+                # A table is created when first written (its first data file): a store's
+                # first run creates the tables it writes, not every table (some 10 ms each).
                 dt = loaded if attempt == 0 and loaded is not None else self._created(table)
                 if dt is None:  # another process is creating it this moment
                     time.sleep(0.05)
@@ -866,6 +868,10 @@ class Store:
         (StoreError for an id not of the store's form, :func:`check_store_id`)."""
         check_store_id(run_id)
         self.check_version()
+        if not self._exists("runs"):
+            # The runs table first: a store any writer has started on is a results store
+            # (its maintenance commands take it), whatever happens to that writer.
+            self.create_table("runs")
         return RunWriter(store=self, run_id=run_id)
 
     # ----------------------------------------------------------------- reading
@@ -1660,7 +1666,7 @@ class RunWriter:
             actions = {name: data.close() for name, data in self._files.items()}
             # The tables' commits are independent and wait mostly on the file system and
             # on delta-rs, outside the GIL: side by side (the runs rows still come last),
-            # and so is the runs table's creation at a store's first write.
+            # and so is bringing the runs table up to date.
             with ThreadPoolExecutor(max_workers=len(actions) + 1, thread_name_prefix="commit") as pool:
                 pending = {name: pool.submit(self.store.commit, name, [action]) for name, action in actions.items()}
                 runs_table = pool.submit(self.store._created, "runs")

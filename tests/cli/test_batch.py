@@ -154,7 +154,8 @@ def test_batch_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="simulated failure"):
         batch.run_batch(plain, overrides=[])
     assert calls["n"] == 11
-    # Nothing committed (no table: each is created when its first file is committed), and
-    # no data file or temporary file left.
-    assert Store(store).existing_tables() == []
+    # Nothing committed, and no data file or temporary file left: only the tables' logs.
+    for table in Store(store).existing_tables():
+        assert Store(store).scan(table).num_rows == 0, table
+    assert load_runs(store).empty
     assert [p for p in store.rglob("*") if p.is_file() and "_delta_log" not in p.parts] == []
