@@ -279,7 +279,8 @@ class Candidate:
         Evaluation order (0-based).
     values : tuple of float
         The parameters' values [their keys' units].
-    result : StudyResult
+    result : StudyResult or None
+        None once handed to the evaluator's ``on_result`` (:class:`Evaluator`).
     objective : float
         [:data:`OBJECTIVE_UNITS`]; ``inf`` when undefined (an unstable loop).
     second : float or None
@@ -422,11 +423,17 @@ class Evaluator:
         Every candidate run's ``sweep_id``.
     execute : callable
         ``execute(study) -> StudyResult`` (build and execute one candidate's StudySpec).
+    on_result : callable, optional
+        ``on_result(candidate)``, called with each new candidate and its result as soon as
+        it is evaluated (the CLI writes its run then); the evaluator then keeps the
+        candidate without its result (``result`` None), so that a study of many
+        candidates holds only their figures. Without it, every candidate keeps its result.
     """
 
     def __init__(self, *, study: StudySpec, spec: DesignSpec, sweep_id: str,
-                 execute: Callable[[StudySpec], Any]):
+                 execute: Callable[[StudySpec], Any], on_result: Callable[[Candidate], None] | None = None):
         self.spec, self.sweep_id, self.execute = spec, sweep_id, execute
+        self.on_result = on_result
         if DesignObjective.BUFFERED_EXTERNAL_ENERGY in (spec.objective, spec.second_objective):
             study = with_setting(study, "supply.enabled", True)
         # What every candidate records beside its values: its sweep, and that it is a
@@ -458,6 +465,9 @@ class Evaluator:
             violation=violation_of(result, constraints=spec.constraints, rating=spec.rating),
             reference=reference,
         )
+        if self.on_result is not None:
+            self.on_result(candidate)
+            candidate = dataclasses.replace(candidate, result=None)
         self.candidates.append(candidate)
         self._seen.setdefault(key, candidate)
         return candidate
@@ -553,7 +563,8 @@ class DesignOutcome:
 
 
 def run_design_study(*, study: StudySpec, design: DesignSpec, sweep_id: str,
-                     execute: Callable[[StudySpec], Any]) -> DesignOutcome:
+                     execute: Callable[[StudySpec], Any],
+                     on_result: Callable[[Candidate], None] | None = None) -> DesignOutcome:
     """Search (or map the front of) a design study.
 
     Parameters
@@ -565,9 +576,12 @@ def run_design_study(*, study: StudySpec, design: DesignSpec, sweep_id: str,
     sweep_id : str
     execute : callable
         ``execute(study) -> StudyResult``, for each candidate's StudySpec.
+    on_result : callable, optional
+        Each new candidate with its result, as it is evaluated (:class:`Evaluator`); the
+        outcome's candidates then hold no results.
     """
     spec = design
-    evaluator = Evaluator(study=study, spec=spec, sweep_id=sweep_id, execute=execute)
+    evaluator = Evaluator(study=study, spec=spec, sweep_id=sweep_id, execute=execute, on_result=on_result)
     if spec.front:
         for values in _grid(spec):
             evaluator.evaluate(values)
