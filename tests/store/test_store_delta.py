@@ -77,7 +77,8 @@ def base(tmp_path_factory) -> Base:
     root = work / "store"
     logs = work / "logs"
     bpe, sweep, batch = run_all([
-        ("pipeline", [f"store.root={root}", "recording=off", f"hydra.run.dir={work}/h-bpe"]),
+        ("pipeline", [f"store.root={root}", "recording=off", "system.stages.root_locus=true",
+                      f"hydra.run.dir={work}/h-bpe"]),
         ("pipeline", ["-m", *SMD, "controller.r=0.1,1,10", f"store.root={root}", f"hydra.sweep.dir={work}/h-sweep"]),
         ("pipeline", [*SMD, "batch.parameter=system.zeta", "batch.values=[0.1,0.3,0.5]", f"store.root={root}",
                       f"hydra.run.dir={work}/h-batch"]),
