@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test test-fast lint docs bench figures dist clean-outputs venv constraints
+.PHONY: run test test-fast lint docs bench figures viewer-shots dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -77,6 +77,12 @@ bench: $(TEST_STAMP)
 # The thesis' figures from the runs in the store (make the runs first: see the README).
 figures: $(RUN_STAMP)
 	$(BIN)/python -m analysis.figures --store $(STORE) --out outputs/figures
+
+# Screenshots of a sweep's and a single run's recording in rerun's web viewer under
+# headless Chromium, in outputs/viewer-shots (docs/store.md, "Opening the recording"). Needs Chromium
+# (apt-get install chromium, or CHROMIUM=/path/to/chrome): without it, one line and exit 2.
+viewer-shots: $(RUN_STAMP)
+	$(BIN)/python tools/viewer_shots.py --out outputs/viewer-shots
 
 # The sdist and the wheel in dist/ (python -m build, in an isolated build environment as
 # the PyPA recommends), checked by twine; build and twine come from the dist extra.

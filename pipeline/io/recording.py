@@ -264,6 +264,138 @@ def decimate(n: int, *, max_samples: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max_samples).round().astype(int))
 
 
+# --------------------------------------------------------------------- colours and units
+#: A run's primitives in this order of distinct colours (matplotlib's tab10 without its
+#: grey, which is kept for totals and residuals); more primitives get evenly spaced hues.
+PRIMITIVE_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+                    (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207))
+
+#: Totals (the stored energy of all storages) and the balance residual: light greys, so
+#: that they read on rerun's dark background and match no primitive.
+TOTAL_COLOR = (220, 220, 220)
+RESIDUAL_COLOR = (150, 150, 150)
+
+#: A sweep's points coloured along this sequential map (matplotlib's plasma from 0.15 to
+#: 1, anchors evenly spaced; its darkest end would vanish on the viewer's dark background).
+SEQUENTIAL_ANCHORS = ((86, 1, 164), (128, 4, 168), (165, 31, 153), (196, 62, 127), (220, 93, 103),
+                      (239, 126, 80), (251, 162, 56), (253, 203, 38), (240, 249, 33))
+
+#: A time-series view shows its legend only up to this many series; past it the legend
+#: would cover the curves (and rerun cuts it), so it is hidden and the curves are named on
+#: hover and in the text panel.
+LEGEND_MAX_ENTRIES = 8
+
+#: Unit suffixes of column-safe names (README, Conventions, Units), longest first, with
+#: the unit a view's title shows.
+_UNIT_SUFFIXES = (("m_per_s2", "m/s²"), ("rad_per_s", "rad/s"), ("m_per_s", "m/s"), ("N_m", "N·m"),
+                  ("rad", "rad"), ("kg", "kg"), ("m", "m"), ("N", "N"), ("V", "V"), ("A", "A"), ("C", "C"),
+                  ("J", "J"), ("W", "W"), ("s", "s"))
+
+
+def unit_of(name: str) -> str:
+    """The SI unit a column-safe name carries as its suffix (``velocity_m_per_s`` ->
+    ``m/s``, ``force_N`` -> ``N``); ``"1"`` when it carries none."""
+    for suffix, unit in _UNIT_SUFFIXES:
+        if name.endswith(f"_{suffix}") or name == suffix:
+            return unit
+    return "1"
+
+
+def primitive_colors(names: Sequence[str]) -> dict[str, tuple[int, int, int]]:
+    """A distinct colour per name, in order (:data:`PRIMITIVE_COLORS`, then evenly
+    spaced hues for the names past it)."""
+    import colorsys
+
+    out = {}
+    extra = max(len(names) - len(PRIMITIVE_COLORS), 0)
+    for i, name in enumerate(names):
+        if i < len(PRIMITIVE_COLORS):
+            out[name] = PRIMITIVE_COLORS[i]
+        else:
+            hue = (i - len(PRIMITIVE_COLORS) + 0.5) / extra
+            out[name] = tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(hue, 0.6, 0.95))
+    return out
+
+
+def sequential_color(fraction: float) -> tuple[int, int, int]:
+    """The colour at ``fraction`` (0 to 1) along :data:`SEQUENTIAL_ANCHORS`."""
+    x = min(max(float(fraction), 0.0), 1.0) * (len(SEQUENTIAL_ANCHORS) - 1)
+    i = min(int(x), len(SEQUENTIAL_ANCHORS) - 2)
+    t = x - i
+    lo, hi = SEQUENTIAL_ANCHORS[i], SEQUENTIAL_ANCHORS[i + 1]
+    return tuple(int(round(a + t * (b - a))) for a, b in zip(lo, hi))
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def sweep_order_key(values: Mapping[str, Any], parameters: Sequence[str]) -> tuple:
+    """A sort key of a point's swept values: numbers by value (0.15 before 0.9), then
+    anything else by its text."""
+    key = []
+    for name in parameters:
+        number = _number(values.get(name))
+        key.append((0, number, "") if number is not None else (1, 0.0, json.dumps(values.get(name), default=str)))
+    return tuple(key)
+
+
+@dataclass(frozen=True)
+class SweepColoring:
+    """How a sweep's points are coloured: by the value of ``parameter`` (``log`` when
+    its positive values span more than two decades), or by their rank in the sweep's
+    numeric order when no swept key is a number (``parameter`` None)."""
+
+    parameter: str | None
+    low: float
+    high: float
+    log: bool
+
+    @classmethod
+    def of(cls, points: Sequence[Mapping[str, Any]], parameters: Sequence[str]) -> "SweepColoring":
+        for name in parameters:
+            numbers = [_number(p.get(name)) for p in points]
+            if numbers and all(n is not None for n in numbers) and len(set(numbers)) > 1:
+                low, high = min(numbers), max(numbers)
+                return cls(parameter=name, low=low, high=high, log=low > 0 and high / low > 100.0)
+        return cls(parameter=None, low=0.0, high=max(len(points) - 1, 1), log=False)
+
+    def fraction(self, values: Mapping[str, Any], *, rank: int) -> float:
+        value = float(rank) if self.parameter is None else _number(values.get(self.parameter))
+        if value is None or self.high == self.low:
+            return 0.5
+        if self.log:
+            return math.log(value / self.low) / math.log(self.high / self.low)
+        return (value - self.low) / (self.high - self.low)
+
+    def describe(self) -> str:
+        if self.parameter is None:
+            return "colour: the point's place in the sweep (dark first, bright last)"
+        scale = "log" if self.log else "linear"
+        return f"colour: {self.parameter} from {self.low:.4g} (dark) to {self.high:.4g} (bright), {scale} scale"
+
+
+def _hex(color: Sequence[int]) -> str:
+    return "#" + "".join(f"{c:02x}" for c in color)
+
+
+def panels(rrb) -> tuple:
+    """The viewer's side and time panels, collapsed (the views fill the window), and its
+    timeline ``time``: the viewer would otherwise open on ``log_time`` (the wall clock of
+    the writing), where every series is empty."""
+    return (rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline="time"))
+
+
+def legend(rrb, *, entries: int):
+    """The legend of a time-series view of ``entries`` series: shown in a corner up to
+    :data:`LEGEND_MAX_ENTRIES`, hidden past it (it would cover the curves)."""
+    return rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=entries <= LEGEND_MAX_ENTRIES)
+
+
 def run_summary(result) -> dict[str, Any]:
     """A run's headline figures as plain values (the recording's properties)."""
     led = result.ledger
@@ -368,6 +500,12 @@ def _record_run(stream, rr, *, result, run_id: str) -> None:
     kinds = {p.name: p.kind.value for p in led.primitives}
     power_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in powers.items()})
     energy_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in energies.items()})
+    # One colour per primitive, the same in its power, energy and stored-energy series;
+    # the states get their own (they are other quantities, on views of their own).
+    colors = primitive_colors([*(p.name for p in led.primitives),
+                               *(n for n in led.storage_names if n not in kinds)])
+    signal_names = (*model.state_names, *model.input_names)
+    signal_colors = primitive_colors(signal_names)
 
     def views(prefix: str, unit: str, groups: list[list[str]], values: Mapping[str, np.ndarray]):
         out = []
@@ -375,42 +513,56 @@ def _record_run(stream, rr, *, result, run_id: str) -> None:
             peak = max(float(np.max(np.abs(values[n]))) for n in group)
             title = f"{prefix} [{unit}], peaks to {peak:.2g}" if peak > 0 else f"{prefix} [{unit}], zero"
             out.append(rrb.TimeSeriesView(origin=f"/{prefix.lower()}", name=title,
-                                          contents=[f"+ /{prefix.lower()}/{kinds[n]}/{n}" for n in group]))
+                                          contents=[f"+ /{prefix.lower()}/{kinds[n]}/{n}" for n in group],
+                                          plot_legend=legend(rrb, entries=len(group))))
         return out
+
+    # States and inputs on one view per kind and unit: a position in metres, a velocity
+    # in m/s and a force in newtons on one axis would flatten all but the largest.
+    by_unit: dict[tuple[str, str], list[str]] = {}
+    for name in model.state_names:
+        by_unit.setdefault(("States", unit_of(name)), []).append(name)
+    for name in model.input_names:
+        by_unit.setdefault(("Inputs", unit_of(name)), []).append(name)
+    signal_views = [rrb.TimeSeriesView(origin="/states", name=f"{kind} [{unit}]",
+                                       contents=[f"+ /states/{n}" for n in names],
+                                       plot_legend=legend(rrb, entries=len(names)))
+                    for (kind, unit), names in by_unit.items()]
+    stored_view = rrb.TimeSeriesView(origin="/stored", name="Stored energy [J]",
+                                     plot_legend=legend(rrb, entries=len(led.storage_names) + 1))
 
     stream.send_blueprint(rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Horizontal(rrb.Vertical(*views("Power", "W", power_groups, powers)),
                                rrb.Vertical(*views("Energy", "J", energy_groups, energies))),
-                rrb.Horizontal(rrb.TimeSeriesView(origin="/states", name="States (SI)"),
-                               rrb.TimeSeriesView(origin="/stored", name="Stored energy [J]")),
+                rrb.Horizontal(*signal_views, stored_view),
                 row_shares=[2, 1],
             ),
             rrb.TextDocumentView(origin="/run", name="Run"),
             column_shares=[3, 1],
         ),
-        collapse_panels=True,
+        *panels(rrb),
     ))
     stream.send_property("run", _properties(rr, {"run_id": run_id, **run_summary(result)}))
     stream.log("/run", rr.TextDocument(run_text(result, run_id=run_id), media_type=rr.MediaType.MARKDOWN),
                static=True)
     index = [rr.TimeColumn("time", duration=led.time_s)]
 
-    def send(entity: str, label: str, values: np.ndarray) -> None:
-        stream.log(entity, rr.SeriesLines(names=label), static=True)
+    def send(entity: str, label: str, values: np.ndarray, color: Sequence[int]) -> None:
+        stream.log(entity, rr.SeriesLines(names=label, colors=[color]), static=True)
         stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
 
     signals = result.trajectory.z @ result.study.loop.signal_map.T
-    for i, name in enumerate((*model.state_names, *model.input_names)):
-        send(f"/states/{name}", name, signals[:, i])
+    for i, name in enumerate(signal_names):
+        send(f"/states/{name}", name, signals[:, i], signal_colors[name])
     for prim in led.primitives:
-        send(f"/power/{prim.kind.value}/{prim.name}", f"{prim.name} [W]", powers[prim.name])
-        send(f"/energy/{prim.kind.value}/{prim.name}", f"{prim.name} [J]", energies[prim.name])
+        send(f"/power/{prim.kind.value}/{prim.name}", f"{prim.name} [W]", powers[prim.name], colors[prim.name])
+        send(f"/energy/{prim.kind.value}/{prim.name}", f"{prim.name} [J]", energies[prim.name], colors[prim.name])
     for j, name in enumerate(led.storage_names):
-        send(f"/stored/{name}", f"{name} [J]", quiet(led.stored_J[:, j], scale=w0))
-    send("/stored/total", "total stored [J]", quiet(led.stored_J.sum(axis=1), scale=w0))
-    send("/energy/residual", "balance residual [J]", led.residual_J)
+        send(f"/stored/{name}", f"{name} [J]", quiet(led.stored_J[:, j], scale=w0), colors[name])
+    send("/stored/total", "total stored [J]", quiet(led.stored_J.sum(axis=1), scale=w0), TOTAL_COLOR)
+    send("/energy/residual", "balance residual [J]", led.residual_J, RESIDUAL_COLOR)
     _record_spectrum(stream, rr, result=result)
 
 
@@ -425,14 +577,17 @@ def _record_spectrum(stream, rr, *, result) -> None:
     rows = disturbance.rows
     index = [rr.TimeColumn("frequency_Hz", duration=np.array([r.frequency_Hz for r in rows]))]
 
-    def send(entity: str, label: str, values: np.ndarray) -> None:
-        stream.log(entity, rr.SeriesLines(names=label), static=True)
+    def send(entity: str, label: str, values: np.ndarray, color: Sequence[int]) -> None:
+        stream.log(entity, rr.SeriesLines(names=label, colors=[color]), static=True)
         stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
 
     power = np.array([r.power_W for r in rows])  # (frequencies, primitives)
-    for i, prim in enumerate(result.study.model.primitives):
-        send(f"/mean_power/{prim.kind.value}/{prim.name}", f"{prim.name} mean power [W]", power[:, i])
-    send("/mean_power/injected", "injected mean power [W]", np.array([r.injected_W for r in rows]))
+    primitives = result.study.model.primitives
+    colors = primitive_colors([p.name for p in primitives])
+    for i, prim in enumerate(primitives):
+        send(f"/mean_power/{prim.kind.value}/{prim.name}", f"{prim.name} mean power [W]", power[:, i],
+             colors[prim.name])
+    send("/mean_power/injected", "injected mean power [W]", np.array([r.injected_W for r in rows]), TOTAL_COLOR)
 
 
 # --------------------------------------------------------------------- a sweep
@@ -487,6 +642,15 @@ class SweepRecording:
     """A sweep's recording, written point by point (bounded memory: each point's series
     are decimated and sent as it arrives).
 
+    The overlay views colour each point by its swept value along a sequential map
+    (:class:`SweepColoring`; the colours are set when the sweep is finished, once every
+    value is known) and list the points in the order they were added, each entity named
+    ``<index>_<label>`` (``0003_system.zeta_0.15``) so that the viewer's text order is that order (add the points in
+    the sweep's numeric order: :func:`sweep_order_key`). Their legends are hidden (a
+    legend of tens of points covers the curves and is cut): hovering a curve names its
+    point, and the ``Sweep`` panel lists every point with its colour. The "One point"
+    view shows the first point's energies until another is picked.
+
     Parameters
     ----------
     path : Path
@@ -504,28 +668,56 @@ class SweepRecording:
                  application_id: str = "energyflow", live: str | None = None):
         self._out = _Stream(path=path, application_id=application_id, recording_id=sweep_id, live=live)
         self.path = path
+        self.sweep_id = sweep_id
+        self.parameters = list(parameters)
         self.max_samples = max_samples
         self.points = 0
-        rr, rrb = self._out.rr, self._out.rr.blueprint
-        stream = self._out.stream
-        stream.send_blueprint(rrb.Blueprint(
+        self._blueprint_sent = False
+        #: (entity name, label, swept values, status) of each point, in the order added.
+        self._added: list[tuple[str, str, dict[str, Any], str]] = []
+        rr = self._out.rr
+        self._out.stream.send_property("sweep", _properties(rr, {"sweep_id": sweep_id,
+                                                                 "parameters": self.parameters}))
+        self._log_about(coloring=None)
+
+    def _send_blueprint(self, *, first: str | None) -> None:
+        # Sent once (a second blueprint in the file would leave the viewer's choice to
+        # the order it reads them): at the first point, or at the end of an empty sweep.
+        self._blueprint_sent = True
+        rrb = self._out.rr.blueprint
+        key = ", coloured by the swept value (key: Sweep panel)"
+        if first is None:
+            one = rrb.TimeSeriesView(origin="/points", name="One point (none yet)", contents=[])
+        else:
+            one = rrb.TimeSeriesView(origin=f"/points/{first}", name=f"One point: {first}, energies [J] "
+                                     "(pick another in the tree)", contents=[f"+ /points/{first}/energy/**"],
+                                     plot_legend=legend(rrb, entries=LEGEND_MAX_ENTRIES))
+        self._out.stream.send_blueprint(rrb.Blueprint(
             rrb.Vertical(
-                rrb.Grid(*(rrb.TimeSeriesView(origin=f"/sweep/{entity}", name=f"{title}, every point")
+                rrb.Grid(*(rrb.TimeSeriesView(origin=f"/sweep/{entity}", name=f"{title}, every point{key}",
+                                              plot_legend=rrb.PlotLegend(visible=False))
                            for entity, title in OVERLAYS)),
-                rrb.Horizontal(rrb.TimeSeriesView(origin="/points", name="One point (pick it in the tree)",
-                                                  contents=[]),
-                               rrb.TextDocumentView(origin="/sweep/about", name="Sweep")),
+                rrb.Horizontal(one, rrb.TextDocumentView(origin="/sweep/about", name="Sweep")),
                 row_shares=[3, 1],
             ),
-            collapse_panels=True,
+            *panels(rrb),
         ))
-        stream.send_property("sweep", _properties(rr, {"sweep_id": sweep_id, "parameters": list(parameters)}))
-        stream.log("/sweep/about", rr.TextDocument(
-            f"# Sweep {sweep_id}\n\nSwept: {', '.join(parameters) or '-'}.\n\nThe overlay views hold every "
-            f"point, named by its swept values; each point's own powers and energies are under "
-            f"`/points/<label>`, with its status and headline figures as the subtree's properties. Series are "
-            f"decimated to at most {max_samples} instants per point; the store keeps the exact ledger.",
-            media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _log_about(self, *, coloring: "SweepColoring | None") -> None:
+        rr = self._out.rr
+        lines = [f"# Sweep {self.sweep_id}", "", f"Swept: {', '.join(self.parameters) or '-'}.", "",
+                 "The overlay views hold every point, named by its swept values (hover a curve to see which); "
+                 "each point's own powers and energies are under `/points/<index>_<label>`, with its status and "
+                 "headline figures as the subtree's properties. Series are decimated to at most "
+                 f"{self.max_samples} instants per point; the store keeps the exact ledger."]
+        if coloring is not None:
+            lines += ["", f"Points in order, {coloring.describe()}:", "", "| # | point | colour | status |",
+                      "|---:|---|---|---|"]
+            for rank, (_, label, values, status) in enumerate(self._added):
+                color = sequential_color(coloring.fraction(values, rank=rank))
+                lines.append(f"| {rank} | {label} | {_hex(color)} | {status} |")
+        self._out.stream.log("/sweep/about", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN),
+                             static=True)
 
     def add(self, point: SweepPoint) -> None:
         """Send one point (decimated)."""
@@ -543,7 +735,13 @@ class SweepRecording:
             stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=quiet(values[keep],
                                                                                                scale=scale)))
 
-        base = f"/points/{entity_name(point.label)}"
+        # The index first, zero-padded: the viewer sorts entities as text, and the
+        # points are to be listed in the order they were added (0.15 before 0.9; past
+        # 10,000 points the text order of the indices breaks, not the colours).
+        name = f"{self.points:04d}_{entity_name(point.label)}"
+        if not self._blueprint_sent:
+            self._send_blueprint(first=name)
+        base = f"/points/{name}"
         stream.log(base, _properties(rr, {"label": point.label, **point.values, **point.summary}), static=True)
         sources = [n for n, k in point.kinds.items() if k == "source"]
         dissipators = [n for n, k in point.kinds.items() if k == "dissipator"]
@@ -556,14 +754,28 @@ class SweepRecording:
         }
         for entity, _ in OVERLAYS:
             scale = scale_p if entity.endswith("_W") else w0
-            send(f"/sweep/{entity}/{entity_name(point.label)}", point.label, overlay[entity], scale)
-        for name, values in point.power_W.items():
-            send(f"{base}/power/{point.kinds[name]}/{name}", None, values, scale_p)
-        for name, values in point.energy_J.items():
-            send(f"{base}/energy/{point.kinds[name]}/{name}", None, values, w0)
+            send(f"/sweep/{entity}/{name}", point.label, overlay[entity], scale)
+        for prim, values in point.power_W.items():
+            send(f"{base}/power/{point.kinds[prim]}/{prim}", None, values, scale_p)
+        for prim, values in point.energy_J.items():
+            send(f"{base}/energy/{point.kinds[prim]}/{prim}", None, values, w0)
+        self._added.append((name, point.label, dict(point.values), str(point.summary.get("status", ""))))
         self.points += 1
 
+    def _color_points(self) -> None:
+        """Each overlay series' colour by its point's swept value (every value known now)."""
+        rr, stream = self._out.rr, self._out.stream
+        coloring = SweepColoring.of([values for _, _, values, _ in self._added], self.parameters)
+        for rank, (name, label, values, _) in enumerate(self._added):
+            color = sequential_color(coloring.fraction(values, rank=rank))
+            for entity, _ in OVERLAYS:
+                stream.log(f"/sweep/{entity}/{name}", rr.SeriesLines(names=label, colors=[color]), static=True)
+        if not self._blueprint_sent:
+            self._send_blueprint(first=None)
+        self._log_about(coloring=coloring if self._added else None)
+
     def finish(self) -> Path:
+        self._color_points()
         return self._out.finish()
 
     def abandon(self) -> None:
@@ -613,6 +825,8 @@ def write_sweep_recording_from_store(*, store, sweep_id: str, path: Path, max_sa
     runs = store.scan("runs", filter=pc.field("sweep_id") == sweep_id).to_pylist()
     runs.sort(key=lambda r: (r.get("job_num") if r.get("job_num") is not None else -1, r["run_id"]))
     parameters = sweep_parameters(runs)
+    # In the sweep's numeric order (the viewer lists the points as they are added).
+    runs.sort(key=lambda r: sweep_order_key(r, parameters))
     recording = SweepRecording(path=path, sweep_id=sweep_id, parameters=parameters, max_samples=max_samples,
                                application_id=application_id, live=live)
     try:

@@ -108,9 +108,10 @@ def test_a_multirun_has_one_recording_with_every_point_and_job_lines_whole(tmp_p
     (path,) = paths
     assert Path(path).is_file() and f"recording: {path}" in proc.stdout
     text = _entities(Path(path))
-    for zeta in ("0.1", "0.4", "0.7", "1"):
-        assert f"/points/system.zeta_{zeta}/power/source/force" in text, zeta
-        assert f"/sweep/source_energy_J/system.zeta_{zeta}" in text, zeta
+    # In numeric order, the index first (pipeline.io.recording.SweepRecording).
+    for index, zeta in enumerate(("0.1", "0.4", "0.7", "1")):
+        assert f"/points/{index:04d}_system.zeta_{zeta}/power/source/force" in text, zeta
+        assert f"/sweep/source_energy_J/{index:04d}_system.zeta_{zeta}" in text, zeta
 
 
 def test_a_batch_records_every_point_in_its_recording(tmp_path):
@@ -122,7 +123,7 @@ def test_a_batch_records_every_point_in_its_recording(tmp_path):
     assert len(runs) == 2 and runs["recording_path"].nunique() == 1
     path = Path(runs["recording_path"].iloc[0])
     text = _entities(path)
-    for label in ("system.zeta_0.2", "system.zeta_0.6"):
+    for label in ("0000_system.zeta_0.2", "0001_system.zeta_0.6"):
         assert f"/points/{label}/energy/source/force" in text
 
 
