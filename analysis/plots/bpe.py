@@ -13,6 +13,35 @@ from matplotlib.lines import Line2D
 from analysis.plots.style import color_for, finish_figure, label_for, style_context, symlog_x_ticks, thin_tick_labels
 
 
+def locus_branches(poles: np.ndarray) -> np.ndarray:
+    """A root locus' poles reordered into continuous branches.
+
+    Parameters
+    ----------
+    poles : ndarray of complex, shape (G, n)
+        Poles at each of G gains, in any order within a row [1/s].
+
+    Returns
+    -------
+    ndarray of complex, shape (G, n)
+        The same poles, column ``j`` of each row the pole nearest to column ``j`` of the
+        row before (an assignment of least total distance), so that a column follows
+        one pole as the gain grows.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    out = np.array(poles, dtype=complex, copy=True)
+    for g in range(1, out.shape[0]):
+        cost = np.abs(out[g - 1][:, None] - out[g][None, :])
+        _, columns = linear_sum_assignment(cost)
+        out[g] = out[g][columns]
+    return out
+
+
+#: Most branches :func:`plot_root_locus` zooms on, one panel each.
+LOCUS_ZOOMS = 4
+
+
 def plot_root_locus(
     *,
     ratios: np.ndarray,
@@ -22,7 +51,7 @@ def plot_root_locus(
     limits: tuple[float, float, float, float] = (-50.0, 10.0, -5000.0, 5000.0),
     open_loop: np.ndarray | None = None,
     unstable_at: float | None = None,
-    zoom_imag: float = 800.0,
+    zooms: int = LOCUS_ZOOMS,
 ) -> Figure:
     """Closed-loop poles for a range of loop gains (Fig. 4.7/4.8).
 
@@ -41,45 +70,108 @@ def plot_root_locus(
         Open-loop poles, marked with crosses [1/s].
     unstable_at : float, optional
         Gain at which the loop turns unstable, named in the colour bar's label.
-    zoom_imag : float
-        Upper imaginary limit of the zoomed panel (upper half plane) [rad/s].
+    zooms : int
+        Most branches given a panel of their own.
 
     Returns
     -------
     matplotlib.figure.Figure
-        Left: the axes of BEAM2.M; right: the upper half plane up to ``zoom_imag``.
+        Left: the axes of BEAM2.M. Right: one panel per moving branch of the upper half
+        plane inside those axes (the slowest first, at most ``zooms``), each fitted to
+        the branch (its path joined in order of ``|N|``, where it starts and ends
+        marked): over BEAM2.M's axes a branch moves a few pixels, under the open-loop
+        marks.
     """
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+
+    branches = locus_branches(poles)
+    g = np.abs(ratios)
+    norm = Normalize(vmin=float(g.min()), vmax=float(g.max()))
+    re0, re1, im0, im1 = limits
+    inside_all = ((branches.real >= re0) & (branches.real <= re1) & (branches.imag >= im0)
+                  & (branches.imag <= im1))
+    # The branches worth a panel: in the upper half plane (their conjugates mirror them),
+    # inside BEAM2.M's axes, and moving (more than 1e-9 of their size).
+    moving = []
+    for j in range(branches.shape[1]):
+        path = branches[:, j]
+        size = float(np.max(np.abs(path)))
+        travel = float(np.max(np.abs(path - path[0])))
+        if np.all(inside_all[:, j]) and float(np.mean(path.imag)) >= 0 and travel > 1e-9 * max(size, 1e-300):
+            moving.append(j)
+    moving.sort(key=lambda j: abs(branches[0, j]))
+    shown = moving[:zooms]
     with style_context():
-        fig = Figure(figsize=(13, 6.5), layout="constrained")
-        ax_all, ax_zoom = fig.subplots(1, 2, width_ratios=(1, 1.25))
-        g = np.repeat(np.abs(ratios)[:, None], poles.shape[1], axis=1)
-        # BEAM2.M's view, then the two lowest modes, which are the ones that move.
-        views = ((ax_all, limits, "BEAM2.M's axes"),
-                 (ax_zoom, (limits[0], limits[1], -0.03 * zoom_imag, zoom_imag),
-                  f"zoom on the upper half plane, up to {zoom_imag:g} rad/s"))
-        for ax, (re0, re1, im0, im1), label in views:
-            inside = (poles.real >= re0) & (poles.real <= re1) & (poles.imag >= im0) & (poles.imag <= im1)
-            sc = ax.scatter(poles.real[inside], poles.imag[inside], c=g[inside], s=7, cmap="viridis",
-                            vmin=float(np.abs(ratios).min()), vmax=float(np.abs(ratios).max()))
+        fig = Figure(figsize=(14, 7.2), layout="constrained")
+        columns = max(1, math.ceil(len(shown) / 2))
+        grid = fig.add_gridspec(2, 1 + columns, width_ratios=(1.25, *([1.0] * columns)))
+        ax_all = fig.add_subplot(grid[:, 0])
+        g_all = np.repeat(g[:, None], branches.shape[1], axis=1)
+        sc = ax_all.scatter(branches.real[inside_all], branches.imag[inside_all], c=g_all[inside_all], s=7,
+                            cmap="viridis", norm=norm, zorder=3)
+        if open_loop is not None:
+            ax_all.plot(open_loop.real, open_loop.imag, ls="none", marker="x", ms=8, mew=1.6, color="#d62728",
+                        label="open-loop poles (BEAM2O.M)", zorder=2)
+        ax_all.axvline(0.0, color="black", lw=0.8)
+        ax_all.axhline(0.0, color="black", lw=0.8)
+        ax_all.set_xlim(re0, re1)
+        ax_all.set_ylim(im0, im1)
+        ax_all.set_xlabel("real part [1/s]")
+        ax_all.set_ylabel("imaginary part [rad/s]")
+        ax_all.set_title("BEAM2.M's axes (the branches barely move at this scale)", loc="left", fontsize=10)
+        for k, j in enumerate(shown):
+            ax = fig.add_subplot(grid[k % 2, 1 + k // 2])
+            ax.set_gid("locus_zoom")
+            path = branches[:, j]
+            points = np.column_stack([path.real, path.imag])
+            segments = np.stack([points[:-1], points[1:]], axis=1)
+            line = LineCollection(segments, cmap="viridis", norm=norm, lw=2.0, zorder=2)
+            line.set_array(0.5 * (g[:-1] + g[1:]))
+            ax.add_collection(line)
+            ax.scatter(path.real, path.imag, c=g, cmap="viridis", norm=norm, s=10, zorder=3, gid="branch")
+            ax.plot([path.real[0]], [path.imag[0]], ls="none", marker="o", ms=8, mfc="none", mec="black",
+                    mew=1.2, zorder=4, label=f"|N| = {g[0]:g}")
+            ax.plot([path.real[-1]], [path.imag[-1]], ls="none", marker="s", ms=7, mfc="none", mec="black",
+                    mew=1.2, zorder=4, label=f"|N| = {g[-1]:g}")
+            _fit_to(ax, path)
             if open_loop is not None:
-                ax.plot(open_loop.real, open_loop.imag, ls="none", marker="x", ms=9, mew=2, color="#d62728",
-                        label="open-loop poles (BEAM2O.M)")
-            ax.axvline(0.0, color="black", lw=0.8)
-            ax.axhline(0.0, color="black", lw=0.8)
-            ax.set_xlim(re0, re1)
-            ax.set_ylim(im0, im1)
-            ax.set_xlabel("real part [1/s]")
-            ax.set_ylabel("imaginary part [rad/s]")
-            ax.set_title(label, loc="left")
+                x0, x1 = ax.get_xlim()
+                y0, y1 = ax.get_ylim()
+                near = open_loop[(open_loop.real >= x0) & (open_loop.real <= x1) & (open_loop.imag >= y0)
+                                 & (open_loop.imag <= y1)]
+                ax.plot(near.real, near.imag, ls="none", marker="x", ms=7, mew=1.2, color="#d62728", zorder=1,
+                        label="open-loop pole" if near.size else None)
+            if path.imag.max() > 0 > x0 and x1 > 0:
+                ax.axvline(0.0, color="black", lw=0.8)
+            ax.set_title(f"branch from {path[0].real:.3g} {'+' if path[0].imag >= 0 else '-'} "
+                         f"{abs(path[0].imag):.4g}j", loc="left", fontsize=9.5)
+            ax.tick_params(labelsize=8)
+            ax.set_xlabel("real part [1/s]", fontsize=8.5)
+            ax.set_ylabel("imaginary part [rad/s]", fontsize=8.5)
+            ax.legend(loc="best", fontsize=7.5, framealpha=0.85)
         if open_loop is not None:
             ax_all.legend(loc="lower left")
-        bar = fig.colorbar(sc, ax=ax_zoom)
+        bar = fig.colorbar(sc, ax=fig.axes, shrink=0.8)
         label = "|N|, transformer turns ratio [-]"
         if unstable_at is not None and math.isfinite(unstable_at):
             label += f"\n(unstable beyond N = {unstable_at:.4g})"
         bar.set_label(label)
         finish_figure(fig, title=title, caption=caption)
     return fig
+
+
+def _fit_to(ax, path: np.ndarray, *, margin: float = 0.15) -> None:
+    """Limits of ``ax`` around a branch (a margin each side; a branch along one axis gets
+    a span on the other of half its length, so that it is not drawn on an edge)."""
+    x0, x1 = float(path.real.min()), float(path.real.max())
+    y0, y1 = float(path.imag.min()), float(path.imag.max())
+    dx, dy = x1 - x0, y1 - y0
+    span = max(dx, dy, 1e-12 * max(float(np.max(np.abs(path))), 1.0))
+    dx, dy = max(dx, 0.5 * span), max(dy, 0.5 * span)
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    ax.set_xlim(cx - (0.5 + margin) * dx, cx + (0.5 + margin) * dx)
+    ax.set_ylim(cy - (0.5 + margin) * dy, cy + (0.5 + margin) * dy)
 
 
 def plot_mode_shapes(

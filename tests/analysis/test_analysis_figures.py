@@ -82,6 +82,57 @@ def test_fig4_6_zoom_is_the_exact_power_between_samples(analysis_store):
     assert "exact power at" in _caption(fig) and "Nyquist" in _caption(fig)
 
 
+def test_fig4_7_zooms_on_each_moving_branch_so_that_it_is_seen(analysis_store):
+    """Over BEAM2.M's axes the branches over N > 0 move a few pixels, under the open-loop
+    marks: each zoom panel fits one branch, which then spans most of it."""
+    from analysis.figures import draw_fig4_7
+    from analysis.loaders import load_root_locus
+    from analysis.plots.bpe import locus_branches
+    from analysis.plots.style import renderer
+    from analysis.studies import locus_arrays
+
+    root, ids = analysis_store
+    fig = draw_fig4_7(root=root)
+    zooms = [ax for ax in fig.axes if ax.get_gid() == "locus_zoom"]
+    assert 1 <= len(zooms) <= 4
+    drawn = renderer(fig)
+    for ax in zooms:
+        (branch,) = [c for c in ax.collections if c.get_gid() == "branch"]
+        points = branch.get_offsets()
+        frame = ax.get_window_extent(drawn)
+        pixels = ax.transData.transform(points)
+        width, height = np.ptp(pixels[:, 0]), np.ptp(pixels[:, 1])
+        # The branch fills most of its panel along its longer direction, and is far
+        # longer than the open-loop marker (7 points) that hid it.
+        assert max(width / frame.width, height / frame.height) > 0.6
+        assert max(width, height) > 10 * 7 * fig.dpi / 72
+        assert frame.contains(*pixels.min(axis=0)) and frame.contains(*pixels.max(axis=0))
+    # The panels draw the stored locus itself (read as now, branch by branch).
+    run_ids = [r for r in ids.values() if r]
+    locus = load_root_locus(root)
+    locus = locus[locus["run_id"].astype(str).isin(run_ids)]
+    for run_id, rows in locus.groupby(locus["run_id"].astype(str)):
+        ratios, poles = locus_arrays(rows, sign=1.0)
+        paths = locus_branches(poles)
+        drawn_paths = [c.get_offsets() for ax in zooms for c in ax.collections if c.get_gid() == "branch"]
+        if all(any(np.allclose(d, np.column_stack([paths[:, j].real, paths[:, j].imag])) for j in
+                   range(paths.shape[1])) for d in drawn_paths):
+            break
+    else:
+        raise AssertionError("a zoom panel draws no branch of the stored locus")
+
+
+def test_locus_branches_follow_each_pole():
+    from analysis.plots.bpe import locus_branches
+
+    gains = np.linspace(0.0, 1.0, 11)
+    a = -1.0 + 1j * (10 + gains)
+    b = -3.0 - 2.0 * gains
+    shuffled = np.where((np.arange(11) % 2 == 0)[:, None], np.column_stack([a, b]), np.column_stack([b, a]))
+    branches = locus_branches(shuffled)
+    assert np.allclose(branches[:, 0], a) and np.allclose(branches[:, 1], b)
+
+
 def test_figs_4_10_to_4_14_read_one_run_of_their_one_study(tmp_path):
     root = tmp_path / "store"
     fig4_10 = bpe_run(root, experiment="fig4_10", samples=401)
