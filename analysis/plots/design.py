@@ -26,9 +26,12 @@ def plot_front(*, front: pd.DataFrame, title: str, x_label: str, y_label: str, p
     Returns
     -------
     matplotlib.figure.Figure
-        Every candidate coloured by its parameter, the Pareto front joined, the
-        reference design marked.
+        Every candidate coloured by its parameter (on a logarithmic colour scale when
+        its values are positive and span a decade or more, as a log-spaced grid of
+        weights does), the Pareto front joined, the reference design marked.
     """
+    from matplotlib.colors import LogNorm
+
     data = front[np.isfinite(front["x_value"].astype(float)) & np.isfinite(front["y_value"].astype(float))]
     x = data["x_value"].to_numpy(dtype=float)
     y = data["y_value"].to_numpy(dtype=float)
@@ -39,7 +42,11 @@ def plot_front(*, front: pd.DataFrame, title: str, x_label: str, y_label: str, p
         fig = Figure(figsize=(8.0, 6.0), layout="constrained")
         ax = fig.subplots()
         cand = ~data["reference"].to_numpy(dtype=bool)
-        scatter = ax.scatter(x[cand] * fx, y[cand] * fy, c=param[cand], cmap="viridis", s=28, zorder=2,
+        shown = param[cand & np.isfinite(param)]
+        norm = None
+        if shown.size and shown.min() > 0 and shown.max() >= 10 * shown.min():
+            norm = LogNorm(vmin=float(shown.min()), vmax=float(shown.max()))
+        scatter = ax.scatter(x[cand] * fx, y[cand] * fy, c=param[cand], cmap="viridis", norm=norm, s=28, zorder=2,
                              label="candidates")
         fig.colorbar(scatter, ax=ax, label=parameter_label)
         pareto = data["pareto"].to_numpy(dtype=bool)

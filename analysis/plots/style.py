@@ -192,8 +192,32 @@ def symlog_x_ticks(ax, values: np.ndarray) -> None:
     ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
 
 
-def thin_tick_labels(fig: Figure, axes: Iterable, *, pad_px: float = 12.0, formatter=None) -> None:
-    """Drop x ticks whose labels would overlap a kept neighbour.
+def align_zeros(ax, twin) -> None:
+    """Set the y limits of ``ax`` and its twin so that their zeros are level.
+
+    Each axis keeps its own range of data; the one whose zero sits lower in its frame
+    sets where both zeros go, and the other gains room below (or above) its zero.
+    """
+    def zero_fraction(lo: float, hi: float) -> float:
+        return min(max(-lo / (hi - lo), 0.0), 1.0) if hi > lo else 0.5
+
+    limits = [a.get_ylim() for a in (ax, twin)]
+    # Every range is widened to hold 0 first (a twin of energies that are all positive).
+    limits = [(min(lo, 0.0), max(hi, 0.0)) for lo, hi in limits]
+    f = max(zero_fraction(lo, hi) for lo, hi in limits)
+    for a, (lo, hi) in zip((ax, twin), limits):
+        if hi <= lo:
+            continue
+        if f >= 1.0:
+            a.set_ylim(lo, 0.0)
+        elif hi > 0:
+            a.set_ylim(-f / (1.0 - f) * hi, hi)
+        else:
+            a.set_ylim(lo, -lo * (1.0 - f) / f if f > 0 else hi)
+
+
+def thin_tick_labels(fig: Figure, axes: Iterable, *, pad_px: float = 12.0, formatter=None, axis: str = "x") -> None:
+    """Drop ticks whose labels would overlap a kept neighbour.
 
     Ticks are kept in this order while they overlap no kept label: 0, the decades
     (largest ``|value|`` first), then the crowded 2s and 5s.
@@ -207,20 +231,38 @@ def thin_tick_labels(fig: Figure, axes: Iterable, *, pad_px: float = 12.0, forma
         Least gap between two labels [pixels].
     formatter : callable, optional
         ``formatter(value, pos) -> str`` for the kept labels (default ``%g``).
+    axis : {"x", "y"}
+        Which axis' ticks.
     """
     drawn = renderer(fig)
+    index = 0 if axis == "x" else 1
     for ax in axes:
-        labels = [t for t in ax.get_xticklabels() if t.get_text()]
+        labels = [t for t in (ax.get_xticklabels() if axis == "x" else ax.get_yticklabels()) if t.get_text()]
         if not labels:
             continue
-        boxes = {float(t.get_position()[0]): t.get_window_extent(drawn) for t in labels}
+        lo_hi = ax.get_xlim() if axis == "x" else ax.get_ylim()
+        lo, hi = min(lo_hi), max(lo_hi)
+        # On y, only the labels inside the axis are drawn (matplotlib hides the others).
+        boxes = {float(t.get_position()[index]): t.get_window_extent(drawn) for t in labels
+                 if axis == "x" or lo <= float(t.get_position()[index]) <= hi}
+        texts = {float(t.get_position()[index]): t.get_text() for t in labels}
+
         def rank(v: float) -> tuple:
             mantissa = abs(v) / 10 ** math.floor(math.log10(abs(v))) if v else 1.0
             return (v != 0, round(mantissa) != 1, -abs(v))
+
+        def apart(a, b) -> bool:
+            if axis == "x":
+                return a.x1 + pad_px < b.x0 or b.x1 + pad_px < a.x0
+            return a.y1 + pad_px < b.y0 or b.y1 + pad_px < a.y0
+
         kept: list[float] = []
         for value in sorted(boxes, key=rank):
-            box = boxes[value]
-            if all(box.x1 + pad_px < boxes[k].x0 or boxes[k].x1 + pad_px < box.x0 for k in kept):
+            if all(apart(boxes[value], boxes[k]) for k in kept):
                 kept.append(value)
         kept.sort()
-        ax.set_xticks(kept, [formatter(v, None) if formatter else f"{v:g}" for v in kept])
+        names = [formatter(v, None) if formatter else (texts[v] if axis == "y" else f"{v:g}") for v in kept]
+        if axis == "x":
+            ax.set_xticks(kept, names)
+        else:
+            ax.set_yticks(kept, names)

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from analysis.plots.style import choose_scale, finish_figure, format_quantity, style_context
+from analysis.plots.style import align_zeros, choose_scale, finish_figure, format_quantity, style_context
 
 
 def plot_supply(*, trace: pd.DataFrame, summary: Mapping, title: str, caption: str | None = None) -> Figure:
@@ -33,7 +33,7 @@ def plot_supply(*, trace: pd.DataFrame, summary: Mapping, title: str, caption: s
         Three rows sharing time: the source's power (out of the source above zero,
         into it below, shaded), the buffer's stored energy (its capacity dashed when
         bounded), the external supply's power and cumulative energy without and with
-        the buffer.
+        the buffer (power on the left axis, energy on the right, their zeros level).
     """
     t = trace["time_s"].to_numpy(dtype=float)
     p = trace["source_power_W"].to_numpy(dtype=float)
@@ -66,14 +66,21 @@ def plot_supply(*, trace: pd.DataFrame, summary: Mapping, title: str, caption: s
                         label=f"smallest buffer that saves all: {format_quantity(summary.get('min_buffer_J'), unit='J')}")
         axes[1].set_ylabel(f"state of charge [{ub}]")
         axes[1].legend(loc="best", fontsize=9)
-        fe, ue = choose_scale(ext, unit="W") if np.any(ext) else choose_scale(pos, unit="W")
+        # The external supply without the buffer delivers every positive part of the
+        # source's power: drawn beside the power with it, in one unit for both.
+        fe, ue = choose_scale(np.concatenate([ext, pos]), unit="W")
+        axes[2].plot(t, pos * fe, color="#d62728", lw=1.0, ls="--", alpha=0.8, label="external power, no buffer")
         axes[2].plot(t, ext * fe, color="#9467bd", lw=1.0, label="external power with the buffer")
         axes[2].set_ylabel(f"external power [{ue}]")
         twin = axes[2].twinx()
-        fj, uj = choose_scale(no_buffer, unit="J")
-        twin.plot(t, no_buffer * fj, color="#d62728", lw=1.4, ls="--", label="external energy, no buffer")
-        twin.plot(t, ext_j * fj, color="#9467bd", lw=1.6, label="external energy, with the buffer")
-        twin.set_ylabel(f"external energy [{uj}]")
+        fj, uj = choose_scale(np.concatenate([no_buffer, ext_j]), unit="J")
+        twin.plot(t, no_buffer * fj, color="#d62728", lw=1.8, ls="-.", label="external energy, no buffer")
+        twin.plot(t, ext_j * fj, color="#9467bd", lw=1.8, ls="-.", alpha=0.6, label="external energy, with the buffer")
+        twin.set_ylabel(f"external energy [{uj}] (dash-dot)")
+        twin.grid(False)
+        # Both axes read from one zero line.
+        align_zeros(axes[2], twin)
+        axes[2].axhline(0.0, color="black", lw=0.8)
         handles = axes[2].get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
         axes[2].legend(handles=handles, loc="center right", fontsize=9)
         axes[2].set_xlabel("time [s]")

@@ -187,6 +187,25 @@ def test_the_supply_figure_is_drawn_from_the_store(tmp_path):
     caption = " ".join(" ".join(t.get_text() for t in fig.texts).split())
     assert "smallest buffer" in caption and "9.37 mJ without a buffer" in caption
     assert len(fig.axes) >= 3
+    # The external supply's power without the buffer is drawn (every positive part of
+    # the source's power), and the energy axis beside it reads from the same zero.
+    from analysis.loaders import load_supply_trace
+    from analysis.plots.style import renderer
+
+    ax_power = fig.axes[2]
+    twin = next(ax for ax in fig.axes[3:] if ax.bbox.bounds == ax_power.bbox.bounds)
+    (no_buffer,) = [ln for ln in ax_power.get_lines() if ln.get_label() == "external power, no buffer"]
+    trace = load_supply_trace(root, primitives=["force"]).sort_values("time_s")
+    drawn = np.asarray(no_buffer.get_ydata())
+    expected = np.clip(trace["source_power_W"].to_numpy(), 0.0, None)
+    factor = drawn.max() / expected.max()
+    assert factor in (1.0, 1e3) and np.allclose(drawn, expected * factor)
+    renderer(fig)
+    zero_left = ax_power.transData.transform((0.0, 0.0))[1]
+    zero_right = twin.transData.transform((0.0, 0.0))[1]
+    assert abs(zero_left - zero_right) < 0.5
+    lo, hi = twin.get_ylim()
+    assert lo <= 0.0 < hi and max(line.get_ydata().max() for line in twin.get_lines()) <= hi
     # The other supply figures need their own runs: never drawn from this one.
     from analysis.figures import MissingRunError, draw_supply_bpe_variable_source, draw_supply_fig4_1
 

@@ -152,4 +152,12 @@ def test_a_front_marks_the_pareto_set_and_places_the_reference(tmp_path, capsys)
     expected = pareto_mask(front["x_value"].to_numpy(float), front["y_value"].to_numpy(float),
                            front["feasible"].to_numpy(bool))
     np.testing.assert_array_equal(front["pareto"].to_numpy(bool), expected)
-    assert "on the front" in " ".join(t.get_text() for t in draw_front_smd_lqr(root=root).texts)
+    fig = draw_front_smd_lqr(root=root)
+    assert "on the front" in " ".join(t.get_text() for t in fig.texts)
+    # R from 0.01 to 100 on a log-spaced grid: its colours on a log scale.
+    from matplotlib.colors import LogNorm
+
+    (candidates,) = [c for c in fig.axes[0].collections if c.get_label() == "candidates"]
+    assert isinstance(candidates.norm, LogNorm)
+    # (the candidates drawn: R = 100 settles past the horizon, and has no point)
+    assert candidates.norm.vmin == pytest.approx(0.01) and candidates.norm.vmax >= 10 * candidates.norm.vmin
