@@ -56,6 +56,20 @@ def _ic_sweep_figure(*, root: Path, experiment: str, system: str) -> "Figure":
         share = allocation.shares(states)[:, allocation.index(source)].reshape(gx.shape)
         plane = (grid, grid, share)
     names = [state_label(n) for n in names]
+    # The study's question: when power flows into or out of the source, from each x0.
+    ledger = load_ledger(root, run_ids=members["run_id"], primitives=[source],
+                         columns=["run_id", "time_s", "power_W", "primitive", "sample"])
+    ledger = ledger.assign(run_id=ledger["run_id"].astype(str)).sort_values(["run_id", "sample"], kind="stable")
+    by_run = {run: frame for run, frame in ledger.groupby("run_id", sort=False)}
+    flows = []
+    for label, (_, run) in zip(points["label"], members.iterrows()):
+        rid = str(run["run_id"])
+        frame = by_run.get(rid)
+        if frame is None or frame.empty:
+            continue
+        flows.append({"label": label, "time_s": frame["time_s"].to_numpy(), "power_W": frame["power_W"].to_numpy(),
+                      "sign_changes": int(t.loc[rid, "sign_changes"]), "supplied_J": float(t.loc[rid, "gross_supplied_J"]),
+                      "absorbed_J": float(t.loc[rid, "gross_absorbed_J"])})
     meanings = {"max": "most supplied by the source" if bounds.max_share > 0 else "least absorbed by the source",
                 "min": "most absorbed by the source" if bounds.min_share < 0 else "least supplied by the source"}
     caption = (f"{sweep_caption(sweep, members, ['x0'])} \u00b7 shares over the whole transient (totals "
@@ -65,9 +79,9 @@ def _ic_sweep_figure(*, root: Path, experiment: str, system: str) -> "Figure":
                f"{100 * bounds.min_share:.4g} %: {meanings['min']})")
     label = "SMD" if system == "smd" else "BPE"
     return plots.plot_initial_condition_shares(
-        points=points, bounds=bounds, plane=plane, state_labels=names, caption=caption,
-        title=f"{label}: the {source}'s share of the initial energy over {len(points)} initial conditions, "
-              f"and its bounds over all",
+        points=points, bounds=bounds, plane=plane, state_labels=names, caption=caption, flows=flows or None,
+        title=f"{label}: when the {source} supplies and absorbs from {len(points)} initial conditions, its share "
+              f"of the initial energy, and its bounds over all",
     )
 
 

@@ -38,15 +38,22 @@ def plot_design_sweep(
     -------
     matplotlib.figure.Figure
         Four rows (damper share, source share, peak force, peak source power), one
-        line per design with one marker per run.
+        line per design with one marker per run. Each row is in one unit across its
+        columns (a decimal prefix chosen from the whole row: mW in one column and W in
+        the other would not compare at a glance), its ticks written in that unit
+        (no offset or power-of-ten multiplier on the axis).
     """
+    from matplotlib.ticker import ScalarFormatter
+
     with style_context():
         columns = list(dict.fromkeys(frame["ic_label"]))
         designs = list(dict.fromkeys(frame["design"]))
+        force, force_unit = choose_scale(frame["peak_force_N"].to_numpy(dtype=float), unit="N")
+        power, power_unit = choose_scale(frame["peak_source_power_W"].to_numpy(dtype=float), unit="W")
         rows = (("damper_share", "damper: share of W(0) [%]", 100.0),
                 ("source_share", "source: share of W(0) [%]\n(negative: absorbed)", 100.0),
-                ("peak_force_N", "peak |force| [N]", 1.0),
-                ("peak_source_power_W", "peak source power [W]", 1.0))
+                ("peak_force_N", f"peak |force| [{force_unit}]", force),
+                ("peak_source_power_W", f"peak source power [{power_unit}]", power))
         fig = Figure(figsize=(6.2 * len(columns) + 1.5, 10.5), layout="constrained")
         axes = np.atleast_2d(fig.subplots(len(rows), len(columns), sharex=True, squeeze=False))
         for j, column in enumerate(columns):
@@ -62,6 +69,9 @@ def plot_design_sweep(
                 if key.endswith("share"):
                     ax.axhline(0.0, color="black", lw=0.8)
                 ax.set_ylabel(label)
+                plain = ScalarFormatter(useOffset=False)
+                plain.set_scientific(False)
+                ax.yaxis.set_major_formatter(plain)
                 if i == 0:
                     ax.set_title(column, loc="left")
             axes[-1, j].set_xlabel(parameter_label)

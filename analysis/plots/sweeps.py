@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import NullLocator
 
 from analysis.frames import ROUNDING_RTOL, order_primitives, primitive_kinds, zero_rounding
 from analysis.plots.style import (SYMLOG_SHARE_PCT, choose_scale, color_for, finish_figure, format_quantity, label_for,
-                                  percent_formatter, style_context)
+                                  percent_formatter, style_context, thin_tick_labels)
 from analysis.signals import envelope
 
 if TYPE_CHECKING:
@@ -120,6 +122,7 @@ def plot_initial_condition_shares(
     caption: str | None = None,
     plane: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     state_labels: Sequence[str] | None = None,
+    flows: Sequence[Mapping] | None = None,
 ) -> Figure:
     """A source's share of the initial energy over a sweep of initial conditions.
 
@@ -139,18 +142,32 @@ def plot_initial_condition_shares(
         sweep's x0s and the two extreme directions.
     state_labels : sequence of str, optional
         Axis labels of the plane, or tick labels of the extreme states' bars.
+    flows : sequence of mapping, optional
+        One per run, in the order of ``points``: ``label``, ``time_s`` [s] and
+        ``power_W`` [W] (the source's sampled power, positive out of it),
+        ``sign_changes``, ``supplied_J`` and ``absorbed_J`` [J] (its totals). Drawn
+        below as when the source supplies and when it absorbs.
 
     Returns
     -------
     matplotlib.figure.Figure
-        Right: one marker per run (gid ``point``), the bounds as horizontal lines (gid
-        ``bound``); symlog beyond +-100 % when a bound exceeds :data:`SYMLOG_SHARE_PCT`.
-        Left: the plane, or the two extreme states as bars (each component times the
-        square root of its state's own stored-energy coefficient [sqrt(J)]).
+        Right: one marker per run (gid ``point``; its share in its tick label, clear of
+        the lines), the bounds as horizontal lines (gid ``bound``); symlog beyond
+        +-100 % when a bound exceeds :data:`SYMLOG_SHARE_PCT`. Left: the plane, or the
+        two extreme states as bars (each component times the square root of its
+        state's own stored-energy coefficient [sqrt(J)]). Below, with ``flows``: one
+        band per run over time (gid ``flow``), red where the source supplies, blue
+        where it absorbs, its sign changes and gross energies beside it.
     """
     with style_context():
-        fig = Figure(figsize=(14, 6.8), layout="constrained")
-        ax_left, ax_pts = fig.subplots(1, 2, width_ratios=(1, 1.15))
+        rows = len(flows) if flows else 0
+        fig = Figure(figsize=(14, 6.8 + (0.42 * rows + 1.6 if rows else 0.0)), layout="constrained")
+        if rows:
+            grid = fig.add_gridspec(2, 2, width_ratios=(1, 1.15), height_ratios=(6.0, 0.42 * rows + 1.2))
+            ax_left, ax_pts = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+            _flow_panel(fig.add_subplot(grid[1, :]), flows=flows, primitive=bounds.primitive)
+        else:
+            ax_left, ax_pts = fig.subplots(1, 2, width_ratios=(1, 1.15))
         lo, hi = 100 * bounds.min_share, 100 * bounds.max_share
         _share_points_panel(ax_pts, points=points, bounds=bounds)
         if plane is not None:
@@ -174,9 +191,6 @@ def _share_points_panel(ax_pts, *, points: pd.DataFrame, bounds) -> None:
                    label=f"smallest over every x0: {lo:.4g} %")
     ax_pts.plot(x, pct, ls="none", marker="o", ms=8, color="#222222", gid="point",
                 label="the sweep's runs (whole transient)")
-    for xi, value in zip(x, pct):
-        ax_pts.annotate(f"{value:.3g} %", xy=(xi, value), xytext=(7, 0), textcoords="offset points",
-                        va="center", fontsize=8)
     ax_pts.axhline(0.0, color="black", lw=0.8)
     low = min(lo, float(np.nanmin(pct))) if pct.size else lo
     high = max(hi, float(np.nanmax(pct))) if pct.size else hi
@@ -189,11 +203,47 @@ def _share_points_panel(ax_pts, *, points: pd.DataFrame, bounds) -> None:
         ax_pts.set_ylabel(f"{bounds.primitive}: share of W(0) [%]")
         pad = 0.25 * (high - low) + 0.5
         ax_pts.set_ylim(low - pad, high + pad)
-    ax_pts.set_xticks(x, list(points["label"]), rotation=30, ha="right", fontsize=8)
+    # Each run's share under its x0 (beside the marker it would sit on the bound lines).
+    ax_pts.set_xticks(x, [f"{label}\n{value:.3g} %" for label, value in zip(points["label"], pct)], rotation=30,
+                      ha="right", fontsize=8)
     ax_pts.set_xlim(-0.6, len(points) - 0.1)
     ax_pts.set_title("each run's share, and the bounds over every initial state", loc="left")
     ax_pts.legend(loc="best", fontsize=8, framealpha=0.9)
     ax_pts.grid(axis="x", visible=False)
+
+
+def _flow_panel(ax, *, flows: Sequence[Mapping], primitive: str) -> None:
+    """When the source supplies (red) and absorbs (blue), one band per run over time;
+    its sign changes and gross energies to the right."""
+    from analysis.plots.style import format_quantity
+
+    for row, flow in enumerate(flows):
+        t = np.asarray(flow["time_s"], dtype=float)
+        p = np.asarray(flow["power_W"], dtype=float)
+        peak = float(np.max(np.abs(p), initial=0.0))
+        sign = np.where(np.abs(p) > ROUNDING_RTOL * peak, np.sign(p), 0.0)
+        # Runs of one sign between samples, each from its first sample to the next run's.
+        edges = np.flatnonzero(np.diff(sign)) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [t.size - 1]])
+        for which, color in ((1.0, "#d62728"), (-1.0, "#1f77b4")):
+            spans = [(t[a], t[b] - t[a]) for a, b in zip(starts, ends) if sign[a] == which and t[b] > t[a]]
+            if spans:
+                ax.broken_barh(spans, (row - 0.35, 0.7), color=color, alpha=0.75, lw=0, gid="flow")
+        nonzero = sign[sign != 0]
+        first = ("out of it" if nonzero[0] > 0 else "into it") if nonzero.size else "none"
+        ax.text(1.005, row, f"first {first}; {int(flow['sign_changes'])} sign changes; supplied "
+                f"{format_quantity(flow['supplied_J'], unit='J')}, absorbed {format_quantity(flow['absorbed_J'], unit='J')}",
+                transform=ax.get_yaxis_transform(), va="center", fontsize=8)
+    ax.set_yticks(np.arange(len(flows)), [str(f["label"]) for f in flows], fontsize=8)
+    ax.set_ylim(len(flows) - 0.5, -0.5)
+    times = np.concatenate([np.asarray(f["time_s"], dtype=float) for f in flows])
+    ax.set_xlim(float(times.min()), float(times.max()))
+    ax.set_xlabel("time [s]")
+    ax.grid(axis="y", visible=False)
+    ax.set_title(f"when power flows out of the {primitive} (red: it supplies) and into it (blue: it absorbs), "
+                 f"from each x0 (the ledger's samples; sign changes and gross energies from the totals)",
+                 loc="left", fontsize=10)
 
 
 def _share_plane_panel(fig: Figure, ax_left, *, plane, points: pd.DataFrame, bounds, state_labels, lo: float,
@@ -386,6 +436,8 @@ def plot_sweep_panels(
         _sweep_legend(fig, axes, runs=runs, keys=keys, colors=colors, value_norm=value_norm,
                       colour_title=colour_title)
         finish_figure(fig, title=title, caption=caption)
+        # Symlog panels: the decades whose labels would overlap a kept one are dropped.
+        thin_tick_labels(fig, [ax for ax in axes.ravel() if ax.get_yscale() == "symlog"], axis="y", pad_px=1.0)
     return fig
 
 
@@ -445,13 +497,46 @@ def _sweep_panel(ax, *, traces: Mapping, colors: Mapping, labels: Mapping[str, s
     positive = peaks[peaks > 0]
     note = ""
     if positive.size and positive.max() > 1e3 * positive.min():
-        ax.set_yscale("symlog", linthresh=float(positive.min()) * fac)
+        # Linear near zero down to SYMLOG_LINEAR_FRACTION of the largest peak, not to
+        # the smallest: a peak at rounding level would otherwise open a dozen decades
+        # (their tick labels piled on zero), and a trace set to 0 below the rounding
+        # threshold would be seen to drop there.
+        top = float(positive.max()) * fac
+        linthresh = max(float(positive.min()) * fac, top * SYMLOG_LINEAR_FRACTION)
+        ax.set_yscale("symlog", linthresh=linthresh)
+        negative = any(np.min(v, initial=0.0) < 0 for _, v in traces.values())
+        _symlog_y_ticks(ax, linthresh=linthresh, top=top, negative=negative)
         note = " (symlog)"
     if not positive.size:
         note = f" (rounding, below {ROUNDING_RTOL:g} W(0): drawn as 0)"
     ax.set_ylabel(f"{'P' if unit == 'W' else 'E'} [{label_unit}]", fontsize=8.5)
     ax.set_title(f"{title}{note}", loc="left", fontsize=9.5, pad=3)
     ax.tick_params(labelsize=8)
+
+
+#: A symlog panel of :func:`plot_sweep_panels` is linear within this fraction of its
+#: largest peak (at most four decades of logarithmic axis on either side of zero).
+SYMLOG_LINEAR_FRACTION = 1e-4
+
+
+def _symlog_y_ticks(ax, *, linthresh: float, top: float, negative: bool) -> None:
+    """Candidate ticks of a symlog y axis: 0 and the decades from ``linthresh`` to
+    ``top`` (both signs when ``negative``), thinned once laid out (:func:`thin_tick_labels`)."""
+    first, last = math.ceil(math.log10(linthresh)), math.floor(math.log10(top))
+    decades = [10.0 ** k for k in range(first, last + 1)]
+    # Only ticks inside the data's limits: setting ticks would widen the limits to them.
+    lo, hi = ax.get_ylim()
+    ticks = sorted(v for v in {0.0, *decades, *([-d for d in decades] if negative else [])} if lo <= v <= hi)
+
+    def label(v: float) -> str:
+        if v == 0:
+            return "0"
+        sign = "\u2212" if v < 0 else ""
+        return f"{sign}$10^{{{round(math.log10(abs(v)))}}}$"
+
+    ax.set_yticks(ticks, [label(v) for v in ticks])
+    ax.set_ylim(lo, hi)
+    ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _sweep_legend(fig: Figure, axes, *, runs: Sequence[str], keys: Sequence | None, colors: Mapping,

@@ -166,12 +166,40 @@ def test_place_vs_lqr_shows_designs_by_zeta_for_both_initial_conditions(sweep_st
             assert np.allclose(line.get_ydata(), expected, rtol=1e-12)
             (force,) = [ln for ln in axes[2, column].get_lines() if ln.get_label() == design]
             assert np.allclose(force.get_ydata(), mine.sort_values("zeta")["peak_input"].to_numpy(), rtol=1e-12)
+    # One unit per row across both columns, no offset or multiplier on an axis.
+    for row in axes:
+        assert len({ax.get_ylabel() for ax in row}) == 1
+    renderer(fig)
+    assert all(not ax.yaxis.get_offset_text().get_text() for ax in axes.ravel())
     # Whole-transient split: the damper takes W(0) plus what the source supplied.
     for column in range(2):
         for design in DESIGNS:
             damper = [ln for ln in axes[0, column].get_lines() if ln.get_label() == design][0].get_ydata()
             source = [ln for ln in axes[1, column].get_lines() if ln.get_label() == design][0].get_ydata()
             assert np.allclose(np.asarray(damper), 100 + np.asarray(source), atol=1e-6)
+
+
+def test_design_sweep_writes_each_row_in_one_unit_without_a_multiplier():
+    """Peak powers of milliwatts in one column and watts in the other: one prefix for
+    the row, tick labels in it (no "+1e-3" offset beside them)."""
+    import pandas as pd
+
+    from analysis.plots import plot_design_sweep
+
+    rows = []
+    for label, power in (("small", 1.0e-3), ("large", 0.8)):
+        for design in ("dlqr", "place"):
+            for zeta in (0.1, 0.5):
+                rows.append({"design": design, "zeta": zeta, "ic_label": label, "damper_share": 0.5,
+                             "source_share": -0.5, "peak_force_N": 1.0 + zeta / 100,
+                             "peak_source_power_W": power * (1 + zeta / 1000 + (design == "place") / 1000)})
+    fig = plot_design_sweep(frame=pd.DataFrame(rows), title="t")
+    axes = np.array(fig.axes[:8]).reshape(4, 2)
+    renderer(fig)
+    assert [ax.get_ylabel() for ax in axes[3]] == ["peak source power [mW]"] * 2
+    assert all(not ax.yaxis.get_offset_text().get_text() for ax in axes.ravel())
+    small = [ln for ln in axes[3, 0].get_lines() if ln.get_label() == "dlqr"][0]
+    assert np.allclose(small.get_ydata(), [1.0001, 1.0005])
 
 
 # --------------------------------------------------------------------- ic sweeps
@@ -195,7 +223,11 @@ def test_ic_sweep_marks_each_run_inside_the_pipelines_bounds(sweep_store, experi
     assert bounds == pytest.approx([100 * extremes.min_share, 100 * extremes.max_share], rel=1e-9)
     assert all(bounds[0] - 1e-9 <= y <= bounds[1] + 1e-9 for y in points.get_ydata())
     # The x0 each run started from, not the ic option's name (a sweep over ic.x0 keeps it).
-    labels = [t.get_text() for t in ax_points.get_xticklabels()]
+    # Each tick: the x0, then its run's share (off the bound lines, where a label beside
+    # the marker sat).
+    ticks = [t.get_text().split("\n") for t in ax_points.get_xticklabels()]
+    assert [share for _, share in ticks] == [f"{v:.3g} %" for v in points.get_ydata()]
+    labels = [label for label, _ in ticks]
     if experiment == "ic_sweep":
         assert labels == ["(0.1 m, 0 m/s)", "(0 m, 1 m/s)", "(-1 m, 1 m/s)"]
         assert "smd_fig4_1" not in caption(fig)
@@ -206,6 +238,54 @@ def test_ic_sweep_marks_each_run_inside_the_pipelines_bounds(sweep_store, experi
     lo, hi = ax_points.get_ylim()
     assert lo < bounds[0] and hi > bounds[1] and hi - lo < 10 * (abs(bounds[0]) + abs(bounds[1]) + 100)
     assert not overlapping_texts(fig, [ax_points])
+    # No text inside the panel (a value, the legend) lies across a bound line.
+    drawn = renderer(fig)
+    frame = ax_points.get_window_extent(drawn)
+    lines_px = [ax_points.transData.transform((0.0, y))[1] for y in bounds]
+    inside = [t for t in ax_points.findobj(Text) if t.get_visible() and t.get_text().strip()
+              and frame.contains(*t.get_window_extent(drawn).get_points().mean(axis=0))]
+    for text in inside:
+        box = text.get_window_extent(drawn)
+        assert not any(box.y0 <= y <= box.y1 for y in lines_px), text.get_text()
+
+
+@pytest.mark.parametrize("experiment, draw, source", [("ic_sweep", draw_ic_sweep, "force"),
+                                                      ("ic_sweep_bpe", draw_ic_sweep_bpe, "opamp_source")])
+def test_ic_sweep_answers_when_power_flows_into_or_out_of_the_source(sweep_store, experiment, draw, source):
+    """The study's question (conf/experiment/ic_sweep.yaml): when power first flows into
+    or out of the source, from each x0."""
+    from matplotlib.collections import PolyCollection
+
+    from analysis.loaders import load_ledger
+
+    root, ids = sweep_store
+    fig = draw(root=root)
+    (ax_flow,) = [ax for ax in fig.axes if ax.get_title(loc="left").startswith("when power flows")]
+    runs = load_runs(root, run_ids=ids[experiment]).sort_values("created_utc")
+    totals = load_totals(root, run_ids=ids[experiment], primitives=[source]).set_index("run_id")
+    rows = [t.get_text() for t in ax_flow.get_yticklabels()]
+    assert len(rows) == len(runs)
+    notes = sorted((t for t in ax_flow.texts if "sign changes" in t.get_text()), key=lambda t: t.get_position()[1])
+    bands = [c for c in ax_flow.collections if isinstance(c, PolyCollection) and c.get_gid() == "flow"]
+    for row, run_id in enumerate(runs["run_id"]):
+        ledger = load_ledger(root, run_ids=[run_id], primitives=[source]).sort_values("sample")
+        p = ledger["power_W"].to_numpy()
+        first = p[np.abs(p) > 1e-12 * np.abs(p).max()][0]
+        note = notes[row].get_text()
+        assert note.startswith(f"first {'out of it' if first > 0 else 'into it'}; "
+                               f"{int(totals.loc[run_id, 'sign_changes'])} sign changes")
+        # The bands of this row cover the run's horizon (but where the power is 0, as at
+        # a start from rest), red (supplied) where p > 0.
+        spans = [(path.vertices[:, 0].min(), path.vertices[:, 0].max(), tuple(np.round(c.get_facecolor()[0][:3], 3)))
+                 for c in bands for path in c.get_paths()
+                 if abs(path.vertices[:, 1].mean() - row) < 0.4]
+        covered = sum(b - a for a, b, _ in spans)
+        t = ledger["time_s"].to_numpy()
+        zero = np.abs(p) <= 1e-12 * np.abs(p).max()
+        assert t[-1] - t[0] - covered <= np.count_nonzero(zero) * np.max(np.diff(t)) + 1e-12
+        red = [(a, b) for a, b, color in spans if color[0] > 0.5]
+        assert all(np.all(p[(t > a) & (t < b)] >= 0) for a, b in red)
+    assert not overlapping_texts(fig, [ax_flow])
 
 
 # --------------------------------------------------------------------- per-experiment sweep figures
@@ -271,6 +351,42 @@ def test_shares_of_a_high_gain_point_stay_readable(sweep_store):
     bar = ax_bar.patches[order.index("transformer")]
     assert bar.get_width() == 0
     assert "0 J (rounding)" in [t.get_text().split("\n")[-1] for t in ax_bar.texts]
+
+
+def test_panels_symlog_axes_keep_clear_ticks_and_hide_the_rounding_step():
+    """A sweep whose peaks span twelve decades (one point near the rounding threshold):
+    the symlog panel opens at most four decades below its peak, so that neither the
+    decades' tick labels pile up at zero nor a trace set to 0 below 1e-12 W(0) drops
+    visibly, and no two tick labels overlap."""
+    import pandas as pd
+
+    from analysis.plots import plot_sweep_panels
+    from analysis.plots.sweeps import SYMLOG_LINEAR_FRACTION
+
+    t = np.linspace(0.0, 1.0, 201)
+    rows = []
+    scales = {"a": 1.0, "b": 1e-3, "c": 1e-7, "d": 3e-11}
+    for run, scale in scales.items():
+        energy = scale * (1 - np.exp(-5 * t)) * np.where(t < 0.5, 1.0, -1.0)
+        power = np.gradient(energy, t)
+        for name, kind, e, p in (("src", "source", energy, power), ("damper", "dissipator", np.abs(energy), power)):
+            rows.append(pd.DataFrame({"run_id": run, "primitive": name, "kind": kind, "sample": np.arange(t.size),
+                                      "time_s": t, "power_W": p, "energy_J": e}))
+    ledger = pd.concat(rows, ignore_index=True)
+    fig = plot_sweep_panels(ledger=ledger, labels={r: f"point {r}" for r in scales}, initial_energy=dict.fromkeys(
+        scales, 1.0), title="t")
+    symlog = [ax for ax in fig.axes if ax.get_yscale() == "symlog"]
+    assert symlog
+    for ax in symlog:
+        peak = max(float(np.max(np.abs(line.get_ydata()))) for line in ax.get_lines() if line.get_label() in
+                   {f"point {r}" for r in scales})
+        linthresh = ax.yaxis.get_transform().linthresh
+        assert linthresh >= SYMLOG_LINEAR_FRACTION * peak * (1 - 1e-9)
+        labels = [t for t in ax.get_yticklabels() if t.get_text()]
+        assert "0" in [t.get_text() for t in labels] and len(labels) >= 2
+        lo, hi = ax.get_ylim()
+        assert all(lo <= t.get_position()[1] <= hi for t in labels)
+    assert not overlapping_texts(fig, symlog)
 
 
 def test_panels_draw_rounding_as_zero(sweep_store):
