@@ -1,6 +1,6 @@
 # @package _global_
 # Modal initial conditions of the BPE closed loop (N = -5): each of the first three
-# modes displaced alone, and the first mode moving (6 runs). Answers: how the initial
+# modes displaced alone, and the first two together (4 runs). Answers: how the initial
 # energy's path through the op-amp source depends on which mode starts it.
 #   python -m pipeline -m +experiment=ic_sweep_bpe
 defaults:

@@ -1,5 +1,5 @@
 # @package _global_
-# The BPE transformer ratio N across its stable range (the stability limits are near
+# The BPE transformer ratio N across its stable range (14 runs; the stability limits are near
 # +25 and -249): settling time, damping and op-amp energy, op-amp peak power against its
 # rating, actuator voltage against the piezo limit (runs: settling_time_5pct_s,
 # opamp_peak_power_W, actuator_peak_voltage_V, rating_exceeded; totals per primitive).
