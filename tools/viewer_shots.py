@@ -3,9 +3,9 @@
 ``make viewer-shots`` (or ``python tools/viewer_shots.py --out outputs/viewer-shots``)
 runs a damping sweep of the spring-mass-damper (a multirun of 31 values of
 ``system.zeta``, given out of order) and one single run into a scratch store, serves
-each recording with ``rerun --serve-web`` on loopback ports, opens it in headless
-Chromium, waits until the viewer's picture stops changing, and writes ``sweep.png``
-and ``run.png`` to the output folder. It is how the views of
+rerun's web viewer (``rerun --serve-web``) and each recording (over HTTP) on loopback
+ports, opens the recording in the web viewer under headless Chromium, waits until the
+picture stops changing, and writes ``sweep.png`` and ``run.png`` to the output folder. It is how the views of
 :mod:`pipeline.io.recording` are checked by eye: the sweep's curves coloured by
 ``system.zeta`` in numeric order with no legend over them, the first point in "One
 point"; the run's primitives in distinct colours, its states on one view per unit.
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import http.server
 import json
 import os
 import re
@@ -196,25 +197,49 @@ def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 5.0, tim
             browser.wait(timeout=30)
 
 
+class _FileHandler(http.server.SimpleHTTPRequestHandler):
+    """Serves one folder, with the CORS header the web viewer's fetch needs (it is on
+    another port), quietly."""
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, *args) -> None:  # no line per request
+        pass
+
+
 def serve_and_shoot(*, recording: Path, chromium: str, out: Path) -> None:
-    """Serve ``recording`` with rerun's web viewer on loopback and take its screenshot."""
+    """Serve rerun's web viewer and ``recording`` on loopback and take a screenshot.
+
+    The viewer fetches the whole file over HTTP (``?url=http://.../name.rrd``) rather
+    than from rerun's gRPC proxy: the proxy streams it, and under load the picture was
+    taken while the stream lagged minutes behind (half a sweep drawn)."""
+    import functools
+    import threading
+
     rerun = Path(sys.executable).parent / "rerun"
     if not rerun.is_file():
         rerun = shutil.which("rerun")
         if rerun is None:
             raise ShotError("viewer-shots: no 'rerun' executable beside the interpreter or on PATH")
     web, grpc = free_port(), free_port()
+    files = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                            functools.partial(_FileHandler, directory=str(recording.parent)))
+    threading.Thread(target=files.serve_forever, name="viewer-shots-files", daemon=True).start()
+    # --serve-web with no recording: the web viewer alone (and an idle gRPC proxy).
     server = subprocess.Popen([str(rerun), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
-                               "--port", str(grpc), str(recording)],
+                               "--port", str(grpc)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         wait_listening(web)
-        wait_listening(grpc)
-        source = quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
+        source = quote(f"http://127.0.0.1:{files.server_address[1]}/{recording.name}", safe="")
         screenshot(chromium=chromium, url=f"http://127.0.0.1:{web}/?url={source}", out=out)
     finally:
         server.terminate()
         server.wait(timeout=30)
+        files.shutdown()
+        files.server_close()
 
 
 def _cli(args: list[str], *, cwd: Path) -> str:

@@ -501,11 +501,12 @@ def _record_run(stream, rr, *, result, run_id: str) -> None:
     power_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in powers.items()})
     energy_groups = magnitude_groups({n: float(np.max(np.abs(v))) for n, v in energies.items()})
     # One colour per primitive, the same in its power, energy and stored-energy series;
-    # the states get their own (they are other quantities, on views of their own).
-    colors = primitive_colors([*(p.name for p in led.primitives),
-                               *(n for n in led.storage_names if n not in kinds)])
+    # the states and inputs continue the sequence (no position drawn in the mass' colour).
     signal_names = (*model.state_names, *model.input_names)
-    signal_colors = primitive_colors(signal_names)
+    storages = [n for n in led.storage_names if n not in kinds]
+    every = primitive_colors([*(p.name for p in led.primitives), *storages, *(f"signal:{n}" for n in signal_names)])
+    colors = {n: every[n] for n in (*kinds, *storages)}
+    signal_colors = {n: every[f"signal:{n}"] for n in signal_names}
 
     def views(prefix: str, unit: str, groups: list[list[str]], values: Mapping[str, np.ndarray]):
         out = []

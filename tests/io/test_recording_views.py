@@ -134,6 +134,9 @@ def test_a_runs_primitives_have_distinct_colours_shared_by_power_and_energy(run_
             assert color == primitives[entity.rsplit("/", 1)[1]], entity
     stored = {e.rsplit("/", 1)[1]: c for e, c in colors.items() if e.startswith("/stored/")}
     assert stored["mass"] == primitives["mass"] and stored["total"] not in primitives.values()
+    # The states and inputs in colours of their own, none a primitive's.
+    signals = [c for e, c in colors.items() if e.startswith("/states/")]
+    assert len(signals) == 3 and len(set(signals) | set(primitives.values())) == 7
 
 
 def test_a_runs_states_and_inputs_are_on_one_view_per_unit(run_recording):
