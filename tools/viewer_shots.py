@@ -158,9 +158,12 @@ class DevTools:
         self.sock.close()
 
 
-def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 5.0, timeout_s: float = 180.0) -> None:
-    """Open ``url`` in headless Chromium and write a PNG of it once two pictures taken
-    ``settle_s`` apart are the same (the viewer has loaded and drawn), or at ``timeout_s``."""
+def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 8.0, same: int = 3, least_s: float = 40.0,
+               timeout_s: float = 300.0) -> None:
+    """Open ``url`` in headless Chromium and write a PNG of it once ``same`` pictures
+    taken ``settle_s`` apart are the same and ``least_s`` have passed (the viewer has
+    loaded and drawn; under load SwiftShader can leave two frames alike while it is
+    still reading), or at ``timeout_s``."""
     port = free_port()
     with tempfile.TemporaryDirectory(prefix="viewer-shots-chromium-") as profile:
         browser = subprocess.Popen(
@@ -182,11 +185,13 @@ def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 5.0, tim
             try:
                 tools.call("Emulation.setDeviceMetricsOverride", width=WINDOW[0], height=WINDOW[1],
                            deviceScaleFactor=1, mobile=False)
-                previous, start = None, time.monotonic()
+                previous, alike, start = None, 1, time.monotonic()
                 while True:
                     time.sleep(settle_s)
                     picture = tools.call("Page.captureScreenshot", format="png")["data"]
-                    if picture == previous or time.monotonic() - start > timeout_s:
+                    alike = alike + 1 if picture == previous else 1
+                    elapsed = time.monotonic() - start
+                    if (alike >= same and elapsed >= least_s) or elapsed > timeout_s:
                         break
                     previous = picture
                 out.write_bytes(base64.b64decode(picture))

@@ -663,10 +663,15 @@ class SweepRecording:
         Instants kept per series and point.
     live : str, optional
         A rerun gRPC URL to stream to as well.
+    expected : sequence of mapping, optional
+        The swept values of every point, in the order they will be added, when known
+        ahead (a multirun read back from the store): each series then gets its colour
+        as it is sent, not only when the sweep is finished.
     """
 
     def __init__(self, *, path: Path, sweep_id: str, parameters: Sequence[str], max_samples: int = 128,
-                 application_id: str = "energyflow", live: str | None = None):
+                 application_id: str = "energyflow", live: str | None = None,
+                 expected: Sequence[Mapping[str, Any]] | None = None):
         self._out = _Stream(path=path, application_id=application_id, recording_id=sweep_id, live=live)
         self.path = path
         self.sweep_id = sweep_id
@@ -676,6 +681,9 @@ class SweepRecording:
         self._blueprint_sent = False
         #: (entity name, label, swept values, status) of each point, in the order added.
         self._added: list[tuple[str, str, dict[str, Any], str]] = []
+        self._expected = [dict(v) for v in expected] if expected is not None else None
+        self._coloring = (SweepColoring.of(self._expected, self.parameters) if self._expected is not None
+                          else None)
         rr = self._out.rr
         self._out.stream.send_property("sweep", _properties(rr, {"sweep_id": sweep_id,
                                                                  "parameters": self.parameters}))
@@ -728,11 +736,15 @@ class SweepRecording:
         w0 = point.initial_energy_J if math.isfinite(point.initial_energy_J) else 0.0
         scale_p = max((float(np.max(np.abs(v))) for v in point.power_W.values()), default=0.0)
 
+        color = None
+        if self._coloring is not None and self.points < len(self._expected):
+            color = [sequential_color(self._coloring.fraction(self._expected[self.points], rank=self.points))]
+
         def send(entity: str, label: str | None, values: np.ndarray, scale: float) -> None:
             # A series name costs a chunk of its own: only the overlays, whose legend
             # must name the point, get one (a point's own series are named by their entity).
             if label is not None:
-                stream.log(entity, rr.SeriesLines(names=label), static=True)
+                stream.log(entity, rr.SeriesLines(names=label, colors=color), static=True)
             stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=quiet(values[keep],
                                                                                                scale=scale)))
 
@@ -766,7 +778,15 @@ class SweepRecording:
     def _color_points(self) -> None:
         """Each overlay series' colour by its point's swept value (every value known now)."""
         rr, stream = self._out.rr, self._out.stream
-        coloring = SweepColoring.of([values for _, _, values, _ in self._added], self.parameters)
+        values_added = [values for _, _, values, _ in self._added]
+        if self._expected is not None and values_added == self._expected[:len(values_added)] \
+                and len(values_added) == len(self._expected):
+            # Coloured as they were sent.
+            if not self._blueprint_sent:
+                self._send_blueprint(first=None)
+            self._log_about(coloring=self._coloring if self._added else None)
+            return
+        coloring = SweepColoring.of(values_added, self.parameters)
         for rank, (name, label, values, _) in enumerate(self._added):
             color = sequential_color(coloring.fraction(values, rank=rank))
             for entity, _ in OVERLAYS:
@@ -829,7 +849,8 @@ def write_sweep_recording_from_store(*, store, sweep_id: str, path: Path, max_sa
     # In the sweep's numeric order (the viewer lists the points as they are added).
     runs.sort(key=lambda r: sweep_order_key(r, parameters))
     recording = SweepRecording(path=path, sweep_id=sweep_id, parameters=parameters, max_samples=max_samples,
-                               application_id=application_id, live=live)
+                               application_id=application_id, live=live,
+                               expected=[{key: row.get(key) for key in parameters} for row in runs])
     try:
         for index, row in enumerate(runs):
             ledger = store.scan("ledger", run_ids=[row["run_id"]],

@@ -154,3 +154,24 @@ def test_units_are_read_from_the_names_suffix():
     assert [unit_of(n) for n in ("position_3_m", "velocity_1_m_per_s", "force_N", "actuator_voltage_v1_V",
                                  "shunt_current_a_A", "torque_N_m", "theta_rad", "q")] == \
         ["m", "m/s", "N", "V", "A", "N·m", "rad", "1"]
+
+
+def test_points_known_ahead_are_coloured_as_they_are_sent(tmp_path):
+    """A multirun's recording is written from the store, every point known: each overlay
+    series carries its colour in the one row that names it (a viewer reading the file,
+    or watching it live, never shows hashed colours first)."""
+    zetas = [0.05, 0.15, 0.5, 0.9]
+    rec = SweepRecording(path=tmp_path / "m.rrd", sweep_id="m", parameters=["system.zeta"],
+                         expected=[{"system.zeta": z} for z in zetas])
+    for zeta in zetas:
+        rec.add(_point(zeta))
+    path = rec.finish()
+    rows: dict[str, list[dict]] = {}
+    for entity, values in _chunks(path, kind="recording"):
+        if entity.startswith("/sweep/") and "names" in values:
+            rows.setdefault(entity, []).append(values)
+    assert len(rows) == len(OVERLAYS) * len(zetas)
+    assert all(len(r) == 1 and "colors" in r[0] for r in rows.values())
+    firsts = sorted(e for e in rows if e.startswith("/sweep/stored_energy_J/"))
+    assert _rgb(rows[firsts[0]][0]["colors"][0]) == SEQUENTIAL_ANCHORS[0]
+    assert _rgb(rows[firsts[-1]][0]["colors"][0]) == SEQUENTIAL_ANCHORS[-1]
