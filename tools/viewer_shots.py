@@ -158,6 +158,21 @@ class DevTools:
         self.sock.close()
 
 
+def _stop_group(proc: subprocess.Popen) -> None:
+    """End ``proc`` and the processes it started (its own session's group, by its id)."""
+    import signal
+
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+
+
 def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 8.0, same: int = 3, least_s: float = 40.0,
                timeout_s: float = 300.0) -> None:
     """Open ``url`` in headless Chromium and write a PNG of it once ``same`` pictures
@@ -170,7 +185,7 @@ def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 8.0, sam
             [chromium, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
              "--hide-scrollbars", "--no-first-run", "--no-default-browser-check", f"--user-data-dir={profile}",
              f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--remote-debugging-port={port}", url],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             wait_listening(port)
             pages = []
@@ -198,8 +213,7 @@ def screenshot(*, chromium: str, url: str, out: Path, settle_s: float = 8.0, sam
             finally:
                 tools.close()
         finally:
-            browser.terminate()
-            browser.wait(timeout=30)
+            _stop_group(browser)
 
 
 class _FileHandler(http.server.SimpleHTTPRequestHandler):
@@ -233,16 +247,17 @@ def serve_and_shoot(*, recording: Path, chromium: str, out: Path) -> None:
                                             functools.partial(_FileHandler, directory=str(recording.parent)))
     threading.Thread(target=files.serve_forever, name="viewer-shots-files", daemon=True).start()
     # --serve-web with no recording: the web viewer alone (and an idle gRPC proxy).
+    # In a session of its own: the ``rerun`` entry point runs the viewer's binary as a
+    # child, which outlived a terminate of the entry point alone.
     server = subprocess.Popen([str(rerun), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
                                "--port", str(grpc)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         wait_listening(web)
         source = quote(f"http://127.0.0.1:{files.server_address[1]}/{recording.name}", safe="")
         screenshot(chromium=chromium, url=f"http://127.0.0.1:{web}/?url={source}", out=out)
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        _stop_group(server)
         files.shutdown()
         files.server_close()
 
