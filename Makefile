@@ -13,7 +13,7 @@ STORE ?= outputs/store
 TEST_WORKERS ?= 2
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: run test test-fast lint docs bench figures notebook dist clean-outputs venv constraints
+.PHONY: run test test-fast lint docs bench figures viewer-shots notebook dist clean-outputs venv constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -91,6 +91,12 @@ $(NOTEBOOK_STAMP): pyproject.toml $(RUN_STAMP)
 
 notebook: $(NOTEBOOK_STAMP)
 	ENERGYFLOW_STORE=$${ENERGYFLOW_STORE:-$(abspath $(STORE))} $(BIN)/python -m jupyterlab --notebook-dir=analysis/notebooks $(NOTEBOOK_ARGS)
+
+# Screenshots of a sweep's and a single run's recording in rerun's web viewer under
+# headless Chromium, in outputs/viewer-shots (docs/store.md, "Opening the recording"). Needs Chromium
+# (apt-get install chromium, or CHROMIUM=/path/to/chrome): without it, one line and exit 2.
+viewer-shots: $(RUN_STAMP)
+	$(BIN)/python tools/viewer_shots.py --out outputs/viewer-shots
 
 # The sdist and the wheel in dist/ (python -m build, in an isolated build environment as
 # the PyPA recommends), checked by twine; build and twine come from the dist extra.
