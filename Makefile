@@ -96,7 +96,7 @@ notebook: $(NOTEBOOK_STAMP)
 # headless Chromium, in outputs/viewer-shots (docs/store.md, "Opening the recording"). Needs Chromium
 # (apt-get install chromium, or CHROMIUM=/path/to/chrome): without it, one line and exit 2.
 viewer-shots: $(RUN_STAMP)
-	$(BIN)/python tools/viewer_shots.py --out outputs/viewer-shots
+	$(BIN)/python -m analysis.viewer_shots --out outputs/viewer-shots
 
 # The sdist and the wheel in dist/ (python -m build, in an isolated build environment as
 # the PyPA recommends), checked by twine; build and twine come from the dist extra.

@@ -1,7 +1,7 @@
 """The worked example of docs "Your own controller" (issue 27, item 7, "from a file"): the
 three-storey shear frame with an active mass driver, written by
-``examples/shear_frame/make_model.py``, under LQG from the floor displacements, run from
-the example's own config folder (``-cd examples/shear_frame experiment=shear_frame_lqg``).
+``docs/examples/shear_frame/make_model.py``, under LQG from the floor displacements, run from
+the example's own config folder (``-cd docs/examples/shear_frame experiment=shear_frame_lqg``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from analysis.loaders import load_runs, load_states, load_totals
 from pipeline.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[2]
-EXAMPLE = ROOT / "examples" / "shear_frame"
+EXAMPLE = ROOT / "docs" / "examples" / "shear_frame"
 
 
 @pytest.fixture(scope="module")

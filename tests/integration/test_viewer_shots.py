@@ -1,10 +1,8 @@
-"""``make viewer-shots`` (tools/viewer_shots.py) without a browser: one line naming what
+"""``make viewer-shots`` (analysis/viewer_shots.py) without a browser: one line naming what
 is missing and how to install it, exit status 2, nothing written. (With Chromium it
 renders the recordings in rerun's web viewer; that takes minutes and is run by hand.)"""
 
 from __future__ import annotations
-
-import importlib.util
 
 import pytest
 
@@ -13,10 +11,9 @@ from tests.conftest import ROOT
 
 @pytest.fixture
 def viewer_shots():
-    spec = importlib.util.spec_from_file_location("viewer_shots", ROOT / "tools" / "viewer_shots.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from analysis import viewer_shots
+
+    return viewer_shots
 
 
 @pytest.mark.parametrize("chromium, says", [(None, "no Chromium found (install it: apt-get install chromium"),
@@ -36,4 +33,4 @@ def test_no_browser_is_one_line_and_exit_2(viewer_shots, tmp_path, monkeypatch, 
 
 def test_the_makefile_has_the_target():
     text = (ROOT / "Makefile").read_text()
-    assert "viewer-shots:" in text and "tools/viewer_shots.py --out outputs/viewer-shots" in text
+    assert "viewer-shots:" in text and "python -m analysis.viewer_shots --out outputs/viewer-shots" in text

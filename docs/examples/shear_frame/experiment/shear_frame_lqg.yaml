@@ -1,10 +1,10 @@
 # @package _global_
 # The worked example of docs "Your own controller": a three-storey shear frame with an
-# active mass driver on its top floor (examples/shear_frame/make_model.py writes the model),
+# active mass driver on its top floor (docs/examples/shear_frame/make_model.py writes the model),
 # under observer-based control: a sampled Kalman filter on the three floor displacements
 # and LQR on its estimate (controller=lqg), released in the frame's first mode.
-#   python examples/shear_frame/make_model.py
-#   python -m pipeline -cd examples/shear_frame experiment=shear_frame_lqg
+#   python docs/examples/shear_frame/make_model.py
+#   python -m pipeline -cd docs/examples/shear_frame experiment=shear_frame_lqg
 defaults:
   - override /system: matrices
   - override /controller: lqg
@@ -12,7 +12,7 @@ defaults:
   - override /sim: matrices
 experiment: shear_frame_lqg
 system:
-  file: examples/shear_frame/shear_frame.npz   # from the checkout's root; give another path with system.file=
+  file: docs/examples/shear_frame/shear_frame.npz   # from the checkout's root; give another path with system.file=
 controller:
   outputs: [position_floor1_m, position_floor2_m, position_floor3_m]
   # Q weights the floors' displacements [1/m^2] and velocities [s^2/m^2], not the AMD's states.

@@ -1,6 +1,6 @@
 """Screenshots of the recordings in rerun's web viewer under headless Chromium.
 
-``make viewer-shots`` (or ``python tools/viewer_shots.py --out outputs/viewer-shots``)
+``make viewer-shots`` (or ``python -m analysis.viewer_shots --out outputs/viewer-shots``)
 runs a damping sweep of the spring-mass-damper (a multirun of 31 values of
 ``system.zeta``, given out of order) and one single run into a scratch store, serves
 rerun's web viewer (``rerun --serve-web``) and each recording (over HTTP) on loopback

@@ -7,8 +7,8 @@ between floor ``i - 1`` (the ground for ``i = 1``) and floor ``i``; the AMD ride
 floor on a soft spring ``k_a`` and damper ``c_a``, and its actuator pushes the AMD mass
 and the top floor apart with the force ``u`` [N]: ``B = [0, 0, -1, 1]^T``.
 
-    python examples/shear_frame/make_model.py                 # examples/shear_frame/shear_frame.npz
-    python examples/shear_frame/make_model.py /tmp/frame.npz  # anywhere else
+    python docs/examples/shear_frame/make_model.py                 # docs/examples/shear_frame/shear_frame.npz
+    python docs/examples/shear_frame/make_model.py /tmp/frame.npz  # anywhere else
 
 The numbers are a laboratory-scale frame: 1000 kg floors, storey stiffnesses of
 1.2, 1.0 and 0.8 MN/m and storey dampers of 1 kN s/m, and an AMD of 60 kg (2 % of the
