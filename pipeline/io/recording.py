@@ -285,7 +285,7 @@ SEQUENTIAL_ANCHORS = ((86, 1, 164), (128, 4, 168), (165, 31, 153), (196, 62, 127
 #: hover and in the text panel.
 LEGEND_MAX_ENTRIES = 8
 
-#: Unit suffixes of column-safe names (README, Conventions, Units), longest first, with
+#: Unit suffixes of column-safe names (docs/concepts.md, "Conventions", units), longest first, with
 #: the unit a view's title shows.
 _UNIT_SUFFIXES = (("m_per_s2", "m/s²"), ("rad_per_s", "rad/s"), ("m_per_s", "m/s"), ("N_m", "N·m"),
                   ("rad", "rad"), ("kg", "kg"), ("m", "m"), ("N", "N"), ("V", "V"), ("A", "A"), ("C", "C"),
