@@ -135,9 +135,9 @@ def plot_root_locus(
             ax.plot([path.real[-1]], [path.imag[-1]], ls="none", marker="s", ms=7, mfc="none", mec="black",
                     mew=1.2, zorder=4, label=f"|N| = {g[-1]:g}")
             _fit_to(ax, path)
+            x0, x1 = ax.get_xlim()
+            y0, y1 = ax.get_ylim()
             if open_loop is not None:
-                x0, x1 = ax.get_xlim()
-                y0, y1 = ax.get_ylim()
                 near = open_loop[(open_loop.real >= x0) & (open_loop.real <= x1) & (open_loop.imag >= y0)
                                  & (open_loop.imag <= y1)]
                 ax.plot(near.real, near.imag, ls="none", marker="x", ms=7, mew=1.2, color="#d62728", zorder=1,

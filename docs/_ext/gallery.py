@@ -124,8 +124,11 @@ SECTIONS: tuple[tuple[str, tuple[GalleryEntry, ...]], ...] = (
 
 
 #: What the gallery's store holds: (experiment, overrides). Each sweep experiment is run
-#: over every point of its ``hydra.sweeper.params`` (one ``sweep_id`` per experiment).
+#: over every point of its ``hydra.sweeper.params`` (one ``sweep_id`` per experiment); the
+#: experiment "" is the default study (no ``experiment=``).
 GALLERY_RUNS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    # Figs. 4.7 and 4.8 read the default study's root locus, which only this setting writes.
+    ("", ("system.stages.root_locus=true",)),
     ("fig4_1", ("supply.enabled=true", "supply.efficiency=0.81")),
     ("fig4_2", ()),
     ("fig4_4", ("supply.enabled=true", "supply.efficiency=0.81")),
@@ -182,6 +185,9 @@ def entries() -> list[GalleryEntry]:
 def _system_of(experiment: str) -> str:
     import yaml
 
+    if not experiment:
+        return "bpe"  # the default study's system (conf/config.yaml)
+
     text = (ROOT / "conf" / "experiment" / f"{experiment}.yaml").read_text()
     for entry in (yaml.safe_load(text) or {}).get("defaults") or []:
         if isinstance(entry, dict) and "override /system" in entry:
@@ -198,8 +204,9 @@ def run_points() -> list[tuple[str, list[str], str | None]]:
     parser = OverridesParser.create()
     points: list[tuple[str, list[str], str | None]] = []
     for experiment, extra in GALLERY_RUNS:
-        base = [f"experiment={experiment}", *GALLERY_OVERRIDES.get(_system_of(experiment), ()), *extra]
-        params = declared_sweep(ROOT / "conf" / "experiment" / f"{experiment}.yaml")
+        chosen = [f"experiment={experiment}"] if experiment else []
+        base = [*chosen, *GALLERY_OVERRIDES.get(_system_of(experiment), ()), *extra]
+        params = declared_sweep(ROOT / "conf" / "experiment" / f"{experiment}.yaml") if experiment else {}
         if not params:
             points.append((experiment, base, None))
             continue

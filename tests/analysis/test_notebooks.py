@@ -83,7 +83,7 @@ def notebook_store(tmp_path_factory) -> tuple[Path, dict]:
         "chain_mode_sweep": [composed_run(root, ["experiment=chain_mode_sweep", f"controller={design}",
                                                  f"ic.mode={mode}", "sim.samples=601", f"sweep_id={CHAIN_SWEEP_ID}"])
                              for design in ("dlqr", "lqr") for mode in (1, 2)],
-        "fig4_10": support.bpe_run(root, experiment="fig4_10", samples=801),
+        "fig4_10": support.bpe_run(root, experiment="fig4_10", samples=801, extra=("system.stages.root_locus=true",)),
         # Sections 7 and 8 of sweeps: a small sweep under white noise, a run with a buffer.
         "zeta_sweep_noise": [composed_run(root, ["experiment=zeta_sweep_noise", f"system.zeta={z}", "sim.samples=201",
                                                  f"sweep_id={NOISE_SWEEP_ID}"]) for z in (0.0, 0.7, 1.5)],
@@ -142,6 +142,7 @@ def test_notebook_runs_end_to_end(name, notebook_store):
     elif name == "bpe_study":
         assert ids["fig4_10"] in text
         assert "rating_exceeded" in text
+        assert "turns ratios N = " in text and "has no root locus" not in text  # its root locus section ran
     else:
         assert SWEEP_ID in text
         assert "largest share crosses zero" in text

@@ -40,8 +40,17 @@ def test_the_store_runs_every_experiment_a_figure_names(gallery):
     runs = {experiment for experiment, _ in gallery.GALLERY_RUNS}
     for entry in gallery.entries():
         assert entry.experiment is None or entry.experiment in runs, entry.name
-    for experiment in runs:
+    for experiment in runs - {""}:  # "": the default study
         assert (ROOT / "conf" / "experiment" / f"{experiment}.yaml").is_file(), experiment
+
+
+def test_the_store_holds_the_run_the_root_locus_figures_read(gallery):
+    """Figs. 4.7 and 4.8 read a single default study with its root locus (off by default)."""
+    from analysis.figures.bpe import MODEL_FIGURES_COMMAND
+
+    wanted = MODEL_FIGURES_COMMAND.split()[3:]  # after "python -m pipeline"
+    assert any(p[2] is None and not any(o.startswith("experiment=") for o in p[1])
+               and all(w in p[1] for w in wanted) for p in gallery.run_points())
 
 
 def test_a_sweep_is_run_over_every_point_it_declares(gallery):
@@ -49,7 +58,7 @@ def test_a_sweep_is_run_over_every_point_it_declares(gallery):
 
     points = gallery.run_points()
     for experiment, _ in gallery.GALLERY_RUNS:
-        params = declared_sweep(ROOT / "conf" / "experiment" / f"{experiment}.yaml")
+        params = declared_sweep(ROOT / "conf" / "experiment" / f"{experiment}.yaml") if experiment else {}
         mine = [p for p in points if p[0] == experiment]
         if params:
             assert len(mine) == sweep_size(params)
