@@ -173,7 +173,10 @@ def gross_energies(
     modal = integrator.modal
     if modal is not None:
         qb = qstack * integrator.scale[None, :, None] * integrator.scale[None, None, :]
-        qm = np.einsum("ia,pij,jb->pab", modal.vec, qb, modal.vec)
+        # V^T Q_p V as two matrix products: numpy's einsum of three operands loops over all
+        # four indices at once (n^4 per channel: 14.7 s against 0.012 s for three
+        # channels of a 202-state loop).
+        qm = modal.vec.T @ (qb @ modal.vec)
         mu = modal.lam[:, None] + modal.lam[None, :]
 
     def signs(v: np.ndarray) -> np.ndarray:
