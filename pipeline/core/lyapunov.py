@@ -196,21 +196,76 @@ def _transposed_schur(balanced: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _solve_with_schur(schur: tuple[np.ndarray, np.ndarray], rhs: np.ndarray) -> np.ndarray:
     """``Fb^T W + W Fb = -rhs`` from the Schur form of ``Fb^T``: the steps of
     :func:`scipy.linalg.solve_continuous_lyapunov` (``a = Fb^T``, ``q = -rhs``) after its
-    Schur decomposition, so the same floats, with the decomposition done once per loop
-    instead of once per solve (a 128-mode BPE run solves about fifty of these on one
-    258-state generator: the decompositions were 2.9 s of it)."""
+    Schur decomposition, with the decomposition done once per loop instead of once per
+    solve (a 128-mode BPE run solves about fifty of these on one 258-state generator:
+    the decompositions were 2.9 s of it); the same floats up to
+    :data:`SYLVESTER_BLOCK` states (:func:`_triangular_lyapunov`)."""
     t, u = schur
     f = u.T.dot((-rhs).dot(u))
+    return u.dot(_triangular_lyapunov(t, f)).dot(u.T)
+
+
+#: Triangular Sylvester equations up to this size go to LAPACK's ?TRSYL whole; larger ones
+#: are split in halves first, so that most of their work is matrix products.
+SYLVESTER_BLOCK = 48
+
+
+class _Unscaled(Exception):
+    """A block's ?TRSYL scaled its solution down to avoid overflow."""
+
+
+def _triangular_lyapunov(t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``Y`` with ``T Y + Y T^T = F`` for ``T`` upper quasi-triangular (a real Schur form),
+    as LAPACK's ?TRSYL solves it (``tranb="T"``), by recursive halving down to blocks of
+    :data:`SYLVESTER_BLOCK` (Jonsson and Kagstrom's recursive blocking).
+
+    ?TRSYL works entry by entry (matrix-vector work); the halves' couplings here are
+    matrix products: at 204 states 5.9 ms -> 4.0 ms a solve, at 258 states 12 ms -> 7 ms
+    (CPU time, loaded machine; issue 28). The floats differ from one ?TRSYL call in their
+    last bits (the refinement's residual measures the result either way). Up to
+    :data:`SYLVESTER_BLOCK` states it is the one call, bit for bit.
+    """
     trsyl = scipy.linalg.get_lapack_funcs("trsyl", (t, f))
-    y, scale, info = trsyl(t, t, f, tranb="T")
-    if info < 0:
-        raise ValueError(f"?TRSYL: illegal value in argument {-info}")
-    if info == 1:
+    perturbed = []
+
+    def leaf(a, b, c, *, whole=False):
+        y, scale, info = trsyl(a, b, c, tranb="T")
+        if info < 0:
+            raise ValueError(f"?TRSYL: illegal value in argument {-info}")
+        perturbed.append(info == 1)
+        if scale != 1.0 and not whole:
+            raise _Unscaled
+        y *= scale
+        return y
+
+    def halve(a: np.ndarray) -> int:
+        k = a.shape[0] // 2
+        return k + 1 if a[k, k - 1] != 0.0 else k  # never between a 2 x 2 block's rows
+
+    def solve(a, b, c):
+        # a Y + Y b^T = c, a and b upper quasi-triangular.
+        m, n = c.shape
+        if max(m, n) <= SYLVESTER_BLOCK:
+            return leaf(a, b, c)
+        if m >= n:
+            k = halve(a)
+            low = solve(a[k:, k:], b, c[k:])
+            return np.vstack([solve(a[:k, :k], b, c[:k] - a[:k, k:] @ low), low])
+        k = halve(b)
+        right = solve(a, b[k:, k:], c[:, k:])
+        return np.hstack([solve(a, b[:k, :k], c[:, :k] - right @ b[:k, k:].T), right])
+
+    try:
+        y = solve(t, t, f)
+    except _Unscaled:
+        # Overflow guarded by scaling: the one call, as scipy makes it.
+        perturbed.clear()
+        y = leaf(t, t, f, whole=True)
+    if any(perturbed):
         # scipy warns here too; the refinement's residual then says how good the solution is.
         log.warning("Lyapunov solve: two eigenvalues of the generator sum to (nearly) zero; "
                     "LAPACK perturbed them to solve")
-    y *= scale
-    return u.dot(y).dot(u.T)
+    return y
 
 
 def solve_continuous_schur(*, generator: np.ndarray, power: np.ndarray,
@@ -312,10 +367,11 @@ def solve_continuous_kronecker(*, generator: np.ndarray, powers: list[np.ndarray
 def discrete_lyapunov_solver(a: np.ndarray):
     """``solve(q)``: the ``x`` with ``a x a^T - x + q = 0`` for any right-hand side, by the
     steps of :func:`scipy.linalg.solve_discrete_lyapunov` (its bilinear method, for a real
-    ``a`` of ten rows or more), so the same floats, with the bilinear transform and
-    its Schur decomposition done once for every right-hand side instead of once per
-    solve (a 50-DOF structure under dlqr solves some 600 of these on one 104-state
-    step: 12.8 s, of which 8.8 s the Schur decompositions).
+    ``a`` of ten rows or more), with the bilinear transform and its Schur decomposition
+    done once for every right-hand side instead of once per solve (a 50-DOF structure
+    under dlqr solves some 600 of these on one 104-state step: 12.8 s, of which 8.8 s
+    the Schur decompositions); the same floats up to :data:`SYLVESTER_BLOCK` states,
+    larger ones to rounding (:func:`_triangular_lyapunov`).
 
     Parameters
     ----------

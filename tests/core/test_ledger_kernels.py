@@ -213,11 +213,13 @@ def test_close_double_crossings_on_a_coarse_grid_are_found():
     assert led.sign_changes[i] == np.count_nonzero(signs[1:] != signs[:-1])
 
 
-@pytest.mark.parametrize("n", [10, 13, 60])
+@pytest.mark.parametrize("n", [10, 13, 40])
 def test_one_discrete_lyapunov_solver_gives_scipys_floats_for_every_right_hand_side(n):
     # The bilinear transform and its Schur form made once (issue 28) must not move a bit
-    # from scipy's own solve of each equation.
-    from pipeline.core.lyapunov import discrete_lyapunov_solver
+    # from scipy's own solve of each equation (up to SYLVESTER_BLOCK states: one ?TRSYL).
+    from pipeline.core.lyapunov import SYLVESTER_BLOCK, discrete_lyapunov_solver
+
+    assert n <= SYLVESTER_BLOCK
 
     rng = np.random.default_rng(n)
     a = rng.standard_normal((n, n))
@@ -229,6 +231,29 @@ def test_one_discrete_lyapunov_solver_gives_scipys_floats_for_every_right_hand_s
         x = solve(q)
         assert np.array_equal(x, scipy.linalg.solve_discrete_lyapunov(a, q))
         assert np.abs(a @ x @ a.T - x + q).max() < 1e-10 * np.abs(x).max()
+
+
+@pytest.mark.parametrize("n", [60, 131, 204])
+def test_blocked_triangular_sylvester_solves_as_closely_as_one_trsyl(n):
+    # Larger loops halve the triangular Sylvester equation (never inside a 2 x 2 block of
+    # a complex pair) down to ?TRSYL blocks: the same equation, solved to rounding.
+    from pipeline.core.lyapunov import SYLVESTER_BLOCK, discrete_lyapunov_solver
+
+    assert n > SYLVESTER_BLOCK
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((n, n))
+    a *= 0.95 / np.max(np.abs(np.linalg.eigvals(a)))
+    t, _ = scipy.linalg.schur(a, output="real")
+    assert np.count_nonzero(np.diag(t, -1)) > 4  # complex pairs: 2 x 2 blocks to keep whole
+    solve = discrete_lyapunov_solver(a)
+    for _ in range(2):
+        q = rng.standard_normal((n, n))
+        q = q + q.T
+        x = solve(q)
+        reference = scipy.linalg.solve_discrete_lyapunov(a, q)
+        scale = np.abs(reference).max()
+        assert np.abs(x - reference).max() < 1e-12 * scale
+        assert np.abs(a @ x @ a.T - x + q).max() < 1e-10 * scale
 
 
 def test_van_loan_gramians_in_groups_equal_one_block(monkeypatch):
