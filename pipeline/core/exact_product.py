@@ -97,11 +97,23 @@ def extended_matmul(a: np.ndarray | Slices, b: np.ndarray | Slices) -> np.ndarra
     n_slices = max(len(sa.parts), len(sb.parts))
     total = None
     # Slice pairs whose scale is below the slices' own truncation are left out (those
-    # with s + t > S + 1): 10 of 16 products at S = 4.
-    for s, part_a in enumerate(sa.parts):
-        for t, part_b in enumerate(sb.parts):
-            if s + t > n_slices - 1:
-                continue
-            term = (part_a @ part_b).astype(np.longdouble)
-            total = term if total is None else total + term
+    # with s + t > S - 1): 10 of 16 products at S = 4.
+    for s, t in _slice_pairs(n_slices):
+        if s >= len(sa.parts) or t >= len(sb.parts):
+            continue
+        term = sa.parts[s] @ sb.parts[t]
+        if s != t and t < len(sa.parts) and s < len(sb.parts):
+            # The mirrored pair has the same unit (2^-(s + t + 2) beta of the row's and
+            # column's scales) and each is below k 2^(2 beta - 1) of it, so their sum is
+            # an integer below 2^53 units: exact in float64. One conversion and one
+            # longdouble addition instead of two: 9.9 -> 6.8 ms a product of 204 states.
+            term += sa.parts[t] @ sb.parts[s]
+        term = term.astype(np.longdouble)
+        total = term if total is None else total + term
     return total
+
+
+def _slice_pairs(n_slices: int) -> list[tuple[int, int]]:
+    """The slice pairs ``(s, t)``, ``s <= t``, with ``s + t <= n_slices - 1``, largest
+    scale first; :func:`extended_matmul` adds each pair's mirror ``(t, s)`` to it."""
+    return [(s, level - s) for level in range(n_slices) for s in range(level // 2 + 1)]
