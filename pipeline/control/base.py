@@ -153,6 +153,56 @@ class DesignOutcome:
     dynamics: ControllerDynamics | None = None
 
 
+def one_or_each(value: Any, *, key: str, count: int, what: str, noun: str = "number", unit: str = "",
+                names: tuple[str, ...] = (), positive: bool = True, why: str = "") -> np.ndarray:
+    """A design setting given as one number for all ``count`` items or one per item.
+
+    Parameters
+    ----------
+    value : number or sequence of numbers
+        The setting ``controller.<key>``.
+    key : str
+    count : int
+        How many items (inputs, measured signals).
+    what : str
+        What an item is, for the message (``"input"``, ``"measured signal"``).
+    noun, unit : str
+        What a value is and its unit (``"intensity"``; ``" [N s/m]"``), for the message.
+    names : tuple of str
+        The items' names, listed when the count is wrong.
+    positive : bool
+        Every value must be > 0 (else >= 0).
+    why : str
+        Said when a value is out of range (``"u = -g v; a negative gain feeds energy in"``).
+
+    Returns
+    -------
+    ndarray, shape (count,)
+
+    Raises
+    ------
+    ControllerError
+        One line naming ``controller.<key>``: not numbers, the wrong count, or a value
+        that is not finite or out of range.
+    """
+    try:
+        values = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        values = None
+    if value is None or values is None or values.ndim > 1 or isinstance(value, (str, bool)):
+        raise ControllerError(f"controller.{key} must be one {noun}{unit} or one per {what} ({count}), got {value!r}")
+    values = np.full(count, float(values)) if values.ndim == 0 else values
+    if values.shape != (count,):
+        listed = f": {', '.join(names)}" if names else ""
+        raise ControllerError(f"controller.{key} must hold one {noun} or {count} (one per {what}{listed}), "
+                              f"got {values.size}")
+    if not np.all(np.isfinite(values)) or np.any(values <= 0 if positive else values < 0):
+        reason = f" ({why})" if why else ""
+        raise ControllerError(f"controller.{key} must be finite and {'positive' if positive else 'non-negative'}"
+                              f"{unit}{reason}, got {value!r}")
+    return values
+
+
 def discretize_zoh(*, a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation (what MATLAB's ``c2d`` does).
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.control.base import ControllerError, Design, DesignOutcome, DesignProblem
+from pipeline.control.base import ControllerError, Design, DesignOutcome, DesignProblem, one_or_each
 from pipeline.core.primitives import Kind, PlantModel
 
 
@@ -67,21 +67,8 @@ def collocated_rates(model: PlantModel) -> np.ndarray:
 
 def velocity_gains(gain: Any, *, inputs: tuple[str, ...]) -> np.ndarray:
     """``g`` of shape (m,) [N s/m] from one number or one per input, or ControllerError."""
-    m = len(inputs)
-    try:
-        values = np.asarray(gain, dtype=float)
-    except (TypeError, ValueError):
-        values = None
-    if gain is None or values is None or values.ndim > 1 or isinstance(gain, (str, bool)):
-        raise ControllerError(f"controller.gain must be one number [N s/m] or one per input ({m}), got {gain!r}")
-    values = np.full(m, float(values)) if values.ndim == 0 else values
-    if values.shape != (m,):
-        raise ControllerError(f"controller.gain must hold one number or {m} (one per input: "
-                              f"{', '.join(inputs)}), got {values.size}")
-    if not np.all(np.isfinite(values)) or np.any(values < 0):
-        raise ControllerError(f"controller.gain must be finite and non-negative [N s/m] "
-                              f"(u = -g v; a negative gain feeds energy in), got {gain!r}")
-    return values
+    return one_or_each(gain, key="gain", count=len(inputs), what="input", unit=" [N s/m]", names=inputs,
+                       positive=False, why="u = -g v; a negative gain feeds energy in")
 
 
 def design_dvf(problem: DesignProblem) -> DesignOutcome:

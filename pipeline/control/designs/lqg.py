@@ -40,6 +40,7 @@ from pipeline.control.base import (
     Design,
     DesignOutcome,
     DesignProblem,
+    one_or_each,
     linear_quadratic,
     require_stabilisable,
     riccati_gain,
@@ -65,19 +66,7 @@ class LqgSettings:
 
 def intensities(value: Any, *, key: str, count: int, what: str) -> np.ndarray:
     """``diag`` of a noise intensity from one number or ``count``, all positive, or ControllerError."""
-    try:
-        values = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        values = None
-    if value is None or values is None or values.ndim > 1 or isinstance(value, (str, bool)):
-        raise ControllerError(f"controller.{key} must be one intensity or one per {what} ({count}), got {value!r}")
-    values = np.full(count, float(values)) if values.ndim == 0 else values
-    if values.shape != (count,):
-        raise ControllerError(f"controller.{key} must hold one intensity or {count} (one per {what}), "
-                              f"got {values.size}")
-    if not np.all(np.isfinite(values)) or np.any(values <= 0):
-        raise ControllerError(f"controller.{key} must be finite and positive, got {value!r}")
-    return values
+    return one_or_each(value, key=key, count=count, what=what, noun="intensity")
 
 
 def sampled_noise(*, a: np.ndarray, noise: np.ndarray, period: float) -> np.ndarray:
